@@ -1,0 +1,41 @@
+# The README's commands. Each bootstraps .venv when it is missing.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+STAMP := $(VENV)/.installed
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export PYTHONUNBUFFERED := 1
+
+.PHONY: venv test test-all demo bench lint calibrate clean
+
+$(STAMP): setup.cfg pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -c constraints.txt -e ".[tests,tune,deploy]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check swarm_gym agents tests bench
+
+demo: $(STAMP)
+	$(PY) -m agents.cli demo --out results/demo
+
+calibrate: $(STAMP)
+	$(PY) -m swarm_gym.calibrate
+
+bench: $(STAMP)
+	$(PIP) install -q -c constraints.txt -e ".[bench]"
+	$(PY) bench/engine.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,317 @@
+"""Batched numpy world of the swarm confrontation (paper Sec. III-A, rules 1-5).
+
+:class:`SwarmEngine` steps B worlds at once; there is no Python loop over agents or worlds in
+:meth:`SwarmEngine.step`. All randomness of an episode (start positions and the obstacles'
+velocity schedule) is drawn at reset from the world's own ``numpy.random.Generator``, so the
+step is deterministic and world b of a batch follows the same trajectory as a single world
+seeded alike.
+
+Order of one step: evaders pick their APF direction (eq. 38) from the current positions; all
+agents and obstacles move (eq. 13_1) and are clipped to the arena (eq. 0; obstacles reflect);
+captures are resolved (rules 1-3); evaders reach the target; collisions are counted; the
+outcome is decided (rules 4-5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_gym.evaders import apf_direction
+from swarm_gym.scenario import ScenarioConfig
+
+ONGOING, PURSUERS_WIN, EVADERS_WIN = 0, 1, -1
+
+
+@dataclass
+class StepEvents:
+    """What happened in one engine step, per world.
+
+    :ivar new_captures: (B, J) bool, evaders captured this step.
+    :ivar captured_by: (B, J) int, index of the capturing pursuer (-1 where none, ever).
+    :ivar new_arrivals: (B, J) bool, evaders that reached the target this step.
+    :ivar pursuer_collisions: (B, I) int, collisions of each active pursuer this step
+        (with other pursuers and with obstacles).
+    :ivar terminated: (B,) bool, outcome decided before the time limit.
+    :ivar truncated: (B,) bool, time limit reached without an earlier decision.
+    :ivar outcome: (B,) int, 1 pursuers win, -1 evaders win, 0 ongoing.
+    """
+
+    new_captures: np.ndarray
+    captured_by: np.ndarray
+    new_arrivals: np.ndarray
+    pursuer_collisions: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    outcome: np.ndarray
+
+
+def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances between (B, N, 2) and (B, M, 2) points: (B, N, M)."""
+    d = a[:, :, None, :] - b[:, None, :, :]
+    return np.sqrt(np.sum(d * d, axis=-1))
+
+
+def clip_speed(vel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Scale each velocity down to at most v_max (eq. 0); vel (..., N, 2), vmax (N,)."""
+    speed = np.sqrt(np.sum(vel * vel, axis=-1))
+    factor = np.where(speed > vmax, vmax / np.maximum(speed, 1e-12), 1.0)
+    return vel * factor[..., None]
+
+
+def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rules 1-3: each evader in range is taken by its nearest free pursuer; a pursuer takes at
+    most one evader (its nearest claimant).
+
+    Resolved in rounds (each round matches at least one pair per world that has any left), so
+    the loop runs over matching rounds, usually one, never over agents.
+
+    :param dist: (B, I, J) pursuer-evader distances.
+    :param eligible: (B, I, J) bool, pairs within capture range with both agents active.
+    :return: (captured (B, J) bool, captor (B, J) int, -1 where not captured).
+    """
+    n_b, n_i, n_j = dist.shape
+    captured = np.zeros((n_b, n_j), dtype=bool)
+    captor = np.full((n_b, n_j), -1, dtype=np.int64)
+    if not eligible.any():
+        return captured, captor
+    eligible = eligible.copy()
+    while eligible.any():
+        dd = np.where(eligible, dist, np.inf)
+        best_p = np.argmin(dd, axis=1)                                   # (B, J)
+        has_p = np.isfinite(np.min(dd, axis=1))                          # (B, J)
+        claims = (best_p[:, None, :] == np.arange(n_i)[None, :, None]) & has_p[:, None, :]
+        dd2 = np.where(claims, dist, np.inf)                             # (B, I, J)
+        best_e = np.argmin(dd2, axis=2)                                  # (B, I)
+        wins = np.isfinite(np.min(dd2, axis=2))                          # (B, I)
+        taken = np.zeros((n_b, n_j), dtype=bool)
+        bb, ii = np.nonzero(wins)
+        jj = best_e[bb, ii]
+        taken[bb, jj] = True
+        captor[bb, jj] = ii
+        captured |= taken
+        busy = np.zeros((n_b, n_i), dtype=bool)
+        busy[bb, ii] = True
+        eligible &= ~busy[:, :, None] & ~taken[:, None, :]
+    return captured, captor
+
+
+class SwarmEngine:
+    """B worlds of one scenario, stepped together.
+
+    State arrays (float64, B leading): ``p_pos``/``p_vel`` (B, I, 2), ``e_pos``/``e_vel``
+    (B, J, 2), ``o_pos``/``o_vel`` (B, K, 2); masks ``p_active`` (B, I), ``e_active``,
+    ``e_captured``, ``e_arrived`` (B, J); ``captured_by`` (B, J); ``t`` (B,) steps taken;
+    ``outcome`` (B,); ``collisions`` (B,) running count of pursuer collisions.
+
+    :param config: the scenario.
+    :param n_worlds: B.
+    :param seed: seed of world 0; world b uses ``numpy.random.SeedSequence(seed).spawn``
+        children unless :meth:`reset` is given explicit seeds.
+    """
+
+    def __init__(self, config: ScenarioConfig, n_worlds: int = 1, seed: int | None = None) -> None:
+        if isinstance(n_worlds, bool) or not isinstance(n_worlds, int | np.integer) or n_worlds < 1:
+            raise ValueError(f"n_worlds must be a positive integer, got {n_worlds!r}")
+        self.config = config
+        self.n_worlds = int(n_worlds)
+        c = config
+        self.n_pursuers, self.n_evaders, self.n_obstacles = c.n_pursuers, c.n_evaders, c.n_obstacles
+        self.half_extent = np.array(c.half_extent, dtype=np.float64)
+        self.target = np.array(c.target, dtype=np.float64)
+        self.capture_radius = c.capture_radii
+        self.p_vmax = c.pursuer_vmax
+        self.e_vmax = c.evader_vmax
+        self.n_intervals = -(-c.max_steps // c.obstacle_interval) + 1
+        b, i, j, k = self.n_worlds, self.n_pursuers, self.n_evaders, self.n_obstacles
+        self.p_pos = np.zeros((b, i, 2))
+        self.p_vel = np.zeros((b, i, 2))
+        self.e_pos = np.zeros((b, j, 2))
+        self.e_vel = np.zeros((b, j, 2))
+        self.o_pos = np.zeros((b, k, 2))
+        self.o_vel = np.zeros((b, k, 2))
+        self.o_schedule = np.zeros((b, self.n_intervals, k, 2))
+        self.p_active = np.zeros((b, i), dtype=bool)
+        self.e_active = np.zeros((b, j), dtype=bool)
+        self.e_captured = np.zeros((b, j), dtype=bool)
+        self.e_arrived = np.zeros((b, j), dtype=bool)
+        self.captured_by = np.full((b, j), -1, dtype=np.int64)
+        self.t = np.zeros(b, dtype=np.int64)
+        self.outcome = np.zeros(b, dtype=np.int64)
+        self.collisions = np.zeros(b, dtype=np.int64)
+        root = np.random.SeedSequence(seed)
+        self.rngs = [np.random.default_rng(s) for s in root.spawn(self.n_worlds)]
+        # the evader repulsion mask: evader j is not its own repulsor (W = I + J + K)
+        self._self_mask = np.ones((j, i + j + k), dtype=bool)
+        self._self_mask[np.arange(j), i + np.arange(j)] = False
+
+    # ----------------------------------------------------------------------------------------
+    def seed(self, seeds: list[int | None] | int | None) -> None:
+        """Re-seed every world: an int seeds world b with ``SeedSequence(seed).spawn`` child b;
+        a list gives each world its own seed (``default_rng(seed_b)``)."""
+        if isinstance(seeds, list | tuple):
+            if len(seeds) != self.n_worlds:
+                raise ValueError(f"seeds must have length n_worlds={self.n_worlds}, got {len(seeds)}")
+            self.rngs = [np.random.default_rng(s) for s in seeds]
+        else:
+            self.rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seeds).spawn(self.n_worlds)]
+
+    def reset(self, worlds: np.ndarray | list[int] | None = None) -> None:
+        """Start new episodes in the given worlds (all by default), each from its own generator."""
+        idx = np.arange(self.n_worlds) if worlds is None else np.asarray(worlds, dtype=np.int64)
+        if idx.size == 0:
+            return
+        draws = [self._draw(self.rngs[w]) for w in idx]
+        self.p_pos[idx] = np.stack([d[0] for d in draws])
+        self.e_pos[idx] = np.stack([d[1] for d in draws])
+        self.o_pos[idx] = np.stack([d[2] for d in draws])
+        self.o_schedule[idx] = np.stack([d[3] for d in draws])
+        self.o_vel[idx] = self.o_schedule[idx, 0]
+        self.p_vel[idx] = 0.0
+        self.e_vel[idx] = 0.0
+        self.p_active[idx] = True
+        self.e_active[idx] = True
+        self.e_captured[idx] = False
+        self.e_arrived[idx] = False
+        self.captured_by[idx] = -1
+        self.t[idx] = 0
+        self.outcome[idx] = ONGOING
+        self.collisions[idx] = 0
+
+    def _draw(self, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """One episode's random draws, in a fixed order (the reproducibility contract)."""
+        c = self.config
+        hx, hy = self.half_extent
+        half_w = c.scaled_start_width / 2.0
+
+        def band(n: int, cx: float) -> np.ndarray:
+            x = rng.uniform(cx - c.start_depth / 2, cx + c.start_depth / 2, size=n)
+            y = rng.uniform(-half_w, half_w, size=n)
+            return np.stack([x, y], axis=-1)
+
+        p = band(c.n_pursuers, c.pursuer_start_x)
+        e = band(c.n_evaders, c.evader_start_x)
+        x_lo = c.pursuer_start_x + c.start_depth / 2 + c.obstacle_radius + 1.0
+        x_hi = c.evader_start_x - c.start_depth / 2 - c.obstacle_radius - 1.0
+        if x_hi <= x_lo:
+            x_lo, x_hi = -hx + c.obstacle_radius, hx - c.obstacle_radius
+        y_lim = hy - c.obstacle_radius
+        o = np.stack([rng.uniform(x_lo, x_hi, size=c.n_obstacles),
+                      rng.uniform(-y_lim, y_lim, size=c.n_obstacles)], axis=-1)
+        shape = (self.n_intervals, c.n_obstacles)
+        speed = rng.uniform(*c.obstacle_speed_range, size=shape)
+        heading = rng.uniform(-np.pi, np.pi, size=shape)
+        sched = np.stack([speed * np.cos(heading), speed * np.sin(heading)], axis=-1)
+        return p, e, o, sched
+
+    # ----------------------------------------------------------------------------------------
+    def evader_velocities(self) -> np.ndarray:
+        """APF velocities (eq. 38) of the evaders from the current state, (B, J, 2)."""
+        rep_pos = np.concatenate([self.p_pos, self.e_pos, self.o_pos], axis=1)
+        rep_active = np.concatenate(
+            [self.p_active, self.e_active, np.ones((self.n_worlds, self.n_obstacles), dtype=bool)], axis=1)
+        mask = rep_active[:, None, :] & self._self_mask[None]
+        direction = apf_direction(self.e_pos, self.target, rep_pos, mask, self.config.influence_range)
+        return direction * (self.e_vmax[None, :, None] * self.e_active[..., None])
+
+    def step(self, pursuer_velocity: np.ndarray) -> StepEvents:
+        """Advance every world by one step dt.
+
+        :param pursuer_velocity: (B, I, 2) commanded velocities in the world frame (m/s);
+            speeds above v_max are scaled down (eq. 0); inactive pursuers stay put.
+        """
+        c = self.config
+        dt = c.dt
+        expected = (self.n_worlds, self.n_pursuers, 2)
+        vel = np.asarray(pursuer_velocity, dtype=np.float64)
+        if vel.shape != expected:
+            raise ValueError(f"pursuer_velocity must have shape {expected}, got {vel.shape}")
+        if not np.all(np.isfinite(vel)):
+            raise ValueError("pursuer_velocity contains NaN or inf")
+        live = self.outcome == ONGOING                                   # (B,)
+        p_move = self.p_active & live[:, None]
+        e_vel = self.evader_velocities() * live[:, None, None]
+        p_vel = clip_speed(vel, self.p_vmax) * p_move[..., None]
+        self.p_vel = p_vel
+        self.e_vel = e_vel
+        lo, hi = -self.half_extent, self.half_extent
+        self.p_pos = np.clip(self.p_pos + dt * p_vel, lo, hi)
+        self.e_pos = np.clip(self.e_pos + dt * e_vel, lo, hi)
+        self._move_obstacles(live)
+
+        # rules 1-3: captures
+        d_pe = pairwise_distance(self.p_pos, self.e_pos)
+        eligible = (p_move[:, :, None] & self.e_active[:, None, :]
+                    & (d_pe < self.capture_radius[None, :, None]))
+        new_capt, captor = resolve_captures(d_pe, eligible)
+        self.e_captured |= new_capt
+        self.captured_by = np.where(new_capt, captor, self.captured_by)
+        self.e_active &= ~new_capt
+        frozen = np.zeros_like(self.p_active)
+        bb, jj = np.nonzero(new_capt)
+        frozen[bb, captor[bb, jj]] = True
+        self.p_active &= ~frozen
+
+        # arrivals
+        d_t = np.sqrt(np.sum((self.e_pos - self.target) ** 2, axis=-1))
+        new_arr = self.e_active & (d_t < c.target_radius)
+        self.e_arrived |= new_arr
+        self.e_active &= ~new_arr
+        self.e_vel = self.e_vel * self.e_active[..., None]
+        self.p_vel = self.p_vel * self.p_active[..., None]
+
+        coll = self.count_collisions() * p_move
+        self.collisions += coll.sum(axis=1)
+        self.t = self.t + live
+
+        # rules 4-5: outcome
+        half = self.n_evaders / 2.0
+        n_capt = self.e_captured.sum(axis=1)
+        n_arr = self.e_arrived.sum(axis=1)
+        p_win = n_capt > half
+        e_win = n_arr > half
+        none_left = ~self.e_active.any(axis=1)
+        timeout = self.t >= c.max_steps
+        decided = live & (p_win | e_win | none_left)
+        truncated = live & timeout & ~decided
+        outcome = np.where(e_win, EVADERS_WIN,
+                           np.where(p_win | ((none_left | timeout) & (n_arr <= half)), PURSUERS_WIN, ONGOING))
+        self.outcome = np.where(live, outcome, self.outcome)
+        return StepEvents(new_captures=new_capt, captured_by=self.captured_by.copy(), new_arrivals=new_arr,
+                          pursuer_collisions=coll, terminated=decided, truncated=truncated,
+                          outcome=self.outcome.copy())
+
+    def _move_obstacles(self, live: np.ndarray) -> None:
+        if self.n_obstacles == 0:
+            return
+        c = self.config
+        boundary = (self.t % c.obstacle_interval == 0) & (self.t > 0) & live
+        interval = np.minimum(self.t // c.obstacle_interval, self.n_intervals - 1)
+        scheduled = self.o_schedule[np.arange(self.n_worlds), interval]
+        self.o_vel = np.where(boundary[:, None, None], scheduled, self.o_vel)
+        pos = self.o_pos + c.dt * self.o_vel * live[:, None, None]
+        lim = self.half_extent - c.obstacle_radius
+        over, under = pos > lim, pos < -lim
+        pos = np.where(over, 2 * lim - pos, np.where(under, -2 * lim - pos, pos))
+        self.o_vel = np.where(over | under, -self.o_vel, self.o_vel)
+        self.o_pos = pos
+
+    def count_collisions(self) -> np.ndarray:
+        """Collisions of each active pursuer with active pursuers and with obstacles, (B, I)."""
+        c = self.config
+        d_pp = pairwise_distance(self.p_pos, self.p_pos)
+        both = self.p_active[:, :, None] & self.p_active[:, None, :]
+        np.einsum("bii->bi", both)[...] = False
+        n = np.sum(both & (d_pp < 2 * c.agent_radius), axis=2)
+        if self.n_obstacles:
+            d_po = pairwise_distance(self.p_pos, self.o_pos)
+            n = n + np.sum(d_po < c.agent_radius + c.obstacle_radius, axis=2)
+        return n * self.p_active
+
+    # ----------------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """A copy of the state arrays (for rendering and tests)."""
+        keys = ("p_pos", "p_vel", "e_pos", "e_vel", "o_pos", "o_vel", "p_active", "e_active",
+                "e_captured", "e_arrived", "captured_by", "t", "outcome", "collisions")
+        return {k: getattr(self, k).copy() for k in keys}

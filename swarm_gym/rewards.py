@@ -1,0 +1,92 @@
+"""Reward functions of the paper as pure, vectorized numpy functions.
+
+Every function broadcasts over leading batch dimensions (worlds, pursuers, evaders), so the
+same code serves one world and a batch of worlds. Equation numbers are the paper's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+ArrayLike = np.ndarray | float
+
+
+def capture_probability(capture_radius: ArrayLike, distance: ArrayLike) -> np.ndarray:
+    """Eq. 41: q_ij = rho_c,i / (rho_c,i + ||p_i - p_j||)."""
+    capture_radius = np.asarray(capture_radius, dtype=np.float64)
+    return capture_radius / (capture_radius + np.asarray(distance, dtype=np.float64))
+
+
+def joint_capture_probability(q: np.ndarray, allocation: np.ndarray) -> np.ndarray:
+    """Eq. 42: q-bar_j = 1 - prod_{i : x_ij = 1} (1 - q_ij).
+
+    :param q: capture probabilities, shape (..., I, J).
+    :param allocation: allocation matrix x_ij (bool or 0/1), shape (..., I, J).
+    :return: joint capture probability per evader, shape (..., J).
+    """
+    miss = np.where(np.asarray(allocation, dtype=bool), 1.0 - q, 1.0)
+    return 1.0 - np.prod(miss, axis=-2)
+
+
+def effectiveness(q: np.ndarray, allocation: np.ndarray, evader_vmax: np.ndarray) -> np.ndarray:
+    """Eq. 43: E([x_ij]) = sum_j q-bar_j * ||v||_max,j, shape (...)."""
+    return np.sum(joint_capture_probability(q, allocation) * evader_vmax, axis=-1)
+
+
+def local_allocation_reward(effectiveness_after: ArrayLike, effectiveness_before: ArrayLike) -> np.ndarray:
+    """Eq. 44: r_allo,1 = E([x~_ij]) - E([x_ij])."""
+    return np.asarray(effectiveness_after, dtype=np.float64) - np.asarray(effectiveness_before)
+
+
+def global_allocation_reward(final_effectiveness: ArrayLike, n_pursuers: ArrayLike) -> np.ndarray:
+    """Eq. 45: r_allo,2 = E([x_f]) / I."""
+    return np.asarray(final_effectiveness, dtype=np.float64) / np.asarray(n_pursuers, dtype=np.float64)
+
+
+def static_allocation_reward(r_local: ArrayLike, r_global: ArrayLike, w1: float) -> np.ndarray:
+    """Eq. 4: r_allo = w1 * r_allo,1 + (1 - w1) * r_allo,2."""
+    return w1 * np.asarray(r_local, dtype=np.float64) + (1.0 - w1) * np.asarray(r_global)
+
+
+def intrinsic_reward(distance: ArrayLike, capture_radius: ArrayLike, r_a: float) -> np.ndarray:
+    """Eq. 9: r_int = -||p_i - p_j|| / rho_c,i, plus r_a when within the capture radius."""
+    distance = np.asarray(distance, dtype=np.float64)
+    capture_radius = np.asarray(capture_radius, dtype=np.float64)
+    return -distance / capture_radius + np.where(distance < capture_radius, r_a, 0.0)
+
+
+def obstacle_avoidance_reward(distance: ArrayLike, agent_radius: float, obstacle_radius: float,
+                              d_thr: float, r_b: float) -> np.ndarray:
+    """Eq. 11: inside the threat zone (d < rho_u + rho_o + d_thr) of the nearest obstacle,
+    r_avo,1 = (d - (rho_u + rho_o + d_thr)) / (rho_u + rho_o + d_thr) - r_b; else 0."""
+    distance = np.asarray(distance, dtype=np.float64)
+    zone = agent_radius + obstacle_radius + d_thr
+    return np.where(distance < zone, (distance - zone) / zone - r_b, 0.0)
+
+
+def neighbour_avoidance_reward(distance: ArrayLike, agent_radius: float, d_thr: float,
+                               r_c: float) -> np.ndarray:
+    """Eq. 12: inside the threat zone (d < 2 rho_u + d_thr) of the nearest neighbour,
+    r_avo,2 = (d - (2 rho_u + d_thr)) / (2 rho_u + d_thr) - r_c; else 0.
+
+    The paper's zone starts at d > 2 rho_u, which leaves a collision unpenalised; we extend it
+    down to d = 0 (see the README's "Differences from the paper")."""
+    distance = np.asarray(distance, dtype=np.float64)
+    zone = 2.0 * agent_radius + d_thr
+    return np.where(distance < zone, (distance - zone) / zone - r_c, 0.0)
+
+
+def avoidance_reward(r_obstacle: ArrayLike, r_neighbour: ArrayLike) -> np.ndarray:
+    """Eq. 10: r_avo = r_avo,1 + r_avo,2."""
+    return np.asarray(r_obstacle, dtype=np.float64) + np.asarray(r_neighbour)
+
+
+def path_reward(r_int: ArrayLike, r_avo: ArrayLike, w2: float) -> np.ndarray:
+    """Eq. 13: r_path = w2 * r_int + (1 - w2) * r_avo."""
+    return w2 * np.asarray(r_int, dtype=np.float64) + (1.0 - w2) * np.asarray(r_avo)
+
+
+def total_reward(h: ArrayLike, r_allo: ArrayLike, path_reward_sum: ArrayLike, n_captured: ArrayLike) -> np.ndarray:
+    """Eq. 22: r_total = H * r_allo + sum_{1..H} r_path + r_capt (r_capt = captures in the H steps)."""
+    return (np.asarray(h, dtype=np.float64) * np.asarray(r_allo) + np.asarray(path_reward_sum)
+            + np.asarray(n_captured, dtype=np.float64))
