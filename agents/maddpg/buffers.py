@@ -1,0 +1,160 @@
+"""Multi-agent replay buffer for MADDPG (paper Sec. IV-B, eqs. 14-15).
+
+SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` stores one scalar reward per
+transition. MADDPG trains one critic per agent (eq. 14), so each critic needs its own reward
+``R^i``: this buffer also stores ``info["agent_rewards"]`` (I,) and two activity masks,
+
+- ``active`` (I,): the agent was in play at the start of the step; frozen agents (rule 3: a
+  pursuer that captured leaves play) contribute neither a reward nor a target to the loss;
+- ``next_active`` (I,): the agent is still in play after the step (``info["agent_active"]``);
+  an agent that has just captured gets its reward but no bootstrap term.
+
+Terminations (``done`` without ``TimeLimit.truncated``) do not bootstrap; time-limit truncations
+do, like SB3's ``handle_timeout_termination``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class MultiAgentReplayBufferSamples(NamedTuple):
+    """A batch of B transitions of I agents.
+
+    :ivar observations: (B, I, obs_dim)
+    :ivar actions: (B, I, act_dim), scaled to [-1, 1]
+    :ivar next_observations: (B, I, obs_dim)
+    :ivar dones: (B, 1), 1 where the episode terminated (not truncated): no bootstrap
+    :ivar rewards: (B, 1), team reward (sum of the agents' rewards)
+    :ivar agent_rewards: (B, I), R^i of eq. 14
+    :ivar active: (B, I), 1 where agent i was in play at the start of the step
+    :ivar next_active: (B, I), 1 where agent i is still in play after the step
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor
+    agent_rewards: th.Tensor
+    active: th.Tensor
+    next_active: th.Tensor
+
+
+class MultiAgentReplayBuffer(ReplayBuffer):
+    """Replay buffer with per-agent rewards and activity masks.
+
+    Observations have shape (I, obs_dim) and actions (I, act_dim). ``info["agent_rewards"]`` and
+    ``info["agent_active"]`` are read from each env's info dict; an env that gives no
+    ``agent_rewards`` is treated as fully cooperative (every agent receives the team reward) and
+    one without ``agent_active`` keeps every agent in play.
+
+    :param buffer_size: maximum number of transitions per env.
+    :param observation_space: Box of shape (I, obs_dim).
+    :param action_space: Box of shape (I, act_dim).
+    :param device: torch device of the sampled tensors.
+    :param n_envs: number of parallel environments.
+    :param optimize_memory_usage: not supported (must be False).
+    :param handle_timeout_termination: bootstrap through ``TimeLimit.truncated`` (keep True).
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
+            raise ValueError(f"observation_space must be a Box of shape (n_agents, obs_dim), got {observation_space}")
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 2:
+            raise ValueError(f"action_space must be a Box of shape (n_agents, act_dim), got {action_space}")
+        if observation_space.shape[0] != action_space.shape[0]:
+            raise ValueError(
+                f"observation_space and action_space disagree on n_agents: {observation_space.shape} vs "
+                f"{action_space.shape}")
+        if optimize_memory_usage:
+            raise ValueError("optimize_memory_usage is not supported by MultiAgentReplayBuffer")
+        super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
+                         optimize_memory_usage=False, handle_timeout_termination=handle_timeout_termination)
+        self.n_agents = int(observation_space.shape[0])
+        shape = (self.buffer_size, self.n_envs, self.n_agents)
+        self.agent_rewards = np.zeros(shape, dtype=np.float32)
+        self.active = np.zeros(shape, dtype=np.float32)
+        self.next_active = np.zeros(shape, dtype=np.float32)
+        # agents in play at the start of the next transition, per env (tracked across add calls)
+        self._current_active = np.ones((self.n_envs, self.n_agents), dtype=bool)
+
+    def reset_active(self, envs: np.ndarray | None = None) -> None:
+        """Mark every agent in play (call when the envs were reset outside of an auto-reset)."""
+        if envs is None:
+            self._current_active[:] = True
+        else:
+            self._current_active[envs] = True
+
+    def _per_agent(self, infos: list[dict[str, Any]], reward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n_i = self.n_agents
+        rewards = np.empty((self.n_envs, n_i), dtype=np.float32)
+        active = np.ones((self.n_envs, n_i), dtype=bool)
+        for e, info in enumerate(infos):  # loop over envs (n_envs entries), not over agents
+            if "agent_rewards" in info:
+                r = np.asarray(info["agent_rewards"], dtype=np.float32)
+                if r.shape != (n_i,):
+                    raise ValueError(f"info['agent_rewards'] must have shape ({n_i},), got {r.shape}")
+            else:
+                r = np.full(n_i, float(reward[e]), dtype=np.float32)
+            if not np.all(np.isfinite(r)):
+                raise ValueError("info['agent_rewards'] contains NaN or inf")
+            rewards[e] = r
+            if "agent_active" in info:
+                a = np.asarray(info["agent_active"], dtype=bool)
+                if a.shape != (n_i,):
+                    raise ValueError(f"info['agent_active'] must have shape ({n_i},), got {a.shape}")
+                active[e] = a
+        return rewards, active
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one vectorized transition; see the class docstring for the per-agent fields."""
+        pos = self.pos
+        agent_rewards, next_active = self._per_agent(infos, np.asarray(reward))
+        active = self._current_active
+        # frozen agents contribute no reward (eq. 13 is paid only to agents in play)
+        self.agent_rewards[pos] = agent_rewards * active
+        self.active[pos] = active
+        self.next_active[pos] = next_active & active
+        done_b = np.asarray(done, dtype=bool).reshape(self.n_envs)
+        self._current_active = np.where(done_b[:, None], True, next_active & active)
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
+        # SB3 draws from the global generator seeded by set_random_seed
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
+        obs = self._normalize_obs(self.observations[batch_inds, env_indices], env)
+        next_obs = self._normalize_obs(self.next_observations[batch_inds, env_indices], env)
+        actions = self.actions[batch_inds, env_indices].reshape(len(batch_inds), *self.action_space.shape)
+        dones = (self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])).reshape(-1, 1)
+        data = (
+            obs, actions, next_obs, dones,
+            self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env),
+            self._normalize_reward(self.agent_rewards[batch_inds, env_indices], env),
+            self.active[batch_inds, env_indices],
+            self.next_active[batch_inds, env_indices],
+        )
+        return MultiAgentReplayBufferSamples(*tuple(map(self.to_torch, data)))

@@ -1,0 +1,321 @@
+"""MADDPG as a Stable-Baselines3 off-policy algorithm (paper Sec. IV-B, eqs. 14-15).
+
+Multi-Agent DDPG (Lowe et al., 2017, https://arxiv.org/abs/1706.02275), the lower layer of
+UQ-HRL: decentralised actors ``pi_beta^i(z^i)`` trained against centralised critics
+``Q_theta^i(z, a)`` that see every agent's observation and action.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update, safe_mean
+from torch.nn import functional as F
+
+from agents.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
+from agents.maddpg.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
+
+SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
+
+
+class MADDPG(OffPolicyAlgorithm):
+    """Multi-Agent Deep Deterministic Policy Gradient with centralised critics.
+
+    Paper: https://arxiv.org/abs/1706.02275 (MADDPG); UQ-HRL Sec. IV-B uses it for path planning.
+    The environment has one Box observation (I, obs_dim) and one Box action (I, act_dim) in
+    [-1, 1]; each agent's reward R^i comes from ``info["agent_rewards"]`` and its activity from
+    ``info["agent_active"]`` (see :class:`~agents.maddpg.buffers.MultiAgentReplayBuffer`).
+
+    Critic loss (eq. 14), per agent i over the agents in play at the start of the step:
+    ``L^i = E[(Q^i(z, a) - y^i)^2]``, ``y^i = R^i + gamma (1 - d) m'^i Q'^i(z', mu'(z'))``, where
+    d is 1 only for terminations (not time-limit truncations) and m'^i is 0 once agent i has been
+    frozen by a capture. Actor loss (eq. 15): ``L^i = -E[Q^i(z, a_1, .., mu^i(z^i), .., a_I)]``.
+    Targets track the online networks with polyak factor ``tau`` (zeta of Table I). Exploration:
+    Gaussian noise whose std decays linearly from ``noise_std`` to ``noise_std_final`` over the
+    first ``noise_decay_fraction`` of the run.
+
+    Table I (lower layer) gives the defaults: lr 1e-3, gamma 0.99, zeta = tau 0.01, batch 1256,
+    Adam.
+
+    :param policy: the policy model (``"MlpPolicy"`` or a :class:`MADDPGPolicy` subclass).
+    :param env: the environment (a VecEnv, or a Gymnasium env / id wrapped in a DummyVecEnv).
+    :param learning_rate: learning rate of actors and critics, constant or a schedule.
+    :param buffer_size: replay buffer size (transitions per env).
+    :param learning_starts: transitions collected with uniform random actions before learning.
+    :param batch_size: minibatch size ||D|| of each gradient step.
+    :param tau: polyak factor zeta of the target networks.
+    :param gamma: discount factor.
+    :param train_freq: update the model every ``train_freq`` steps (int or (n, "step"/"episode")).
+    :param gradient_steps: gradient steps per update (-1: as many as env steps collected).
+    :param action_noise: optional SB3 action noise replacing the decaying Gaussian noise; its
+        samples must have shape (n_agents, act_dim) (rl-zoo's ``action_space.shape[0]`` noise is
+        rejected).
+    :param noise_std: initial std of the Gaussian exploration noise (scaled actions).
+    :param noise_std_final: final std of the exploration noise.
+    :param noise_decay_fraction: fraction of ``total_timesteps`` over which the std decays.
+    :param max_grad_norm: gradient-norm clipping of actors and critics (None: no clipping).
+    :param policy_delay: update the actors and targets every ``policy_delay`` critic updates.
+    :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
+    :param replay_buffer_kwargs: keyword arguments of the replay buffer.
+    :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
+    :param stats_window_size: window of the rollout statistics.
+    :param tensorboard_log: TensorBoard log folder (None: no logging).
+    :param verbose: 0 silent, 1 info, 2 debug.
+    :param seed: seed of the pseudo random generators.
+    :param device: torch device.
+    :param _init_setup_model: build the networks at construction.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": MlpPolicy}
+    policy: MADDPGPolicy
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+    critic: CentralCritic
+    critic_target: CentralCritic
+    replay_buffer: MultiAgentReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[MADDPGPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1256,
+        batch_size: int = 1256,
+        tau: float = 0.01,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        noise_std: float = 0.3,
+        noise_std_final: float = 0.05,
+        noise_decay_fraction: float = 0.5,
+        max_grad_norm: float | None = 1.0,
+        policy_delay: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        for name, value in (("noise_std", noise_std), ("noise_std_final", noise_std_final)):
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not 0.0 < noise_decay_fraction <= 1.0:
+            raise ValueError(f"noise_decay_fraction must lie in (0, 1], got {noise_decay_fraction!r}")
+        if not 0.0 < tau <= 1.0:
+            raise ValueError(f"tau must lie in (0, 1], got {tau!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+        if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
+            raise ValueError(f"policy_delay must be a positive integer, got {policy_delay!r}")
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm!r}")
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            supported_action_spaces=(spaces.Box,),
+            support_multi_env=True,
+        )
+        self.noise_std = noise_std
+        self.noise_std_final = noise_std_final
+        self.noise_decay_fraction = noise_decay_fraction
+        self.max_grad_norm = max_grad_norm
+        self.policy_delay = policy_delay
+        self._n_critic_updates = 0
+        if _init_setup_model:
+            self._setup_model()
+
+    # ----------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        obs_space, act_space = self.observation_space, self.action_space
+        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 2:
+            raise ValueError(f"MADDPG needs a Box observation of shape (n_agents, obs_dim), got {obs_space}")
+        if (not isinstance(act_space, spaces.Box) or len(act_space.shape) != 2
+                or act_space.shape[0] != obs_space.shape[0]):
+            raise ValueError(f"MADDPG needs a Box action of shape (n_agents, act_dim) matching the observation's "
+                             f"n_agents {obs_space.shape[0]}, got {act_space}")
+        if self.replay_buffer_class is None:
+            self.replay_buffer_class = MultiAgentReplayBuffer
+        super()._setup_model()
+        self._create_aliases()
+        self._check_action_noise()
+        self._agent_reward_buffer: deque[float] = deque(maxlen=self._stats_window_size * 100)
+        self._ep_captures_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+        self._ep_collisions_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.actor_target = self.policy.actor_target
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def _check_action_noise(self) -> None:
+        noise = self.action_noise
+        if noise is None:
+            return
+        base = noise.noises[0] if isinstance(noise, VectorizedActionNoise) else noise
+        shape = np.shape(base())
+        base.reset()
+        if shape != self.action_space.shape:
+            raise ValueError(
+                f"action_noise samples have shape {shape}, the action space needs {self.action_space.shape} "
+                "(rl-zoo builds noise from action_space.shape[0]; pass noise_std instead, or noise with "
+                "mean=np.zeros(action_space.shape))")
+
+    def current_noise_std(self) -> float:
+        """The exploration std now: linear decay over ``noise_decay_fraction`` of the run."""
+        progress = 1.0 - self._current_progress_remaining
+        frac = min(1.0, progress / self.noise_decay_fraction)
+        return float(self.noise_std + frac * (self.noise_std_final - self.noise_std))
+
+    def _sample_action(self, learning_starts: int, action_noise: ActionNoise | None = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:
+            scaled = np.array([self.action_space.sample() for _ in range(n_envs)], dtype=np.float32)
+        else:
+            assert self._last_obs is not None
+            act, _ = self.predict(self._last_obs, deterministic=False)
+            scaled = self.policy.scale_action(act)
+            if action_noise is not None:
+                scaled = scaled + action_noise()
+            else:
+                scaled = scaled + self.current_noise_std() * np.random.standard_normal(scaled.shape)  # noqa: NPY002
+            scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32)
+        return self.policy.unscale_action(scaled), scaled
+
+    # ----------------------------------------------------------------------------------------
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False) -> Any:
+        last_obs = self._last_obs
+        out = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self._last_obs is not last_obs and self.replay_buffer is not None:
+            self.replay_buffer.reset_active()  # the envs were reset: every agent is in play again
+        return out
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        super()._update_info_buffer(infos, dones)
+        for k, info in enumerate(infos):  # loop over envs
+            if "agent_rewards" in info:
+                self._agent_reward_buffer.append(float(np.mean(info["agent_rewards"])))
+            if dones is not None and dones[k]:
+                if "captures" in info:
+                    self._ep_captures_buffer.append(float(info["captures"]))
+                if "collisions" in info:
+                    self._ep_collisions_buffer.append(float(info["collisions"]))
+
+    def dump_logs(self) -> None:
+        if self._agent_reward_buffer:
+            self.logger.record("rollout/agent_reward_mean", safe_mean(list(self._agent_reward_buffer)))
+        if self._ep_captures_buffer:
+            self.logger.record("rollout/ep_captures_mean", safe_mean(list(self._ep_captures_buffer)))
+        if self._ep_collisions_buffer:
+            self.logger.record("rollout/ep_collisions_mean", safe_mean(list(self._ep_collisions_buffer)))
+        self.logger.record("rollout/noise_std", self.current_noise_std())
+        super().dump_logs()
+
+    # ----------------------------------------------------------------------------------------
+    @staticmethod
+    def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """Per-agent mean over the batch where mask is 1, summed over agents: (B, I) -> ()."""
+        return ((x * mask).sum(0) / mask.sum(0).clamp(min=1.0)).sum()
+
+    def critic_targets(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
+        """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture."""
+        with th.no_grad():
+            next_actions = self.actor_target(data.next_observations)
+            next_q = self.critic_target(data.next_observations, next_actions)
+            not_done = (1.0 - data.dones) * data.next_active                  # (B, 1) * (B, I)
+            return data.agent_rewards + self.gamma * not_done * next_q
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            data: MultiAgentReplayBufferSamples = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            mask = data.active
+            # eq. 14: every critic at once (stacked weights)
+            target = self.critic_targets(data)
+            q = self.critic(data.observations, data.actions)
+            critic_loss = self._masked_mean(F.mse_loss(q, target, reduction="none"), mask)
+            if not th.isfinite(critic_loss):
+                raise ValueError(f"MADDPG critic loss is not finite ({critic_loss.item()})")
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            if self.max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+            self.critic.optimizer.step()
+            critic_losses.append(critic_loss.item() / self.critic.n_agents)
+            self._n_critic_updates += 1
+
+            if self._n_critic_updates % self.policy_delay == 0:
+                # eq. 15: agent i's own action comes from its actor, the others' from the batch
+                own = self.actor(data.observations)
+                actor_loss = -self._masked_mean(self.critic.q_own_action(data.observations, data.actions, own), mask)
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                if self.max_grad_norm is not None:
+                    th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+                self.actor.optimizer.step()
+                actor_losses.append(actor_loss.item() / self.critic.n_agents)
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
+        if actor_losses:
+            self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        self.logger.record("train/noise_std", self.current_noise_std())
+
+    def learn(
+        self: SelfMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMADDPG:
+        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
+                             progress_bar=progress_bar)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "critic", "actor_target", "critic_target",
+                "_agent_reward_buffer", "_ep_captures_buffer", "_ep_collisions_buffer"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "actor.optimizer", "critic.optimizer"], []

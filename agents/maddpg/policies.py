@@ -1,0 +1,294 @@
+"""Actors and centralised critics of MADDPG (paper Sec. IV-B, eqs. 14-15), batched over agents.
+
+Every network is a stack of :class:`StackedLinear` layers: the weights of all agents (or of all
+parameter-sharing groups) live in one ``(G, in, out)`` tensor and a layer is one batched matmul
+(``torch.einsum``), so neither acting nor the update loops over agents.
+
+Actors (``pi_beta^i(z^i)``, eq. 15) see only their own observation row and can be shared:
+
+- ``share_actor="per_agent"``: one actor per pursuer, as the paper describes (size-specific);
+- ``share_actor="level"``: one actor per ability level (pursuer i has level ``i % n_ability_levels``,
+  ``ScenarioConfig.pursuer_levels``), so rho_c and v_max are implied by the actor a pursuer uses;
+- ``share_actor="all"``: one actor for every pursuer; pair it with ``ability_obs=True``
+  observations (I, 18) so rho_c and v_max are visible to it.
+
+The two shared modes are size-free: a model trained on V20 acts on V35 (:meth:`MADDPGPolicy.predict`
+accepts any number of agent rows). Critics ``Q_theta^i(z, a)`` (eq. 14) are centralised: critic i
+sees all observations and all actions; there is one per agent and they are size-specific (they
+are needed only in training).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+SHARE_MODES = ("per_agent", "level", "all")
+
+
+class StackedLinear(nn.Module):
+    """G independent linear layers applied as one batched matmul.
+
+    :param n_groups: G, the number of weight sets.
+    :param in_features: input size.
+    :param out_features: output size.
+    """
+
+    def __init__(self, n_groups: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.n_groups, self.in_features, self.out_features = n_groups, in_features, out_features
+        self.weight = nn.Parameter(th.empty(n_groups, in_features, out_features))
+        self.bias = nn.Parameter(th.empty(n_groups, out_features))
+        # nn.Linear's default initialisation, per group
+        bound = 1.0 / math.sqrt(in_features)
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """:param x: (B, N, in) inputs of N slots. :param groups: (N,) group of each slot
+        (None: slot n uses group n, N == G). :return: (B, N, out)."""
+        if groups is None:
+            w, b = self.weight, self.bias
+        else:
+            w, b = self.weight[groups], self.bias[groups]
+        return th.einsum("bni,nio->bno", x, w) + b
+
+
+class MultiAgentActor(nn.Module):
+    """Deterministic actors pi_beta^i(z^i) in [-1, 1] (eq. 15), one weight set per group.
+
+    :param obs_dim: columns of one observation row.
+    :param act_dim: columns of one action row.
+    :param net_arch: hidden layer sizes.
+    :param n_groups: number of distinct actors.
+    :param groups: (I,) group of each agent of the training swarm.
+    :param activation_fn: hidden activation.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, net_arch: list[int], n_groups: int, groups: np.ndarray,
+                 activation_fn: type[nn.Module] = nn.ReLU) -> None:
+        super().__init__()
+        sizes = [obs_dim, *net_arch, act_dim]
+        self.layers = nn.ModuleList(StackedLinear(n_groups, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+        self.activation = activation_fn()
+        self.register_buffer("groups", th.as_tensor(np.asarray(groups), dtype=th.long))
+        self.n_groups = n_groups
+        self.optimizer: th.optim.Optimizer
+
+    def forward(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's)."""
+        if groups is None:
+            groups = None if self.n_groups == self.groups.numel() else self.groups
+        x = obs
+        for k, layer in enumerate(self.layers):
+            x = layer(x, groups)
+            if k < len(self.layers) - 1:
+                x = self.activation(x)
+        return th.tanh(x)
+
+
+class CentralCritic(nn.Module):
+    """Centralised critics Q_theta^i(z, a_1..a_I), one per agent (eq. 14), output (B, I).
+
+    Critic i's input is every observation and every action, flattened: ``[z_1..z_I, a_1..a_I]``.
+
+    :param n_agents: I.
+    :param obs_dim: columns of one observation row.
+    :param act_dim: columns of one action row.
+    :param net_arch: hidden layer sizes.
+    :param activation_fn: hidden activation.
+    """
+
+    def __init__(self, n_agents: int, obs_dim: int, act_dim: int, net_arch: list[int],
+                 activation_fn: type[nn.Module] = nn.ReLU) -> None:
+        super().__init__()
+        if not net_arch:
+            raise ValueError("net_arch of the critic needs at least one hidden layer")
+        self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
+        in_dim = n_agents * (obs_dim + act_dim)
+        sizes = [in_dim, *net_arch, 1]
+        self.layers = nn.ModuleList(StackedLinear(n_agents, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+        self.activation = activation_fn()
+        self.optimizer: th.optim.Optimizer
+
+    def _first(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        x = th.cat([obs.flatten(1), actions.flatten(1)], dim=1)                 # (B, I*(D+A))
+        first = self.layers[0]
+        return th.einsum("bx,nxo->bno", x, first.weight) + first.bias          # every critic, same input
+
+    def _rest(self, h: th.Tensor) -> th.Tensor:
+        for layer in self.layers[1:]:
+            h = layer(self.activation(h))
+        return h.squeeze(-1)
+
+    def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """:param obs: (B, I, D). :param actions: (B, I, A). :return: Q^i for every i, (B, I)."""
+        return self._rest(self._first(obs, actions))
+
+    def q_own_action(self, obs: th.Tensor, actions: th.Tensor, own: th.Tensor) -> th.Tensor:
+        """Q^i(z, a_1, .., own_i, .., a_I) for every i at once (the actor loss, eq. 15).
+
+        Agent i's slot of critic i takes ``own[:, i]`` (differentiable); the other agents' actions
+        stay those of the batch. The first layer is linear in the actions, so this is the batch
+        pre-activation plus ``(own_i - a_i) W_i,i`` with W_i,i critic i's weights on slot i.
+        """
+        n, d, a = self.n_agents, self.obs_dim, self.act_dim
+        with th.no_grad():
+            base = self._first(obs, actions)                                    # (B, I, H)
+        w_act = self.layers[0].weight[:, n * d:, :].reshape(n, n, a, -1)         # (critic, slot, A, H)
+        idx = th.arange(n, device=obs.device)
+        w_own = w_act[idx, idx]                                                  # (I, A, H)
+        h = base + th.einsum("bia,iah->bih", own - actions, w_own)
+        return self._rest(h)
+
+
+class MADDPGPolicy(BasePolicy):
+    """Actors and centralised critics of MADDPG, with target copies.
+
+    :param observation_space: Box (I, obs_dim).
+    :param action_space: Box (I, act_dim) with bounds [-1, 1].
+    :param lr_schedule: learning-rate schedule (constant lr 1e-3 in Table I).
+    :param net_arch: hidden sizes, a list (both) or ``dict(pi=[...], qf=[...])``.
+    :param activation_fn: hidden activation.
+    :param share_actor: ``"per_agent"``, ``"level"`` or ``"all"`` (see the module docstring).
+    :param n_ability_levels: number of ability levels for ``share_actor="level"``.
+    :param optimizer_class: optimizer (Adam, Table I).
+    :param optimizer_kwargs: extra optimizer arguments.
+    """
+
+    actor: MultiAgentActor
+    actor_target: MultiAgentActor
+    critic: CentralCritic
+    critic_target: CentralCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Box,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        share_actor: str = "level",
+        n_ability_levels: int = 5,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
+            raise ValueError(f"observation_space must be a Box of shape (n_agents, obs_dim), got {observation_space}")
+        if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 2:
+            raise ValueError(f"action_space must be a Box of shape (n_agents, act_dim), got {action_space}")
+        if observation_space.shape[0] != action_space.shape[0]:
+            raise ValueError(f"observation_space {observation_space.shape} and action_space {action_space.shape} "
+                             "disagree on n_agents")
+        if share_actor not in SHARE_MODES:
+            raise ValueError(f"share_actor must be one of {SHARE_MODES}, got {share_actor!r}")
+        if isinstance(n_ability_levels, bool) or not isinstance(n_ability_levels, int) or n_ability_levels < 1:
+            raise ValueError(f"n_ability_levels must be a positive integer, got {n_ability_levels!r}")
+        super().__init__(observation_space, action_space, optimizer_class=optimizer_class,
+                         optimizer_kwargs=optimizer_kwargs, squash_output=True, normalize_images=False)
+        if net_arch is None:
+            net_arch = [64, 64]
+        if isinstance(net_arch, dict):
+            actor_arch, critic_arch = list(net_arch["pi"]), list(net_arch["qf"])
+        else:
+            actor_arch, critic_arch = list(net_arch), list(net_arch)
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.share_actor = share_actor
+        self.n_ability_levels = n_ability_levels
+        self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
+        self.act_dim = int(action_space.shape[1])
+        self._actor_arch, self._critic_arch = actor_arch, critic_arch
+        self._build(lr_schedule)
+
+    # ----------------------------------------------------------------------------------------
+    def groups_for(self, n_agents: int) -> np.ndarray:
+        """The actor group of each of ``n_agents`` pursuers (any swarm size in the shared modes)."""
+        if self.share_actor == "per_agent":
+            if n_agents != self.n_agents:
+                raise ValueError(f"share_actor='per_agent' has {self.n_agents} actors; got {n_agents} agents "
+                                 "(use share_actor='level' or 'all' to act on another swarm size)")
+            return np.arange(n_agents)
+        if self.share_actor == "level":
+            return np.arange(n_agents) % self.n_ability_levels
+        return np.zeros(n_agents, dtype=np.int64)
+
+    def _n_groups(self) -> int:
+        return {"per_agent": self.n_agents, "level": self.n_ability_levels, "all": 1}[self.share_actor]
+
+    def _make_actor(self) -> MultiAgentActor:
+        return MultiAgentActor(self.obs_dim, self.act_dim, self._actor_arch, self._n_groups(),
+                               self.groups_for(self.n_agents), self.activation_fn).to(self.device)
+
+    def _make_critic(self) -> CentralCritic:
+        return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch,
+                             self.activation_fn).to(self.device)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.actor = self._make_actor()
+        self.actor_target = self._make_actor()
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+                                                    **self.optimizer_kwargs)
+        self.critic = self._make_critic()
+        self.critic_target = self._make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
+                                                     **self.optimizer_kwargs)
+        self.actor_target.train(False)
+        self.critic_target.train(False)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
+                         n_ability_levels=self.n_ability_levels, optimizer_class=self.optimizer_class,
+                         optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))
+        return data
+
+    def forward(self, observation: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        return self._predict(observation, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        # deterministic policy: exploration noise is added by the algorithm
+        return self.actor(observation.reshape(-1, self.n_agents, self.obs_dim))  # type: ignore[union-attr]
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict`` for (I, D) or (n, I, D) observations; in the shared modes also for a
+        swarm of another size, (I', D) or (n, I', D) (then actions have shape (I', act_dim))."""
+        obs = observation
+        if isinstance(obs, np.ndarray) and obs.ndim in (2, 3) and obs.shape[-1] == self.obs_dim \
+                and obs.shape[-2] != self.n_agents:
+            n = obs.shape[-2]
+            groups = th.as_tensor(self.groups_for(n), device=self.device)
+            if not np.all(np.isfinite(obs)):
+                raise ValueError("observation contains NaN or inf")
+            self.set_training_mode(False)
+            with th.no_grad():
+                x = th.as_tensor(obs.reshape(-1, n, self.obs_dim), dtype=th.float32, device=self.device)
+                act = self.actor(x, groups).cpu().numpy()
+            return (act if obs.ndim == 3 else act[0]), state
+        if isinstance(obs, np.ndarray) and obs.shape[-2:] != self.observation_space.shape:
+            raise ValueError(f"observation must have shape {self.observation_space.shape} or (n, "
+                             f"{', '.join(map(str, self.observation_space.shape))}), got {obs.shape}")
+        return super().predict(observation, state, episode_start, deterministic)
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.train(mode)
+        self.critic.train(mode)
+        self.training = mode
+
+
+MlpPolicy = MADDPGPolicy
