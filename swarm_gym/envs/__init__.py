@@ -1,0 +1,7 @@
+"""The three environments: SwarmAlloc-v0 (upper), SwarmPath-v0 (lower), SwarmHRL-v0 (options)."""
+
+from swarm_gym.envs.alloc import SwarmAllocEnv
+from swarm_gym.envs.hrl import SwarmHRLEnv
+from swarm_gym.envs.path import SwarmPathEnv, SwarmPathVecEnv
+
+__all__ = ["SwarmAllocEnv", "SwarmHRLEnv", "SwarmPathEnv", "SwarmPathVecEnv"]

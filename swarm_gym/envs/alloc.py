@@ -1,0 +1,159 @@
+"""SwarmAlloc-v0: the upper layer's allocation MDP (paper Sec. IV-A, eqs. 2-4, 41-45).
+
+One episode is one allocation round on a random instance: each step allocates the current
+active pursuer (in index order) to one active evader. The observation has one feature row per
+candidate evader (``swarm_gym.observe.ALLOC_FEATURES``) and an action mask; a Q-network scoring
+each row with shared weights therefore serves every swarm size.
+
+Reward: ``w1 * r_allo,1`` (eq. 44) at every decision, plus ``(1 - w1) * r_allo,2`` (eq. 45) at the
+round's last decision, so that the round's return is the static reward of eq. 4 summed over it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from swarm_gym import rewards as R
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.observe import ALLOC_FEATURE_DIM, alloc_features, capture_matrix
+from swarm_gym.scenario import ScenarioConfig, resolve
+
+OBS_BOUND = 10.0
+
+
+def alloc_spaces(config: ScenarioConfig) -> tuple[spaces.Dict, spaces.Discrete]:
+    obs = spaces.Dict({
+        "candidates": spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(config.n_evaders, ALLOC_FEATURE_DIM),
+                                 dtype=np.float32),
+        "action_mask": spaces.MultiBinary(config.n_evaders),
+    })
+    return obs, spaces.Discrete(config.n_evaders)
+
+
+def validate_discrete_action(action: Any, mask: np.ndarray) -> int:
+    """An int action within range whose evader is still in play, else ValueError."""
+    a = np.asarray(action)
+    if a.size != 1 or not np.issubdtype(a.dtype, np.integer) and not (np.issubdtype(a.dtype, np.floating)
+                                                                     and float(a.reshape(-1)[0]).is_integer()):
+        raise ValueError(f"action must be a single integer evader index, got {action!r}")
+    j = int(a.reshape(-1)[0])
+    if not 0 <= j < mask.shape[0]:
+        raise ValueError(f"action {j} is out of range for Discrete({mask.shape[0]})")
+    if not mask[j]:
+        raise ValueError(f"action {j} selects an evader that is no longer in play (action_mask[{j}] == 0)")
+    return j
+
+
+class AllocationRound:
+    """Sequential allocation of the active pursuers of world 0 of an engine (eqs. 2-4, 44-45)."""
+
+    def __init__(self, engine: SwarmEngine) -> None:
+        self.engine = engine
+        cfg = engine.config
+        self.w1 = cfg.w1
+        self.start()
+
+    def start(self) -> None:
+        eng = self.engine
+        self.q = capture_matrix(eng)                                     # eq. 41, (1, I, J)
+        self.allocation = np.zeros((1, eng.n_pursuers, eng.n_evaders), dtype=bool)
+        self.order = np.nonzero(eng.p_active[0])[0]
+        self.k = 0
+        self.value = 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.k >= len(self.order)
+
+    @property
+    def pursuer(self) -> int:
+        if len(self.order) == 0:
+            return 0
+        return int(self.order[min(self.k, len(self.order) - 1)])
+
+    def observation(self) -> dict[str, np.ndarray]:
+        feats, mask = alloc_features(self.engine, np.array([self.pursuer]), self.allocation, self.q)
+        return {"candidates": feats[0], "action_mask": mask[0]}
+
+    def mask(self) -> np.ndarray:
+        return self.engine.e_active[0].copy()
+
+    def assign(self, j: int) -> tuple[float, float, bool]:
+        """Allocate the current pursuer to evader j: (r_allo,1 (eq. 44), r_allo (eq. 4), last)."""
+        self.allocation[0, self.pursuer, j] = True
+        before = self.value
+        self.value = float(R.effectiveness(self.q, self.allocation, self.engine.e_vmax)[0])
+        r_local = float(R.local_allocation_reward(self.value, before))
+        self.k += 1
+        last = self.done
+        r_global = float(R.global_allocation_reward(self.value, self.engine.n_pursuers)) if last else 0.0
+        r_allo = float(R.static_allocation_reward(r_local, r_global, self.w1)) if last else self.w1 * r_local
+        return r_local, r_allo, last
+
+    def vector(self) -> np.ndarray:
+        """The allocation as one evader index per pursuer (I,), -1 where unallocated."""
+        a = self.allocation[0]
+        return np.where(a.any(axis=1), np.argmax(a, axis=1), -1)
+
+
+class SwarmAllocEnv(gym.Env):
+    """Upper-layer target allocation on random instances.
+
+    :param scenario: preset name or ScenarioConfig.
+    :param render_mode: ``"rgb_array"`` or ``"human"``.
+    :param overrides: ScenarioConfig fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
+
+    def __init__(self, scenario: str | ScenarioConfig | None = "V10", render_mode: str | None = None,
+                 **overrides: Any) -> None:
+        self.config = resolve(scenario, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.engine = SwarmEngine(self.config, 1)
+        self.observation_space, self.action_space = alloc_spaces(self.config)
+        self.round: AllocationRound | None = None
+
+    def action_masks(self) -> np.ndarray:
+        """Valid actions (sb3-contrib's convention), bool (J,)."""
+        if self.round is None:
+            raise RuntimeError("call reset() first")
+        return self.round.mask()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.engine.rngs = [self.np_random]
+        self.engine.reset()
+        self.round = AllocationRound(self.engine)
+        return self.round.observation(), self._info()
+
+    def _info(self) -> dict[str, Any]:
+        rnd = self.round
+        return {"effectiveness": rnd.value, "allocation": rnd.allocation[0].copy(), "pursuer": rnd.pursuer}
+
+    def step(self, action: Any):
+        if self.round is None or self.round.done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        j = validate_discrete_action(action, self.round.mask())
+        r_local, r, last = self.round.assign(j)
+        info = self._info()
+        info["r_allo_local"] = r_local
+        if self.render_mode == "human":
+            self.render()
+        return self.round.observation(), float(r), last, False, info
+
+    def render(self):
+        from swarm_gym import render
+
+        alloc = self.round.vector() if self.round is not None else None
+        if self.render_mode == "rgb_array":
+            return render.render_frame(self.engine, world=0, allocation=alloc)
+        if self.render_mode == "human":
+            render.render_human(self.engine, world=0, allocation=alloc)
+        return None

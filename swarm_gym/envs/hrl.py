@@ -1,0 +1,194 @@
+"""SwarmHRL-v0: the options wrapper joining the two layers (paper Sec. IV-C, eq. 22, Algorithm 1).
+
+The agent is the upper layer: each step allocates the current active pursuer, as in
+SwarmAlloc-v0. Once every active pursuer of the round is allocated, the embedded lower policy
+plans paths for H lower steps (the option), then a new round starts from the state reached.
+
+Rewards: an earlier decision of a round gets its static part ``w1 * r_allo,1`` (eq. 44); the
+round's last decision gets eq. 22, ``H * r_allo + sum_{1..H} r_path + r_capt``, with r_allo that
+decision's static reward (eq. 4, including the global part), r_path the team path reward summed
+over the pursuers and r_capt the captures during the option. ``info["option_steps"]`` says how
+many lower steps the decision ran (fewer than H when the episode ended), for SMDP discounting.
+
+H is read from the env at the start of every option; ``set_interaction_step(H)`` changes it and
+is reachable through ``VecEnv.env_method`` (unlike ``set_attr``, which stops at the outermost
+wrapper).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from swarm_gym import rewards as R
+from swarm_gym.envs.alloc import AllocationRound, alloc_spaces, validate_discrete_action
+from swarm_gym.envs.lower import LowerCore, validate_box_action
+from swarm_gym.scenario import ScenarioConfig, resolve
+
+LowerPolicy = Callable[[np.ndarray], np.ndarray]
+LowerHook = Callable[[dict[str, Any]], None]
+
+
+def call_lower_policy(policy: Any, obs: np.ndarray) -> np.ndarray:
+    """Actions of a lower policy: an object with SB3's ``predict`` or a callable ``obs -> action``."""
+    if hasattr(policy, "predict"):
+        action, _ = policy.predict(obs, deterministic=True)
+        return np.asarray(action)
+    return np.asarray(policy(obs))
+
+
+class SwarmHRLEnv(gym.Env):
+    """Upper-layer allocation with an embedded lower policy run for H steps per round.
+
+    :param scenario: preset name or ScenarioConfig.
+    :param lower_policy: callable ``obs (I, 16) -> action (I, 2)`` or an SB3 model; default
+        straight-line pursuit of the allocated evader.
+    :param interaction_step: initial H (default: the scenario's).
+    :param lower_step_callback: called after every lower step with a dict (``obs``, ``action``,
+        ``agent_rewards``, ``next_obs``, ``terminated``, ``truncated``, ``info``): the hook for
+        cross-training the lower layer (Algorithm 1 lines 15-17).
+    :param ability_obs: lower observations with rho_c and v_max appended.
+    :param render_mode: ``"rgb_array"`` or ``"human"``.
+    :param overrides: ScenarioConfig fields.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
+
+    def __init__(self, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
+                 interaction_step: int | None = None, lower_step_callback: LowerHook | None = None,
+                 ability_obs: bool = False, render_mode: str | None = None, **overrides: Any) -> None:
+        self.config = resolve(scenario, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        if lower_policy is None:
+            from swarm_gym.policies import StraightLinePursuit
+
+            lower_policy = StraightLinePursuit()
+        self.lower_policy = lower_policy
+        self.lower_step_callback = lower_step_callback
+        self._alloc = np.full((1, self.config.n_pursuers), -1, dtype=np.int64)
+        self.core = LowerCore(self.config, 1, allocator=lambda _engine: self._alloc,
+                              interaction_step=interaction_step, ability_obs=ability_obs)
+        self.observation_space, self.action_space = alloc_spaces(self.config)
+        self.round: AllocationRound | None = None
+        self._done = True
+        self.frames: list[np.ndarray] | None = None
+
+    @property
+    def engine(self):  # noqa: ANN201
+        return self.core.engine
+
+    def set_interaction_step(self, h: int) -> None:
+        """Set H for the options that start from now on."""
+        self.core.set_interaction_step(h)
+
+    def get_interaction_step(self) -> int:
+        return self.core.interaction_step
+
+    def set_lower_policy(self, policy: Any) -> None:
+        self.lower_policy = policy
+
+    def action_masks(self) -> np.ndarray:
+        if self.round is None:
+            raise RuntimeError("call reset() first")
+        return self.round.mask()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.engine.rngs = [self.np_random]
+        self._alloc[:] = -1
+        self.core.reset()
+        self.round = AllocationRound(self.engine)
+        self._done = False
+        return self.round.observation(), self._info()
+
+    def _info(self) -> dict[str, Any]:
+        eng = self.engine
+        return {
+            "effectiveness": self.round.value,
+            "allocation": self.round.allocation[0].copy(),
+            "pursuer": self.round.pursuer,
+            "interaction_step": self.core.interaction_step,
+            "captures": int(eng.e_captured[0].sum()),
+            "arrivals": int(eng.e_arrived[0].sum()),
+            "collisions": int(eng.collisions[0]),
+            "outcome": int(eng.outcome[0]),
+            "t": int(eng.t[0]),
+        }
+
+    def run_option(self, h: int) -> tuple[float, int, int, bool, bool]:
+        """Run the lower policy for up to h steps with the current allocation.
+
+        :return: (sum of team path rewards, captures, steps run, terminated, truncated).
+        """
+        core = self.core
+        path_sum, captures, steps = 0.0, 0, 0
+        terminated = truncated = False
+        obs = core.observe()[0]
+        for _ in range(h):
+            action = validate_box_action(call_lower_policy(self.lower_policy, obs), (self.config.n_pursuers, 2),
+                                         "lower policy action")
+            r, events, _ = core.step(action[None])
+            next_obs = core.observe()[0]
+            steps += 1
+            path_sum += float(r[0].sum())
+            captures += int(events.new_captures[0].sum())
+            terminated, truncated = bool(events.terminated[0]), bool(events.truncated[0])
+            if self.lower_step_callback is not None:
+                self.lower_step_callback({"obs": obs, "action": action.astype(np.float32),
+                                          "agent_rewards": r[0].copy(), "next_obs": next_obs,
+                                          "terminated": terminated, "truncated": truncated,
+                                          "agent_active": core.engine.p_active[0].copy()})
+            if self.frames is not None:
+                from swarm_gym import render
+
+                self.frames.append(render.render_frame(self.engine, world=0, allocation=self._alloc[0]))
+            obs = next_obs
+            if terminated or truncated:
+                break
+        return path_sum, captures, steps, terminated, truncated
+
+    def step(self, action: Any):
+        if self._done or self.round is None:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        j = validate_discrete_action(action, self.round.mask())
+        r_local, r_allo, last = self.round.assign(j)
+        if not last:
+            info = self._info()
+            info.update(option_steps=0, r_allo_local=r_local)
+            return self.round.observation(), float(r_allo), False, False, info
+        # the round is complete: run the option (eq. 22)
+        h = self.core.interaction_step
+        self._alloc[0] = self.round.vector()
+        self.core.allocation[0] = self._alloc[0]
+        path_sum, captures, steps, terminated, truncated = self.run_option(h)
+        reward = float(R.total_reward(steps, r_allo, path_sum, captures))
+        option_info = {"option_steps": steps, "round_path_reward": path_sum, "round_captures": captures,
+                       "round_r_allo": r_allo, "r_allo_local": r_local}
+        # rounds with no pursuer left to allocate: the lower world runs on until the end
+        self.round.start()
+        while not (terminated or truncated) and self.round.done:
+            extra = self.run_option(h)
+            reward += extra[0] + extra[1]
+            option_info["option_steps"] += extra[2]
+            terminated, truncated = extra[3], extra[4]
+            self.round.start()
+        self._done = terminated or truncated
+        info = self._info()
+        info.update(option_info)
+        if self._done:
+            info["is_success"] = bool(self.engine.outcome[0] == 1)
+        return self.round.observation(), reward, terminated, truncated, info
+
+    def render(self):
+        from swarm_gym import render
+
+        if self.render_mode == "rgb_array":
+            return render.render_frame(self.engine, world=0, allocation=self._alloc[0])
+        if self.render_mode == "human":
+            render.render_human(self.engine, world=0, allocation=self._alloc[0])
+        return None

@@ -1,0 +1,113 @@
+"""The lower layer's logic for B worlds at once, shared by every env that runs path planning.
+
+:class:`LowerCore` owns a batched engine, the current allocation and its refresh schedule
+(every H steps), turns Box actions into velocities (eq. 8), and computes the per-pursuer path
+rewards (eqs. 9-13) and observations (eq. 7). ``SwarmPath-v0`` is its B = 1 case, the batched
+``SwarmPathVecEnv`` its B = n case, and ``SwarmHRL-v0`` runs it between two allocations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from swarm_gym import rewards as R
+from swarm_gym.engine import StepEvents, SwarmEngine
+from swarm_gym.observe import lower_observation, nearest_neighbour, nearest_obstacle
+from swarm_gym.policies import action_to_velocity, greedy_allocation
+from swarm_gym.scenario import ScenarioConfig
+
+Allocator = Callable[[SwarmEngine], np.ndarray]
+
+
+def validate_box_action(action: np.ndarray, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
+    """Check shape and finiteness of a Box action, then clip it to [-1, 1] (out-of-range = clipped)."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return np.clip(a, -1.0, 1.0)
+
+
+def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.ndarray,
+                 nn_dist: np.ndarray, no_dist: np.ndarray) -> np.ndarray:
+    """Per-pursuer r_path (eq. 13) after a step, (B, I); zero for pursuers frozen before the step.
+
+    r_int (eq. 9) uses the distance to the allocated evader (0 where none); r_avo (eqs. 10-12) the
+    distances to the nearest obstacle and nearest active neighbour (centre to centre).
+    """
+    c = engine.config
+    has = allocation >= 0
+    tgt = np.take_along_axis(engine.e_pos, np.maximum(allocation, 0)[..., None], axis=1)
+    d_t = np.sqrt(np.sum((tgt - engine.p_pos) ** 2, axis=-1))
+    r_int = np.where(has, R.intrinsic_reward(d_t, engine.capture_radius, c.r_a), 0.0)
+    r_obs = R.obstacle_avoidance_reward(no_dist, c.agent_radius, c.obstacle_radius, c.d_thr, c.r_b)
+    r_nbr = R.neighbour_avoidance_reward(nn_dist, c.agent_radius, c.d_thr, c.r_c)
+    r = R.path_reward(r_int, R.avoidance_reward(r_obs, r_nbr), c.w2)
+    return np.where(active_before, r, 0.0)
+
+
+class LowerCore:
+    """Path planning in B worlds: allocation schedule, actions, rewards and observations.
+
+    :param config: the scenario.
+    :param n_worlds: B.
+    :param allocator: ``engine -> (B, I) int`` allocation (default: greedy on eq. 43).
+    :param interaction_step: H, steps between two allocator calls.
+    :param ability_obs: append rho_c and v_max to each observation row.
+    """
+
+    def __init__(self, config: ScenarioConfig, n_worlds: int = 1, allocator: Allocator | None = None,
+                 interaction_step: int | None = None, ability_obs: bool = False) -> None:
+        self.config = config
+        self.engine = SwarmEngine(config, n_worlds=n_worlds)
+        if allocator is None:
+            allocator = greedy_allocation
+        self.allocator = allocator
+        self.ability_obs = ability_obs
+        self.interaction_step = config.interaction_step if interaction_step is None else interaction_step
+        self.set_interaction_step(self.interaction_step)
+        self.allocation = np.full((n_worlds, config.n_pursuers), -1, dtype=np.int64)
+        self.since_alloc = np.zeros(n_worlds, dtype=np.int64)
+        self.obs_dim = 16 + (2 if ability_obs else 0)
+
+    def set_interaction_step(self, h: int) -> None:
+        if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
+            raise ValueError(f"interaction_step H must be a positive integer, got {h!r}")
+        self.interaction_step = int(h)
+
+    def reset(self, worlds: np.ndarray | None = None) -> None:
+        idx = np.arange(self.engine.n_worlds) if worlds is None else np.asarray(worlds)
+        self.engine.reset(idx)
+        self.allocate(idx)
+
+    def allocate(self, worlds: np.ndarray) -> None:
+        """Refresh the allocation of the given worlds from the allocator."""
+        if len(worlds) == 0:
+            return
+        alloc = np.asarray(self.allocator(self.engine), dtype=np.int64)
+        self.allocation[worlds] = alloc[worlds]
+        self.since_alloc[worlds] = 0
+
+    def observe(self) -> np.ndarray:
+        return lower_observation(self.engine, self.allocation, ability=self.ability_obs)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, StepEvents, np.ndarray]:
+        """One lower step in every world.
+
+        :param action: (B, I, 2), validated and clipped by the caller.
+        :return: (agent rewards (B, I) float64, events, active_before (B, I)).
+        """
+        eng = self.engine
+        active_before = eng.p_active & (eng.outcome == 0)[:, None]
+        events = eng.step(action_to_velocity(action, eng.p_vmax))
+        _, nn_dist = nearest_neighbour(eng)
+        _, no_dist = nearest_obstacle(eng)
+        r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist)
+        self.since_alloc += 1
+        live = eng.outcome == 0
+        due = np.nonzero(live & (self.since_alloc >= self.interaction_step))[0]
+        self.allocate(due)
+        return r, events, active_before

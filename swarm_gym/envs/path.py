@@ -1,0 +1,212 @@
+"""SwarmPath-v0: the lower layer's Dec-POMDP (paper Sec. IV-B, eqs. 7-13).
+
+All pursuers act at once: observation (I, 16) (eq. 7 per pursuer), action (I, 2) in [-1, 1]
+(eq. 8), team reward = sum of the per-pursuer path rewards (eq. 13), which are also returned in
+``info["agent_rewards"]``. The allocation comes from a pluggable allocator (default: greedy on
+eq. 43), refreshed every H steps.
+
+:class:`SwarmPathVecEnv` is the natively batched SB3 ``VecEnv`` of the same env: one engine call
+steps every world.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from swarm_gym.envs.lower import Allocator, LowerCore, validate_box_action
+from swarm_gym.scenario import ScenarioConfig, resolve
+
+OBS_BOUND = 10.0
+
+
+def lower_spaces(config: ScenarioConfig, ability_obs: bool) -> tuple[spaces.Box, spaces.Box]:
+    dim = 16 + (2 if ability_obs else 0)
+    obs = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(config.n_pursuers, dim), dtype=np.float32)
+    act = spaces.Box(-1.0, 1.0, shape=(config.n_pursuers, 2), dtype=np.float32)
+    return obs, act
+
+
+def step_info(core: LowerCore, world: int, agent_rewards: np.ndarray, events: Any, done: bool) -> dict[str, Any]:
+    """The documented ``info`` dict of one world after a lower step (docs/interfaces.md)."""
+    eng = core.engine
+    info: dict[str, Any] = {
+        "agent_rewards": agent_rewards[world].astype(np.float32),
+        "agent_active": eng.p_active[world].copy(),
+        "allocation": core.allocation[world].copy(),
+        "captures": int(eng.e_captured[world].sum()),
+        "arrivals": int(eng.e_arrived[world].sum()),
+        "collisions": int(eng.collisions[world]),
+        "step_captures": int(events.new_captures[world].sum()),
+        "step_collisions": int(events.pursuer_collisions[world].sum()),
+        "outcome": int(eng.outcome[world]),
+    }
+    if done:
+        info["is_success"] = bool(eng.outcome[world] == 1)
+    return info
+
+
+class SwarmPathEnv(gym.Env):
+    """Lower-layer path planning for all pursuers of one world.
+
+    :param scenario: preset name (``"V10"``, ``"V20-O8"``...) or a ScenarioConfig.
+    :param allocator: ``engine -> (B, I) int``; default greedy on eq. 43.
+    :param interaction_step: H, steps between two allocations (default: the scenario's).
+    :param ability_obs: append rho_c and v_max to each row (observation (I, 18)).
+    :param render_mode: ``"rgb_array"`` or ``"human"``.
+    :param overrides: ScenarioConfig fields, e.g. ``n_obstacles=8, max_steps=100``.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
+
+    def __init__(self, scenario: str | ScenarioConfig | None = "V10", allocator: Allocator | None = None,
+                 interaction_step: int | None = None, ability_obs: bool = False,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        self.config = resolve(scenario, **overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.core = LowerCore(self.config, 1, allocator, interaction_step, ability_obs)
+        self.observation_space, self.action_space = lower_spaces(self.config, ability_obs)
+        self._done = True
+
+    @property
+    def engine(self):  # noqa: ANN201 - the batched engine, B = 1
+        return self.core.engine
+
+    def set_interaction_step(self, h: int) -> None:
+        self.core.set_interaction_step(h)
+
+    def get_interaction_step(self) -> int:
+        return self.core.interaction_step
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.core.engine.rngs = [self.np_random]
+        self.core.reset()
+        self._done = False
+        return self.core.observe()[0], {"allocation": self.core.allocation[0].copy()}
+
+    def step(self, action: np.ndarray):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        a = validate_box_action(action, self.action_space.shape)
+        r, events, _ = self.core.step(a[None])
+        terminated, truncated = bool(events.terminated[0]), bool(events.truncated[0])
+        self._done = terminated or truncated
+        info = step_info(self.core, 0, r, events, self._done)
+        if self.render_mode == "human":
+            self.render()
+        return self.core.observe()[0], float(r[0].sum()), terminated, truncated, info
+
+    def render(self):
+        from swarm_gym import render
+
+        if self.render_mode == "rgb_array":
+            return render.render_frame(self.engine, world=0, allocation=self.core.allocation[0])
+        if self.render_mode == "human":
+            render.render_human(self.engine, world=0, allocation=self.core.allocation[0])
+        return None
+
+    def close(self) -> None:
+        if self.render_mode == "human":
+            from swarm_gym import render
+
+            render.close_human()
+
+
+class SwarmPathVecEnv(VecEnv):
+    """SwarmPath-v0 for ``n_envs`` worlds in one batched engine, with SB3's auto-reset.
+
+    World b is seeded like ``DummyVecEnv`` seeds its b-th env (``seed + b``), so it follows the
+    same trajectory as ``SwarmPathEnv`` reset with that seed.
+    """
+
+    def __init__(self, n_envs: int = 8, scenario: str | ScenarioConfig | None = "V10",
+                 allocator: Allocator | None = None, interaction_step: int | None = None,
+                 ability_obs: bool = False, seed: int | None = None, **overrides: Any) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        self.config = resolve(scenario, **overrides)
+        self.core = LowerCore(self.config, n_envs, allocator, interaction_step, ability_obs)
+        obs_space, act_space = lower_spaces(self.config, ability_obs)
+        self.render_mode = None
+        self.metadata = {"render_modes": ["rgb_array"]}
+        super().__init__(n_envs, obs_space, act_space)
+        self._actions: np.ndarray | None = None
+        self._seed = seed
+
+    @property
+    def engine(self):  # noqa: ANN201
+        return self.core.engine
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        self._seed = seed
+        return [None if seed is None else seed + b for b in range(self.num_envs)]
+
+    def reset(self) -> VecEnvObs:
+        if self._seed is not None:
+            self.core.engine.seed([self._seed + b for b in range(self.num_envs)])
+            self._seed = None
+        self.core.reset()
+        self.reset_infos = [{"allocation": self.core.allocation[b].copy()} for b in range(self.num_envs)]
+        return self.core.observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = validate_box_action(actions, (self.num_envs, *self.action_space.shape), "actions")
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        r, events, _ = self.core.step(self._actions)
+        self._actions = None
+        dones = events.terminated | events.truncated
+        obs = self.core.observe()
+        infos = [step_info(self.core, b, r, events, bool(dones[b])) for b in range(self.num_envs)]
+        finished = np.nonzero(dones)[0]
+        if finished.size:
+            for b in finished:
+                infos[b]["terminal_observation"] = obs[b]
+                infos[b]["TimeLimit.truncated"] = bool(events.truncated[b])
+                infos[b]["episode_outcome"] = int(events.outcome[b])
+            self.core.reset(finished)
+            obs = self.core.observe()
+        return obs, r.sum(axis=1).astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        return None
+
+    # --- VecEnv plumbing: attributes and methods of "the envs" live on this object ----------
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        return list(self._get_indices(indices))
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        method = getattr(self, method_name)
+        return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def set_interaction_step(self, h: int) -> None:
+        self.core.set_interaction_step(h)
+
+    def get_interaction_step(self) -> int:
+        return self.core.interaction_step
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        from swarm_gym import render
+
+        return [render.render_frame(self.engine, world=b, allocation=self.core.allocation[b])
+                for b in range(self.num_envs)]
