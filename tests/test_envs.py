@@ -276,7 +276,8 @@ def test_swarm_gym_does_not_import_agents():
     import subprocess
     import sys
 
-    code = "import sys, swarm_gym, swarm_gym.envs, swarm_gym.pettingzoo; print(any(m.split('.')[0] == 'agents' for m in sys.modules))"
+    code = ("import sys, swarm_gym, swarm_gym.envs, swarm_gym.pettingzoo; "
+            "print(any(m.split('.')[0] == 'agents' for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
     assert swarm_gym.__version__
