@@ -1,0 +1,454 @@
+"""Evaluation over fixed instance sets: Re., Ti., W.R. with 95% confidence intervals (paper Sec. V-B).
+
+Metrics, defined once here (the README quotes this docstring):
+
+- **Re.** (episode return) of an instance: the sum over the episode's steps of the team path
+  reward, i.e. eq. 13's ``r_path = w2 r_int + (1 - w2) r_avo`` summed over the pursuers active at
+  the start of each step (SwarmPath-v0's reward, :func:`swarm_gym.envs.lower.path_rewards`), with
+  r_int (eq. 9) measured against the allocation the policy acted on. Policies without an
+  allocation of their own (stand still) are measured against the greedy allocation of eq. 43
+  refreshed every H steps, SwarmPath-v0's default allocator. Captures are reported beside it, not
+  added to it.
+- **Ti.** (decision time) of an episode: the wall seconds of all pursuers' allocation and
+  path-planning decisions (building their observations and calling the two layers), the
+  simulator excluded. All instances run as one batched engine by default (``batched=True``), so
+  one decision call serves every world and Ti. per episode is the batch's total decision time
+  divided by the number of instances: an amortised figure, smaller than the paper's. With
+  ``batched=False`` every instance runs alone (B = 1) and Ti. is each episode's own decision time,
+  the paper's measurement.
+- **W.R.** (win rate): the percentage of instances won by the pursuers (rules 4-5), with a 95%
+  Wilson score interval (:func:`wilson_interval`).
+- captures, arrivals, collisions: per-episode means with standard errors; Re. and Ti. also get a
+  normal-approximation 95% interval (mean +- 1.96 standard errors).
+
+Seeding (the fixed instance sets): instance k of a set with base seed s is the world drawn by
+``numpy.random.default_rng(s + k)``: the batched engine is seeded with
+``engine.seed([s + k for k in range(n)])``, which is exactly the world ``SwarmPathEnv`` /
+``SwarmHRLEnv`` produce after ``reset(seed=s + k)`` (and world k of ``SwarmPathVecEnv(seed=s)``).
+The default base seed is :data:`EVAL_SEED`, so "the 100 V10 instances" are always the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, run_episode
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.policies import GreedyPursuit, greedy_allocation, nearest_evader, pure_pursuit, stand_still
+from swarm_gym.scenario import ScenarioConfig, resolve
+
+#: base seed of the fixed evaluation instance sets (instance k uses seed EVAL_SEED + k)
+EVAL_SEED = 10_000
+#: the 97.5% quantile of the standard normal distribution (two-sided 95% intervals)
+Z95 = 1.959963984540054
+
+
+# --------------------------------------------------------------------------------------------
+# statistics
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion, as fractions in [0, 1].
+
+    ``(p + z^2 / 2n -+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n)`` with ``p = successes / n``.
+    """
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    if isinstance(successes, bool) or not isinstance(successes, int | np.integer) or not 0 <= successes <= n:
+        raise ValueError(f"successes must be an integer in [0, n={n}], got {successes!r}")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def mean_sem(x: np.ndarray) -> tuple[float, float]:
+    """Mean and standard error of the mean (0 for a single value)."""
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.size == 0:
+        raise ValueError("mean_sem of an empty array")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("mean_sem: values contain NaN or inf")
+    sem = float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1 and np.ptp(a) > 0 else 0.0
+    return float(a.mean()), sem
+
+
+# --------------------------------------------------------------------------------------------
+# scripted policies as evaluation policies
+class ScriptedPolicy:
+    """A scripted engine policy (:mod:`swarm_gym.policies`) in the :class:`~agents.hrl_policy.SwarmPolicy` shape.
+
+    :param decide: ``engine -> (velocities (B, I, 2), allocation (B, I) or None)``; timed as the
+        policy's decisions (Ti.).
+    :param reset_fn: called on reset (for stateful policies).
+    :param interaction_step: H of the reference allocation used for Re. when ``decide`` gives none.
+    """
+
+    def __init__(self, decide: Callable[[SwarmEngine], tuple[np.ndarray, np.ndarray | None]],
+                 reset_fn: Callable[[], None] | None = None, interaction_step: int | None = None) -> None:
+        self.decide = decide
+        self.reset_fn = reset_fn
+        self.interaction_step = interaction_step
+        self.decision_seconds = 0.0
+        self._ref = GreedyPursuit(horizon=interaction_step, refresh_on_loss=False)
+
+    def reset(self, engine: SwarmEngine) -> None:
+        if self.reset_fn is not None:
+            self.reset_fn()
+        self._ref.reset()
+
+    def step(self, engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        t0 = time.perf_counter()
+        vel, alloc = self.decide(engine)
+        self.decision_seconds += time.perf_counter() - t0
+        if alloc is None:                     # reference allocation for r_int only, not timed
+            alloc = self._ref.allocate(engine)
+        return vel, alloc
+
+
+def stand_still_policy() -> ScriptedPolicy:
+    """Pursuers that never move (:func:`swarm_gym.policies.stand_still`)."""
+    return ScriptedPolicy(lambda eng: (stand_still(eng), None))
+
+
+def nearest_chase_policy() -> ScriptedPolicy:
+    """Each pursuer heads at its nearest active evader (:func:`swarm_gym.policies.nearest_chase`)."""
+    def decide(eng: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        alloc = nearest_evader(eng)
+        return pure_pursuit(eng, alloc), alloc
+    return ScriptedPolicy(decide)
+
+
+def greedy_pursuit_policy(horizon: int | None = None, refresh_on_loss: bool = True) -> ScriptedPolicy:
+    """Greedy allocation on eq. 43 every H steps plus pure pursuit (:class:`swarm_gym.policies.GreedyPursuit`)."""
+    gp = GreedyPursuit(horizon=horizon, refresh_on_loss=refresh_on_loss)
+
+    def decide(eng: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        alloc = gp.allocate(eng)
+        return pure_pursuit(eng, alloc), alloc.copy()
+    return ScriptedPolicy(decide, reset_fn=gp.reset, interaction_step=horizon)
+
+
+#: the scripted policies by name (factories: every call gives a fresh, stateless-at-start policy)
+SCRIPTED: dict[str, Callable[[], SwarmPolicy]] = {
+    "stand_still": stand_still_policy,
+    "nearest_chase": nearest_chase_policy,
+    "greedy_pursuit": greedy_pursuit_policy,
+}
+
+
+def scripted_policy(name: str) -> SwarmPolicy:
+    """A fresh scripted policy by name (see :data:`SCRIPTED`)."""
+    if name not in SCRIPTED:
+        raise ValueError(f"unknown policy {name!r}; scripted policies are {', '.join(SCRIPTED)}")
+    return SCRIPTED[name]()
+
+
+# --------------------------------------------------------------------------------------------
+@dataclass
+class EvalResult:
+    """Per-instance results of one policy on one instance set, and their summaries.
+
+    :ivar returns: (n,) Re. per instance (module docstring).
+    :ivar decision_time: (n,) Ti. per instance in seconds (batched: the batch total / n each).
+    :ivar outcome: (n,) 1 pursuers win, -1 evaders win.
+    """
+
+    policy: str
+    scenario: str
+    seeds: list[int]
+    batched: bool
+    returns: np.ndarray
+    decision_time: np.ndarray
+    outcome: np.ndarray
+    captures: np.ndarray
+    arrivals: np.ndarray
+    collisions: np.ndarray
+    steps: np.ndarray
+    wall_seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def wins(self) -> int:
+        return int(np.sum(self.outcome == 1))
+
+    @property
+    def win_rate(self) -> float:
+        """W.R. in percent."""
+        return 100.0 * self.wins / self.n
+
+    @property
+    def win_rate_ci(self) -> tuple[float, float]:
+        """95% Wilson interval of W.R., in percent."""
+        lo, hi = wilson_interval(self.wins, self.n)
+        return 100.0 * lo, 100.0 * hi
+
+    def ci95(self, name: str) -> tuple[float, float]:
+        """Normal-approximation 95% interval of the mean of a per-instance metric."""
+        m, s = mean_sem(getattr(self, name))
+        return m - Z95 * s, m + Z95 * s
+
+    def summary(self) -> dict[str, Any]:
+        """One row of the comparison table (numbers, not strings)."""
+        row: dict[str, Any] = {"policy": self.policy, "scenario": self.scenario, "n": self.n,
+                               "batched": self.batched}
+        for key, name in (("re", "returns"), ("ti", "decision_time")):
+            m, s = mean_sem(getattr(self, name))
+            lo, hi = self.ci95(name)
+            row.update({f"{key}_mean": m, f"{key}_sem": s, f"{key}_ci_lo": lo, f"{key}_ci_hi": hi})
+        lo, hi = self.win_rate_ci
+        row.update(wr=self.win_rate, wr_ci_lo=lo, wr_ci_hi=hi)
+        for name in ("captures", "arrivals", "collisions", "steps"):
+            m, s = mean_sem(getattr(self, name))
+            row[f"{name}_mean"], row[f"{name}_sem"] = m, s
+        return row
+
+
+def instance_seeds(n_instances: int, seed: int = EVAL_SEED) -> list[int]:
+    """The seeds of a fixed instance set: ``[seed + k for k in range(n_instances)]``."""
+    if isinstance(n_instances, bool) or not isinstance(n_instances, int | np.integer) or n_instances < 1:
+        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    return [int(seed) + k for k in range(int(n_instances))]
+
+
+def _engine(config: ScenarioConfig, seeds: list[int]) -> SwarmEngine:
+    eng = SwarmEngine(config, n_worlds=len(seeds))
+    eng.seed(list(seeds))
+    return eng
+
+
+def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
+             seed: int = EVAL_SEED, batched: bool = True, name: str | None = None) -> EvalResult:
+    """Run ``policy`` on a fixed instance set and collect Re., Ti., W.R. and counts per instance.
+
+    :param policy: a :class:`~agents.hrl_policy.HierarchicalPolicy`, a scripted policy from
+        :data:`SCRIPTED`, or anything with the :class:`~agents.hrl_policy.SwarmPolicy` methods.
+    :param scenario: preset name or ScenarioConfig.
+    :param n_instances: n, the size of the instance set (instance k is seeded ``seed + k``).
+    :param seed: the set's base seed.
+    :param batched: one engine with B = n (fast; Ti. amortised over the batch) or n engines with
+        B = 1 (Ti. per episode as the paper measures it).
+    :param name: the policy's name in tables.
+    """
+    if not (hasattr(policy, "step") and hasattr(policy, "reset") and hasattr(policy, "decision_seconds")):
+        raise ValueError(f"policy must have reset(engine), step(engine) and decision_seconds, "
+                         f"got {type(policy).__name__}")
+    config = resolve(scenario)
+    seeds = instance_seeds(n_instances, seed)
+    t0 = time.perf_counter()
+    if batched:
+        st = run_episode(policy, _engine(config, seeds))
+        parts = [st]
+        ti = np.full(len(seeds), st.decision_seconds / len(seeds))
+    else:
+        parts = [run_episode(policy, _engine(config, [s])) for s in seeds]
+        ti = np.array([p.decision_seconds for p in parts])
+    cat = lambda key: np.concatenate([getattr(p, key) for p in parts])  # noqa: E731
+    return EvalResult(policy=name or type(policy).__name__, scenario=config.name, seeds=seeds, batched=batched,
+                      returns=cat("returns"), decision_time=ti, outcome=cat("outcome"), captures=cat("captures"),
+                      arrivals=cat("arrivals"), collisions=cat("collisions"), steps=cat("steps"),
+                      wall_seconds=time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------------------------
+# tables
+CSV_COLUMNS = ("policy", "scenario", "n", "batched", "re_mean", "re_sem", "re_ci_lo", "re_ci_hi", "ti_mean",
+               "ti_sem", "ti_ci_lo", "ti_ci_hi", "wr", "wr_ci_lo", "wr_ci_hi", "captures_mean", "captures_sem",
+               "arrivals_mean", "arrivals_sem", "collisions_mean", "collisions_sem", "steps_mean", "steps_sem")
+
+
+@dataclass
+class ComparisonTable:
+    """Results of several policies on one instance set, as Markdown and CSV."""
+
+    results: list[EvalResult]
+
+    def rows(self) -> list[dict[str, Any]]:
+        return [r.summary() for r in self.results]
+
+    def markdown(self) -> str:
+        if not self.results:
+            raise ValueError("ComparisonTable has no results")
+        r0 = self.results[0]
+        mode = "one batched engine, Ti. = batch decision time / n" if r0.batched else "one engine per instance"
+        lines = [f"Scenario {r0.scenario}, {r0.n} instances (seeds {r0.seeds[0]}..{r0.seeds[-1]}; {mode}). "
+                 "Re.: sum of the team path reward (eq. 13); 95% intervals: mean +- 1.96 s.e. (Re., Ti.), "
+                 "Wilson (W.R.).", "",
+                 "| policy | Re. | Ti. (s) | W.R. (%) | captures | arrivals | collisions |",
+                 "|---|---|---|---|---|---|---|"]
+        for row in self.rows():
+            lines.append(
+                f"| {row['policy']} | {row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}] "
+                f"| {self._ti(row)} "
+                f"| {row['wr']:.0f} [{row['wr_ci_lo']:.1f}, {row['wr_ci_hi']:.1f}] "
+                f"| {row['captures_mean']:.2f} +- {row['captures_sem']:.2f} "
+                f"| {row['arrivals_mean']:.2f} +- {row['arrivals_sem']:.2f} "
+                f"| {row['collisions_mean']:.1f} +- {row['collisions_sem']:.1f} |")
+        return "\n".join(lines) + "\n"
+
+    @staticmethod
+    def _ti(row: dict[str, Any]) -> str:
+        if row["batched"]:                   # one batch total shared by every instance: no spread
+            return f"{row['ti_mean']:.4f}"
+        return f"{row['ti_mean']:.4f} [{row['ti_ci_lo']:.4f}, {row['ti_ci_hi']:.4f}]"
+
+    def csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), lineterminator="\n")
+        w.writeheader()
+        for row in self.rows():
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items() if k in CSV_COLUMNS})
+        return buf.getvalue()
+
+    def write(self, prefix: str | os.PathLike[str]) -> tuple[Path, Path]:
+        """Write ``<prefix>.md`` and ``<prefix>.csv`` atomically; returns their paths."""
+        p = Path(prefix)
+        md, cs = p.with_name(p.name + ".md"), p.with_name(p.name + ".csv")
+        atomic_write_text(md, self.markdown())
+        atomic_write_text(cs, self.csv())
+        return md, cs
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write a text file atomically (temporary file in the same folder, then ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
+            seed: int = EVAL_SEED, batched: bool = True, out: str | os.PathLike[str] | None = None
+            ) -> ComparisonTable:
+    """Evaluate several policies on the same instance set; write ``out``.md/.csv when given.
+
+    :param policies: name -> policy (scripted ones from :func:`scripted_policy`).
+    """
+    if not policies:
+        raise ValueError("policies must name at least one policy")
+    table = ComparisonTable([evaluate(p, scenario, n_instances, seed, batched, name=k) for k, p in policies.items()])
+    if out is not None:
+        table.write(out)
+    return table
+
+
+# --------------------------------------------------------------------------------------------
+# models and the command line
+def load_model(path: str | os.PathLike[str], kind: str) -> Any:
+    """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
+
+    The upper class is looked up as ``agents.imve_dqn.IMVEDQN``; until that module exists this
+    raises a ``ValueError`` saying so. The safe deployment format (safetensors + JSON) is loaded
+    by the export module, not here.
+    """
+    if kind not in ("upper", "lower"):
+        raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
+    if not Path(path).exists():
+        raise ValueError(f"{kind} model file {str(path)!r} does not exist")
+    if kind == "lower":
+        from agents.maddpg import MADDPG
+
+        return MADDPG.load(path, device="cpu")
+    try:
+        from agents.imve_dqn import IMVEDQN  # type: ignore[attr-defined]
+    except ImportError as exc:  # TODO: the IMVEDQN algorithm class is not in the package yet
+        raise ValueError(f"cannot load the upper model: agents.imve_dqn.IMVEDQN is not available ({exc})") from exc
+    return IMVEDQN.load(path, device="cpu")
+
+
+def hierarchical_from_paths(upper: str | None, lower: str | None, interaction_step: int = 16) -> HierarchicalPolicy:
+    """UQ-HRL from saved models; a missing layer falls back to its scripted stand-in (greedy
+    allocation on eq. 43 above, straight-line pursuit below)."""
+    from swarm_gym.policies import StraightLinePursuit
+
+    up = load_model(upper, "upper") if upper else greedy_allocation
+    lo = load_model(lower, "lower") if lower else StraightLinePursuit()
+    return HierarchicalPolicy(up, lo, interaction_step=interaction_step)
+
+
+def _split_names(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise ValueError("--policies names no policy")
+    return names
+
+
+def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
+                   interaction_step: int = 16) -> dict[str, SwarmPolicy]:
+    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths)."""
+    out: dict[str, SwarmPolicy] = {}
+    for n in names:
+        if n == "uq_hrl":
+            out[n] = hierarchical_from_paths(upper, lower, interaction_step)
+        else:
+            out[n] = scripted_policy(n)
+    if (upper or lower) and "uq_hrl" not in out:
+        out["uq_hrl"] = hierarchical_from_paths(upper, lower, interaction_step)
+    return out
+
+
+def add_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``eval`` subcommand to an ``argparse`` subparsers object (``swarm-hrl eval ...``)."""
+    p = subparsers.add_parser("eval", help="evaluate policies on a fixed instance set (Re., Ti., W.R.)")
+    p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
+    p.add_argument("--n-instances", type=int, default=100)
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
+    p.add_argument("--policies", default="stand_still,nearest_chase,greedy_pursuit",
+                   help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
+    p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
+    p.add_argument("--lower", default=None, help="lower-layer model (.zip)")
+    p.add_argument("--interaction-step", type=int, default=16, help="fixed H for uq_hrl")
+    p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
+    p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
+    p.set_defaults(func=run_cli)
+    return p
+
+
+def run_cli(args: argparse.Namespace) -> ComparisonTable:
+    import torch as th
+
+    th.set_num_threads(1)
+    policies = build_policies(_split_names(args.policies), args.upper, args.lower, args.interaction_step)
+    table = compare(policies, args.scenario, args.n_instances, args.seed, batched=not args.per_episode,
+                    out=args.out)
+    print(f"torch threads: {th.get_num_threads()}")
+    print(table.markdown())
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="swarm-hrl")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_cli(sub)
+    args = parser.parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
