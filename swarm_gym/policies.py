@@ -1,0 +1,286 @@
+"""Scripted reference policies on the batched engine, and the lower layer's action encoding.
+
+Every policy works on a :class:`~swarm_gym.engine.SwarmEngine` with B worlds and returns world-frame
+pursuer velocities ``(B, I, 2)`` for :meth:`SwarmEngine.step`; all of them are vectorized over
+worlds and agents. The greedy allocation is the one sequential procedure (pursuers are allocated
+one after another, as in the upper-layer MDP); it loops over the I allocation decisions with every
+decision vectorized over worlds and evaders.
+
+- :func:`stand_still`: pursuers never move (the calibration floor).
+- :func:`nearest_chase`: each active pursuer runs straight at its nearest active evader.
+- :func:`greedy_allocation` + :func:`pure_pursuit` = :class:`GreedyPursuit`: allocation greedy on
+  the effectiveness of eq. 43 (largest marginal gain, eq. 44), refreshed every H steps, each
+  pursuer heading straight at its allocated evader.
+
+The lower layer's action (docs/interfaces.md, eq. 8): ``a in [-1, 1]^2``, speed
+``(a0 + 1) / 2 * v_max``, heading ``psi = pi * a1``. :func:`velocity_to_action` and
+:func:`action_to_velocity` convert, and :class:`StraightLinePursuit` is a lower policy on
+SwarmPath-v0 observations with SB3's ``predict`` signature.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.observe import nearest_index
+from swarm_gym.rewards import capture_probability
+
+Policy = Callable[[SwarmEngine], np.ndarray]
+
+#: columns of the allocated target's relative position in the lower observation (eq. 7)
+TARGET_COLUMNS = slice(2, 4)
+
+
+# --------------------------------------------------------------------------------------------
+# action encoding of the lower layer
+def action_to_velocity(action: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Eq. 8's mapping of a lower-layer action to a world velocity.
+
+    :param action: (..., I, 2) in [-1, 1] (clipped); ``a0`` -> speed ``(a0 + 1) / 2 * v_max``,
+        ``a1`` -> heading ``pi * a1``.
+    :param vmax: (I,) pursuers' maximum speeds.
+    :return: (..., I, 2) velocities, float64.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if a.ndim < 2 or a.shape[-1] != 2:
+        raise ValueError(f"action must have shape (..., I, 2), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("action contains NaN or inf")
+    a = np.clip(a, -1.0, 1.0)
+    speed = (a[..., 0] + 1.0) / 2.0 * np.asarray(vmax, dtype=np.float64)
+    psi = np.pi * a[..., 1]
+    return np.stack([speed * np.cos(psi), speed * np.sin(psi)], axis=-1)
+
+
+def velocity_to_action(velocity: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`action_to_velocity`: world velocities to lower-layer actions.
+
+    Speeds above v_max saturate at ``a0 = 1``; a zero velocity gives ``(-1, 0)``.
+
+    :param velocity: (..., I, 2) velocities (m/s).
+    :param vmax: (I,) pursuers' maximum speeds.
+    :return: (..., I, 2) float32 actions in [-1, 1].
+    """
+    v = np.asarray(velocity, dtype=np.float64)
+    if v.ndim < 2 or v.shape[-1] != 2:
+        raise ValueError(f"velocity must have shape (..., I, 2), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("velocity contains NaN or inf")
+    speed = np.sqrt(np.sum(v * v, axis=-1))
+    a0 = np.clip(2.0 * speed / np.asarray(vmax, dtype=np.float64) - 1.0, -1.0, 1.0)
+    a1 = np.where(speed > 0.0, np.arctan2(v[..., 1], v[..., 0]) / np.pi, 0.0)
+    return np.stack([a0, a1], axis=-1).astype(np.float32)
+
+
+def heading_action(direction: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Full-speed action along ``direction`` where ``move``, zero speed elsewhere.
+
+    :param direction: (..., 2) any non-zero vector per agent (its length is ignored).
+    :param move: (...) bool.
+    :return: (..., 2) float32 actions.
+    """
+    d = np.asarray(direction, dtype=np.float64)
+    move = np.asarray(move, dtype=bool) & np.any(d != 0.0, axis=-1)
+    a0 = np.where(move, 1.0, -1.0)
+    a1 = np.where(move, np.arctan2(d[..., 1], d[..., 0]) / np.pi, 0.0)
+    return np.stack([a0, a1], axis=-1).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# policies on the engine
+def _head_at(engine: SwarmEngine, target_pos: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Velocities of norm v_max from each pursuer towards ``target_pos`` (B, I, 2) where ``move``."""
+    d = target_pos - engine.p_pos
+    n = np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
+    unit = np.where(n > 1e-12, d / np.maximum(n, 1e-12), 0.0)
+    return unit * (engine.p_vmax[None, :, None] * (move & engine.p_active)[..., None])
+
+
+def stand_still(engine: SwarmEngine) -> np.ndarray:
+    """Pursuers that never move: zero velocities (B, I, 2)."""
+    return np.zeros((engine.n_worlds, engine.n_pursuers, 2))
+
+
+def nearest_evader(engine: SwarmEngine) -> np.ndarray:
+    """Index of each pursuer's nearest active evader, (B, I) int, -1 where none (or pursuer frozen)."""
+    d = pairwise_distance(engine.p_pos, engine.e_pos)
+    idx = nearest_index(d, np.broadcast_to(engine.e_active[:, None, :], d.shape))
+    return np.where(engine.p_active, idx, -1)
+
+
+def nearest_chase(engine: SwarmEngine) -> np.ndarray:
+    """Each active pursuer runs in a straight line at full speed at its nearest active evader."""
+    return pure_pursuit(engine, nearest_evader(engine))
+
+
+def pure_pursuit(engine: SwarmEngine, allocation: np.ndarray) -> np.ndarray:
+    """Head straight at the allocated evader at full speed.
+
+    :param allocation: (B, I) int, each pursuer's evader (-1: none). Pursuers without an active
+        target, and frozen pursuers, get zero velocity.
+    :return: (B, I, 2) velocities.
+    """
+    alloc = np.asarray(allocation)
+    expected = (engine.n_worlds, engine.n_pursuers)
+    if alloc.shape != expected:
+        raise ValueError(f"allocation must have shape {expected}, got {alloc.shape}")
+    if not np.issubdtype(alloc.dtype, np.integer):
+        raise ValueError(f"allocation must be an integer array, got dtype {alloc.dtype}")
+    if np.any(alloc >= engine.n_evaders) or np.any(alloc < -1):
+        raise ValueError(f"allocation entries must lie in [-1, {engine.n_evaders - 1}]")
+    safe = np.maximum(alloc, 0)
+    has = (alloc >= 0) & np.take_along_axis(engine.e_active, safe, axis=1)
+    target = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
+    return _head_at(engine, target, has)
+
+
+def allocation_gain(q: np.ndarray, miss: np.ndarray, evader_vmax: np.ndarray) -> np.ndarray:
+    """Marginal gain of eq. 44 for adding pursuer i to evader j under eq. 43.
+
+    With ``miss_j = 1 - q-bar_j`` (eq. 42), allocating i to j raises E by
+    ``q_ij * (1 - q-bar_j) * ||v||_max,j`` and leaves the other evaders' terms unchanged.
+
+    :param q: (..., J) capture probabilities of one pursuer (eq. 41).
+    :param miss: (..., J) current ``1 - q-bar_j``.
+    :param evader_vmax: (J,).
+    """
+    return q * miss * evader_vmax
+
+
+def greedy_allocation(engine: SwarmEngine, order: str = "index", worlds: np.ndarray | None = None) -> np.ndarray:
+    """Greedy allocation on the effectiveness of eq. 43.
+
+    Pursuers are allocated one by one, each to the active evader with the largest marginal gain
+    (eq. 44) given the allocations made before it. ``order="index"`` takes the active pursuers in
+    index order (the order of the upper-layer MDP, SwarmAlloc-v0); ``order="best"`` takes, at each
+    decision, the unallocated pursuer-evader pair with the largest gain (a stronger greedy).
+    Ties go to the lowest index.
+
+    :param worlds: optional world indices (W,) to allocate; default all B.
+    :return: (B, I) int (or (W, I)), the allocated evader per pursuer, -1 for frozen pursuers or
+        when no evader is active.
+    """
+    sel = slice(None) if worlds is None else np.asarray(worlds, dtype=np.int64)
+    return greedy_allocation_arrays(engine.p_pos[sel], engine.p_active[sel], engine.e_pos[sel],
+                                    engine.e_active[sel], engine.capture_radius, engine.e_vmax, order)
+
+
+def greedy_allocation_arrays(p_pos: np.ndarray, p_active: np.ndarray, e_pos: np.ndarray, e_active: np.ndarray,
+                             capture_radius: np.ndarray, evader_vmax: np.ndarray, order: str = "index") -> np.ndarray:
+    """:func:`greedy_allocation` on raw state arrays: p_pos (B, I, 2), p_active (B, I), e_pos (B, J, 2),
+    e_active (B, J), capture_radius (I,), evader_vmax (J,)."""
+    if order not in ("index", "best"):
+        raise ValueError(f"order must be 'index' or 'best', got {order!r}")
+    n_b, n_i = p_active.shape
+    n_j = e_active.shape[1]
+    q = capture_probability(capture_radius[None, :, None], pairwise_distance(p_pos, e_pos))   # (B, I, J), eq. 41
+    alloc = np.full((n_b, n_i), -1, dtype=np.int64)
+    # miss_j = 1 - q-bar_j (eq. 42): 1 for the empty allocation, updated pair by pair below
+    miss = np.ones((n_b, n_j))
+    b_idx = np.arange(n_b)
+    if order == "index":
+        any_e = e_active.any(axis=1)
+        for i in range(n_i):                      # sequential decisions, vectorized over worlds
+            gain = np.where(e_active, allocation_gain(q[:, i], miss, evader_vmax), -np.inf)
+            j = np.argmax(gain, axis=1)
+            ok = p_active[:, i] & any_e
+            alloc[:, i] = np.where(ok, j, -1)
+            bb, jj = b_idx[ok], j[ok]
+            miss[bb, jj] *= 1.0 - q[bb, i, jj]    # eq. 42 updated by the new pair
+        return alloc
+    free = p_active.copy()
+    for _ in range(n_i):
+        gain = allocation_gain(q, miss[:, None, :], evader_vmax)                # (B, I, J)
+        gain = np.where(free[:, :, None] & e_active[:, None, :], gain, -np.inf).reshape(n_b, -1)
+        flat = np.argmax(gain, axis=1)
+        ok = np.isfinite(gain[b_idx, flat])
+        if not ok.any():
+            break
+        i, j = np.divmod(flat, n_j)
+        bb, ii, jj = b_idx[ok], i[ok], j[ok]
+        alloc[bb, ii] = jj
+        miss[bb, jj] *= 1.0 - q[bb, ii, jj]
+        free[bb, ii] = False
+    return alloc
+
+
+class GreedyPursuit:
+    """Greedy allocation (eq. 43) refreshed every H steps, plus pure pursuit of the allocation.
+
+    Stateful: call :meth:`reset` when the engine is reset. A world's allocation is recomputed at
+    its step counts ``t % H == 0``; with ``refresh_on_loss`` also as soon as an allocated evader
+    has left play (captured or arrived), so that no pursuer idles for the rest of a round.
+
+    :param horizon: H, steps between two allocations (default: the scenario's interaction_step).
+    :param order: see :func:`greedy_allocation`.
+    :param refresh_on_loss: also re-allocate a world when one of its targets leaves play.
+    """
+
+    def __init__(self, horizon: int | None = None, order: str = "index", refresh_on_loss: bool = True) -> None:
+        if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int | np.integer)
+                                    or horizon < 1):
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if order not in ("index", "best"):
+            raise ValueError(f"order must be 'index' or 'best', got {order!r}")
+        self.horizon = horizon
+        self.order = order
+        self.refresh_on_loss = refresh_on_loss
+        self.allocation: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.allocation = None
+
+    def allocate(self, engine: SwarmEngine) -> np.ndarray:
+        """The current allocation (B, I), refreshed in the worlds that are due."""
+        h = self.horizon or engine.config.interaction_step
+        if self.allocation is None or self.allocation.shape != (engine.n_worlds, engine.n_pursuers):
+            self.allocation = greedy_allocation(engine, self.order)
+            return self.allocation
+        due = engine.t % h == 0
+        if self.refresh_on_loss:
+            alloc = self.allocation
+            lost = (alloc >= 0) & ~np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
+            due |= (lost & engine.p_active).any(axis=1)
+        if due.any():
+            worlds = np.nonzero(due)[0]
+            self.allocation = self.allocation.copy()
+            self.allocation[worlds] = greedy_allocation(engine, self.order, worlds)
+        self.allocation = np.where(engine.p_active, self.allocation, -1)
+        return self.allocation
+
+    def __call__(self, engine: SwarmEngine) -> np.ndarray:
+        return pure_pursuit(engine, self.allocate(engine))
+
+
+def greedy_pursuit(horizon: int | None = None, order: str = "index") -> GreedyPursuit:
+    """A fresh :class:`GreedyPursuit` policy (greedy allocation every H steps + pure pursuit)."""
+    return GreedyPursuit(horizon=horizon, order=order)
+
+
+# --------------------------------------------------------------------------------------------
+# lower-layer policy on observations
+class StraightLinePursuit:
+    """A lower policy for SwarmPath-v0: full speed straight at the allocated target.
+
+    ``obs[..., 2:4]`` is the allocated target's position relative to the pursuer (eq. 7, zeros when
+    there is none or the pursuer is frozen); the action points at it with ``a0 = 1`` (full speed)
+    and is ``(-1, 0)`` (zero speed) where there is no target. Works on one env's ``(I, D)``
+    observation and on a batch ``(B, I, D)``; ``D >= 4`` (16, or 18 with ability features).
+    """
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        o = np.asarray(obs, dtype=np.float64)
+        if o.ndim not in (2, 3) or o.shape[-1] < 4:
+            raise ValueError(f"obs must have shape (I, D) or (B, I, D) with D >= 4, got {o.shape}")
+        if not np.all(np.isfinite(o)):
+            raise ValueError("obs contains NaN or inf")
+        rel = o[..., TARGET_COLUMNS]
+        return heading_action(rel, np.any(rel != 0.0, axis=-1))
+
+    def predict(self, observation: np.ndarray, state: object = None, episode_start: np.ndarray | None = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """SB3's ``predict`` signature: ``(action, None)``."""
+        return self(observation), None
