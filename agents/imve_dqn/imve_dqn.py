@@ -1,0 +1,406 @@
+"""IMVEDQN: size-free double DQN with improved model-based value expansion (paper IV-A, IV-B).
+
+- Double DQN (eq. 5): ``y = r + gamma_k max Q_target(s', argmax_a Q(s', a))`` with the online network
+  choosing and the target network evaluating; ``gamma_k`` is the replay buffer's ``discounts`` when
+  it provides them (SB3's n-step buffer, or gamma^k of a semi-MDP option that ran k steps), else
+  gamma. MSE loss as in eq. 5 (``loss="huber"`` for SB3's smooth L1).
+- Soft target update of eq. 6 with zeta = ``tau`` = 1e-2 after every environment step.
+- Action masks (``obs["action_mask"]``) everywhere: greedy actions, epsilon-exploration, the
+  warm-up phase and the bootstrap targets never pick a captured or arrived evader.
+- With an ensemble (``use_ensemble=True``) the loss adds the IMVE loss of eqs. 26-27 over N imagined
+  steps from the real replay states, each term weighted by w-hat (eq. 28); N (eq. 23) and w-hat
+  come from :mod:`agents.interaction`. Without it IMVEDQN is plain double DQN (the HRL/IMVE ablation).
+
+The upper transition model (:class:`UpperTransitionModel`) is a per-candidate-row
+:class:`~agents.ensemble.ProbabilisticEnsemble`, size-free like the Q-network: for every valid
+row k of a state s and chosen candidate a, the input is the flat vector
+``[row_k, row_a, mean_rows, max_rows, 1{k = a}]`` (4F + 1 numbers, the pooled rows summarising
+the whole state) and the target is ``[row_k(s') - row_k(s), r, done]`` (F + 2 numbers). The
+imagined next state is ``s + mean delta`` (the mixture mean of eq. 19), its reward and done flag
+are read on the chosen row, and V-hat(s, a) (eq. 20) is the mean over the state's valid rows of
+the row's normalised mixture variance averaged over outputs. The action mask is carried over
+unchanged into imagined states (an allocation round never changes it; captures between rounds
+are left to the real data).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Protocol, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
+from stable_baselines3.dqn import DQN
+from torch import nn
+from torch.nn import functional as F
+
+from agents.ensemble import ProbabilisticEnsemble
+from agents.imve_dqn.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
+from agents.interaction import TruncationConfig
+
+SelfIMVEDQN = TypeVar("SelfIMVEDQN", bound="IMVEDQN")
+OBS_BOUND = 10.0
+
+
+def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+    """One uniformly random valid action per row of ``mask (n, J)``; a row without any valid action
+    gets 0 (only possible on terminal observations). Without ``rng`` numpy's global generator is
+    used, which SB3's ``set_random_seed`` seeds (as DQN's own exploration)."""
+    m = np.asarray(mask) > 0.5
+    if m.ndim != 2:
+        raise ValueError(f"action_mask must have shape (n, J), got {m.shape}")
+    u = np.where(m, np.random.random(m.shape) if rng is None else rng.random(m.shape), -1.0)  # noqa: NPY002
+    return np.argmax(u, axis=1)
+
+
+class UpperModel(Protocol):
+    """What the IMVE loss needs from a model of the upper transition (any deterministic or learned one)."""
+
+    def step(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
+             ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """(next candidates (B, J, F), reward (B,), done (B,) float, V-hat (B,)) for the pairs (s, a)."""
+        ...
+
+
+def upper_model_inputs(candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """Per-row inputs of the upper transition model: (B, J, F), (B, J), (B,) -> (B, J, 4F + 1).
+
+    Row k: ``[row_k, row_a, masked mean of rows, masked max of rows, 1{k = a}]``."""
+    b, j, f = candidates.shape
+    m = (mask > 0.5).unsqueeze(-1)
+    mean = (candidates * m).sum(1) / m.sum(1).clamp(min=1)
+    mx = th.where(m, candidates, th.full_like(candidates, -th.inf)).max(1).values
+    mx = th.where(th.isfinite(mx), mx, th.zeros_like(mx))
+    a = actions.reshape(-1).long()
+    row_a = candidates[th.arange(b, device=candidates.device), a]
+    chosen = (th.arange(j, device=candidates.device)[None] == a[:, None]).to(candidates.dtype)
+    rep = lambda x: x[:, None].expand(-1, j, -1)  # noqa: E731
+    return th.cat([candidates, rep(row_a), rep(mean), rep(mx), chosen[..., None]], dim=-1)
+
+
+class UpperTransitionModel(nn.Module):
+    """M_phi of eq. 16 for the upper layer, size-free (see the module docstring).
+
+    :param n_features: F, the width of a candidate row.
+    :param ensemble_kwargs: keyword arguments of :class:`~agents.ensemble.ProbabilisticEnsemble`.
+    """
+
+    def __init__(self, n_features: int, **ensemble_kwargs: Any) -> None:
+        super().__init__()
+        self.n_features = int(n_features)
+        kw = {"n_members": 5, "hidden_sizes": (128, 128), "learning_rate": 1e-3, **ensemble_kwargs}
+        self.ensemble = ProbabilisticEnsemble(4 * self.n_features + 1, self.n_features + 2, **kw)
+
+    def dataset(self, obs: PyTorchObs, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor,
+                dones: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """(inputs, targets) of the valid rows of a batch of real transitions."""
+        cand, mask = obs[CANDIDATES].float(), obs[ACTION_MASK].float()
+        x = upper_model_inputs(cand, mask, actions)
+        j = cand.shape[1]
+        extra = th.stack([rewards.reshape(-1), dones.reshape(-1).float()], dim=-1)[:, None].expand(-1, j, -1)
+        y = th.cat([next_obs[CANDIDATES].float() - cand, extra], dim=-1)
+        valid = mask > 0.5
+        return x[valid], y[valid]
+
+    def train_step(self, obs: PyTorchObs, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor,
+                   dones: th.Tensor, batch_size: int | None = None) -> float:
+        """One bootstrapped NLL step (eq. 18) on a batch of real transitions; returns the NLL."""
+        x, y = self.dataset(obs, actions, next_obs, rewards, dones)
+        return self.ensemble.train_step(x, y, batch_size=batch_size)
+
+    @th.no_grad()
+    def _rows(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
+              ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        b, j, f = candidates.shape
+        x = upper_model_inputs(candidates, mask, actions).reshape(b * j, -1)
+        ens = self.ensemble
+        mu_b, logvar_b = ens(ens._norm_in(x))
+        mean = mu_b.mean(0)
+        var = th.clamp((th.exp(logvar_b) + mu_b**2).mean(0) - mean**2, min=0.0)    # eq. 19, normalised
+        std = ens._std(ens.out_m2)
+        mean = (mean * std + ens.out_mean).reshape(b, j, -1)
+        return mean, var.mean(-1).reshape(b, j), mask > 0.5, actions.reshape(-1).long()
+
+    @th.no_grad()
+    def uncertainty(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """V-hat(s, a) of eq. 20, (B,): the mean over valid rows of the per-row V-hat."""
+        _, v_rows, valid, _ = self._rows(candidates, mask, actions)
+        return (v_rows * valid).sum(1) / valid.sum(1).clamp(min=1)
+
+    @th.no_grad()
+    def step(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
+             ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        mean, v_rows, valid, a = self._rows(candidates, mask, actions)
+        f = self.n_features
+        nxt = (candidates + mean[..., :f]).clamp(-OBS_BOUND, OBS_BOUND) * valid.unsqueeze(-1)
+        at_a = mean[th.arange(len(a), device=a.device), a]
+        v = (v_rows * valid).sum(1) / valid.sum(1).clamp(min=1)
+        return nxt, at_a[:, f], (at_a[:, f + 1] > 0.5).float(), v
+
+
+class IMVEDQN(DQN):
+    """Size-free double DQN with IMVE for the upper layer of UQ-HRL.
+
+    Paper: "Hierarchical Reinforcement Learning for Swarm Confrontation with High Uncertainty"
+    (eqs. 5-6, 16-28). Defaults follow its Table I (Adam, lr 1e-4, gamma 0.95, zeta 1e-2, batch 120).
+    Parameters as :class:`stable_baselines3.DQN` (``tau`` is zeta, applied every
+    ``target_update_interval`` = 1 step), plus:
+
+    :param loss: ``"mse"`` (eq. 5) or ``"huber"``.
+    :param use_ensemble: build the probabilistic ensemble and add the IMVE loss (eqs. 26-27).
+    :param ensemble_kwargs: keyword arguments of :class:`UpperTransitionModel` / the ensemble.
+    :param truncation_kwargs: fields of :class:`~agents.interaction.TruncationConfig` (eqs. 21, 23, 28).
+    :param imve_coef: weight of the IMVE loss beside the TD loss.
+    :param ensemble_gradient_steps: ensemble NLL steps per ``train`` call (0: trained elsewhere,
+        e.g. by a callback calling :meth:`train_ensemble`).
+    :param ensemble_batch_size: replay transitions per ensemble step.
+    :param imve_starts: ensemble updates before the IMVE loss is switched on.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "SwarmQPolicy": SwarmQPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: SwarmQPolicy
+    upper_model: UpperModel | None
+
+    def __init__(
+        self,
+        policy: str | type[SwarmQPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 100_000,
+        learning_starts: int = 200,
+        batch_size: int = 120,
+        tau: float = 1e-2,
+        gamma: float = 0.95,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int = 1,
+        exploration_fraction: float = 0.3,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float = 0.05,
+        max_grad_norm: float = 10,
+        loss: str = "mse",
+        use_ensemble: bool = False,
+        ensemble_kwargs: dict[str, Any] | None = None,
+        truncation_kwargs: dict[str, Any] | None = None,
+        imve_coef: float = 1.0,
+        ensemble_gradient_steps: int = 1,
+        ensemble_batch_size: int = 120,
+        imve_starts: int = 500,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if loss not in ("mse", "huber"):
+            raise ValueError(f"loss must be 'mse' or 'huber', got {loss!r}")
+        if imve_coef < 0 or ensemble_gradient_steps < 0 or imve_starts < 0:
+            raise ValueError("imve_coef, ensemble_gradient_steps and imve_starts must be >= 0")
+        self.loss = loss
+        self.use_ensemble = bool(use_ensemble)
+        self.ensemble_kwargs = dict(ensemble_kwargs or {})
+        self.truncation_kwargs = dict(truncation_kwargs or {})
+        self.imve_coef = float(imve_coef)
+        self.ensemble_gradient_steps = int(ensemble_gradient_steps)
+        self.ensemble_batch_size = int(ensemble_batch_size)
+        self.imve_starts = int(imve_starts)
+        self.ensemble_updates = 0
+        self.upper_model = None
+        super().__init__(
+            policy, env, learning_rate=learning_rate, buffer_size=buffer_size, learning_starts=learning_starts,
+            batch_size=batch_size, tau=tau, gamma=gamma, train_freq=train_freq, gradient_steps=gradient_steps,
+            replay_buffer_class=replay_buffer_class, replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage, n_steps=n_steps,
+            target_update_interval=target_update_interval, exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps, exploration_final_eps=exploration_final_eps,
+            max_grad_norm=max_grad_norm, stats_window_size=stats_window_size, tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs, verbose=verbose, seed=seed, device=device, _init_setup_model=False,
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        if not isinstance(self.observation_space, spaces.Dict) or CANDIDATES not in self.observation_space.spaces:
+            raise ValueError(f"IMVEDQN needs a Dict(candidates, action_mask) observation space, "
+                             f"got {self.observation_space}")
+        super()._setup_model()
+        self.truncation = TruncationConfig(**self.truncation_kwargs)
+        if self.use_ensemble:
+            n_features = self.observation_space[CANDIDATES].shape[1]
+            self.upper_model = UpperTransitionModel(n_features, device=self.device, **self.ensemble_kwargs)
+        else:
+            self.upper_model = None
+
+    @property
+    def ensemble(self) -> ProbabilisticEnsemble | None:
+        """The probabilistic ensemble M_phi (None for plain double DQN)."""
+        return self.upper_model.ensemble if isinstance(self.upper_model, UpperTransitionModel) else None
+
+    # --- masked acting ---------------------------------------------------------------------------
+    def predict(self, observation: dict[str, np.ndarray], state: tuple[np.ndarray, ...] | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = False,
+                ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Masked epsilon-greedy: exploration draws uniformly among the valid candidates."""
+        if not deterministic and np.random.rand() < self.exploration_rate:  # noqa: NPY002 (SB3's seeding)
+            vectorized = self.policy.is_vectorized_observation(observation)
+            mask = np.asarray(observation[ACTION_MASK])
+            action = masked_random_actions(mask if vectorized else mask[None])
+            return (action if vectorized else action[0]), state
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:
+            action = masked_random_actions(np.asarray(self._last_obs[ACTION_MASK]))  # type: ignore[index]
+            return action, action
+        return super()._sample_action(learning_starts, action_noise, n_envs)
+
+    # --- losses ----------------------------------------------------------------------------------
+    def _value(self, obs: PyTorchObs) -> th.Tensor:
+        """Double-DQN bootstrap value: target network at the online network's masked argmax (B,);
+        0 where no candidate is valid."""
+        q_online, mask = self.q_net.q_values(obs)
+        best = q_online.argmax(dim=1, keepdim=True)
+        q_t = self.q_net_target(obs).gather(1, best).squeeze(1)
+        return th.where(mask.any(1), q_t, th.zeros_like(q_t))
+
+    def _regression(self, pred: th.Tensor, target: th.Tensor) -> th.Tensor:
+        if self.loss == "mse":
+            return (pred - target) ** 2
+        return F.smooth_l1_loss(pred, target, reduction="none")
+
+    @th.no_grad()
+    def imve_rollout(self, obs: PyTorchObs, actions: th.Tensor) -> dict[str, th.Tensor]:
+        """Imagined rollout and targets of eq. 27 from real states (no gradient).
+
+        Step n = 0 is the real pair (s_t, a_t); later actions are the online network's masked
+        argmax on the imagined states. With ``N = N(s_t, a_t)`` (eq. 23) per sample,
+        ``y_n = sum_{i=n}^{N-1} gamma^{i-n} r_hat_i + gamma^{N-n} V(s_hat_N)``, cut at a predicted
+        terminal, where ``V`` is the double-DQN bootstrap value.
+
+        :return: dict of ``states (Nmax, B, J, F)``, ``actions (Nmax, B)``, ``targets (Nmax, B)``,
+            ``weights (Nmax, B)`` (w-hat of eq. 28), ``valid (Nmax, B)`` and ``horizon (B,)``.
+        """
+        assert self.upper_model is not None
+        cand, mask = obs[CANDIDATES].float(), obs[ACTION_MASK].float()
+        a = actions.reshape(-1).long()
+        n_max = self.truncation.n_max
+        states, acts, rewards, dones, weights = [cand], [a], [], [], []
+        horizon: th.Tensor | None = None
+        for n in range(n_max):
+            nxt, r, d, v = self.upper_model.step(states[n], mask, acts[n])
+            if horizon is None:
+                horizon = self.truncation.n(v)                           # eq. 23 at the real pair
+            weights.append(self.truncation.w(v).float())                 # eq. 28 at (s_hat_n, a_hat_n)
+            rewards.append(r.float())
+            dones.append(d.float())
+            states.append(nxt)
+            acts.append(self.q_net(self._obs(nxt, mask)).argmax(dim=1))
+        assert horizon is not None
+        values = [self._value(self._obs(s, mask)) for s in states[1:]]   # V(s_hat_{n+1}), n = 0..Nmax-1
+        targets = [th.zeros_like(rewards[0]) for _ in range(n_max)]
+        after = th.zeros_like(rewards[0])
+        for n in range(n_max - 1, -1, -1):                               # backward over the (short) horizon
+            boot = th.where(horizon == n + 1, values[n], after)
+            targets[n] = rewards[n] + self.gamma * (1.0 - dones[n]) * boot
+            after = targets[n]
+        alive = th.cumprod(th.stack([th.ones_like(dones[0]), *[1.0 - d for d in dones[:-1]]]), dim=0)
+        steps = th.arange(n_max, device=cand.device)[:, None]
+        valid = ((steps < horizon[None]).float() * alive)
+        return {"states": th.stack(states[:n_max]), "actions": th.stack(acts[:n_max]), "targets": th.stack(targets),
+                "weights": th.stack(weights), "valid": valid, "horizon": horizon}
+
+    @staticmethod
+    def _obs(candidates: th.Tensor, mask: th.Tensor) -> dict[str, th.Tensor]:
+        return {CANDIDATES: candidates, ACTION_MASK: mask}
+
+    def imve_loss(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """Eq. 26: ``mean_b sum_{n < N} w-hat_n (Q(s_hat_n, a_hat_n) - y_n)^2``."""
+        roll = self.imve_rollout(obs, actions)
+        n_max, b = roll["actions"].shape
+        mask = obs[ACTION_MASK].float()
+        states = roll["states"].reshape(n_max * b, *roll["states"].shape[2:])
+        q = self.q_net(self._obs(states, mask.repeat(n_max, 1)))
+        q = q.gather(1, roll["actions"].reshape(-1, 1)).reshape(n_max, b)
+        per = self._regression(q, roll["targets"]) * roll["weights"] * roll["valid"]
+        return per.sum(0).mean(), roll
+
+    def train_ensemble(self, gradient_steps: int, batch_size: int | None = None) -> float:
+        """Fit the ensemble on replay transitions (eq. 18); returns the mean NLL (nan if no ensemble)."""
+        if not isinstance(self.upper_model, UpperTransitionModel) or gradient_steps <= 0:
+            return float("nan")
+        nlls = []
+        for _ in range(gradient_steps):
+            d = self.replay_buffer.sample(batch_size or self.ensemble_batch_size, env=self._vec_normalize_env)
+            nlls.append(self.upper_model.train_step(d.observations, d.actions, d.next_observations,
+                                                    d.rewards, d.dones))
+        self.ensemble_updates += gradient_steps
+        return float(np.mean(nlls))
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        if self.ensemble_gradient_steps > 0 and isinstance(self.upper_model, UpperTransitionModel):
+            self.logger.record("train/ensemble_nll", self.train_ensemble(self.ensemble_gradient_steps))
+        use_imve = self.upper_model is not None and self.imve_coef > 0 and self.ensemble_updates >= self.imve_starts
+        td_losses, imve_losses, horizons, weights = [], [], [], []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            # n-step / semi-MDP buffers give per-sample discounts (gamma^k), else gamma
+            discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+            with th.no_grad():
+                next_v = self._value(replay_data.next_observations).reshape(-1, 1)       # double DQN
+                target_q = replay_data.rewards + (1 - replay_data.dones) * discounts * next_v
+            current_q = self.q_net(replay_data.observations).gather(1, replay_data.actions.long())
+            td_loss = self._regression(current_q, target_q).mean()                        # eq. 5
+            loss = td_loss
+            td_losses.append(td_loss.item())
+            if use_imve:
+                imve, roll = self.imve_loss(replay_data.observations, replay_data.actions)   # eqs. 26-27
+                loss = loss + self.imve_coef * imve
+                imve_losses.append(imve.item())
+                horizons.append(roll["horizon"].float().mean().item())
+                weights.append((roll["weights"] * roll["valid"]).sum().item() / max(roll["valid"].sum().item(), 1.0))
+            if not th.isfinite(loss):
+                raise ValueError(f"non-finite loss {loss.item()} in IMVEDQN.train")
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/td_loss", np.mean(td_losses))
+        total = np.mean(td_losses) + (self.imve_coef * np.mean(imve_losses) if imve_losses else 0.0)
+        self.logger.record("train/loss", total)
+        if imve_losses:
+            self.logger.record("train/imve_loss", np.mean(imve_losses))
+            self.logger.record("train/imve_N", np.mean(horizons))
+            self.logger.record("train/imve_w", np.mean(weights))
+
+    def learn(self: SelfIMVEDQN, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
+              tb_log_name: str = "IMVEDQN", reset_num_timesteps: bool = True, progress_bar: bool = False,
+              ) -> SelfIMVEDQN:
+        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
+                             progress_bar=progress_bar)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "upper_model", "truncation"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, other = super()._get_torch_save_params()
+        if isinstance(self.upper_model, UpperTransitionModel):
+            state_dicts = [*state_dicts, "upper_model", "upper_model.ensemble.optimizer"]
+        return state_dicts, other
