@@ -14,14 +14,52 @@ outcome is decided (rules 4-5).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
-from swarm_gym.evaders import apf_direction
+from swarm_gym.evaders import apf_direction_wj
 from swarm_gym.scenario import ScenarioConfig
 
 ONGOING, PURSUERS_WIN, EVADERS_WIN = 0, 1, -1
+BACKENDS = ("auto", "numba", "numpy")
+BACKEND_ENV = "SWARM_GYM_ENGINE_BACKEND"
+_NUMBA: ModuleType | None = None
+_NUMBA_ERROR: str | None = None
+
+
+def _numba_kernels() -> ModuleType | None:
+    """The compiled step module, imported on first use (None when numba is not installed)."""
+    global _NUMBA, _NUMBA_ERROR
+    if _NUMBA is None and _NUMBA_ERROR is None:
+        try:
+            from swarm_gym import _engine_numba
+            _NUMBA = _engine_numba
+        except ImportError as exc:  # numba missing or broken: the numpy path is used
+            _NUMBA_ERROR = str(exc)
+    return _NUMBA
+
+
+def resolve_backend(backend: str | None = None) -> str:
+    """The step implementation to use: ``"numba"`` (compiled, when numba imports) or ``"numpy"``.
+
+    :param backend: ``"auto"`` (numba when available), ``"numba"`` (required: ``ValueError``
+        when numba is missing) or ``"numpy"``; ``None`` reads the ``SWARM_GYM_ENGINE_BACKEND``
+        environment variable (default ``"auto"``).
+    """
+    if backend is None:
+        backend = os.environ.get(BACKEND_ENV, "auto") or "auto"
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "numpy":
+        return "numpy"
+    if _numba_kernels() is None:
+        if backend == "numba":
+            raise ValueError(f"backend='numba' needs numba, which failed to import: {_NUMBA_ERROR}")
+        return "numpy"
+    return "numba"
 
 
 @dataclass
@@ -48,14 +86,20 @@ class StepEvents:
 
 
 def pairwise_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Euclidean distances between (B, N, 2) and (B, M, 2) points: (B, N, M)."""
-    d = a[:, :, None, :] - b[:, None, :, :]
-    return np.sqrt(np.sum(d * d, axis=-1))
+    """Euclidean distances between (B, N, 2) and (B, M, 2) points: (B, N, M), as
+    ``sqrt(dx * dx + dy * dy)``."""
+    dx = a[..., 0][:, :, None] - b[..., 0][:, None, :]
+    dy = a[..., 1][:, :, None] - b[..., 1][:, None, :]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def clip_speed(vel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     """Scale each velocity down to at most v_max (eq. 0); vel (..., N, 2), vmax (N,)."""
-    speed = np.sqrt(np.sum(vel * vel, axis=-1))
+    vx, vy = vel[..., 0], vel[..., 1]
+    speed = np.sqrt(vx * vx + vy * vy)
     factor = np.where(speed > vmax, vmax / np.maximum(speed, 1e-12), 1.0)
     return vel * factor[..., None]
 
@@ -109,11 +153,16 @@ class SwarmEngine:
     :param n_worlds: B.
     :param seed: seed of world 0; world b uses ``numpy.random.SeedSequence(seed).spawn``
         children unless :meth:`reset` is given explicit seeds.
+    :param backend: step implementation, see :func:`resolve_backend` (``None``: environment
+        variable ``SWARM_GYM_ENGINE_BACKEND``, default ``"auto"``). Both implementations give
+        bit-identical trajectories; ``self.backend`` says which one runs.
     """
 
-    def __init__(self, config: ScenarioConfig, n_worlds: int = 1, seed: int | None = None) -> None:
+    def __init__(self, config: ScenarioConfig, n_worlds: int = 1, seed: int | None = None,
+                 backend: str | None = None) -> None:
         if isinstance(n_worlds, bool) or not isinstance(n_worlds, int | np.integer) or n_worlds < 1:
             raise ValueError(f"n_worlds must be a positive integer, got {n_worlds!r}")
+        self.backend = resolve_backend(backend)
         self.config = config
         self.n_worlds = int(n_worlds)
         c = config
@@ -145,6 +194,15 @@ class SwarmEngine:
         # the evader repulsion mask: evader j is not its own repulsor (W = I + J + K)
         self._self_mask = np.ones((j, i + j + k), dtype=bool)
         self._self_mask[np.arange(j), i + np.arange(j)] = False
+        self._self_mask_wj = np.ascontiguousarray(self._self_mask.T)     # (W, J)
+        self._obstacle_on = np.ones((b, k), dtype=bool)
+        self._world_index = np.arange(b)
+        self._obstacle_lim = self.half_extent - c.obstacle_radius
+        if self.backend == "numba":
+            self._constants = _NUMBA.pack_constants(
+                self.capture_radius, self.p_vmax, self.e_vmax, self.target, self.half_extent, c.dt,
+                c.influence_range, c.target_radius, c.agent_radius, c.obstacle_radius, c.obstacle_interval,
+                c.max_steps)
 
     # ----------------------------------------------------------------------------------------
     def seed(self, seeds: list[int | None] | int | None) -> None:
@@ -209,10 +267,9 @@ class SwarmEngine:
     def evader_velocities(self) -> np.ndarray:
         """APF velocities (eq. 38) of the evaders from the current state, (B, J, 2)."""
         rep_pos = np.concatenate([self.p_pos, self.e_pos, self.o_pos], axis=1)
-        rep_active = np.concatenate(
-            [self.p_active, self.e_active, np.ones((self.n_worlds, self.n_obstacles), dtype=bool)], axis=1)
-        mask = rep_active[:, None, :] & self._self_mask[None]
-        direction = apf_direction(self.e_pos, self.target, rep_pos, mask, self.config.influence_range)
+        rep_active = np.concatenate([self.p_active, self.e_active, self._obstacle_on], axis=1)
+        mask = rep_active[:, :, None] & self._self_mask_wj[None]            # (B, W, J)
+        direction = apf_direction_wj(self.e_pos, self.target, rep_pos, mask, self.config.influence_range)
         return direction * (self.e_vmax[None, :, None] * self.e_active[..., None])
 
     def step(self, pursuer_velocity: np.ndarray) -> StepEvents:
@@ -227,7 +284,9 @@ class SwarmEngine:
         vel = np.asarray(pursuer_velocity, dtype=np.float64)
         if vel.shape != expected:
             raise ValueError(f"pursuer_velocity must have shape {expected}, got {vel.shape}")
-        if not np.all(np.isfinite(vel)):
+        if self.backend == "numba":
+            return self._step_numba(vel)
+        if not np.isfinite(vel).all():
             raise ValueError("pursuer_velocity contains NaN or inf")
         live = self.outcome == ONGOING                                   # (B,)
         p_move = self.p_active & live[:, None]
@@ -242,20 +301,24 @@ class SwarmEngine:
 
         # rules 1-3: captures
         d_pe = pairwise_distance(self.p_pos, self.e_pos)
-        eligible = (p_move[:, :, None] & self.e_active[:, None, :]
-                    & (d_pe < self.capture_radius[None, :, None]))
+        eligible = d_pe < self.capture_radius[None, :, None]
+        eligible &= p_move[:, :, None]
+        eligible &= self.e_active[:, None, :]
         new_capt, captor = resolve_captures(d_pe, eligible)
-        self.e_captured |= new_capt
-        self.captured_by = np.where(new_capt, captor, self.captured_by)
-        self.e_active &= ~new_capt
-        frozen = np.zeros_like(self.p_active)
-        bb, jj = np.nonzero(new_capt)
-        frozen[bb, captor[bb, jj]] = True
-        self.p_active &= ~frozen
+        if captor.max(initial=-1) >= 0:                                  # any capture this step
+            self.e_captured |= new_capt
+            self.captured_by = np.where(new_capt, captor, self.captured_by)
+            self.e_active &= ~new_capt
+            bb, jj = np.nonzero(new_capt)
+            self.p_active[bb, captor[bb, jj]] = False
+        else:
+            self.captured_by = self.captured_by.copy()
 
         # arrivals
-        d_t = np.sqrt(np.sum((self.e_pos - self.target) ** 2, axis=-1))
-        new_arr = self.e_active & (d_t < c.target_radius)
+        ax = self.e_pos[..., 0] - self.target[0]
+        ay = self.e_pos[..., 1] - self.target[1]
+        new_arr = np.sqrt(ax * ax + ay * ay) < c.target_radius
+        new_arr &= self.e_active
         self.e_arrived |= new_arr
         self.e_active &= ~new_arr
         self.e_vel = self.e_vel * self.e_active[..., None]
@@ -282,16 +345,42 @@ class SwarmEngine:
                           pursuer_collisions=coll, terminated=decided, truncated=truncated,
                           outcome=self.outcome.copy())
 
+    def _step_numba(self, vel: np.ndarray) -> StepEvents:
+        """:meth:`step` through the compiled kernel (same trajectory as the numpy path)."""
+        b, i, j = self.n_worlds, self.n_pursuers, self.n_evaders
+        n_p_pos, n_p_vel = np.empty_like(self.p_pos), np.empty_like(self.p_vel)
+        n_e_pos, n_e_vel = np.empty_like(self.e_pos), np.empty_like(self.e_vel)
+        n_o_pos, n_o_vel = np.empty_like(self.o_pos), np.empty_like(self.o_vel)
+        n_captured_by, n_t, n_outcome = (np.empty_like(self.captured_by), np.empty_like(self.t),
+                                         np.empty_like(self.outcome))
+        new_capt, new_arr = np.empty((b, j), dtype=bool), np.empty((b, j), dtype=bool)
+        coll = np.empty((b, i), dtype=np.int64)
+        terminated, truncated = np.empty(b, dtype=bool), np.empty(b, dtype=bool)
+        ok = _NUMBA.step_worlds(
+            self.p_pos, self.p_vel, self.e_pos, self.e_vel, self.o_pos, self.o_vel, self.o_schedule,
+            self.p_active, self.e_active, self.e_captured, self.e_arrived, self.captured_by, self.t,
+            self.outcome, self.collisions, vel, self._constants, n_p_pos, n_p_vel, n_e_pos, n_e_vel, n_o_pos,
+            n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll, terminated, truncated)
+        if not ok:
+            raise ValueError("pursuer_velocity contains NaN or inf")
+        self.p_pos, self.p_vel, self.e_pos, self.e_vel = n_p_pos, n_p_vel, n_e_pos, n_e_vel
+        self.o_pos, self.o_vel = n_o_pos, n_o_vel
+        self.captured_by, self.t, self.outcome = n_captured_by, n_t, n_outcome
+        return StepEvents(new_captures=new_capt, captured_by=n_captured_by.copy(), new_arrivals=new_arr,
+                          pursuer_collisions=coll, terminated=terminated, truncated=truncated,
+                          outcome=n_outcome.copy())
+
     def _move_obstacles(self, live: np.ndarray) -> None:
         if self.n_obstacles == 0:
             return
         c = self.config
         boundary = (self.t % c.obstacle_interval == 0) & (self.t > 0) & live
-        interval = np.minimum(self.t // c.obstacle_interval, self.n_intervals - 1)
-        scheduled = self.o_schedule[np.arange(self.n_worlds), interval]
-        self.o_vel = np.where(boundary[:, None, None], scheduled, self.o_vel)
+        if boundary.any():
+            interval = np.minimum(self.t // c.obstacle_interval, self.n_intervals - 1)
+            scheduled = self.o_schedule[self._world_index, interval]
+            self.o_vel = np.where(boundary[:, None, None], scheduled, self.o_vel)
         pos = self.o_pos + c.dt * self.o_vel * live[:, None, None]
-        lim = self.half_extent - c.obstacle_radius
+        lim = self._obstacle_lim
         over, under = pos > lim, pos < -lim
         pos = np.where(over, 2 * lim - pos, np.where(under, -2 * lim - pos, pos))
         self.o_vel = np.where(over | under, -self.o_vel, self.o_vel)

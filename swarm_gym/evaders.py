@@ -18,14 +18,35 @@ def apf_direction(evader_pos: np.ndarray, target: np.ndarray, repulsor_pos: np.n
     :param repulsor_mask: (B, J, W) bool, which repulsors act on which evader (excludes self).
     :return: unit direction per evader, (B, J, 2); zero where the field vanishes.
     """
-    to_target = target - evader_pos
-    dist_t = np.sqrt(np.sum(to_target * to_target, axis=-1, keepdims=True))
-    attract = to_target / np.maximum(dist_t, 1e-9)
-    diff = evader_pos[:, :, None, :] - repulsor_pos[:, None, :, :]          # (B, J, W, 2)
-    d2 = np.sum(diff * diff, axis=-1)                                       # (B, J, W)
-    act = repulsor_mask & (d2 < influence_range * influence_range) & (d2 > 0.0)
-    inv = np.where(act, 1.0 / np.where(act, d2, 1.0), 0.0)
-    repulse = np.sum(diff * inv[..., None], axis=2)
-    v = attract + repulse
-    norm = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
-    return np.where(norm > 1e-9, v / np.maximum(norm, 1e-9), 0.0)
+    return apf_direction_wj(evader_pos, target, repulsor_pos, np.swapaxes(repulsor_mask, 1, 2), influence_range)
+
+
+def apf_direction_wj(evader_pos: np.ndarray, target: np.ndarray, repulsor_pos: np.ndarray,
+                     repulsor_mask_wj: np.ndarray, influence_range: float) -> np.ndarray:
+    """:func:`apf_direction` (eq. 38) with the mask given as (B, W, J) (or broadcastable to it).
+
+    The x and y components are computed separately, on (B, W, J) arrays, and the repulsion is
+    summed over W in repulsor order: the same floating-point operations as the compiled engine
+    step, so both give bit-identical directions.
+    """
+    ex, ey = evader_pos[..., 0], evader_pos[..., 1]                     # (B, J)
+    tx, ty = target[0] - ex, target[1] - ey
+    den_t = np.maximum(np.sqrt(tx * tx + ty * ty), 1e-9)
+    dx = ex[:, None, :] - repulsor_pos[..., 0][:, :, None]               # (B, W, J)
+    dy = ey[:, None, :] - repulsor_pos[..., 1][:, :, None]
+    d2 = dx * dx + dy * dy
+    act = d2 < influence_range * influence_range
+    act &= d2 > 0.0
+    act &= repulsor_mask_wj
+    inv = np.divide(1.0, d2, out=np.zeros_like(d2), where=act)
+    dx *= inv
+    dy *= inv
+    vx = tx / den_t + dx.sum(axis=1)
+    vy = ty / den_t + dy.sum(axis=1)
+    norm = np.sqrt(vx * vx + vy * vy)
+    ok = norm > 1e-9
+    den = np.maximum(norm, 1e-9)
+    out = np.empty(evader_pos.shape)
+    out[..., 0] = np.where(ok, vx / den, 0.0)
+    out[..., 1] = np.where(ok, vy / den, 0.0)
+    return out
