@@ -5,9 +5,12 @@
 confidence intervals, mean captures, arrivals and collisions; ``--out table.md`` / ``table.csv``
 writes the table too. All instances of one scenario are stepped as one batch of worlds.
 
-Fixed instances: the engine is seeded with :data:`CALIBRATION_SEED`, and world k draws its
-episode from child k of ``SeedSequence(CALIBRATION_SEED)``, so instance k is the same whatever
-the number of instances (the first 60 of a 100-instance run are a 60-instance run).
+Fixed instances: instance k of a set with base seed s is the world drawn by
+``numpy.random.default_rng(s + k)`` (``engine.seed([s + k for k in range(n)])``), the world an env
+gives after ``reset(seed=s + k)``. Instance k is thus the same whatever the number of instances
+(the first 60 of a 100-instance run are a 60-instance run), and with the default base seed
+:data:`CALIBRATION_SEED` the calibration instances are the evaluation instances of
+``agents.evaluate`` (its ``EVAL_SEED``).
 
 design.md's bands: stand-still wins at most 10% at every size; nearest-chase wins between 10% and
 75% at V10, V15 and V20; the best scripted baseline stays below 90%.
@@ -32,7 +35,7 @@ from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.policies import GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import PRESET_SIZES, ScenarioConfig, preset
 
-CALIBRATION_SEED = 20240601
+CALIBRATION_SEED = 10_000
 DEFAULT_SCENARIOS = tuple(f"V{n}" for n in PRESET_SIZES)
 POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
     "stand-still": lambda: stand_still,
@@ -87,7 +90,8 @@ def run_instances(config: ScenarioConfig, policy: Callable[[SwarmEngine], np.nda
     """
     if isinstance(n_instances, bool) or not isinstance(n_instances, int | np.integer) or n_instances < 1:
         raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
-    engine = SwarmEngine(config, n_worlds=int(n_instances), seed=seed)
+    engine = SwarmEngine(config, n_worlds=int(n_instances))
+    engine.seed([seed + k for k in range(int(n_instances))])
     engine.reset()
     for _ in range(config.max_steps):
         if not np.any(engine.outcome == ONGOING):
@@ -198,7 +202,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="arena width and start bands scaled with sqrt(N / 10)")
     parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="preset names")
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
-    parser.add_argument("--seed", type=int, default=CALIBRATION_SEED, help="seed of the instance set")
+    parser.add_argument("--seed", type=int, default=CALIBRATION_SEED, help="base seed: instance k uses seed + k")
     parser.add_argument("--out", action="append", default=[],
                         help="also write the table here (.md or .csv); may be repeated")
     parser.add_argument("--check", action="store_true", help="exit 1 when design.md's bands are violated")

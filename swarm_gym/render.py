@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.figure import Figure
@@ -200,13 +201,10 @@ class FrameRenderer:
         self.e_capt = ax.scatter(empty[:, 0], empty[:, 1], s=28, c="black", marker="x", linewidths=1.2, zorder=6)
         self.e_arr = ax.scatter(empty[:, 0], empty[:, 1], s=26, facecolors="none", edgecolors=EVADER, marker="s",
                                 linewidths=1.0, zorder=6)
-        self.p_text = [ax.text(0, 0, str(i), fontsize=fs, color=PURSUER, ha="left", va="bottom", zorder=7)
-                       for i in range(n_pursuers)]
-        self.e_text = [ax.text(0, 0, str(j), fontsize=fs, color=EVADER, ha="left", va="bottom", zorder=7)
-                       for j in range(n_evaders)]
-        self.status = ax.text(-hx + 0.4, hy - 0.4, "", fontsize=8, ha="left", va="top", zorder=8,
-                              bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 1.5})
-        self.label_offset = 0.25
+        # agent numbers are drawn onto the finished frame with Pillow: matplotlib text is most of a frame's cost
+        self.font_px = max(8, round(fs * dpi / 72 * 1.25))
+        self.font = _label_font(self.font_px)
+        self.status_font = _label_font(max(9, round(8 * dpi / 72 * 1.2)))
 
     def draw(self, snap: Mapping[str, Any], trails: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
         """Update the artists from a one-world snapshot and return the frame (H, W, 3) uint8."""
@@ -238,16 +236,41 @@ class FrameRenderer:
         self.trail_p.set_segments(_polylines(np.asarray(trails["p_pos"])) if "p_pos" in trails else [])
         self.trail_e.set_segments(_polylines(np.asarray(trails["e_pos"])) if "e_pos" in trails else [])
         self.trail_o.set_segments(_polylines(np.asarray(trails["o_pos"])) if "o_pos" in trails else [])
-        off = self.label_offset
-        for i, txt in enumerate(self.p_text):
-            txt.set_position((p[i, 0] + off, p[i, 1] + off))
-        for j, txt in enumerate(self.e_text):
-            txt.set_position((e[j, 0] + off, e[j, 1] + off))
-            txt.set_alpha(1.0 if ea[j] else 0.45)
-        self.status.set_text(_status_line(snap))
         self.canvas.draw()
-        buf = np.asarray(self.canvas.buffer_rgba())
-        return np.ascontiguousarray(buf[..., :3])
+        frame = np.ascontiguousarray(np.asarray(self.canvas.buffer_rgba())[..., :3])
+        return self._label(frame, p, e, pa, ea, _status_line(snap))
+
+    def _label(self, frame: np.ndarray, p: np.ndarray, e: np.ndarray, pa: np.ndarray, ea: np.ndarray,
+               status: str) -> np.ndarray:
+        """Number the agents (pursuers above right, evaders below right) and write the status line."""
+        from PIL import Image, ImageDraw
+
+        h = frame.shape[0]
+        img = Image.fromarray(frame)
+        draw = ImageDraw.Draw(img)
+        to_px = self.ax.transData.transform
+        teams = ((p, pa, PURSUER, PURSUER_LIGHT, -1.15), (e, ea, EVADER, EVADER_LIGHT, 0.1))
+        for pos, active, color, faded, dy in teams:
+            if len(pos) == 0:
+                continue
+            for n, (x, y) in enumerate(to_px(pos)):
+                fill = color if active[n] else faded
+                draw.text((x + 4, h - y + dy * self.font_px), str(n), fill=fill, font=self.font)
+        x0, y0 = self.ax.transAxes.transform((0.0, 1.0))
+        corner = (x0 + 8, h - y0 + 8)
+        box = draw.textbbox(corner, status, font=self.status_font)
+        draw.rectangle((box[0] - 2, box[1] - 2, box[2] + 2, box[3] + 2), fill=(255, 255, 255))
+        draw.text(corner, status, fill=(0, 0, 0), font=self.status_font)
+        return np.asarray(img)
+
+
+def _label_font(px: int) -> Any:
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=px)
+    except (TypeError, ImportError, OSError):            # Pillow without FreeType: its bitmap font
+        return ImageFont.load_default()
 
 
 def _outcome_word(outcome: int) -> str:
@@ -347,6 +370,26 @@ class HumanViewer:
             self.image = None
 
 
+_HUMAN: HumanViewer | None = None
+
+
+def render_human(engine: SwarmEngine, world: int = 0, allocation: np.ndarray | None = None,
+                 trails: Mapping[str, np.ndarray] | None = None, size: tuple[int, int] = (960, 540)) -> None:
+    """``render_mode="human"``: show :func:`render_frame` in the module's interactive window."""
+    global _HUMAN
+    if _HUMAN is None:
+        _HUMAN = HumanViewer()
+    _HUMAN.show(render_frame(engine, world, allocation, trails, size))
+
+
+def close_human() -> None:
+    """Close the window of :func:`render_human` (no-op when none is open)."""
+    global _HUMAN
+    if _HUMAN is not None:
+        _HUMAN.close()
+        _HUMAN = None
+
+
 # --------------------------------------------------------------------------------------------
 # the trajectory figure (Fig. 6)
 def _window_bounds(n: int, panels: int | Sequence[int]) -> list[tuple[int, int]]:
@@ -407,12 +450,13 @@ def _draw_panel(ax: Any, hist: list[dict[str, Any]], a: int, b: int, label_agent
     ax.scatter(e[arr, 0], e[arr, 1], s=36, facecolors="none", edgecolors=EVADER, marker="s", linewidths=1.2, zorder=7)
     if label_agents:
         fs = 6.5 if max(len(pa), len(ea)) > 15 else 8
+        halo = [patheffects.withStroke(linewidth=2.2, foreground="white")]
         for i in range(len(p)):
             ax.annotate(str(i), p[i], xytext=(3, 3), textcoords="offset points", fontsize=fs, color=PURSUER,
-                        alpha=1.0 if pa[i] else 0.6, zorder=8)
+                        alpha=1.0 if pa[i] else 0.6, zorder=8, path_effects=halo, fontweight="bold")
         for j in range(len(e)):
             ax.annotate(str(j), e[j], xytext=(3, -9), textcoords="offset points", fontsize=fs, color=EVADER,
-                        alpha=1.0 if ea[j] else 0.6, zorder=8)
+                        alpha=1.0 if ea[j] else 0.6, zorder=8, path_effects=halo, fontweight="bold")
     t0, t1 = int(hist[a]["t"]), int(last["t"])
     ax.set_title(f"steps {t0}-{t1}:  captured {int(capt.sum())}, arrived {int(arr.sum())}", fontsize=10)
     pad = 0.6
@@ -471,8 +515,8 @@ def trajectory_figure(history: Sequence[Mapping[str, Any]], path: str | os.PathL
     n_cols = 1 if len(windows) == 1 else 2
     n_rows = -(-len(windows) // n_cols)
     panel_w = 7.0
-    panel_h = panel_w * (hy / hx) + 0.6
-    fig = Figure(figsize=(panel_w * n_cols, panel_h * n_rows + 1.3), dpi=dpi, facecolor="white")
+    panel_h = panel_w * (hy / hx) + 0.45
+    fig = Figure(figsize=(panel_w * n_cols, panel_h * n_rows + 0.75), dpi=dpi, facecolor="white", layout="compressed")
     FigureCanvasAgg(fig)
     axes = fig.subplots(n_rows, n_cols, squeeze=False)
     for ax, (a, b) in zip(axes.flat, windows, strict=False):
@@ -487,9 +531,7 @@ def trajectory_figure(history: Sequence[Mapping[str, Any]], path: str | os.PathL
                  f"{int(np.sum(last['e_captured']))}/{n_j}, arrived {int(np.sum(last['e_arrived']))}/{n_j}, "
                  f"collisions {int(last['collisions'])}")
     fig.suptitle(title, fontsize=12)
-    fig.legend(handles=_legend_handles(), loc="lower center", ncol=5, fontsize=8.5, frameon=False)
-    bottom = 1.0 / (panel_h * n_rows + 1.3)
-    fig.tight_layout(rect=(0, bottom * 0.95, 1, 0.97))
+    fig.legend(handles=_legend_handles(), loc="outside lower center", ncol=5, fontsize=8.5, frameon=False)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.png")
@@ -516,6 +558,12 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float 
     from PIL import Image
 
     images = [Image.fromarray(np.asarray(f)) for f in frames]
+    # one palette for the whole animation, from a mosaic of up to 8 frames spread over it (fast and
+    # flicker-free; frames of a rendered episode share a few dozen colours)
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(8, len(frames))).round().astype(int))
+    mosaic = Image.fromarray(np.concatenate([np.asarray(frames[k]) for k in picks], axis=0))
+    palette = mosaic.quantize(colors=255, method=Image.Quantize.FASTOCTREE)
+    images = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.gif")
