@@ -324,6 +324,8 @@ def test_frozen_agents_never_move_again() -> None:
         assert np.array_equal(eng.p_pos[p_frozen], p_before[p_frozen])
         assert np.array_equal(eng.e_pos[e_frozen], e_before[e_frozen])
         assert not np.any(eng.p_vel[p_frozen]) and not np.any(eng.e_vel[e_frozen])
+        # agents frozen by this very step already report zero velocity
+        assert not np.any(eng.p_vel[~eng.p_active]) and not np.any(eng.e_vel[~eng.e_active])
         # frozen agents never come back
         assert not np.any(eng.p_active[p_frozen]) and not np.any(eng.e_active[e_frozen])
         # finished worlds stand still as a whole
@@ -490,7 +492,7 @@ def test_same_seed_gives_bit_identical_trajectories() -> None:
     for _ in range(2):
         eng = SwarmEngine(cfg, n_worlds=3, seed=123)
         eng.reset()
-        runs.append([eng.state_dict()] + rollout(eng, 120, seed=9))
+        runs.append([eng.state_dict()] + rollout(eng, 120, seed=9, reset_world=1))
     for s1, s2 in zip(*runs, strict=True):
         for key in s1:
             assert np.array_equal(s1[key], s2[key]), key
@@ -568,3 +570,21 @@ def test_step_rejects_nan_and_inf(bad: float) -> None:
         eng.step(cmd)
     for key, value in state.items():
         assert np.array_equal(getattr(eng, key), value), key
+
+
+@pytest.mark.parametrize("backend", ["numpy"], indirect=True)
+def test_backends_give_bit_identical_trajectories(backend: str) -> None:
+    """The compiled step and the numpy step follow the same floating-point path (engine docstring)."""
+    if "numba" not in _available_backends():
+        pytest.skip("numba is not installed")
+    cfg = preset("V15", n_obstacles=8, max_steps=150)
+    engines = [SwarmEngine(cfg, n_worlds=4, seed=31, backend=name) for name in ("numpy", "numba")]
+    assert [e.backend for e in engines] == ["numpy", "numba"]
+    runs = []
+    for eng in engines:
+        eng.reset()
+        runs.append(rollout(eng, 150, seed=5))
+    for t, (s1, s2) in enumerate(zip(*runs, strict=True)):
+        for key in s1:
+            assert np.array_equal(s1[key], s2[key]), (t, key)
+    assert runs[0][-1]["e_captured"].any()
