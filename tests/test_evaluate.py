@@ -184,3 +184,26 @@ def test_eval_cli(tmp_path, capsys):
     assert "torch threads: 1" in out and "| greedy_pursuit |" in out and "| uq_hrl |" in out
     assert [r.policy for r in table.results] == ["stand_still", "greedy_pursuit", "uq_hrl"]
     assert (tmp_path / "t.md").exists() and (tmp_path / "t.csv").exists()
+
+
+def test_eval_cli_loads_saved_models_and_runs_them_on_another_size(tmp_path, capsys):
+    """SB3 .zip files of both layers (untrained, built on V10) evaluated on V15 through the CLI."""
+    import gymnasium as gym
+
+    from agents.imve_dqn import IMVEDQN
+    from agents.maddpg import MADDPG
+
+    upper = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), policy_kwargs=dict(net_arch=[16]), seed=0)
+    lower = MADDPG("MlpPolicy", SwarmPathEnv("V10"), policy_kwargs=dict(net_arch=[16], share_actor="level"),
+                   buffer_size=100, seed=0)
+    upper.save(tmp_path / "upper.zip")
+    lower.save(tmp_path / "lower.zip")
+    parser = argparse.ArgumentParser()
+    add_cli(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["eval", "--scenario", "V15", "--n-instances", "2", "--policies", "stand_still",
+                              "--upper", str(tmp_path / "upper.zip"), "--lower", str(tmp_path / "lower.zip")])
+    table = args.func(args)
+    assert [r.policy for r in table.results] == ["stand_still", "uq_hrl"]
+    res = table.results[1]
+    assert res.scenario == "V15" and np.all(res.outcome != 0) and np.all(np.isfinite(res.returns))
+    assert "| uq_hrl |" in capsys.readouterr().out
