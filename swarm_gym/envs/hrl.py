@@ -112,6 +112,7 @@ class SwarmHRLEnv(gym.Env):
             "effectiveness": self.round.value,
             "allocation": self.round.allocation[0].copy(),
             "pursuer": self.round.pursuer,
+            "decisions_left": len(self.round.order) - self.round.k,
             "interaction_step": self.core.interaction_step,
             "captures": int(eng.e_captured[0].sum()),
             "arrivals": int(eng.e_arrived[0].sum()),
