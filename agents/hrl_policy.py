@@ -41,7 +41,8 @@ from swarm_gym.policies import action_to_velocity
 
 #: H from the round's last allocation decision: ``h_fn(observation, action) -> (n,) int``, with
 #: ``observation`` the upper Dict observation of that decision (``candidates`` (n, J, F),
-#: ``action_mask`` (n, J)) and ``action`` (n,) the evader chosen; the H of eq. 21.
+#: ``action_mask`` (n, J)) and ``action`` (n,) the evader chosen (-1, with an all-zero
+#: observation, in a world that had no pursuer left to allocate); the H of eq. 21.
 HFn = Callable[[dict[str, np.ndarray], np.ndarray], np.ndarray]
 Allocator = Callable[[SwarmEngine], np.ndarray]
 
