@@ -544,7 +544,8 @@ def trajectory_figure(history: Sequence[Mapping[str, Any]], path: str | os.PathL
 def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 10.0) -> Path:
     """Write RGB frames (H, W, 3) uint8 as a looping animated GIF, atomically (temp file + os.replace).
 
-    :param fps: frames per second (GIF delays are whole milliseconds).
+    :param fps: frames per second (GIF delays are whole hundredths of a second, so 1000 / fps is rounded
+        to 10 ms).
     """
     if len(frames) == 0:
         raise ValueError("frames must not be empty")
@@ -567,7 +568,7 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float 
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.gif")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=max(1, round(1000 / fps)),
+    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=10 * max(1, round(100 / fps)),
                    loop=0, optimize=False)
     os.replace(tmp, out)
     return out
