@@ -183,7 +183,8 @@ def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_in
     """Eq. 43 of the learned, exact, greedy and random allocations on ``n_instances`` fixed instances.
 
     :return: per method: ``effectiveness`` (mean E), ``ratio`` (mean of E / E_opt), ``min_ratio``,
-        ``optimal`` (fraction of instances within 1e-9 of the optimum).
+        ``optimal`` (fraction of instances within 1e-9 of the optimum), ``gap_closed`` (mean E minus
+        random's, over the exact optimum's minus random's: how much of the room above random is used).
     """
     seeds = seed + np.arange(n_instances)
     eng = instance_engine(scenario, seeds)
@@ -196,20 +197,23 @@ def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_in
         "greedy": np.array([solve_greedy(q[b], vmax)[0] for b in range(n_instances)]),
         "random": np.array([solve_random(q[b], vmax, rng=rng)[0] for b in range(n_instances)]),
     }
-    opt = values["exact"]
+    opt, rand = values["exact"], values["random"]
+    room = float(opt.mean() - rand.mean())
     return {k: {"effectiveness": float(v.mean()), "ratio": float(np.mean(v / opt)),
-                "min_ratio": float(np.min(v / opt)), "optimal": float(np.mean(v >= opt - 1e-9))}
+                "min_ratio": float(np.min(v / opt)), "optimal": float(np.mean(v >= opt - 1e-9)),
+                "gap_closed": float((v.mean() - rand.mean()) / room) if room > 0 else float("nan")}
             for k, v in values.items()}
 
 
 def allocation_table(results: dict[str, dict[str, float]], title: str = "") -> str:
     """Markdown table of :func:`evaluate_allocation`."""
     lines = [f"**{title}**", ""] if title else []
-    lines += ["| allocation | mean E (eq. 43) | mean % of exact optimum | worst % | instances at optimum |",
-              "|---|---:|---:|---:|---:|"]
+    lines += ["| allocation | mean E (eq. 43) | mean % of exact optimum | worst % | instances at optimum "
+              "| % of the random-to-optimum gap closed |",
+              "|---|---:|---:|---:|---:|---:|"]
     for name, r in results.items():
         lines.append(f"| {name} | {r['effectiveness']:.4f} | {100 * r['ratio']:.2f} | {100 * r['min_ratio']:.2f} "
-                     f"| {100 * r['optimal']:.0f}% |")
+                     f"| {100 * r['optimal']:.0f}% | {100 * r['gap_closed']:.1f} |")
     return "\n".join(lines)
 
 

@@ -203,3 +203,31 @@ def test_bad_arguments() -> None:
         IMVEDQN("SwarmQPolicy", env, loss="l1")
     with pytest.raises(ValueError, match="Dict"):
         IMVEDQN("SwarmQPolicy", gym.make("CartPole-v1"))
+
+
+def test_buffer_discounts_are_used() -> None:
+    """A semi-MDP buffer's per-sample discounts (gamma^k) replace gamma in the TD target."""
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    class FixedDiscountBuffer(DictReplayBuffer):
+        fixed = None
+
+        def sample(self, batch_size, env=None):
+            if FixedDiscountBuffer.fixed is None:
+                s = super().sample(batch_size, env)
+                FixedDiscountBuffer.fixed = s._replace(discounts=th.full_like(s.rewards, 0.5))
+            return FixedDiscountBuffer.fixed
+
+    model = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), replay_buffer_class=FixedDiscountBuffer,
+                    learning_starts=1000, **{k: v for k, v in SMALL.items() if k != "learning_starts"})
+    model.learn(total_timesteps=40)                                    # fills the buffer, no training yet
+    d = model.replay_buffer.sample(16)
+    with th.no_grad():
+        q = model.q_net(d.observations).gather(1, d.actions.long())
+        v = model._value(d.next_observations).reshape(-1, 1)
+        y = d.rewards + (1 - d.dones) * 0.5 * v
+        y_gamma = d.rewards + (1 - d.dones) * model.gamma * v
+    model.train(gradient_steps=1, batch_size=16)
+    logged = model.logger.name_to_value["train/td_loss"]
+    assert logged == pytest.approx(((q - y) ** 2).mean().item(), rel=1e-5)
+    assert not np.isclose(logged, ((q - y_gamma) ** 2).mean().item(), rtol=1e-3)
