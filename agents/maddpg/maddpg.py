@@ -64,6 +64,8 @@ class MADDPG(OffPolicyAlgorithm):
     :param noise_decay_fraction: fraction of ``total_timesteps`` over which the std decays.
     :param max_grad_norm: gradient-norm clipping of actors and critics (None: no clipping).
     :param policy_delay: update the actors and targets every ``policy_delay`` critic updates.
+    :param actor_warmup_updates: critic updates before the first actor update (lets the critics
+        fit a warm-started actor before its gradient is trusted; 0: from the start).
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
@@ -101,6 +103,7 @@ class MADDPG(OffPolicyAlgorithm):
         noise_decay_fraction: float = 0.5,
         max_grad_norm: float | None = 1.0,
         policy_delay: int = 1,
+        actor_warmup_updates: int = 0,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -122,6 +125,9 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
         if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
             raise ValueError(f"policy_delay must be a positive integer, got {policy_delay!r}")
+        if isinstance(actor_warmup_updates, bool) or not isinstance(actor_warmup_updates, int) \
+                or actor_warmup_updates < 0:
+            raise ValueError(f"actor_warmup_updates must be an integer >= 0, got {actor_warmup_updates!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm!r}")
         super().__init__(
@@ -153,6 +159,7 @@ class MADDPG(OffPolicyAlgorithm):
         self.noise_decay_fraction = noise_decay_fraction
         self.max_grad_norm = max_grad_norm
         self.policy_delay = policy_delay
+        self.actor_warmup_updates = actor_warmup_updates
         self._n_critic_updates = 0
         if _init_setup_model:
             self._setup_model()
@@ -280,18 +287,22 @@ class MADDPG(OffPolicyAlgorithm):
             critic_losses.append(critic_loss.item() / self.critic.n_agents)
             self._n_critic_updates += 1
 
+            actor_due = self._n_critic_updates > self.actor_warmup_updates
             if self._n_critic_updates % self.policy_delay == 0:
                 # eq. 15: agent i's own action comes from its actor, the others' from the batch
                 own = self.actor(data.observations)
+                self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
                 actor_loss = -self._masked_mean(self.critic.q_own_action(data.observations, data.actions, own), mask)
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()
-                if self.max_grad_norm is not None:
-                    th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
-                self.actor.optimizer.step()
+                self.critic.requires_grad_(True)
+                if actor_due:
+                    self.actor.optimizer.zero_grad()
+                    actor_loss.backward()
+                    if self.max_grad_norm is not None:
+                        th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+                    self.actor.optimizer.step()
+                    polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
                 actor_losses.append(actor_loss.item() / self.critic.n_agents)
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
 
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

@@ -1,0 +1,362 @@
+"""Lower-layer pre-training (Algorithm 1, lines 6-11) and evaluation on SwarmPath-v0.
+
+``pretrain_lower`` trains MADDPG for E_pl episodes of T_l = 300 steps on a scenario with the
+greedy allocator (eq. 43) and writes the model (``.zip``), the learning curve (the paper's
+Fig. 4b, PNG and CSV) and TensorBoard logs. ``evaluate_lower`` runs any lower policy on a fixed
+set of instances and reports the mean path reward (eq. 13) and collisions per episode;
+``swarm-hrl pretrain-lower`` is the CLI entry.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.vec_env import VecMonitor
+from torch.nn import functional as F
+
+from agents.maddpg.maddpg import MADDPG
+
+EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (training uses other seeds)
+
+LowerPolicy = Callable[[np.ndarray], np.ndarray]
+
+
+def _make_vec_env(scenario: str, n_envs: int, seed: int | None, ability_obs: bool, **overrides: Any):
+    from swarm_gym.envs.path import SwarmPathVecEnv
+
+    return SwarmPathVecEnv(n_envs, scenario=scenario, ability_obs=ability_obs, seed=seed, **overrides)
+
+
+def as_policy(policy: Any) -> LowerPolicy:
+    """A callable ``obs (B, I, D) -> action (B, I, 2)`` from a callable or an object with ``predict``."""
+    if hasattr(policy, "predict"):
+        return lambda obs: policy.predict(obs, deterministic=True)[0]
+    if callable(policy):
+        return policy
+    raise ValueError(f"policy must be callable or have predict(), got {type(policy).__name__}")
+
+
+def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
+                   ability_obs: bool = False, **overrides: Any) -> dict[str, float]:
+    """Run ``policy`` on ``n_instances`` fixed instances (instance b seeded ``seed + b``), one
+    episode each, all worlds batched in one engine.
+
+    :return: ``path_reward`` (mean over episodes of the episode's summed eq. 13 over pursuers and
+        steps), ``path_reward_step`` (mean eq. 13 per active pursuer-step), ``collisions``,
+        ``captures``, ``arrivals`` (per episode), ``win_rate`` and ``steps`` (mean length).
+    """
+    if isinstance(n_instances, bool) or not isinstance(n_instances, int) or n_instances < 1:
+        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
+    act = as_policy(policy)
+    env = _make_vec_env(scenario, n_instances, seed, ability_obs, **overrides)
+    obs = env.reset()
+    n = n_instances
+    running = np.ones(n, dtype=bool)
+    ret = np.zeros(n)
+    agent_steps = np.zeros(n)
+    length = np.zeros(n)
+    final: dict[str, np.ndarray] = {k: np.zeros(n) for k in ("collisions", "captures", "arrivals", "win")}
+    while running.any():
+        active = np.any(obs != 0.0, axis=-1)  # frozen pursuers' rows are zeros
+        action = np.asarray(act(obs), dtype=np.float32).reshape(env.num_envs, *env.action_space.shape)
+        obs, rewards, dones, infos = env.step(action)
+        ret += rewards * running
+        agent_steps += active.sum(axis=1) * running
+        length += running
+        for b in np.nonzero(dones & running)[0]:  # loop over finished worlds, not agents
+            info = infos[b]
+            final["collisions"][b] = info["collisions"]
+            final["captures"][b] = info["captures"]
+            final["arrivals"][b] = info["arrivals"]
+            final["win"][b] = float(info.get("is_success", False))
+        running &= ~dones
+    env.close()
+    if not np.all(np.isfinite(ret)):
+        raise ValueError("evaluation returned a non-finite path reward")
+    return {
+        "path_reward": float(ret.mean()),
+        "path_reward_std": float(ret.std()),
+        "path_reward_step": float(ret.sum() / max(agent_steps.sum(), 1.0)),
+        "collisions": float(final["collisions"].mean()),
+        "captures": float(final["captures"].mean()),
+        "arrivals": float(final["arrivals"].mean()),
+        "win_rate": float(final["win"].mean()),
+        "steps": float(length.mean()),
+    }
+
+
+def comparison_table(results: dict[str, dict[str, float]], n_instances: int, scenario: str) -> str:
+    """A Markdown table of :func:`evaluate_lower` results, one row per policy."""
+    lines = [f"Lower policies on {n_instances} fixed {scenario} instances (greedy allocator), per episode:", "",
+             "| policy | path reward (eq. 13, sum) | path reward / pursuer-step | collisions | captures | "
+             "arrivals | win rate |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        lines.append(f"| {name} | {r['path_reward']:.1f} +- {r['path_reward_std']:.1f} | {r['path_reward_step']:.3f} "
+                     f"| {r['collisions']:.2f} | {r['captures']:.2f} | {r['arrivals']:.2f} | {r['win_rate']:.2f} |")
+    return "\n".join(lines)
+
+
+class EpisodeCurveCallback(BaseCallback):
+    """Records (timesteps, episode return, collisions, captures) of every finished episode."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.rows: list[tuple[int, float, float, float]] = []
+
+    def _on_step(self) -> bool:
+        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
+            if done and "episode" in info:
+                self.rows.append((self.num_timesteps, float(info["episode"]["r"]),
+                                  float(info.get("collisions", np.nan)), float(info.get("captures", np.nan))))
+        return True
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Path, window: int = 8) -> Path:
+    """Write ``learning_curve.csv`` and ``learning_curve.png`` (the paper's Fig. 4b)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    csv_path = out_dir / "learning_curve.csv"
+    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".learning_curve.csv.")
+    with os.fdopen(fd, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "timesteps", "episode_return", "collisions", "captures"])
+        for k, row in enumerate(rows):
+            w.writerow([k + 1, *row])
+    os.replace(tmp, csv_path)
+    png_path = out_dir / "learning_curve.png"
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    if rows:
+        ret = np.array([r[1] for r in rows])
+        ep = np.arange(1, len(ret) + 1)
+        ax.plot(ep, ret, alpha=0.3, color="tab:blue", label="episode")
+        if len(ret) >= window:
+            smooth = np.convolve(ret, np.ones(window) / window, mode="valid")
+            ax.plot(ep[window - 1:], smooth, color="tab:blue", label=f"mean of {window}")
+        ax.legend()
+    ax.set_xlabel("episode")
+    ax.set_ylabel("path reward (eq. 13, sum)")
+    ax.set_title("Lower-layer pre-training (Fig. 4b)")
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".learning_curve.", suffix=".png")
+    os.close(fd)
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, png_path)
+    return png_path
+
+
+def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit_updates: int = 1500,
+                    noise_std: float = 0.1, batch_size: int = 512, seed: int = 0) -> float:
+    """Warm start (ours, not in the paper): roll ``teacher`` (e.g. straight-line pursuit) with
+    Gaussian action noise for ``steps`` vector steps, store the transitions in the model's replay
+    buffer (so the critics first learn the teacher's values), and fit the actors to the teacher's
+    actions by least squares on the rows of active pursuers. Returns the final fit loss.
+    """
+    rng = np.random.default_rng(seed)
+    act_fn = as_policy(teacher)
+    obs = env.reset()
+    model.replay_buffer.reset_active()
+    xs, ys = [], []
+    for _ in range(steps):
+        target = np.asarray(act_fn(obs), dtype=np.float32)
+        noisy = np.clip(target + noise_std * rng.standard_normal(target.shape), -1, 1).astype(np.float32)
+        new_obs, rewards, dones, infos = env.step(noisy)
+        active = np.any(obs != 0.0, axis=-1)
+        xs.append(obs[active])
+        ys.append(target[active])
+        nxt = new_obs.copy()
+        for b in np.nonzero(dones)[0]:  # loop over finished worlds
+            nxt[b] = infos[b]["terminal_observation"]
+        model.replay_buffer.add(obs, nxt, noisy, rewards, dones, infos)
+        obs = new_obs
+    model._last_obs = obs  # the run goes on from here (learn(reset_num_timesteps=False))
+    model._last_original_obs = obs
+    x = th.as_tensor(np.concatenate(xs), dtype=th.float32, device=model.device)
+    y = th.as_tensor(np.concatenate(ys), dtype=th.float32, device=model.device)
+    actor = model.actor
+    n_groups = actor.n_groups
+    opt = th.optim.Adam(actor.parameters(), lr=1e-3)
+    gen = th.Generator().manual_seed(seed)
+    loss = th.zeros(())
+    for _ in range(fit_updates):
+        idx = th.randint(0, x.shape[0], (batch_size,), generator=gen)
+        # every group of actors learns the same teacher: feed the rows through every group at once
+        pred = actor(x[idx].unsqueeze(1).expand(-1, n_groups, -1), th.arange(n_groups, device=model.device))
+        loss = F.mse_loss(pred, y[idx].unsqueeze(1).expand(-1, n_groups, -1))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    model.actor_target.load_state_dict(actor.state_dict())
+    return float(loss.item())
+
+
+def pretrain_lower(
+    scenario: str = "V10",
+    episodes: int = 20,
+    n_envs: int = 8,
+    seed: int = 0,
+    out_dir: str | os.PathLike = "runs/pretrain_lower",
+    share_actor: str = "level",
+    ability_obs: bool = False,
+    net_arch: list[int] | None = None,
+    model_kwargs: dict[str, Any] | None = None,
+    progress_bar: bool = False,
+    verbose: int = 0,
+    checkpoint_freq: int = 0,
+    warm_start: str | None = None,
+    warm_start_steps: int = 600,
+    **overrides: Any,
+) -> MADDPG:
+    """Algorithm 1, lines 6-11: pre-train the lower layer with MADDPG on SwarmPath-v0.
+
+    One "episode" is one episode of every one of the ``n_envs`` batched worlds, so the budget is
+    ``episodes * n_envs * T_l`` transitions (the paper: E_pl = 20 episodes of T_l = 300 steps).
+
+    :param scenario: preset name, e.g. ``"V10"``.
+    :param episodes: E_pl.
+    :param n_envs: worlds stepped together (SwarmPathVecEnv).
+    :param seed: seed of the model and of the training worlds.
+    :param out_dir: folder of ``model.zip``, ``learning_curve.{png,csv}``, ``tb/`` and ``config.json``.
+    :param share_actor: actor sharing mode (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
+    :param ability_obs: (I, 18) observations with rho_c and v_max.
+    :param net_arch: hidden sizes of actors and critics (default [64, 64]).
+    :param model_kwargs: extra :class:`MADDPG` arguments.
+    :param progress_bar: show SB3's progress bar.
+    :param verbose: SB3 verbosity.
+    :param checkpoint_freq: save a checkpoint every this many env steps (0: none).
+    :param warm_start: ``"pursuit"``: behaviour-clone straight-line pursuit first
+        (:func:`behaviour_clone`, ours); None: the paper's start from random actors.
+    :param warm_start_steps: vector steps of teacher rollouts for the warm start.
+    :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
+    :return: the trained model.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    th.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env = VecMonitor(_make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
+    horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
+    total = episodes * n_envs * horizon
+    kwargs: dict[str, Any] = dict(model_kwargs or {})
+    policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
+    policy_kwargs.setdefault("share_actor", share_actor)
+    if net_arch is not None:
+        policy_kwargs["net_arch"] = net_arch
+    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
+                   verbose=verbose, **kwargs)
+    reset = True
+    if warm_start is not None:
+        if warm_start != "pursuit":
+            raise ValueError(f"warm_start must be None or 'pursuit', got {warm_start!r}")
+        from swarm_gym.policies import StraightLinePursuit
+
+        bc_loss = behaviour_clone(model, StraightLinePursuit(), env, steps=warm_start_steps, seed=seed)
+        if verbose:
+            print(f"behaviour cloning of straight-line pursuit: fit loss {bc_loss:.4f}")
+        model.learning_starts = 0
+        reset = False
+    curve = EpisodeCurveCallback()
+    callbacks: list[BaseCallback] = [curve]
+    if checkpoint_freq > 0:
+        callbacks.append(CheckpointCallback(max(1, checkpoint_freq // n_envs), str(out / "checkpoints"),
+                                            name_prefix="maddpg"))
+    model.learn(total, callback=CallbackList(callbacks), progress_bar=progress_bar, tb_log_name="MADDPG",
+                reset_num_timesteps=reset)
+    fd, tmp = tempfile.mkstemp(dir=out, prefix=".model.", suffix=".zip")
+    os.close(fd)
+    model.save(tmp)
+    os.replace(tmp, out / "model.zip")
+    save_learning_curve(curve.rows, out)
+    meta = dict(scenario=scenario, episodes=episodes, n_envs=n_envs, seed=seed, share_actor=share_actor,
+                ability_obs=ability_obs, net_arch=net_arch, total_timesteps=total, overrides=overrides,
+                model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)})
+    _atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
+    return model
+
+
+def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
+                         ability_obs: bool = False, **overrides: Any) -> str:
+    """The README table: the learned lower policy against straight-line pursuit on fixed instances."""
+    from swarm_gym.policies import StraightLinePursuit
+
+    results = {
+        "straight-line pursuit": evaluate_lower(StraightLinePursuit(), scenario, n_instances, seed, ability_obs,
+                                                **overrides),
+        "MADDPG (pre-trained)": evaluate_lower(model, scenario, n_instances, seed, ability_obs, **overrides),
+    }
+    return comparison_table(results, n_instances, scenario)
+
+
+def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
+    model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
+                           out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
+                           net_arch=args.net_arch, progress_bar=args.progress_bar, verbose=args.verbose,
+                           checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start,
+                           model_kwargs=dict(batch_size=args.batch_size, learning_rate=args.learning_rate,
+                                             noise_std=args.noise_std, noise_std_final=args.noise_std_final,
+                                             actor_warmup_updates=args.actor_warmup_updates))
+    print(f"model written to {Path(args.out) / 'model.zip'}")
+    if args.eval_instances > 0:
+        print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pretrain-lower`` to the ``swarm-hrl`` command line."""
+    p = subparsers.add_parser("pretrain-lower", help="pre-train the lower layer (MADDPG) on SwarmPath-v0",
+                              description=pretrain_lower.__doc__.splitlines()[0] if pretrain_lower.__doc__ else None)
+    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
+    p.add_argument("--episodes", type=int, default=20, help="E_pl: episodes of every batched world (default 20)")
+    p.add_argument("--n-envs", type=int, default=8, help="batched worlds (default 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/pretrain_lower", help="output folder")
+    p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
+    p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
+    p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
+    p.add_argument("--batch-size", type=int, default=1256)
+    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--warm-start", default=None, choices=["pursuit"],
+                   help="behaviour-clone straight-line pursuit before MADDPG (ours; default: none, as the paper)")
+    p.add_argument("--noise-std", type=float, default=0.3, help="initial exploration std")
+    p.add_argument("--noise-std-final", type=float, default=0.05, help="final exploration std")
+    p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
+    p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
+    p.add_argument("--eval-instances", type=int, default=100,
+                   help="compare with straight-line pursuit on this many fixed instances (0: skip)")
+    p.add_argument("--progress-bar", action="store_true")
+    p.add_argument("--verbose", type=int, default=1)
+    p.set_defaults(func=_cmd_pretrain_lower)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.maddpg.pretrain")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_cli(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

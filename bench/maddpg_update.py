@@ -1,0 +1,141 @@
+"""Milliseconds per MADDPG update (eqs. 14-15): batched (stacked weights) against a per-agent loop.
+
+Both implementations do the same work per update on the same replay buffer: sample a batch,
+one critic step for every agent (targets from the target actors and critics), one actor step for
+every agent (its own action from its actor, the others from the batch), polyak updates. The
+batched one is ``MADDPG.train`` (``share_actor="per_agent"``, one actor and critic per agent as
+in the paper); the reference keeps one ``nn.Sequential`` actor and critic per agent and loops
+over agents in Python, as most MADDPG code does.
+
+Usage: ``python bench/maddpg_update.py [--agents 20] [--batch 1256] [--repeats 20]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.utils import polyak_update
+from torch import nn
+from torch.nn import functional as F
+
+from agents.maddpg import MADDPG
+from swarm_gym.envs.path import SwarmPathVecEnv
+
+
+def fill_buffer(model: MADDPG, n: int, rng: np.random.Generator) -> None:
+    buf = model.replay_buffer
+    n_i, d = model.observation_space.shape
+    for _ in range(n):
+        obs = rng.uniform(-1, 1, (1, n_i, d)).astype(np.float32)
+        nxt = rng.uniform(-1, 1, (1, n_i, d)).astype(np.float32)
+        act = rng.uniform(-1, 1, (1, n_i, 2)).astype(np.float32)
+        r = rng.normal(size=n_i)
+        info = {"agent_rewards": r, "agent_active": rng.uniform(size=n_i) > 0.05}
+        buf.add(obs, nxt, act, np.array([r.sum()]), np.array([rng.uniform() < 0.01]), [info])
+
+
+class LoopMADDPG:
+    """Reference: one actor and one centralised critic per agent, updated in a Python loop."""
+
+    def __init__(self, n_agents: int, obs_dim: int, act_dim: int, hidden: list[int], lr: float, gamma: float,
+                 tau: float, max_grad_norm: float) -> None:
+        def mlp(i: int, o: int, out_act: type[nn.Module] | None) -> nn.Sequential:
+            sizes = [i, *hidden, o]
+            layers: list[nn.Module] = []
+            for k in range(len(sizes) - 1):
+                layers.append(nn.Linear(sizes[k], sizes[k + 1]))
+                layers.append(nn.ReLU() if k < len(sizes) - 2 else (out_act() if out_act else nn.Identity()))
+            return nn.Sequential(*layers)
+
+        self.n, self.gamma, self.tau, self.max_grad_norm = n_agents, gamma, tau, max_grad_norm
+        c_in = n_agents * (obs_dim + act_dim)
+        self.actors = [mlp(obs_dim, act_dim, nn.Tanh) for _ in range(n_agents)]
+        self.critics = [mlp(c_in, 1, None) for _ in range(n_agents)]
+        self.actor_targets = [mlp(obs_dim, act_dim, nn.Tanh) for _ in range(n_agents)]
+        self.critic_targets = [mlp(c_in, 1, None) for _ in range(n_agents)]
+        for src, dst in zip(self.actors + self.critics, self.actor_targets + self.critic_targets, strict=True):
+            dst.load_state_dict(src.state_dict())
+        self.actor_opts = [th.optim.Adam(a.parameters(), lr=lr) for a in self.actors]
+        self.critic_opts = [th.optim.Adam(c.parameters(), lr=lr) for c in self.critics]
+
+    def update(self, data) -> None:  # noqa: ANN001 - MultiAgentReplayBufferSamples
+        obs, act, nxt = data.observations, data.actions, data.next_observations
+        b = obs.shape[0]
+        with th.no_grad():
+            next_act = th.stack([self.actor_targets[i](nxt[:, i]) for i in range(self.n)], dim=1)
+            x_next = th.cat([nxt.reshape(b, -1), next_act.reshape(b, -1)], dim=1)
+        x = th.cat([obs.reshape(b, -1), act.reshape(b, -1)], dim=1)
+        for i in range(self.n):
+            mask = data.active[:, i]
+            with th.no_grad():
+                q_next = self.critic_targets[i](x_next)[:, 0]
+                y = data.agent_rewards[:, i] + self.gamma * (1 - data.dones[:, 0]) * data.next_active[:, i] * q_next
+            q = self.critics[i](x)[:, 0]
+            loss = (F.mse_loss(q, y, reduction="none") * mask).sum() / mask.sum().clamp(min=1)
+            self.critic_opts[i].zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.critics[i].parameters(), self.max_grad_norm)
+            self.critic_opts[i].step()
+        for i in range(self.n):
+            mask = data.active[:, i]
+            mixed = act.clone()
+            mixed[:, i] = self.actors[i](obs[:, i])
+            self.critics[i].requires_grad_(False)
+            q = self.critics[i](th.cat([obs.reshape(b, -1), mixed.reshape(b, -1)], dim=1))[:, 0]
+            self.critics[i].requires_grad_(True)
+            loss = -(q * mask).sum() / mask.sum().clamp(min=1)
+            self.actor_opts[i].zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(self.actors[i].parameters(), self.max_grad_norm)
+            self.actor_opts[i].step()
+        for src, dst in zip(self.actors + self.critics, self.actor_targets + self.critic_targets, strict=True):
+            polyak_update(src.parameters(), dst.parameters(), self.tau)
+
+
+def time_it(fn, repeats: int) -> float:  # noqa: ANN001
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, default=20)
+    parser.add_argument("--batch", type=int, default=1256)
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    th.set_num_threads(args.threads)
+    th.manual_seed(0)
+    rng = np.random.default_rng(0)
+    env = SwarmPathVecEnv(1, scenario=f"V{args.agents}" if args.agents in (10, 15, 20, 25, 30, 35) else "V10",
+                          n_pursuers=args.agents, n_evaders=args.agents)
+    model = MADDPG("MlpPolicy", env, batch_size=args.batch, buffer_size=4 * args.batch, seed=0,
+                   policy_kwargs=dict(net_arch=args.hidden, share_actor="per_agent"))
+    fill_buffer(model, 2 * args.batch, rng)
+    n_i, d = model.observation_space.shape
+    ref = LoopMADDPG(n_i, d, 2, args.hidden, lr=model.learning_rate, gamma=model.gamma, tau=model.tau,
+                     max_grad_norm=float(model.max_grad_norm or 1e9))
+    model._logger = None  # type: ignore[assignment]
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    batched = time_it(lambda: model.train(gradient_steps=1, batch_size=args.batch), args.repeats)
+    loop = time_it(lambda: ref.update(model.replay_buffer.sample(args.batch)), args.repeats)
+    print(f"MADDPG update, {n_i} agents, batch {args.batch}, hidden {args.hidden}, {args.threads} torch thread(s), "
+          f"median of {args.repeats}:")
+    print(f"  batched (stacked weights, MADDPG.train): {batched:8.2f} ms")
+    print(f"  per-agent Python loop (reference):       {loop:8.2f} ms")
+    print(f"  ratio loop / batched:                    {loop / batched:8.2f}x")
+
+
+if __name__ == "__main__":
+    main()
