@@ -401,10 +401,13 @@ def _split_names(text: str) -> list[str]:
 
 def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
                    interaction_step: int = 16) -> dict[str, SwarmPolicy]:
-    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths)."""
+    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
+    added whenever a path is given; a layer without a path falls back to its scripted stand-in)."""
     out: dict[str, SwarmPolicy] = {}
     for n in names:
         if n == "uq_hrl":
+            if not (upper or lower):
+                raise ValueError("policy 'uq_hrl' needs a trained model: give --upper and/or --lower")
             out[n] = hierarchical_from_paths(upper, lower, interaction_step)
         else:
             out[n] = scripted_policy(n)

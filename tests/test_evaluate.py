@@ -178,12 +178,15 @@ def test_eval_cli(tmp_path, capsys):
     sub = parser.add_subparsers(dest="command", required=True)
     add_cli(sub)
     args = parser.parse_args(["eval", "--scenario", "V10", "--n-instances", "3", "--policies",
-                              "stand_still,greedy_pursuit,uq_hrl", "--out", str(tmp_path / "t")])
+                              "stand_still,greedy_pursuit", "--out", str(tmp_path / "t")])
     table = args.func(args)
     out = capsys.readouterr().out
-    assert "torch threads: 1" in out and "| greedy_pursuit |" in out and "| uq_hrl |" in out
-    assert [r.policy for r in table.results] == ["stand_still", "greedy_pursuit", "uq_hrl"]
+    assert "torch threads: 1" in out and "| greedy_pursuit |" in out
+    assert [r.policy for r in table.results] == ["stand_still", "greedy_pursuit"]
     assert (tmp_path / "t.md").exists() and (tmp_path / "t.csv").exists()
+    args = parser.parse_args(["eval", "--n-instances", "2", "--policies", "uq_hrl"])
+    with pytest.raises(ValueError, match="needs a trained model"):
+        args.func(args)
 
 
 def test_eval_cli_loads_saved_models_and_runs_them_on_another_size(tmp_path, capsys):
