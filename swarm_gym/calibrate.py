@@ -148,7 +148,8 @@ def band_violations(rows: Sequence[CalibrationRow]) -> list[str]:
         if band and r.scenario in band["sizes"] and not band["low"] <= r.win_rate <= band["high"]:
             out.append(f"{r.policy} at {r.scenario}: {r.win_rate:.0%} outside [{band['low']:.0%}, {band['high']:.0%}]")
         if r.win_rate >= 0.90:
-            out.append(f"{r.policy} at {r.scenario}: {r.win_rate:.0%} >= 90% (no room for learning)")
+            out.append(f"{r.policy} at {r.scenario}: {r.win_rate:.0%} >= 90% (design.md: scripted baselines should "
+                       "stay below 90%, to leave learning room)")
     return out
 
 

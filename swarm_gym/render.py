@@ -257,7 +257,9 @@ class FrameRenderer:
                 fill = color if active[n] else faded
                 draw.text((x + 4, h - y + dy * self.font_px), str(n), fill=fill, font=self.font)
         x0, y0 = self.ax.transAxes.transform((0.0, 1.0))
-        corner = (x0 + 8, h - y0 + 8)
+        corner = (max(4.0, x0 + 8), max(3.0, h - y0 + 8))
+        if draw.textlength(status, font=self.status_font) > frame.shape[1] - 2 * x0 - 16:
+            corner = (4.0, 3.0)                      # a narrow (density-scaled) arena: the frame's corner
         box = draw.textbbox(corner, status, font=self.status_font)
         draw.rectangle((box[0] - 2, box[1] - 2, box[2] + 2, box[3] + 2), fill=(255, 255, 255))
         draw.text(corner, status, fill=(0, 0, 0), font=self.status_font)
