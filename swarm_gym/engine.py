@@ -47,7 +47,7 @@ def resolve_backend(backend: str | None = None) -> str:
 
     :param backend: ``"auto"`` (numba when available), ``"numba"`` (required: ``ValueError``
         when numba is missing) or ``"numpy"``; ``None`` reads the ``SWARM_GYM_ENGINE_BACKEND``
-        environment variable (default ``"auto"``).
+        environment variable (default ``"auto"``). Both give bit-identical trajectories.
     """
     if backend is None:
         backend = os.environ.get(BACKEND_ENV, "auto") or "auto"
@@ -56,10 +56,10 @@ def resolve_backend(backend: str | None = None) -> str:
     if backend == "numpy":
         return "numpy"
     if _numba_kernels() is None:
-        if backend == "numba":
-            raise ValueError(f"backend='numba' needs numba, which failed to import: {_NUMBA_ERROR}")
+        if backend != "auto":
+            raise ValueError(f"backend={backend!r} needs numba, which failed to import: {_NUMBA_ERROR}")
         return "numpy"
-    return "numba"
+    return "numba" if backend == "auto" else backend
 
 
 @dataclass
@@ -198,11 +198,8 @@ class SwarmEngine:
         self._obstacle_on = np.ones((b, k), dtype=bool)
         self._world_index = np.arange(b)
         self._obstacle_lim = self.half_extent - c.obstacle_radius
-        if self.backend == "numba":
-            self._constants = _NUMBA.pack_constants(
-                self.capture_radius, self.p_vmax, self.e_vmax, self.target, self.half_extent, c.dt,
-                c.influence_range, c.target_radius, c.agent_radius, c.obstacle_radius, c.obstacle_interval,
-                c.max_steps)
+        self._constants: np.ndarray | None = None
+        self._constants_from: tuple[np.ndarray, ...] = ()
 
     # ----------------------------------------------------------------------------------------
     def seed(self, seeds: list[int | None] | int | None) -> None:
@@ -284,7 +281,7 @@ class SwarmEngine:
         vel = np.asarray(pursuer_velocity, dtype=np.float64)
         if vel.shape != expected:
             raise ValueError(f"pursuer_velocity must have shape {expected}, got {vel.shape}")
-        if self.backend == "numba":
+        if self.backend != "numpy":
             return self._step_numba(vel)
         if not np.isfinite(vel).all():
             raise ValueError("pursuer_velocity contains NaN or inf")
@@ -347,6 +344,15 @@ class SwarmEngine:
 
     def _step_numba(self, vel: np.ndarray) -> StepEvents:
         """:meth:`step` through the compiled kernel (same trajectory as the numpy path)."""
+        src = (self.capture_radius, self.p_vmax, self.e_vmax, self.target, self.half_extent)
+        cf = self._constants_from
+        if (not cf or src[0] is not cf[0] or src[1] is not cf[1] or src[2] is not cf[2] or src[3] is not cf[3]
+                or src[4] is not cf[4]):
+            c = self.config                      # packed once, again only if an array was replaced
+            self._constants = _NUMBA.pack_constants(
+                *(np.asarray(a, dtype=np.float64) for a in src), c.dt, c.influence_range, c.target_radius,
+                c.agent_radius, c.obstacle_radius, c.obstacle_interval, c.max_steps)
+            self._constants_from = src
         b, i, j = self.n_worlds, self.n_pursuers, self.n_evaders
         n_p_pos, n_p_vel = np.empty_like(self.p_pos), np.empty_like(self.p_vel)
         n_e_pos, n_e_vel = np.empty_like(self.e_pos), np.empty_like(self.e_vel)

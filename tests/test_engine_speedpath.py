@@ -176,3 +176,23 @@ def test_backend_selection(monkeypatch: pytest.MonkeyPatch) -> None:
         SwarmEngine(cfg)
     monkeypatch.delenv(BACKEND_ENV)
     assert SwarmEngine(cfg).backend == fast_backends()[-1]       # auto: numba when it imports
+
+
+def test_replaced_constants_are_used_by_every_backend() -> None:
+    """A per-agent constant array replaced after construction (e.g. larger capture radii) takes
+    effect on the next step in every backend, as it does in the reference."""
+    cfg = preset("V10", n_obstacles=4)
+    engines = [ReferenceEngine(cfg, n_worlds=3, seed=8)] + [
+        SwarmEngine(cfg, n_worlds=3, seed=8, backend=name) for name in fast_backends()]
+    rng = np.random.default_rng(1)
+    for eng in engines:
+        eng.reset()
+        eng.step(np.zeros((3, cfg.n_pursuers, 2)))       # the compiled path packs its constants here
+        eng.capture_radius = eng.capture_radius * 8.0     # everyone within reach of someone
+    v = chase(engines[0], rng)
+    events = [eng.step(v) for eng in engines]
+    assert events[0].new_captures.sum() > 0
+    for eng, ev in zip(engines[1:], events[1:], strict=True):
+        for key in STATE:
+            assert np.array_equal(getattr(eng, key), getattr(engines[0], key)), key
+        assert np.array_equal(ev.new_captures, events[0].new_captures)
