@@ -188,7 +188,8 @@ def test_replaced_constants_are_used_by_every_backend() -> None:
     for eng in engines:
         eng.reset()
         eng.step(np.zeros((3, cfg.n_pursuers, 2)))       # the compiled path packs its constants here
-        eng.capture_radius = eng.capture_radius * 8.0     # everyone within reach of someone
+        eng.e_pos = eng.p_pos.copy() + np.array([1.5, 0.0])  # 1.5 m off: out of reach of the preset radii
+        eng.capture_radius = eng.capture_radius * 3.0     # ... and within reach of the new ones
     v = chase(engines[0], rng)
     events = [eng.step(v) for eng in engines]
     assert events[0].new_captures.sum() > 0
