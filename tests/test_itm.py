@@ -1,0 +1,110 @@
+"""Integration training method (Algorithm 1): artefacts, resume, ablation switches, configuration errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.imve_dqn.buffers import OptionDictReplayBuffer
+from agents.itm import ABLATIONS, ITMRun, make_config, train_itm
+from tests.test_tb_helpers import tensorboard_scalars
+
+TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10,
+            overrides=dict(max_steps=40),
+            upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
+                              ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
+            ensemble=dict(n_members=3, hidden_sizes=(16, 16)))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("itm")
+    run = train_itm("V10", "quick", seed=0, out=out, **TINY)
+    return run, out
+
+
+def test_tiny_itm_writes_every_artifact(tiny_run):
+    run, out = tiny_run
+    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2
+    for name in ("config.json", "state.json", "upper.zip", "lower.zip", "h_history.csv", "h_over_time.png",
+                 "cross_curve.csv", "cross_curve.png", "upper_pretrain/model.zip", "upper_pretrain/learning_curve.png",
+                 "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png", "cross/upper_buffer.pkl",
+                 "cross/lower_buffer.pkl", "cross/callback.json"):
+        assert (out / name).is_file(), name
+    assert set(run.state["wall_seconds"]) == {"upper", "lower", "cross"}
+    curve = (out / "cross_curve.csv").read_text().strip().splitlines()
+    assert curve[0].startswith("episode") and len(curve) == 3
+    tags = tensorboard_scalars(out / "tb" / "cross")
+    assert "train/td_loss" in tags and "hrl/episode_return" in tags
+
+
+def test_resume_continues_counters_and_buffers(tmp_path):
+    out = tmp_path / "run"
+    first = train_itm("V10", "quick", seed=1, out=out, until_episodes=1, **TINY)
+    assert first.state["phase"] == "cross" and first.state["cross_episodes"] == 1
+    steps_1 = first.upper.num_timesteps
+    upper_buf_1, lower_buf_1 = first.upper.replay_buffer.size(), first.lower.replay_buffer.size()
+    lower_steps_1 = first.lower_trainer.steps
+    assert steps_1 > 0 and upper_buf_1 > 0 and lower_buf_1 > 0
+    with pytest.raises(ValueError, match="holds a run already"):
+        train_itm("V10", "quick", seed=1, out=out, **TINY)
+    second = train_itm("V10", "quick", seed=1, out=out, resume=True, **TINY)
+    assert second.state["phase"] == "done" and second.state["cross_episodes"] == 2
+    # the resumed run started from the interrupted one's counters and buffers, then grew them
+    assert second.upper.num_timesteps > steps_1
+    assert second.upper.replay_buffer.size() > upper_buf_1
+    assert second.lower.replay_buffer.size() > lower_buf_1
+    assert second.lower_trainer.steps > lower_steps_1
+    assert second.state["wall_seconds"]["upper"] == first.state["wall_seconds"]["upper"]  # not re-run
+    steps = [s for s, _ in tensorboard_scalars(out / "tb" / "cross")["train/td_loss"]]
+    assert steps == sorted(steps) and max(steps) > steps_1 >= min(steps)   # TensorBoard steps continue
+
+
+def test_resume_with_another_configuration_is_refused(tmp_path):
+    out = tmp_path / "run"
+    train_itm("V10", "quick", seed=2, out=out, until_episodes=1, **TINY)
+    with pytest.raises(ValueError, match="configuration differs"):
+        train_itm("V10", "quick", seed=2, out=out, resume=True, **{**TINY, "e_c": 3})
+
+
+def test_ablations_switch_phases_and_h(tmp_path):
+    run = ITMRun(make_config("quick", "ITM/UL&LL", **{**TINY, "e_c": 1}), tmp_path / "ul", seed=3).run()
+    assert not (tmp_path / "ul" / "upper_pretrain").exists() and not (tmp_path / "ul" / "lower_pretrain").exists()
+    assert run.state["phase"] == "done"
+    run = ITMRun(make_config("quick", "H13", **{**TINY, "e_c": 1}), tmp_path / "h13", seed=3).run()
+    assert run.env.env_method("get_interaction_step") == [13]
+    assert run.ens_cb.h_history == []
+    assert set(ABLATIONS) >= {"ITM/UL", "ITM/LL", "ITM/UL&LL", "H13", "H16", "H19", "noIMVE"}
+
+
+@pytest.mark.parametrize("kwargs, field", [(dict(e_c=0), "e_c"), (dict(fixed_h=0), "fixed_h"),
+                                           (dict(option_discount="x"), "option_discount")])
+def test_bad_config_names_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        make_config("quick", **kwargs)
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_config("fast")
+
+
+def test_option_buffer_discounts_are_gamma_to_option_fraction():
+    import gymnasium as gym
+
+    import swarm_gym  # noqa: F401
+
+    env = gym.make("SwarmHRL-v0")
+    buf = OptionDictReplayBuffer(100, env.observation_space, env.action_space, device="cpu", gamma=0.9, h_ref=16)
+    obs, _ = env.reset(seed=0)
+    ks = []
+    for _ in range(25):
+        a = int(np.flatnonzero(obs["action_mask"])[0])
+        nxt, r, term, trunc, info = env.step(a)
+        buf.add({k: v[None] for k, v in obs.items()}, {k: v[None] for k, v in nxt.items()}, np.array([[a]]),
+                np.array([r]), np.array([term]), [info])
+        ks.append(info["option_steps"])
+        obs = nxt
+    d = buf.discounts[: buf.size(), 0]
+    np.testing.assert_allclose(d, 0.9 ** (np.array(ks) / 16.0), rtol=1e-6)
+    assert set(np.unique(d)) == {1.0, np.float32(0.9)}          # within-round decisions and 16-step options
+    sample = buf.sample(64)
+    assert sample.discounts is not None and sample.discounts.shape == (64, 1)
+    json.dumps(float(sample.discounts.mean()))
