@@ -61,6 +61,20 @@ class StackedLinear(nn.Module):
         return th.einsum("bni,nio->bno", x, w) + b
 
 
+def polar_action(x: th.Tensor) -> th.Tensor:
+    """The ``"polar"`` actor head for eq. 8's (|v|, psi) actions: three outputs (s, u_x, u_y) give
+    ``a0 = tanh(s)`` and ``a1 = atan2(u_y, u_x) / pi``. Headings psi = -pi and +pi are the same
+    direction; a tanh on a1 must jump between them (a pursuer whose target is behind it), while
+    the direction vector (u_x, u_y) varies smoothly. (Ours: the paper does not say.)"""
+    return th.stack([th.tanh(x[..., 0]), th.atan2(x[..., 2], x[..., 1]) / math.pi], dim=-1)
+
+
+def polar_features(a: th.Tensor) -> th.Tensor:
+    """Critic features of (|v|, psi) actions: (a0, cos(pi a1), sin(pi a1)), continuous across psi = +-pi."""
+    psi = math.pi * a[..., 1]
+    return th.stack([a[..., 0], th.cos(psi), th.sin(psi)], dim=-1)
+
+
 class MultiAgentActor(nn.Module):
     """Deterministic actors pi_beta^i(z^i) in [-1, 1] (eq. 15), one weight set per group.
 
@@ -70,12 +84,15 @@ class MultiAgentActor(nn.Module):
     :param n_groups: number of distinct actors.
     :param groups: (I,) group of each agent of the training swarm.
     :param activation_fn: hidden activation.
+    :param action_head: ``"tanh"`` (every column squashed by tanh) or ``"polar"`` (see
+        :func:`polar_action`; act_dim must be 2).
     """
 
     def __init__(self, obs_dim: int, act_dim: int, net_arch: list[int], n_groups: int, groups: np.ndarray,
-                 activation_fn: type[nn.Module] = nn.ReLU) -> None:
+                 activation_fn: type[nn.Module] = nn.ReLU, action_head: str = "tanh") -> None:
         super().__init__()
-        sizes = [obs_dim, *net_arch, act_dim]
+        self.action_head = action_head
+        sizes = [obs_dim, *net_arch, act_dim + (1 if action_head == "polar" else 0)]
         self.layers = nn.ModuleList(StackedLinear(n_groups, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         self.activation = activation_fn()
         self.register_buffer("groups", th.as_tensor(np.asarray(groups), dtype=th.long))
@@ -91,6 +108,8 @@ class MultiAgentActor(nn.Module):
             x = layer(x, groups)
             if k < len(self.layers) - 1:
                 x = self.activation(x)
+        if self.action_head == "polar":
+            return polar_action(x)
         return th.tanh(x)
 
 
@@ -104,22 +123,28 @@ class CentralCritic(nn.Module):
     :param act_dim: columns of one action row.
     :param net_arch: hidden layer sizes.
     :param activation_fn: hidden activation.
+    :param action_features: ``"raw"`` or ``"polar"`` (:func:`polar_features`, act_dim must be 2).
     """
 
     def __init__(self, n_agents: int, obs_dim: int, act_dim: int, net_arch: list[int],
-                 activation_fn: type[nn.Module] = nn.ReLU) -> None:
+                 activation_fn: type[nn.Module] = nn.ReLU, action_features: str = "raw") -> None:
         super().__init__()
         if not net_arch:
             raise ValueError("net_arch of the critic needs at least one hidden layer")
-        self.n_agents, self.obs_dim, self.act_dim = n_agents, obs_dim, act_dim
-        in_dim = n_agents * (obs_dim + act_dim)
+        self.action_features = action_features
+        self.n_agents, self.obs_dim = n_agents, obs_dim
+        self.act_dim = act_dim + (1 if action_features == "polar" else 0)   # feature columns per agent
+        in_dim = n_agents * (obs_dim + self.act_dim)
         sizes = [in_dim, *net_arch, 1]
         self.layers = nn.ModuleList(StackedLinear(n_agents, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         self.activation = activation_fn()
         self.optimizer: th.optim.Optimizer
 
+    def _features(self, actions: th.Tensor) -> th.Tensor:
+        return polar_features(actions) if self.action_features == "polar" else actions
+
     def _first(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        x = th.cat([obs.flatten(1), actions.flatten(1)], dim=1)                 # (B, I*(D+A))
+        x = th.cat([obs.flatten(1), self._features(actions).flatten(1)], dim=1)  # (B, I*(D+A))
         first = self.layers[0]
         return th.einsum("bx,nxo->bno", x, first.weight) + first.bias          # every critic, same input
 
@@ -137,7 +162,8 @@ class CentralCritic(nn.Module):
 
         Agent i's slot of critic i takes ``own[:, i]`` (differentiable); the other agents' actions
         stay those of the batch. The first layer is linear in the actions, so this is the batch
-        pre-activation plus ``(own_i - a_i) W_i,i`` with W_i,i critic i's weights on slot i.
+        pre-activation plus ``(f(own_i) - f(a_i)) W_i,i`` with W_i,i critic i's weights on slot i and
+        f the action features.
         """
         n, d, a = self.n_agents, self.obs_dim, self.act_dim
         with th.no_grad():
@@ -145,7 +171,7 @@ class CentralCritic(nn.Module):
         w_act = self.layers[0].weight[:, n * d:, :].reshape(n, n, a, -1)         # (critic, slot, A, H)
         idx = th.arange(n, device=obs.device)
         w_own = w_act[idx, idx]                                                  # (I, A, H)
-        h = base + th.einsum("bia,iah->bih", own - actions, w_own)
+        h = base + th.einsum("bia,iah->bih", self._features(own) - self._features(actions), w_own)
         return self._rest(h)
 
 
@@ -159,6 +185,8 @@ class MADDPGPolicy(BasePolicy):
     :param activation_fn: hidden activation.
     :param share_actor: ``"per_agent"``, ``"level"`` or ``"all"`` (see the module docstring).
     :param n_ability_levels: number of ability levels for ``share_actor="level"``.
+    :param action_head: ``"tanh"`` or ``"polar"`` (for eq. 8's (|v|, psi) actions: the actor outputs
+        a direction vector and the critics see (a0, cos psi, sin psi); see :func:`polar_action`).
     :param optimizer_class: optimizer (Adam, Table I).
     :param optimizer_kwargs: extra optimizer arguments.
     """
@@ -177,6 +205,7 @@ class MADDPGPolicy(BasePolicy):
         activation_fn: type[nn.Module] = nn.ReLU,
         share_actor: str = "level",
         n_ability_levels: int = 5,
+        action_head: str = "tanh",
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -191,6 +220,10 @@ class MADDPGPolicy(BasePolicy):
             raise ValueError(f"share_actor must be one of {SHARE_MODES}, got {share_actor!r}")
         if isinstance(n_ability_levels, bool) or not isinstance(n_ability_levels, int) or n_ability_levels < 1:
             raise ValueError(f"n_ability_levels must be a positive integer, got {n_ability_levels!r}")
+        if action_head not in ("tanh", "polar"):
+            raise ValueError(f"action_head must be 'tanh' or 'polar', got {action_head!r}")
+        if action_head == "polar" and action_space.shape[1] != 2:
+            raise ValueError(f"action_head='polar' needs (n_agents, 2) actions, got {action_space.shape}")
         super().__init__(observation_space, action_space, optimizer_class=optimizer_class,
                          optimizer_kwargs=optimizer_kwargs, squash_output=True, normalize_images=False)
         if net_arch is None:
@@ -203,6 +236,7 @@ class MADDPGPolicy(BasePolicy):
         self.activation_fn = activation_fn
         self.share_actor = share_actor
         self.n_ability_levels = n_ability_levels
+        self.action_head = action_head
         self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
         self.act_dim = int(action_space.shape[1])
         self._actor_arch, self._critic_arch = actor_arch, critic_arch
@@ -225,11 +259,12 @@ class MADDPGPolicy(BasePolicy):
 
     def _make_actor(self) -> MultiAgentActor:
         return MultiAgentActor(self.obs_dim, self.act_dim, self._actor_arch, self._n_groups(),
-                               self.groups_for(self.n_agents), self.activation_fn).to(self.device)
+                               self.groups_for(self.n_agents), self.activation_fn, self.action_head).to(self.device)
 
     def _make_critic(self) -> CentralCritic:
+        features = "polar" if self.action_head == "polar" else "raw"
         return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch,
-                             self.activation_fn).to(self.device)
+                             self.activation_fn, features).to(self.device)
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self._make_actor()
@@ -248,7 +283,8 @@ class MADDPGPolicy(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
-                         n_ability_levels=self.n_ability_levels, optimizer_class=self.optimizer_class,
+                         n_ability_levels=self.n_ability_levels, action_head=self.action_head,
+                         optimizer_class=self.optimizer_class,
                          optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))
         return data
 

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
 from agents.maddpg.maddpg import MADDPG
+from agents.maddpg.policies import polar_features
 
 EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (training uses other seeds)
 
@@ -203,7 +204,8 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         idx = th.randint(0, x.shape[0], (batch_size,), generator=gen)
         # every group of actors learns the same teacher: feed the rows through every group at once
         pred = actor(x[idx].unsqueeze(1).expand(-1, n_groups, -1), th.arange(n_groups, device=model.device))
-        loss = F.mse_loss(pred, y[idx].unsqueeze(1).expand(-1, n_groups, -1))
+        # least squares on (a0, cos psi, sin psi): psi = -pi and +pi are the same heading
+        loss = F.mse_loss(polar_features(pred), polar_features(y[idx]).unsqueeze(1).expand(-1, n_groups, -1))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -220,6 +222,7 @@ def pretrain_lower(
     share_actor: str = "level",
     ability_obs: bool = False,
     net_arch: list[int] | None = None,
+    action_head: str = "tanh",
     model_kwargs: dict[str, Any] | None = None,
     progress_bar: bool = False,
     verbose: int = 0,
@@ -241,6 +244,7 @@ def pretrain_lower(
     :param share_actor: actor sharing mode (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
     :param ability_obs: (I, 18) observations with rho_c and v_max.
     :param net_arch: hidden sizes of actors and critics (default [64, 64]).
+    :param action_head: ``"tanh"`` or ``"polar"`` (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
     :param model_kwargs: extra :class:`MADDPG` arguments.
     :param progress_bar: show SB3's progress bar.
     :param verbose: SB3 verbosity.
@@ -262,6 +266,7 @@ def pretrain_lower(
     kwargs: dict[str, Any] = dict(model_kwargs or {})
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
     policy_kwargs.setdefault("share_actor", share_actor)
+    policy_kwargs.setdefault("action_head", action_head)
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
@@ -312,7 +317,8 @@ def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 1
 def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
     model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
                            out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
-                           net_arch=args.net_arch, progress_bar=args.progress_bar, verbose=args.verbose,
+                           net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
+                           verbose=args.verbose,
                            checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start,
                            model_kwargs=dict(batch_size=args.batch_size, learning_rate=args.learning_rate,
                                              noise_std=args.noise_std, noise_std_final=args.noise_std_final,
@@ -335,6 +341,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
     p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
+    p.add_argument("--action-head", default="tanh", choices=["tanh", "polar"],
+                   help="actor output: tanh on (a0, a1), or polar (speed, direction vector)")
     p.add_argument("--batch-size", type=int, default=1256)
     p.add_argument("--learning-rate", type=float, default=1e-3)
     p.add_argument("--warm-start", default=None, choices=["pursuit"],

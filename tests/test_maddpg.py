@@ -1,0 +1,269 @@
+"""MADDPG (eqs. 14-15): buffer, targets, batched networks, SB3 behaviour, learning on 1 vs 1."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+from agents.maddpg import MADDPG, CentralCritic, MultiAgentReplayBuffer
+from swarm_gym.envs.path import SwarmPathEnv, SwarmPathVecEnv
+
+th.set_num_threads(1)
+
+SMALL = dict(n_pursuers=3, n_evaders=3, n_obstacles=1, max_steps=20)
+TINY_KW = dict(learning_starts=32, batch_size=32, buffer_size=2000, policy_kwargs=dict(net_arch=[16]))
+
+
+def small_vec(n_envs: int = 2, seed: int = 0, **kw) -> SwarmPathVecEnv:
+    return SwarmPathVecEnv(n_envs, scenario="V10", seed=seed, **{**SMALL, **kw})
+
+
+def params(model: MADDPG) -> dict[str, np.ndarray]:
+    return {k: v.detach().cpu().numpy().copy() for k, v in model.policy.state_dict().items()}
+
+
+# ------------------------------------------------------------------------------------------
+# replay buffer
+def test_buffer_stores_per_agent_rewards_and_masks() -> None:
+    n_i, n_envs = 3, 2
+    obs_space = spaces.Box(-1, 1, (n_i, 4), np.float32)
+    act_space = spaces.Box(-1, 1, (n_i, 2), np.float32)
+    buf = MultiAgentReplayBuffer(10, obs_space, act_space, device="cpu", n_envs=n_envs)
+    obs = np.zeros((n_envs, n_i, 4), np.float32)
+    act = np.zeros((n_envs, n_i, 2), np.float32)
+    infos = [{"agent_rewards": np.array([1.0, 2.0, 3.0]), "agent_active": np.array([True, False, True])},
+             {"agent_rewards": np.array([-1.0, -2.0, -3.0]), "agent_active": np.array([True, True, True])}]
+    buf.add(obs, obs, act, np.array([6.0, -6.0]), np.array([False, False]), infos)
+    # step 2: pursuer 1 of env 0 is frozen; its reward must not count
+    infos2 = [{"agent_rewards": np.array([1.0, 5.0, 1.0]), "agent_active": np.array([True, False, True])},
+              {"agent_rewards": np.array([0.5, 0.5, 0.5]), "agent_active": np.array([True, True, True])}]
+    buf.add(obs, obs, act, np.array([7.0, 1.5]), np.array([False, False]), infos2)
+    np.testing.assert_array_equal(buf.agent_rewards[0], [[1, 2, 3], [-1, -2, -3]])
+    np.testing.assert_array_equal(buf.next_active[0], [[1, 0, 1], [1, 1, 1]])
+    np.testing.assert_array_equal(buf.active[1], [[1, 0, 1], [1, 1, 1]])
+    np.testing.assert_array_equal(buf.agent_rewards[1], [[1, 0, 1], [0.5, 0.5, 0.5]])
+    s = buf.sample(5)
+    assert s.observations.shape == (5, n_i, 4)
+    assert s.actions.shape == (5, n_i, 2)
+    assert s.agent_rewards.shape == (5, n_i)
+    assert s.active.shape == s.next_active.shape == (5, n_i)
+    assert s.dones.shape == (5, 1)
+
+
+def test_buffer_rejects_bad_agent_rewards() -> None:
+    buf = MultiAgentReplayBuffer(4, spaces.Box(-1, 1, (2, 3)), spaces.Box(-1, 1, (2, 2)), device="cpu")
+    obs, act = np.zeros((1, 2, 3)), np.zeros((1, 2, 2))
+    with pytest.raises(ValueError, match="agent_rewards"):
+        buf.add(obs, obs, act, np.zeros(1), np.zeros(1), [{"agent_rewards": np.zeros(3)}])
+    with pytest.raises(ValueError, match="agent_rewards"):
+        buf.add(obs, obs, act, np.zeros(1), np.zeros(1), [{"agent_rewards": np.array([np.nan, 0.0])}])
+    with pytest.raises(ValueError, match="observation_space"):
+        MultiAgentReplayBuffer(4, spaces.Box(-1, 1, (6,)), spaces.Box(-1, 1, (2, 2)), device="cpu")
+
+
+def test_terminal_and_truncated_targets_hand_checked() -> None:
+    """y^i = R^i + gamma * Q'^i for a truncation; y^i = R^i after a termination or, for the
+    pursuer that captured, after a capture."""
+    env = DummyVecEnv([lambda: SwarmPathEnv("V10", **SMALL)])
+    model = MADDPG("MlpPolicy", env, gamma=0.9, seed=0, **TINY_KW)
+    last = model.critic_target.layers[-1]
+    with th.no_grad():  # Q'^i(z', a') = 2.0 everywhere
+        last.weight.zero_()
+        last.bias.fill_(2.0)
+    obs = np.zeros((1, 3, 16), np.float32)
+    act = np.zeros((1, 3, 2), np.float32)
+    r = np.array([1.0, -1.0, 0.5])
+    everyone = np.array([True, True, True])
+    buf = model.replay_buffer
+    # 0: time-limit truncation, 1: termination, 2: pursuer 1 captures (leaves play), episode goes on
+    buf.add(obs, obs, act, np.array([r.sum()]), np.array([True]),
+            [{"agent_rewards": r, "agent_active": everyone, "TimeLimit.truncated": True}])
+    buf.add(obs, obs, act, np.array([r.sum()]), np.array([True]),
+            [{"agent_rewards": r, "agent_active": everyone, "TimeLimit.truncated": False}])
+    buf.add(obs, obs, act, np.array([r.sum()]), np.array([False]),
+            [{"agent_rewards": r, "agent_active": np.array([True, False, True])}])
+    # 3: pursuer 1 is frozen: no reward, no loss
+    buf.add(obs, obs, act, np.array([1.5]), np.array([False]),
+            [{"agent_rewards": r, "agent_active": np.array([True, False, True])}])
+    data = buf._get_samples(np.arange(4))
+    y = model.critic_targets(data).numpy()
+    np.testing.assert_allclose(y[0], [1.0 + 1.8, -1.0 + 1.8, 0.5 + 1.8], rtol=1e-6)
+    np.testing.assert_allclose(y[1], [1.0, -1.0, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(y[2], [1.0 + 1.8, -1.0, 0.5 + 1.8], rtol=1e-6)
+    np.testing.assert_allclose(y[3], [1.0 + 1.8, 0.0, 0.5 + 1.8], rtol=1e-6)
+    np.testing.assert_array_equal(data.active.numpy(), [[1, 1, 1], [1, 1, 1], [1, 1, 1], [1, 0, 1]])
+
+
+@pytest.mark.parametrize("features", ["raw", "polar"])
+def test_critic_own_action_matches_reference(features: str) -> None:
+    """The batched actor-loss critic equals replacing each agent's slot one at a time."""
+    th.manual_seed(0)
+    n_i, d, a, b = 4, 5, 2, 7
+    critic = CentralCritic(n_i, d, a, [8, 8], action_features=features)
+    obs, act, own = th.randn(b, n_i, d), th.rand(b, n_i, a) * 2 - 1, th.rand(b, n_i, a) * 2 - 1
+    fast = critic.q_own_action(obs, act, own)
+    for i in range(n_i):
+        mixed = act.clone()
+        mixed[:, i] = own[:, i]
+        th.testing.assert_close(fast[:, i], critic(obs, mixed)[:, i], rtol=1e-5, atol=1e-5)
+    # gradients reach only agent i's own action through critic i
+    own.requires_grad_(True)
+    critic.q_own_action(obs, act, own)[:, 0].sum().backward()
+    assert own.grad is not None and own.grad[:, 1:].abs().max() == 0 and own.grad[:, 0].abs().max() > 0
+
+
+# ------------------------------------------------------------------------------------------
+# SB3 behaviour
+def test_save_load_round_trip_and_continue(tmp_path) -> None:
+    env = small_vec()
+    model = MADDPG("MlpPolicy", env, seed=1, **TINY_KW)
+    model.learn(80)
+    obs = env.reset()
+    before_act, _ = model.predict(obs, deterministic=True)
+    path = tmp_path / "maddpg.zip"
+    model.save(path)
+    loaded = MADDPG.load(path, env=env)
+    after_act, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before_act, after_act)
+    p0, p1 = params(model), params(loaded)
+    assert p0.keys() == p1.keys()
+    for k in p0:
+        np.testing.assert_array_equal(p0[k], p1[k], err_msg=k)
+    assert loaded.policy.share_actor == model.policy.share_actor
+    assert loaded.tau == 0.01 and loaded.batch_size == 32
+    loaded.learn(64, reset_num_timesteps=False)
+    assert loaded.num_timesteps > model.num_timesteps
+    changed = any(not np.array_equal(p1[k], v) for k, v in params(loaded).items())
+    assert changed
+
+
+def test_predict_single_batch_and_other_swarm_size() -> None:
+    env = small_vec(n_envs=2, ability_obs=True)
+    model = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[16], share_actor="all"),
+                   learning_starts=10, batch_size=16)
+    obs = env.reset()
+    single, _ = model.predict(obs[0], deterministic=True)
+    batch, _ = model.predict(obs, deterministic=True)
+    assert single.shape == (3, 2) and batch.shape == (2, 3, 2)
+    np.testing.assert_allclose(single, batch[0], rtol=1e-6)
+    # a shared actor acts on a bigger swarm without retraining
+    big = SwarmPathVecEnv(2, scenario="V35", ability_obs=True, seed=0)
+    act, _ = model.predict(big.reset(), deterministic=True)
+    assert act.shape == (2, 35, 2) and np.all(np.abs(act) <= 1)
+    with pytest.raises(ValueError, match="observation"):
+        model.predict(np.zeros((3, 7), np.float32))
+
+
+def test_level_sharing_groups_and_per_agent_refuses_other_size() -> None:
+    env = SwarmPathVecEnv(1, scenario="V10", seed=0, max_steps=5)
+    level = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[16], share_actor="level"))
+    obs = SwarmPathVecEnv(1, scenario="V20", seed=3).reset()[0]
+    act, _ = level.predict(obs, deterministic=True)
+    # pursuers of the same ability level with identical observations act identically
+    same = obs.copy()
+    same[5] = same[0]
+    a2, _ = level.predict(same, deterministic=True)
+    np.testing.assert_allclose(a2[5], a2[0], rtol=1e-6)
+    assert level.actor.layers[0].weight.shape[0] == 5
+    per_agent = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[16], share_actor="per_agent"))
+    assert per_agent.actor.layers[0].weight.shape[0] == 10
+    with pytest.raises(ValueError, match="per_agent"):
+        per_agent.predict(obs, deterministic=True)
+    assert act.shape == (20, 2)
+
+
+@pytest.mark.parametrize("vec", ["dummy", "subproc", "native"])
+def test_learns_with_every_vec_env(vec: str, tmp_path) -> None:
+    if vec == "native":
+        env = small_vec(n_envs=2)
+    else:
+        env = make_vec_env(SwarmPathEnv, n_envs=2, seed=0, env_kwargs=dict(scenario="V10", **SMALL),
+                           vec_env_cls=DummyVecEnv if vec == "dummy" else SubprocVecEnv)
+    model = MADDPG("MlpPolicy", env, seed=0, tensorboard_log=str(tmp_path), **TINY_KW)
+    model.learn(100, progress_bar=(vec == "native"), log_interval=1)
+    assert model.num_timesteps >= 100 and model._n_updates > 0
+    env.close()
+
+
+def test_tensorboard_scalars(tmp_path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    model = MADDPG("MlpPolicy", small_vec(n_envs=2), seed=0, tensorboard_log=str(tmp_path), **TINY_KW)
+    model.learn(120, log_interval=1)
+    runs = sorted(tmp_path.iterdir())
+    assert runs and runs[0].name.startswith("MADDPG")
+    acc = EventAccumulator(str(runs[0]))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for tag in ("train/actor_loss", "train/critic_loss", "rollout/agent_reward_mean", "rollout/ep_captures_mean",
+                "rollout/ep_collisions_mean"):
+        assert tag in tags, tag
+
+
+def test_seeded_runs_identical_after_200_steps() -> None:
+    runs = []
+    for _ in range(2):
+        model = MADDPG("MlpPolicy", small_vec(n_envs=1, seed=5), seed=7, **TINY_KW)
+        model.learn(200)
+        runs.append(params(model))
+    for k in runs[0]:
+        np.testing.assert_array_equal(runs[0][k], runs[1][k], err_msg=k)
+
+
+def test_bad_arguments_raise() -> None:
+    env = small_vec()
+    with pytest.raises(ValueError, match="action_noise"):
+        MADDPG("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros(3), np.ones(3)))  # rl-zoo's shape
+    with pytest.raises(ValueError, match="share_actor"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(share_actor="team"))
+    with pytest.raises(ValueError, match="noise_std"):
+        MADDPG("MlpPolicy", env, noise_std=-1.0)
+    ok = MADDPG("MlpPolicy", env, action_noise=NormalActionNoise(np.zeros((3, 2)), 0.1 * np.ones((3, 2))),
+                **TINY_KW)
+    ok.learn(40)
+
+
+def test_noise_std_decays() -> None:
+    model = MADDPG("MlpPolicy", small_vec(n_envs=1), noise_std=0.4, noise_std_final=0.1, noise_decay_fraction=0.5,
+                   **TINY_KW)
+    model._current_progress_remaining = 1.0
+    assert model.current_noise_std() == pytest.approx(0.4)
+    model._current_progress_remaining = 0.75
+    assert model.current_noise_std() == pytest.approx(0.25)
+    model._current_progress_remaining = 0.2
+    assert model.current_noise_std() == pytest.approx(0.1)
+
+
+def test_polar_head_actions_and_round_trip(tmp_path) -> None:
+    """The polar head gives actions in [-1, 1]; headings -pi and +pi are one critic input."""
+    env = small_vec()
+    model = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[16], action_head="polar"), **{
+        k: v for k, v in TINY_KW.items() if k != "policy_kwargs"})
+    model.learn(64)
+    obs = env.reset()
+    act, _ = model.predict(obs, deterministic=True)
+    assert act.shape == (2, 3, 2) and np.all(np.abs(act) <= 1)
+    west = th.tensor([[[0.5, 1.0]]]), th.tensor([[[0.5, -1.0]]])
+    from agents.maddpg.policies import polar_features
+
+    th.testing.assert_close(polar_features(west[0]), polar_features(west[1]), atol=1e-6, rtol=0)
+    model.save(tmp_path / "polar.zip")
+    loaded = MADDPG.load(tmp_path / "polar.zip")
+    assert loaded.policy.action_head == "polar"
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], act)
+    with pytest.raises(ValueError, match="action_head"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(action_head="square"))
+
+
+def test_actor_warmup_keeps_actor_fixed() -> None:
+    model = MADDPG("MlpPolicy", small_vec(), seed=0, actor_warmup_updates=10_000, **TINY_KW)
+    before = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    model.learn(80)
+    assert model._n_updates > 0
+    for k, v in model.actor.state_dict().items():
+        th.testing.assert_close(v, before[k], rtol=0, atol=0)
