@@ -118,6 +118,36 @@ def time_per_call(fn: Callable[[], object], *, min_time: float = 0.5, repeats: i
     return Timing(float(np.median(arr)), float(arr.min()), float(arr.max()), total_calls)
 
 
+def time_interleaved(cases: dict[object, tuple[Callable[[], object], bool]], *, min_time: float = 0.5,
+                     repeats: int = 5, warmup: int = 1,
+                     progress: Callable[[object, int], None] | None = None) -> dict[object, Timing]:
+    """:func:`time_per_call` for several cases, round-robin: round r times one batch of every case,
+    so a change of machine load during the run falls on all cases alike.
+
+    :param cases: key -> (fn, self_timed).
+    :param progress: called with (key, round) after each batch.
+    """
+    if min_time <= 0 or repeats < 1:
+        raise ValueError(f"min_time must be > 0 and repeats >= 1, got {min_time}, {repeats}")
+    per_call: dict[object, list[float]] = {k: [] for k in cases}
+    calls: dict[object, int] = dict.fromkeys(cases, 0)
+    for fn, _ in cases.values():
+        for _ in range(warmup):
+            fn()
+    for r in range(repeats):
+        for key, (fn, self_timed) in cases.items():
+            t = time_per_call(fn, min_time=min_time, repeats=1, warmup=0, self_timed=self_timed)
+            per_call[key].append(t.median)
+            calls[key] += t.calls
+            if progress is not None:
+                progress(key, r)
+    out = {}
+    for key, vals in per_call.items():
+        arr = np.asarray(vals)
+        out[key] = Timing(float(np.median(arr)), float(arr.min()), float(arr.max()), calls[key])
+    return out
+
+
 def fmt_rate(x: float | None) -> str:
     """A rate with thousands separators, or '-' when missing."""
     if x is None or not np.isfinite(x):

@@ -38,7 +38,7 @@ from _common import (  # noqa: E402
     fmt_ratio,
     markdown_table,
     set_threads,
-    time_per_call,
+    time_interleaved,
     write_result,
 )
 from _reference_engine import ReferenceEngine  # noqa: E402
@@ -48,6 +48,7 @@ from swarm_gym.scenario import ScenarioConfig, preset  # noqa: E402
 
 NUMBA_REFERENCE_B256_V10 = 480_000.0   # env-steps/s of the numba prototype quoted in the performance issue
 MPE_TARGET, VMAS_TARGET = 30.0, 100.0  # V10: B=1 vs MPE, B=256 vs VMAS-CPU at 256 envs
+MPE, VMAS = "MPE simple_tag (mpe2)", "VMAS simple_tag (CPU)"
 
 
 @dataclass
@@ -90,14 +91,25 @@ POLICIES: dict[str, Callable[[SwarmEngine], np.ndarray]] = {"chase": chase_polic
 
 
 def make_engine(impl: str, cfg: ScenarioConfig, batch: int, seed: int) -> SwarmEngine:
+    """``reference``: the step as first written; ``numba-parallel``: the compiled step with the
+    worlds spread over numba's threads (the "numba reference" of the performance issue); else a
+    :class:`SwarmEngine` backend."""
     if impl == "reference":
         return ReferenceEngine(cfg, n_worlds=batch, seed=seed)
+    if impl == "numba-parallel":
+        from swarm_gym import _engine_numba
+
+        eng = SwarmEngine(cfg, n_worlds=batch, seed=seed, backend="numba")
+        eng._kernel = _engine_numba.step_worlds_parallel
+        return eng
     return SwarmEngine(cfg, n_worlds=batch, seed=seed, backend=impl)
 
 
-def bench_ours(impl: str, cfg: ScenarioConfig, batch: int, policy: str, min_time: float, repeats: int,
-               seed: int = 0) -> float:
-    """env-steps/s of ``SwarmEngine.step`` (finished worlds are reset outside the timing)."""
+Case = tuple[Callable[[], object], bool]   # (call, returns its own timed seconds)
+
+
+def case_ours(impl: str, cfg: ScenarioConfig, batch: int, policy: str, seed: int = 0) -> Case:
+    """One ``SwarmEngine.step`` per call; the policy and the resets of finished worlds are untimed."""
     eng = make_engine(impl, cfg, batch, seed)
     eng.reset()
     act = POLICIES[policy]
@@ -112,34 +124,34 @@ def bench_ours(impl: str, cfg: ScenarioConfig, batch: int, policy: str, min_time
             eng.reset(done)
         return dt
 
-    timing = time_per_call(call, min_time=min_time, repeats=repeats, warmup=3, self_timed=True)
-    return batch / timing.median
+    return call, True
 
 
-def bench_mpe(n: int, n_obstacles: int, min_time: float, repeats: int) -> float:
-    """env-steps/s of PettingZoo MPE simple_tag (parallel API, continuous zero actions)."""
+def case_mpe(n: int, n_obstacles: int) -> Case:
+    """PettingZoo MPE simple_tag (parallel API, continuous zero actions), one env step per call."""
     from mpe2 import simple_tag_v3
 
     env = simple_tag_v3.parallel_env(num_good=n, num_adversaries=n, num_obstacles=n_obstacles,
                                      max_cycles=10**9, continuous_actions=True)
     env.reset(seed=0)
     actions = {a: np.zeros(env.action_space(a).shape, dtype=np.float32) for a in env.agents}
-    timing = time_per_call(lambda: env.step(actions), min_time=min_time, repeats=repeats, warmup=2)
-    env.close()
-    return 1.0 / timing.median
+    return (lambda: env.step(actions)), False
 
 
-def bench_vmas(n: int, n_obstacles: int, batch: int, min_time: float, repeats: int) -> float:
-    """env-steps/s of VMAS simple_tag on CPU with ``batch`` vectorized envs (zero actions)."""
+def case_vmas(n: int, n_obstacles: int, batch: int) -> Case:
+    """VMAS simple_tag on CPU with ``batch`` vectorized envs (zero actions, no autograd)."""
     import torch
     import vmas
 
     env = vmas.make_env("simple_tag", num_envs=batch, device="cpu", continuous_actions=True, seed=0,
                         num_good_agents=n, num_adversaries=n, num_landmarks=n_obstacles)
     actions = [torch.zeros(batch, env.get_agent_action_size(a)) for a in env.agents]
-    with torch.no_grad():
-        timing = time_per_call(lambda: env.step(actions), min_time=min_time, repeats=repeats, warmup=2)
-    return batch / timing.median
+
+    def call() -> None:
+        with torch.no_grad():
+            env.step(actions)
+
+    return call, False
 
 
 def peer_status() -> dict[str, str]:
@@ -154,6 +166,14 @@ def peer_status() -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------------------------------
+def numba_threads() -> str:
+    try:
+        import numba
+    except ImportError:
+        return "?"
+    return str(numba.get_num_threads())
+
+
 def growth_exponent(t_small: float | None, t_big: float | None, n_small: int, n_big: int) -> float | None:
     """k in cost ~ N^k from two per-env-step times."""
     if not t_small or not t_big:
@@ -164,46 +184,61 @@ def growth_exponent(t_small: float | None, t_big: float | None, n_small: int, n_
 def run(args: argparse.Namespace) -> str:
     set_threads(args.threads)
     impls = ["numba", "numpy", "reference"] if resolve_backend("auto") == "numba" else ["numpy", "reference"]
+    if "numba" in impls and not args.quick:
+        impls.insert(1, "numba-parallel")
     if args.impls:
         impls = [s for s in args.impls.split(",") if s]
     peers = peer_status()
     lines = environment_lines("Engine throughput vs PettingZoo MPE and VMAS (simple_tag)")
     lines += [f"- pursuer policy: {args.policy}; obstacles: {args.obstacles}; timing: median of {args.repeats} "
-              f"batches of >= {args.min_time} s each", f"- engine backends: {', '.join(impls)} "
-              "(`reference`: the step as first written)"]
+              f"batches of >= {args.min_time} s each, taken round-robin over all rows",
+              f"- engine implementations: {', '.join(impls)} (`reference`: the step as first written; "
+              "`numba-parallel`: the compiled step spread over numba's threads, the issue's numba reference)"]
     lines += [f"- {k}: {v}" for k, v in peers.items()]
     print("\n".join(lines), flush=True)
 
-    rows: list[Row] = []
-    mpe: dict[str, float | None] = {}
-    vmas_rate: dict[tuple[str, int], float | None] = {}
+    cases: dict[tuple[str, int, str], Case] = {}
+    n_agents: dict[str, int] = {}
+    have_vmas = "not installed" not in peers["VMAS simple_tag"] and not args.no_peers
+    have_mpe = "not installed" not in peers["MPE simple_tag"] and not args.no_peers
     for name in args.scenarios:
         cfg = preset(name, n_obstacles=args.obstacles)
-        n = cfg.n_pursuers + cfg.n_evaders
+        n_agents[name] = cfg.n_pursuers + cfg.n_evaders
         if cfg.n_pursuers != cfg.n_evaders:
             raise ValueError(f"scenario {name} has unequal teams; the peers need N vs N")
         for batch in args.batches:
             for impl in impls:
                 if impl == "reference" and batch > 64 and name != "V10" and args.quick:
                     continue                      # the old step is slow; V10 B=256 keeps the before/after
-                rate = bench_ours(impl, cfg, batch, args.policy, args.min_time, args.repeats)
-                rows.append(Row(name, n, batch, f"ours ({impl})", rate))
-                print(f"  {name} B={batch:<4d} ours ({impl}): {fmt_rate(rate)} env-steps/s", flush=True)
-            if "not installed" not in peers["VMAS simple_tag"] and not args.no_peers:
-                rate = bench_vmas(cfg.n_pursuers, args.obstacles, batch, args.min_time, args.repeats)
-                vmas_rate[(name, batch)] = rate
-                rows.append(Row(name, n, batch, "VMAS simple_tag (CPU)", rate))
-                print(f"  {name} B={batch:<4d} VMAS: {fmt_rate(rate)} env-steps/s", flush=True)
-            else:
-                rows.append(Row(name, n, batch, "VMAS simple_tag (CPU)", None, peers["VMAS simple_tag"]))
-            if batch == 1:
-                if "not installed" not in peers["MPE simple_tag"] and not args.no_peers:
-                    rate = bench_mpe(cfg.n_pursuers, args.obstacles, args.min_time, args.repeats)
+                if impl == "numba-parallel" and batch == 1:
+                    continue
+                cases[(name, batch, f"ours ({impl})")] = case_ours(impl, cfg, batch, args.policy)
+            if have_vmas:
+                cases[(name, batch, VMAS)] = case_vmas(cfg.n_pursuers, args.obstacles, batch)
+        if have_mpe and 1 in args.batches:
+            cases[(name, 1, MPE)] = case_mpe(cfg.n_pursuers, args.obstacles)
+
+    def progress(key: tuple[str, int, str], r: int) -> None:
+        if r == 0:
+            print(f"  round 1: {key[0]} B={key[1]:<4d} {key[2]}", flush=True)
+
+    timings = time_interleaved(cases, min_time=args.min_time, repeats=args.repeats, warmup=3, progress=progress)
+    rows: list[Row] = []
+    mpe: dict[str, float | None] = {}
+    vmas_rate: dict[tuple[str, int], float | None] = {}
+    for name in args.scenarios:
+        for batch in args.batches:
+            for key in [k for k in cases if k[0] == name and k[1] == batch]:
+                rate = batch / timings[key].median
+                rows.append(Row(name, n_agents[name], batch, key[2], rate))
+                if key[2] == VMAS:
+                    vmas_rate[(name, batch)] = rate
+                if key[2] == MPE:
                     mpe[name] = rate
-                    rows.append(Row(name, n, 1, "MPE simple_tag (mpe2)", rate))
-                    print(f"  {name} B=1    MPE: {fmt_rate(rate)} env-steps/s", flush=True)
-                else:
-                    rows.append(Row(name, n, 1, "MPE simple_tag (mpe2)", None, peers["MPE simple_tag"]))
+            if not have_vmas:
+                rows.append(Row(name, n_agents[name], batch, VMAS, None, peers["VMAS simple_tag"]))
+            if batch == 1 and not have_mpe:
+                rows.append(Row(name, n_agents[name], 1, MPE, None, peers["MPE simple_tag"]))
 
     # --- the throughput table with ratios against the peers of the same scenario
     table = []
@@ -255,9 +290,14 @@ def run(args: argparse.Namespace) -> str:
         r = (1e6 / ours256) / v if v else None
         targets.append([f"V10 B=256: ours ({best}) vs VMAS B=256", f">= {VMAS_TARGET:.0f}x", fmt_ratio(r),
                         "-" if r is None else ("met" if r >= VMAS_TARGET else "NOT met")])
+        par = by.get(("V10", 256, "ours (numba-parallel)"))
+        if par:
+            r = par / ours256
+            targets.append([f"V10 B=256: ours ({best}) vs numba reference (numba-parallel, {numba_threads()} "
+                            "threads, this run)", ">= 0.5x", fmt_ratio(r), "met" if r >= 0.5 else "NOT met"])
         r = (1e6 / ours256) / NUMBA_REFERENCE_B256_V10
-        targets.append([f"V10 B=256: ours ({best}) vs numba prototype ({NUMBA_REFERENCE_B256_V10:,.0f}/s, "
-                        "quoted, not re-measured)", ">= 0.5x", f"{r:.2f}x", "met" if r >= 0.5 else "NOT met"])
+        targets.append([f"V10 B=256: ours ({best}) vs the issue's quoted numba figure "
+                        f"({NUMBA_REFERENCE_B256_V10:,.0f}/s, another load)", "(>= 0.5x)", fmt_ratio(r), "-"])
         ref = by.get(("V10", 256, "ours (reference)"))
         if ref:
             targets.append([f"V10 B=256: ours ({best}) vs reference numpy step (before)", "-",

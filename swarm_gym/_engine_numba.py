@@ -16,9 +16,10 @@ processes load the cached machine code.
 from __future__ import annotations
 
 import math
+import types
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 def pack_constants(capture_radius, p_vmax, e_vmax, target, half_extent, dt, influence_range, target_radius,
@@ -34,8 +35,7 @@ def pack_constants(capture_radius, p_vmax, e_vmax, target, half_extent, dt, infl
 _SQ_MARGIN = 1.0 + 1e-9
 
 
-@njit(cache=True, nogil=True)
-def step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, e_active, e_captured,
+def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, e_active, e_captured,
                 e_arrived, captured_by, t, outcome, collisions, vel_cmd, consts, n_p_pos, n_p_vel, n_e_pos,
                 n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll,
                 terminated, truncated):  # pragma: no cover
@@ -65,13 +65,16 @@ def step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, 
     coll_pp2 = coll_pp * coll_pp * _SQ_MARGIN
     coll_po2 = coll_po * coll_po * _SQ_MARGIN
     half = n_j / 2.0
-    p_move = np.empty(n_i, dtype=np.bool_)
-    d_pe = np.empty((n_i, n_j))
-    elig = np.empty((n_i, n_j), dtype=np.bool_)
-    best_p = np.empty(n_j, dtype=np.int64)
-    best_e = np.empty(n_i, dtype=np.int64)
-    best_d = np.empty(n_i)
-    for b in range(n_b):
+    # work space, one slice per world (the worlds may run on different threads)
+    p_move_all = np.empty((n_b, n_i), dtype=np.bool_)
+    d_pe_all = np.empty((n_b, n_i, n_j))
+    elig_all = np.empty((n_b, n_i, n_j), dtype=np.bool_)
+    best_p_all = np.empty((n_b, n_j), dtype=np.int64)
+    best_e_all = np.empty((n_b, n_i), dtype=np.int64)
+    best_d_all = np.empty((n_b, n_i))
+    for b in prange(n_b):
+        p_move, d_pe, elig = p_move_all[b], d_pe_all[b], elig_all[b]
+        best_p, best_e, best_d = best_p_all[b], best_e_all[b], best_d_all[b]
         live = outcome[b] == 0
         livef = 1.0 if live else 0.0
         # --- evaders' APF direction (eq. 38) from the positions at the start of the step
@@ -258,3 +261,17 @@ def step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, 
         else:
             n_outcome[b] = 0
     return True
+
+
+def _renamed(fn, name):
+    """A copy of ``fn`` under another name: numba's on-disk cache is keyed by the function's
+    qualified name, so the two builds below must not share one."""
+    out = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    out.__qualname__ = name
+    return out
+
+
+# The serial step, and the same source with the worlds spread over numba's threads (for large
+# batches on idle cores; slower than the serial step on a busy machine). Both cached on disk.
+step_worlds = njit(cache=True, nogil=True)(_step_worlds)
+step_worlds_parallel = njit(cache=True, nogil=True, parallel=True)(_renamed(_step_worlds, "_step_worlds_parallel"))

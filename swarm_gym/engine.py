@@ -199,6 +199,8 @@ class SwarmEngine:
         self._world_index = np.arange(b)
         self._obstacle_lim = self.half_extent - c.obstacle_radius
         self._constants: np.ndarray | None = None
+        # the compiled step (bench/engine.py swaps in the multi-threaded build of the same source)
+        self._kernel = _NUMBA.step_worlds if self.backend == "numba" else None
         self._constants_from: tuple[np.ndarray, ...] = ()
 
     # ----------------------------------------------------------------------------------------
@@ -362,7 +364,7 @@ class SwarmEngine:
         new_capt, new_arr = np.empty((b, j), dtype=bool), np.empty((b, j), dtype=bool)
         coll = np.empty((b, i), dtype=np.int64)
         terminated, truncated = np.empty(b, dtype=bool), np.empty(b, dtype=bool)
-        ok = _NUMBA.step_worlds(
+        ok = self._kernel(
             self.p_pos, self.p_vel, self.e_pos, self.e_vel, self.o_pos, self.o_vel, self.o_schedule,
             self.p_active, self.e_active, self.e_captured, self.e_arrived, self.captured_by, self.t,
             self.outcome, self.collisions, vel, self._constants, n_p_pos, n_p_vel, n_e_pos, n_e_vel, n_o_pos,

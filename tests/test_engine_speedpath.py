@@ -197,3 +197,26 @@ def test_replaced_constants_are_used_by_every_backend() -> None:
         for key in STATE:
             assert np.array_equal(getattr(eng, key), getattr(engines[0], key)), key
         assert np.array_equal(ev.new_captures, events[0].new_captures)
+
+
+@pytest.mark.slow
+def test_multithreaded_build_follows_the_reference() -> None:
+    """The multi-threaded build of the compiled step (bench/engine.py's numba reference) gives
+    the same trajectories as the reference (its first compilation takes tens of seconds)."""
+    if "numba" not in fast_backends():
+        pytest.skip("numba is not installed")
+    from swarm_gym import _engine_numba
+
+    cfg = preset("V10", n_obstacles=8, max_steps=80, pursuer_vmax_range=(1.0, 1.5))
+    ref, par = ReferenceEngine(cfg, n_worlds=16, seed=4), SwarmEngine(cfg, n_worlds=16, seed=4, backend="numba")
+    par._kernel = _engine_numba.step_worlds_parallel
+    ref.reset()
+    par.reset()
+    rng = np.random.default_rng(3)
+    for step in range(200):
+        v = chase(ref, rng)
+        events = {"reference": ref.step(v), "parallel": par.step(v)}
+        assert_same({"reference": ref, "parallel": par}, events, step)
+        done = np.flatnonzero(ref.outcome != 0)
+        ref.reset(done)
+        par.reset(done)
