@@ -267,3 +267,30 @@ def test_actor_warmup_keeps_actor_fixed() -> None:
     assert model._n_updates > 0
     for k, v in model.actor.state_dict().items():
         th.testing.assert_close(v, before[k], rtol=0, atol=0)
+
+
+def test_behaviour_clone_and_anchor() -> None:
+    """The warm start fits straight-line pursuit (polar head) and the anchored actor loss trains."""
+    from agents.maddpg.policies import polar_features
+    from agents.maddpg.pretrain import behaviour_clone
+    from swarm_gym.policies import StraightLinePursuit
+
+    env = small_vec(n_envs=2)
+    teacher = StraightLinePursuit()
+    model = MADDPG("MlpPolicy", env, seed=0, anchor_policy=teacher, actor_warmup_updates=5,
+                   policy_kwargs=dict(net_arch=[32], action_head="polar"),
+                   **{k: v for k, v in TINY_KW.items() if k != "policy_kwargs"})
+    obs = env.reset()
+    feat = lambda a: polar_features(th.as_tensor(a, dtype=th.float32))  # noqa: E731
+    err_before = float(((feat(model.predict(obs, deterministic=True)[0]) - feat(teacher(obs))) ** 2).sum(-1).mean())
+    behaviour_clone(model, teacher, env, steps=40, fit_updates=400, batch_size=64)
+    assert model.replay_buffer.pos == 40
+    test_obs = small_vec(n_envs=2, seed=99).reset()
+    act, _ = model.predict(test_obs, deterministic=True)
+    err_after = float(((feat(act) - feat(teacher(test_obs))) ** 2).sum(-1).mean())
+    assert err_after < 0.25 * err_before, (err_before, err_after)
+    model.learning_starts = 0
+    model.learn(40, reset_num_timesteps=False)
+    assert model._n_updates > 5
+    with pytest.raises(ValueError, match="anchor_policy"):
+        MADDPG("MlpPolicy", env, anchor_policy=3)

@@ -66,6 +66,11 @@ class MADDPG(OffPolicyAlgorithm):
     :param policy_delay: update the actors and targets every ``policy_delay`` critic updates.
     :param actor_warmup_updates: critic updates before the first actor update (lets the critics
         fit a warm-started actor before its gradient is trusted; 0: from the start).
+    :param anchor_policy: optional scripted policy ``obs (B, I, D) -> action (B, I, 2)`` (numpy)
+        the actors are regularised towards (ours, TD3+BC style, Fujimoto & Gu 2021): the actor loss
+        becomes ``-anchor_weight * Q / mean|Q| + ||f(mu(z)) - f(anchor(z))||^2`` with f the critic's
+        action features. None (default): the paper's eq. 15 alone.
+    :param anchor_weight: alpha of the anchored actor loss.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
@@ -104,6 +109,8 @@ class MADDPG(OffPolicyAlgorithm):
         max_grad_norm: float | None = 1.0,
         policy_delay: int = 1,
         actor_warmup_updates: int = 0,
+        anchor_policy: Any = None,
+        anchor_weight: float = 2.5,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -160,6 +167,12 @@ class MADDPG(OffPolicyAlgorithm):
         self.max_grad_norm = max_grad_norm
         self.policy_delay = policy_delay
         self.actor_warmup_updates = actor_warmup_updates
+        if anchor_policy is not None and not callable(anchor_policy):
+            raise ValueError(f"anchor_policy must be callable obs -> action, got {type(anchor_policy).__name__}")
+        if not anchor_weight > 0:
+            raise ValueError(f"anchor_weight must be > 0, got {anchor_weight!r}")
+        self.anchor_policy = anchor_policy
+        self.anchor_weight = anchor_weight
         self._n_critic_updates = 0
         if _init_setup_model:
             self._setup_model()
@@ -292,7 +305,16 @@ class MADDPG(OffPolicyAlgorithm):
                 # eq. 15: agent i's own action comes from its actor, the others' from the batch
                 own = self.actor(data.observations)
                 self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
-                actor_loss = -self._masked_mean(self.critic.q_own_action(data.observations, data.actions, own), mask)
+                q_own = self.critic.q_own_action(data.observations, data.actions, own)
+                if self.anchor_policy is None:
+                    actor_loss = -self._masked_mean(q_own, mask)
+                else:
+                    anchor = th.as_tensor(np.asarray(self.anchor_policy(data.observations.cpu().numpy())),
+                                          dtype=th.float32, device=self.device)
+                    feat = self.critic._features
+                    dev = ((feat(own) - feat(anchor)) ** 2).sum(-1)
+                    scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
+                    actor_loss = self._masked_mean(-scale * q_own + dev, mask)
                 self.critic.requires_grad_(True)
                 if actor_due:
                     self.actor.optimizer.zero_grad()

@@ -229,6 +229,7 @@ def pretrain_lower(
     checkpoint_freq: int = 0,
     warm_start: str | None = None,
     warm_start_steps: int = 600,
+    anchor: str | None = None,
     **overrides: Any,
 ) -> MADDPG:
     """Algorithm 1, lines 6-11: pre-train the lower layer with MADDPG on SwarmPath-v0.
@@ -252,6 +253,8 @@ def pretrain_lower(
     :param warm_start: ``"pursuit"``: behaviour-clone straight-line pursuit first
         (:func:`behaviour_clone`, ours); None: the paper's start from random actors.
     :param warm_start_steps: vector steps of teacher rollouts for the warm start.
+    :param anchor: ``"pursuit"``: regularise the actors towards straight-line pursuit
+        (``MADDPG(anchor_policy=...)``, ours); None: eq. 15 alone.
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     :return: the trained model.
     """
@@ -269,6 +272,12 @@ def pretrain_lower(
     policy_kwargs.setdefault("action_head", action_head)
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
+    if anchor is not None:
+        if anchor != "pursuit":
+            raise ValueError(f"anchor must be None or 'pursuit', got {anchor!r}")
+        from swarm_gym.policies import StraightLinePursuit
+
+        kwargs["anchor_policy"] = StraightLinePursuit()
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
                    verbose=verbose, **kwargs)
     reset = True
@@ -319,7 +328,7 @@ def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
                            out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
                            net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
                            verbose=args.verbose,
-                           checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start,
+                           checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start, anchor=args.anchor,
                            model_kwargs=dict(batch_size=args.batch_size, learning_rate=args.learning_rate,
                                              noise_std=args.noise_std, noise_std_final=args.noise_std_final,
                                              actor_warmup_updates=args.actor_warmup_updates))
@@ -347,6 +356,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--learning-rate", type=float, default=1e-3)
     p.add_argument("--warm-start", default=None, choices=["pursuit"],
                    help="behaviour-clone straight-line pursuit before MADDPG (ours; default: none, as the paper)")
+    p.add_argument("--anchor", default=None, choices=["pursuit"],
+                   help="regularise the actors towards straight-line pursuit (ours, TD3+BC style)")
     p.add_argument("--noise-std", type=float, default=0.3, help="initial exploration std")
     p.add_argument("--noise-std-final", type=float, default=0.05, help="final exploration std")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
