@@ -46,7 +46,10 @@ from _reference_engine import ReferenceEngine  # noqa: E402
 from swarm_gym.engine import SwarmEngine, resolve_backend  # noqa: E402
 from swarm_gym.scenario import ScenarioConfig, preset  # noqa: E402
 
-NUMBA_REFERENCE_B256_V10 = 480_000.0   # env-steps/s of the numba prototype quoted in the performance issue
+# the performance issue's reference figures (another day, another load): the numba prototype at
+# V10 B=256, and the peers it was measured beside; the peers measured in this run rescale it
+NUMBA_REFERENCE_B256_V10 = 480_000.0
+QUOTED_MPE_V10, QUOTED_VMAS_V10_B256 = 90.0, 2_000.0
 MPE_TARGET, VMAS_TARGET = 30.0, 100.0  # V10: B=1 vs MPE, B=256 vs VMAS-CPU at 256 envs
 MPE, VMAS = "MPE simple_tag (mpe2)", "VMAS simple_tag (CPU)"
 
@@ -296,8 +299,17 @@ def run(args: argparse.Namespace) -> str:
             targets.append([f"V10 B=256: ours ({best}) vs numba reference (numba-parallel, {numba_threads()} "
                             "threads, this run)", ">= 0.5x", fmt_ratio(r), "met" if r >= 0.5 else "NOT met"])
         r = (1e6 / ours256) / NUMBA_REFERENCE_B256_V10
-        targets.append([f"V10 B=256: ours ({best}) vs the issue's quoted numba figure "
-                        f"({NUMBA_REFERENCE_B256_V10:,.0f}/s, another load)", "(>= 0.5x)", fmt_ratio(r), "-"])
+        targets.append([f"V10 B=256: ours ({best}) vs the issue's numba figure "
+                        f"({NUMBA_REFERENCE_B256_V10:,.0f}/s, measured under another load), as is", ">= 0.5x",
+                        f"{r:.2f}x", "met" if r >= 0.5 else "NOT met"])
+        for peer, here, quoted in (("MPE B=1", mpe.get("V10"), QUOTED_MPE_V10),
+                                   ("VMAS B=256", v, QUOTED_VMAS_V10_B256)):
+            if here:
+                scaled = NUMBA_REFERENCE_B256_V10 * here / quoted
+                r = (1e6 / ours256) / scaled
+                targets.append([f"V10 B=256: ours ({best}) vs the issue's numba figure rescaled by {peer} "
+                                f"({quoted:,.0f}/s quoted, {fmt_rate(here)}/s here: {fmt_rate(scaled)}/s)",
+                                ">= 0.5x", f"{r:.2f}x", "met" if r >= 0.5 else "NOT met"])
         ref = by.get(("V10", 256, "ours (reference)"))
         if ref:
             targets.append([f"V10 B=256: ours ({best}) vs reference numpy step (before)", "-",
