@@ -331,7 +331,8 @@ def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
                            checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start, anchor=args.anchor,
                            model_kwargs=dict(batch_size=args.batch_size, learning_rate=args.learning_rate,
                                              noise_std=args.noise_std, noise_std_final=args.noise_std_final,
-                                             actor_warmup_updates=args.actor_warmup_updates))
+                                             actor_warmup_updates=args.actor_warmup_updates,
+                                             anchor_weight=args.anchor_weight))
     print(f"model written to {Path(args.out) / 'model.zip'}")
     if args.eval_instances > 0:
         print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
@@ -358,6 +359,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="behaviour-clone straight-line pursuit before MADDPG (ours; default: none, as the paper)")
     p.add_argument("--anchor", default=None, choices=["pursuit"],
                    help="regularise the actors towards straight-line pursuit (ours, TD3+BC style)")
+    p.add_argument("--anchor-weight", type=float, default=2.5, help="alpha of the anchored actor loss")
     p.add_argument("--noise-std", type=float, default=0.3, help="initial exploration std")
     p.add_argument("--noise-std-final", type=float, default=0.05, help="final exploration std")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
