@@ -48,13 +48,15 @@ def as_policy(policy: Any) -> LowerPolicy:
 
 
 def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
-                   ability_obs: bool = False, **overrides: Any) -> dict[str, float]:
+                   ability_obs: bool = False, per_instance: bool = False, **overrides: Any) -> dict[str, Any]:
     """Run ``policy`` on ``n_instances`` fixed instances (instance b seeded ``seed + b``), one
     episode each, all worlds batched in one engine.
 
     :return: ``path_reward`` (mean over episodes of the episode's summed eq. 13 over pursuers and
         steps), ``path_reward_step`` (mean eq. 13 per active pursuer-step), ``collisions``,
-        ``captures``, ``arrivals`` (per episode), ``win_rate`` and ``steps`` (mean length).
+        ``captures``, ``arrivals`` (per episode), ``win_rate`` and ``steps`` (mean length); with
+        ``per_instance`` also ``instance_path_reward`` and ``instance_collisions`` arrays (n,) for
+        paired comparisons on the same instances.
     """
     if isinstance(n_instances, bool) or not isinstance(n_instances, int) or n_instances < 1:
         raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
@@ -84,7 +86,7 @@ def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, s
     env.close()
     if not np.all(np.isfinite(ret)):
         raise ValueError("evaluation returned a non-finite path reward")
-    return {
+    out: dict[str, Any] = {
         "path_reward": float(ret.mean()),
         "path_reward_std": float(ret.std()),
         "path_reward_step": float(ret.sum() / max(agent_steps.sum(), 1.0)),
@@ -94,6 +96,10 @@ def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, s
         "win_rate": float(final["win"].mean()),
         "steps": float(length.mean()),
     }
+    if per_instance:
+        out["instance_path_reward"] = ret.copy()
+        out["instance_collisions"] = final["collisions"].copy()
+    return out
 
 
 def comparison_table(results: dict[str, dict[str, float]], n_instances: int, scenario: str) -> str:
