@@ -2,9 +2,9 @@
 
 Built-in subcommands:
 
-- ``swarm-hrl demo --out DIR``: a greedy-pursuit episode on V10 (greedy allocation on eq. 43 every
-  H steps, pure pursuit) written as an episode GIF and a trajectory figure in the style of the
-  paper's Fig. 6, then the calibration table of the scripted policies for V10 .. V35.
+- ``swarm-hrl demo --out DIR``: the main job on its embedded defaults: quick ITM on V10, then 100
+  fixed V10 instances for UQ-HRL and the scripted policies (Re., Ti., W.R. with 95% intervals), an
+  episode GIF and a trajectory figure in the style of the paper's Fig. 6, and the learning curves.
 - ``swarm-hrl calibrate``: the calibration table (same options as ``python -m swarm_gym.calibrate``).
 
 Other modules add their own subcommands: each module of :data:`PLUGIN_MODULES` that exists is
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -58,63 +59,97 @@ def load_plugins(subparsers: Any, modules: Sequence[str] = PLUGIN_MODULES) -> li
 
 
 # --------------------------------------------------------------------------------------------
-def run_demo_episode(out: Path, scenario: str = DEMO_SCENARIO, seed: int = DEMO_SEED, frame_every: int = 2,
-                     fps: float = 12.0, size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
-    """Play one greedy-pursuit episode and write ``episode.gif`` and ``trajectory.png`` into ``out``."""
+def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocation (eq. 43) + pure pursuit",
+                     scenario: str = DEMO_SCENARIO, seed: int = DEMO_SEED, frame_every: int = 2, fps: float = 12.0,
+                     size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
+    """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities, allocation)``;
+    default: greedy pursuit) and write ``episode.gif`` and ``trajectory.png`` (Fig. 6 style) into ``out``."""
+    from agents.evaluate import greedy_pursuit_policy
     from swarm_gym import render
     from swarm_gym.engine import ONGOING, SwarmEngine
-    from swarm_gym.policies import GreedyPursuit
     from swarm_gym.scenario import preset
 
     if frame_every < 1:
         raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+    policy = greedy_pursuit_policy() if policy is None else policy
     cfg = preset(scenario)
     engine = SwarmEngine(cfg, n_worlds=1)
     engine.seed([seed])
     engine.reset()
-    policy = GreedyPursuit()
-    history = [render.snapshot(engine, 0, policy.allocate(engine))]
-    frames = [render.render_frame(engine, 0, policy.allocation, size=size)]
+    policy.reset(engine)
+    vel, alloc = policy.step(engine)
+    history = [render.snapshot(engine, 0, alloc)]
+    frames = [render.render_frame(engine, 0, alloc, size=size)]
     trail_len = 60
     while engine.outcome[0] == ONGOING:
-        engine.step(policy(engine))
-        history.append(render.snapshot(engine, 0, policy.allocation))
+        engine.step(vel)
+        history.append(render.snapshot(engine, 0, alloc))
         if len(history) % frame_every == 0 or engine.outcome[0] != ONGOING:
             trails = render.trails_from_history(history, trail_len)
-            frames.append(render.render_frame(engine, 0, policy.allocation, trails=trails, size=size))
+            frames.append(render.render_frame(engine, 0, alloc, trails=trails, size=size))
+        if engine.outcome[0] == ONGOING:
+            vel, alloc = policy.step(engine)
     frames.extend([frames[-1]] * int(fps))                     # hold the last frame for a second
     out.mkdir(parents=True, exist_ok=True)
     gif = render.write_gif(frames, out / "episode.gif", fps=fps)
-    title = (f"{cfg.name}, greedy allocation (eq. 43) + pure pursuit, seed {seed}: ")
     last = history[-1]
     n_j = cfg.n_evaders
-    title += (f"{render._outcome_word(last['outcome'])} at step {int(last['t'])} (captured "
-              f"{int(last['e_captured'].sum())}/{n_j}, arrived {int(last['e_arrived'].sum())}/{n_j})")
+    n_capt, n_arr = int(last["e_captured"].sum()), int(last["e_arrived"].sum())
+    title = (f"{cfg.name}, {label}, instance seed {seed}: {render._outcome_word(last['outcome'])} at step "
+             f"{int(last['t'])} (captured {n_capt}/{n_j}, arrived {n_arr}/{n_j})")
     png = render.trajectory_figure(history, out / "trajectory.png", panels=4, title=title)
     return {"gif": gif, "png": png, "steps": int(last["t"]), "outcome": int(last["outcome"]),
             "captures": int(last["e_captured"].sum()), "arrivals": int(last["e_arrived"].sum()),
             "frames": len(frames)}
 
 
+def uq_hrl_policy(itm_dir: Path) -> Any:
+    """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one."""
+    from agents.evaluate import load_model
+    from agents.hrl_policy import HierarchicalPolicy, ensemble_h_fn
+
+    upper = load_model(itm_dir / "upper.zip", "upper")
+    lower = load_model(itm_dir / "lower.zip", "lower")
+    config = json.loads((itm_dir / "config.json").read_text())
+    if config.get("fixed_h") or getattr(upper, "upper_model", None) is None:
+        return HierarchicalPolicy(upper, lower, interaction_step=int(config.get("fixed_h") or 16))
+    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from swarm_gym.calibrate import DEFAULT_SCENARIOS, band_violations, calibration_table, to_markdown, write_table
+    from agents.evaluate import compare, scripted_policy
+    from agents.itm import train_itm
 
     start = time.perf_counter()
     out = Path(args.out)
-    ep = run_demo_episode(out, args.scenario, args.seed)
-    print(f"episode ({args.scenario}, seed {args.seed}): {ep['steps']} steps, outcome {ep['outcome']:+d}, "
-          f"captured {ep['captures']}, arrived {ep['arrivals']}")
-    print(f"wrote {ep['gif']} ({ep['frames']} frames) and {ep['png']}")
-    if args.n_instances > 0:
-        rows = calibration_table(DEFAULT_SCENARIOS, args.n_instances, n_obstacles=4)
-        print(f"Calibration: pursuer win rates over {args.n_instances} fixed instances per scenario, 4 obstacles, "
-              "paper's arena:")
-        print(to_markdown(rows), end="")
-        write_table(rows, out / "calibration.md")
-        write_table(rows, out / "calibration.csv")
-        print(f"wrote {out / 'calibration.md'} and {out / 'calibration.csv'}")
-        for line in band_violations(rows):
-            print(f"band: {line}")
+    itm_dir = out / "itm"
+    if args.train:
+        resume = (itm_dir / "state.json").exists()
+        print(f"[1/3] quick ITM on {args.scenario} into {itm_dir}" + (" (resuming)" if resume else ""))
+        run = train_itm(args.scenario, args.preset, seed=args.train_seed, out=itm_dir, resume=resume,
+                        progress_bar=not args.no_progress)
+        walls = run.state["wall_seconds"]
+        print("      wall seconds per phase: " + ", ".join(f"{k} {v:.0f}" for k, v in walls.items()))
+    policies: dict[str, Any] = {}
+    if (itm_dir / "upper.zip").exists():
+        policies["UQ-HRL"] = uq_hrl_policy(itm_dir)
+    for name in ("nearest_chase", "greedy_pursuit", "stand_still"):
+        policies[name] = scripted_policy(name)
+    print(f"[2/3] {args.n_instances} fixed {args.scenario} instances (seeds {DEMO_SEED}..): "
+          + ", ".join(policies))
+    table = compare(policies, args.scenario, n_instances=args.n_instances, seed=DEMO_SEED, out=out / "results")
+    print(table.markdown(), end="")
+    print(f"      wrote {out / 'results.md'} and {out / 'results.csv'}")
+    name = "UQ-HRL" if "UQ-HRL" in policies else "greedy_pursuit"
+    label = "UQ-HRL (IMVEDQN + MADDPG, H from the ensemble)" if name == "UQ-HRL" else "greedy pursuit"
+    policy = uq_hrl_policy(itm_dir) if name == "UQ-HRL" else scripted_policy(name)
+    ep = run_demo_episode(out, policy, label, args.scenario, DEMO_SEED)
+    print(f"[3/3] episode of {name} on instance 0: {ep['steps']} steps, outcome {ep['outcome']:+d}, "
+          f"captured {ep['captures']}, arrived {ep['arrivals']}; wrote {ep['gif']} and {ep['png']}")
+    curves = [p for p in (itm_dir / "upper_pretrain" / "learning_curve.png", itm_dir / "lower_pretrain" /
+                          "learning_curve.png", itm_dir / "cross_curve.png", itm_dir / "h_over_time.png") if p.exists()]
+    if curves:
+        print("      learning curves: " + ", ".join(str(p) for p in curves))
     print(f"demo took {time.perf_counter() - start:.0f} s")
     return 0
 
@@ -131,12 +166,16 @@ def build_parser(plugins: Sequence[str] = PLUGIN_MODULES) -> argparse.ArgumentPa
     parser = argparse.ArgumentParser(prog="swarm-hrl", description="UQ-HRL swarm confrontation: environments, "
                                      "training and evaluation")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    demo = sub.add_parser("demo", help="scripted-policy episode (GIF + Fig. 6-style PNG) and the calibration table")
+    demo = sub.add_parser("demo", help="quick ITM on V10, evaluation against the scripted policies, results table, "
+                          "episode GIF and Fig. 6-style PNG")
     demo.add_argument("--out", default="results/demo", help="output folder (default results/demo)")
-    demo.add_argument("--scenario", default=DEMO_SCENARIO, help="scenario of the episode (default V10)")
-    demo.add_argument("--seed", type=int, default=DEMO_SEED, help="seed of the episode")
-    demo.add_argument("--n-instances", type=int, default=100,
-                      help="calibration instances per scenario (0: skip the table)")
+    demo.add_argument("--scenario", default=DEMO_SCENARIO, help="scenario (default V10)")
+    demo.add_argument("--preset", default="quick", help="ITM budget preset (default quick)")
+    demo.add_argument("--train-seed", type=int, default=0, help="seed of the training run")
+    demo.add_argument("--n-instances", type=int, default=100, help="evaluation instances (default 100)")
+    demo.add_argument("--no-train", dest="train", action="store_false",
+                      help="evaluate the models already in OUT/itm (or only the scripted policies)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
     cal = sub.add_parser("calibrate", help="pursuer win rates of the scripted policies (python -m swarm_gym.calibrate)")
     add_arguments(cal)

@@ -377,3 +377,24 @@ def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) ->
     return EpisodeStats(returns=ret, outcome=engine.outcome.copy(), captures=engine.e_captured.sum(axis=1),
                         arrivals=engine.e_arrived.sum(axis=1), collisions=engine.collisions.copy(),
                         steps=engine.t.copy(), decision_seconds=policy.decision_seconds - t_before)
+
+
+def ensemble_h_fn(model: Any) -> HFn:
+    """H from an IMVEDQN's ensemble: eq. 21 applied to V-hat (eq. 20) of the round's last decision.
+
+    :param model: an IMVEDQN built with ``use_ensemble=True`` (its ``upper_model`` and ``truncation``).
+    """
+    import torch as th
+
+    if getattr(model, "upper_model", None) is None:
+        raise ValueError("ensemble_h_fn needs an IMVEDQN with an ensemble (use_ensemble=True)")
+
+    def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
+        cand = th.as_tensor(np.asarray(obs["candidates"]), dtype=th.float32)
+        mask = th.as_tensor(np.asarray(obs["action_mask"]), dtype=th.float32)
+        act = th.as_tensor(np.asarray(action).reshape(-1), dtype=th.long)
+        with th.no_grad():
+            v_hat = model.upper_model.uncertainty(cand, mask, act)
+        return np.asarray(model.truncation.h(v_hat.cpu().numpy().astype(np.float64)), dtype=np.int64)
+
+    return h_fn
