@@ -1,4 +1,4 @@
-"""Shared helpers of the benchmark scripts: thread settings, median timing, tables, atomic results.
+"""Shared code of the benchmark scripts: thread settings, median timing, tables, atomic results.
 
 Absolute times on a shared machine are noisy, so every script reports ratios against a peer or
 reference measured in the same run and states the thread settings it ran with.

@@ -1,7 +1,7 @@
 """The engine step as first written (before the speed work), kept to compare against.
 
 :class:`ReferenceEngine` is :class:`swarm_gym.engine.SwarmEngine` with the original numpy
-``step`` (and its helpers) restored verbatim; reset, seeding and the state arrays are the
+``step`` (and the functions it calls) restored verbatim; reset, seeding and the state arrays are the
 engine's own. ``bench/engine.py`` times it beside the current step ("before" vs "after") and
 ``tests/test_engine_speedpath.py`` checks that every current backend follows the same
 trajectories.
