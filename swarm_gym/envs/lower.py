@@ -72,6 +72,7 @@ class LowerCore:
         self.allocation = np.full((n_worlds, config.n_pursuers), -1, dtype=np.int64)
         self.since_alloc = np.zeros(n_worlds, dtype=np.int64)
         self.obs_dim = 16 + (2 if ability_obs else 0)
+        self._nearest: tuple[np.ndarray, np.ndarray] | None = None
 
     def set_interaction_step(self, h: int) -> None:
         if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
@@ -81,6 +82,7 @@ class LowerCore:
     def reset(self, worlds: np.ndarray | None = None) -> None:
         idx = np.arange(self.engine.n_worlds) if worlds is None else np.asarray(worlds)
         self.engine.reset(idx)
+        self._nearest = None
         self.allocate(idx)
 
     def allocate(self, worlds: np.ndarray) -> None:
@@ -92,7 +94,10 @@ class LowerCore:
         self.since_alloc[worlds] = 0
 
     def observe(self) -> np.ndarray:
-        return lower_observation(self.engine, self.allocation, ability=self.ability_obs)
+        """Eq. 7 observations (B, I, obs_dim) of the current state."""
+        nn_idx, no_idx = self._nearest if self._nearest is not None else (None, None)
+        return lower_observation(self.engine, self.allocation, ability=self.ability_obs, nn_idx=nn_idx,
+                                 no_idx=no_idx)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, StepEvents, np.ndarray]:
         """One lower step in every world.
@@ -103,8 +108,9 @@ class LowerCore:
         eng = self.engine
         active_before = eng.p_active & (eng.outcome == 0)[:, None]
         events = eng.step(action_to_velocity(action, eng.p_vmax))
-        _, nn_dist = nearest_neighbour(eng)
-        _, no_dist = nearest_obstacle(eng)
+        nn_idx, nn_dist = nearest_neighbour(eng)
+        no_idx, no_dist = nearest_obstacle(eng)
+        self._nearest = (nn_idx, no_idx)          # reused by observe() until the next reset or step
         r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist)
         self.since_alloc += 1
         live = eng.outcome == 0
