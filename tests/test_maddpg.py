@@ -294,3 +294,65 @@ def test_behaviour_clone_and_anchor() -> None:
     assert model._n_updates > 5
     with pytest.raises(ValueError, match="anchor_policy"):
         MADDPG("MlpPolicy", env, anchor_policy=3)
+
+
+# ------------------------------------------------------------------------------------------
+# residual head, reward scale, paired comparison (ours, for beating straight-line pursuit)
+def test_residual_head_starts_as_pursuit_and_bounds_the_correction(tmp_path) -> None:
+    """A fresh residual actor is straight-line pursuit; a trained one stays within its bounds,
+    round-trips through save/load and acts on another swarm size (shared actors)."""
+    from agents.maddpg.policies import polar_features, residual_action
+    from swarm_gym.policies import StraightLinePursuit
+
+    env = small_vec()
+    model = MADDPG("MlpPolicy", env, seed=0, reward_scale=0.05, correction_penalty=0.1, learning_starts=32,
+                   batch_size=32, buffer_size=2000, policy_kwargs=dict(net_arch=[16], action_head="residual"))
+    obs = env.reset()
+    feat = lambda a: polar_features(th.as_tensor(a, dtype=th.float32))  # noqa: E731
+    pursuit = StraightLinePursuit()
+    th.testing.assert_close(feat(model.predict(obs, deterministic=True)[0]), feat(pursuit(obs)), atol=1e-5, rtol=0)
+    model.learn(96)
+    act, _ = model.predict(obs, deterministic=True)
+    assert act.shape == (2, 3, 2) and np.all(np.abs(act) <= 1)
+    # the heading differs from pursuit's by at most heading_scale * pi (0.5 pi: the target is never behind)
+    cos_turn = (feat(act)[..., 1:] * feat(pursuit(obs))[..., 1:]).sum(-1)
+    has = np.any(obs[..., 2:4] != 0, axis=-1)
+    assert th.all(cos_turn[th.as_tensor(has)] >= -1e-5)
+    # hand-checked head: target due north, correction (0.5, 0.5) -> a0 = 0.5, heading north + pi/4
+    o = th.zeros(1, 2, 16)
+    o[0, 0, 3] = 0.2
+    a = residual_action(o, th.tensor([[[0.5, 0.5], [0.3, 0.3]]]), 1.0, 0.5)
+    th.testing.assert_close(a, th.tensor([[[0.5, 0.75], [-1.0, 0.0]]]))  # row 1 has no target: (-1, 0)
+    model.save(tmp_path / "residual.zip")
+    loaded = MADDPG.load(tmp_path / "residual.zip")
+    assert loaded.policy.action_head == "residual" and loaded.reward_scale == 0.05
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], act)
+    big = SwarmPathVecEnv(1, scenario="V10", seed=1, n_pursuers=7, n_evaders=7, n_obstacles=1, max_steps=20).reset()
+    assert loaded.predict(big[0], deterministic=True)[0].shape == (7, 2)
+    with pytest.raises(ValueError, match="residual_scale"):
+        MADDPG("MlpPolicy", env, policy_kwargs=dict(action_head="residual", residual_scale=(1.0, -1.0)))
+    with pytest.raises(ValueError, match="reward_scale"):
+        MADDPG("MlpPolicy", env, reward_scale=0.0)
+    with pytest.raises(ValueError, match="correction_penalty"):
+        MADDPG("MlpPolicy", env, correction_penalty=float("nan"))
+
+
+def test_reward_scale_multiplies_the_reward_term_of_the_target() -> None:
+    """y = s * R + gamma * (1 - d) m' Q'; the bootstrap term does not depend on s."""
+    env = small_vec()
+    models = [MADDPG("MlpPolicy", env, seed=0, reward_scale=s, **TINY_KW) for s in (1.0, 0.1)]
+    models[0].learn(40)
+    data = models[0].replay_buffer.sample(16)
+    models[1].policy.load_state_dict(models[0].policy.state_dict())
+    y1, y01 = (m.critic_targets(data) for m in models)
+    th.testing.assert_close(y1 - y01, 0.9 * data.agent_rewards, rtol=1e-5, atol=1e-4)
+
+
+def test_paired_difference_hand_checked() -> None:
+    from agents.maddpg.pretrain import paired_difference
+
+    m, se = paired_difference(np.array([3.0, 5.0, 4.0]), np.array([1.0, 2.0, 3.0]))
+    # d = (2, 3, 1): mean 2, sample std 1, se 1 / sqrt(3)
+    assert m == pytest.approx(2.0) and se == pytest.approx(1.0 / np.sqrt(3.0))
+    with pytest.raises(ValueError, match="paired"):
+        paired_difference(np.array([1.0]), np.array([2.0]))

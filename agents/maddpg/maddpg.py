@@ -71,6 +71,13 @@ class MADDPG(OffPolicyAlgorithm):
         becomes ``-anchor_weight * Q / mean|Q| + ||f(mu(z)) - f(anchor(z))||^2`` with f the critic's
         action features. None (default): the paper's eq. 15 alone.
     :param anchor_weight: alpha of the anchored actor loss.
+    :param reward_scale: factor on the per-agent rewards R^i in the critic targets (ours; 1: the
+        paper's eq. 14). Eq. 13 rewards are about -5 per pursuer-step on V10, so Q is about -500 at
+        gamma 0.99; a scale like 0.05 brings Q to the order of 10, which the critics fit with
+        Adam at lr 1e-3. The greedy actions (eq. 15) do not depend on a positive scale.
+    :param correction_penalty: weight of ``mean(c^2)`` added to the actor loss for the
+        ``"residual"`` action head (c the bounded correction to straight-line pursuit; ours): a
+        correction must earn its keep in Q. 0: none.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
@@ -111,6 +118,8 @@ class MADDPG(OffPolicyAlgorithm):
         actor_warmup_updates: int = 0,
         anchor_policy: Any = None,
         anchor_weight: float = 2.5,
+        reward_scale: float = 1.0,
+        correction_penalty: float = 0.0,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -173,6 +182,12 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError(f"anchor_weight must be > 0, got {anchor_weight!r}")
         self.anchor_policy = anchor_policy
         self.anchor_weight = anchor_weight
+        if not (np.isfinite(reward_scale) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
+        if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
+            raise ValueError(f"correction_penalty must be a finite number >= 0, got {correction_penalty!r}")
+        self.reward_scale = float(reward_scale)
+        self.correction_penalty = float(correction_penalty)
         self._n_critic_updates = 0
         if _init_setup_model:
             self._setup_model()
@@ -272,12 +287,13 @@ class MADDPG(OffPolicyAlgorithm):
         return ((x * mask).sum(0) / mask.sum(0).clamp(min=1.0)).sum()
 
     def critic_targets(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
-        """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture."""
+        """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture
+        (rewards times ``reward_scale``)."""
         with th.no_grad():
             next_actions = self.actor_target(data.next_observations)
             next_q = self.critic_target(data.next_observations, next_actions)
             not_done = (1.0 - data.dones) * data.next_active                  # (B, 1) * (B, I)
-            return data.agent_rewards + self.gamma * not_done * next_q
+            return self.reward_scale * data.agent_rewards + self.gamma * not_done * next_q
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
@@ -303,7 +319,8 @@ class MADDPG(OffPolicyAlgorithm):
             actor_due = self._n_critic_updates > self.actor_warmup_updates
             if self._n_critic_updates % self.policy_delay == 0:
                 # eq. 15: agent i's own action comes from its actor, the others' from the batch
-                own = self.actor(data.observations)
+                raw = self.actor.raw(data.observations)
+                own = self.actor.head(data.observations, raw)
                 self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
                 q_own = self.critic.q_own_action(data.observations, data.actions, own)
                 if self.anchor_policy is None:
@@ -315,6 +332,9 @@ class MADDPG(OffPolicyAlgorithm):
                     dev = ((feat(own) - feat(anchor)) ** 2).sum(-1)
                     scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
                     actor_loss = self._masked_mean(-scale * q_own + dev, mask)
+                if self.correction_penalty > 0 and self.actor.action_head == "residual":
+                    penalty = (th.tanh(raw) ** 2).sum(-1)
+                    actor_loss = actor_loss + self.correction_penalty * self._masked_mean(penalty, mask)
                 self.critic.requires_grad_(True)
                 if actor_due:
                     self.actor.optimizer.zero_grad()

@@ -37,6 +37,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 SHARE_MODES = ("per_agent", "level", "all")
+ACTION_HEADS = ("tanh", "polar", "residual")
 
 
 class StackedLinear(nn.Module):
@@ -75,6 +76,36 @@ def polar_action(x: th.Tensor) -> th.Tensor:
     return th.stack([th.tanh(x[..., 0]), th.atan2(x[..., 2], x[..., 1]) / math.pi], dim=-1)
 
 
+#: columns of the allocated target's relative position in the lower observation (eq. 7)
+TARGET_COLUMNS = slice(2, 4)
+
+
+def residual_action(obs: th.Tensor, correction: th.Tensor, speed_scale: float, heading_scale: float) -> th.Tensor:
+    """The ``"residual"`` actor head (ours): straight-line pursuit plus a bounded learned correction.
+
+    Straight-line pursuit (:class:`swarm_gym.policies.StraightLinePursuit`) heads at full speed
+    (``a0 = 1``) towards the allocated target, whose relative position is in the pursuer's own
+    observation (eq. 7, columns 2-3), so the result is still a decentralised policy
+    ``pi^i(z^i)``. With ``c = tanh(x)`` in [-1, 1]^2 the action is
+    ``a0 = clip(1 - speed_scale * c0, -1, 1)`` (c0 > 0 slows down; c0 < 0 stays at full speed, a
+    flat region that MADDPG's ``correction_penalty`` pulls the actor out of) and
+    ``a1 = wrap(psi_target / pi + heading_scale * c1)`` (the heading turned by at most
+    ``heading_scale * pi``). Rows without a target (or of frozen pursuers) get pursuit's
+    ``(-1, 0)``. A zero correction is exactly straight-line pursuit.
+
+    :param obs: (B, N, D) observations.
+    :param correction: (B, N, 2) in [-1, 1].
+    :return: (B, N, 2) actions in [-1, 1].
+    """
+    rel = obs[..., TARGET_COLUMNS]
+    has = (rel != 0.0).any(dim=-1)
+    psi = th.atan2(rel[..., 1], rel[..., 0]) / math.pi
+    a0 = th.clamp(1.0 - speed_scale * correction[..., 0], min=-1.0, max=1.0)
+    a1 = th.remainder(psi + heading_scale * correction[..., 1] + 1.0, 2.0) - 1.0
+    return th.where(has.unsqueeze(-1), th.stack([a0, a1], dim=-1),
+                    th.tensor([-1.0, 0.0], dtype=obs.dtype, device=obs.device))
+
+
 def polar_features(a: th.Tensor) -> th.Tensor:
     """Critic features of (|v|, psi) actions: (a0, cos(pi a1), sin(pi a1)), continuous across psi = +-pi."""
     psi = math.pi * a[..., 1]
@@ -90,23 +121,31 @@ class MultiAgentActor(nn.Module):
     :param n_groups: number of distinct actors.
     :param groups: (I,) group of each agent of the training swarm.
     :param activation_fn: hidden activation.
-    :param action_head: ``"tanh"`` (every column squashed by tanh) or ``"polar"`` (see
-        :func:`polar_action`; act_dim must be 2).
+    :param action_head: ``"tanh"`` (every column squashed by tanh), ``"polar"`` (see
+        :func:`polar_action`; act_dim must be 2) or ``"residual"`` (see :func:`residual_action`;
+        act_dim must be 2, the last layer starts at zero so the initial actor is straight-line pursuit).
+    :param residual_scale: (speed_scale, heading_scale) of the residual head.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, net_arch: list[int], n_groups: int, groups: np.ndarray,
-                 activation_fn: type[nn.Module] = nn.ReLU, action_head: str = "tanh") -> None:
+                 activation_fn: type[nn.Module] = nn.ReLU, action_head: str = "tanh",
+                 residual_scale: tuple[float, float] = (1.0, 0.5)) -> None:
         super().__init__()
         self.action_head = action_head
+        self.residual_scale = (float(residual_scale[0]), float(residual_scale[1]))
         sizes = [obs_dim, *net_arch, act_dim + (1 if action_head == "polar" else 0)]
         self.layers = nn.ModuleList(StackedLinear(n_groups, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+        if action_head == "residual":
+            with th.no_grad():  # zero correction: the initial actor is straight-line pursuit
+                self.layers[-1].weight.zero_()
+                self.layers[-1].bias.zero_()
         self.activation = activation_fn()
         self.register_buffer("groups", th.as_tensor(np.asarray(groups), dtype=th.long))
         self.n_groups = n_groups
         self.optimizer: th.optim.Optimizer
 
-    def forward(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's)."""
+    def raw(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """The last layer's outputs before the head, (B, N, out)."""
         if groups is None:
             groups = None if self.n_groups == self.groups.numel() else self.groups
         x = obs
@@ -114,9 +153,19 @@ class MultiAgentActor(nn.Module):
             x = layer(x, groups)
             if k < len(self.layers) - 1:
                 x = self.activation(x)
+        return x
+
+    def head(self, obs: th.Tensor, x: th.Tensor) -> th.Tensor:
+        """Actions in [-1, 1] from the last layer's outputs ``x`` (see ``action_head``)."""
         if self.action_head == "polar":
             return polar_action(x)
+        if self.action_head == "residual":
+            return residual_action(obs, th.tanh(x), *self.residual_scale)
         return th.tanh(x)
+
+    def forward(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's)."""
+        return self.head(obs, self.raw(obs, groups))
 
 
 class CentralCritic(nn.Module):
@@ -191,8 +240,13 @@ class MADDPGPolicy(BasePolicy):
     :param activation_fn: hidden activation.
     :param share_actor: ``"per_agent"``, ``"level"`` or ``"all"`` (see the module docstring).
     :param n_ability_levels: number of ability levels for ``share_actor="level"``.
-    :param action_head: ``"tanh"`` or ``"polar"`` (for eq. 8's (|v|, psi) actions: the actor outputs
-        a direction vector and the critics see (a0, cos psi, sin psi); see :func:`polar_action`).
+    :param action_head: ``"tanh"``, ``"polar"`` (for eq. 8's (|v|, psi) actions: the actor outputs
+        a direction vector and the critics see (a0, cos psi, sin psi); see :func:`polar_action`) or
+        ``"residual"`` (ours: straight-line pursuit plus a bounded learned correction that starts at
+        zero, see :func:`residual_action`; critics as for ``"polar"``).
+    :param residual_scale: (speed_scale, heading_scale) of the residual head: a positive speed
+        correction lowers a0 by up to ``speed_scale`` (1: down to half speed, 2: to a stop; a
+        negative one stays at full speed) and the heading turns by up to ``heading_scale * pi``.
     :param optimizer_class: optimizer (Adam, Table I).
     :param optimizer_kwargs: extra optimizer arguments.
     """
@@ -212,6 +266,7 @@ class MADDPGPolicy(BasePolicy):
         share_actor: str = "level",
         n_ability_levels: int = 5,
         action_head: str = "tanh",
+        residual_scale: tuple[float, float] = (1.0, 0.5),
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -226,10 +281,16 @@ class MADDPGPolicy(BasePolicy):
             raise ValueError(f"share_actor must be one of {SHARE_MODES}, got {share_actor!r}")
         if isinstance(n_ability_levels, bool) or not isinstance(n_ability_levels, int) or n_ability_levels < 1:
             raise ValueError(f"n_ability_levels must be a positive integer, got {n_ability_levels!r}")
-        if action_head not in ("tanh", "polar"):
-            raise ValueError(f"action_head must be 'tanh' or 'polar', got {action_head!r}")
-        if action_head == "polar" and action_space.shape[1] != 2:
-            raise ValueError(f"action_head='polar' needs (n_agents, 2) actions, got {action_space.shape}")
+        if action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
+        if action_head in ("polar", "residual") and action_space.shape[1] != 2:
+            raise ValueError(f"action_head={action_head!r} needs (n_agents, 2) actions, got {action_space.shape}")
+        if action_head == "residual" and observation_space.shape[1] < 4:
+            raise ValueError(f"action_head='residual' needs the target columns 2-3 of eq. 7 in the observation, "
+                             f"got {observation_space.shape}")
+        rs = tuple(float(x) for x in residual_scale)
+        if len(rs) != 2 or not all(np.isfinite(x) and x > 0 for x in rs):
+            raise ValueError(f"residual_scale must be two finite numbers > 0, got {residual_scale!r}")
         super().__init__(observation_space, action_space, optimizer_class=optimizer_class,
                          optimizer_kwargs=optimizer_kwargs, squash_output=True, normalize_images=False)
         if net_arch is None:
@@ -243,6 +304,7 @@ class MADDPGPolicy(BasePolicy):
         self.share_actor = share_actor
         self.n_ability_levels = n_ability_levels
         self.action_head = action_head
+        self.residual_scale = rs
         self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
         self.act_dim = int(action_space.shape[1])
         self._actor_arch, self._critic_arch = actor_arch, critic_arch
@@ -265,10 +327,11 @@ class MADDPGPolicy(BasePolicy):
 
     def _make_actor(self) -> MultiAgentActor:
         return MultiAgentActor(self.obs_dim, self.act_dim, self._actor_arch, self._n_groups(),
-                               self.groups_for(self.n_agents), self.activation_fn, self.action_head).to(self.device)
+                               self.groups_for(self.n_agents), self.activation_fn, self.action_head,
+                               self.residual_scale).to(self.device)
 
     def _make_critic(self) -> CentralCritic:
-        features = "polar" if self.action_head == "polar" else "raw"
+        features = "polar" if self.action_head in ("polar", "residual") else "raw"
         return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch,
                              self.activation_fn, features).to(self.device)
 
@@ -290,6 +353,7 @@ class MADDPGPolicy(BasePolicy):
         data = super()._get_constructor_parameters()
         data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
                          n_ability_levels=self.n_ability_levels, action_head=self.action_head,
+                         residual_scale=self.residual_scale,
                          optimizer_class=self.optimizer_class,
                          optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))
         return data

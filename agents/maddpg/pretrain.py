@@ -178,7 +178,8 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
     """Warm start (ours, not in the paper): roll ``teacher`` (e.g. straight-line pursuit) with
     Gaussian action noise for ``steps`` vector steps, store the transitions in the model's replay
     buffer (so the critics first learn the teacher's values), and fit the actors to the teacher's
-    actions by least squares on the rows of active pursuers. Returns the final fit loss.
+    actions by least squares on the rows of active pursuers. Returns the final fit loss. A
+    ``"residual"`` actor is pursuit already: only the rollouts are stored (loss 0).
     """
     rng = np.random.default_rng(seed)
     act_fn = as_policy(teacher)
@@ -199,6 +200,10 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         obs = new_obs
     model._last_obs = obs  # the run goes on from here (learn(reset_num_timesteps=False))
     model._last_original_obs = obs
+    if model.actor.action_head == "residual":
+        # the residual actor starts as straight-line pursuit: only the critics' data is needed
+        model.actor_target.load_state_dict(model.actor.state_dict())
+        return 0.0
     x = th.as_tensor(np.concatenate(xs), dtype=th.float32, device=model.device)
     y = th.as_tensor(np.concatenate(ys), dtype=th.float32, device=model.device)
     actor = model.actor
@@ -316,17 +321,45 @@ def pretrain_lower(
     return model
 
 
+def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Mean and standard error of ``a - b`` over paired instances (both (n,), n >= 2)."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError(f"paired arrays must have shape (n,) with n >= 2, got {d.shape}")
+    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))
+
+
 def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
-                         ability_obs: bool = False, **overrides: Any) -> str:
-    """The README table: the learned lower policy against straight-line pursuit on fixed instances."""
+                         ability_obs: bool = False, return_results: bool = False,
+                         **overrides: Any) -> str | tuple[str, dict[str, Any]]:
+    """The README table: the learned lower policy against straight-line pursuit on fixed instances,
+    followed by the paired differences (learned minus pursuit, same instances) of the path reward
+    (eq. 13, sum per episode; higher is better) and of the collisions per episode (lower is better),
+    each as mean +- standard error with its z = mean / se.
+
+    :param return_results: also return the two :func:`evaluate_lower` results and the differences.
+    """
     from swarm_gym.policies import StraightLinePursuit
 
     results = {
         "straight-line pursuit": evaluate_lower(StraightLinePursuit(), scenario, n_instances, seed, ability_obs,
-                                                **overrides),
-        "MADDPG (pre-trained)": evaluate_lower(model, scenario, n_instances, seed, ability_obs, **overrides),
+                                                per_instance=True, **overrides),
+        "MADDPG (pre-trained)": evaluate_lower(model, scenario, n_instances, seed, ability_obs, per_instance=True,
+                                               **overrides),
     }
-    return comparison_table(results, n_instances, scenario)
+    base, learned = results["straight-line pursuit"], results["MADDPG (pre-trained)"]
+    diffs = {k: paired_difference(learned[f"instance_{k}"], base[f"instance_{k}"])
+             for k in ("path_reward", "collisions")}
+    lines = [comparison_table(results, n_instances, scenario), "",
+             f"Paired difference, MADDPG minus pursuit on the same {n_instances} instances (mean +- s.e.):", ""]
+    for k, label in (("path_reward", "path reward (sum, higher is better)"),
+                     ("collisions", "collisions per episode (lower is better)")):
+        m, se = diffs[k]
+        lines.append(f"- {label}: {m:+.1f} +- {se:.1f} (z = {m / max(se, 1e-12):+.1f})")
+    text = "\n".join(lines)
+    if return_results:
+        return text, {"results": results, "differences": diffs}
+    return text
 
 
 def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
