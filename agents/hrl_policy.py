@@ -34,6 +34,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agents.inference import lean_lower, lean_upper
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.lower import path_rewards
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation, nearest_neighbour, nearest_obstacle
@@ -108,10 +109,14 @@ class HierarchicalPolicy:
         reads it from ``lower.observation_space`` when the lower policy has one (else False).
     :param refresh_on_loss: also re-allocate a world as soon as an allocated evader leaves play
         (captured or arrived); off by default (the paper's fixed rounds of H steps).
+    :param lean: call an IMVEDQN's Q-network and a MADDPG's actors through :mod:`agents.inference`
+        (their forward passes in numpy, checked against the modules on a probe) instead of SB3's
+        ``predict``: the same greedy / deterministic actions to float32 rounding, a fraction of the
+        decision time. Other models and callables are called as given either way.
     """
 
     def __init__(self, upper: Any, lower: Any, interaction_step: int | HFn = 16, h_fn: HFn | None = None,
-                 ability_obs: bool | None = None, refresh_on_loss: bool = False) -> None:
+                 ability_obs: bool | None = None, refresh_on_loss: bool = False, lean: bool = True) -> None:
         if not (hasattr(upper, "predict") or callable(upper)):
             raise ValueError(f"upper must have predict() or be a callable allocator, got {type(upper).__name__}")
         if not (hasattr(lower, "predict") or callable(lower)):
@@ -129,6 +134,9 @@ class HierarchicalPolicy:
             ability_obs = bool(space is not None and getattr(space, "shape", None) and space.shape[-1] == 18)
         self.ability_obs = bool(ability_obs)
         self.refresh_on_loss = bool(refresh_on_loss)
+        self.lean = bool(lean)
+        self._upper_fwd = lean_upper(upper) if self.lean and self.upper_is_model else None
+        self._lower_fwd = lean_lower(lower) if self.lean and hasattr(lower, "predict") else None
         self.decision_seconds = 0.0
         self.allocation: np.ndarray | None = None
         self.horizon: np.ndarray | None = None
@@ -190,6 +198,7 @@ class HierarchicalPolicy:
         alloc = np.full((len(w), n_i), -1, dtype=np.int64)
         x = np.zeros((engine.n_worlds, n_i, n_j), dtype=bool)               # allocation so far, eq. 2
         q = capture_matrix(engine)                                          # eq. 41, at the round's start
+        miss = np.ones((engine.n_worlds, n_j))                              # prod_i (1 - q_ij x_ij), eq. 42
         last_cand = np.zeros((len(w), n_j, 0), dtype=np.float32)
         last_obs: dict[str, np.ndarray] | None = None
         last_act = np.full(len(w), -1, dtype=np.int64)
@@ -199,11 +208,12 @@ class HierarchicalPolicy:
             if rows.size == 0:
                 continue
             pursuer[:] = i
-            feats, mask = alloc_features(engine, pursuer, x, q)
+            feats, mask = alloc_features(engine, pursuer, x, q, qbar=1.0 - miss)
             cand, msk = feats[w[rows]], mask[w[rows]]
             act = self._upper_actions(cand, msk, i)
             alloc[rows, i] = act
             x[w[rows], i, act] = True
+            miss[w[rows], act] *= 1.0 - q[w[rows], i, act]    # in pursuer order, as np.prod in eq. 42
             if self.h_fn is not None:
                 if last_cand.shape[-1] == 0:
                     last_cand = np.zeros((len(w), n_j, feats.shape[-1]), dtype=np.float32)
@@ -215,7 +225,10 @@ class HierarchicalPolicy:
 
     def _upper_actions(self, cand: np.ndarray, mask: np.ndarray, i: int) -> np.ndarray:
         n = cand.shape[0]
-        act = _predict(self.upper, {"candidates": cand, "action_mask": mask})
+        if self._upper_fwd is not None:
+            act = self._upper_fwd.act(cand, mask)
+        else:
+            act = _predict(self.upper, {"candidates": cand, "action_mask": mask})
         if act.size != n:
             raise ValueError(f"upper.predict must return one action per observation, {n} for pursuer {i}, "
                              f"got shape {act.shape}")
@@ -273,7 +286,7 @@ class HierarchicalPolicy:
         if alloc.shape != (b, i):
             raise ValueError(f"allocation must have shape {(b, i)}, got {alloc.shape}")
         obs = self.observe(engine, alloc)
-        a = _predict(self.lower, obs)
+        a = self._lower_fwd(obs) if self._lower_fwd is not None else _predict(self.lower, obs)
         if a.size != b * i * 2:
             raise ValueError(f"the lower policy must return actions of shape {(b, i, 2)}, got {a.shape}")
         a = a.reshape(b, i, 2).astype(np.float64)

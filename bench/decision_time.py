@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from _common import environment_lines, markdown_table, set_threads, write_result  # noqa: E402
 
 from agents.evaluate import EVAL_SEED, SCRIPTED, evaluate, hierarchical_from_paths  # noqa: E402
-from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy  # noqa: E402
+from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, ensemble_h_fn  # noqa: E402
 from swarm_gym.scenario import ScenarioConfig, preset  # noqa: E402
 
 SIZES = ("V10", "V15", "V20", "V25", "V30", "V35")
@@ -61,69 +61,57 @@ FULL_EPISODE = 300
 PolicyFactory = Callable[[ScenarioConfig], SwarmPolicy]
 
 
-def untrained_uq_hrl(config: ScenarioConfig) -> HierarchicalPolicy:
-    """UQ-HRL's two networks with random weights, built for V10 and acting on ``config``'s size."""
+def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
+    """UQ-HRL's networks with random weights in the shapes the quick ITM preset trains on V10: the
+    size-free masked Q-network ([64, 64], mean/max pooling), the ensemble of the eq. 21 H (5
+    members of (64, 64)) when ``ensemble``, and MADDPG actors shared by ability level ([64, 64], tanh)."""
+    import gymnasium as gym
     import torch as th
     from gymnasium import spaces
 
+    from agents.imve_dqn import IMVEDQN
     from agents.imve_dqn.policies import SwarmQPolicy
+    from agents.itm import ITMConfig
     from agents.maddpg.policies import MADDPGPolicy
     from swarm_gym.envs.alloc import alloc_spaces
 
     th.manual_seed(0)
-    obs_space, act_space = alloc_spaces(preset("V10"))
-    upper = SwarmQPolicy(obs_space, act_space, lambda _: 1e-3)
+    itm = ITMConfig()
+    if ensemble:
+        upper: Any = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0", scenario="V10"), use_ensemble=True, seed=0,
+                             truncation_kwargs=itm.truncation, ensemble_kwargs=itm.ensemble,
+                             policy_kwargs=itm.upper_kwargs["policy_kwargs"], learning_starts=10 ** 9, device="cpu")
+    else:
+        obs_space, act_space = alloc_spaces(preset("V10"))
+        upper = SwarmQPolicy(obs_space, act_space, lambda _: 1e-3, **itm.upper_kwargs["policy_kwargs"])
     lower = MADDPGPolicy(spaces.Box(-10, 10, (10, 16), np.float32), spaces.Box(-1, 1, (10, 2), np.float32),
                          lambda _: 1e-3, share_actor="level")
+    return upper, lower
+
+
+def untrained_uq_hrl(config: ScenarioConfig) -> HierarchicalPolicy:
+    """UQ-HRL's decision path with trained-shape random networks (built for V10, acting on
+    ``config``'s size), H from the ensemble (eq. 21), through the lean inference of :mod:`agents.inference`."""
+    upper, lower = _untrained_models(ensemble=True)
+    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
+
+
+def untrained_uq_hrl_sb3(config: ScenarioConfig) -> HierarchicalPolicy:
+    """:func:`untrained_uq_hrl` through SB3's ``predict`` (``lean=False``): what the wrapper costs."""
+    upper, lower = _untrained_models(ensemble=True)
+    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper), lean=False)
+
+
+def untrained_uq_hrl_fixed_h(config: ScenarioConfig) -> HierarchicalPolicy:
+    """:func:`untrained_uq_hrl` with H fixed at 16 (no ensemble call per round)."""
+    upper, lower = _untrained_models(ensemble=False)
     return HierarchicalPolicy(upper, lower, interaction_step=16)
-
-
-class _LeanUpper:
-    """The Q-network called directly (no SB3 ``predict`` wrapper): the same greedy masked argmax."""
-
-    def __init__(self, q_policy: Any) -> None:
-        import torch as th
-
-        self.th = th
-        self.q_net = q_policy.q_net.eval()
-
-    def predict(self, obs: dict[str, np.ndarray], deterministic: bool = True) -> tuple[np.ndarray, None]:
-        th = self.th
-        with th.inference_mode():
-            x = {"candidates": th.from_numpy(np.ascontiguousarray(obs["candidates"], dtype=np.float32)),
-                 "action_mask": th.from_numpy(np.asarray(obs["action_mask"], dtype=np.float32))}
-            return self.q_net(x).argmax(dim=1).numpy(), None
-
-
-class _LeanLower:
-    """The shared MADDPG actors called directly (no SB3 ``predict`` wrapper)."""
-
-    def __init__(self, maddpg_policy: Any) -> None:
-        import torch as th
-
-        self.th = th
-        self.policy = maddpg_policy
-        self.actor = maddpg_policy.actor.eval()
-        self._groups: dict[int, Any] = {}
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        th = self.th
-        n = obs.shape[-2]
-        if n not in self._groups:
-            self._groups[n] = th.as_tensor(self.policy.groups_for(n))
-        with th.inference_mode():
-            return self.actor(th.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)), self._groups[n]).numpy()
-
-
-def untrained_uq_hrl_lean(config: ScenarioConfig) -> HierarchicalPolicy:
-    """:func:`untrained_uq_hrl` with the networks called directly: what SB3's predict costs."""
-    ref = untrained_uq_hrl(config)
-    return HierarchicalPolicy(_LeanUpper(ref.upper), _LeanLower(ref.lower), interaction_step=16)
 
 
 POLICIES: dict[str, PolicyFactory] = {name: (lambda _cfg, f=f: f()) for name, f in SCRIPTED.items()}
 POLICIES["uq_hrl_untrained"] = untrained_uq_hrl
-POLICIES["uq_hrl_untrained_lean"] = untrained_uq_hrl_lean
+POLICIES["uq_hrl_untrained_fixed_h"] = untrained_uq_hrl_fixed_h
+POLICIES["uq_hrl_untrained_sb3"] = untrained_uq_hrl_sb3
 
 
 def measure(factory: PolicyFactory, scenario: str, n_instances: int, seed: int) -> dict[str, float]:

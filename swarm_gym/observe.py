@@ -31,8 +31,19 @@ ALLOC_FEATURE_DIM = len(ALLOC_FEATURES)
 def _take(arr: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """arr (B, N, D) gathered at idx (B, M) -> (B, M, D); idx < 0 gives zeros."""
     safe = np.maximum(idx, 0)
-    out = np.take_along_axis(arr, safe[..., None], axis=1)
+    out = arr[np.arange(arr.shape[0])[:, None], safe]
     return out * (idx >= 0)[..., None]
+
+
+_NOT_SELF: dict[int, np.ndarray] = {}
+
+
+def _not_self(n: int) -> np.ndarray:
+    """(1, n, n) bool, False on the diagonal (cached per n)."""
+    m = _NOT_SELF.get(n)
+    if m is None:
+        m = _NOT_SELF[n] = ~np.eye(n, dtype=bool)[None]
+    return m
 
 
 def nearest_index(dist: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -45,10 +56,10 @@ def nearest_index(dist: np.ndarray, valid: np.ndarray) -> np.ndarray:
 def nearest_neighbour(engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
     """Nearest active other pursuer of each pursuer: (index (B, I) or -1, distance (B, I), inf if none)."""
     d = pairwise_distance(engine.p_pos, engine.p_pos)
-    valid = engine.p_active[:, None, :] & ~np.eye(engine.n_pursuers, dtype=bool)[None]
-    idx = nearest_index(d, valid)
-    dist = np.where(idx >= 0, np.take_along_axis(d, np.maximum(idx, 0)[..., None], axis=2)[..., 0], np.inf)
-    return idx, dist
+    dd = np.where(engine.p_active[:, None, :] & _not_self(engine.n_pursuers), d, np.inf)
+    idx = np.argmin(dd, axis=-1)
+    dist = np.min(dd, axis=-1)                      # d at idx where a neighbour exists, inf where none
+    return np.where(np.isfinite(dist), idx, -1), dist
 
 
 def nearest_obstacle(engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
@@ -57,8 +68,7 @@ def nearest_obstacle(engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
     if engine.n_obstacles == 0:
         return np.full((b, i), -1), np.full((b, i), np.inf)
     d = pairwise_distance(engine.p_pos, engine.o_pos)
-    idx = np.argmin(d, axis=2)
-    return idx, np.take_along_axis(d, idx[..., None], axis=2)[..., 0]
+    return np.argmin(d, axis=2), np.min(d, axis=2)
 
 
 def lower_observation(engine: SwarmEngine, allocation: np.ndarray, ability: bool = False,
@@ -70,28 +80,39 @@ def lower_observation(engine: SwarmEngine, allocation: np.ndarray, ability: bool
     """
     if nn_idx is None:
         nn_idx, _ = nearest_neighbour(engine)
-    if no_idx is None:
+    if no_idx is None and engine.n_obstacles:
         no_idx, _ = nearest_obstacle(engine)
-    alloc = np.where(allocation >= 0, allocation, -1)
-    has_target = (alloc >= 0) & np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
-    alloc = np.where(has_target, alloc, -1)
+    b, n_i = engine.n_worlds, engine.n_pursuers
+    rows = np.arange(b)[:, None]
     p = engine.p_pos
-    rel = lambda x, idx: (_take(x, idx) - p) * (idx >= 0)[..., None] / POS_SCALE  # noqa: E731
-    parts = [
-        p / engine.half_extent,
-        rel(engine.e_pos, alloc),
-        rel(engine.p_pos, nn_idx),
-        rel(engine.o_pos, no_idx) if engine.n_obstacles else np.zeros_like(p),
-        engine.p_vel,
-        _take(engine.e_vel, alloc),
-        _take(engine.p_vel, nn_idx),
-        _take(engine.o_vel, no_idx) if engine.n_obstacles else np.zeros_like(p),
-    ]
+    out = np.empty((b, n_i, LOWER_OBS_DIM + (LOWER_ABILITY_DIM if ability else 0)))
+    # allocated target: -1 when none or no longer in play
+    safe = np.maximum(allocation, 0)
+    has = (allocation >= 0) & engine.e_active[rows, safe]
+    m = has[..., None]
+    np.divide((engine.e_pos[rows, safe] * m - p) * m, POS_SCALE, out=out[..., 2:4])
+    np.multiply(engine.e_vel[rows, safe], m, out=out[..., 10:12])
+    # nearest neighbour
+    safe = np.maximum(nn_idx, 0)
+    m = (nn_idx >= 0)[..., None]
+    np.divide((p[rows, safe] * m - p) * m, POS_SCALE, out=out[..., 4:6])
+    np.multiply(engine.p_vel[rows, safe], m, out=out[..., 12:14])
+    # nearest obstacle
+    if engine.n_obstacles:
+        safe = np.maximum(no_idx, 0)
+        m = (no_idx >= 0)[..., None]
+        np.divide((engine.o_pos[rows, safe] * m - p) * m, POS_SCALE, out=out[..., 6:8])
+        np.multiply(engine.o_vel[rows, safe], m, out=out[..., 14:16])
+    else:
+        out[..., 6:8] = 0.0
+        out[..., 14:16] = 0.0
+    np.divide(p, engine.half_extent, out=out[..., 0:2])
+    out[..., 8:10] = engine.p_vel
     if ability:
-        ab = np.stack([engine.capture_radius, engine.p_vmax], axis=-1)
-        parts.append(np.broadcast_to(ab, p.shape[:2] + (2,)))
-    obs = np.concatenate(parts, axis=-1) * engine.p_active[..., None]
-    return obs.astype(np.float32)
+        out[..., 16] = engine.capture_radius
+        out[..., 17] = engine.p_vmax
+    out *= engine.p_active[..., None]
+    return out.astype(np.float32)
 
 
 def capture_matrix(engine: SwarmEngine) -> np.ndarray:
@@ -101,36 +122,41 @@ def capture_matrix(engine: SwarmEngine) -> np.ndarray:
 
 
 def alloc_features(engine: SwarmEngine, pursuer: np.ndarray, allocation: np.ndarray,
-                   q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   q: np.ndarray | None = None, qbar: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Upper-layer candidate rows (eqs. 2-3) for the pursuer being allocated in each world.
 
     :param pursuer: (B,) int, index of the pursuer to allocate.
     :param allocation: (B, I, J) bool, allocation so far.
     :param q: optional precomputed (B, I, J) capture probabilities.
+    :param qbar: optional precomputed (B, J) joint capture probabilities of ``allocation`` (eq. 42,
+        :func:`~swarm_gym.rewards.joint_capture_probability`), e.g. kept up to date decision by decision.
     :return: (features (B, J, ALLOC_FEATURE_DIM) float32, mask (B, J) int8 of active evaders).
     """
     if q is None:
         q = capture_matrix(engine)
-    b_idx = np.arange(engine.n_worlds)
-    n_j = engine.n_evaders
+    b, n_i, n_j = engine.n_worlds, engine.n_pursuers, engine.n_evaders
+    b_idx = np.arange(b)
     p_i = engine.p_pos[b_idx, pursuer]                                    # (B, 2)
-    v_i = engine.p_vel[b_idx, pursuer]
-    rho = engine.capture_radius[pursuer]
-    vmax_i = engine.p_vmax[pursuer]
-    rel = engine.e_pos - p_i[:, None, :]
-    dist = np.sqrt(np.sum(rel * rel, axis=-1))
     q_i = q[b_idx, pursuer]                                               # (B, J)
-    qbar = joint_capture_probability(q, allocation)                       # (B, J)
-    count = allocation.sum(axis=1) / engine.n_pursuers
-    gain = (1.0 - qbar) * q_i * engine.e_vmax[None]
-    progress = allocation.any(axis=2).sum(axis=1) / engine.n_pursuers
-    rep = lambda x: np.broadcast_to(x[:, None], (engine.n_worlds, n_j) + x.shape[1:])  # noqa: E731
-    cols = [
-        rep(p_i / engine.half_extent), rep(v_i), rep(rho)[..., None], rep(vmax_i)[..., None],
-        engine.e_pos / engine.half_extent, engine.e_vel, np.broadcast_to(engine.e_vmax, (engine.n_worlds, n_j))[..., None],
-        rel / POS_SCALE, (dist / POS_SCALE)[..., None], q_i[..., None], qbar[..., None], count[..., None],
-        gain[..., None], rep(progress)[..., None],
-    ]
-    feats = np.concatenate([np.asarray(x, dtype=np.float64) for x in cols], axis=-1)
+    if qbar is None:
+        qbar = joint_capture_probability(q, allocation)                   # (B, J)
+    out = np.empty((b, n_j, ALLOC_FEATURE_DIM))
+    rel = np.subtract(engine.e_pos, p_i[:, None, :], out=out[..., 11:13])
+    out[..., 13] = np.sqrt(np.sum(rel * rel, axis=-1))
+    rel /= POS_SCALE
+    out[..., 13] /= POS_SCALE
+    out[..., 0:2] = (p_i / engine.half_extent)[:, None]
+    out[..., 2:4] = engine.p_vel[b_idx, pursuer][:, None]
+    out[..., 4] = engine.capture_radius[pursuer][:, None]
+    out[..., 5] = engine.p_vmax[pursuer][:, None]
+    np.divide(engine.e_pos, engine.half_extent, out=out[..., 6:8])
+    out[..., 8:10] = engine.e_vel
+    out[..., 10] = engine.e_vmax
+    out[..., 14] = q_i
+    out[..., 15] = qbar
+    np.divide(allocation.sum(axis=1), n_i, out=out[..., 16])
+    out[..., 17] = (1.0 - qbar) * q_i * engine.e_vmax[None]
+    out[..., 18] = (allocation.any(axis=2).sum(axis=1) / n_i)[:, None]
     mask = engine.e_active.astype(np.int8)
-    return (feats * mask[..., None]).astype(np.float32), mask
+    out *= mask[..., None]
+    return out.astype(np.float32), mask

@@ -1,0 +1,461 @@
+"""Lean inference of the two UQ-HRL layers: the networks' forward passes without SB3's ``predict``.
+
+SB3's ``predict`` re-sets training mode, re-checks the observation against the space, converts it
+to a tensor and back on every call; for one world (B = 1) and networks of two 64-unit layers that
+wrapper, and torch's per-operation overhead, cost far more than the arithmetic. The decision time
+of the paper (Ti., Sec. V-B) is dominated by it. This module runs the same forward passes in numpy:
+
+- :class:`QNetForward`: the size-free Q-network of the upper layer
+  (:class:`agents.imve_dqn.policies.SwarmQNetwork`: row encoder phi, masked mean/max context,
+  scorer psi; invalid candidates get Q = -inf) and its greedy masked argmax (eqs. 2-4).
+- :class:`ActorForward`: the MADDPG actors pi_beta^i(z^i) of the lower layer (eq. 15) with their
+  sharing groups and action head (``"tanh"`` or ``"polar"``).
+
+Both are built from a plain mapping ``name -> array`` (the module's ``state_dict`` names) and a
+JSON-able ``spec`` (:meth:`QNetForward.spec`, :meth:`ActorForward.spec`): the pieces of a
+pickle-free deployment format (safetensors for the arrays, JSON for the spec). Built from a live
+module (:meth:`QNetForward.from_module`, :meth:`ActorForward.from_module`) the arrays are views
+of the module's CPU parameters (no copy), so in-place updates (optimizer steps, ``load_state_dict``,
+polyak averaging) are seen at once.
+
+:func:`lean_upper` and :func:`lean_lower` take an SB3 model (or its policy) and return the numpy
+forward after checking it against the module's own forward on a random probe (to float32
+tolerance); where the module is not one this module knows (another activation, a GPU device, a
+changed layer layout, a mismatch on the probe) they return :class:`TorchActorForward` /
+:class:`TorchQForward`, which call the module's ``forward`` directly under
+``torch.inference_mode`` -- still without SB3's wrapper, and correct for any later change of the
+networks. Either way the result equals SB3's deterministic ``predict`` to float tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+#: activations the numpy forward implements, by torch class name
+ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh"}
+_LAYER_KEY = re.compile(r"^(?P<seq>[a-z_]+)\.(?P<idx>\d+)\.(?P<kind>weight|bias)$")
+
+
+def _activate(x: np.ndarray, name: str) -> np.ndarray:
+    if name == "relu":
+        return np.maximum(x, 0.0, out=x)
+    if name == "tanh":
+        return np.tanh(x, out=x)
+    raise ValueError(f"activation must be one of {sorted(ACTIVATIONS.values())}, got {name!r}")
+
+
+def _as_f32(name: str, a: Any) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.dtype != np.float32:
+        raise ValueError(f"parameter {name!r} must be float32, got {arr.dtype}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"parameter {name!r} contains NaN or inf")
+    return arr
+
+
+def _param_arrays(module: Any) -> dict[str, np.ndarray] | None:
+    """The module's parameters and buffers as numpy views (shared memory), None if not on the CPU."""
+    out = {}
+    for name, t in module.state_dict(keep_vars=True).items():
+        if t.device.type != "cpu":
+            return None
+        out[name] = t.detach().numpy()
+    return out
+
+
+def _activation_name(module: Any) -> str | None:
+    cls = getattr(module, "activation_fn", None) or type(getattr(module, "activation", None))
+    return ACTIVATIONS.get(getattr(cls, "__name__", ""))
+
+
+# --------------------------------------------------------------------------------------------
+class QNetForward:
+    """Numpy forward of :class:`~agents.imve_dqn.policies.SwarmQNetwork` (upper layer, paper IV-A).
+
+    ``h_k = phi(row_k)``, ``c = [masked mean_k h_k, masked max_k h_k]``, ``Q(s, k) = psi([h_k, c])``;
+    invalid candidates (``action_mask <= 0.5``) get -inf. psi's first layer is applied as
+    ``h_k W_h + c W_c`` (the same sum as on the concatenation, without building it).
+
+    :param params: ``encoder.<k>.weight`` (out, in), ``encoder.<k>.bias``, ``scorer.<k>.weight``,
+        ``scorer.<k>.bias`` for the Linear layers (torch's ``state_dict`` names), float32.
+    :param spec: ``{"kind": "swarm_q", "activation": "relu" | "tanh", "pooling": "meanmax" | "none"}``.
+    """
+
+    KIND = "swarm_q"
+
+    def __init__(self, params: Mapping[str, np.ndarray], spec: Mapping[str, Any]) -> None:
+        if spec.get("kind") != self.KIND:
+            raise ValueError(f"spec['kind'] must be {self.KIND!r}, got {spec.get('kind')!r}")
+        self.activation = str(spec.get("activation", "relu"))
+        if self.activation not in ACTIVATIONS.values():
+            raise ValueError(f"spec['activation'] must be one of {sorted(ACTIVATIONS.values())}, "
+                             f"got {self.activation!r}")
+        self.pooling = str(spec.get("pooling", "meanmax"))
+        if self.pooling not in ("meanmax", "none"):
+            raise ValueError(f"spec['pooling'] must be 'meanmax' or 'none', got {self.pooling!r}")
+        layers: dict[str, dict[int, dict[str, np.ndarray]]] = {"encoder": {}, "scorer": {}}
+        for name, arr in params.items():
+            m = _LAYER_KEY.match(name)
+            if m is None or m["seq"] not in layers:
+                raise ValueError(f"unexpected parameter {name!r} for a SwarmQNetwork")
+            layers[m["seq"]].setdefault(int(m["idx"]), {})[m["kind"]] = _as_f32(name, arr)
+        self.params = dict(params)
+        self.encoder = [self._linear(layers["encoder"], k, "encoder") for k in sorted(layers["encoder"])]
+        scorer = [self._linear(layers["scorer"], k, "scorer") for k in sorted(layers["scorer"])]
+        if not self.encoder or len(scorer) < 2:
+            raise ValueError(f"a SwarmQNetwork needs encoder and scorer layers, got {sorted(params)}")
+        d = self.encoder[-1][0].shape[1]
+        w0, b0 = scorer[0]
+        ctx = 2 * d if self.pooling == "meanmax" else 0
+        if w0.shape[0] != d + ctx:
+            raise ValueError(f"scorer.0 takes {w0.shape[0]} inputs, expected {d + ctx} (pooling {self.pooling!r})")
+        chain = [w for w, _ in self.encoder]
+        for k in range(1, len(chain)):
+            if chain[k - 1].shape[1] != chain[k].shape[0]:
+                raise ValueError(f"encoder sizes do not chain: {chain[k - 1].shape} then {chain[k].shape}")
+        chain = [w for w, _ in scorer]
+        for k in range(1, len(chain)):
+            if chain[k - 1].shape[1] != chain[k].shape[0]:
+                raise ValueError(f"scorer sizes do not chain: {chain[k - 1].shape} then {chain[k].shape}")
+        if scorer[-1][0].shape[1] != 1:
+            raise ValueError(f"the scorer must end in one output, got {scorer[-1][0].shape}")
+        self.scorer_h, self.scorer_c, self.scorer_b = w0[:d], w0[d:], b0
+        self.scorer_rest = scorer[1:]
+        self.n_features = int(self.encoder[0][0].shape[0])
+
+    @staticmethod
+    def _linear(layers: dict[int, dict[str, np.ndarray]], k: int, seq: str) -> tuple[np.ndarray, np.ndarray]:
+        ent = layers[k]
+        if set(ent) != {"weight", "bias"}:
+            raise ValueError(f"{seq}.{k} needs a weight and a bias, got {sorted(ent)}")
+        w, b = ent["weight"], ent["bias"]
+        if w.ndim != 2 or b.shape != (w.shape[0],):
+            raise ValueError(f"{seq}.{k}: weight (out, in) and bias (out,) expected, got {w.shape}, {b.shape}")
+        return w.T, b                                  # (in, out) view: x @ W.T as torch's Linear
+
+    @classmethod
+    def from_module(cls, q_net: Any) -> QNetForward:
+        """From a live :class:`SwarmQNetwork` (views of its CPU parameters; ValueError otherwise)."""
+        params = _param_arrays(q_net)
+        act = _activation_name(q_net)
+        if params is None or act is None:
+            raise ValueError("QNetForward needs a CPU SwarmQNetwork with a ReLU or Tanh activation")
+        return cls(params, {"kind": cls.KIND, "activation": act, "pooling": q_net.pooling})
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON-able description that, with :attr:`params`, rebuilds this forward."""
+        return {"kind": self.KIND, "activation": self.activation, "pooling": self.pooling,
+                "n_features": self.n_features}
+
+    def q_values(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+        """Q (n, J) float32, -inf on invalid candidates.
+
+        :param candidates: (n, J, F) candidate rows (eq. 3). :param action_mask: (n, J), > 0.5 valid.
+        """
+        x = np.asarray(candidates, dtype=np.float32)
+        if x.ndim != 3 or x.shape[-1] != self.n_features:
+            raise ValueError(f"candidates must have shape (n, J, {self.n_features}), got {x.shape}")
+        mask = np.asarray(action_mask)
+        if mask.shape != x.shape[:2]:
+            raise ValueError(f"action_mask must have shape {x.shape[:2]}, got {mask.shape}")
+        if not np.isfinite(x).all():
+            raise ValueError("candidates contain NaN or inf")
+        n, n_j, _ = x.shape
+        valid = mask > 0.5
+        h = x.reshape(n * n_j, -1)
+        for w, b in self.encoder:
+            h = _activate(h @ w + b, self.activation)
+        z = h @ self.scorer_h + self.scorer_b                            # (n J, d)
+        if self.pooling == "meanmax":
+            h3 = h.reshape(n, n_j, -1)
+            m = valid[..., None]
+            count = np.maximum(valid.sum(axis=1, dtype=np.float32), 1.0)[:, None]
+            mean = np.where(m, h3, np.float32(0.0)).sum(axis=1) / count
+            mx = np.where(m, h3, np.float32(-np.inf)).max(axis=1)
+            mx[~np.isfinite(mx)] = 0.0
+            ctx = np.concatenate([mean, mx], axis=1) @ self.scorer_c      # (n, d)
+            z = (z.reshape(n, n_j, -1) + ctx[:, None, :]).reshape(n * n_j, -1)
+        for w, b in self.scorer_rest:
+            z = _activate(z, self.activation) @ w + b
+        q = z.reshape(n, n_j)
+        return np.where(valid, q, np.float32(-np.inf))
+
+    def act(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+        """Greedy masked actions (n,) int64 (SB3's deterministic ``predict``)."""
+        return np.argmax(self.q_values(candidates, action_mask), axis=1)
+
+    def predict(self, observation: Mapping[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3-style ``predict`` on SwarmAlloc-v0's Dict observation, (J, F) or (n, J, F) (greedy only)."""
+        if not deterministic:
+            raise ValueError("QNetForward.predict is greedy only: pass deterministic=True")
+        cand, mask = np.asarray(observation["candidates"]), np.asarray(observation["action_mask"])
+        if cand.ndim == 2:
+            return self.act(cand[None], mask[None])[0], state
+        return self.act(cand, mask), state
+
+
+class ActorForward:
+    """Numpy forward of MADDPG's :class:`~agents.maddpg.policies.MultiAgentActor` (eq. 15).
+
+    Every layer holds the weights of G actors, ``(G, in, out)``; slot n of a swarm of N pursuers
+    uses group ``groups_for(N)[n]`` (per pursuer, per ability level ``n % L``, or one for all).
+
+    :param params: ``layers.<k>.weight`` (G, in, out), ``layers.<k>.bias`` (G, out) (and an
+        optional ``groups`` buffer, ignored: the groups follow from the spec), float32.
+    :param spec: ``{"kind": "maddpg_actor", "activation": "relu" | "tanh", "action_head":
+        "tanh" | "polar", "share_actor": "per_agent" | "level" | "all", "n_ability_levels": L,
+        "n_agents": I of the training swarm}``.
+    """
+
+    KIND = "maddpg_actor"
+
+    def __init__(self, params: Mapping[str, np.ndarray], spec: Mapping[str, Any]) -> None:
+        if spec.get("kind") != self.KIND:
+            raise ValueError(f"spec['kind'] must be {self.KIND!r}, got {spec.get('kind')!r}")
+        self.activation = str(spec.get("activation", "relu"))
+        if self.activation not in ACTIVATIONS.values():
+            raise ValueError(f"spec['activation'] must be one of {sorted(ACTIVATIONS.values())}, "
+                             f"got {self.activation!r}")
+        self.action_head = str(spec.get("action_head", "tanh"))
+        if self.action_head not in ("tanh", "polar"):
+            raise ValueError(f"spec['action_head'] must be 'tanh' or 'polar', got {self.action_head!r}")
+        self.share_actor = str(spec.get("share_actor", "level"))
+        if self.share_actor not in ("per_agent", "level", "all"):
+            raise ValueError(f"spec['share_actor'] must be 'per_agent', 'level' or 'all', got {self.share_actor!r}")
+        self.n_ability_levels = int(spec.get("n_ability_levels", 5))
+        self.n_agents = int(spec["n_agents"]) if "n_agents" in spec else None
+        layers: dict[int, dict[str, np.ndarray]] = {}
+        for name, arr in params.items():
+            if name == "groups":
+                continue
+            m = _LAYER_KEY.match(name)
+            if m is None or m["seq"] != "layers":
+                raise ValueError(f"unexpected parameter {name!r} for a MultiAgentActor")
+            layers.setdefault(int(m["idx"]), {})[m["kind"]] = _as_f32(name, arr)
+        if not layers:
+            raise ValueError("an actor needs at least one layer")
+        self.params = dict(params)
+        self.layers: list[tuple[np.ndarray, np.ndarray]] = []
+        for k in sorted(layers):
+            ent = layers[k]
+            if set(ent) != {"weight", "bias"}:
+                raise ValueError(f"layers.{k} needs a weight and a bias, got {sorted(ent)}")
+            w, b = ent["weight"], ent["bias"]
+            if w.ndim != 3 or b.shape != (w.shape[0], w.shape[2]):
+                raise ValueError(f"layers.{k}: weight (G, in, out) and bias (G, out) expected, "
+                                 f"got {w.shape}, {b.shape}")
+            if self.layers and self.layers[-1][0].shape[2] != w.shape[1]:
+                raise ValueError(f"layer sizes do not chain: {self.layers[-1][0].shape} then {w.shape}")
+            self.layers.append((w, b))
+        self.n_groups = int(self.layers[0][0].shape[0])
+        expected = {"all": 1, "level": self.n_ability_levels, "per_agent": self.n_agents}[self.share_actor]
+        if expected is not None and self.n_groups != expected:
+            raise ValueError(f"share_actor={self.share_actor!r} needs {expected} weight sets, got {self.n_groups}")
+        out = self.layers[-1][0].shape[2]
+        want = 3 if self.action_head == "polar" else None
+        if want is not None and out != want:
+            raise ValueError(f"action_head='polar' needs 3 outputs, got {out}")
+        self.obs_dim = int(self.layers[0][0].shape[1])
+        self.act_dim = 2 if self.action_head == "polar" else int(out)
+        self._groups: dict[int, np.ndarray] = {}
+
+    @classmethod
+    def from_module(cls, actor: Any, share_actor: str, n_ability_levels: int, n_agents: int) -> ActorForward:
+        """From a live MultiAgentActor (views of its CPU parameters; ValueError otherwise)."""
+        params = _param_arrays(actor)
+        act = _activation_name(actor)
+        if params is None or act is None:
+            raise ValueError("ActorForward needs a CPU MultiAgentActor with a ReLU or Tanh activation")
+        return cls(params, {"kind": cls.KIND, "activation": act, "action_head": actor.action_head,
+                            "share_actor": share_actor, "n_ability_levels": n_ability_levels, "n_agents": n_agents})
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON-able description that, with :attr:`params`, rebuilds this forward."""
+        out = {"kind": self.KIND, "activation": self.activation, "action_head": self.action_head,
+               "share_actor": self.share_actor, "n_ability_levels": self.n_ability_levels, "obs_dim": self.obs_dim,
+               "act_dim": self.act_dim}
+        if self.n_agents is not None:
+            out["n_agents"] = self.n_agents
+        return out
+
+    def groups_for(self, n: int) -> np.ndarray:
+        """Group of each of ``n`` slots (as :meth:`MADDPGPolicy.groups_for`)."""
+        g = self._groups.get(n)
+        if g is None:
+            if self.share_actor == "per_agent":
+                if self.n_agents is not None and n != self.n_agents:
+                    raise ValueError(f"share_actor='per_agent' has {self.n_agents} actors; got {n} agents")
+                g = np.arange(n)
+            elif self.share_actor == "level":
+                g = np.arange(n) % self.n_ability_levels
+            else:
+                g = np.zeros(n, dtype=np.int64)
+            self._groups[n] = g
+        return g
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (n, N, act_dim) float32 in [-1, 1] for observations (n, N, obs_dim) (or (N, obs_dim))."""
+        x = np.asarray(obs, dtype=np.float32)
+        single = x.ndim == 2
+        if single:
+            x = x[None]
+        if x.ndim != 3 or x.shape[-1] != self.obs_dim:
+            raise ValueError(f"observation must have shape (n, N, {self.obs_dim}), got {np.shape(obs)}")
+        if not np.isfinite(x).all():
+            raise ValueError("observation contains NaN or inf")
+        n, n_slots, _ = x.shape
+        groups = self.groups_for(n_slots)
+        identity = self.share_actor == "per_agent"
+        if identity:
+            h = x.transpose(1, 0, 2)                                     # (N, n, in): slot n, its own weights
+        else:
+            h = x.reshape(1, n * n_slots, -1)                            # every group on every row, then pick
+            rows = np.arange(n * n_slots)
+            g_rows = np.tile(groups, n)
+        last = len(self.layers) - 1
+        for k, (w, b) in enumerate(self.layers):
+            if identity:
+                h = np.matmul(h, w) + b[:, None, :]
+            else:
+                if self.n_groups == 1:
+                    h = h @ w + b[:, None, :]                            # (1, M, out)
+                else:
+                    h = np.matmul(h, w)[g_rows, rows] + b[g_rows]       # (M, out)
+                    h = h[None]
+            if k < last:
+                h = _activate(h, self.activation)
+        h = h.transpose(1, 0, 2) if identity else h.reshape(n, n_slots, -1)
+        if self.action_head == "polar":
+            out = np.stack([np.tanh(h[..., 0]), np.arctan2(h[..., 2], h[..., 1]) / np.float32(math.pi)], axis=-1)
+        else:
+            out = np.tanh(h)
+        out = out.astype(np.float32, copy=False)
+        return out[0] if single else out
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3-style ``predict`` (the actors are deterministic; exploration noise is the algorithm's)."""
+        return self(observation), state
+
+
+# --------------------------------------------------------------------------------------------
+class TorchQForward:
+    """The Q-network's own ``forward`` under ``torch.inference_mode`` (no SB3 wrapper): the fallback
+    of :func:`lean_upper` for networks the numpy forward does not know."""
+
+    def __init__(self, q_net: Any) -> None:
+        import torch as th
+
+        self.th, self.q_net = th, q_net
+        self.device = next(q_net.parameters()).device
+
+    def q_values(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+        th = self.th
+        x = np.asarray(candidates, dtype=np.float32)
+        if x.ndim != 3 or not np.isfinite(x).all():
+            raise ValueError(f"candidates must be finite, shape (n, J, F), got {x.shape}")
+        was = self.q_net.training
+        self.q_net.train(False)
+        try:
+            with th.inference_mode():
+                obs = {"candidates": th.as_tensor(x, device=self.device),
+                       "action_mask": th.as_tensor(np.asarray(action_mask, dtype=np.float32), device=self.device)}
+                return self.q_net(obs).cpu().numpy()
+        finally:
+            self.q_net.train(was)
+
+    def act(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+        return np.argmax(self.q_values(candidates, action_mask), axis=1)
+
+
+class TorchActorForward:
+    """The actor module's own ``forward(obs, groups)`` under ``torch.inference_mode`` (no SB3
+    wrapper): the fallback of :func:`lean_lower`."""
+
+    def __init__(self, actor: Any, groups_for: Any) -> None:
+        import torch as th
+
+        self.th, self.actor, self._groups_for = th, actor, groups_for
+        self.device = next(actor.parameters()).device
+        self._groups: dict[int, Any] = {}
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        th = self.th
+        x = np.asarray(obs, dtype=np.float32)
+        single = x.ndim == 2
+        if single:
+            x = x[None]
+        if x.ndim != 3 or not np.isfinite(x).all():
+            raise ValueError(f"observation must be finite, shape (n, N, D), got {np.shape(obs)}")
+        n = x.shape[1]
+        if n not in self._groups:
+            self._groups[n] = th.as_tensor(self._groups_for(n), device=self.device)
+        was = self.actor.training
+        self.actor.train(False)
+        try:
+            with th.inference_mode():
+                out = self.actor(th.as_tensor(x, device=self.device), self._groups[n]).cpu().numpy()
+        finally:
+            self.actor.train(was)
+        return out[0] if single else out
+
+
+# --------------------------------------------------------------------------------------------
+def _policy(model: Any) -> Any:
+    return getattr(model, "policy", model)
+
+
+def lean_upper(model: Any, check: bool = True, seed: int = 0) -> QNetForward | TorchQForward | None:
+    """The lean forward of an IMVEDQN model or :class:`SwarmQPolicy` (None: not one).
+
+    :param check: compare the numpy forward with the module's own on a random probe and fall back
+        to :class:`TorchQForward` on a mismatch (a network changed since this module was written).
+    """
+    q_net = getattr(_policy(model), "q_net", None)
+    if q_net is None or not hasattr(q_net, "q_values"):
+        return None
+    try:
+        fwd: QNetForward | TorchQForward = QNetForward.from_module(q_net)
+    except ValueError:
+        return TorchQForward(q_net)
+    if check:
+        rng = np.random.default_rng(seed)
+        cand = rng.normal(size=(3, 7, fwd.n_features)).astype(np.float32)
+        mask = (rng.uniform(size=(3, 7)) > 0.3).astype(np.float32)
+        mask[0] = 0.0
+        ref = TorchQForward(q_net).q_values(cand, mask)
+        got = fwd.q_values(cand, mask)
+        finite = ~np.isinf(ref)
+        if not (np.array_equal(finite, ~np.isinf(got)) and np.allclose(ref[finite], got[finite], rtol=1e-4, atol=1e-5)):
+            return TorchQForward(q_net)
+    return fwd
+
+
+def lean_lower(model: Any, check: bool = True, seed: int = 0) -> ActorForward | TorchActorForward | None:
+    """The lean forward of a MADDPG model or :class:`MADDPGPolicy` (None: not one).
+
+    :param check: compare the numpy forward with the actor module's own forward on a random probe
+        and fall back to :class:`TorchActorForward` on a mismatch.
+    """
+    pol = _policy(model)
+    actor = getattr(pol, "actor", None)
+    if actor is None or not hasattr(pol, "groups_for") or not hasattr(actor, "layers"):
+        return None
+    try:
+        fwd: ActorForward | TorchActorForward = ActorForward.from_module(
+            actor, pol.share_actor, pol.n_ability_levels, pol.n_agents)
+    except (ValueError, AttributeError):
+        return TorchActorForward(actor, pol.groups_for)
+    if check:
+        obs = np.random.default_rng(seed).normal(size=(2, pol.n_agents, pol.obs_dim)).astype(np.float32)
+        ref = TorchActorForward(actor, pol.groups_for)(obs)
+        got = fwd(obs)
+        if ref.shape != got.shape or not np.allclose(ref, got, rtol=1e-4, atol=1e-5):
+            return TorchActorForward(actor, pol.groups_for)
+    return fwd
