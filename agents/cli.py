@@ -135,11 +135,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         policies["UQ-HRL"] = uq_hrl_policy(itm_dir)
     for name in ("nearest_chase", "greedy_pursuit", "stand_still"):
         policies[name] = scripted_policy(name)
-    print(f"[2/3] {args.n_instances} fixed {args.scenario} instances (seeds {DEMO_SEED}..): "
-          + ", ".join(policies))
-    table = compare(policies, args.scenario, n_instances=args.n_instances, seed=DEMO_SEED, out=out / "results")
-    print(table.markdown(), end="")
-    print(f"      wrote {out / 'results.md'} and {out / 'results.csv'}")
+    if args.n_instances > 0:
+        print(f"[2/3] {args.n_instances} fixed {args.scenario} instances (seeds {DEMO_SEED}..): "
+              + ", ".join(policies))
+        table = compare(policies, args.scenario, n_instances=args.n_instances, seed=DEMO_SEED, out=out / "results")
+        print(table.markdown(), end="")
+        print(f"      wrote {out / 'results.md'} and {out / 'results.csv'}")
     name = "UQ-HRL" if "UQ-HRL" in policies else "greedy_pursuit"
     label = "UQ-HRL (IMVEDQN + MADDPG, H from the ensemble)" if name == "UQ-HRL" else "greedy pursuit"
     policy = uq_hrl_policy(itm_dir) if name == "UQ-HRL" else scripted_policy(name)

@@ -35,7 +35,6 @@ import csv
 import io
 import math
 import os
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -46,6 +45,7 @@ import numpy as np
 
 from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyPursuit, greedy_allocation, nearest_evader, pure_pursuit, stand_still
 from swarm_gym.scenario import ScenarioConfig, resolve
 
@@ -326,21 +326,6 @@ class ComparisonTable:
         atomic_write_text(md, self.markdown())
         atomic_write_text(cs, self.csv())
         return md, cs
-
-
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write a text file atomically (temporary file in the same folder, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "V10", n_instances: int = 100,

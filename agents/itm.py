@@ -68,6 +68,10 @@ class ITMConfig:
     :param pretrain_lower: run phase 2 (False: the ITM/LL ablation).
     :param fixed_h: fix H (the paper's H = 13, 16, 19 ablation); None: adaptive (eq. 21).
     :param use_imve: add the IMVE loss (eqs. 26-27) in cross-training.
+    :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
+        start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
+        and a model pre-trained only there allocates badly mid-game: 10% vs 44% V10 win rate with
+        straight-line pursuit below it, 150 episodes each).
     :param lower_warm_start: ``"pursuit"`` behaviour-clones straight-line pursuit before the lower
         pre-training (ours); None starts from random actors as the paper does.
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
@@ -92,6 +96,7 @@ class ITMConfig:
     pretrain_lower: bool = True
     fixed_h: int | None = None
     use_imve: bool = True
+    upper_random_start: int = 150
     lower_warm_start: str | None = "pursuit"
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
@@ -305,7 +310,8 @@ class ITMRun:
         cfg = self.config
         pretrain_upper(resolve(cfg.scenario, **cfg.overrides), episodes=cfg.e_pu, n_instances=cfg.n_instances,
                        seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
-                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})})
+                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
+                       env_kwargs={"random_start": cfg.upper_random_start})
 
     def phase_lower(self) -> None:
         from agents.maddpg.pretrain import pretrain_lower

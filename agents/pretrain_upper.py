@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +30,7 @@ from agents.allocation_solver import solve_exact, solve_greedy, solve_random
 from agents.imve_dqn import IMVEDQN
 from swarm_gym import rewards as R
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.io import atomic_write
 from swarm_gym.observe import alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
 
@@ -66,18 +65,6 @@ class InstancePool(gym.Wrapper):
         return self.env.reset(seed=self.seeds[int(self._rng.integers(len(self.seeds)))], options=options)
 
 
-def _atomic_write(path: Path, write: Any, suffix: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def save_learning_curve(returns: np.ndarray, path: str | Path, window: int = 20, title: str = "") -> None:
     """Fig. 4(a): episode return (eq. 4 summed over the round) per episode, moving mean +- std; PNG + CSV."""
     import matplotlib
@@ -101,7 +88,7 @@ def save_learning_curve(returns: np.ndarray, path: str | Path, window: int = 20,
     ax.set_title(title or "Upper-layer pre-training (target allocation)")
     ax.legend()
     fig.tight_layout()
-    _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120), ".png")
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     plt.close(fig)
 
     def write_csv(tmp: str) -> None:
@@ -110,12 +97,13 @@ def save_learning_curve(returns: np.ndarray, path: str | Path, window: int = 20,
             wr.writerow(["episode", "return", "moving_mean", "moving_std"])
             wr.writerows(zip(ep, r, mean, std, strict=True))
 
-    _atomic_write(path.with_suffix(".csv"), write_csv, ".csv")
+    atomic_write(path.with_suffix(".csv"), write_csv)
 
 
 def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, n_instances: int = 100,
                    seed: int = 0, out_dir: str | Path | None = "runs/pretrain_upper", use_ensemble: bool = False,
-                   hyperparams: dict[str, Any] | None = None, verbose: int = 0) -> IMVEDQN:
+                   hyperparams: dict[str, Any] | None = None, verbose: int = 0,
+                   env_kwargs: dict[str, Any] | None = None) -> IMVEDQN:
     """Algorithm 1, lines 1-5: pre-train the upper layer for ``episodes`` (E_pu) allocation rounds.
 
     :param scenario: preset name or ScenarioConfig (V10 in the paper's Fig. 4a).
@@ -125,6 +113,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :param out_dir: where ``model.zip``, ``learning_curve.png/.csv`` and ``tb/`` go (None: write nothing).
     :param use_ensemble: train the ensemble and use IMVE during pre-training (the paper does not).
     :param hyperparams: overrides of :data:`PRETRAIN_DEFAULTS` (IMVEDQN keyword arguments).
+    :param env_kwargs: extra ``SwarmAlloc-v0`` arguments, e.g. ``random_start=150``.
     :return: the trained model.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
@@ -133,7 +122,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
         raise ValueError(f"n_instances must be a non-negative integer, got {n_instances!r}")
     cfg = resolve(scenario)
     th.set_num_threads(1)
-    env: gym.Env = gym.make("SwarmAlloc-v0", scenario=cfg)
+    env: gym.Env = gym.make("SwarmAlloc-v0", scenario=cfg, **(env_kwargs or {}))
     if n_instances:
         pool = np.random.default_rng(seed).integers(0, 2**31 - 1, n_instances)
         env = InstancePool(env, pool, seed=seed + 1)
@@ -144,7 +133,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
                     tensorboard_log=str(out / "tb") if out is not None else None, **kwargs)
     model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain")
     if out is not None:
-        _atomic_write(out / "model.zip", lambda tmp: model.save(tmp), ".zip")
+        atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
         returns = np.asarray(env.get_episode_rewards(), dtype=np.float64)
         if returns.size:
             save_learning_curve(returns, out / "learning_curve.png", title=f"Upper-layer pre-training, {cfg.name}")

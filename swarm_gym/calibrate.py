@@ -27,11 +27,11 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
+from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import PRESET_SIZES, ScenarioConfig, preset
 
@@ -182,19 +182,10 @@ def to_csv(rows: Sequence[CalibrationRow]) -> str:
     return buf.getvalue()
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_table(rows: Sequence[CalibrationRow], path: str | os.PathLike) -> None:
     """Write the table as CSV (``.csv``) or Markdown (anything else), atomically."""
     text = to_csv(rows) if str(path).lower().endswith(".csv") else to_markdown(rows)
-    write_text_atomic(path, text)
+    atomic_write_text(path, text)
 
 
 # --------------------------------------------------------------------------------------------

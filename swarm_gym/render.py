@@ -29,6 +29,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
 
 from swarm_gym.engine import EVADERS_WIN, PURSUERS_WIN, SwarmEngine
+from swarm_gym.io import atomic_write
 from swarm_gym.scenario import ScenarioConfig
 
 PURSUER = "#1f5fbf"
@@ -534,12 +535,7 @@ def trajectory_figure(history: Sequence[Mapping[str, Any]], path: str | os.PathL
                  f"collisions {int(last['collisions'])}")
     fig.suptitle(title, fontsize=12)
     fig.legend(handles=_legend_handles(), loc="outside lower center", ncol=5, fontsize=8.5, frameon=False)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, format="png")
-    os.replace(tmp, out)
-    return out
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -567,10 +563,6 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float 
     mosaic = Image.fromarray(np.concatenate([np.asarray(frames[k]) for k in picks], axis=0))
     palette = mosaic.quantize(colors=255, method=Image.Quantize.FASTOCTREE)
     images = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.gif")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=10 * max(1, round(100 / fps)),
-                   loop=0, optimize=False)
-    os.replace(tmp, out)
-    return out
+    return atomic_write(path, lambda tmp: images[0].save(
+        tmp, format="GIF", save_all=True, append_images=images[1:], duration=10 * max(1, round(100 / fps)),
+        loop=0, optimize=False))

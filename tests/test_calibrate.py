@@ -129,7 +129,8 @@ def test_cli_calibrate_subcommand(capsys):
 
 
 def test_cli_demo_writes_gif_and_png(tmp_path, capsys):
-    assert cli.main(["demo", "--out", str(tmp_path), "--n-instances", "0"]) == 0
+    # without a trained run the demo evaluates and films the scripted policies only
+    assert cli.main(["demo", "--out", str(tmp_path), "--no-train", "--n-instances", "0", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "episode.gif" in text
     with Image.open(tmp_path / "episode.gif") as im:

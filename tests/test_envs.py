@@ -281,3 +281,19 @@ def test_swarm_gym_does_not_import_agents():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
     assert swarm_gym.__version__
+
+
+def test_alloc_random_start_draws_mid_game_rounds():
+    env = SwarmAllocEnv("V10", random_start=150)
+    ts = []
+    for seed in range(12):
+        env.reset(seed=seed)
+        ts.append(int(env.engine.t[0]))
+        assert env.engine.outcome[0] == 0 and env.round.order.size == env.engine.p_active[0].sum()
+    assert max(ts) > 20 and len(set(ts)) > 3
+    env.reset(seed=3)
+    first = env.engine.state_dict()
+    env.reset(seed=3)
+    assert all(np.array_equal(first[k], v) for k, v in env.engine.state_dict().items())   # seeded
+    with pytest.raises(ValueError, match="random_start"):
+        SwarmAllocEnv("V10", random_start=-1)

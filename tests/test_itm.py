@@ -18,7 +18,7 @@ TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instance
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("itm")
+    out = tmp_path_factory.mktemp("demo") / "itm"
     run = train_itm("V10", "quick", seed=0, out=out, **TINY)
     return run, out
 
@@ -108,3 +108,18 @@ def test_option_buffer_discounts_are_gamma_to_option_fraction():
     sample = buf.sample(64)
     assert sample.discounts is not None and sample.discounts.shape == (64, 1)
     json.dumps(float(sample.discounts.mean()))
+
+
+def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, capsys):
+    from agents import cli
+
+    _, out = tiny_run
+    assert cli.main(["demo", "--out", str(out.parent), "--no-train", "--n-instances", "4", "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    table = (out.parent / "results.md").read_text()
+    for name in ("UQ-HRL", "nearest_chase", "greedy_pursuit", "stand_still"):
+        assert f"| {name} |" in table
+    assert "episode of UQ-HRL" in text
+    assert (out.parent / "episode.gif").is_file() and (out.parent / "trajectory.png").is_file()
+    csv_rows = (out.parent / "results.csv").read_text().strip().splitlines()
+    assert len(csv_rows) == 5 and csv_rows[0].startswith("policy")

@@ -104,15 +104,22 @@ class SwarmAllocEnv(gym.Env):
     """Upper-layer target allocation on random instances.
 
     :param scenario: preset name or ScenarioConfig.
+    :param random_start: before each round, advance the world by a uniformly random number of
+        steps in [0, random_start] under greedy pursuit (ours). At t = 0 the two sides stand ~30 m
+        apart, every q_ij is small and eq. 43 is nearly additive, so rounds drawn only there teach
+        little about the mid-game allocations that the options wrapper asks for.
     :param render_mode: ``"rgb_array"`` or ``"human"``.
     :param overrides: ScenarioConfig fields.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
-    def __init__(self, scenario: str | ScenarioConfig | None = "V10", render_mode: str | None = None,
-                 **overrides: Any) -> None:
+    def __init__(self, scenario: str | ScenarioConfig | None = "V10", random_start: int = 0,
+                 render_mode: str | None = None, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
+        if isinstance(random_start, bool) or not isinstance(random_start, int) or random_start < 0:
+            raise ValueError(f"random_start must be a non-negative integer, got {random_start!r}")
+        self.random_start = random_start
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -130,8 +137,24 @@ class SwarmAllocEnv(gym.Env):
         super().reset(seed=seed)
         self.engine.rngs = [self.np_random]
         self.engine.reset()
+        if self.random_start:
+            self._advance(int(self.np_random.integers(0, self.random_start + 1)))
         self.round = AllocationRound(self.engine)
         return self.round.observation(), self._info()
+
+    def _advance(self, steps: int) -> None:
+        """Play greedy pursuit for up to ``steps`` steps, stopping early so that the round starts
+        with the outcome still open."""
+        from swarm_gym.policies import GreedyPursuit
+
+        policy = GreedyPursuit()
+        for _ in range(steps):
+            saved = self.engine.state_dict()
+            self.engine.step(policy(self.engine))
+            if self.engine.outcome[0] != 0:
+                for key, value in saved.items():
+                    setattr(self.engine, key, value)
+                break
 
     def _info(self) -> dict[str, Any]:
         rnd = self.round
