@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+#: actor heads the numpy forward implements (agents.maddpg.policies.MultiAgentActor.head)
+ACTION_HEADS = ("tanh", "polar", "residual")
 #: activations the numpy forward implements, by torch class name
 ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh"}
 _LAYER_KEY = re.compile(r"^(?P<seq>[a-z_]+)\.(?P<idx>\d+)\.(?P<kind>weight|bias)$")
@@ -223,8 +225,10 @@ class ActorForward:
             raise ValueError(f"spec['activation'] must be one of {sorted(ACTIVATIONS.values())}, "
                              f"got {self.activation!r}")
         self.action_head = str(spec.get("action_head", "tanh"))
-        if self.action_head not in ("tanh", "polar"):
-            raise ValueError(f"spec['action_head'] must be 'tanh' or 'polar', got {self.action_head!r}")
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"spec['action_head'] must be one of {ACTION_HEADS}, got {self.action_head!r}")
+        rs = spec.get("residual_scale", (1.0, 0.5))
+        self.residual_scale = (float(rs[0]), float(rs[1]))
         self.share_actor = str(spec.get("share_actor", "level"))
         if self.share_actor not in ("per_agent", "level", "all"):
             raise ValueError(f"spec['share_actor'] must be 'per_agent', 'level' or 'all', got {self.share_actor!r}")
@@ -258,10 +262,12 @@ class ActorForward:
         if expected is not None and self.n_groups != expected:
             raise ValueError(f"share_actor={self.share_actor!r} needs {expected} weight sets, got {self.n_groups}")
         out = self.layers[-1][0].shape[2]
-        want = 3 if self.action_head == "polar" else None
+        want = {"polar": 3, "residual": 2}.get(self.action_head)
         if want is not None and out != want:
-            raise ValueError(f"action_head='polar' needs 3 outputs, got {out}")
+            raise ValueError(f"action_head={self.action_head!r} needs {want} outputs, got {out}")
         self.obs_dim = int(self.layers[0][0].shape[1])
+        if self.action_head == "residual" and self.obs_dim < 4:
+            raise ValueError(f"action_head='residual' reads the target columns 2-3 of eq. 7, obs_dim is {self.obs_dim}")
         self.act_dim = 2 if self.action_head == "polar" else int(out)
         self._groups: dict[int, np.ndarray] = {}
 
@@ -273,6 +279,7 @@ class ActorForward:
         if params is None or act is None:
             raise ValueError("ActorForward needs a CPU MultiAgentActor with a ReLU or Tanh activation")
         return cls(params, {"kind": cls.KIND, "activation": act, "action_head": actor.action_head,
+                            "residual_scale": list(getattr(actor, "residual_scale", (1.0, 0.5))),
                             "share_actor": share_actor, "n_ability_levels": n_ability_levels, "n_agents": n_agents})
 
     def spec(self) -> dict[str, Any]:
@@ -280,6 +287,8 @@ class ActorForward:
         out = {"kind": self.KIND, "activation": self.activation, "action_head": self.action_head,
                "share_actor": self.share_actor, "n_ability_levels": self.n_ability_levels, "obs_dim": self.obs_dim,
                "act_dim": self.act_dim}
+        if self.action_head == "residual":
+            out["residual_scale"] = list(self.residual_scale)
         if self.n_agents is not None:
             out["n_agents"] = self.n_agents
         return out
@@ -333,10 +342,25 @@ class ActorForward:
         h = h.transpose(1, 0, 2) if identity else h.reshape(n, n_slots, -1)
         if self.action_head == "polar":
             out = np.stack([np.tanh(h[..., 0]), np.arctan2(h[..., 2], h[..., 1]) / np.float32(math.pi)], axis=-1)
+        elif self.action_head == "residual":
+            out = self._residual(x, np.tanh(h))
         else:
             out = np.tanh(h)
         out = out.astype(np.float32, copy=False)
         return out[0] if single else out
+
+    def _residual(self, obs: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The ``"residual"`` head: straight-line pursuit towards the target of eq. 7's columns 2-3
+        plus the bounded correction ``c`` (as :func:`agents.maddpg.policies.residual_action`)."""
+        speed, heading = self.residual_scale
+        rel = obs[..., 2:4]
+        has = (rel != 0.0).any(axis=-1)
+        psi = np.arctan2(rel[..., 1], rel[..., 0]) / np.float32(math.pi)
+        a0 = np.clip(np.float32(1.0) - np.float32(speed) * c[..., 0], -1.0, 1.0)
+        a1 = np.remainder(psi + np.float32(heading) * c[..., 1] + np.float32(1.0), np.float32(2.0)) - np.float32(1.0)
+        out = np.stack([a0, a1], axis=-1)
+        out[~has] = (-1.0, 0.0)
+        return out
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -454,6 +478,7 @@ def lean_lower(model: Any, check: bool = True, seed: int = 0) -> ActorForward | 
         return TorchActorForward(actor, pol.groups_for)
     if check:
         obs = np.random.default_rng(seed).normal(size=(2, pol.n_agents, pol.obs_dim)).astype(np.float32)
+        obs[:, 0, 2:4] = 0.0                                  # a pursuer without a target (eq. 7 columns 2-3)
         ref = TorchActorForward(actor, pol.groups_for)(obs)
         got = fwd(obs)
         if ref.shape != got.shape or not np.allclose(ref, got, rtol=1e-4, atol=1e-5):

@@ -12,13 +12,16 @@ Rows:
 
 - ``stand_still``, ``nearest_chase``, ``greedy_pursuit``: the scripted policies of
   :mod:`swarm_gym.policies`.
-- ``uq_hrl_untrained``: the UQ-HRL decision path with untrained networks of the shapes used in
-  training (the size-free masked Q-network above, MADDPG actors shared by ability level below, H
-  fixed at 16): decision time does not depend on the weights, so this row is measured even when
-  no trained model is at hand.
-- ``uq_hrl_untrained_lean``: the same networks called directly under ``torch.inference_mode``
-  instead of through SB3's ``predict`` (which re-sets training mode and re-checks the observation
-  on every call): the same actions up to float32 rounding, and the share of Ti. that is SB3's wrapper.
+- ``uq_hrl_untrained``: the UQ-HRL decision path with random networks in the shapes the quick
+  ITM preset trains (the size-free masked Q-network [64, 64] above with the 5-member ensemble that
+  sets H by eq. 21 once per round, MADDPG actors [64, 64] shared by ability level below), through
+  the lean inference of :mod:`agents.inference` (what :class:`HierarchicalPolicy` uses for SB3
+  models): decision time does not depend on the weights, so this row is measured even when no
+  trained model is at hand.
+- ``uq_hrl_untrained_fixed_h``: the same with H fixed at 16 (no ensemble call).
+- ``uq_hrl_untrained_sb3``: the same networks as ``uq_hrl_untrained`` through SB3's ``predict``
+  (``HierarchicalPolicy(lean=False)``, which re-sets training mode, re-checks and converts the
+  observation on every call): the share of Ti. that is SB3's wrapper and torch's per-call overhead.
 - ``uq_hrl``: the trained models given with ``--upper`` / ``--lower`` (SB3 ``.zip``).
 
 More policies: add a factory ``config -> policy`` to :data:`POLICIES` (or pass ``extra`` to
@@ -115,9 +118,12 @@ POLICIES["uq_hrl_untrained_sb3"] = untrained_uq_hrl_sb3
 
 
 def measure(factory: PolicyFactory, scenario: str, n_instances: int, seed: int) -> dict[str, float]:
-    """Ti. per episode (B = 1 per instance) and the episode lengths."""
+    """Ti. per episode (B = 1 per instance) and the episode lengths, after one untimed warm-up
+    episode (on another instance) that loads the compiled kernels and fills the caches."""
     cfg = preset(scenario)
-    res = evaluate(factory(cfg), cfg, n_instances, seed=seed, batched=False)
+    policy = factory(cfg)
+    evaluate(policy, preset(scenario, max_steps=20), 1, seed=seed - 1, batched=False)
+    res = evaluate(policy, cfg, n_instances, seed=seed, batched=False)
     ti, steps = res.decision_time, res.steps.astype(np.float64)
     return {"ti": float(ti.mean()), "ti_sd": float(ti.std(ddof=1)) if ti.size > 1 else 0.0,
             "steps": float(steps.mean()), "ti300": float(np.mean(ti / steps) * FULL_EPISODE),
@@ -135,8 +141,8 @@ def run(sizes: Sequence[str] = SIZES, n_instances: int = 10, seed: int = EVAL_SE
     if unknown:
         raise ValueError(f"unknown policies {unknown}; known: {', '.join(table)}")
     rows = []
-    for name in names:
-        for size in sizes:
+    for size in sizes:                   # the policies of one size back to back: the same machine load
+        for name in names:
             scen = size if n_obstacles == 4 else f"{size}-O{n_obstacles}"
             m = measure(table[name], scen, n_instances, seed)
             paper = PAPER_TI.get(n_obstacles, {}).get(size)
@@ -144,7 +150,15 @@ def run(sizes: Sequence[str] = SIZES, n_instances: int = 10, seed: int = EVAL_SE
                          "ratio": (paper / m["ti300"]) if paper else None, "target": TARGETS.get(size)})
             print(f"{name:18s} {scen:7s} Ti {m['ti']:.4f} s/episode ({m['steps']:.0f} steps), "
                   f"{m['ti300']:.4f} s per 300 steps", flush=True)
-    return rows
+    order = {n: k for k, n in enumerate(names)}
+    return sorted(rows, key=lambda r: order[r["policy"]])
+
+
+def lean_speedups(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Per scenario: Ti. through SB3's predict / Ti. through the lean inference (same networks)."""
+    by = {(r["policy"], r["scenario"]): r["ti300"] for r in rows}
+    return {sc: by[("uq_hrl_untrained_sb3", sc)] / by[("uq_hrl_untrained", sc)]
+            for (pol, sc) in by if pol == "uq_hrl_untrained" and ("uq_hrl_untrained_sb3", sc) in by}
 
 
 def to_markdown(rows: list[dict[str, Any]], n_instances: int, seed: int, header: list[str]) -> str:
@@ -160,11 +174,17 @@ def to_markdown(rows: list[dict[str, Any]], n_instances: int, seed: int, header:
                            "paper UQ-HRL Ti. (s)", "paper / ours", "target", "W.R. (%)"], cells)
     notes = [
         "", f"{n_instances} instances per row (seeds {seed}..{seed + n_instances - 1}), each alone in its engine "
-        "(B = 1). Ti.: allocation + planning decisions of all pursuers in one episode, simulator excluded. "
+        "(B = 1), after one untimed 20-step warm-up episode per row. "
+        "Ti.: allocation + planning decisions of all pursuers in one episode, simulator excluded. "
         "Episodes end when decided, so Ti. per 300 steps scales each episode's Ti. to the full horizon; "
         "'paper / ours' compares the paper's UQ-HRL figure (desktop i7) with this row's Ti. per 300 steps. "
-        "uq_hrl_untrained: the UQ-HRL decision path with random weights (timing only; its W.R. means nothing).",
+        "uq_hrl_untrained*: the UQ-HRL decision path with random weights in the trained shapes (timing only; "
+        "its W.R. means nothing); *_sb3 through SB3's predict, the others through agents.inference.",
     ]
+    speed = lean_speedups(rows)
+    if speed:
+        notes += ["", "Lean inference vs SB3's predict (uq_hrl_untrained_sb3 / uq_hrl_untrained, Ti. per 300 steps): "
+                  + ", ".join(f"{sc} {x:.1f}x" for sc, x in speed.items()) + "."]
     return "\n".join(header + ["", body] + notes) + "\n"
 
 

@@ -12,6 +12,8 @@ action features (evader j's p, v, v_max) and what the allocation looks like from
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swarm_gym.engine import SwarmEngine, pairwise_distance
@@ -71,13 +73,117 @@ def nearest_obstacle(engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
     return np.argmin(d, axis=2), np.min(d, axis=2)
 
 
+_LOWER_KERNEL: list[object] = []
+
+
+def _lower_kernel() -> object | None:
+    """The compiled eq.-7 builder (numba, ``cache=True``), None when numba does not import.
+
+    Per pursuer it runs the numpy path's operations in the same order (distances as
+    ``sqrt(dx * dx + dy * dy)``, first index of the minimum, ``((x * m) - p) * m / POS_SCALE``,
+    the product with ``p_active`` in float64, then float32), so both give the same bytes.
+    """
+    if not _LOWER_KERNEL:
+        try:
+            from numba import njit
+        except ImportError:
+            _LOWER_KERNEL.append(None)
+            return None
+
+        @njit(cache=True)
+        def kernel(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, p_active, e_active, alloc, half, cap, vmax,
+                   nn_in, no_in, use_nn, use_no, out):  # pragma: no cover - compiled
+            n_b, n_i = p_pos.shape[0], p_pos.shape[1]
+            n_k = o_pos.shape[1]
+            ability = out.shape[2] > 16
+            for b in range(n_b):
+                for i in range(n_i):
+                    px, py = p_pos[b, i, 0], p_pos[b, i, 1]
+                    if use_nn:
+                        nn = nn_in[b, i]
+                    else:
+                        nn, best = 0, np.inf
+                        for k in range(n_i):
+                            dx = px - p_pos[b, k, 0]
+                            dy = py - p_pos[b, k, 1]
+                            dd = math.sqrt(dx * dx + dy * dy) if (p_active[b, k] and k != i) else np.inf
+                            if dd < best:
+                                nn, best = k, dd
+                        if not math.isfinite(best):
+                            nn = -1
+                    if n_k == 0:
+                        no = -1
+                    elif use_no:
+                        no = no_in[b, i]
+                    else:
+                        no, best = 0, np.inf
+                        for k in range(n_k):
+                            dx = px - o_pos[b, k, 0]
+                            dy = py - o_pos[b, k, 1]
+                            dd = math.sqrt(dx * dx + dy * dy)
+                            if dd < best or k == 0:
+                                no, best = k, dd
+                    act = 1.0 if p_active[b, i] else 0.0
+                    a = alloc[b, i]
+                    sa = a if a > 0 else 0
+                    m = 1.0 if (a >= 0 and e_active[b, sa]) else 0.0
+                    sn = nn if nn > 0 else 0
+                    mn = 1.0 if nn >= 0 else 0.0
+                    so = no if no > 0 else 0
+                    mo = 1.0 if no >= 0 else 0.0
+                    row = out[b, i]
+                    for c in range(2):
+                        pc = p_pos[b, i, c]
+                        row[c] = (pc / half[c]) * act
+                        row[2 + c] = (((e_pos[b, sa, c] * m) - pc) * m / 10.0) * act
+                        row[4 + c] = (((p_pos[b, sn, c] * mn) - pc) * mn / 10.0) * act
+                        row[8 + c] = p_vel[b, i, c] * act
+                        row[10 + c] = (e_vel[b, sa, c] * m) * act
+                        row[12 + c] = (p_vel[b, sn, c] * mn) * act
+                        if n_k:
+                            row[6 + c] = (((o_pos[b, so, c] * mo) - pc) * mo / 10.0) * act
+                            row[14 + c] = (o_vel[b, so, c] * mo) * act
+                        else:
+                            row[6 + c] = 0.0 * act
+                            row[14 + c] = 0.0 * act
+                    if ability:
+                        row[16] = cap[i] * act
+                        row[17] = vmax[i] * act
+
+        _LOWER_KERNEL.append(kernel)
+    return _LOWER_KERNEL[0]
+
+
+_NO_INDEX = np.zeros((0, 0), dtype=np.int64)
+
+
 def lower_observation(engine: SwarmEngine, allocation: np.ndarray, ability: bool = False,
-                      nn_idx: np.ndarray | None = None, no_idx: np.ndarray | None = None) -> np.ndarray:
+                      nn_idx: np.ndarray | None = None, no_idx: np.ndarray | None = None,
+                      compiled: bool = True) -> np.ndarray:
     """Eq. 7 for every pursuer of every world, float32 (B, I, 16) (or (B, I, 18) with ``ability``:
     rho_c and v_max appended, for actors shared across ability levels).
 
     :param allocation: (B, I) int, each pursuer's allocated evader (-1: none).
+    :param nn_idx: optional (B, I) nearest-neighbour indices (:func:`nearest_neighbour`).
+    :param no_idx: optional (B, I) nearest-obstacle indices (:func:`nearest_obstacle`).
+    :param compiled: use the compiled builder when numba is available (the same bytes).
     """
+    kernel = _lower_kernel() if compiled else None
+    if kernel is not None:
+        b, n_i = engine.n_worlds, engine.n_pursuers
+        alloc = np.asarray(allocation)
+        if alloc.shape != (b, n_i) or not np.issubdtype(alloc.dtype, np.integer):
+            raise ValueError(f"allocation must be an integer array of shape {(b, n_i)}, "
+                             f"got {alloc.dtype} {alloc.shape}")
+        if alloc.size and alloc.max() >= engine.n_evaders:
+            raise ValueError(f"allocation has evader indices >= n_evaders = {engine.n_evaders}")
+        out = np.empty((b, n_i, LOWER_OBS_DIM + (LOWER_ABILITY_DIM if ability else 0)), dtype=np.float32)
+        use_nn, use_no = nn_idx is not None, no_idx is not None and engine.n_obstacles > 0
+        kernel(engine.p_pos, engine.p_vel, engine.e_pos, engine.e_vel, engine.o_pos, engine.o_vel, engine.p_active,
+               engine.e_active, alloc.astype(np.int64, copy=False), engine.half_extent, engine.capture_radius,
+               engine.p_vmax, np.asarray(nn_idx, dtype=np.int64) if use_nn else _NO_INDEX,
+               np.asarray(no_idx, dtype=np.int64) if use_no else _NO_INDEX, use_nn, use_no, out)
+        return out
     if nn_idx is None:
         nn_idx, _ = nearest_neighbour(engine)
     if no_idx is None and engine.n_obstacles:

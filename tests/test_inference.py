@@ -112,15 +112,19 @@ def test_qnet_bad_input() -> None:
 
 # --- lower layer ----------------------------------------------------------------------------
 @pytest.mark.parametrize("share", ["per_agent", "level", "all"])
-@pytest.mark.parametrize("head", ["tanh", "polar"])
+@pytest.mark.parametrize("head", ["tanh", "polar", "residual"])
 def test_actor_forward_equals_sb3_predict(share: str, head: str) -> None:
     pol = actor_policy(share_actor=share, action_head=head, obs_dim=18 if share == "all" else 16)
+    with th.no_grad():                                           # the residual head starts at zero: move it
+        pol.actor.layers[-1].weight.normal_()
+        pol.actor.layers[-1].bias.normal_()
     fwd = lean_lower(pol)
     assert isinstance(fwd, ActorForward)
     rng = np.random.default_rng(3)
     sizes = [10] if share == "per_agent" else [10, 35, 3]
     for n_i in sizes:
         obs = rng.normal(size=(5, n_i, pol.obs_dim)).astype(np.float32)
+        obs[:, 1, 2:4] = 0.0                                     # a pursuer without a target
         ref, _ = pol.predict(obs, deterministic=True)
         got = fwd(obs)
         assert got.shape == ref.shape == (5, n_i, 2) and got.dtype == np.float32
@@ -170,7 +174,7 @@ def test_safetensors_and_json_round_trip(tmp_path) -> None:  # noqa: ANN001
     """The pieces of a pickle-free deployment format: arrays by state-dict name + a JSON spec."""
     from safetensors.numpy import load_file, save_file
 
-    q_pol, a_pol = q_policy(4), actor_policy(4, share_actor="level", action_head="polar")
+    q_pol, a_pol = q_policy(4), actor_policy(4, share_actor="level", action_head="residual")
     for fwd, cls in ((lean_upper(q_pol), QNetForward), (lean_lower(a_pol), ActorForward)):
         save_file({k: np.ascontiguousarray(v) for k, v in fwd.params.items()}, str(tmp_path / "w.safetensors"))
         (tmp_path / "spec.json").write_text(json.dumps(fwd.spec()))
@@ -280,9 +284,17 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
     eng.p_active[0, 1] = False
     eng.e_active[0, 2] = False
     alloc = rng.integers(-1, cfg.n_evaders, (n_worlds, cfg.n_pursuers))
+    nn_idx, no_idx = observe.nearest_neighbour(eng)[0], observe.nearest_obstacle(eng)[0]
     for ability in (False, True):
-        got = observe.lower_observation(eng, alloc, ability=ability)
-        assert got.dtype == np.float32 and got.tobytes() == _lower_observation_ref(eng, alloc, ability).tobytes()
+        ref = _lower_observation_ref(eng, alloc, ability).tobytes()
+        for compiled in (True, False):
+            got = observe.lower_observation(eng, alloc, ability=ability, compiled=compiled)
+            assert got.dtype == np.float32 and got.tobytes() == ref, (compiled, ability)
+            got = observe.lower_observation(eng, alloc, ability=ability, nn_idx=nn_idx, no_idx=no_idx,
+                                            compiled=compiled)
+            assert got.tobytes() == ref, (compiled, ability, "given indices")
+    with pytest.raises(ValueError, match="allocation"):
+        observe.lower_observation(eng, np.full_like(alloc, cfg.n_evaders))
     for got, ref in zip(observe.nearest_neighbour(eng), _nearest_neighbour_ref(eng), strict=True):
         assert got.tobytes() == ref.tobytes()
     x = rng.uniform(size=(n_worlds, cfg.n_pursuers, cfg.n_evaders)) < 0.15
