@@ -356,3 +356,24 @@ def test_paired_difference_hand_checked() -> None:
     assert m == pytest.approx(2.0) and se == pytest.approx(1.0 / np.sqrt(3.0))
     with pytest.raises(ValueError, match="paired"):
         paired_difference(np.array([1.0]), np.array([2.0]))
+
+
+def test_pretrain_lower_defaults_write_a_loadable_size_free_model(tmp_path) -> None:
+    """The defaults the ITM uses (residual head, pursuit rollouts first, scaled rewards) write a
+    model that MADDPG.load restores and that acts on another swarm size; the paper's setting runs too."""
+    from agents.maddpg.pretrain import PAPER_MODEL_KWARGS, pretrain_lower
+
+    tiny = dict(learning_starts=16, batch_size=32, buffer_size=2000)
+    model = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "ours", net_arch=[16],
+                           warm_start_steps=20, model_kwargs=tiny, **SMALL)
+    assert model.policy.action_head == "residual" and model.reward_scale == 0.05
+    assert model._n_updates > 0
+    for name in ("model.zip", "learning_curve.png", "learning_curve.csv", "config.json"):
+        assert (tmp_path / "ours" / name).is_file()
+    loaded = MADDPG.load(tmp_path / "ours" / "model.zip", device="cpu")
+    obs = SwarmPathVecEnv(2, scenario="V10", seed=5, n_pursuers=6, n_evaders=6, n_obstacles=1).reset()
+    act, _ = loaded.predict(obs, deterministic=True)
+    assert act.shape == (2, 6, 2) and np.all(np.abs(act) <= 1)
+    paper = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "paper", net_arch=[16],
+                           action_head="tanh", warm_start=None, model_kwargs={**PAPER_MODEL_KWARGS, **tiny}, **SMALL)
+    assert paper.policy.action_head == "tanh" and paper.reward_scale == 1.0

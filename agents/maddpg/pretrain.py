@@ -31,6 +31,17 @@ EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (t
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 
+#: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours, chosen by
+#: the V10 comparison with straight-line pursuit in the README): critic targets scaled by 0.05
+#: (eq. 13 rewards of about -5 per pursuer-step give Q of about -500 otherwise), exploration
+#: around the residual head's pursuit (std 0.15 decaying to 0.05) and a small penalty on its
+#: correction. The paper's setting is ``action_head="tanh", warm_start=None,
+#: model_kwargs=PAPER_MODEL_KWARGS``.
+LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
+                                            correction_penalty=0.1)
+PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise_std_final=0.05,
+                                          correction_penalty=0.0)
+
 
 def _make_vec_env(scenario: str, n_envs: int, seed: int | None, ability_obs: bool, **overrides: Any):
     from swarm_gym.envs.path import SwarmPathVecEnv
@@ -233,12 +244,12 @@ def pretrain_lower(
     share_actor: str = "level",
     ability_obs: bool = False,
     net_arch: list[int] | None = None,
-    action_head: str = "tanh",
+    action_head: str = "residual",
     model_kwargs: dict[str, Any] | None = None,
     progress_bar: bool = False,
     verbose: int = 0,
     checkpoint_freq: int = 0,
-    warm_start: str | None = None,
+    warm_start: str | None = "pursuit",
     warm_start_steps: int = 600,
     anchor: str | None = None,
     **overrides: Any,
@@ -256,13 +267,17 @@ def pretrain_lower(
     :param share_actor: actor sharing mode (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
     :param ability_obs: (I, 18) observations with rho_c and v_max.
     :param net_arch: hidden sizes of actors and critics (default [64, 64]).
-    :param action_head: ``"tanh"`` or ``"polar"`` (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
-    :param model_kwargs: extra :class:`MADDPG` arguments.
+    :param action_head: ``"residual"`` (default, ours: straight-line pursuit plus a learned bounded
+        correction, see :func:`~agents.maddpg.policies.residual_action`), ``"tanh"`` (the paper's
+        plain actor) or ``"polar"`` (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
+    :param model_kwargs: extra :class:`MADDPG` arguments; unset keys of :data:`LOWER_MODEL_DEFAULTS`
+        take those values (pass :data:`PAPER_MODEL_KWARGS` for the paper's).
     :param progress_bar: show SB3's progress bar.
     :param verbose: SB3 verbosity.
     :param checkpoint_freq: save a checkpoint every this many env steps (0: none).
-    :param warm_start: ``"pursuit"``: behaviour-clone straight-line pursuit first
-        (:func:`behaviour_clone`, ours); None: the paper's start from random actors.
+    :param warm_start: ``"pursuit"`` (default): roll straight-line pursuit with noise into the
+        replay buffer and behaviour-clone it (:func:`behaviour_clone`, ours; the residual head is
+        pursuit already, so only the rollouts are kept); None: the paper's start from random actions.
     :param warm_start_steps: vector steps of teacher rollouts for the warm start.
     :param anchor: ``"pursuit"``: regularise the actors towards straight-line pursuit
         (``MADDPG(anchor_policy=...)``, ours); None: eq. 15 alone.
@@ -277,7 +292,7 @@ def pretrain_lower(
     env = VecMonitor(_make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
-    kwargs: dict[str, Any] = dict(model_kwargs or {})
+    kwargs: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, **(model_kwargs or {})}
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
     policy_kwargs.setdefault("share_actor", share_actor)
     policy_kwargs.setdefault("action_head", action_head)
@@ -362,16 +377,28 @@ def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 1
     return text
 
 
+def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
+    kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
+              actor_warmup_updates=args.actor_warmup_updates, anchor_weight=args.anchor_weight)
+    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty"):
+        value = getattr(args, name)
+        if value is not None:
+            kw[name] = value
+    return kw
+
+
 def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
+    if args.paper:
+        args.action_head = "tanh"
+        args.warm_start = "none"
     model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
                            out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
                            net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
                            verbose=args.verbose,
-                           checkpoint_freq=args.checkpoint_freq, warm_start=args.warm_start, anchor=args.anchor,
-                           model_kwargs=dict(batch_size=args.batch_size, learning_rate=args.learning_rate,
-                                             noise_std=args.noise_std, noise_std_final=args.noise_std_final,
-                                             actor_warmup_updates=args.actor_warmup_updates,
-                                             anchor_weight=args.anchor_weight))
+                           checkpoint_freq=args.checkpoint_freq,
+                           warm_start=None if args.warm_start == "none" else args.warm_start, anchor=args.anchor,
+                           model_kwargs=_cli_model_kwargs(args))
     print(f"model written to {Path(args.out) / 'model.zip'}")
     if args.eval_instances > 0:
         print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
@@ -390,17 +417,25 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
     p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
-    p.add_argument("--action-head", default="tanh", choices=["tanh", "polar"],
-                   help="actor output: tanh on (a0, a1), or polar (speed, direction vector)")
+    p.add_argument("--action-head", default="residual", choices=["residual", "tanh", "polar"],
+                   help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
+                        "(a0, a1) (the paper), or polar (speed, direction vector)")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's lower layer: tanh head, no warm start, unscaled rewards, std 0.3 noise")
     p.add_argument("--batch-size", type=int, default=1256)
     p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--warm-start", default=None, choices=["pursuit"],
-                   help="behaviour-clone straight-line pursuit before MADDPG (ours; default: none, as the paper)")
+    p.add_argument("--warm-start", default="pursuit", choices=["pursuit", "none"],
+                   help="fill the buffer with (and behaviour-clone) straight-line pursuit first (ours, default); "
+                        "none: the paper's random start")
     p.add_argument("--anchor", default=None, choices=["pursuit"],
                    help="regularise the actors towards straight-line pursuit (ours, TD3+BC style)")
     p.add_argument("--anchor-weight", type=float, default=2.5, help="alpha of the anchored actor loss")
-    p.add_argument("--noise-std", type=float, default=0.3, help="initial exploration std")
-    p.add_argument("--noise-std-final", type=float, default=0.05, help="final exploration std")
+    p.add_argument("--noise-std", type=float, default=None, help="initial exploration std (default 0.15)")
+    p.add_argument("--noise-std-final", type=float, default=None, help="final exploration std (default 0.05)")
+    p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
+                   "(default 0.05)")
+    p.add_argument("--correction-penalty", type=float, default=None,
+                   help="weight of the residual head's correction penalty (default 0.1)")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
