@@ -75,6 +75,119 @@ def _activation_name(module: Any) -> str | None:
     return ACTIVATIONS.get(getattr(cls, "__name__", ""))
 
 
+_KERNELS: dict[str, Any] = {}
+#: reassociation only (vectorised dot products); no assumption about NaN or inf, which the masks use
+_FAST = {"reassoc", "contract", "nsz"}
+
+
+def _kernels() -> dict[str, Any] | None:
+    """The compiled forwards (numba, ``cache=True``; one call per batch instead of one numpy call
+    per operation), None when numba does not import. They read the weight arrays in place, so
+    views of live parameters stay current. Accumulation order differs from BLAS (float32 rounding)."""
+    if "qnet" not in _KERNELS:
+        try:
+            from numba import njit
+        except ImportError:
+            _KERNELS["qnet"] = None
+            return None
+
+        @njit(cache=True, fastmath=_FAST)
+        def linear(w, b, x, act):  # pragma: no cover - compiled
+            """act(W x + b) for W (out, in) (torch's Linear layout); act 0 none, 1 relu, 2 tanh."""
+            out = np.empty(w.shape[0], np.float32)
+            for o in range(w.shape[0]):
+                acc = np.float32(0.0)
+                for i in range(w.shape[1]):
+                    acc += w[o, i] * x[i]
+                acc += b[o]
+                if act == 1:
+                    acc = max(acc, np.float32(0.0))
+                elif act == 2:
+                    acc = np.tanh(acc)
+                out[o] = acc
+            return out
+
+        @njit(cache=True, fastmath=_FAST)
+        def qnet(x, valid, enc_w, enc_b, sc_w, sc_b, act, meanmax, q):  # pragma: no cover - compiled
+            n, n_j = x.shape[0], x.shape[1]
+            n_enc, n_sc = len(enc_w), len(sc_w)
+            d = enc_w[n_enc - 1].shape[0]
+            h = np.zeros((n_j, d), np.float32)
+            w0, b0 = sc_w[0], sc_b[0]
+            for b in range(n):
+                count = 0
+                for j in range(n_j):
+                    if valid[b, j]:
+                        cur = x[b, j].copy()
+                        for k in range(n_enc):
+                            cur = linear(enc_w[k], enc_b[k], cur, act)
+                        h[j] = cur
+                        count += 1
+                ctx_proj = b0.copy()                         # psi's first layer on the pooled context
+                if meanmax:
+                    ctx = np.zeros(2 * d, np.float32)
+                    mx = np.full(d, -np.inf, np.float32)
+                    for j in range(n_j):
+                        if valid[b, j]:
+                            for c in range(d):
+                                ctx[c] += h[j, c]
+                                mx[c] = max(mx[c], h[j, c])
+                    for c in range(d):
+                        ctx[c] = ctx[c] / np.float32(max(count, 1))
+                        ctx[d + c] = mx[c] if count > 0 else np.float32(0.0)
+                    for o in range(w0.shape[0]):
+                        acc = np.float32(0.0)
+                        for i in range(2 * d):
+                            acc += w0[o, d + i] * ctx[i]
+                        ctx_proj[o] += acc
+                for j in range(n_j):
+                    if not valid[b, j]:
+                        q[b, j] = -np.inf
+                        continue
+                    cur = np.empty(w0.shape[0], np.float32)
+                    for o in range(w0.shape[0]):
+                        acc = np.float32(0.0)
+                        for i in range(d):
+                            acc += w0[o, i] * h[j, i]
+                        cur[o] = acc + ctx_proj[o]
+                    for k in range(1, n_sc):
+                        if act == 1:
+                            cur = np.maximum(cur, np.float32(0.0))
+                        else:
+                            cur = np.tanh(cur)
+                        cur = linear(sc_w[k], sc_b[k], cur, 0)
+                    q[b, j] = cur[0]
+
+        @njit(cache=True)
+        def stacked(x, groups, ws, bs, act, out):  # pragma: no cover - compiled
+            """Rows of x (M, in) through the (G, in, out) layers of their group (act between layers)."""
+            n_l = len(ws)
+            for r in range(x.shape[0]):
+                g = groups[r]
+                cur = x[r].copy()
+                for k in range(n_l):
+                    w, bias = ws[k], bs[k]
+                    nxt = bias[g].copy()
+                    for i in range(w.shape[1]):
+                        xi = cur[i]
+                        if xi != 0.0:
+                            for o in range(w.shape[2]):
+                                nxt[o] += xi * w[g, i, o]
+                    if k < n_l - 1:
+                        if act == 1:
+                            nxt = np.maximum(nxt, np.float32(0.0))
+                        else:
+                            nxt = np.tanh(nxt)
+                    cur = nxt
+                out[r] = cur
+
+        _KERNELS.update(qnet=qnet, stacked=stacked)
+    return _KERNELS if _KERNELS.get("qnet") is not None else None
+
+
+_ACT_CODE = {"relu": 1, "tanh": 2}
+
+
 # --------------------------------------------------------------------------------------------
 class QNetForward:
     """Numpy forward of :class:`~agents.imve_dqn.policies.SwarmQNetwork` (upper layer, paper IV-A).
@@ -129,6 +242,12 @@ class QNetForward:
         self.scorer_h, self.scorer_c, self.scorer_b = w0[:d], w0[d:], b0
         self.scorer_rest = scorer[1:]
         self.n_features = int(self.encoder[0][0].shape[0])
+        # the compiled path reads the (out, in) arrays themselves (views of live parameters stay current)
+        self._enc_w = tuple(np.ascontiguousarray(w.T) for w, _ in self.encoder)
+        self._enc_b = tuple(np.ascontiguousarray(b) for _, b in self.encoder)
+        self._sc_w = tuple(np.ascontiguousarray(w.T) for w, _ in scorer)
+        self._sc_b = tuple(np.ascontiguousarray(b) for _, b in scorer)
+        self.compiled = _kernels() is not None
 
     @staticmethod
     def _linear(layers: dict[int, dict[str, np.ndarray]], k: int, seq: str) -> tuple[np.ndarray, np.ndarray]:
@@ -169,6 +288,11 @@ class QNetForward:
             raise ValueError("candidates contain NaN or inf")
         n, n_j, _ = x.shape
         valid = mask > 0.5
+        if self.compiled:
+            q = np.empty((n, n_j), np.float32)
+            _KERNELS["qnet"](np.ascontiguousarray(x), valid, self._enc_w, self._enc_b, self._sc_w, self._sc_b,
+                             _ACT_CODE[self.activation], self.pooling == "meanmax", q)
+            return q
         h = x.reshape(n * n_j, -1)
         for w, b in self.encoder:
             h = _activate(h @ w + b, self.activation)
@@ -270,6 +394,10 @@ class ActorForward:
             raise ValueError(f"action_head='residual' reads the target columns 2-3 of eq. 7, obs_dim is {self.obs_dim}")
         self.act_dim = 2 if self.action_head == "polar" else int(out)
         self._groups: dict[int, np.ndarray] = {}
+        self._row_groups: dict[tuple[int, int], np.ndarray] = {}
+        self._ws = tuple(np.ascontiguousarray(w) for w, _ in self.layers)
+        self._bs = tuple(np.ascontiguousarray(b) for _, b in self.layers)
+        self.compiled = _kernels() is not None
 
     @classmethod
     def from_module(cls, actor: Any, share_actor: str, n_ability_levels: int, n_agents: int) -> ActorForward:
@@ -320,6 +448,11 @@ class ActorForward:
             raise ValueError("observation contains NaN or inf")
         n, n_slots, _ = x.shape
         groups = self.groups_for(n_slots)
+        if self.compiled:
+            h = np.empty((n * n_slots, self._ws[-1].shape[2]), np.float32)
+            _KERNELS["stacked"](np.ascontiguousarray(x).reshape(n * n_slots, -1), self._rows_groups(n, n_slots),
+                                self._ws, self._bs, _ACT_CODE[self.activation], h)
+            return self._head(x, h.reshape(n, n_slots, -1), single)
         identity = self.share_actor == "per_agent"
         if identity:
             h = x.transpose(1, 0, 2)                                     # (N, n, in): slot n, its own weights
@@ -340,6 +473,16 @@ class ActorForward:
             if k < last:
                 h = _activate(h, self.activation)
         h = h.transpose(1, 0, 2) if identity else h.reshape(n, n_slots, -1)
+        return self._head(x, h, single)
+
+    def _rows_groups(self, n: int, n_slots: int) -> np.ndarray:
+        g = self._row_groups.get((n, n_slots))
+        if g is None:
+            g = self._row_groups[(n, n_slots)] = np.tile(self.groups_for(n_slots), n).astype(np.int64)
+        return g
+
+    def _head(self, x: np.ndarray, h: np.ndarray, single: bool) -> np.ndarray:
+        """Actions in [-1, 1] from the last layer's outputs (the module's ``head``)."""
         if self.action_head == "polar":
             out = np.stack([np.tanh(h[..., 0]), np.arctan2(h[..., 2], h[..., 1]) / np.float32(math.pi)], axis=-1)
         elif self.action_head == "residual":

@@ -155,6 +155,75 @@ def _lower_kernel() -> object | None:
 
 
 _NO_INDEX = np.zeros((0, 0), dtype=np.int64)
+_NO_QBAR = np.zeros((0, 0))
+_ALLOC_KERNEL: list[object] = []
+
+
+def _alloc_kernel() -> object | None:
+    """The compiled candidate-row builder of :func:`alloc_features` (numba), None without numba.
+
+    The numpy path's float64 expressions in the same order (eq. 42's product in pursuer order,
+    ``((1 - qbar) * q_ij) * v_max,j``, the product with the mask, then float32): the same bytes."""
+    if not _ALLOC_KERNEL:
+        try:
+            from numba import njit
+        except ImportError:
+            _ALLOC_KERNEL.append(None)
+            return None
+
+        @njit(cache=True)
+        def kernel(p_pos, p_vel, e_pos, e_vel, e_active, half, cap, p_vmax, e_vmax, pursuer, allocation, q,
+                   qbar_in, use_qbar, out):  # pragma: no cover - compiled
+            n_b, n_i, n_j = allocation.shape[0], allocation.shape[1], allocation.shape[2]
+            for b in range(n_b):
+                i0 = pursuer[b]
+                px, py = p_pos[b, i0, 0], p_pos[b, i0, 1]
+                allocated = 0
+                for i in range(n_i):
+                    for j in range(n_j):
+                        if allocation[b, i, j]:
+                            allocated += 1
+                            break
+                progress = allocated / n_i
+                for j in range(n_j):
+                    if use_qbar:
+                        qbar = qbar_in[b, j]
+                    else:
+                        miss = 1.0
+                        for i in range(n_i):
+                            if allocation[b, i, j]:
+                                miss = miss * (1.0 - q[b, i, j])
+                        qbar = 1.0 - miss
+                    count = 0
+                    for i in range(n_i):
+                        if allocation[b, i, j]:
+                            count += 1
+                    m = 1.0 if e_active[b, j] else 0.0
+                    rx, ry = e_pos[b, j, 0] - px, e_pos[b, j, 1] - py
+                    qi = q[b, i0, j]
+                    row = out[b, j]
+                    row[0] = (px / half[0]) * m
+                    row[1] = (py / half[1]) * m
+                    row[2] = p_vel[b, i0, 0] * m
+                    row[3] = p_vel[b, i0, 1] * m
+                    row[4] = cap[i0] * m
+                    row[5] = p_vmax[i0] * m
+                    row[6] = (e_pos[b, j, 0] / half[0]) * m
+                    row[7] = (e_pos[b, j, 1] / half[1]) * m
+                    row[8] = e_vel[b, j, 0] * m
+                    row[9] = e_vel[b, j, 1] * m
+                    row[10] = e_vmax[j] * m
+                    row[11] = (rx / 10.0) * m
+                    row[12] = (ry / 10.0) * m
+                    row[13] = (math.sqrt(rx * rx + ry * ry) / 10.0) * m
+                    row[14] = qi * m
+                    row[15] = qbar * m
+                    row[16] = (count / n_i) * m
+                    row[17] = ((1.0 - qbar) * qi * e_vmax[j]) * m
+                    row[18] = progress * m
+
+        _ALLOC_KERNEL.append(kernel)
+    return _ALLOC_KERNEL[0]
 
 
 def lower_observation(engine: SwarmEngine, allocation: np.ndarray, ability: bool = False,
@@ -228,7 +297,8 @@ def capture_matrix(engine: SwarmEngine) -> np.ndarray:
 
 
 def alloc_features(engine: SwarmEngine, pursuer: np.ndarray, allocation: np.ndarray,
-                   q: np.ndarray | None = None, qbar: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   q: np.ndarray | None = None, qbar: np.ndarray | None = None,
+                   compiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Upper-layer candidate rows (eqs. 2-3) for the pursuer being allocated in each world.
 
     :param pursuer: (B,) int, index of the pursuer to allocate.
@@ -236,11 +306,26 @@ def alloc_features(engine: SwarmEngine, pursuer: np.ndarray, allocation: np.ndar
     :param q: optional precomputed (B, I, J) capture probabilities.
     :param qbar: optional precomputed (B, J) joint capture probabilities of ``allocation`` (eq. 42,
         :func:`~swarm_gym.rewards.joint_capture_probability`), e.g. kept up to date decision by decision.
+    :param compiled: use the compiled builder when numba is available (the same bytes).
     :return: (features (B, J, ALLOC_FEATURE_DIM) float32, mask (B, J) int8 of active evaders).
     """
     if q is None:
         q = capture_matrix(engine)
     b, n_i, n_j = engine.n_worlds, engine.n_pursuers, engine.n_evaders
+    kernel = _alloc_kernel() if compiled else None
+    if kernel is not None:
+        pur = np.asarray(pursuer)
+        if pur.shape != (b,) or not np.issubdtype(pur.dtype, np.integer) or (b and (pur.min() < 0 or pur.max() >= n_i)):
+            raise ValueError(f"pursuer must be {b} integer indices in [0, {n_i}), got {pur!r}")
+        x = np.asarray(allocation)
+        if x.shape != (b, n_i, n_j):
+            raise ValueError(f"allocation must have shape {(b, n_i, n_j)}, got {x.shape}")
+        out = np.empty((b, n_j, ALLOC_FEATURE_DIM), dtype=np.float32)
+        kernel(engine.p_pos, engine.p_vel, engine.e_pos, engine.e_vel, engine.e_active, engine.half_extent,
+               engine.capture_radius, engine.p_vmax, engine.e_vmax, pur.astype(np.int64, copy=False),
+               x.astype(bool, copy=False), np.asarray(q, dtype=np.float64),
+               _NO_QBAR if qbar is None else np.asarray(qbar, dtype=np.float64), qbar is not None, out)
+        return out, engine.e_active.astype(np.int8)
     b_idx = np.arange(b)
     p_i = engine.p_pos[b_idx, pursuer]                                    # (B, 2)
     q_i = q[b_idx, pursuer]                                               # (B, J)

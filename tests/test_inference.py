@@ -60,12 +60,16 @@ def test_qnet_forward_equals_sb3_predict(pooling: str, n_j: int) -> None:
     cand, mask = alloc_obs(np.random.default_rng(n_j), 16, n_j)
     with th.no_grad():
         ref_q = pol.q_net({"candidates": th.as_tensor(cand), "action_mask": th.as_tensor(mask.astype(np.float32))})
-    q = fwd.q_values(cand, mask)
     ref_q = ref_q.numpy()
-    assert np.array_equal(np.isinf(q), np.isinf(ref_q)) and np.array_equal(np.isinf(q), mask == 0)
-    np.testing.assert_allclose(q[mask > 0], ref_q[mask > 0], rtol=1e-5, atol=1e-6)
     ref_a, _ = pol.predict({"candidates": cand, "action_mask": mask}, deterministic=True)
-    np.testing.assert_array_equal(fwd.act(cand, mask), ref_a)
+    assert fwd.compiled                                          # numba is a dependency
+    for compiled in (True, False):                               # the numba kernel and the numpy path
+        fwd.compiled = compiled
+        q = fwd.q_values(cand, mask)
+        assert q.dtype == np.float32
+        assert np.array_equal(np.isinf(q), np.isinf(ref_q)) and np.array_equal(np.isinf(q), mask == 0)
+        np.testing.assert_allclose(q[mask > 0], ref_q[mask > 0], rtol=1e-5, atol=1e-5)
+        np.testing.assert_array_equal(fwd.act(cand, mask), ref_a)
     a1, _ = fwd.predict({"candidates": cand[3], "action_mask": mask[3]})
     assert int(a1) == int(ref_a[3])
 
@@ -126,10 +130,12 @@ def test_actor_forward_equals_sb3_predict(share: str, head: str) -> None:
         obs = rng.normal(size=(5, n_i, pol.obs_dim)).astype(np.float32)
         obs[:, 1, 2:4] = 0.0                                     # a pursuer without a target
         ref, _ = pol.predict(obs, deterministic=True)
-        got = fwd(obs)
-        assert got.shape == ref.shape == (5, n_i, 2) and got.dtype == np.float32
-        np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-6)
-        np.testing.assert_allclose(fwd(obs[0]), ref[0], rtol=1e-5, atol=1e-6)
+        for compiled in (True, False):                           # the numba kernel and the numpy path
+            fwd.compiled = compiled
+            got = fwd(obs)
+            assert got.shape == ref.shape == (5, n_i, 2) and got.dtype == np.float32
+            np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(fwd(obs[0]), ref[0], rtol=1e-5, atol=1e-5)
     n_g = 10 if share == "per_agent" else 12
     np.testing.assert_array_equal(fwd.groups_for(n_g), pol.groups_for(n_g))
 
@@ -299,9 +305,13 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
         assert got.tobytes() == ref.tobytes()
     x = rng.uniform(size=(n_worlds, cfg.n_pursuers, cfg.n_evaders)) < 0.15
     pursuer = rng.integers(0, cfg.n_pursuers, n_worlds)
-    feats, mask = observe.alloc_features(eng, pursuer, x)
-    assert feats.tobytes() == _alloc_features_ref(eng, pursuer, x).tobytes()
-    np.testing.assert_array_equal(mask, eng.e_active.astype(np.int8))
+    ref = _alloc_features_ref(eng, pursuer, x).tobytes()
+    for compiled in (True, False):
+        feats, mask = observe.alloc_features(eng, pursuer, x, compiled=compiled)
+        assert feats.dtype == np.float32 and feats.tobytes() == ref, compiled
+        np.testing.assert_array_equal(mask, eng.e_active.astype(np.int8))
+    with pytest.raises(ValueError, match="pursuer"):
+        observe.alloc_features(eng, np.full(n_worlds, cfg.n_pursuers), x)
     # the running product of eq. 42 kept by HierarchicalPolicy, pursuer by pursuer, gives the same bytes
     q = observe.capture_matrix(eng)
     miss = np.ones((n_worlds, cfg.n_evaders))
@@ -311,5 +321,6 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
         xs[np.arange(n_worlds), i, j] = True
         miss[np.arange(n_worlds), j] *= 1.0 - q[np.arange(n_worlds), i, j]
     assert (1.0 - miss).tobytes() == joint_capture_probability(q, xs).tobytes()
-    f1, _ = observe.alloc_features(eng, pursuer, xs, q, qbar=1.0 - miss)
-    assert f1.tobytes() == observe.alloc_features(eng, pursuer, xs, q)[0].tobytes()
+    for compiled in (True, False):
+        f1, _ = observe.alloc_features(eng, pursuer, xs, q, qbar=1.0 - miss, compiled=compiled)
+        assert f1.tobytes() == _alloc_features_ref(eng, pursuer, xs).tobytes(), compiled
