@@ -392,15 +392,26 @@ def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) ->
                         steps=engine.t.copy(), decision_seconds=policy.decision_seconds - t_before)
 
 
-def ensemble_h_fn(model: Any) -> HFn:
+def ensemble_h_fn(model: Any, lean: bool = True) -> HFn:
     """H from an IMVEDQN's ensemble: eq. 21 applied to V-hat (eq. 20) of the round's last decision.
 
     :param model: an IMVEDQN built with ``use_ensemble=True`` (its ``upper_model`` and ``truncation``).
+    :param lean: compute V-hat with :class:`agents.inference.EnsembleVHat` (numpy, checked against
+        the module on a probe; the module's own ``uncertainty`` where it does not match).
     """
     import torch as th
 
+    from agents.inference import lean_vhat
+
     if getattr(model, "upper_model", None) is None:
         raise ValueError("ensemble_h_fn needs an IMVEDQN with an ensemble (use_ensemble=True)")
+    vhat = lean_vhat(model.upper_model) if lean else None
+    if vhat is not None:
+        def lean_h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
+            v = vhat(obs["candidates"], obs["action_mask"], action).astype(np.float64)
+            return np.asarray(model.truncation.h(v), dtype=np.int64)
+
+        return lean_h_fn
 
     def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
         cand = th.as_tensor(np.asarray(obs["candidates"]), dtype=th.float32)

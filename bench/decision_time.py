@@ -102,7 +102,7 @@ def untrained_uq_hrl(config: ScenarioConfig) -> HierarchicalPolicy:
 def untrained_uq_hrl_sb3(config: ScenarioConfig) -> HierarchicalPolicy:
     """:func:`untrained_uq_hrl` through SB3's ``predict`` (``lean=False``): what the wrapper costs."""
     upper, lower = _untrained_models(ensemble=True)
-    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper), lean=False)
+    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper, lean=False), lean=False)
 
 
 def untrained_uq_hrl_fixed_h(config: ScenarioConfig) -> HierarchicalPolicy:

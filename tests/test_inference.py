@@ -324,3 +324,35 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
     for compiled in (True, False):
         f1, _ = observe.alloc_features(eng, pursuer, xs, q, qbar=1.0 - miss, compiled=compiled)
         assert f1.tobytes() == _alloc_features_ref(eng, pursuer, xs).tobytes(), compiled
+
+
+# --- the ensemble's V-hat (eq. 20) behind the adaptive H (eq. 21) ----------------------------
+def test_ensemble_vhat_equals_the_module_and_follows_its_statistics() -> None:
+    import gymnasium as gym
+
+    from agents.imve_dqn import IMVEDQN
+    from agents.inference import EnsembleVHat, lean_vhat
+
+    th.manual_seed(0)
+    model = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0", scenario="V10"), use_ensemble=True, seed=0,
+                    ensemble_kwargs=dict(n_members=5, hidden_sizes=(64, 64)), device="cpu")
+    fwd = lean_vhat(model.upper_model)
+    assert isinstance(fwd, EnsembleVHat)
+    rng = np.random.default_rng(0)
+    ens = model.upper_model.ensemble
+    ens.update_normalizer(rng.normal(1.0, 3.0, (300, ens.input_dim)).astype(np.float32),
+                          rng.normal(size=(300, ens.output_dim)).astype(np.float32))   # in place: the views see it
+    cand, mask = alloc_obs(rng, 8, 35)
+    mask[0, 3] = 1
+    act = np.array([int(np.nonzero(m)[0][0]) for m in mask])
+    with th.no_grad():
+        ref = model.upper_model.uncertainty(th.as_tensor(cand), th.as_tensor(mask.astype(np.float32)),
+                                            th.as_tensor(act)).numpy()
+    np.testing.assert_allclose(fwd(cand, mask, act), ref, rtol=1e-4, atol=1e-7)
+    h_lean, h_ref = ensemble_h_fn(model), ensemble_h_fn(model, lean=False)
+    obs = {"candidates": cand, "action_mask": mask}
+    np.testing.assert_array_equal(h_lean(obs, act), h_ref(obs, act))
+    with pytest.raises(ValueError, match="features"):
+        fwd(cand[..., :7], mask, act)
+    with pytest.raises(ValueError, match="missing"):
+        EnsembleVHat({k: v for k, v in fwd.params.items() if k != "count"}, fwd.spec())
