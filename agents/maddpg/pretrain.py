@@ -31,14 +31,18 @@ EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (t
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 
-#: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours, chosen by
-#: the V10 comparison with straight-line pursuit in the README): critic targets scaled by 0.05
-#: (eq. 13 rewards of about -5 per pursuer-step give Q of about -500 otherwise), exploration
-#: around the residual head's pursuit (std 0.15 decaying to 0.05) and a small penalty on its
-#: correction. The paper's setting is ``action_head="tanh", warm_start=None,
-#: model_kwargs=PAPER_MODEL_KWARGS``.
+#: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours): critic
+#: targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q of about -500
+#: otherwise), exploration around the residual head's pursuit (std 0.15 decaying to 0.05) and a
+#: penalty of 0.3 on its correction, with headings turned by at most pi/4 (RESIDUAL_SCALE).
+#: Measured on V10 (8 episodes x 8 worlds, seed 0, 100 fixed instances, paired with pursuit):
+#: these defaults tie pursuit on path reward (+14 +- 58) with fewer collisions (-24 +- 19);
+#: penalty 0.1 and turns up to pi/2 cut collisions by 128 +- 17 but lose 490 +- 60 path reward
+#: (fewer captures); penalty 1.0 stays at pursuit. The paper's setting is ``action_head="tanh",
+#: warm_start=None, model_kwargs=PAPER_MODEL_KWARGS``.
 LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
-                                            correction_penalty=0.1)
+                                            correction_penalty=0.3)
+RESIDUAL_SCALE = (1.0, 0.25)
 PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise_std_final=0.05,
                                           correction_penalty=0.0)
 
@@ -296,6 +300,8 @@ def pretrain_lower(
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
     policy_kwargs.setdefault("share_actor", share_actor)
     policy_kwargs.setdefault("action_head", action_head)
+    if policy_kwargs["action_head"] == "residual":
+        policy_kwargs.setdefault("residual_scale", RESIDUAL_SCALE)
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
     if anchor is not None:
@@ -435,7 +441,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
                    "(default 0.05)")
     p.add_argument("--correction-penalty", type=float, default=None,
-                   help="weight of the residual head's correction penalty (default 0.1)")
+                   help="weight of the residual head's correction penalty (default 0.3)")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
