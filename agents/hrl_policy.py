@@ -203,13 +203,17 @@ class HierarchicalPolicy:
         last_obs: dict[str, np.ndarray] | None = None
         last_act = np.full(len(w), -1, dtype=np.int64)
         pursuer = np.zeros(engine.n_worlds, dtype=np.int64)
+        n_all = engine.n_worlds if len(w) == engine.n_worlds and np.array_equal(w, b_all) else -1
         for i in range(n_i):                                 # sequential decisions, batched over worlds
             rows = np.nonzero(decide[:, i])[0]
             if rows.size == 0:
                 continue
             pursuer[:] = i
             feats, mask = alloc_features(engine, pursuer, x, q, qbar=1.0 - miss)
-            cand, msk = feats[w[rows]], mask[w[rows]]
+            if rows.size == n_all:                         # every world decides: no gather
+                cand, msk = feats, mask
+            else:
+                cand, msk = feats[w[rows]], mask[w[rows]]
             act = self._upper_actions(cand, msk, i)
             alloc[rows, i] = act
             x[w[rows], i, act] = True
@@ -226,7 +230,7 @@ class HierarchicalPolicy:
     def _upper_actions(self, cand: np.ndarray, mask: np.ndarray, i: int) -> np.ndarray:
         n = cand.shape[0]
         if self._upper_fwd is not None:
-            act = self._upper_fwd.act(cand, mask)
+            act = self._upper_fwd.act(cand, mask, check=False)      # rows from alloc_features: finite
         else:
             act = _predict(self.upper, {"candidates": cand, "action_mask": mask})
         if act.size != n:
@@ -286,7 +290,7 @@ class HierarchicalPolicy:
         if alloc.shape != (b, i):
             raise ValueError(f"allocation must have shape {(b, i)}, got {alloc.shape}")
         obs = self.observe(engine, alloc)
-        a = self._lower_fwd(obs) if self._lower_fwd is not None else _predict(self.lower, obs)
+        a = self._lower_fwd(obs, check=False) if self._lower_fwd is not None else _predict(self.lower, obs)
         if a.size != b * i * 2:
             raise ValueError(f"the lower policy must return actions of shape {(b, i, 2)}, got {a.shape}")
         a = a.reshape(b, i, 2).astype(np.float64)

@@ -273,25 +273,30 @@ class QNetForward:
         return {"kind": self.KIND, "activation": self.activation, "pooling": self.pooling,
                 "n_features": self.n_features}
 
-    def q_values(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+    def q_values(self, candidates: np.ndarray, action_mask: np.ndarray, check: bool = True) -> np.ndarray:
         """Q (n, J) float32, -inf on invalid candidates.
 
         :param candidates: (n, J, F) candidate rows (eq. 3). :param action_mask: (n, J), > 0.5 valid.
+        :param check: check shapes and finiteness (off for rows built by
+            :func:`swarm_gym.observe.alloc_features` from a finite engine state).
         """
         x = np.asarray(candidates, dtype=np.float32)
-        if x.ndim != 3 or x.shape[-1] != self.n_features:
-            raise ValueError(f"candidates must have shape (n, J, {self.n_features}), got {x.shape}")
         mask = np.asarray(action_mask)
-        if mask.shape != x.shape[:2]:
-            raise ValueError(f"action_mask must have shape {x.shape[:2]}, got {mask.shape}")
-        if not np.isfinite(x).all():
-            raise ValueError("candidates contain NaN or inf")
+        if check:
+            if x.ndim != 3 or x.shape[-1] != self.n_features:
+                raise ValueError(f"candidates must have shape (n, J, {self.n_features}), got {x.shape}")
+            if mask.shape != x.shape[:2]:
+                raise ValueError(f"action_mask must have shape {x.shape[:2]}, got {mask.shape}")
+            if not np.isfinite(x).all():
+                raise ValueError("candidates contain NaN or inf")
         n, n_j, _ = x.shape
         valid = mask > 0.5
         if self.compiled:
             q = np.empty((n, n_j), np.float32)
             _KERNELS["qnet"](np.ascontiguousarray(x), valid, self._enc_w, self._enc_b, self._sc_w, self._sc_b,
                              _ACT_CODE[self.activation], self.pooling == "meanmax", q)
+            if np.isnan(q).any():
+                raise ValueError("Q-values contain NaN (non-finite weights or inputs)")
             return q
         h = x.reshape(n * n_j, -1)
         for w, b in self.encoder:
@@ -308,12 +313,14 @@ class QNetForward:
             z = (z.reshape(n, n_j, -1) + ctx[:, None, :]).reshape(n * n_j, -1)
         for w, b in self.scorer_rest:
             z = _activate(z, self.activation) @ w + b
-        q = z.reshape(n, n_j)
-        return np.where(valid, q, np.float32(-np.inf))
+        q = np.where(valid, z.reshape(n, n_j), np.float32(-np.inf))
+        if np.isnan(q).any():
+            raise ValueError("Q-values contain NaN (non-finite weights or inputs)")
+        return q
 
-    def act(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+    def act(self, candidates: np.ndarray, action_mask: np.ndarray, check: bool = True) -> np.ndarray:
         """Greedy masked actions (n,) int64 (SB3's deterministic ``predict``)."""
-        return np.argmax(self.q_values(candidates, action_mask), axis=1)
+        return np.argmax(self.q_values(candidates, action_mask, check), axis=1)
 
     def predict(self, observation: Mapping[str, np.ndarray], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -436,16 +443,21 @@ class ActorForward:
             self._groups[n] = g
         return g
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (n, N, act_dim) float32 in [-1, 1] for observations (n, N, obs_dim) (or (N, obs_dim))."""
+    def __call__(self, obs: np.ndarray, check: bool = True) -> np.ndarray:
+        """Actions (n, N, act_dim) float32 in [-1, 1] for observations (n, N, obs_dim) (or (N, obs_dim)).
+
+        :param check: check the shape and finiteness (off for observations built by
+            :func:`swarm_gym.observe.lower_observation` from a finite engine state).
+        """
         x = np.asarray(obs, dtype=np.float32)
         single = x.ndim == 2
         if single:
             x = x[None]
-        if x.ndim != 3 or x.shape[-1] != self.obs_dim:
-            raise ValueError(f"observation must have shape (n, N, {self.obs_dim}), got {np.shape(obs)}")
-        if not np.isfinite(x).all():
-            raise ValueError("observation contains NaN or inf")
+        if check:
+            if x.ndim != 3 or x.shape[-1] != self.obs_dim:
+                raise ValueError(f"observation must have shape (n, N, {self.obs_dim}), got {np.shape(obs)}")
+            if not np.isfinite(x).all():
+                raise ValueError("observation contains NaN or inf")
         n, n_slots, _ = x.shape
         groups = self.groups_for(n_slots)
         if self.compiled:
@@ -671,7 +683,7 @@ class TorchQForward:
         finally:
             self.q_net.train(was)
 
-    def act(self, candidates: np.ndarray, action_mask: np.ndarray) -> np.ndarray:
+    def act(self, candidates: np.ndarray, action_mask: np.ndarray, check: bool = True) -> np.ndarray:
         return np.argmax(self.q_values(candidates, action_mask), axis=1)
 
 
@@ -686,7 +698,7 @@ class TorchActorForward:
         self.device = next(actor.parameters()).device
         self._groups: dict[int, Any] = {}
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def __call__(self, obs: np.ndarray, check: bool = True) -> np.ndarray:
         th = self.th
         x = np.asarray(obs, dtype=np.float32)
         single = x.ndim == 2

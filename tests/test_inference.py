@@ -105,6 +105,8 @@ def test_qnet_bad_input() -> None:
     cand[2, 1, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         fwd.q_values(cand, mask)
+    with pytest.raises(ValueError, match="Q-values contain NaN"):
+        fwd.q_values(cand, mask, check=False)
     with pytest.raises(ValueError, match="deterministic"):
         fwd.predict({"candidates": cand, "action_mask": mask}, deterministic=False)
     with pytest.raises(ValueError, match="kind"):
