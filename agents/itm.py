@@ -77,6 +77,12 @@ class ITMConfig:
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
+    :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
+        puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
+        magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
+        the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
+        Default 1 (the paper's): 1e-3 did not help in a 6-episode quick cross-training on V10
+        (upper + straight-line pursuit 22% vs 25% win rate).
     :param checkpoint_every: cross-training episodes between checkpoints.
     :param upper_kwargs: IMVEDQN arguments for cross-training.
     :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
@@ -101,6 +107,7 @@ class ITMConfig:
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
     lower_noise: float = 0.05
+    upper_reward_scale: float = 1.0
     checkpoint_every: int = 5
     option_discount: str = "decision"
     overrides: dict[str, Any] = field(default_factory=dict)
@@ -330,7 +337,10 @@ class ITMRun:
         def make() -> gym.Env:
             env = SwarmHRLEnv(cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
                               **cfg.overrides)
-            return Monitor(InstancePool(env, pool, seed=self.seed + 2))
+            env = Monitor(InstancePool(env, pool, seed=self.seed + 2))        # episode returns unscaled
+            if cfg.upper_reward_scale != 1.0:
+                env = gym.wrappers.TransformReward(env, lambda r: cfg.upper_reward_scale * r)
+            return env
 
         return DummyVecEnv([make])
 
