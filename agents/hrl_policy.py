@@ -19,6 +19,11 @@ Nothing here depends on the swarm size the models were trained on: observations 
 the engine's (I, J), and whether a model accepts them is the model's business (the size-free
 Q-network and the shared actors do).
 
+Models trained here (an ``IMVEDQN`` or its ``SwarmQPolicy``, a ``MADDPG`` or its policy) are called
+through :mod:`agents.inference` by default (``lean=True``): their networks' forward passes without
+SB3's ``predict`` wrapper, checked against the modules when the policy is built; the actions are
+SB3's deterministic ones to float32 rounding.
+
 Decision time (the paper's Ti.): the wall seconds spent building the pursuers' observations and
 calling the two layers' models are accumulated in :attr:`HierarchicalPolicy.decision_seconds`;
 the simulator (engine step, rewards) is excluded. In a batch of B worlds these seconds serve all B
@@ -219,9 +224,14 @@ class HierarchicalPolicy:
             x[w[rows], i, act] = True
             miss[w[rows], act] *= 1.0 - q[w[rows], i, act]    # in pursuer order, as np.prod in eq. 42
             if self.h_fn is not None:
+                if rows.size == n_all:                     # every world's last decision is this one
+                    last_cand, last_mask, last_act = cand, msk, act
+                    continue
                 if last_cand.shape[-1] == 0:
                     last_cand = np.zeros((len(w), n_j, feats.shape[-1]), dtype=np.float32)
                     last_mask = np.zeros((len(w), n_j), dtype=mask.dtype)
+                else:                                      # may be a previous decision's arrays: copy
+                    last_cand, last_mask, last_act = last_cand.copy(), last_mask.copy(), last_act.copy()
                 last_cand[rows], last_mask[rows], last_act[rows] = cand, msk, act
         if self.h_fn is not None and last_cand.shape[-1]:
             last_obs = {"candidates": last_cand, "action_mask": last_mask}
@@ -230,7 +240,11 @@ class HierarchicalPolicy:
     def _upper_actions(self, cand: np.ndarray, mask: np.ndarray, i: int) -> np.ndarray:
         n = cand.shape[0]
         if self._upper_fwd is not None:
-            act = self._upper_fwd.act(cand, mask, check=False)      # rows from alloc_features: finite
+            # rows from alloc_features (finite); the greedy masked argmax is int64, in range, and
+            # on a valid candidate whenever the world has one (decide requires an active evader)
+            act = self._upper_fwd.act(cand, mask, check=False)
+            if mask[np.arange(n), act].all():
+                return act
         else:
             act = _predict(self.upper, {"candidates": cand, "action_mask": mask})
         if act.size != n:
