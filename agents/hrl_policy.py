@@ -221,8 +221,9 @@ class HierarchicalPolicy:
                 cand, msk = feats[w[rows]], mask[w[rows]]
             act = self._upper_actions(cand, msk, i)
             alloc[rows, i] = act
-            x[w[rows], i, act] = True
-            miss[w[rows], act] *= 1.0 - q[w[rows], i, act]    # in pursuer order, as np.prod in eq. 42
+            wr = b_all if rows.size == n_all else w[rows]
+            x[wr, i, act] = True
+            miss[wr, act] *= 1.0 - q[wr, i, act]              # in pursuer order, as np.prod in eq. 42
             if self.h_fn is not None:
                 if rows.size == n_all:                     # every world's last decision is this one
                     last_cand, last_mask, last_act = cand, msk, act
@@ -243,7 +244,7 @@ class HierarchicalPolicy:
             # rows from alloc_features (finite); the greedy masked argmax is int64, in range, and
             # on a valid candidate whenever the world has one (decide requires an active evader)
             act = self._upper_fwd.act(cand, mask, check=False)
-            if mask[np.arange(n), act].all():
+            if n == 1 and mask[0, act[0]] or mask[np.arange(n), act].all():
                 return act
         else:
             act = _predict(self.upper, {"candidates": cand, "action_mask": mask})
@@ -341,8 +342,13 @@ class HierarchicalPolicy:
                 self.horizon[due] = _check_h(self.h_fn(obs, act), due.size, "h_fn")
             else:
                 self.horizon[due] = self.interaction_step
-        action = self.act(engine, self.allocation)
-        vel = action_to_velocity(action, engine.p_vmax)
+        if self._lower_fwd is not None:
+            # lean path: the forward's actions are float32 in [-1, 1]; action_to_velocity (eq. 8)
+            # checks them for NaN and clips, so act()'s own checks would only repeat that
+            obs = self.observe(engine, self.allocation)
+            vel = action_to_velocity(self._lower_fwd(obs, check=False), engine.p_vmax)
+        else:
+            vel = action_to_velocity(self.act(engine, self.allocation), engine.p_vmax)
         self.decision_seconds += time.perf_counter() - t0
         self.since_alloc += 1
         return vel, self.allocation.copy()

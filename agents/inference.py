@@ -181,7 +181,21 @@ def _kernels() -> dict[str, Any] | None:
                     cur = nxt
                 out[r] = cur
 
-        _KERNELS.update(qnet=qnet, stacked=stacked)
+        @njit(cache=True)
+        def residual(obs, x, speed, heading, out):  # pragma: no cover - compiled
+            """The residual head (float32, as :func:`agents.maddpg.policies.residual_action`)."""
+            one, two, pi = np.float32(1.0), np.float32(2.0), np.float32(math.pi)
+            for r in range(x.shape[0]):
+                rx, ry = obs[r, 2], obs[r, 3]
+                if rx == 0.0 and ry == 0.0:
+                    out[r, 0], out[r, 1] = -one, np.float32(0.0)
+                    continue
+                psi = np.arctan2(ry, rx) / pi
+                a0 = one - speed * np.tanh(x[r, 0])
+                out[r, 0] = min(max(a0, -one), one)
+                out[r, 1] = np.remainder(psi + heading * np.tanh(x[r, 1]) + one, two) - one
+
+        _KERNELS.update(qnet=qnet, stacked=stacked, residual=residual)
     return _KERNELS if _KERNELS.get("qnet") is not None else None
 
 
@@ -402,6 +416,8 @@ class ActorForward:
         self.act_dim = 2 if self.action_head == "polar" else int(out)
         self._groups: dict[int, np.ndarray] = {}
         self._row_groups: dict[tuple[int, int], np.ndarray] = {}
+        self._act_code = _ACT_CODE[self.activation]
+        self._rs32 = (np.float32(self.residual_scale[0]), np.float32(self.residual_scale[1]))
         self._ws = tuple(np.ascontiguousarray(w) for w, _ in self.layers)
         self._bs = tuple(np.ascontiguousarray(b) for _, b in self.layers)
         self.compiled = _kernels() is not None
@@ -462,8 +478,13 @@ class ActorForward:
         groups = self.groups_for(n_slots)
         if self.compiled:
             h = np.empty((n * n_slots, self._ws[-1].shape[2]), np.float32)
-            _KERNELS["stacked"](np.ascontiguousarray(x).reshape(n * n_slots, -1), self._rows_groups(n, n_slots),
-                                self._ws, self._bs, _ACT_CODE[self.activation], h)
+            flat = np.ascontiguousarray(x).reshape(n * n_slots, -1)
+            _KERNELS["stacked"](flat, self._rows_groups(n, n_slots), self._ws, self._bs, self._act_code, h)
+            if self.action_head == "residual":                  # the head in the same compiled pass
+                out = np.empty((n * n_slots, 2), np.float32)
+                _KERNELS["residual"](flat, h, self._rs32[0], self._rs32[1], out)
+                out = out.reshape(n, n_slots, 2)
+                return out[0] if single else out
             return self._head(x, h.reshape(n, n_slots, -1), single)
         identity = self.share_actor == "per_agent"
         if identity:

@@ -14,7 +14,8 @@ Rows:
   :mod:`swarm_gym.policies`.
 - ``uq_hrl_untrained``: the UQ-HRL decision path with random networks in the shapes the quick
   ITM preset trains (the size-free masked Q-network [64, 64] above with the 5-member ensemble that
-  sets H by eq. 21 once per round, MADDPG actors [64, 64] shared by ability level below), through
+  sets H by eq. 21 once per round, MADDPG actors [64, 64] shared by ability level with the residual
+  head below), through
   the lean inference of :mod:`agents.inference` (what :class:`HierarchicalPolicy` uses for SB3
   models): decision time does not depend on the weights, so this row is measured even when no
   trained model is at hand.
@@ -67,7 +68,8 @@ PolicyFactory = Callable[[ScenarioConfig], SwarmPolicy]
 def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
     """UQ-HRL's networks with random weights in the shapes the quick ITM preset trains on V10: the
     size-free masked Q-network ([64, 64], mean/max pooling), the ensemble of the eq. 21 H (5
-    members of (64, 64)) when ``ensemble``, and MADDPG actors shared by ability level ([64, 64], tanh)."""
+    members of (64, 64)) when ``ensemble``, and MADDPG actors shared by ability level ([64, 64], the
+    residual head that ``pretrain_lower`` trains by default)."""
     import gymnasium as gym
     import torch as th
     from gymnasium import spaces
@@ -87,8 +89,12 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
     else:
         obs_space, act_space = alloc_spaces(preset("V10"))
         upper = SwarmQPolicy(obs_space, act_space, lambda _: 1e-3, **itm.upper_kwargs["policy_kwargs"])
+    from agents.maddpg.pretrain import RESIDUAL_SCALE
+
     lower = MADDPGPolicy(spaces.Box(-10, 10, (10, 16), np.float32), spaces.Box(-1, 1, (10, 2), np.float32),
-                         lambda _: 1e-3, share_actor="level")
+                         lambda _: 1e-3, share_actor="level", action_head="residual", residual_scale=RESIDUAL_SCALE)
+    with th.no_grad():                   # the residual head starts at zero; time a non-trivial correction
+        lower.actor.layers[-1].weight.normal_(0.0, 0.1)
     return upper, lower
 
 
