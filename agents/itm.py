@@ -77,6 +77,11 @@ class ITMConfig:
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
+    :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
+        it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
+        the pre-training rewards, only disturb the pre-trained allocation (V10 win rate with
+        straight-line pursuit below it: 44% before, 32% after); the ensemble still learns and sets H,
+        the lower layer still learns. The paper preset trains it.
     :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
         puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
         magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
@@ -107,6 +112,7 @@ class ITMConfig:
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
     lower_noise: float = 0.05
+    cross_train_upper: bool = True
     upper_reward_scale: float = 1.0
     checkpoint_every: int = 5
     option_discount: str = "decision"
@@ -137,7 +143,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
     "paper": dict(e_pu=300, e_pl=20, e_c=60),
     # fits the demo's time on a 2-core machine
-    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2),
+    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, cross_train_upper=False),
 }
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
@@ -370,6 +376,9 @@ class ITMRun:
         kwargs = dict(cfg.upper_kwargs)
         if not cfg.use_imve:
             kwargs["imve_coef"] = 0.0
+        if not cfg.cross_train_upper:                 # acts (nearly) greedily, collects data, no Q updates
+            eps = float(kwargs.get("exploration_final_eps", 0.02))
+            kwargs.update(gradient_steps=0, exploration_initial_eps=eps, exploration_final_eps=eps)
         if cfg.option_discount == "option":
             from agents.imve_dqn.buffers import OptionDictReplayBuffer
 
