@@ -8,7 +8,7 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export PYTHONUNBUFFERED := 1
 
-.PHONY: venv test test-all demo bench lint calibrate clean
+.PHONY: venv test test-all demo bench bench-training lint calibrate clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,6 +36,12 @@ calibrate: $(STAMP)
 bench: $(STAMP)
 	$(PIP) install -q -c constraints.txt -e ".[bench]"
 	$(PY) bench/engine.py
+	$(PY) bench/decision_time.py
+	$(PY) bench/maddpg_update.py
+	$(PY) bench/training.py --quick
+
+bench-training: $(STAMP)
+	$(PY) bench/training.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

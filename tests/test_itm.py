@@ -9,7 +9,7 @@ from agents.imve_dqn.buffers import OptionDictReplayBuffer
 from agents.itm import ABLATIONS, ITMRun, make_config, train_itm
 from tests.test_tb_helpers import tensorboard_scalars
 
-TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10,
+TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
             overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
@@ -123,3 +123,15 @@ def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, caps
     assert (out.parent / "episode.gif").is_file() and (out.parent / "trajectory.png").is_file()
     csv_rows = (out.parent / "results.csv").read_text().strip().splitlines()
     assert len(csv_rows) == 5 and csv_rows[0].startswith("policy")
+
+
+def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
+    import torch as th
+
+    run = train_itm("V10", "quick", seed=4, out=tmp_path / "frozen", **{**TINY, "cross_train_upper": False})
+    from agents.imve_dqn import IMVEDQN
+
+    pre = IMVEDQN.load(tmp_path / "frozen" / "upper_pretrain" / "model.zip", device="cpu").policy.state_dict()
+    post = run.upper.policy.state_dict()
+    assert all(th.equal(pre[k], post[k]) for k in pre if k.startswith("q_net."))
+    assert run.upper.replay_buffer.size() > 0 and run.ens_cb.h_history     # data and H still flow
