@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from torch.nn import functional as F
 
 from agents.maddpg.maddpg import MADDPG
 from agents.maddpg.policies import polar_features
+from swarm_gym.io import atomic_write, atomic_write_text
 
 EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (training uses other seeds)
 
@@ -144,13 +145,6 @@ class EpisodeCurveCallback(BaseCallback):
         return True
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Path, window: int = 8) -> Path:
     """Write ``learning_curve.csv`` and ``learning_curve.png`` (the paper's Fig. 4b)."""
     import matplotlib
@@ -158,14 +152,12 @@ def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    csv_path = out_dir / "learning_curve.csv"
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".learning_curve.csv.")
-    with os.fdopen(fd, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["episode", "timesteps", "episode_return", "collisions", "captures"])
-        for k, row in enumerate(rows):
-            w.writerow([k + 1, *row])
-    os.replace(tmp, csv_path)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["episode", "timesteps", "episode_return", "collisions", "captures"])
+    for k, row in enumerate(rows):
+        w.writerow([k + 1, *row])
+    atomic_write_text(out_dir / "learning_curve.csv", buf.getvalue())
     png_path = out_dir / "learning_curve.png"
     fig, ax = plt.subplots(figsize=(5, 3.2))
     if rows:
@@ -180,11 +172,8 @@ def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Pa
     ax.set_ylabel("path reward (eq. 13, sum)")
     ax.set_title("Lower-layer pre-training (Fig. 4b)")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".learning_curve.", suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=120)
+    atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
-    os.replace(tmp, png_path)
     return png_path
 
 
@@ -330,15 +319,12 @@ def pretrain_lower(
                                             name_prefix="maddpg"))
     model.learn(total, callback=CallbackList(callbacks), progress_bar=progress_bar, tb_log_name="MADDPG",
                 reset_num_timesteps=reset)
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".model.", suffix=".zip")
-    os.close(fd)
-    model.save(tmp)
-    os.replace(tmp, out / "model.zip")
+    atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
     save_learning_curve(curve.rows, out)
     meta = dict(scenario=scenario, episodes=episodes, n_envs=n_envs, seed=seed, share_actor=share_actor,
                 ability_obs=ability_obs, net_arch=net_arch, total_timesteps=total, overrides=overrides,
                 model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)})
-    _atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
+    atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
     return model
 
 
