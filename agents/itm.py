@@ -477,7 +477,10 @@ class ITMRun:
             hist = np.asarray(cb.h_history, dtype=np.float64)
             ax.plot(hist[:, 0], hist[:, 1], ".", ms=3, alpha=0.5, label="H per option")
             k = max(1, len(hist) // 20)
-            ax.plot(hist[:, 0], np.convolve(hist[:, 1], np.ones(k) / k, mode="same"), label=f"moving mean ({k})")
+            csum = np.concatenate([[0.0], np.cumsum(hist[:, 1])])
+            lo = np.maximum(np.arange(len(hist)) - k + 1, 0)
+            trailing = (csum[1:] - csum[lo]) / (np.arange(len(hist)) - lo + 1)      # no edge artefacts
+            ax.plot(hist[:, 0], trailing, label=f"trailing mean of {k}")
             ax.legend()
         else:
             h = self.config.fixed_h or 16
