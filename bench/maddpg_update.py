@@ -95,6 +95,52 @@ class LoopMADDPG:
             polyak_update(src.parameters(), dst.parameters(), self.tau)
 
 
+def load_from_batched(ref: LoopMADDPG, model: MADDPG) -> None:
+    """Copy the batched model's stacked weights (actors, critics and their targets) into the loop's nets."""
+    pairs = [(model.actor, ref.actors), (model.critic, ref.critics),
+             (model.actor_target, ref.actor_targets), (model.critic_target, ref.critic_targets)]
+    with th.no_grad():
+        for stacked, nets in pairs:
+            for i, net in enumerate(nets):
+                linears = [m for m in net if isinstance(m, nn.Linear)]
+                for layer, lin in zip(stacked.layers, linears, strict=True):
+                    lin.weight.copy_(layer.weight[i].t())
+                    lin.bias.copy_(layer.bias[i])
+
+
+@th.no_grad()
+def max_param_gap(ref: LoopMADDPG, model: MADDPG) -> float:
+    """Largest absolute difference between the batched model's weights and the loop's, over all nets."""
+    gap = 0.0
+    pairs = [(model.actor, ref.actors), (model.critic, ref.critics),
+             (model.actor_target, ref.actor_targets), (model.critic_target, ref.critic_targets)]
+    for stacked, nets in pairs:
+        for i, net in enumerate(nets):
+            linears = [m for m in net if isinstance(m, nn.Linear)]
+            for layer, lin in zip(stacked.layers, linears, strict=True):
+                gap = max(gap, float((lin.weight - layer.weight[i].t()).abs().max()),
+                          float((lin.bias - layer.bias[i]).abs().max()))
+    return gap
+
+
+def check_same_update(model: MADDPG, ref: LoopMADDPG, batch: int) -> float:
+    """One update of each from the same weights and the same batch, without gradient clipping (the
+    batched update clips all critics' gradients jointly, the loop each agent's): returns the largest
+    weight difference afterwards, which must be at float32 rounding level."""
+    load_from_batched(ref, model)
+    data = model.replay_buffer.sample(batch)
+    model.replay_buffer.sample = lambda *_a, **_k: data  # type: ignore[method-assign]
+    clip, ref_clip = model.max_grad_norm, ref.max_grad_norm
+    model.max_grad_norm, ref.max_grad_norm = None, 1e30
+    try:
+        model.train(gradient_steps=1, batch_size=batch)
+        ref.update(data)
+    finally:
+        model.max_grad_norm, ref.max_grad_norm = clip, ref_clip
+        del model.replay_buffer.sample
+    return max_param_gap(ref, model)
+
+
 def time_it(fn, repeats: int) -> float:  # noqa: ANN001
     fn()  # warm-up
     times = []
@@ -128,6 +174,9 @@ def main() -> None:
     from stable_baselines3.common.logger import Logger
 
     model.set_logger(Logger(folder=None, output_formats=[]))
+    gap = check_same_update(model, ref, args.batch)
+    if not gap < 1e-4:
+        raise ValueError(f"batched and per-agent loop updates disagree: max weight difference {gap:.3g}")
     batched = time_it(lambda: model.train(gradient_steps=1, batch_size=args.batch), args.repeats)
     loop = time_it(lambda: ref.update(model.replay_buffer.sample(args.batch)), args.repeats)
     print(f"MADDPG update, {n_i} agents, batch {args.batch}, hidden {args.hidden}, {args.threads} torch thread(s), "
@@ -135,6 +184,7 @@ def main() -> None:
     print(f"  batched (stacked weights, MADDPG.train): {batched:8.2f} ms")
     print(f"  per-agent Python loop (reference):       {loop:8.2f} ms")
     print(f"  ratio loop / batched:                    {loop / batched:8.2f}x")
+    print(f"  same update check (one step, same weights and batch, no clipping): max weight difference {gap:.2e}")
 
 
 if __name__ == "__main__":

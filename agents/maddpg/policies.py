@@ -2,7 +2,8 @@
 
 Every network is a stack of :class:`StackedLinear` layers: the weights of all agents (or of all
 parameter-sharing groups) live in one ``(G, in, out)`` tensor and a layer is one batched matmul
-(``torch.einsum``), so neither acting nor the update loops over agents.
+(``torch.baddbmm`` on slot-major ``(G, B, in)`` activations; the critics' first layer, whose input
+every critic shares, is one plain matmul), so neither acting nor the update loops over agents.
 
 Actors (``pi_beta^i(z^i)``, eq. 15) see only their own observation row and can be shared:
 
@@ -58,14 +59,32 @@ class StackedLinear(nn.Module):
         nn.init.uniform_(self.weight, -bound, bound)
         nn.init.uniform_(self.bias, -bound, bound)
 
-    def forward(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """:param x: (B, N, in) inputs of N slots. :param groups: (N,) group of each slot
-        (None: slot n uses group n, N == G). :return: (B, N, out)."""
+    def forward_t(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """The same layer on feature-major activations, one fused ``baddbmm`` (bias + w^T x).
+
+        With the batch as the last (contiguous) axis every activation and its gradient stays one
+        dense block, so the element-wise work (activations, their backward) runs on contiguous memory.
+
+        :param x: (N, in, B) inputs of N slots. :param groups: (N,) group of each slot
+        (None: slot n uses group n, N == G). :return: (N, out, B)."""
         if groups is None:
             w, b = self.weight, self.bias
         else:
             w, b = self.weight[groups], self.bias[groups]
-        return th.einsum("bni,nio->bno", x, w) + b
+        return th.baddbmm(b.unsqueeze(-1), w.transpose(1, 2), x)
+
+    def forward(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
+        """:param x: (B, N, in) inputs of N slots. :param groups: (N,) group of each slot
+        (None: slot n uses group n, N == G). :return: (B, N, out)."""
+        return self.forward_t(x.permute(1, 2, 0), groups).permute(2, 0, 1)
+
+
+def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
+    """``activation(x)``; a ReLU runs in place on ``x``, a layer's fresh output that nothing else
+    holds (autograd saves the ReLU's result, not its input), which saves a full-size buffer."""
+    if type(activation) is nn.ReLU:
+        return th.relu_(x)
+    return activation(x)
 
 
 def polar_action(x: th.Tensor) -> th.Tensor:
@@ -148,12 +167,12 @@ class MultiAgentActor(nn.Module):
         """The last layer's outputs before the head, (B, N, out)."""
         if groups is None:
             groups = None if self.n_groups == self.groups.numel() else self.groups
-        x = obs
+        x = obs.permute(1, 2, 0).contiguous()        # (N, D, B): feature-major, one baddbmm per layer
         for k, layer in enumerate(self.layers):
-            x = layer(x, groups)
+            x = layer.forward_t(x, groups)
             if k < len(self.layers) - 1:
-                x = self.activation(x)
-        return x
+                x = _activate(self.activation, x)
+        return x.permute(2, 0, 1)
 
     def head(self, obs: th.Tensor, x: th.Tensor) -> th.Tensor:
         """Actions in [-1, 1] from the last layer's outputs ``x`` (see ``action_head``)."""
@@ -199,14 +218,23 @@ class CentralCritic(nn.Module):
         return polar_features(actions) if self.action_features == "polar" else actions
 
     def _first(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        x = th.cat([obs.flatten(1), self._features(actions).flatten(1)], dim=1)  # (B, I*(D+A))
+        """First-layer pre-activations of every critic, feature-major (I, H, B).
+
+        Every critic sees the same joint input x, so the I first layers are one matmul,
+        ``[W_1 b_1 .. W_I b_I]^T [x 1]^T`` (I*H, X+1) @ (X+1, B) (the biases ride along as a column
+        of ones, so no full-size bias copy is made)."""
+        ones = obs.new_ones(obs.shape[0], 1)
+        x = th.cat([obs.flatten(1), self._features(actions).flatten(1), ones], dim=1)  # (B, I*(D+A)+1)
         first = self.layers[0]
-        return th.einsum("bx,nxo->bno", x, first.weight) + first.bias          # every critic, same input
+        n, x_dim, h = first.weight.shape
+        w = th.cat([first.weight.transpose(1, 2), first.bias.unsqueeze(-1)], dim=2).reshape(n * h, x_dim + 1)
+        return th.mm(w, x.t()).view(n, h, -1)
 
     def _rest(self, h: th.Tensor) -> th.Tensor:
+        """:param h: (I, H, B) first-layer pre-activations. :return: (B, I)."""
         for layer in self.layers[1:]:
-            h = layer(self.activation(h))
-        return h.squeeze(-1)
+            h = layer.forward_t(_activate(self.activation, h))
+        return h.squeeze(1).t()
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """:param obs: (B, I, D). :param actions: (B, I, A). :return: Q^i for every i, (B, I)."""
@@ -222,12 +250,12 @@ class CentralCritic(nn.Module):
         """
         n, d, a = self.n_agents, self.obs_dim, self.act_dim
         with th.no_grad():
-            base = self._first(obs, actions)                                    # (B, I, H)
+            base = self._first(obs, actions)                                    # (I, H, B)
         w_act = self.layers[0].weight[:, n * d:, :].reshape(n, n, a, -1)         # (critic, slot, A, H)
         idx = th.arange(n, device=obs.device)
         w_own = w_act[idx, idx]                                                  # (I, A, H)
-        h = base + th.einsum("bia,iah->bih", self._features(own) - self._features(actions), w_own)
-        return self._rest(h)
+        delta = (self._features(own) - self._features(actions)).permute(1, 2, 0)  # (I, A, B)
+        return self._rest(th.baddbmm(base, w_own.transpose(1, 2), delta))
 
 
 class MADDPGPolicy(BasePolicy):
