@@ -81,8 +81,9 @@ class StackedLinear(nn.Module):
 
 def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
     """``activation(x)``; a ReLU runs in place on ``x``, a layer's fresh output that nothing else
-    holds (autograd saves the ReLU's result, not its input), which saves a full-size buffer."""
-    if type(activation) is nn.ReLU:
+    holds (autograd saves the ReLU's result, not its input), which saves a full-size buffer. Not on
+    a view: autograd would then rebuild the base tensor (a zero fill and a copy) in the backward."""
+    if type(activation) is nn.ReLU and not x._is_view():
         return th.relu_(x)
     return activation(x)
 
