@@ -348,9 +348,8 @@ def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "
 def load_model(path: str | os.PathLike[str], kind: str) -> Any:
     """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
 
-    The upper class is looked up as ``agents.imve_dqn.IMVEDQN``; until that module exists this
-    raises a ``ValueError`` saying so. The safe deployment format (safetensors + JSON) is loaded
-    by the export module, not here.
+    SB3's ``.zip`` unpickles on load: for trusted files only. The pickle-free forwards for
+    deployment are built from state-dict arrays by :mod:`agents.inference`.
     """
     if kind not in ("upper", "lower"):
         raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
@@ -360,10 +359,8 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
         from agents.maddpg import MADDPG
 
         return MADDPG.load(path, device="cpu")
-    try:
-        from agents.imve_dqn import IMVEDQN  # type: ignore[attr-defined]
-    except ImportError as exc:  # TODO: the IMVEDQN algorithm class is not in the package yet
-        raise ValueError(f"cannot load the upper model: agents.imve_dqn.IMVEDQN is not available ({exc})") from exc
+    from agents.imve_dqn import IMVEDQN
+
     return IMVEDQN.load(path, device="cpu")
 
 

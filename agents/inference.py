@@ -51,6 +51,16 @@ def _activate(x: np.ndarray, name: str) -> np.ndarray:
     raise ValueError(f"activation must be one of {sorted(ACTIVATIONS.values())}, got {name!r}")
 
 
+def _spec_activation(spec: Mapping[str, Any], kind: str, default: str, allowed: Any) -> str:
+    """Check ``spec["kind"]`` and return its activation name, which must be in ``allowed``."""
+    if spec.get("kind") != kind:
+        raise ValueError(f"spec['kind'] must be {kind!r}, got {spec.get('kind')!r}")
+    activation = str(spec.get("activation", default))
+    if activation not in allowed:
+        raise ValueError(f"spec['activation'] must be one of {sorted(allowed)}, got {activation!r}")
+    return activation
+
+
 def _as_f32(name: str, a: Any) -> np.ndarray:
     arr = np.asarray(a)
     if arr.dtype != np.float32:
@@ -218,12 +228,7 @@ class QNetForward:
     KIND = "swarm_q"
 
     def __init__(self, params: Mapping[str, np.ndarray], spec: Mapping[str, Any]) -> None:
-        if spec.get("kind") != self.KIND:
-            raise ValueError(f"spec['kind'] must be {self.KIND!r}, got {spec.get('kind')!r}")
-        self.activation = str(spec.get("activation", "relu"))
-        if self.activation not in ACTIVATIONS.values():
-            raise ValueError(f"spec['activation'] must be one of {sorted(ACTIVATIONS.values())}, "
-                             f"got {self.activation!r}")
+        self.activation = _spec_activation(spec, self.KIND, "relu", ACTIVATIONS.values())
         self.pooling = str(spec.get("pooling", "meanmax"))
         if self.pooling not in ("meanmax", "none"):
             raise ValueError(f"spec['pooling'] must be 'meanmax' or 'none', got {self.pooling!r}")
@@ -363,12 +368,7 @@ class ActorForward:
     KIND = "maddpg_actor"
 
     def __init__(self, params: Mapping[str, np.ndarray], spec: Mapping[str, Any]) -> None:
-        if spec.get("kind") != self.KIND:
-            raise ValueError(f"spec['kind'] must be {self.KIND!r}, got {spec.get('kind')!r}")
-        self.activation = str(spec.get("activation", "relu"))
-        if self.activation not in ACTIVATIONS.values():
-            raise ValueError(f"spec['activation'] must be one of {sorted(ACTIVATIONS.values())}, "
-                             f"got {self.activation!r}")
+        self.activation = _spec_activation(spec, self.KIND, "relu", ACTIVATIONS.values())
         self.action_head = str(spec.get("action_head", "tanh"))
         if self.action_head not in ACTION_HEADS:
             raise ValueError(f"spec['action_head'] must be one of {ACTION_HEADS}, got {self.action_head!r}")
@@ -576,12 +576,7 @@ class EnsembleVHat:
     KIND = "ensemble_vhat"
 
     def __init__(self, params: Mapping[str, np.ndarray], spec: Mapping[str, Any]) -> None:
-        if spec.get("kind") != self.KIND:
-            raise ValueError(f"spec['kind'] must be {self.KIND!r}, got {spec.get('kind')!r}")
-        self.activation = str(spec.get("activation", "SiLU"))
-        if self.activation not in _ENSEMBLE_ACTIVATIONS:
-            raise ValueError(f"spec['activation'] must be one of {sorted(_ENSEMBLE_ACTIVATIONS)}, "
-                             f"got {self.activation!r}")
+        self.activation = _spec_activation(spec, self.KIND, "SiLU", _ENSEMBLE_ACTIVATIONS)
         self._act = _ENSEMBLE_ACTIVATIONS[self.activation]
         need = {"head.weight", "head.bias", "min_logvar", "max_logvar", "count", "in_mean", "in_m2", "out_mean",
                 "out_m2"}
