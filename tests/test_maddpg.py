@@ -377,3 +377,116 @@ def test_pretrain_lower_defaults_write_a_loadable_size_free_model(tmp_path) -> N
     paper = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "paper", net_arch=[16],
                            action_head="tanh", warm_start=None, model_kwargs={**PAPER_MODEL_KWARGS, **tiny}, **SMALL)
     assert paper.policy.action_head == "tanh" and paper.reward_scale == 1.0
+
+
+# ------------------------------------------------------------------------------------------
+# n-step returns
+def _n_step_model(n_steps: int, buffer_size: int = 10) -> MADDPG:
+    """A 3-pursuer model whose target critic is Q'^i = 2 everywhere, gamma 0.9."""
+    env = DummyVecEnv([lambda: SwarmPathEnv("V10", **SMALL)])
+    model = MADDPG("MlpPolicy", env, gamma=0.9, seed=0, **{**TINY_KW, "buffer_size": buffer_size},
+                   replay_buffer_kwargs=dict(n_steps=n_steps, gamma=0.9))
+    last = model.critic_target.layers[-1]
+    with th.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(2.0)
+    return model
+
+
+def test_n_step_targets_hand_checked_truncation_capture_termination() -> None:
+    """n = 3, gamma 0.9: step 0 normal, 1 pursuer 1 captures, 2 time-limit truncation, 3 new
+    episode, 4 termination, 5 new episode (the newest transition). A sum stops at the episode's
+    end (truncation: bootstrap with gamma^m; termination: none), at a capture (that pursuer: no
+    bootstrap) and at the write position."""
+    model = _n_step_model(3)
+    buf = model.replay_buffer
+    act = np.zeros((1, 3, 2), np.float32)
+    r = np.array([[1.0, 2.0, 3.0], [10.0, 20.0, 30.0], [100.0, 200.0, 300.0],
+                  [-1.0, -2.0, -3.0], [-10.0, -20.0, -30.0], [5.0, 6.0, 7.0]])
+    everyone, captured = np.array([True, True, True]), np.array([True, False, True])
+    steps = [(False, False, everyone), (False, False, captured), (True, True, captured),
+             (False, False, everyone), (True, False, everyone), (False, False, everyone)]
+    for k, (done, truncated, active) in enumerate(steps):
+        obs = np.full((1, 3, 16), k, np.float32)
+        buf.add(obs, obs + 0.5, act, np.array([r[k].sum()]), np.array([done]),
+                [{"agent_rewards": r[k], "agent_active": active, "TimeLimit.truncated": truncated}])
+    data = buf._get_samples(np.arange(6))
+    y = model.critic_targets(data).numpy()
+    g = 0.9
+    expected = np.array([
+        # t=0: 3 steps; pursuer 1 is frozen after step 1 (its step-2 reward is masked), no bootstrap
+        [r[0, 0] + g * r[1, 0] + g**2 * r[2, 0] + g**3 * 2, r[0, 1] + g * r[1, 1],
+         r[0, 2] + g * r[1, 2] + g**2 * r[2, 2] + g**3 * 2],
+        # t=1: the truncation at step 2 ends the sum and bootstraps with gamma^2
+        [r[1, 0] + g * r[2, 0] + g**2 * 2, r[1, 1], r[1, 2] + g * r[2, 2] + g**2 * 2],
+        # t=2: the truncation itself; pursuer 1 is out of play
+        [r[2, 0] + g * 2, 0.0, r[2, 2] + g * 2],
+        # t=3: the termination at step 4 ends the sum without bootstrap
+        r[3] + g * r[4],
+        r[4],
+        # t=5: nothing written after it yet
+        r[5] + g * 2,
+    ])
+    np.testing.assert_allclose(y, expected, rtol=1e-6)
+    # the bootstrap observation is the next observation of the sum's last step
+    np.testing.assert_array_equal(data.next_observations[:, 0, 0].numpy(), [2.5, 2.5, 2.5, 4.5, 4.5, 5.5])
+    np.testing.assert_array_equal(data.observations[:, 0, 0].numpy(), np.arange(6))
+    np.testing.assert_array_equal(data.next_active.numpy()[:, 1], [0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(data.dones.numpy()[:, 0], [0, 0, 0, 1, 1, 0])
+
+
+def test_n_step_sum_wraps_the_circular_buffer_but_stops_at_the_write_position() -> None:
+    """Buffer of 4 after 6 steps (no episode end): slots hold steps [4, 5, 2, 3], write position 2."""
+    model = _n_step_model(3, buffer_size=4)
+    buf = model.replay_buffer
+    act = np.zeros((1, 3, 2), np.float32)
+    for k in range(6):
+        obs = np.full((1, 3, 16), k, np.float32)
+        rk = np.full(3, float(k + 1))
+        buf.add(obs, obs + 0.5, act, np.array([rk.sum()]), np.array([False]), [{"agent_rewards": rk}])
+    assert buf.full and buf.pos == 2
+    data = buf._get_samples(np.arange(4))
+    y = model.critic_targets(data).numpy()[:, 0]
+    g = 0.9
+    # slot 0 = step 4: steps 4, 5 (step 5 is the newest); slot 1 = step 5 alone;
+    # slot 2 = step 2: steps 2, 3, 4 across the end of the array; slot 3 = step 3: steps 3, 4, 5
+    np.testing.assert_allclose(y, [5 + g * 6 + g**2 * 2, 6 + g * 2, 3 + g * 4 + g**2 * 5 + g**3 * 2,
+                                   4 + g * 5 + g**2 * 6 + g**3 * 2], rtol=1e-6)
+    np.testing.assert_array_equal(data.next_observations[:, 0, 0].numpy(), [5.5, 5.5, 4.5, 5.5])
+
+
+def test_n_step_code_with_one_step_equals_the_one_step_targets() -> None:
+    """n = 1 keeps the 1-step samples (no discounts), and the n-step sampler run with n = 1 gives the
+    same targets y^i = R^i + gamma (1 - d) m' Q'^i on a real rollout with captures and episode ends."""
+    env = small_vec(n_envs=2, max_steps=8)
+    model = MADDPG("MlpPolicy", env, seed=0, replay_buffer_kwargs=dict(n_steps=1), **TINY_KW)
+    model.learn(120)
+    buf = model.replay_buffer
+    assert buf.n_steps == 1 and buf.dones.sum() > 0
+    batch = np.arange(buf.pos)
+    np.random.seed(3)  # noqa: NPY002
+    one = buf._get_samples(batch)
+    assert one.discounts is None
+    np.random.seed(3)  # noqa: NPY002
+    env_indices = np.random.randint(0, high=buf.n_envs, size=(len(batch),))  # noqa: NPY002
+    buf.gamma = model.gamma
+    n1 = buf._get_n_step_samples(batch, env_indices, None)
+    th.testing.assert_close(model.critic_targets(n1), model.critic_targets(one))
+    th.testing.assert_close(n1.discounts, model.gamma * (1 - one.dones) * one.next_active)
+
+
+def test_n_step_training_runs_and_pretrain_passes_n_steps(tmp_path) -> None:
+    from agents.maddpg.pretrain import pretrain_lower
+
+    with pytest.raises(ValueError, match="n_steps"):
+        MultiAgentReplayBuffer(4, spaces.Box(-1, 1, (2, 3)), spaces.Box(-1, 1, (2, 2)), device="cpu", n_steps=0)
+    tiny = dict(learning_starts=16, batch_size=32, buffer_size=2000, n_steps=4, gamma=0.95)
+    model = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path, net_arch=[16],
+                           warm_start_steps=20, model_kwargs=tiny, **SMALL)
+    assert model.replay_buffer.n_steps == 4 and model.replay_buffer.gamma == 0.95
+    data = model.replay_buffer.sample(64)
+    assert data.discounts is not None and data.discounts.shape == (64, 3)
+    # every factor is gamma^m (m = 1..4) or 0
+    allowed = th.tensor([0.0] + [0.95 ** m for m in range(1, 5)])
+    assert th.isclose(data.discounts.reshape(-1, 1), allowed).any(dim=1).all()
+    assert th.isfinite(model.critic_targets(data)).all() and model._n_updates > 0

@@ -11,6 +11,12 @@ transition. MADDPG trains one critic per agent (eq. 14), so each critic needs it
 
 Terminations (``done`` without ``TimeLimit.truncated``) do not bootstrap; time-limit truncations
 do, like SB3's ``handle_timeout_termination``.
+
+With ``n_steps > 1`` (ours, not in the paper; n-step returns as in SB3's ``NStepReplayBuffer``)
+a sample at step t carries, per agent i, ``sum_{k<m} gamma^k R^i_{t+k}`` and the bootstrap
+discount ``gamma^m`` (0 after a termination or once agent i is frozen), with
+``m = min(n, steps to the end of the episode, steps written after t)``, and the next observation
+of step t + m - 1. A time-limit truncation ends the sum and still bootstraps.
 """
 
 from __future__ import annotations
@@ -34,7 +40,10 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     :ivar rewards: (B, 1), team reward (sum of the agents' rewards)
     :ivar agent_rewards: (B, I), R^i of eq. 14
     :ivar active: (B, I), 1 where agent i was in play at the start of the step
-    :ivar next_active: (B, I), 1 where agent i is still in play after the step
+    :ivar next_active: (B, I), 1 where agent i is still in play after the step (n-step: after the
+        last step of its sum)
+    :ivar discounts: (B, I), bootstrap factor of agent i's target (gamma^m, 0 without bootstrap);
+        None for 1-step samples, whose factor is ``gamma * (1 - dones) * next_active``
     """
 
     observations: th.Tensor
@@ -45,6 +54,7 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     agent_rewards: th.Tensor
     active: th.Tensor
     next_active: th.Tensor
+    discounts: th.Tensor | None = None
 
 
 class MultiAgentReplayBuffer(ReplayBuffer):
@@ -62,6 +72,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     :param n_envs: number of parallel environments.
     :param optimize_memory_usage: not supported (must be False).
     :param handle_timeout_termination: bootstrap through ``TimeLimit.truncated`` (keep True).
+    :param n_steps: length n of the n-step returns (1: the paper's one-step targets of eq. 14).
+    :param gamma: discount of the n-step sums (must equal the algorithm's gamma; unused for n = 1).
     """
 
     def __init__(
@@ -73,7 +85,13 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         n_envs: int = 1,
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
+        n_steps: int = 1,
+        gamma: float = 0.99,
     ) -> None:
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:
             raise ValueError(f"observation_space must be a Box of shape (n_agents, obs_dim), got {observation_space}")
         if not isinstance(action_space, spaces.Box) or len(action_space.shape) != 2:
@@ -87,6 +105,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
                          optimize_memory_usage=False, handle_timeout_termination=handle_timeout_termination)
         self.n_agents = int(observation_space.shape[0])
+        self.n_steps = int(n_steps)
+        self.gamma = float(gamma)
         shape = (self.buffer_size, self.n_envs, self.n_agents)
         self.agent_rewards = np.zeros(shape, dtype=np.float32)
         self.active = np.zeros(shape, dtype=np.float32)
@@ -146,6 +166,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
         # SB3 draws from the global generator seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
+        if self.n_steps > 1:
+            return self._get_n_step_samples(batch_inds, env_indices, env)
         obs = self._normalize_obs(self.observations[batch_inds, env_indices], env)
         next_obs = self._normalize_obs(self.next_observations[batch_inds, env_indices], env)
         actions = self.actions[batch_inds, env_indices].reshape(len(batch_inds), *self.action_space.shape)
@@ -156,5 +178,39 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             self._normalize_reward(self.agent_rewards[batch_inds, env_indices], env),
             self.active[batch_inds, env_indices],
             self.next_active[batch_inds, env_indices],
+        )
+        return MultiAgentReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
+    def _get_n_step_samples(self, batch_inds: np.ndarray, env_indices: np.ndarray,
+                            env: VecNormalize | None) -> MultiAgentReplayBufferSamples:
+        """n-step samples (see the module docstring), vectorized over (B, n)."""
+        b, n = len(batch_inds), self.n_steps
+        steps = np.arange(n)
+        idx = (batch_inds[:, None] + steps) % self.buffer_size                     # (B, n)
+        e = env_indices[:, None]
+        # transitions written at or after t, in time order, before the write position
+        written = ((self.pos - batch_inds - 1) % self.buffer_size) + 1             # (B,)
+        done = self.dones[idx, e] > 0                                              # (B, n)
+        # step k belongs to the sum while no earlier step of it ended the episode
+        done_before = (np.cumsum(done, axis=1) - done) > 0
+        included = (steps < written[:, None]) & ~done_before                       # (B, n), column 0 always
+        length = included.sum(axis=1)                                              # m >= 1
+        last = idx[np.arange(b), length - 1]
+        weights = (self.gamma ** steps) * included                                 # (B, n)
+        agent_r = self._normalize_reward(self.agent_rewards[idx, e], env)          # (B, n, I)
+        team_r = self._normalize_reward(self.rewards[idx, e], env)                 # (B, n)
+        alive = np.where(included[..., None], self.next_active[idx, e], 1.0).min(axis=1)  # (B, I)
+        terminated = self.dones[last, env_indices] * (1 - self.timeouts[last, env_indices])  # (B,)
+        discounts = (self.gamma ** length * (1.0 - terminated))[:, None] * alive
+        data = (
+            self._normalize_obs(self.observations[batch_inds, env_indices], env),
+            self.actions[batch_inds, env_indices].reshape(b, *self.action_space.shape),
+            self._normalize_obs(self.next_observations[last, env_indices], env),
+            terminated.reshape(-1, 1),
+            (team_r * weights).sum(axis=1, keepdims=True).astype(np.float32),
+            (agent_r * weights[..., None]).sum(axis=1).astype(np.float32),
+            self.active[batch_inds, env_indices],
+            alive.astype(np.float32),
+            discounts.astype(np.float32),
         )
         return MultiAgentReplayBufferSamples(*tuple(map(self.to_torch, data)))

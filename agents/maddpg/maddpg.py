@@ -288,10 +288,14 @@ class MADDPG(OffPolicyAlgorithm):
 
     def critic_targets(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
         """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture
-        (rewards times ``reward_scale``)."""
+        (rewards times ``reward_scale``). n-step samples (``data.discounts`` set, see
+        :class:`~agents.maddpg.buffers.MultiAgentReplayBuffer`) bootstrap with their own factor
+        ``gamma^m`` (0 without bootstrap) instead of gamma."""
         with th.no_grad():
             next_actions = self.actor_target(data.next_observations)
             next_q = self.critic_target(data.next_observations, next_actions)
+            if data.discounts is not None:
+                return self.reward_scale * data.agent_rewards + data.discounts * next_q
             not_done = (1.0 - data.dones) * data.next_active                  # (B, 1) * (B, I)
             return self.reward_scale * data.agent_rewards + self.gamma * not_done * next_q
 

@@ -286,6 +286,12 @@ def pretrain_lower(
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
     kwargs: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, **(model_kwargs or {})}
+    n_steps = kwargs.pop("n_steps", 1)
+    if n_steps != 1:  # n-step returns of the replay buffer, discounted with the model's gamma
+        rb_kwargs = dict(kwargs.pop("replay_buffer_kwargs", None) or {})
+        rb_kwargs.setdefault("n_steps", n_steps)
+        rb_kwargs.setdefault("gamma", kwargs.get("gamma", 0.99))
+        kwargs["replay_buffer_kwargs"] = rb_kwargs
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
     policy_kwargs.setdefault("share_actor", share_actor)
     policy_kwargs.setdefault("action_head", action_head)
