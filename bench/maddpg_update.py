@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch as th
@@ -22,6 +23,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from agents.maddpg import MADDPG
+from agents.maddpg.policies import native_bf16_matmul
 from swarm_gym.envs.path import SwarmPathVecEnv
 
 
@@ -70,6 +72,18 @@ class LoopMADDPG:
         x = th.cat([obs.reshape(b, -1), act.reshape(b, -1)], dim=1)
         for i in range(self.n):
             mask = data.active[:, i]
+            # eq. 15 on critic i before its update (the batched update's simultaneous order)
+            mixed = act.clone()
+            mixed[:, i] = self.actors[i](obs[:, i])
+            self.critics[i].requires_grad_(False)
+            q_own = self.critics[i](th.cat([obs.reshape(b, -1), mixed.reshape(b, -1)], dim=1))[:, 0]
+            self.critics[i].requires_grad_(True)
+            actor_loss = -(q_own * mask).sum() / mask.sum().clamp(min=1)
+            self.actor_opts[i].zero_grad()
+            actor_loss.backward()
+            nn.utils.clip_grad_norm_(self.actors[i].parameters(), self.max_grad_norm)
+            self.actor_opts[i].step()
+            # eq. 14
             with th.no_grad():
                 q_next = self.critic_targets[i](x_next)[:, 0]
                 y = data.agent_rewards[:, i] + self.gamma * (1 - data.dones[:, 0]) * data.next_active[:, i] * q_next
@@ -79,18 +93,6 @@ class LoopMADDPG:
             loss.backward()
             nn.utils.clip_grad_norm_(self.critics[i].parameters(), self.max_grad_norm)
             self.critic_opts[i].step()
-        for i in range(self.n):
-            mask = data.active[:, i]
-            mixed = act.clone()
-            mixed[:, i] = self.actors[i](obs[:, i])
-            self.critics[i].requires_grad_(False)
-            q = self.critics[i](th.cat([obs.reshape(b, -1), mixed.reshape(b, -1)], dim=1))[:, 0]
-            self.critics[i].requires_grad_(True)
-            loss = -(q * mask).sum() / mask.sum().clamp(min=1)
-            self.actor_opts[i].zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(self.actors[i].parameters(), self.max_grad_norm)
-            self.actor_opts[i].step()
         for src, dst in zip(self.actors + self.critics, self.actor_targets + self.critic_targets, strict=True):
             polyak_update(src.parameters(), dst.parameters(), self.tau)
 
@@ -124,31 +126,31 @@ def max_param_gap(ref: LoopMADDPG, model: MADDPG) -> float:
 
 
 def check_same_update(model: MADDPG, ref: LoopMADDPG, batch: int) -> float:
-    """One update of each from the same weights and the same batch, without gradient clipping (the
-    batched update clips all critics' gradients jointly, the loop each agent's): returns the largest
-    weight difference afterwards, which must be at float32 rounding level."""
+    """One update of each from the same weights and the same batch (per-agent gradient clipping in
+    both): returns the largest weight difference afterwards, which must be at float32 rounding level."""
     load_from_batched(ref, model)
     data = model.replay_buffer.sample(batch)
     model.replay_buffer.sample = lambda *_a, **_k: data  # type: ignore[method-assign]
-    clip, ref_clip = model.max_grad_norm, ref.max_grad_norm
-    model.max_grad_norm, ref.max_grad_norm = None, 1e30
     try:
         model.train(gradient_steps=1, batch_size=batch)
         ref.update(data)
     finally:
-        model.max_grad_norm, ref.max_grad_norm = clip, ref_clip
         del model.replay_buffer.sample
     return max_param_gap(ref, model)
 
 
-def time_it(fn, repeats: int) -> float:  # noqa: ANN001
-    fn()  # warm-up
-    times = []
+def time_interleaved(fns: dict[str, Callable[[], None]], repeats: int) -> dict[str, float]:
+    """Median ms per call of each function, timed in turn within every repeat (so a load change on a
+    shared machine hits all of them alike)."""
+    for fn in fns.values():
+        fn()  # warm-up
+    times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {k: 1000.0 * float(np.median(v)) for k, v in times.items()}
 
 
 def main() -> None:
@@ -161,30 +163,46 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     th.manual_seed(0)
-    rng = np.random.default_rng(0)
+
     env = SwarmPathVecEnv(1, scenario=f"V{args.agents}" if args.agents in (10, 15, 20, 25, 30, 35) else "V10",
                           n_pursuers=args.agents, n_evaders=args.agents)
-    model = MADDPG("MlpPolicy", env, batch_size=args.batch, buffer_size=4 * args.batch, seed=0,
-                   policy_kwargs=dict(net_arch=args.hidden, share_actor="per_agent"))
-    fill_buffer(model, 2 * args.batch, rng)
+    from stable_baselines3.common.logger import Logger
+
+    def make(train_dtype: str) -> MADDPG:
+        m = MADDPG("MlpPolicy", env, batch_size=args.batch, buffer_size=4 * args.batch, seed=0,
+                   policy_kwargs=dict(net_arch=args.hidden, share_actor="per_agent", train_dtype=train_dtype))
+        fill_buffer(m, 2 * args.batch, np.random.default_rng(0))
+        m.set_logger(Logger(folder=None, output_formats=[]))
+        return m
+
+    model = make("float32")
     n_i, d = model.observation_space.shape
     ref = LoopMADDPG(n_i, d, 2, args.hidden, lr=model.learning_rate, gamma=model.gamma, tau=model.tau,
                      max_grad_norm=float(model.max_grad_norm or 1e9))
-    model._logger = None  # type: ignore[assignment]
-    from stable_baselines3.common.logger import Logger
-
-    model.set_logger(Logger(folder=None, output_formats=[]))
     gap = check_same_update(model, ref, args.batch)
     if not gap < 1e-4:
         raise ValueError(f"batched and per-agent loop updates disagree: max weight difference {gap:.3g}")
-    batched = time_it(lambda: model.train(gradient_steps=1, batch_size=args.batch), args.repeats)
-    loop = time_it(lambda: ref.update(model.replay_buffer.sample(args.batch)), args.repeats)
+    fns: dict[str, Callable[[], None]] = {
+        "float32": lambda: model.train(gradient_steps=1, batch_size=args.batch),
+        "loop": lambda: ref.update(model.replay_buffer.sample(args.batch)),
+    }
+    bf16 = native_bf16_matmul("cpu")
+    if bf16:
+        model_bf16 = make("bfloat16")
+        fns["bfloat16"] = lambda: model_bf16.train(gradient_steps=1, batch_size=args.batch)
+    ms = time_interleaved(fns, args.repeats)
     print(f"MADDPG update, {n_i} agents, batch {args.batch}, hidden {args.hidden}, {args.threads} torch thread(s), "
-          f"median of {args.repeats}:")
-    print(f"  batched (stacked weights, MADDPG.train): {batched:8.2f} ms")
-    print(f"  per-agent Python loop (reference):       {loop:8.2f} ms")
-    print(f"  ratio loop / batched:                    {loop / batched:8.2f}x")
-    print(f"  same update check (one step, same weights and batch, no clipping): max weight difference {gap:.2e}")
+          f"median of {args.repeats} (timed in turn):")
+    print(f"  per-agent Python loop (reference, float32):          {ms['loop']:8.2f} ms")
+    print(f"  batched, train_dtype='float32' (MADDPG.train):       {ms['float32']:8.2f} ms   "
+          f"ratio loop / batched {ms['loop'] / ms['float32']:5.2f}x")
+    if bf16:
+        print(f"  batched, train_dtype='bfloat16' (the 'auto' choice): {ms['bfloat16']:8.2f} ms   "
+              f"ratio loop / batched {ms['loop'] / ms['bfloat16']:5.2f}x")
+    else:
+        print("  batched, train_dtype='bfloat16': skipped (no native bfloat16 matmul on this CPU; 'auto' is float32)")
+    print(f"  same update check (float32, one step, same weights, batch and clipping): "
+          f"max weight difference {gap:.2e}")
 
 
 if __name__ == "__main__":

@@ -27,6 +27,27 @@ from agents.maddpg.policies import CentralCritic, MADDPGPolicy, MlpPolicy, Multi
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
 
+@th.no_grad()
+def clip_grad_norm_per_group(parameters: Any, max_norm: float, eps: float = 1e-6) -> th.Tensor:
+    """``clip_grad_norm_`` for each weight set of stacked parameters on its own.
+
+    Every parameter has the group (agent or shared actor) as its first axis; group g's gradient
+    norm is taken over all parameters' slices ``[g]`` and scaled to at most ``max_norm``, exactly as
+    one ``torch.nn.utils.clip_grad_norm_`` call per agent in a loop would.
+
+    :return: the (G,) norms before clipping.
+    """
+    grads = [p.grad for p in parameters if p.grad is not None]
+    if not grads:
+        return th.zeros(0)
+    sq = th.stack([g.pow(2).flatten(1).sum(1) for g in grads]).sum(0)      # (G,)
+    norms = sq.sqrt()
+    scale = (max_norm / (norms + eps)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    return norms
+
+
 class MADDPG(OffPolicyAlgorithm):
     """Multi-Agent Deep Deterministic Policy Gradient with centralised critics.
 
@@ -292,14 +313,50 @@ class MADDPG(OffPolicyAlgorithm):
         :class:`~agents.maddpg.buffers.MultiAgentReplayBuffer`) bootstrap with their own factor
         ``gamma^m`` (0 without bootstrap) instead of gamma."""
         with th.no_grad():
-            next_actions = self.actor_target(data.next_observations)
+            next_actions = self.actor_target(data.next_observations, dtype=self.critic.compute_dtype)
             next_q = self.critic_target(data.next_observations, next_actions)
             if data.discounts is not None:
                 return self.reward_scale * data.agent_rewards + data.discounts * next_q
             not_done = (1.0 - data.dones) * data.next_active                  # (B, 1) * (B, I)
             return self.reward_scale * data.agent_rewards + self.gamma * not_done * next_q
 
+    def _actor_loss(self, data: MultiAgentReplayBufferSamples, first: th.Tensor) -> th.Tensor:
+        """Eq. 15 for every agent: agent i's own action from its actor, the others' from the batch.
+
+        :param first: the batch's first-layer critic pre-activations (I, H, B), detached.
+        :return: the actor loss summed over agents (anchor and correction penalty included).
+        """
+        mask = data.active
+        raw = self.actor.raw(data.observations, dtype=self.critic.compute_dtype)
+        own = self.actor.head(data.observations, raw)
+        self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
+        try:
+            q_own = self.critic.q_own_action(data.observations, data.actions, own, base=first)
+        finally:
+            self.critic.requires_grad_(True)
+        if self.anchor_policy is None:
+            actor_loss = -self._masked_mean(q_own, mask)
+        else:
+            anchor = th.as_tensor(np.asarray(self.anchor_policy(data.observations.cpu().numpy())),
+                                  dtype=th.float32, device=self.device)
+            feat = self.critic._features
+            dev = ((feat(own) - feat(anchor)) ** 2).sum(-1)
+            scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
+            actor_loss = self._masked_mean(-scale * q_own + dev, mask)
+        if self.correction_penalty > 0 and self.actor.action_head == "residual":
+            penalty = (th.tanh(raw) ** 2).sum(-1)
+            actor_loss = actor_loss + self.correction_penalty * self._masked_mean(penalty, mask)
+        return actor_loss
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """Gradient steps of eqs. 14-15 for every agent at once.
+
+        Each step computes the critic loss (eq. 14) and, every ``policy_delay`` steps, the actor
+        loss (eq. 15) on the same critics, those before this step's update (simultaneous updates:
+        the actor loss reuses the batch's first-layer pre-activations, see
+        :meth:`CentralCritic.q_own_action`), then clips every agent's (or actor group's) gradient
+        norm to ``max_grad_norm`` on its own, as a per-agent loop does, and steps both optimizers.
+        """
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
@@ -308,43 +365,29 @@ class MADDPG(OffPolicyAlgorithm):
             mask = data.active
             # eq. 14: every critic at once (stacked weights)
             target = self.critic_targets(data)
-            q = self.critic(data.observations, data.actions)
+            first = self.critic._first(data.observations, data.actions)   # (I, H, B) pre-activations
+            q = self.critic._rest(first)
             critic_loss = self._masked_mean(F.mse_loss(q, target, reduction="none"), mask)
             if not th.isfinite(critic_loss):
                 raise ValueError(f"MADDPG critic loss is not finite ({critic_loss.item()})")
+            self._n_critic_updates += 1
+            actor_step = self._n_critic_updates % self.policy_delay == 0
+            actor_due = actor_step and self._n_critic_updates > self.actor_warmup_updates
+            if actor_step:
+                actor_loss = self._actor_loss(data, first.detach())
+            loss = critic_loss + actor_loss if actor_due else critic_loss
             self.critic.optimizer.zero_grad()
-            critic_loss.backward()
+            if actor_due:
+                self.actor.optimizer.zero_grad()
+            loss.backward()  # the two graphs share no parameters: one backward gives both gradients
             if self.max_grad_norm is not None:
-                th.nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+                clip_grad_norm_per_group(self.critic.parameters(), self.max_grad_norm)
             self.critic.optimizer.step()
             critic_losses.append(critic_loss.item() / self.critic.n_agents)
-            self._n_critic_updates += 1
-
-            actor_due = self._n_critic_updates > self.actor_warmup_updates
-            if self._n_critic_updates % self.policy_delay == 0:
-                # eq. 15: agent i's own action comes from its actor, the others' from the batch
-                raw = self.actor.raw(data.observations)
-                own = self.actor.head(data.observations, raw)
-                self.critic.requires_grad_(False)  # the actor loss needs no critic weight gradients
-                q_own = self.critic.q_own_action(data.observations, data.actions, own)
-                if self.anchor_policy is None:
-                    actor_loss = -self._masked_mean(q_own, mask)
-                else:
-                    anchor = th.as_tensor(np.asarray(self.anchor_policy(data.observations.cpu().numpy())),
-                                          dtype=th.float32, device=self.device)
-                    feat = self.critic._features
-                    dev = ((feat(own) - feat(anchor)) ** 2).sum(-1)
-                    scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
-                    actor_loss = self._masked_mean(-scale * q_own + dev, mask)
-                if self.correction_penalty > 0 and self.actor.action_head == "residual":
-                    penalty = (th.tanh(raw) ** 2).sum(-1)
-                    actor_loss = actor_loss + self.correction_penalty * self._masked_mean(penalty, mask)
-                self.critic.requires_grad_(True)
+            if actor_step:
                 if actor_due:
-                    self.actor.optimizer.zero_grad()
-                    actor_loss.backward()
                     if self.max_grad_norm is not None:
-                        th.nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+                        clip_grad_norm_per_group(self.actor.parameters(), self.max_grad_norm)
                     self.actor.optimizer.step()
                     polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
                 actor_losses.append(actor_loss.item() / self.critic.n_agents)

@@ -39,6 +39,35 @@ from torch import nn
 
 SHARE_MODES = ("per_agent", "level", "all")
 ACTION_HEADS = ("tanh", "polar", "residual")
+TRAIN_DTYPES = ("auto", "float32", "bfloat16")
+
+
+def native_bf16_matmul(device: th.device | str = "cpu") -> bool:
+    """Whether bfloat16 matmuls run natively (and faster than float32) on ``device``: a CPU with
+    AMX tiles (oneDNN uses them), never CUDA here (float32 is fast enough there)."""
+    if th.device(device).type != "cpu":
+        return False
+    is_amx = getattr(th.cpu, "_is_amx_tile_supported", None)
+    try:
+        return bool(is_amx()) if is_amx is not None else False
+    except RuntimeError:  # pragma: no cover - CPU query failed
+        return False
+
+
+def resolve_train_dtype(train_dtype: str, device: th.device | str = "cpu") -> th.dtype:
+    """The matmul dtype of MADDPG's update for ``train_dtype`` in :data:`TRAIN_DTYPES`.
+
+    ``"bfloat16"`` is mixed precision in the update only: the matmuls of the critics (all layers
+    but the last) and of the actors' passes inside the update take bfloat16 inputs and accumulate in
+    float32, while the weights, Adam's state, the Q outputs, the targets and the losses stay float32.
+    Acting (``predict``) always runs in float32. ``"auto"`` picks bfloat16 where it runs natively
+    (:func:`native_bf16_matmul`) and float32 elsewhere.
+    """
+    if train_dtype not in TRAIN_DTYPES:
+        raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
+    if train_dtype == "auto":
+        return th.bfloat16 if native_bf16_matmul(device) else th.float32
+    return th.bfloat16 if train_dtype == "bfloat16" else th.float32
 
 
 class StackedLinear(nn.Module):
@@ -66,11 +95,13 @@ class StackedLinear(nn.Module):
         dense block, so the element-wise work (activations, their backward) runs on contiguous memory.
 
         :param x: (N, in, B) inputs of N slots. :param groups: (N,) group of each slot
-        (None: slot n uses group n, N == G). :return: (N, out, B)."""
+        (None: slot n uses group n, N == G); in x's dtype. :return: (N, out, B)."""
         if groups is None:
             w, b = self.weight, self.bias
         else:
             w, b = self.weight[groups], self.bias[groups]
+        if x.dtype != w.dtype:  # reduced-precision compute (CentralCritic.compute_dtype): cast the weights
+            w, b = w.to(x.dtype), b.to(x.dtype)
         return th.baddbmm(b.unsqueeze(-1), w.transpose(1, 2), x)
 
     def forward(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
@@ -164,16 +195,20 @@ class MultiAgentActor(nn.Module):
         self.n_groups = n_groups
         self.optimizer: th.optim.Optimizer
 
-    def raw(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """The last layer's outputs before the head, (B, N, out)."""
+    def raw(self, obs: th.Tensor, groups: th.Tensor | None = None, dtype: th.dtype | None = None) -> th.Tensor:
+        """The last layer's outputs before the head, (B, N, out), float32.
+
+        :param dtype: matmul dtype (None: float32; MADDPG's update passes its ``train_dtype``)."""
         if groups is None:
             groups = None if self.n_groups == self.groups.numel() else self.groups
+        if dtype not in (None, th.float32):
+            obs = obs.to(dtype)
         x = obs.permute(1, 2, 0).contiguous()        # (N, D, B): feature-major, one baddbmm per layer
         for k, layer in enumerate(self.layers):
             x = layer.forward_t(x, groups)
             if k < len(self.layers) - 1:
                 x = _activate(self.activation, x)
-        return x.permute(2, 0, 1)
+        return x.permute(2, 0, 1).float()
 
     def head(self, obs: th.Tensor, x: th.Tensor) -> th.Tensor:
         """Actions in [-1, 1] from the last layer's outputs ``x`` (see ``action_head``)."""
@@ -183,9 +218,10 @@ class MultiAgentActor(nn.Module):
             return residual_action(obs, th.tanh(x), *self.residual_scale)
         return th.tanh(x)
 
-    def forward(self, obs: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's)."""
-        return self.head(obs, self.raw(obs, groups))
+    def forward(self, obs: th.Tensor, groups: th.Tensor | None = None, dtype: th.dtype | None = None) -> th.Tensor:
+        """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's).
+        :param dtype: matmul dtype (None: float32)."""
+        return self.head(obs, self.raw(obs, groups, dtype))
 
 
 class CentralCritic(nn.Module):
@@ -199,11 +235,16 @@ class CentralCritic(nn.Module):
     :param net_arch: hidden layer sizes.
     :param activation_fn: hidden activation.
     :param action_features: ``"raw"`` or ``"polar"`` (:func:`polar_features`, act_dim must be 2).
+    :param compute_dtype: dtype of the matmuls of every layer but the last (``th.bfloat16``:
+        mixed precision, see :func:`resolve_train_dtype`); weights, gradients, the Q outputs and
+        the losses stay float32.
     """
 
     def __init__(self, n_agents: int, obs_dim: int, act_dim: int, net_arch: list[int],
-                 activation_fn: type[nn.Module] = nn.ReLU, action_features: str = "raw") -> None:
+                 activation_fn: type[nn.Module] = nn.ReLU, action_features: str = "raw",
+                 compute_dtype: th.dtype = th.float32) -> None:
         super().__init__()
+        self.compute_dtype = compute_dtype
         if not net_arch:
             raise ValueError("net_arch of the critic needs at least one hidden layer")
         self.action_features = action_features
@@ -224,39 +265,49 @@ class CentralCritic(nn.Module):
         Every critic sees the same joint input x, so the I first layers are one matmul,
         ``[W_1 b_1 .. W_I b_I]^T [x 1]^T`` (I*H, X+1) @ (X+1, B) (the biases ride along as a column
         of ones, so no full-size bias copy is made)."""
-        ones = obs.new_ones(obs.shape[0], 1)
-        x = th.cat([obs.flatten(1), self._features(actions).flatten(1), ones], dim=1)  # (B, I*(D+A)+1)
+        cd = self.compute_dtype
+        ones = obs.new_ones(obs.shape[0], 1, dtype=cd)
+        x = th.cat([obs.flatten(1).to(cd), self._features(actions).flatten(1).to(cd), ones], dim=1)  # (B, X+1)
         first = self.layers[0]
         n, x_dim, h = first.weight.shape
         w = th.cat([first.weight.transpose(1, 2), first.bias.unsqueeze(-1)], dim=2).reshape(n * h, x_dim + 1)
-        return th.mm(w, x.t()).view(n, h, -1)
+        return th.mm(w.to(cd), x.t()).view(n, h, -1)
 
     def _rest(self, h: th.Tensor) -> th.Tensor:
-        """:param h: (I, H, B) first-layer pre-activations. :return: (B, I)."""
-        for layer in self.layers[1:]:
+        """:param h: (I, H, B) first-layer pre-activations (compute dtype). :return: (B, I), float32
+        (the last layer runs in float32: Q of about 10 in bfloat16 would be off by up to 0.03)."""
+        *hidden, last = self.layers[1:]
+        for layer in hidden:
             h = layer.forward_t(_activate(self.activation, h))
-        return h.squeeze(1).t()
+        h = _activate(self.activation, h)
+        return last.forward_t(h.float() if h.dtype != th.float32 else h).squeeze(1).t()
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """:param obs: (B, I, D). :param actions: (B, I, A). :return: Q^i for every i, (B, I)."""
         return self._rest(self._first(obs, actions))
 
-    def q_own_action(self, obs: th.Tensor, actions: th.Tensor, own: th.Tensor) -> th.Tensor:
+    def q_own_action(self, obs: th.Tensor, actions: th.Tensor, own: th.Tensor,
+                     base: th.Tensor | None = None) -> th.Tensor:
         """Q^i(z, a_1, .., own_i, .., a_I) for every i at once (the actor loss, eq. 15).
 
         Agent i's slot of critic i takes ``own[:, i]`` (differentiable); the other agents' actions
         stay those of the batch. The first layer is linear in the actions, so this is the batch
         pre-activation plus ``(f(own_i) - f(a_i)) W_i,i`` with W_i,i critic i's weights on slot i and
         f the action features.
+
+        :param base: the batch's first-layer pre-activations ``_first(obs, actions)``, (I, H, B),
+            detached, when the caller has them already (computed here otherwise).
         """
         n, d, a = self.n_agents, self.obs_dim, self.act_dim
-        with th.no_grad():
-            base = self._first(obs, actions)                                    # (I, H, B)
+        if base is None:
+            with th.no_grad():
+                base = self._first(obs, actions)                                # (I, H, B)
         w_act = self.layers[0].weight[:, n * d:, :].reshape(n, n, a, -1)         # (critic, slot, A, H)
         idx = th.arange(n, device=obs.device)
         w_own = w_act[idx, idx]                                                  # (I, A, H)
         delta = (self._features(own) - self._features(actions)).permute(1, 2, 0)  # (I, A, B)
-        return self._rest(th.baddbmm(base, w_own.transpose(1, 2), delta))
+        cd = self.compute_dtype
+        return self._rest(th.baddbmm(base, w_own.transpose(1, 2).to(cd), delta.to(cd)))
 
 
 class MADDPGPolicy(BasePolicy):
@@ -276,6 +327,9 @@ class MADDPGPolicy(BasePolicy):
     :param residual_scale: (speed_scale, heading_scale) of the residual head: a positive speed
         correction lowers a0 by up to ``speed_scale`` (1: down to half speed, 2: to a stop; a
         negative one stays at full speed) and the heading turns by up to ``heading_scale * pi``.
+    :param train_dtype: matmul dtype of MADDPG's update (critics, and the actors inside the update),
+        ``"auto"`` (default), ``"float32"`` or ``"bfloat16"`` (see :func:`resolve_train_dtype`);
+        acting is always float32.
     :param optimizer_class: optimizer (Adam, Table I).
     :param optimizer_kwargs: extra optimizer arguments.
     """
@@ -296,6 +350,7 @@ class MADDPGPolicy(BasePolicy):
         n_ability_levels: int = 5,
         action_head: str = "tanh",
         residual_scale: tuple[float, float] = (1.0, 0.5),
+        train_dtype: str = "auto",
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -317,6 +372,8 @@ class MADDPGPolicy(BasePolicy):
         if action_head == "residual" and observation_space.shape[1] < 4:
             raise ValueError(f"action_head='residual' needs the target columns 2-3 of eq. 7 in the observation, "
                              f"got {observation_space.shape}")
+        if train_dtype not in TRAIN_DTYPES:
+            raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
         rs = tuple(float(x) for x in residual_scale)
         if len(rs) != 2 or not all(np.isfinite(x) and x > 0 for x in rs):
             raise ValueError(f"residual_scale must be two finite numbers > 0, got {residual_scale!r}")
@@ -334,6 +391,7 @@ class MADDPGPolicy(BasePolicy):
         self.n_ability_levels = n_ability_levels
         self.action_head = action_head
         self.residual_scale = rs
+        self.train_dtype = train_dtype
         self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
         self.act_dim = int(action_space.shape[1])
         self._actor_arch, self._critic_arch = actor_arch, critic_arch
@@ -361,20 +419,28 @@ class MADDPGPolicy(BasePolicy):
 
     def _make_critic(self) -> CentralCritic:
         features = "polar" if self.action_head in ("polar", "residual") else "raw"
-        return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch,
-                             self.activation_fn, features).to(self.device)
+        return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch, self.activation_fn,
+                             features, resolve_train_dtype(self.train_dtype, self.device)).to(self.device)
+
+    def _optimizer_kwargs(self) -> dict[str, Any]:
+        """``optimizer_kwargs``, with Adam's fused kernel where the user did not choose (the same update
+        rule, 10% faster MADDPG updates on a CPU: the foreach kernel's launches cost more than the maths)."""
+        kwargs = dict(self.optimizer_kwargs)
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
+            kwargs["fused"] = True
+        return kwargs
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.actor = self._make_actor()
         self.actor_target = self._make_actor()
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
-                                                    **self.optimizer_kwargs)
+                                                    **self._optimizer_kwargs())
         self.critic = self._make_critic()
         self.critic_target = self._make_critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1),  # type: ignore[call-arg]
-                                                     **self.optimizer_kwargs)
+                                                     **self._optimizer_kwargs())
         self.actor_target.train(False)
         self.critic_target.train(False)
 
@@ -382,7 +448,7 @@ class MADDPGPolicy(BasePolicy):
         data = super()._get_constructor_parameters()
         data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
                          n_ability_levels=self.n_ability_levels, action_head=self.action_head,
-                         residual_scale=self.residual_scale,
+                         residual_scale=self.residual_scale, train_dtype=self.train_dtype,
                          optimizer_class=self.optimizer_class,
                          optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))
         return data

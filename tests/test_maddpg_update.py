@@ -1,0 +1,121 @@
+"""MADDPG's batched update: equal to a per-agent loop, per-agent clipping, mixed precision."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import Logger
+
+from agents.maddpg import MADDPG
+from agents.maddpg.maddpg import clip_grad_norm_per_group
+from agents.maddpg.policies import native_bf16_matmul, resolve_train_dtype
+from swarm_gym.envs.path import SwarmPathVecEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench_module():
+    """bench/maddpg_update.py, whose per-agent loop is the reference the batched update must equal."""
+    spec = importlib.util.spec_from_file_location("bench_maddpg_update", ROOT / "bench" / "maddpg_update.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _model(train_dtype: str = "float32", n: int = 4, batch: int = 64, max_grad_norm: float = 1.0) -> MADDPG:
+    env = SwarmPathVecEnv(1, scenario="V10", n_pursuers=n, n_evaders=n, n_obstacles=0)
+    model = MADDPG("MlpPolicy", env, batch_size=batch, buffer_size=4 * batch, seed=0, max_grad_norm=max_grad_norm,
+                   policy_kwargs=dict(net_arch=[16, 16], share_actor="per_agent", train_dtype=train_dtype))
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+@pytest.mark.parametrize("max_grad_norm", [1e9, 0.05])
+def test_batched_update_equals_the_per_agent_loop(max_grad_norm: float) -> None:
+    """One update from the same weights and batch: the stacked-weight update (simultaneous actor and
+    critic steps, per-agent clipping) and the bench's per-agent loop agree to float32 rounding; with
+    max_grad_norm 0.05 the clipping binds for every agent, so a joint clip would differ."""
+    bench = _bench_module()
+    model = _model(max_grad_norm=max_grad_norm)
+    bench.fill_buffer(model, 128, np.random.default_rng(0))
+    ref = bench.LoopMADDPG(4, model.observation_space.shape[1], 2, [16, 16], lr=model.learning_rate,
+                           gamma=model.gamma, tau=model.tau, max_grad_norm=max_grad_norm)
+    before = [p.detach().clone() for p in model.critic.parameters()]
+    gap = bench.check_same_update(model, ref, 64)
+    moved = max(float((p.detach() - b).abs().max()) for p, b in zip(model.critic.parameters(), before, strict=True))
+    assert moved > 1e-4  # the update did something
+    assert gap < 1e-5
+
+
+def test_clip_grad_norm_per_group_matches_one_clip_per_agent() -> None:
+    gen = th.Generator().manual_seed(0)
+    stacked = [th.nn.Parameter(th.zeros(3, 5, 4)), th.nn.Parameter(th.zeros(3, 4))]
+    for p, scale in zip(stacked, (1.0, 3.0), strict=True):
+        p.grad = scale * th.randn(p.shape, generator=gen)
+    stacked[0].grad[1] *= 1e-3  # agent 1 is under the limit and must stay as it is
+    stacked[1].grad[1] *= 1e-3
+    per_agent = []
+    for g in range(3):
+        ps = [th.nn.Parameter(th.zeros_like(p[g])) for p in stacked]
+        for q, p in zip(ps, stacked, strict=True):
+            q.grad = p.grad[g].clone()
+        th.nn.utils.clip_grad_norm_(ps, 0.5)
+        per_agent.append(ps)
+    norms = clip_grad_norm_per_group(stacked, 0.5)
+    assert norms.shape == (3,)
+    assert norms[1] < 0.5 < min(norms[0], norms[2])
+    for g in range(3):
+        for q, p in zip(per_agent[g], stacked, strict=True):
+            th.testing.assert_close(p.grad[g], q.grad, rtol=1e-6, atol=1e-7)
+
+
+def test_train_dtype_resolution_and_bad_value() -> None:
+    assert resolve_train_dtype("float32") == th.float32
+    assert resolve_train_dtype("bfloat16") == th.bfloat16
+    assert resolve_train_dtype("auto") == (th.bfloat16 if native_bf16_matmul("cpu") else th.float32)
+    assert resolve_train_dtype("auto", "meta") == th.float32
+    with pytest.raises(ValueError, match="train_dtype"):
+        resolve_train_dtype("float16")
+    with pytest.raises(ValueError, match="train_dtype"):
+        _model(train_dtype="half")
+
+
+def test_bfloat16_update_is_mixed_precision_and_close_to_float32() -> None:
+    """bfloat16 matmuls inside the update only: Q outputs and weights stay float32 and near the
+    float32 model's; acting is float32 and identical; training stays finite."""
+    m32, m16 = _model("float32"), _model("bfloat16")
+    m16.policy.load_state_dict(m32.policy.state_dict())
+    assert m16.critic.compute_dtype == th.bfloat16
+    rng = np.random.default_rng(1)
+    obs = th.as_tensor(rng.uniform(-1, 1, (256, 4, 16)), dtype=th.float32)
+    act = th.as_tensor(rng.uniform(-1, 1, (256, 4, 2)), dtype=th.float32)
+    with th.no_grad():
+        q32, q16 = m32.critic(obs, act), m16.critic(obs, act)
+    assert q16.dtype == th.float32
+    rel = float((q16 - q32).abs().max() / q32.abs().max())
+    assert 0.0 < rel < 2e-2  # bfloat16 rounding, not a different function
+    np.testing.assert_array_equal(m16.predict(obs[0].numpy(), deterministic=True)[0],
+                                  m32.predict(obs[0].numpy(), deterministic=True)[0])
+    bench = _bench_module()
+    bench.fill_buffer(m16, 128, np.random.default_rng(0))
+    m16.train(gradient_steps=5, batch_size=64)
+    assert all(p.dtype == th.float32 and th.isfinite(p).all() for p in m16.policy.parameters())
+
+
+def test_q_own_action_with_given_base_equals_recomputed() -> None:
+    model = _model()
+    rng = np.random.default_rng(2)
+    obs = th.as_tensor(rng.uniform(-1, 1, (32, 4, 16)), dtype=th.float32)
+    act = th.as_tensor(rng.uniform(-1, 1, (32, 4, 2)), dtype=th.float32)
+    own = th.as_tensor(rng.uniform(-1, 1, (32, 4, 2)), dtype=th.float32)
+    critic = model.critic
+    with th.no_grad():
+        base = critic._first(obs, act)
+        th.testing.assert_close(critic.q_own_action(obs, act, own, base=base), critic.q_own_action(obs, act, own))
