@@ -7,14 +7,21 @@ batched one is ``MADDPG.train`` (``share_actor="per_agent"``, one actor and crit
 in the paper); the reference keeps one ``nn.Sequential`` actor and critic per agent and loops
 over agents in Python, as most MADDPG code does.
 
-Usage: ``python bench/maddpg_update.py [--agents 20] [--batch 1256] [--repeats 20]``
+Both run float32 first, checked equal to rounding after one step from the same weights and batch;
+then the batched update is also timed with ``train_dtype="bfloat16"`` (mixed precision, the
+``"auto"`` choice on a CPU with AMX; see :func:`agents.maddpg.policies.resolve_train_dtype`).
+
+Usage: ``python bench/maddpg_update.py [--agents 10 20] [--batch 1256] [--repeats 20]`` (writes
+``results/bench/maddpg_update.md``)
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch as th
@@ -25,6 +32,9 @@ from torch.nn import functional as F
 from agents.maddpg import MADDPG
 from agents.maddpg.policies import native_bf16_matmul
 from swarm_gym.envs.path import SwarmPathVecEnv
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import environment_lines, markdown_table, set_threads, write_result  # noqa: E402
 
 
 def fill_buffer(model: MADDPG, n: int, rng: np.random.Generator) -> None:
@@ -153,56 +163,73 @@ def time_interleaved(fns: dict[str, Callable[[], None]], repeats: int) -> dict[s
     return {k: 1000.0 * float(np.median(v)) for k, v in times.items()}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, default=20)
-    parser.add_argument("--batch", type=int, default=1256)
-    parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
-    parser.add_argument("--threads", type=int, default=1)
-    args = parser.parse_args()
-    th.set_num_threads(args.threads)
-    th.manual_seed(0)
-
-    env = SwarmPathVecEnv(1, scenario=f"V{args.agents}" if args.agents in (10, 15, 20, 25, 30, 35) else "V10",
-                          n_pursuers=args.agents, n_evaders=args.agents)
+def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[str, float]:
+    """Check the batched float32 update against the loop, then time the loop and both batched dtypes."""
     from stable_baselines3.common.logger import Logger
 
+    scenario = f"V{n_agents}" if n_agents in (10, 15, 20, 25, 30, 35) else "V10"
+    env = SwarmPathVecEnv(1, scenario=scenario, n_pursuers=n_agents, n_evaders=n_agents)
+
     def make(train_dtype: str) -> MADDPG:
-        m = MADDPG("MlpPolicy", env, batch_size=args.batch, buffer_size=4 * args.batch, seed=0,
-                   policy_kwargs=dict(net_arch=args.hidden, share_actor="per_agent", train_dtype=train_dtype))
-        fill_buffer(m, 2 * args.batch, np.random.default_rng(0))
+        m = MADDPG("MlpPolicy", env, batch_size=batch, buffer_size=4 * batch, seed=0,
+                   policy_kwargs=dict(net_arch=hidden, share_actor="per_agent", train_dtype=train_dtype))
+        fill_buffer(m, 2 * batch, np.random.default_rng(0))
         m.set_logger(Logger(folder=None, output_formats=[]))
         return m
 
     model = make("float32")
     n_i, d = model.observation_space.shape
-    ref = LoopMADDPG(n_i, d, 2, args.hidden, lr=model.learning_rate, gamma=model.gamma, tau=model.tau,
+    ref = LoopMADDPG(n_i, d, 2, hidden, lr=model.learning_rate, gamma=model.gamma, tau=model.tau,
                      max_grad_norm=float(model.max_grad_norm or 1e9))
-    gap = check_same_update(model, ref, args.batch)
+    gap = check_same_update(model, ref, batch)
     if not gap < 1e-4:
         raise ValueError(f"batched and per-agent loop updates disagree: max weight difference {gap:.3g}")
     fns: dict[str, Callable[[], None]] = {
-        "float32": lambda: model.train(gradient_steps=1, batch_size=args.batch),
-        "loop": lambda: ref.update(model.replay_buffer.sample(args.batch)),
+        "loop": lambda: ref.update(model.replay_buffer.sample(batch)),
+        "float32": lambda: model.train(gradient_steps=1, batch_size=batch),
     }
-    bf16 = native_bf16_matmul("cpu")
-    if bf16:
+    if native_bf16_matmul("cpu"):
         model_bf16 = make("bfloat16")
-        fns["bfloat16"] = lambda: model_bf16.train(gradient_steps=1, batch_size=args.batch)
-    ms = time_interleaved(fns, args.repeats)
-    print(f"MADDPG update, {n_i} agents, batch {args.batch}, hidden {args.hidden}, {args.threads} torch thread(s), "
-          f"median of {args.repeats} (timed in turn):")
-    print(f"  per-agent Python loop (reference, float32):          {ms['loop']:8.2f} ms")
-    print(f"  batched, train_dtype='float32' (MADDPG.train):       {ms['float32']:8.2f} ms   "
-          f"ratio loop / batched {ms['loop'] / ms['float32']:5.2f}x")
-    if bf16:
-        print(f"  batched, train_dtype='bfloat16' (the 'auto' choice): {ms['bfloat16']:8.2f} ms   "
-              f"ratio loop / batched {ms['loop'] / ms['bfloat16']:5.2f}x")
-    else:
-        print("  batched, train_dtype='bfloat16': skipped (no native bfloat16 matmul on this CPU; 'auto' is float32)")
-    print(f"  same update check (float32, one step, same weights, batch and clipping): "
-          f"max weight difference {gap:.2e}")
+        fns["bfloat16"] = lambda: model_bf16.train(gradient_steps=1, batch_size=batch)
+    out = time_interleaved(fns, repeats)
+    out["gap"] = gap
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, nargs="+", default=[10, 20])
+    parser.add_argument("--batch", type=int, default=1256)
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[64, 64])
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", default=None, help="markdown path (default results/bench/maddpg_update.md)")
+    args = parser.parse_args(argv)
+    set_threads(args.threads)
+    th.manual_seed(0)
+    bf16 = native_bf16_matmul("cpu")
+    rows = []
+    for n in args.agents:
+        ms = measure(n, args.batch, args.hidden, args.repeats)
+        row = [n, f"{ms['loop']:.1f}", f"{ms['float32']:.1f}", f"{ms['loop'] / ms['float32']:.2f}x"]
+        row += [f"{ms['bfloat16']:.1f}", f"{ms['loop'] / ms['bfloat16']:.2f}x"] if bf16 else ["-", "-"]
+        rows.append([*row, f"{ms['gap']:.1e}"])
+        print(f"{n} agents: loop {ms['loop']:.1f} ms, batched float32 {ms['float32']:.1f} ms"
+              + (f", batched bfloat16 {ms['bfloat16']:.1f} ms" if bf16 else ""), flush=True)
+    header = environment_lines("MADDPG update: batched against a per-agent loop",
+                               argv=[sys.argv[0], *(argv if argv is not None else sys.argv[1:])])
+    lines = [*header, "",
+             f"ms per update (sample, eq. 14 critic step and eq. 15 actor step of every agent, polyak), batch "
+             f"{args.batch}, hidden {args.hidden}, one actor and critic per agent, median of {args.repeats} "
+             "(the three timed in turn); the same-update check runs one float32 step of each from the same "
+             "weights and batch with clipping.", "",
+             markdown_table(["agents", "per-agent loop (float32)", "batched float32", "ratio",
+                             "batched bfloat16 ('auto')", "ratio", "same-update max weight difference"], rows)]
+    if not bf16:
+        lines += ["", "No native bfloat16 matmul on this CPU: train_dtype='auto' is float32 here."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    print(f"wrote {write_result('maddpg_update', text, args.out)}")
 
 
 if __name__ == "__main__":
