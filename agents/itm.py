@@ -30,7 +30,7 @@ import dataclasses
 import io
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +88,10 @@ class ITMConfig:
         the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
         Default 1 (the paper's): 1e-3 did not help in a 6-episode quick cross-training on V10
         (upper + straight-line pursuit 22% vs 25% win rate).
+    :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
+        (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; 1: the paper's).
+    :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the
+        pursuers (``SwarmHRLEnv``'s ``outcome_reward``; 0: the paper's eq. 22).
     :param checkpoint_every: cross-training episodes between checkpoints.
     :param upper_kwargs: IMVEDQN arguments for cross-training.
     :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
@@ -114,6 +118,8 @@ class ITMConfig:
     lower_noise: float = 0.05
     cross_train_upper: bool = True
     upper_reward_scale: float = 1.0
+    round_path_weight: float = 1.0
+    outcome_reward: float = 0.0
     checkpoint_every: int = 5
     option_discount: str = "decision"
     overrides: dict[str, Any] = field(default_factory=dict)
@@ -342,7 +348,7 @@ class ITMRun:
 
         def make() -> gym.Env:
             env = SwarmHRLEnv(cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
-                              **cfg.overrides)
+                              path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, **cfg.overrides)
             env = Monitor(InstancePool(env, pool, seed=self.seed + 2))        # episode returns unscaled
             if cfg.upper_reward_scale != 1.0:
                 env = gym.wrappers.TransformReward(env, lambda r: cfg.upper_reward_scale * r)
@@ -520,9 +526,29 @@ def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "non
     return run.run(resume=resume, until_episodes=until_episodes)
 
 
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["e_c=10", "outcome_reward=20", "cross_train_upper=false"]`` -> ITMConfig overrides; values
+    are JSON (numbers, true/false, null, lists, objects), anything else a string."""
+    names = {f.name for f in fields(ITMConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        if key in ("scenario",) or key not in names:
+            raise ValueError(f"--set {key}: not an ITMConfig field; choose from {sorted(names - {'scenario'})}")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
 def _cli(args: argparse.Namespace) -> int:
     run = train_itm(args.scenario, args.preset, args.ablation, args.seed, args.out, resume=args.resume,
-                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes)
+                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
+                    **parse_overrides(args.set))
     print(json.dumps(run.state, indent=2))
     return 0
 
@@ -537,6 +563,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--until-episodes", type=int, default=None,
                    help="stop cross-training after this many episodes in all (resume later with --resume)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

@@ -226,6 +226,39 @@ def test_hrl_round_reward_is_eq22_of_a_recorded_round():
     assert info["t"] == 5
 
 
+def test_hrl_path_weight_and_outcome_reward_hand_checked():
+    """path_weight scales eq. 22's path term; outcome_reward is paid once, at the episode's end,
+    with the sign of the outcome; bad values are refused by name."""
+    def play(**kw):
+        recorded = []
+        env = SwarmHRLEnv("V10", interaction_step=40, lower_step_callback=recorded.append, max_steps=80, **kw)
+        obs, _ = env.reset(seed=4)
+        rounds, done = [], False
+        while not done:
+            n_before = len(recorded)
+            obs, r, term, trunc, info = env.step(int(np.flatnonzero(obs["action_mask"])[0]))
+            if info["option_steps"]:
+                path = sum(float(x["agent_rewards"].sum()) for x in recorded[n_before:])
+                rounds.append((r, info, path))
+            done = term or trunc
+        return rounds, info
+
+    base, info = play()
+    weighted, info_w = play(path_weight=0.25, outcome_reward=7.0)
+    assert len(base) == len(weighted) >= 2
+    sign = 1.0 if info_w["is_success"] else -1.0
+    for k, ((r0, i0, path0), (r1, i1, path1)) in enumerate(zip(base, weighted, strict=True)):
+        assert path1 == pytest.approx(path0, rel=1e-12)  # the world is the same, only the reward changes
+        by_hand = i1["option_steps"] * i1["round_r_allo"] + 0.25 * path1 + i1["round_captures"]
+        if k == len(base) - 1:
+            by_hand += sign * 7.0
+        assert r1 == pytest.approx(by_hand, rel=1e-9)
+        assert r0 == pytest.approx(i0["option_steps"] * i0["round_r_allo"] + path0 + i0["round_captures"], rel=1e-9)
+    for bad in (dict(path_weight=-1.0), dict(outcome_reward=float("nan")), dict(path_weight=True)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SwarmHRLEnv("V10", **bad)
+
+
 def test_hrl_interaction_step_reaches_inner_env_through_env_method():
     vec = DummyVecEnv([lambda: gym.make("SwarmHRL-v0") for _ in range(2)])
     vec.env_method("set_interaction_step", 11)

@@ -135,3 +135,19 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
     post = run.upper.policy.state_dict()
     assert all(th.equal(pre[k], post[k]) for k in pre if k.startswith("q_net."))
     assert run.upper.replay_buffer.size() > 0 and run.ens_cb.h_history     # data and H still flow
+
+
+def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
+    from agents.itm import parse_overrides
+
+    got = parse_overrides(["outcome_reward=20", "round_path_weight=0.01", "cross_train_upper=false",
+                           "lower_warm_start=pursuit"])
+    assert got == dict(outcome_reward=20, round_path_weight=0.01, cross_train_upper=False, lower_warm_start="pursuit")
+    for bad, msg in (("nope=1", "not an ITMConfig field"), ("e_c", "KEY=VALUE"), ("scenario=V20", "scenario")):
+        with pytest.raises(ValueError, match=msg):
+            parse_overrides([bad])
+    run = ITMRun(make_config("quick", **{**TINY, "outcome_reward": 5.0, "round_path_weight": 0.5}),
+                 tmp_path / "x", seed=0)
+    run.lower_trainer = None
+    env = run._make_env().envs[0].unwrapped
+    assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)

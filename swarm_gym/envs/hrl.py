@@ -52,6 +52,15 @@ class SwarmHRLEnv(gym.Env):
         cross-training the lower layer (Algorithm 1 lines 15-17).
     :param ability_obs: lower observations with rho_c and v_max appended.
     :param render_mode: ``"rgb_array"`` or ``"human"``.
+    :param path_weight: factor on the ``sum r_path`` term of eq. 22 (1: the paper's). Ours, for
+        the upper layer's cross-training: on V10 that term is about -550 per round against about 1.3
+        for ``H r_allo`` and 0.2 for ``r_capt``, so eq. 22 ranks allocations by path cost alone, and
+        since every step costs path reward an episode the evaders win early earns more: with
+        straight-line pursuit below, nearest-evader allocation collects -10143 +- 76 per episode
+        (12% wins) against greedy allocation's -10266 +- 104 (42% wins), 40 instances.
+    :param outcome_reward: paid at the episode's last decision, ``+outcome_reward`` when the
+        pursuers win and ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has
+        no outcome term; ours).
     :param overrides: ScenarioConfig fields.
     """
 
@@ -59,8 +68,14 @@ class SwarmHRLEnv(gym.Env):
 
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
                  interaction_step: int | None = None, lower_step_callback: LowerHook | None = None,
-                 ability_obs: bool = False, render_mode: str | None = None, **overrides: Any) -> None:
+                 ability_obs: bool = False, render_mode: str | None = None, path_weight: float = 1.0,
+                 outcome_reward: float = 0.0, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
+        for name, value in (("path_weight", path_weight), ("outcome_reward", outcome_reward)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.path_weight = float(path_weight)
+        self.outcome_reward = float(outcome_reward)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -167,14 +182,14 @@ class SwarmHRLEnv(gym.Env):
         self._alloc[0] = self.round.vector()
         self.core.allocation[0] = self._alloc[0]
         path_sum, captures, steps, terminated, truncated = self.run_option(h)
-        reward = float(R.total_reward(steps, r_allo, path_sum, captures))
+        reward = float(R.total_reward(steps, r_allo, self.path_weight * path_sum, captures))
         option_info = {"option_steps": steps, "round_path_reward": path_sum, "round_captures": captures,
                        "round_r_allo": r_allo, "r_allo_local": r_local}
         # rounds with no pursuer left to allocate: the lower world runs on until the end
         self.round.start()
         while not (terminated or truncated) and self.round.done:
             extra = self.run_option(h)
-            reward += extra[0] + extra[1]
+            reward += self.path_weight * extra[0] + extra[1]
             option_info["option_steps"] += extra[2]
             terminated, truncated = extra[3], extra[4]
             self.round.start()
@@ -183,6 +198,8 @@ class SwarmHRLEnv(gym.Env):
         info.update(option_info)
         if self._done:
             info["is_success"] = bool(self.engine.outcome[0] == 1)
+            if self.outcome_reward:
+                reward += self.outcome_reward if info["is_success"] else -self.outcome_reward
         return self.round.observation(), reward, terminated, truncated, info
 
     def render(self):
