@@ -119,3 +119,28 @@ def test_q_own_action_with_given_base_equals_recomputed() -> None:
     with th.no_grad():
         base = critic._first(obs, act)
         th.testing.assert_close(critic.q_own_action(obs, act, own, base=base), critic.q_own_action(obs, act, own))
+
+
+def test_scalar_head_gradients() -> None:
+    """The critics' custom last layer: exact gradients in float64 (gradcheck), and in bfloat16 the
+    same gradients as autograd through a cast and a matmul, to bfloat16 rounding."""
+    from agents.maddpg.policies import _ScalarHead
+
+    gen = th.Generator().manual_seed(0)
+    h = th.randn(3, 8, 50, dtype=th.double, generator=gen, requires_grad=True)
+    w = th.randn(3, 8, 1, dtype=th.double, generator=gen, requires_grad=True)
+    b = th.randn(3, 1, dtype=th.double, generator=gen, requires_grad=True)
+    assert th.autograd.gradcheck(_ScalarHead.apply, (h, w, b))
+    hb = th.randn(4, 64, 300, generator=gen).bfloat16().requires_grad_()
+    w32 = th.randn(4, 64, 1, generator=gen, requires_grad=True)
+    b32 = th.randn(4, 1, generator=gen, requires_grad=True)
+    g = th.randn(4, 1, 300, generator=gen)
+    out = _ScalarHead.apply(hb, w32, b32)
+    assert out.dtype == th.float32
+    grads = th.autograd.grad(out, (hb, w32, b32), g)
+    ref_out = th.baddbmm(b32.unsqueeze(-1), w32.transpose(1, 2), hb.float())
+    ref = th.autograd.grad(ref_out, (hb, w32, b32), g)
+    th.testing.assert_close(out, ref_out)
+    for got, want in zip(grads, ref, strict=True):
+        assert got.dtype == want.dtype
+        th.testing.assert_close(got.float(), want.float(), rtol=2e-2, atol=2e-2 * float(want.abs().max()))
