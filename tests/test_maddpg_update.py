@@ -144,3 +144,43 @@ def test_scalar_head_gradients() -> None:
     for got, want in zip(grads, ref, strict=True):
         assert got.dtype == want.dtype
         th.testing.assert_close(got.float(), want.float(), rtol=2e-2, atol=2e-2 * float(want.abs().max()))
+
+
+@pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh])
+def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation: type[th.nn.Module]) -> None:
+    """Critics (forward and q_own_action) and actors (shared by group) compute the same function as
+    one nn.functional.linear stack per agent."""
+    from torch.nn import functional as F
+
+    from agents.maddpg.policies import CentralCritic, MultiAgentActor
+
+    n, d = 3, 5
+    gen = th.Generator().manual_seed(3)
+    critic = CentralCritic(n, d, 2, [8, 6], activation_fn=activation)
+    actor = MultiAgentActor(d, 2, [7, 4], n_groups=2, groups=np.array([0, 1, 0]), activation_fn=activation)
+    with th.no_grad():
+        for p in [*critic.parameters(), *actor.parameters()]:
+            p.copy_(th.randn(p.shape, generator=gen))
+    obs = th.randn(11, n, d, generator=gen)
+    act = th.randn(11, n, 2, generator=gen)
+    own = th.randn(11, n, 2, generator=gen)
+    act_fn = activation()
+
+    def stack(x: th.Tensor, layers: th.nn.ModuleList, g: int) -> th.Tensor:
+        for k, layer in enumerate(layers):
+            x = F.linear(x, layer.weight[g].t(), layer.bias[g])
+            x = act_fn(x) if k < len(layers) - 1 else x
+        return x
+
+    with th.no_grad():
+        x = th.cat([obs.flatten(1), act.flatten(1)], dim=1)
+        want_q = th.stack([stack(x, critic.layers, i)[:, 0] for i in range(n)], dim=1)
+        th.testing.assert_close(critic(obs, act), want_q, rtol=1e-5, atol=1e-5)
+        mixed = [act.clone() for _ in range(n)]
+        for i in range(n):
+            mixed[i][:, i] = own[:, i]
+        want_own = th.stack([stack(th.cat([obs.flatten(1), mixed[i].flatten(1)], 1), critic.layers, i)[:, 0]
+                             for i in range(n)], dim=1)
+        th.testing.assert_close(critic.q_own_action(obs, act, own), want_own, rtol=1e-5, atol=1e-5)
+        want_raw = th.stack([stack(obs[:, i], actor.layers, int(actor.groups[i])) for i in range(n)], dim=1)
+        th.testing.assert_close(actor.raw(obs), want_raw, rtol=1e-5, atol=1e-5)
