@@ -1,7 +1,9 @@
 """The lower layer's acceptance table: pre-trained MADDPG against straight-line pursuit on V10.
 
-Pre-trains the lower layer with :func:`agents.maddpg.pretrain.pretrain_lower` (its defaults, the
-ones the ITM uses, unless overridden here) on V10 with the greedy allocator, then runs the learned
+Pre-trains the lower layer with :func:`agents.maddpg.pretrain.pretrain_lower` (its defaults: the
+residual head behaviour-cloned from :class:`agents.maddpg.pretrain.LeadPursuit`, then MADDPG with
+8-step returns and the actor loss anchored to that teacher) on V10 with the greedy allocator
+(``--warm-start pursuit`` trains from the straight-line pursuit warm start instead), then runs the learned
 policy and :class:`swarm_gym.policies.StraightLinePursuit` on the same 100 fixed V10 instances
 (instance b seeded ``EVAL_SEED + b``, never used in training) and prints the table of
 :func:`agents.maddpg.pretrain.compare_with_pursuit` with the paired differences (mean +- standard
@@ -9,7 +11,10 @@ error) of the path reward (eq. 13) and of the collisions per episode. Exits with
 learned policy is not better than pursuit on both by more than two standard errors.
 
 Usage: ``python bench/maddpg_vs_pursuit.py [--episodes 8] [--n-envs 8] [--seed 0] [--out DIR]``
-(``--model PATH`` evaluates a saved model instead of training).
+(``--model PATH`` evaluates a saved model instead of training). Measured (8 episodes x 8 worlds,
+about 3 minutes of training on one thread): seed 0, path reward +185 +- 79 and collisions
+-100 +- 18; seed 1, +232 +- 75 and -82 +- 19 (both better by > 2 s.e.); the pursuit warm start:
++14 +- 58 and -24 +- 19.
 """
 
 from __future__ import annotations
@@ -32,13 +37,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instances", type=int, default=100)
     p.add_argument("--out", default="runs/bench_maddpg_vs_pursuit")
     p.add_argument("--model", default=None, help="evaluate this saved model instead of training")
+    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit"],
+                   help="pre-training's warm start and its defaults (see pretrain_lower)")
     args = p.parse_args(argv)
     th.set_num_threads(1)
     t0 = time.perf_counter()
     if args.model is None:
         model = pretrain_lower(args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
-                               out_dir=args.out)
-        print(f"pre-training: {args.episodes} episodes x {args.n_envs} worlds, seed {args.seed}, "
+                               out_dir=args.out, warm_start=args.warm_start)
+        print(f"pre-training ({args.warm_start} warm start): {args.episodes} episodes x {args.n_envs} worlds, "
+              f"seed {args.seed}, "
               f"{time.perf_counter() - t0:.0f} s (torch threads 1)")
     else:
         model = MADDPG.load(args.model, device="cpu")

@@ -490,3 +490,58 @@ def test_n_step_training_runs_and_pretrain_passes_n_steps(tmp_path) -> None:
     allowed = th.tensor([0.0] + [0.95 ** m for m in range(1, 5)])
     assert th.isclose(data.discounts.reshape(-1, 1), allowed).any(dim=1).all()
     assert th.isfinite(model.critic_targets(data)).all() and model._n_updates > 0
+
+
+def test_lead_pursuit_hand_checked() -> None:
+    """Target 10 m east moving north at 1 m/s: lead time min(0.8 * 10 / 1, 3) = 3 s, so the pursuer
+    heads at (10, 3); no target: zero speed, like straight-line pursuit."""
+    from agents.maddpg.pretrain import LeadPursuit
+
+    obs = np.zeros((2, 16), np.float32)
+    obs[0, 2:4] = (1.0, 0.0)     # relative position / POS_SCALE
+    obs[0, 10:12] = (0.0, 1.0)   # target velocity, m/s
+    act = LeadPursuit()(obs)
+    np.testing.assert_allclose(act[0], [1.0, np.arctan2(3.0, 10.0) / np.pi], rtol=1e-6)
+    np.testing.assert_array_equal(act[1], [-1.0, 0.0])
+    # a still target: straight at it
+    obs[0, 10:12] = 0.0
+    np.testing.assert_allclose(LeadPursuit()(obs[None])[0, 0], [1.0, 0.0], atol=1e-7)
+
+
+def test_lead_warm_start_clones_the_teacher_into_the_residual_actor(tmp_path) -> None:
+    """warm_start="lead" fits the residual head to LeadPursuit (no training steps here: the
+    learning budget is the warm start's), and anchor="lead" regularises towards it."""
+    from agents.maddpg.pretrain import LeadPursuit, behaviour_clone
+
+    env = small_vec(n_envs=2)
+    model = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[32, 32], action_head="residual",
+                                                                residual_scale=(1.0, 0.25)),
+                   learning_starts=16, batch_size=32, buffer_size=4000)
+    loss = behaviour_clone(model, LeadPursuit(), env, steps=100, fit_updates=600, seed=0)
+    obs = small_vec(n_envs=4, seed=7).reset()
+    act, _ = model.predict(obs, deterministic=True)
+    teacher = LeadPursuit()(obs)
+    has = np.any(obs[..., 2:4] != 0, axis=-1)
+    err = np.abs((act[..., 1] - teacher[..., 1] + 1.0) % 2.0 - 1.0)[has]
+    assert loss < 0.01 and err.mean() < 0.02, (loss, err.mean())
+    with pytest.raises(ValueError, match="anchor"):
+        from agents.maddpg.pretrain import pretrain_lower
+
+        pretrain_lower("V10", episodes=1, n_envs=2, out_dir=tmp_path, anchor="lag", **SMALL)
+
+
+def test_pretrain_lower_defaults_follow_the_warm_start(tmp_path) -> None:
+    """The lead warm start (default) anchors to LeadPursuit with 8-step returns at gamma 0.9; the
+    pursuit warm start keeps its own defaults (penalty 0.3, 1-step, gamma 0.99, no anchor)."""
+    from agents.maddpg.pretrain import LeadPursuit, pretrain_lower
+
+    tiny = dict(learning_starts=16, batch_size=32, buffer_size=2000)
+    lead = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "lead", net_arch=[16],
+                          warm_start_steps=20, model_kwargs=tiny, **SMALL)
+    assert isinstance(lead.anchor_policy, LeadPursuit) and lead.anchor_weight == 20.0
+    assert lead.replay_buffer.n_steps == 8 and lead.gamma == lead.replay_buffer.gamma == 0.9
+    assert lead.correction_penalty == 0.0
+    chase = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "pursuit", net_arch=[16],
+                           warm_start="pursuit", warm_start_steps=20, model_kwargs=tiny, **SMALL)
+    assert chase.anchor_policy is None and chase.correction_penalty == 0.3
+    assert chase.replay_buffer.n_steps == 1 and chase.gamma == 0.99

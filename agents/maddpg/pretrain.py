@@ -32,20 +32,30 @@ EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (t
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 
-#: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours): critic
-#: targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q of about -500
-#: otherwise), exploration around the residual head's pursuit (std 0.15 decaying to 0.05) and a
-#: penalty of 0.3 on its correction, with headings turned by at most pi/4 (RESIDUAL_SCALE).
-#: Measured on V10 (8 episodes x 8 worlds, seed 0, 100 fixed instances, paired with pursuit):
-#: these defaults tie pursuit on path reward (+14 +- 58) with fewer collisions (-24 +- 19);
-#: penalty 0.1 and turns up to pi/2 cut collisions by 128 +- 17 but lose 490 +- 60 path reward
-#: (fewer captures); penalty 1.0 stays at pursuit. The paper's setting is ``action_head="tanh",
-#: warm_start=None, model_kwargs=PAPER_MODEL_KWARGS``.
+#: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours), with its
+#: default warm start and anchor, ``"lead"``: the residual head (headings turned by at most pi/4,
+#: RESIDUAL_SCALE) is first fitted to :class:`LeadPursuit` on its rollouts, then MADDPG trains it
+#: with the actor loss anchored to that teacher (TD3+BC style, alpha 20), 8-step returns at
+#: gamma 0.9, critic targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q
+#: of about -500 otherwise) and exploration std 0.15 decaying to 0.05.
+#: Measured on V10 (8 episodes x 8 worlds, 100 fixed instances, paired with pursuit, mean +- s.e.):
+#: seed 0: path reward +185 +- 79, collisions -100 +- 18 (the scripted teacher alone: +239 +- 78
+#: and -2 +- 20; alpha 10: +228 +- 83 and -44 +- 21; alpha 2.5 with a 0.6 s/m lead: +18 +- 82 and
+#: +14 +- 23). Without the lead teacher the critics do not learn to anticipate the evader: from
+#: the pursuit warm start every setting tried (n-step 1 or 8, gamma 0.99 or 0.9, penalty 0.1 to 0.3,
+#: correlated noise, 4x the gradient steps) stays within 2 s.e. of pursuit on path reward or loses
+#: it, and the learned turn is anti-correlated with the lead (r about -0.5). The paper's setting is
+#: ``action_head="tanh", warm_start=None, anchor=None, model_kwargs=PAPER_MODEL_KWARGS``.
 LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
-                                            correction_penalty=0.3)
+                                            correction_penalty=0.0, n_steps=8, gamma=0.9, anchor_weight=20.0)
+#: The defaults with ``warm_start="pursuit"`` (or None): the residual head starts as pursuit and a
+#: penalty of 0.3 keeps its correction small. Measured as above: path reward +14 +- 58, collisions
+#: -24 +- 19; penalty 0.1 and turns up to pi/2: -490 +- 60 and -128 +- 17 (fewer captures).
+PURSUIT_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
+                                              correction_penalty=0.3)
 RESIDUAL_SCALE = (1.0, 0.25)
 PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise_std_final=0.05,
-                                          correction_penalty=0.0)
+                                          correction_penalty=0.0, n_steps=1, gamma=0.99)
 
 
 def _make_vec_env(scenario: str, n_envs: int, seed: int | None, ability_obs: bool, **overrides: Any):
@@ -177,13 +187,41 @@ def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Pa
     return png_path
 
 
+class LeadPursuit:
+    """A scripted teacher (ours): full speed at the allocated target's predicted position
+    ``p_j + v_j * min(lead * d / |v_j|, max_lead_s)`` (eq. 7 columns 2-3: target position relative
+    to the pursuer / POS_SCALE, columns 10-11: its velocity), straight-line pursuit's ``(-1, 0)``
+    where there is no target.
+
+    :param lead: lead time per metre of distance over the evader's speed.
+    :param max_lead_s: longest lead time in seconds.
+    """
+
+    def __init__(self, lead: float = 0.8, max_lead_s: float = 3.0) -> None:
+        self.lead = float(lead)
+        self.max_lead_s = float(max_lead_s)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        from swarm_gym.observe import POS_SCALE
+        from swarm_gym.policies import heading_action
+
+        o = np.asarray(obs, dtype=np.float64)
+        rel = o[..., 2:4] * POS_SCALE
+        vel = o[..., 10:12]
+        dist = np.linalg.norm(rel, axis=-1, keepdims=True)
+        speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+        t = np.minimum(self.lead * dist / np.maximum(speed, 1e-9), self.max_lead_s)
+        return heading_action(rel + vel * t, np.any(o[..., 2:4] != 0.0, axis=-1))
+
+
 def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit_updates: int = 1500,
                     noise_std: float = 0.1, batch_size: int = 512, seed: int = 0) -> float:
     """Warm start (ours, not in the paper): roll ``teacher`` (e.g. straight-line pursuit) with
     Gaussian action noise for ``steps`` vector steps, store the transitions in the model's replay
     buffer (so the critics first learn the teacher's values), and fit the actors to the teacher's
     actions by least squares on the rows of active pursuers. Returns the final fit loss. A
-    ``"residual"`` actor is pursuit already: only the rollouts are stored (loss 0).
+    ``"residual"`` actor is pursuit already when the teacher is straight-line pursuit: only the
+    rollouts are stored (loss 0).
     """
     rng = np.random.default_rng(seed)
     act_fn = as_policy(teacher)
@@ -204,7 +242,9 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         obs = new_obs
     model._last_obs = obs  # the run goes on from here (learn(reset_num_timesteps=False))
     model._last_original_obs = obs
-    if model.actor.action_head == "residual":
+    from swarm_gym.policies import StraightLinePursuit
+
+    if model.actor.action_head == "residual" and isinstance(teacher, StraightLinePursuit):
         # the residual actor starts as straight-line pursuit: only the critics' data is needed
         model.actor_target.load_state_dict(model.actor.state_dict())
         return 0.0
@@ -242,9 +282,9 @@ def pretrain_lower(
     progress_bar: bool = False,
     verbose: int = 0,
     checkpoint_freq: int = 0,
-    warm_start: str | None = "pursuit",
+    warm_start: str | None = "lead",
     warm_start_steps: int = 600,
-    anchor: str | None = None,
+    anchor: str | None = "auto",
     **overrides: Any,
 ) -> MADDPG:
     """Algorithm 1, lines 6-11: pre-train the lower layer with MADDPG on SwarmPath-v0.
@@ -263,17 +303,21 @@ def pretrain_lower(
     :param action_head: ``"residual"`` (default, ours: straight-line pursuit plus a learned bounded
         correction, see :func:`~agents.maddpg.policies.residual_action`), ``"tanh"`` (the paper's
         plain actor) or ``"polar"`` (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
-    :param model_kwargs: extra :class:`MADDPG` arguments; unset keys of :data:`LOWER_MODEL_DEFAULTS`
-        take those values (pass :data:`PAPER_MODEL_KWARGS` for the paper's).
+    :param model_kwargs: extra :class:`MADDPG` arguments, plus ``n_steps`` (n-step returns of the
+        replay buffer); unset keys take the values of :data:`LOWER_MODEL_DEFAULTS` (lead warm
+        start) or :data:`PURSUIT_MODEL_DEFAULTS` (otherwise); pass :data:`PAPER_MODEL_KWARGS` for
+        the paper's.
     :param progress_bar: show SB3's progress bar.
     :param verbose: SB3 verbosity.
     :param checkpoint_freq: save a checkpoint every this many env steps (0: none).
-    :param warm_start: ``"pursuit"`` (default): roll straight-line pursuit with noise into the
-        replay buffer and behaviour-clone it (:func:`behaviour_clone`, ours; the residual head is
-        pursuit already, so only the rollouts are kept); None: the paper's start from random actions.
+    :param warm_start: ``"lead"`` (default): roll :class:`LeadPursuit` with noise into the replay
+        buffer and behaviour-clone it (:func:`behaviour_clone`, ours); ``"pursuit"``: the same with
+        straight-line pursuit (the residual head is pursuit already, so only the rollouts are
+        kept); None: the paper's start from random actions.
     :param warm_start_steps: vector steps of teacher rollouts for the warm start.
-    :param anchor: ``"pursuit"``: regularise the actors towards straight-line pursuit
-        (``MADDPG(anchor_policy=...)``, ours); None: eq. 15 alone.
+    :param anchor: ``"pursuit"`` or ``"lead"``: regularise the actors towards that scripted policy
+        (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): ``"lead"`` after the lead
+        warm start, None otherwise; None: eq. 15 alone.
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     :return: the trained model.
     """
@@ -285,7 +329,8 @@ def pretrain_lower(
     env = VecMonitor(_make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
-    kwargs: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, **(model_kwargs or {})}
+    defaults = LOWER_MODEL_DEFAULTS if warm_start == "lead" else PURSUIT_MODEL_DEFAULTS
+    kwargs: dict[str, Any] = {**defaults, **(model_kwargs or {})}
     n_steps = kwargs.pop("n_steps", 1)
     if n_steps != 1:  # n-step returns of the replay buffer, discounted with the model's gamma
         rb_kwargs = dict(kwargs.pop("replay_buffer_kwargs", None) or {})
@@ -299,23 +344,26 @@ def pretrain_lower(
         policy_kwargs.setdefault("residual_scale", RESIDUAL_SCALE)
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
+    if anchor == "auto":
+        anchor = "lead" if warm_start == "lead" else None
     if anchor is not None:
-        if anchor != "pursuit":
-            raise ValueError(f"anchor must be None or 'pursuit', got {anchor!r}")
+        if anchor not in ("pursuit", "lead"):
+            raise ValueError(f"anchor must be None, 'pursuit' or 'lead', got {anchor!r}")
         from swarm_gym.policies import StraightLinePursuit
 
-        kwargs["anchor_policy"] = StraightLinePursuit()
+        kwargs["anchor_policy"] = StraightLinePursuit() if anchor == "pursuit" else LeadPursuit()
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
                    verbose=verbose, **kwargs)
     reset = True
     if warm_start is not None:
-        if warm_start != "pursuit":
-            raise ValueError(f"warm_start must be None or 'pursuit', got {warm_start!r}")
+        if warm_start not in ("pursuit", "lead"):
+            raise ValueError(f"warm_start must be None, 'pursuit' or 'lead', got {warm_start!r}")
         from swarm_gym.policies import StraightLinePursuit
 
-        bc_loss = behaviour_clone(model, StraightLinePursuit(), env, steps=warm_start_steps, seed=seed)
+        teacher = StraightLinePursuit() if warm_start == "pursuit" else LeadPursuit()
+        bc_loss = behaviour_clone(model, teacher, env, steps=warm_start_steps, seed=seed)
         if verbose:
-            print(f"behaviour cloning of straight-line pursuit: fit loss {bc_loss:.4f}")
+            print(f"behaviour cloning of {type(teacher).__name__}: fit loss {bc_loss:.4f}")
         model.learning_starts = 0
         reset = False
     curve = EpisodeCurveCallback()
@@ -378,8 +426,9 @@ def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 1
 def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
     kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
-              actor_warmup_updates=args.actor_warmup_updates, anchor_weight=args.anchor_weight)
-    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty"):
+              actor_warmup_updates=args.actor_warmup_updates)
+    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty", "anchor_weight", "gamma",
+                 "n_steps"):
         value = getattr(args, name)
         if value is not None:
             kw[name] = value
@@ -390,12 +439,14 @@ def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
     if args.paper:
         args.action_head = "tanh"
         args.warm_start = "none"
+        args.anchor = "none"
     model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
                            out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
                            net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
                            verbose=args.verbose,
                            checkpoint_freq=args.checkpoint_freq,
-                           warm_start=None if args.warm_start == "none" else args.warm_start, anchor=args.anchor,
+                           warm_start=None if args.warm_start == "none" else args.warm_start,
+                           anchor=None if args.anchor == "none" else args.anchor,
                            model_kwargs=_cli_model_kwargs(args))
     print(f"model written to {Path(args.out) / 'model.zip'}")
     if args.eval_instances > 0:
@@ -419,21 +470,26 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
                         "(a0, a1) (the paper), or polar (speed, direction vector)")
     p.add_argument("--paper", action="store_true",
-                   help="the paper's lower layer: tanh head, no warm start, unscaled rewards, std 0.3 noise")
+                   help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
+                        "gamma 0.99, std 0.3 noise")
     p.add_argument("--batch-size", type=int, default=1256)
     p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--warm-start", default="pursuit", choices=["pursuit", "none"],
-                   help="fill the buffer with (and behaviour-clone) straight-line pursuit first (ours, default); "
-                        "none: the paper's random start")
-    p.add_argument("--anchor", default=None, choices=["pursuit"],
-                   help="regularise the actors towards straight-line pursuit (ours, TD3+BC style)")
-    p.add_argument("--anchor-weight", type=float, default=2.5, help="alpha of the anchored actor loss")
+    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "none"],
+                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default) or straight-line "
+                        "pursuit first; none: the paper's random start")
+    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
+                   help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
+                        "lead after the lead warm start, none otherwise")
+    p.add_argument("--anchor-weight", type=float, default=None, help="alpha of the anchored actor loss (default 20)")
+    p.add_argument("--gamma", type=float, default=None, help="discount (default 0.9 with the lead warm start)")
+    p.add_argument("--n-steps", type=int, default=None, help="n-step returns (default 8 with the lead warm start)")
     p.add_argument("--noise-std", type=float, default=None, help="initial exploration std (default 0.15)")
     p.add_argument("--noise-std-final", type=float, default=None, help="final exploration std (default 0.05)")
     p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
                    "(default 0.05)")
     p.add_argument("--correction-penalty", type=float, default=None,
-                   help="weight of the residual head's correction penalty (default 0.3)")
+                   help="weight of the residual head's correction penalty (default 0, 0.3 with the pursuit warm "
+                        "start)")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
