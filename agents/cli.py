@@ -133,7 +133,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     policies: dict[str, Any] = {}
     if (itm_dir / "upper.zip").exists():
         policies["UQ-HRL"] = uq_hrl_policy(itm_dir)
-    for name in ("nearest_chase", "greedy_pursuit", "stand_still"):
+    for name in ("nearest_chase", "greedy_pursuit", "greedy_lead", "stand_still"):
         policies[name] = scripted_policy(name)
     if args.n_instances > 0:
         print(f"[2/3] {args.n_instances} fixed {args.scenario} instances (seeds {DEMO_SEED}..): "

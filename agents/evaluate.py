@@ -46,7 +46,14 @@ import numpy as np
 from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text
-from swarm_gym.policies import GreedyPursuit, greedy_allocation, nearest_evader, pure_pursuit, stand_still
+from swarm_gym.policies import (
+    GreedyPursuit,
+    greedy_allocation,
+    lead_pursuit,
+    nearest_evader,
+    pure_pursuit,
+    stand_still,
+)
 from swarm_gym.scenario import ScenarioConfig, resolve
 
 #: base seed of the fixed evaluation instance sets (instance k uses seed EVAL_SEED + k)
@@ -142,11 +149,24 @@ def greedy_pursuit_policy(horizon: int | None = None, refresh_on_loss: bool = Tr
     return ScriptedPolicy(decide, reset_fn=gp.reset, interaction_step=horizon)
 
 
+def greedy_lead_policy(horizon: int | None = None, refresh_on_loss: bool = True) -> ScriptedPolicy:
+    """Greedy allocation on eq. 43 as :func:`greedy_pursuit_policy`, but each pursuer heads at its
+    evader's predicted position (:func:`swarm_gym.policies.lead_pursuit`; ours: the scripted
+    teacher of the lower layer's default pre-training, the strongest scripted policy here)."""
+    gp = GreedyPursuit(horizon=horizon, refresh_on_loss=refresh_on_loss)
+
+    def decide(eng: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        alloc = gp.allocate(eng)
+        return lead_pursuit(eng, alloc), alloc.copy()
+    return ScriptedPolicy(decide, reset_fn=gp.reset, interaction_step=horizon)
+
+
 #: the scripted policies by name (factories: every call gives a fresh, stateless-at-start policy)
 SCRIPTED: dict[str, Callable[[], SwarmPolicy]] = {
     "stand_still": stand_still_policy,
     "nearest_chase": nearest_chase_policy,
     "greedy_pursuit": greedy_pursuit_policy,
+    "greedy_lead": greedy_lead_policy,
 }
 
 
@@ -404,7 +424,7 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
     p.add_argument("--n-instances", type=int, default=100)
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
-    p.add_argument("--policies", default="stand_still,nearest_chase,greedy_pursuit",
+    p.add_argument("--policies", default="stand_still,nearest_chase,greedy_pursuit,greedy_lead",
                    help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
     p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
     p.add_argument("--lower", default=None, help="lower-layer model (.zip)")

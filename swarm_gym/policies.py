@@ -137,6 +137,40 @@ def pure_pursuit(engine: SwarmEngine, allocation: np.ndarray) -> np.ndarray:
     return _head_at(engine, target, has)
 
 
+def lead_point(rel: np.ndarray, vel: np.ndarray, lead: float = 0.8, max_lead_s: float = 3.0) -> np.ndarray:
+    """Where to aim to anticipate a target (ours): ``rel + vel * min(lead * |rel| / |vel|, max_lead_s)``.
+
+    The target's predicted position after a lead time that grows with the distance and shrinks with
+    its speed (``lead`` seconds per metre per m/s), capped at ``max_lead_s``.
+
+    :param rel: (..., 2) target position relative to the pursuer (m).
+    :param vel: (..., 2) target velocity (m/s).
+    :return: (..., 2) aim point relative to the pursuer.
+    """
+    rel = np.asarray(rel, dtype=np.float64)
+    vel = np.asarray(vel, dtype=np.float64)
+    dist = np.sqrt(np.sum(rel * rel, axis=-1, keepdims=True))
+    speed = np.sqrt(np.sum(vel * vel, axis=-1, keepdims=True))
+    t = np.minimum(lead * dist / np.maximum(speed, 1e-9), max_lead_s)
+    return rel + vel * t
+
+
+def lead_pursuit(engine: SwarmEngine, allocation: np.ndarray, lead: float = 0.8, max_lead_s: float = 3.0) -> np.ndarray:
+    """:func:`pure_pursuit` towards the allocated evader's predicted position (:func:`lead_point`).
+
+    :param allocation: (B, I) int, each pursuer's evader (-1: none).
+    :return: (B, I, 2) velocities.
+    """
+    alloc = np.asarray(allocation)
+    pure_pursuit(engine, alloc)  # validates the allocation
+    safe = np.maximum(alloc, 0)
+    has = (alloc >= 0) & np.take_along_axis(engine.e_active, safe, axis=1)
+    e_pos = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
+    e_vel = np.take_along_axis(engine.e_vel, safe[..., None], axis=1)
+    aim = engine.p_pos + lead_point(e_pos - engine.p_pos, e_vel, lead, max_lead_s)
+    return _head_at(engine, aim, has)
+
+
 def allocation_gain(q: np.ndarray, miss: np.ndarray, evader_vmax: np.ndarray) -> np.ndarray:
     """Marginal gain of eq. 44 for adding pursuer i to evader j under eq. 43.
 
@@ -284,3 +318,35 @@ class StraightLinePursuit:
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         """SB3's ``predict`` signature: ``(action, None)``."""
         return self(observation), None
+
+
+#: columns of the allocated target's velocity in the lower observation (eq. 7)
+TARGET_VELOCITY_COLUMNS = slice(10, 12)
+
+
+class LeadPursuit(StraightLinePursuit):
+    """A lower policy for SwarmPath-v0 (ours): full speed at the allocated target's predicted
+    position (:func:`lead_point`), from its relative position (eq. 7 columns 2-3, /POS_SCALE) and
+    velocity (columns 10-11); ``(-1, 0)`` where there is no target. Needs ``D >= 12``.
+
+    :param lead: see :func:`lead_point`.
+    :param max_lead_s: longest lead time in seconds.
+    """
+
+    def __init__(self, lead: float = 0.8, max_lead_s: float = 3.0) -> None:
+        for name, v in (("lead", lead), ("max_lead_s", max_lead_s)):
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        self.lead, self.max_lead_s = float(lead), float(max_lead_s)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        from swarm_gym.observe import POS_SCALE
+
+        o = np.asarray(obs, dtype=np.float64)
+        if o.ndim not in (2, 3) or o.shape[-1] < 12:
+            raise ValueError(f"obs must have shape (I, D) or (B, I, D) with D >= 12, got {o.shape}")
+        if not np.all(np.isfinite(o)):
+            raise ValueError("obs contains NaN or inf")
+        rel = o[..., TARGET_COLUMNS]
+        aim = lead_point(rel * POS_SCALE, o[..., TARGET_VELOCITY_COLUMNS], self.lead, self.max_lead_s)
+        return heading_action(aim, np.any(rel != 0.0, axis=-1))

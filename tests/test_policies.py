@@ -11,9 +11,12 @@ from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe import lower_observation
 from swarm_gym.policies import (
     GreedyPursuit,
+    LeadPursuit,
     StraightLinePursuit,
     action_to_velocity,
     greedy_allocation,
+    lead_point,
+    lead_pursuit,
     nearest_chase,
     nearest_evader,
     pure_pursuit,
@@ -267,6 +270,37 @@ def test_straight_line_pursuit_on_observations_equals_pure_pursuit():
     single, state = pol.predict(obs[2], deterministic=True)
     assert state is None
     np.testing.assert_array_equal(single, act[2])
+
+
+def test_lead_point_by_hand():
+    # 10 m away, target at 2 m/s: lead 0.8 * 10 / 2 = 4 s, capped at 3 s -> 6 m ahead
+    np.testing.assert_allclose(lead_point(np.array([10.0, 0.0]), np.array([0.0, 2.0])), [10.0, 6.0])
+    # 2 m away, 4 m/s: 0.8 * 2 / 4 = 0.4 s -> 1.6 m ahead
+    np.testing.assert_allclose(lead_point(np.array([0.0, 2.0]), np.array([4.0, 0.0])), [1.6, 2.0])
+    # a standing target is aimed at where it is
+    np.testing.assert_allclose(lead_point(np.array([[3.0, 4.0]]), np.zeros((1, 2))), [[3.0, 4.0]])
+    np.testing.assert_allclose(lead_point(np.array([1.0, 1.0]), np.array([1.0, 0.0]), lead=0.0), [1.0, 1.0])
+
+
+def test_lead_pursuit_on_observations_equals_the_engine_version():
+    eng = SwarmEngine(preset("V10"), n_worlds=3, seed=5)
+    eng.reset()
+    for _ in range(30):
+        eng.step(nearest_chase(eng))
+    alloc = greedy_allocation(eng)
+    alloc[1, 2] = -1
+    act = LeadPursuit()(lower_observation(eng, alloc))
+    vel = lead_pursuit(eng, alloc)
+    np.testing.assert_allclose(action_to_velocity(act, eng.p_vmax), vel, atol=1e-5)
+    assert act[1, 2, 0] == -1.0
+    moving = eng.e_active & (np.linalg.norm(eng.e_vel, axis=-1) > 0.1)
+    assert moving.any() and not np.allclose(vel, pure_pursuit(eng, alloc))     # it does lead
+    with pytest.raises(ValueError, match="allocation"):
+        lead_pursuit(eng, np.full((3, 10), 99))
+    with pytest.raises(ValueError, match="D >= 12"):
+        LeadPursuit()(np.zeros((10, 8)))
+    with pytest.raises(ValueError, match="lead"):
+        LeadPursuit(lead=-1.0)
 
 
 @pytest.mark.parametrize("bad", [np.zeros(16), np.zeros((10, 3)), np.zeros((1, 2, 3, 16))])
