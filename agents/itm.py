@@ -72,8 +72,12 @@ class ITMConfig:
         start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
         and a model pre-trained only there allocates badly mid-game: 10% vs 44% V10 win rate with
         straight-line pursuit below it, 150 episodes each).
-    :param lower_warm_start: ``"pursuit"`` behaviour-clones straight-line pursuit before the lower
-        pre-training (ours); None starts from random actors as the paper does.
+    :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
+        (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
+        actors to it (see :func:`~agents.maddpg.pretrain.pretrain_lower`); ``"pursuit"`` clones
+        straight-line pursuit; None starts from random actors as the paper does. Quick preset, V10,
+        seed 0, 100 fixed instances: UQ-HRL wins 72% [62.5, 79.9] with ``"lead"``, 41% [31.9, 50.8]
+        with ``"pursuit"``.
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
@@ -112,7 +116,7 @@ class ITMConfig:
     fixed_h: int | None = None
     use_imve: bool = True
     upper_random_start: int = 150
-    lower_warm_start: str | None = "pursuit"
+    lower_warm_start: str | None = "lead"
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
     lower_noise: float = 0.05

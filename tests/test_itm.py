@@ -117,12 +117,12 @@ def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, caps
     assert cli.main(["demo", "--out", str(out.parent), "--no-train", "--n-instances", "4", "--no-progress"]) == 0
     text = capsys.readouterr().out
     table = (out.parent / "results.md").read_text()
-    for name in ("UQ-HRL", "nearest_chase", "greedy_pursuit", "stand_still"):
+    for name in ("UQ-HRL", "nearest_chase", "greedy_pursuit", "greedy_lead", "stand_still"):
         assert f"| {name} |" in table
     assert "episode of UQ-HRL" in text
     assert (out.parent / "episode.gif").is_file() and (out.parent / "trajectory.png").is_file()
     csv_rows = (out.parent / "results.csv").read_text().strip().splitlines()
-    assert len(csv_rows) == 5 and csv_rows[0].startswith("policy")
+    assert len(csv_rows) == 6 and csv_rows[0].startswith("policy")
 
 
 def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
