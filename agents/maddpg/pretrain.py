@@ -27,6 +27,7 @@ from torch.nn import functional as F
 from agents.maddpg.maddpg import MADDPG
 from agents.maddpg.policies import polar_features
 from swarm_gym.io import atomic_write, atomic_write_text
+from swarm_gym.policies import LeadPursuit, StraightLinePursuit
 
 EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (training uses other seeds)
 
@@ -34,8 +35,9 @@ LowerPolicy = Callable[[np.ndarray], np.ndarray]
 
 #: MADDPG arguments :func:`pretrain_lower` uses unless ``model_kwargs`` sets them (ours), with its
 #: default warm start and anchor, ``"lead"``: the residual head (headings turned by at most pi/4,
-#: RESIDUAL_SCALE) is first fitted to :class:`LeadPursuit` on its rollouts, then MADDPG trains it
-#: with the actor loss anchored to that teacher (TD3+BC style, alpha 20), 8-step returns at
+#: RESIDUAL_SCALE) is first fitted to :class:`~swarm_gym.policies.LeadPursuit` (aim at the
+#: evader's position in min(0.8 d / |v|, 3) s) on its rollouts, then MADDPG trains it with the
+#: actor loss anchored to that teacher (TD3+BC style, alpha 20), 8-step returns at
 #: gamma 0.9, critic targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q
 #: of about -500 otherwise) and exploration std 0.15 decaying to 0.05.
 #: Measured on V10 (bench/maddpg_vs_pursuit.py: 8 episodes x 8 worlds, 100 fixed instances,
@@ -191,33 +193,6 @@ def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Pa
     return png_path
 
 
-class LeadPursuit:
-    """A scripted teacher (ours): full speed at the allocated target's predicted position
-    ``p_j + v_j * min(lead * d / |v_j|, max_lead_s)`` (eq. 7 columns 2-3: target position relative
-    to the pursuer / POS_SCALE, columns 10-11: its velocity), straight-line pursuit's ``(-1, 0)``
-    where there is no target.
-
-    :param lead: lead time per metre of distance over the evader's speed.
-    :param max_lead_s: longest lead time in seconds.
-    """
-
-    def __init__(self, lead: float = 0.8, max_lead_s: float = 3.0) -> None:
-        self.lead = float(lead)
-        self.max_lead_s = float(max_lead_s)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        from swarm_gym.observe import POS_SCALE
-        from swarm_gym.policies import heading_action
-
-        o = np.asarray(obs, dtype=np.float64)
-        rel = o[..., 2:4] * POS_SCALE
-        vel = o[..., 10:12]
-        dist = np.linalg.norm(rel, axis=-1, keepdims=True)
-        speed = np.linalg.norm(vel, axis=-1, keepdims=True)
-        t = np.minimum(self.lead * dist / np.maximum(speed, 1e-9), self.max_lead_s)
-        return heading_action(rel + vel * t, np.any(o[..., 2:4] != 0.0, axis=-1))
-
-
 def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit_updates: int = 1500,
                     noise_std: float = 0.1, batch_size: int = 512, seed: int = 0) -> float:
     """Warm start (ours, not in the paper): roll ``teacher`` (e.g. straight-line pursuit) with
@@ -246,9 +221,7 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         obs = new_obs
     model._last_obs = obs  # the run goes on from here (learn(reset_num_timesteps=False))
     model._last_original_obs = obs
-    from swarm_gym.policies import StraightLinePursuit
-
-    if model.actor.action_head == "residual" and isinstance(teacher, StraightLinePursuit):
+    if model.actor.action_head == "residual" and type(teacher) is StraightLinePursuit:
         # the residual actor starts as straight-line pursuit: only the critics' data is needed
         model.actor_target.load_state_dict(model.actor.state_dict())
         return 0.0
@@ -314,10 +287,10 @@ def pretrain_lower(
     :param progress_bar: show SB3's progress bar.
     :param verbose: SB3 verbosity.
     :param checkpoint_freq: save a checkpoint every this many env steps (0: none).
-    :param warm_start: ``"lead"`` (default): roll :class:`LeadPursuit` with noise into the replay
-        buffer and behaviour-clone it (:func:`behaviour_clone`, ours); ``"pursuit"``: the same with
-        straight-line pursuit (the residual head is pursuit already, so only the rollouts are
-        kept); None: the paper's start from random actions.
+    :param warm_start: ``"lead"`` (default): roll :class:`~swarm_gym.policies.LeadPursuit` with
+        noise into the replay buffer and behaviour-clone it (:func:`behaviour_clone`, ours);
+        ``"pursuit"``: the same with straight-line pursuit (the residual head is pursuit already,
+        so only the rollouts are kept); None: the paper's start from random actions.
     :param warm_start_steps: vector steps of teacher rollouts for the warm start.
     :param anchor: ``"pursuit"`` or ``"lead"``: regularise the actors towards that scripted policy
         (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): ``"lead"`` after the lead
@@ -353,8 +326,6 @@ def pretrain_lower(
     if anchor is not None:
         if anchor not in ("pursuit", "lead"):
             raise ValueError(f"anchor must be None, 'pursuit' or 'lead', got {anchor!r}")
-        from swarm_gym.policies import StraightLinePursuit
-
         kwargs["anchor_policy"] = StraightLinePursuit() if anchor == "pursuit" else LeadPursuit()
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
                    verbose=verbose, **kwargs)
@@ -362,8 +333,6 @@ def pretrain_lower(
     if warm_start is not None:
         if warm_start not in ("pursuit", "lead"):
             raise ValueError(f"warm_start must be None, 'pursuit' or 'lead', got {warm_start!r}")
-        from swarm_gym.policies import StraightLinePursuit
-
         teacher = StraightLinePursuit() if warm_start == "pursuit" else LeadPursuit()
         bc_loss = behaviour_clone(model, teacher, env, steps=warm_start_steps, seed=seed)
         if verbose:
@@ -404,8 +373,6 @@ def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 1
 
     :param return_results: also return the two :func:`evaluate_lower` results and the differences.
     """
-    from swarm_gym.policies import StraightLinePursuit
-
     results = {
         "straight-line pursuit": evaluate_lower(StraightLinePursuit(), scenario, n_instances, seed, ability_obs,
                                                 per_instance=True, **overrides),
