@@ -13,8 +13,8 @@ learned policy is not better than pursuit on both by more than two standard erro
 Usage: ``python bench/maddpg_vs_pursuit.py [--episodes 8] [--n-envs 8] [--seed 0] [--out DIR]``
 (``--model PATH`` evaluates a saved model instead of training). Measured (8 episodes x 8 worlds,
 2-3 minutes of training on one thread): seed 0, path reward +294 +- 86 and collisions -98 +- 18;
-seed 1, +232 +- 75 and -82 +- 19 (both better by > 2 s.e.); the pursuit warm start: +14 +- 58
-and -24 +- 19.
+seed 1, +232 +- 75 and -82 +- 19; seed 2, +278 +- 83 and -82 +- 20 (all better by > 2 s.e.); the
+pursuit warm start: +14 +- 58 and -24 +- 19.
 """
 
 from __future__ import annotations
