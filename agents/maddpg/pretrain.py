@@ -367,31 +367,39 @@ def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
                          ability_obs: bool = False, return_results: bool = False,
                          **overrides: Any) -> str | tuple[str, dict[str, Any]]:
-    """The README table: the learned lower policy against straight-line pursuit on fixed instances,
-    followed by the paired differences (learned minus pursuit, same instances) of the path reward
+    """The README table: the learned lower policy against straight-line pursuit (and the lead-pursuit
+    teacher of the default warm start) on fixed instances, followed by the paired differences
+    (learned minus pursuit, and learned minus the teacher, same instances) of the path reward
     (eq. 13, sum per episode; higher is better) and of the collisions per episode (lower is better),
     each as mean +- standard error with its z = mean / se.
 
-    :param return_results: also return the two :func:`evaluate_lower` results and the differences.
+    :param return_results: also return the :func:`evaluate_lower` results and the differences
+        against pursuit (``"differences"``) and against the teacher (``"differences_teacher"``).
     """
     results = {
         "straight-line pursuit": evaluate_lower(StraightLinePursuit(), scenario, n_instances, seed, ability_obs,
                                                 per_instance=True, **overrides),
+        "lead pursuit (scripted teacher)": evaluate_lower(LeadPursuit(), scenario, n_instances, seed, ability_obs,
+                                                          per_instance=True, **overrides),
         "MADDPG (pre-trained)": evaluate_lower(model, scenario, n_instances, seed, ability_obs, per_instance=True,
                                                **overrides),
     }
-    base, learned = results["straight-line pursuit"], results["MADDPG (pre-trained)"]
-    diffs = {k: paired_difference(learned[f"instance_{k}"], base[f"instance_{k}"])
-             for k in ("path_reward", "collisions")}
-    lines = [comparison_table(results, n_instances, scenario), "",
-             f"Paired difference, MADDPG minus pursuit on the same {n_instances} instances (mean +- s.e.):", ""]
-    for k, label in (("path_reward", "path reward (sum, higher is better)"),
-                     ("collisions", "collisions per episode (lower is better)")):
-        m, se = diffs[k]
-        lines.append(f"- {label}: {m:+.1f} +- {se:.1f} (z = {m / max(se, 1e-12):+.1f})")
+    learned = results["MADDPG (pre-trained)"]
+    out: dict[str, Any] = {"results": results}
+    lines = [comparison_table(results, n_instances, scenario)]
+    for key, ref, name in (("differences", "straight-line pursuit", "pursuit"),
+                           ("differences_teacher", "lead pursuit (scripted teacher)", "the lead-pursuit teacher")):
+        diffs = {k: paired_difference(learned[f"instance_{k}"], results[ref][f"instance_{k}"])
+                 for k in ("path_reward", "collisions")}
+        out[key] = diffs
+        lines += ["", f"Paired difference, MADDPG minus {name} on the same {n_instances} instances (mean +- s.e.):", ""]
+        for k, label in (("path_reward", "path reward (sum, higher is better)"),
+                         ("collisions", "collisions per episode (lower is better)")):
+            m, se = diffs[k]
+            lines.append(f"- {label}: {m:+.1f} +- {se:.1f} (z = {m / max(se, 1e-12):+.1f})")
     text = "\n".join(lines)
     if return_results:
-        return text, {"results": results, "differences": diffs}
+        return text, out
     return text
 
 
