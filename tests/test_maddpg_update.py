@@ -184,3 +184,20 @@ def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation:
         th.testing.assert_close(critic.q_own_action(obs, act, own), want_own, rtol=1e-5, atol=1e-5)
         want_raw = th.stack([stack(obs[:, i], actor.layers, int(actor.groups[i])) for i in range(n)], dim=1)
         th.testing.assert_close(actor.raw(obs), want_raw, rtol=1e-5, atol=1e-5)
+
+
+def test_polyak_update_equals_sb3s() -> None:
+    from stable_baselines3.common.utils import polyak_update as sb3_polyak
+
+    from agents.maddpg.maddpg import polyak_update
+
+    gen = th.Generator().manual_seed(5)
+    src = [th.randn(4, 3, generator=gen), th.randn(7, generator=gen)]
+    a = [th.randn(4, 3, generator=gen), th.randn(7, generator=gen)]
+    b = [t.clone() for t in a]
+    polyak_update(src, a, 0.01)
+    sb3_polyak(src, b, 0.01)
+    for x, y in zip(a, b, strict=True):
+        th.testing.assert_close(x, y, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="targets"):
+        polyak_update(src, a[:1], 0.01)

@@ -163,6 +163,11 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self._current_active = np.where(done_b[:, None], True, next_active & active)
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
+        """A tensor on the buffer's device; on the CPU without a copy by default: every sampled array
+        is a fresh result of fancy indexing or arithmetic, so it shares no memory with the storage."""
+        return super().to_torch(array, copy=copy)
+
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
         # SB3 draws from the global generator seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002

@@ -18,7 +18,7 @@ from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import polyak_update, safe_mean
+from stable_baselines3.common.utils import safe_mean
 from torch.nn import functional as F
 
 from agents.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
@@ -46,6 +46,15 @@ def clip_grad_norm_per_group(parameters: Any, max_norm: float, eps: float = 1e-6
     for g in grads:
         g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
     return norms
+
+
+@th.no_grad()
+def polyak_update(params: Any, target_params: Any, tau: float) -> None:
+    """SB3's ``polyak_update`` (``target <- (1 - tau) target + tau param``) as one fused foreach lerp."""
+    targets, sources = list(target_params), list(params)
+    if len(targets) != len(sources):
+        raise ValueError(f"polyak_update: {len(sources)} parameters but {len(targets)} targets")
+    th._foreach_lerp_(targets, sources, tau)
 
 
 class MADDPG(OffPolicyAlgorithm):
