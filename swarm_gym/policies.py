@@ -123,6 +123,15 @@ def pure_pursuit(engine: SwarmEngine, allocation: np.ndarray) -> np.ndarray:
         target, and frozen pursuers, get zero velocity.
     :return: (B, I, 2) velocities.
     """
+    alloc = _checked_allocation(engine, allocation)
+    safe = np.maximum(alloc, 0)
+    has = (alloc >= 0) & np.take_along_axis(engine.e_active, safe, axis=1)
+    target = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
+    return _head_at(engine, target, has)
+
+
+def _checked_allocation(engine: SwarmEngine, allocation: np.ndarray) -> np.ndarray:
+    """``allocation`` as an array, after checking its shape (B, I), integer dtype and range [-1, J)."""
     alloc = np.asarray(allocation)
     expected = (engine.n_worlds, engine.n_pursuers)
     if alloc.shape != expected:
@@ -131,10 +140,7 @@ def pure_pursuit(engine: SwarmEngine, allocation: np.ndarray) -> np.ndarray:
         raise ValueError(f"allocation must be an integer array, got dtype {alloc.dtype}")
     if np.any(alloc >= engine.n_evaders) or np.any(alloc < -1):
         raise ValueError(f"allocation entries must lie in [-1, {engine.n_evaders - 1}]")
-    safe = np.maximum(alloc, 0)
-    has = (alloc >= 0) & np.take_along_axis(engine.e_active, safe, axis=1)
-    target = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
-    return _head_at(engine, target, has)
+    return alloc
 
 
 def lead_point(rel: np.ndarray, vel: np.ndarray, lead: float = 0.8, max_lead_s: float = 3.0) -> np.ndarray:
@@ -161,8 +167,7 @@ def lead_pursuit(engine: SwarmEngine, allocation: np.ndarray, lead: float = 0.8,
     :param allocation: (B, I) int, each pursuer's evader (-1: none).
     :return: (B, I, 2) velocities.
     """
-    alloc = np.asarray(allocation)
-    pure_pursuit(engine, alloc)  # validates the allocation
+    alloc = _checked_allocation(engine, allocation)
     safe = np.maximum(alloc, 0)
     has = (alloc >= 0) & np.take_along_axis(engine.e_active, safe, axis=1)
     e_pos = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
@@ -305,13 +310,19 @@ class StraightLinePursuit:
     observation and on a batch ``(B, I, D)``; ``D >= 4`` (16, or 18 with ability features).
     """
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    #: observation columns the policy reads
+    min_obs_dim = 4
+
+    def _checked(self, obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float64)
-        if o.ndim not in (2, 3) or o.shape[-1] < 4:
-            raise ValueError(f"obs must have shape (I, D) or (B, I, D) with D >= 4, got {o.shape}")
+        if o.ndim not in (2, 3) or o.shape[-1] < self.min_obs_dim:
+            raise ValueError(f"obs must have shape (I, D) or (B, I, D) with D >= {self.min_obs_dim}, got {o.shape}")
         if not np.all(np.isfinite(o)):
             raise ValueError("obs contains NaN or inf")
-        rel = o[..., TARGET_COLUMNS]
+        return o
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        rel = self._checked(obs)[..., TARGET_COLUMNS]
         return heading_action(rel, np.any(rel != 0.0, axis=-1))
 
     def predict(self, observation: np.ndarray, state: object = None, episode_start: np.ndarray | None = None,
@@ -339,14 +350,12 @@ class LeadPursuit(StraightLinePursuit):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         self.lead, self.max_lead_s = float(lead), float(max_lead_s)
 
+    min_obs_dim = 12
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         from swarm_gym.observe import POS_SCALE
 
-        o = np.asarray(obs, dtype=np.float64)
-        if o.ndim not in (2, 3) or o.shape[-1] < 12:
-            raise ValueError(f"obs must have shape (I, D) or (B, I, D) with D >= 12, got {o.shape}")
-        if not np.all(np.isfinite(o)):
-            raise ValueError("obs contains NaN or inf")
+        o = self._checked(obs)
         rel = o[..., TARGET_COLUMNS]
         aim = lead_point(rel * POS_SCALE, o[..., TARGET_VELOCITY_COLUMNS], self.lead, self.max_lead_s)
         return heading_action(aim, np.any(rel != 0.0, axis=-1))

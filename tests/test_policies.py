@@ -254,12 +254,17 @@ def test_greedy_pursuit_refresh_on_loss_replaces_lost_targets():
 
 
 # --------------------------------------------------------------------------------------------
-def test_straight_line_pursuit_on_observations_equals_pure_pursuit():
-    eng = SwarmEngine(preset("V10"), n_worlds=3, seed=4)
+def mid_game(seed: int) -> tuple[SwarmEngine, np.ndarray]:
+    """Three V10 worlds after 30 steps of nearest-chase, and their greedy allocation."""
+    eng = SwarmEngine(preset("V10"), n_worlds=3, seed=seed)
     eng.reset()
     for _ in range(30):
         eng.step(nearest_chase(eng))
-    alloc = greedy_allocation(eng)
+    return eng, greedy_allocation(eng)
+
+
+def test_straight_line_pursuit_on_observations_equals_pure_pursuit():
+    eng, alloc = mid_game(4)
     alloc[0, 1] = -1                                       # a pursuer without target
     obs = lower_observation(eng, alloc)
     pol = StraightLinePursuit()
@@ -283,11 +288,7 @@ def test_lead_point_by_hand():
 
 
 def test_lead_pursuit_on_observations_equals_the_engine_version():
-    eng = SwarmEngine(preset("V10"), n_worlds=3, seed=5)
-    eng.reset()
-    for _ in range(30):
-        eng.step(nearest_chase(eng))
-    alloc = greedy_allocation(eng)
+    eng, alloc = mid_game(5)
     alloc[1, 2] = -1
     act = LeadPursuit()(lower_observation(eng, alloc))
     vel = lead_pursuit(eng, alloc)
