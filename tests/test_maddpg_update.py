@@ -201,3 +201,27 @@ def test_polyak_update_equals_sb3s() -> None:
         th.testing.assert_close(x, y, rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="targets"):
         polyak_update(src, a[:1], 0.01)
+
+
+def test_relative_critic_features_by_hand_and_in_the_actor_loss() -> None:
+    from agents.maddpg.policies import CentralCritic, relative_polar_features
+
+    obs = th.zeros(1, 2, 16)
+    obs[0, 0, 2:4] = th.tensor([0.0, 0.5])     # agent 0's target straight up: bearing pi/2
+    act = th.tensor([[[0.3, 0.5], [1.0, -1.0]]])  # agent 0 heads up (psi = pi/2); agent 1 has no target
+    f = relative_polar_features(act, obs)
+    th.testing.assert_close(f[0, 0], th.tensor([0.3, 1.0, 0.0]), atol=1e-6, rtol=0)
+    th.testing.assert_close(f[0, 1], th.tensor([1.0, -1.0, 0.0]), atol=1e-6, rtol=0)   # psi = -pi, bearing 0
+    critic = CentralCritic(2, 16, 2, [8], action_features="relative")
+    gen = th.Generator().manual_seed(0)
+    o = th.randn(5, 2, 16, generator=gen)
+    a = th.rand(5, 2, 2, generator=gen) * 2 - 1
+    own = th.rand(5, 2, 2, generator=gen) * 2 - 1
+    with th.no_grad():
+        mixed0, mixed1 = a.clone(), a.clone()
+        mixed0[:, 0], mixed1[:, 1] = own[:, 0], own[:, 1]
+        want = th.stack([critic(o, mixed0)[:, 0], critic(o, mixed1)[:, 1]], dim=1)
+        th.testing.assert_close(critic.q_own_action(o, a, own), want, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="critic_features"):
+        _model().policy.__class__(_model().observation_space, _model().action_space, lambda _: 1e-3,
+                                  critic_features="angles")

@@ -349,7 +349,7 @@ class MADDPG(OffPolicyAlgorithm):
             anchor = th.as_tensor(np.asarray(self.anchor_policy(data.observations.cpu().numpy())),
                                   dtype=th.float32, device=self.device)
             feat = self.critic._features
-            dev = ((feat(own) - feat(anchor)) ** 2).sum(-1)
+            dev = ((feat(own, data.observations) - feat(anchor, data.observations)) ** 2).sum(-1)
             scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
             actor_loss = self._masked_mean(-scale * q_own + dev, mask)
         if self.correction_penalty > 0 and self.actor.action_head == "residual":

@@ -40,6 +40,7 @@ from torch import nn
 SHARE_MODES = ("per_agent", "level", "all")
 ACTION_HEADS = ("tanh", "polar", "residual")
 TRAIN_DTYPES = ("auto", "float32", "bfloat16")
+CRITIC_FEATURES = ("raw", "polar", "relative")
 
 
 def native_bf16_matmul(device: th.device | str = "cpu") -> bool:
@@ -157,6 +158,17 @@ def residual_action(obs: th.Tensor, correction: th.Tensor, speed_scale: float, h
                     th.tensor([-1.0, 0.0], dtype=obs.dtype, device=obs.device))
 
 
+def relative_polar_features(a: th.Tensor, obs: th.Tensor) -> th.Tensor:
+    """Critic features of (|v|, psi) actions relative to the bearing beta of the allocated target
+    (eq. 7 columns 2-3; 0 without a target): (a0, cos(pi a1 - beta), sin(pi a1 - beta)). Ours: how
+    far a pursuer turns away from its target, directly, instead of an angle difference the critic
+    would have to compose from two inputs."""
+    rel = obs[..., TARGET_COLUMNS]
+    beta = th.atan2(rel[..., 1], rel[..., 0])
+    psi = math.pi * a[..., 1] - beta
+    return th.stack([a[..., 0], th.cos(psi), th.sin(psi)], dim=-1)
+
+
 def polar_features(a: th.Tensor) -> th.Tensor:
     """Critic features of (|v|, psi) actions: (a0, cos(pi a1), sin(pi a1)), continuous across psi = +-pi."""
     psi = math.pi * a[..., 1]
@@ -256,7 +268,8 @@ class CentralCritic(nn.Module):
     :param act_dim: columns of one action row.
     :param net_arch: hidden layer sizes.
     :param activation_fn: hidden activation.
-    :param action_features: ``"raw"`` or ``"polar"`` (:func:`polar_features`, act_dim must be 2).
+    :param action_features: ``"raw"``, ``"polar"`` (:func:`polar_features`, act_dim must be 2) or
+        ``"relative"`` (:func:`relative_polar_features`, act_dim 2, obs_dim >= 4).
     :param compute_dtype: dtype of the matmuls of every layer but the last (``th.bfloat16``:
         mixed precision, see :func:`resolve_train_dtype`); weights, gradients, the Q outputs and
         the losses stay float32.
@@ -271,15 +284,19 @@ class CentralCritic(nn.Module):
             raise ValueError("net_arch of the critic needs at least one hidden layer")
         self.action_features = action_features
         self.n_agents, self.obs_dim = n_agents, obs_dim
-        self.act_dim = act_dim + (1 if action_features == "polar" else 0)   # feature columns per agent
+        self.act_dim = act_dim + (0 if action_features == "raw" else 1)     # feature columns per agent
         in_dim = n_agents * (obs_dim + self.act_dim)
         sizes = [in_dim, *net_arch, 1]
         self.layers = nn.ModuleList(StackedLinear(n_agents, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
         self.activation = activation_fn()
         self.optimizer: th.optim.Optimizer
 
-    def _features(self, actions: th.Tensor) -> th.Tensor:
-        return polar_features(actions) if self.action_features == "polar" else actions
+    def _features(self, actions: th.Tensor, obs: th.Tensor) -> th.Tensor:
+        if self.action_features == "polar":
+            return polar_features(actions)
+        if self.action_features == "relative":
+            return relative_polar_features(actions, obs)
+        return actions
 
     def _first(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """First-layer pre-activations of every critic, feature-major (I, H, B).
@@ -289,7 +306,7 @@ class CentralCritic(nn.Module):
         of ones, so no full-size bias copy is made)."""
         cd = self.compute_dtype
         ones = obs.new_ones(obs.shape[0], 1, dtype=cd)
-        x = th.cat([obs.flatten(1).to(cd), self._features(actions).flatten(1).to(cd), ones], dim=1)  # (B, X+1)
+        x = th.cat([obs.flatten(1).to(cd), self._features(actions, obs).flatten(1).to(cd), ones], dim=1)
         first = self.layers[0]
         n, x_dim, h = first.weight.shape
         w = th.cat([first.weight.transpose(1, 2), first.bias.unsqueeze(-1)], dim=2).reshape(n * h, x_dim + 1)
@@ -329,7 +346,7 @@ class CentralCritic(nn.Module):
         w_act = self.layers[0].weight[:, n * d:, :].reshape(n, n, a, -1)         # (critic, slot, A, H)
         idx = th.arange(n, device=obs.device)
         w_own = w_act[idx, idx]                                                  # (I, A, H)
-        delta = (self._features(own) - self._features(actions)).permute(1, 2, 0)  # (I, A, B)
+        delta = (self._features(own, obs) - self._features(actions, obs)).permute(1, 2, 0)  # (I, A, B)
         cd = self.compute_dtype
         return self._rest(th.baddbmm(base, w_own.transpose(1, 2).to(cd), delta.to(cd)))
 
@@ -351,6 +368,9 @@ class MADDPGPolicy(BasePolicy):
     :param residual_scale: (speed_scale, heading_scale) of the residual head: a positive speed
         correction lowers a0 by up to ``speed_scale`` (1: down to half speed, 2: to a stop; a
         negative one stays at full speed) and the heading turns by up to ``heading_scale * pi``.
+    :param critic_features: the critics' action features, ``"raw"``, ``"polar"`` or ``"relative"``
+        (headings relative to the bearing of the allocated target, :func:`relative_polar_features`);
+        None (default): ``"polar"`` for the polar and residual heads, ``"raw"`` otherwise.
     :param train_dtype: matmul dtype of MADDPG's update (critics, and the actors inside the update),
         ``"auto"`` (default), ``"float32"`` or ``"bfloat16"`` (see :func:`resolve_train_dtype`);
         acting is always float32.
@@ -375,6 +395,7 @@ class MADDPGPolicy(BasePolicy):
         action_head: str = "tanh",
         residual_scale: tuple[float, float] = (1.0, 0.5),
         train_dtype: str = "auto",
+        critic_features: str | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -398,6 +419,11 @@ class MADDPGPolicy(BasePolicy):
                              f"got {observation_space.shape}")
         if train_dtype not in TRAIN_DTYPES:
             raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
+        if critic_features not in (None, *CRITIC_FEATURES):
+            raise ValueError(f"critic_features must be None or one of {CRITIC_FEATURES}, got {critic_features!r}")
+        if critic_features in ("polar", "relative") and action_space.shape[1] != 2:
+            raise ValueError(f"critic_features={critic_features!r} needs (n_agents, 2) actions, "
+                             f"got {action_space.shape}")
         rs = tuple(float(x) for x in residual_scale)
         if len(rs) != 2 or not all(np.isfinite(x) and x > 0 for x in rs):
             raise ValueError(f"residual_scale must be two finite numbers > 0, got {residual_scale!r}")
@@ -416,6 +442,7 @@ class MADDPGPolicy(BasePolicy):
         self.action_head = action_head
         self.residual_scale = rs
         self.train_dtype = train_dtype
+        self.critic_features = critic_features
         self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
         self.act_dim = int(action_space.shape[1])
         self._actor_arch, self._critic_arch = actor_arch, critic_arch
@@ -442,7 +469,7 @@ class MADDPGPolicy(BasePolicy):
                                self.residual_scale).to(self.device)
 
     def _make_critic(self) -> CentralCritic:
-        features = "polar" if self.action_head in ("polar", "residual") else "raw"
+        features = self.critic_features or ("polar" if self.action_head in ("polar", "residual") else "raw")
         return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch, self.activation_fn,
                              features, resolve_train_dtype(self.train_dtype, self.device)).to(self.device)
 
@@ -473,6 +500,7 @@ class MADDPGPolicy(BasePolicy):
         data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
                          n_ability_levels=self.n_ability_levels, action_head=self.action_head,
                          residual_scale=self.residual_scale, train_dtype=self.train_dtype,
+                         critic_features=self.critic_features,
                          optimizer_class=self.optimizer_class,
                          optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))
         return data
