@@ -12,7 +12,10 @@ action features (evader j's p, v, v_max) and what the allocation looks like from
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,157 +76,157 @@ def nearest_obstacle(engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
     return np.argmin(d, axis=2), np.min(d, axis=2)
 
 
-_LOWER_KERNEL: list[object] = []
+def _numba_kernel(build: Callable[[Callable[..., Any]], object]) -> Callable[[], object | None]:
+    """A lazy accessor for a compiled kernel: the first call compiles ``build(njit)``, later calls
+    reuse it; None when numba does not import (the numpy path is then the one that runs)."""
+
+    @functools.cache
+    def get() -> object | None:
+        try:
+            from numba import njit
+        except ImportError:
+            return None
+        return build(njit)
+
+    get.__doc__ = build.__doc__
+    return get
 
 
-def _lower_kernel() -> object | None:
+@_numba_kernel
+def _lower_kernel(njit: Callable[..., Any]) -> object:
     """The compiled eq.-7 builder (numba, ``cache=True``), None when numba does not import.
 
     Per pursuer it runs the numpy path's operations in the same order (distances as
     ``sqrt(dx * dx + dy * dy)``, first index of the minimum, ``((x * m) - p) * m / POS_SCALE``,
     the product with ``p_active`` in float64, then float32), so both give the same bytes.
     """
-    if not _LOWER_KERNEL:
-        try:
-            from numba import njit
-        except ImportError:
-            _LOWER_KERNEL.append(None)
-            return None
 
-        @njit(cache=True)
-        def kernel(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, p_active, e_active, alloc, half, cap, vmax,
-                   nn_in, no_in, use_nn, use_no, out):  # pragma: no cover - compiled
-            n_b, n_i = p_pos.shape[0], p_pos.shape[1]
-            n_k = o_pos.shape[1]
-            ability = out.shape[2] > 16
-            for b in range(n_b):
-                for i in range(n_i):
-                    px, py = p_pos[b, i, 0], p_pos[b, i, 1]
-                    if use_nn:
-                        nn = nn_in[b, i]
+    @njit(cache=True)
+    def kernel(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, p_active, e_active, alloc, half, cap, vmax,
+               nn_in, no_in, use_nn, use_no, out):  # pragma: no cover - compiled
+        n_b, n_i = p_pos.shape[0], p_pos.shape[1]
+        n_k = o_pos.shape[1]
+        ability = out.shape[2] > 16
+        for b in range(n_b):
+            for i in range(n_i):
+                px, py = p_pos[b, i, 0], p_pos[b, i, 1]
+                if use_nn:
+                    nn = nn_in[b, i]
+                else:
+                    nn, best = 0, np.inf
+                    for k in range(n_i):
+                        dx = px - p_pos[b, k, 0]
+                        dy = py - p_pos[b, k, 1]
+                        dd = math.sqrt(dx * dx + dy * dy) if (p_active[b, k] and k != i) else np.inf
+                        if dd < best:
+                            nn, best = k, dd
+                    if not math.isfinite(best):
+                        nn = -1
+                if n_k == 0:
+                    no = -1
+                elif use_no:
+                    no = no_in[b, i]
+                else:
+                    no, best = 0, np.inf
+                    for k in range(n_k):
+                        dx = px - o_pos[b, k, 0]
+                        dy = py - o_pos[b, k, 1]
+                        dd = math.sqrt(dx * dx + dy * dy)
+                        if dd < best or k == 0:
+                            no, best = k, dd
+                act = 1.0 if p_active[b, i] else 0.0
+                a = alloc[b, i]
+                sa = a if a > 0 else 0
+                m = 1.0 if (a >= 0 and e_active[b, sa]) else 0.0
+                sn = nn if nn > 0 else 0
+                mn = 1.0 if nn >= 0 else 0.0
+                so = no if no > 0 else 0
+                mo = 1.0 if no >= 0 else 0.0
+                row = out[b, i]
+                for c in range(2):
+                    pc = p_pos[b, i, c]
+                    row[c] = (pc / half[c]) * act
+                    row[2 + c] = (((e_pos[b, sa, c] * m) - pc) * m / 10.0) * act
+                    row[4 + c] = (((p_pos[b, sn, c] * mn) - pc) * mn / 10.0) * act
+                    row[8 + c] = p_vel[b, i, c] * act
+                    row[10 + c] = (e_vel[b, sa, c] * m) * act
+                    row[12 + c] = (p_vel[b, sn, c] * mn) * act
+                    if n_k:
+                        row[6 + c] = (((o_pos[b, so, c] * mo) - pc) * mo / 10.0) * act
+                        row[14 + c] = (o_vel[b, so, c] * mo) * act
                     else:
-                        nn, best = 0, np.inf
-                        for k in range(n_i):
-                            dx = px - p_pos[b, k, 0]
-                            dy = py - p_pos[b, k, 1]
-                            dd = math.sqrt(dx * dx + dy * dy) if (p_active[b, k] and k != i) else np.inf
-                            if dd < best:
-                                nn, best = k, dd
-                        if not math.isfinite(best):
-                            nn = -1
-                    if n_k == 0:
-                        no = -1
-                    elif use_no:
-                        no = no_in[b, i]
-                    else:
-                        no, best = 0, np.inf
-                        for k in range(n_k):
-                            dx = px - o_pos[b, k, 0]
-                            dy = py - o_pos[b, k, 1]
-                            dd = math.sqrt(dx * dx + dy * dy)
-                            if dd < best or k == 0:
-                                no, best = k, dd
-                    act = 1.0 if p_active[b, i] else 0.0
-                    a = alloc[b, i]
-                    sa = a if a > 0 else 0
-                    m = 1.0 if (a >= 0 and e_active[b, sa]) else 0.0
-                    sn = nn if nn > 0 else 0
-                    mn = 1.0 if nn >= 0 else 0.0
-                    so = no if no > 0 else 0
-                    mo = 1.0 if no >= 0 else 0.0
-                    row = out[b, i]
-                    for c in range(2):
-                        pc = p_pos[b, i, c]
-                        row[c] = (pc / half[c]) * act
-                        row[2 + c] = (((e_pos[b, sa, c] * m) - pc) * m / 10.0) * act
-                        row[4 + c] = (((p_pos[b, sn, c] * mn) - pc) * mn / 10.0) * act
-                        row[8 + c] = p_vel[b, i, c] * act
-                        row[10 + c] = (e_vel[b, sa, c] * m) * act
-                        row[12 + c] = (p_vel[b, sn, c] * mn) * act
-                        if n_k:
-                            row[6 + c] = (((o_pos[b, so, c] * mo) - pc) * mo / 10.0) * act
-                            row[14 + c] = (o_vel[b, so, c] * mo) * act
-                        else:
-                            row[6 + c] = 0.0 * act
-                            row[14 + c] = 0.0 * act
-                    if ability:
-                        row[16] = cap[i] * act
-                        row[17] = vmax[i] * act
+                        row[6 + c] = 0.0 * act
+                        row[14 + c] = 0.0 * act
+                if ability:
+                    row[16] = cap[i] * act
+                    row[17] = vmax[i] * act
 
-        _LOWER_KERNEL.append(kernel)
-    return _LOWER_KERNEL[0]
+    return kernel
 
 
 _NO_INDEX = np.zeros((0, 0), dtype=np.int64)
 _NO_QBAR = np.zeros((0, 0))
-_ALLOC_KERNEL: list[object] = []
 
 
-def _alloc_kernel() -> object | None:
+@_numba_kernel
+def _alloc_kernel(njit: Callable[..., Any]) -> object:
     """The compiled candidate-row builder of :func:`alloc_features` (numba), None without numba.
 
     The numpy path's float64 expressions in the same order (eq. 42's product in pursuer order,
     ``((1 - qbar) * q_ij) * v_max,j``, the product with the mask, then float32): the same bytes."""
-    if not _ALLOC_KERNEL:
-        try:
-            from numba import njit
-        except ImportError:
-            _ALLOC_KERNEL.append(None)
-            return None
 
-        @njit(cache=True)
-        def kernel(p_pos, p_vel, e_pos, e_vel, e_active, half, cap, p_vmax, e_vmax, pursuer, allocation, q,
-                   qbar_in, use_qbar, out):  # pragma: no cover - compiled
-            n_b, n_i, n_j = allocation.shape[0], allocation.shape[1], allocation.shape[2]
-            for b in range(n_b):
-                i0 = pursuer[b]
-                px, py = p_pos[b, i0, 0], p_pos[b, i0, 1]
-                allocated = 0
-                for i in range(n_i):
-                    for j in range(n_j):
-                        if allocation[b, i, j]:
-                            allocated += 1
-                            break
-                progress = allocated / n_i
+    @njit(cache=True)
+    def kernel(p_pos, p_vel, e_pos, e_vel, e_active, half, cap, p_vmax, e_vmax, pursuer, allocation, q,
+               qbar_in, use_qbar, out):  # pragma: no cover - compiled
+        n_b, n_i, n_j = allocation.shape[0], allocation.shape[1], allocation.shape[2]
+        for b in range(n_b):
+            i0 = pursuer[b]
+            px, py = p_pos[b, i0, 0], p_pos[b, i0, 1]
+            allocated = 0
+            for i in range(n_i):
                 for j in range(n_j):
-                    if use_qbar:
-                        qbar = qbar_in[b, j]
-                    else:
-                        miss = 1.0
-                        for i in range(n_i):
-                            if allocation[b, i, j]:
-                                miss = miss * (1.0 - q[b, i, j])
-                        qbar = 1.0 - miss
-                    count = 0
+                    if allocation[b, i, j]:
+                        allocated += 1
+                        break
+            progress = allocated / n_i
+            for j in range(n_j):
+                if use_qbar:
+                    qbar = qbar_in[b, j]
+                else:
+                    miss = 1.0
                     for i in range(n_i):
                         if allocation[b, i, j]:
-                            count += 1
-                    m = 1.0 if e_active[b, j] else 0.0
-                    rx, ry = e_pos[b, j, 0] - px, e_pos[b, j, 1] - py
-                    qi = q[b, i0, j]
-                    row = out[b, j]
-                    row[0] = (px / half[0]) * m
-                    row[1] = (py / half[1]) * m
-                    row[2] = p_vel[b, i0, 0] * m
-                    row[3] = p_vel[b, i0, 1] * m
-                    row[4] = cap[i0] * m
-                    row[5] = p_vmax[i0] * m
-                    row[6] = (e_pos[b, j, 0] / half[0]) * m
-                    row[7] = (e_pos[b, j, 1] / half[1]) * m
-                    row[8] = e_vel[b, j, 0] * m
-                    row[9] = e_vel[b, j, 1] * m
-                    row[10] = e_vmax[j] * m
-                    row[11] = (rx / 10.0) * m
-                    row[12] = (ry / 10.0) * m
-                    row[13] = (math.sqrt(rx * rx + ry * ry) / 10.0) * m
-                    row[14] = qi * m
-                    row[15] = qbar * m
-                    row[16] = (count / n_i) * m
-                    row[17] = ((1.0 - qbar) * qi * e_vmax[j]) * m
-                    row[18] = progress * m
+                            miss = miss * (1.0 - q[b, i, j])
+                    qbar = 1.0 - miss
+                count = 0
+                for i in range(n_i):
+                    if allocation[b, i, j]:
+                        count += 1
+                m = 1.0 if e_active[b, j] else 0.0
+                rx, ry = e_pos[b, j, 0] - px, e_pos[b, j, 1] - py
+                qi = q[b, i0, j]
+                row = out[b, j]
+                row[0] = (px / half[0]) * m
+                row[1] = (py / half[1]) * m
+                row[2] = p_vel[b, i0, 0] * m
+                row[3] = p_vel[b, i0, 1] * m
+                row[4] = cap[i0] * m
+                row[5] = p_vmax[i0] * m
+                row[6] = (e_pos[b, j, 0] / half[0]) * m
+                row[7] = (e_pos[b, j, 1] / half[1]) * m
+                row[8] = e_vel[b, j, 0] * m
+                row[9] = e_vel[b, j, 1] * m
+                row[10] = e_vmax[j] * m
+                row[11] = (rx / 10.0) * m
+                row[12] = (ry / 10.0) * m
+                row[13] = (math.sqrt(rx * rx + ry * ry) / 10.0) * m
+                row[14] = qi * m
+                row[15] = qbar * m
+                row[16] = (count / n_i) * m
+                row[17] = ((1.0 - qbar) * qi * e_vmax[j]) * m
+                row[18] = progress * m
 
-        _ALLOC_KERNEL.append(kernel)
-    return _ALLOC_KERNEL[0]
+    return kernel
 
 
 def lower_observation(engine: SwarmEngine, allocation: np.ndarray, ability: bool = False,
