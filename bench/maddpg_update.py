@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -34,7 +33,7 @@ from agents.maddpg.policies import native_bf16_matmul
 from swarm_gym.envs.path import SwarmPathVecEnv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import environment_lines, markdown_table, set_threads, write_result  # noqa: E402
+from _common import environment_lines, markdown_table, set_threads, time_interleaved, write_result  # noqa: E402
 
 
 def fill_buffer(model: MADDPG, n: int, rng: np.random.Generator) -> None:
@@ -149,20 +148,6 @@ def check_same_update(model: MADDPG, ref: LoopMADDPG, batch: int) -> float:
     return max_param_gap(ref, model)
 
 
-def time_interleaved(fns: dict[str, Callable[[], None]], repeats: int) -> dict[str, float]:
-    """Median ms per call of each function, timed in turn within every repeat (so a load change on a
-    shared machine hits all of them alike)."""
-    for fn in fns.values():
-        fn()  # warm-up
-    times: dict[str, list[float]] = {k: [] for k in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {k: 1000.0 * float(np.median(v)) for k, v in times.items()}
-
-
 def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[str, float]:
     """Check the batched float32 update against the loop, then time the loop and both batched dtypes."""
     from stable_baselines3.common.logger import Logger
@@ -191,7 +176,9 @@ def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[
     if native_bf16_matmul("cpu"):
         model_bf16 = make("bfloat16")
         fns["bfloat16"] = lambda: model_bf16.train(gradient_steps=1, batch_size=batch)
-    out = time_interleaved(fns, repeats)
+    # one call per batch, the cases in turn (a load change hits all of them alike)
+    timed = time_interleaved({k: (fn, False) for k, fn in fns.items()}, min_time=1e-9, repeats=repeats)
+    out = {k: 1000.0 * t.median for k, t in timed.items()}
     out["gap"] = gap
     return out
 
