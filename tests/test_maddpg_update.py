@@ -122,8 +122,9 @@ def test_q_own_action_with_given_base_equals_recomputed() -> None:
 
 
 def test_scalar_head_gradients() -> None:
-    """The critics' custom last layer: exact gradients in float64 (gradcheck), and in bfloat16 the
-    same gradients as autograd through a cast and a matmul, to bfloat16 rounding."""
+    """The critics' custom last layer: exact gradients in float64 (gradcheck); in bfloat16 a float32
+    output within bfloat16 rounding of the float32 sum (weights and the weighted sum rounded,
+    bias not), and the same gradients as autograd through a cast and a matmul, to bfloat16 rounding."""
     from agents.maddpg.policies import _ScalarHead
 
     gen = th.Generator().manual_seed(0)
@@ -140,7 +141,10 @@ def test_scalar_head_gradients() -> None:
     grads = th.autograd.grad(out, (hb, w32, b32), g)
     ref_out = th.baddbmm(b32.unsqueeze(-1), w32.transpose(1, 2), hb.float())
     ref = th.autograd.grad(ref_out, (hb, w32, b32), g)
-    th.testing.assert_close(out, ref_out)
+    bound = 2.0 ** -8 * th.bmm(w32.abs().transpose(1, 2), hb.float().abs())
+    assert bool(((out - ref_out).abs() <= bound + 1e-6).all())
+    assert float((out - ref_out).abs().max()) > 0  # the rounding is there: the bound is what is tested
+    assert th.equal(_ScalarHead.apply(th.zeros_like(hb), w32, b32), b32.unsqueeze(-1).expand(4, 1, 300))
     for got, want in zip(grads, ref, strict=True):
         assert got.dtype == want.dtype
         th.testing.assert_close(got.float(), want.float(), rtol=2e-2, atol=2e-2 * float(want.abs().max()))

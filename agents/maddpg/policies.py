@@ -60,7 +60,9 @@ def resolve_train_dtype(train_dtype: str, device: th.device | str = "cpu") -> th
 
     ``"bfloat16"`` is mixed precision in the update only: the matmuls of the critics (all layers
     but the last) and of the actors' passes inside the update take bfloat16 inputs and accumulate in
-    float32, while the weights, Adam's state, the Q outputs, the targets and the losses stay float32.
+    float32, while the weights, Adam's state, the Q outputs, the targets and the losses stay float32
+    (the critics' last weighted sum is rounded to bfloat16 before its float32 bias is added, see
+    :class:`_ScalarHead`).
     Acting (``predict``) always runs in float32. ``"auto"`` picks bfloat16 where it runs natively
     (:func:`native_bf16_matmul`) and float32 elsewhere.
     """
@@ -111,12 +113,53 @@ class StackedLinear(nn.Module):
         return self.forward_t(x.permute(1, 2, 0), groups).permute(2, 0, 1)
 
 
+#: the integer type of each float type's bits (same width): an IEEE float's sign bit is the integer's
+INT_VIEW = {th.bfloat16: th.int16, th.float16: th.int16}
+
+
+class SignBitReLU(th.autograd.Function):
+    """ReLU through the integer view of the floats' bits: ``max(bits, 0)`` as integers is ``max(x, 0)``
+    as floats (positive floats are positive integers, every negative float has the sign bit set),
+    so it runs as the CPU's native integer max, 3x faster than bfloat16's ReLU (which converts to
+    float32 and back); the backward (``grad where y > 0``) is ``threshold_backward`` on the integer
+    views, 1.7x faster. For 16-bit floats only: on float32 the same update was 4-8% slower than
+    with ``torch.relu_`` (measured interleaved in one process), while bfloat16's was 1-6% faster.
+
+    In place on ``x`` unless it is a view (see :func:`_activate`). The result equals
+    ``torch.relu`` bit for bit, -0.0 and -inf giving +0.0, except a NaN with the sign bit set,
+    which gives 0 (the losses' finiteness checks still see a NaN in the weights or inputs: it
+    reaches the outputs through the other units)."""
+
+    @staticmethod
+    def forward(ctx: Any, x: th.Tensor) -> th.Tensor:
+        it = INT_VIEW[x.dtype]
+        if x._is_view() or not x.is_contiguous():
+            y = x.view(it).clamp_min(0).view(x.dtype)
+        else:
+            x.view(it).clamp_min_(0)
+            ctx.mark_dirty(x)
+            y = x
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
+        (y,) = ctx.saved_tensors
+        it = INT_VIEW[y.dtype]
+        g = grad.to(y.dtype).contiguous()
+        return th.ops.aten.threshold_backward(g.view(it), y.view(it), 0).view(y.dtype)
+
+
 def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
     """``activation(x)``; a ReLU runs in place on ``x``, a layer's fresh output that nothing else
     holds (autograd saves the ReLU's result, not its input), which saves a full-size buffer. Not on
-    a view: autograd would then rebuild the base tensor (a zero fill and a copy) in the backward."""
-    if type(activation) is nn.ReLU and not x._is_view():
-        return th.relu_(x)
+    a view: autograd would then rebuild the base tensor (a zero fill and a copy) in the backward.
+    On 16-bit floats the ReLU is :class:`SignBitReLU`."""
+    if type(activation) is nn.ReLU:
+        if x.dtype in INT_VIEW:
+            return SignBitReLU.apply(x)
+        if not x._is_view():
+            return th.relu_(x)
     return activation(x)
 
 
@@ -213,9 +256,9 @@ class MultiAgentActor(nn.Module):
         :param dtype: matmul dtype (None: float32; MADDPG's update passes its ``train_dtype``)."""
         if groups is None:
             groups = None if self.n_groups == self.groups.numel() else self.groups
-        if dtype not in (None, th.float32):
-            obs = obs.to(dtype)
-        x = obs.permute(1, 2, 0).contiguous()        # (N, D, B): feature-major, one baddbmm per layer
+        # (N, D, B): feature-major, one baddbmm per layer; the transpose and the cast are one copy
+        x = th.empty((obs.shape[1], obs.shape[2], obs.shape[0]), dtype=dtype or th.float32, device=obs.device)
+        x = x.copy_(obs.permute(1, 2, 0))
         for k, layer in enumerate(self.layers):
             x = layer.forward_t(x, groups)
             if k < len(self.layers) - 1:
@@ -237,16 +280,21 @@ class MultiAgentActor(nn.Module):
 
 
 class _ScalarHead(th.autograd.Function):
-    """The critics' last layer ``q = w^T h + b`` (out = 1) on reduced-precision activations, in w's dtype.
+    """The critics' last layer ``q = w^T h + b`` (out = 1) on reduced-precision activations.
 
-    ``h`` (N, H, B) may be bfloat16; the output (N, 1, B) is float32 like w (a Q of about 10 rounded to
-    bfloat16 would be off by up to 0.03). The backward forms ``dq/dh = w dq`` straight in h's dtype
-    (a bfloat16 matmul) instead of in float32 followed by a full-size cast: 5% faster updates."""
+    ``h`` (N, H, B) is bfloat16 and w, b are float32. The weighted sum ``w^T h`` is a bfloat16 matmul
+    (float32 accumulation, the result rounded to bfloat16: a relative error of at most 2^-9, the
+    order of the rounding already in h's own entries) and the bias is added in float32, so the output
+    (N, 1, B) is float32 and a constant part of Q carried by the bias is not rounded. The gradients
+    do not depend on that rounding: eq. 15's actor gradient is the same as with a float32 sum. This
+    replaced a float32 sum over h cast to float32, which cost three full-size casts per update (10
+    ms of 80 at 20 agents). The backward forms ``dq/dh = w dq`` straight in h's dtype (a bfloat16
+    matmul) instead of in float32 followed by a full-size cast."""
 
     @staticmethod
     def forward(ctx: Any, h: th.Tensor, w: th.Tensor, b: th.Tensor) -> th.Tensor:
         ctx.save_for_backward(h, w)
-        return th.baddbmm(b.unsqueeze(-1), w.transpose(1, 2), h.to(w.dtype))
+        return th.bmm(w.transpose(1, 2).to(h.dtype), h).to(w.dtype) + b.unsqueeze(-1)
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:
