@@ -11,6 +11,11 @@ Both run float32 first, checked equal to rounding after one step from the same w
 then the batched update is also timed with ``train_dtype="bfloat16"`` (mixed precision, the
 ``"auto"`` choice on a CPU with AMX; see :func:`agents.maddpg.policies.resolve_train_dtype`).
 
+Every agent count is timed twice: first with the C library's allocator as the process found it,
+then after :func:`agents.allocator.retain_freed_memory` (what ``MADDPG(retain_memory=True)``, the
+default, does; it cannot be undone in a process, hence this order). Both settings apply to the
+loop and the batched update alike; the page faults per update are printed beside the times.
+
 Usage: ``python bench/maddpg_update.py [--agents 10 20] [--batch 1256] [--repeats 20]`` (writes
 ``results/bench/maddpg_update.md``)
 """
@@ -18,6 +23,7 @@ Usage: ``python bench/maddpg_update.py [--agents 10 20] [--batch 1256] [--repeat
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +34,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.nn import functional as F
 
+from agents.allocator import retain_freed_memory
 from agents.maddpg import MADDPG
 from agents.maddpg.policies import native_bf16_matmul
 from swarm_gym.envs.path import SwarmPathVecEnv
@@ -156,7 +163,7 @@ def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[
     env = SwarmPathVecEnv(1, scenario=scenario, n_pursuers=n_agents, n_evaders=n_agents)
 
     def make(train_dtype: str) -> MADDPG:
-        m = MADDPG("MlpPolicy", env, batch_size=batch, buffer_size=4 * batch, seed=0,
+        m = MADDPG("MlpPolicy", env, batch_size=batch, buffer_size=4 * batch, seed=0, retain_memory=False,
                    policy_kwargs=dict(net_arch=hidden, share_actor="per_agent", train_dtype=train_dtype))
         fill_buffer(m, 2 * batch, np.random.default_rng(0))
         m.set_logger(Logger(folder=None, output_formats=[]))
@@ -176,9 +183,21 @@ def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[
     if native_bf16_matmul("cpu"):
         model_bf16 = make("bfloat16")
         fns["bfloat16"] = lambda: model_bf16.train(gradient_steps=1, batch_size=batch)
+    faults = dict.fromkeys(fns, 0)
+
+    def counted(key: str) -> Callable[[], None]:
+        def run() -> None:
+            before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            fns[key]()
+            faults[key] += resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+        return run
+
+    for fn in fns.values():  # warm-up, not counted
+        fn()
     # one call per batch, the cases in turn (a load change hits all of them alike)
-    timed = time_interleaved({k: (fn, False) for k, fn in fns.items()}, min_time=1e-9, repeats=repeats)
+    timed = time_interleaved({k: (counted(k), False) for k in fns}, min_time=1e-9, repeats=repeats, warmup=0)
     out = {k: 1000.0 * t.median for k, t in timed.items()}
+    out.update({f"faults_{k}": faults[k] / max(timed[k].calls, 1) for k in fns})
     out["gap"] = gap
     return out
 
@@ -196,22 +215,32 @@ def main(argv: list[str] | None = None) -> None:
     th.manual_seed(0)
     bf16 = native_bf16_matmul("cpu")
     rows = []
-    for n in args.agents:
-        ms = measure(n, args.batch, args.hidden, args.repeats)
-        row = [n, f"{ms['loop']:.1f}", f"{ms['float32']:.1f}", f"{ms['loop'] / ms['float32']:.2f}x"]
-        row += [f"{ms['bfloat16']:.1f}", f"{ms['loop'] / ms['bfloat16']:.2f}x"] if bf16 else ["-", "-"]
-        rows.append([*row, f"{ms['gap']:.1e}"])
-        print(f"{n} agents: loop {ms['loop']:.1f} ms, batched float32 {ms['float32']:.1f} ms"
-              + (f", batched bfloat16 {ms['bfloat16']:.1f} ms" if bf16 else ""), flush=True)
+    settings = [("as found", False), ("freed memory retained", True)]
+    for setting, retain in settings:
+        if retain and not retain_freed_memory():
+            print("retain_freed_memory() does not apply here (not glibc): second setting skipped", flush=True)
+            break
+        for n in args.agents:
+            ms = measure(n, args.batch, args.hidden, args.repeats)
+            row = [n, setting, f"{ms['loop']:.1f}", f"{ms['float32']:.1f}", f"{ms['loop'] / ms['float32']:.2f}x"]
+            row += [f"{ms['bfloat16']:.1f}", f"{ms['loop'] / ms['bfloat16']:.2f}x"] if bf16 else ["-", "-"]
+            faults = [f"{ms['faults_' + k]:.0f}" for k in ("loop", "float32", "bfloat16") if "faults_" + k in ms]
+            row += [" / ".join(faults)]
+            rows.append([*row, f"{ms['gap']:.1e}"])
+            print(f"{n} agents, allocator {setting}: loop {ms['loop']:.1f} ms, batched float32 {ms['float32']:.1f} ms"
+                  + (f", batched bfloat16 {ms['bfloat16']:.1f} ms" if bf16 else ""), flush=True)
     header = environment_lines("MADDPG update: batched against a per-agent loop",
                                argv=[sys.argv[0], *(argv if argv is not None else sys.argv[1:])])
     lines = [*header, "",
              f"ms per update (sample, eq. 14 critic step and eq. 15 actor step of every agent, polyak), batch "
              f"{args.batch}, hidden {args.hidden}, one actor and critic per agent, median of {args.repeats} "
              "(the three timed in turn); the same-update check runs one float32 step of each from the same "
-             "weights and batch with clipping.", "",
-             markdown_table(["agents", "per-agent loop (float32)", "batched float32", "ratio",
-                             "batched bfloat16 ('auto')", "ratio", "same-update max weight difference"], rows)]
+             "weights and batch with clipping. Allocator: glibc's malloc as the process found it, then "
+             "with freed memory retained (agents.allocator.retain_freed_memory, the MADDPG default "
+             "retain_memory=True), for the loop and the batched update alike.", "",
+             markdown_table(["agents", "allocator", "per-agent loop (float32)", "batched float32", "ratio",
+                             "batched bfloat16 ('auto')", "ratio", "page faults per update (loop / f32 / bf16)",
+                             "same-update max weight difference"], rows)]
     if not bf16:
         lines += ["", "No native bfloat16 matmul on this CPU: train_dtype='auto' is float32 here."]
     text = "\n".join(lines) + "\n"

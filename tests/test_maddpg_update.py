@@ -150,6 +150,37 @@ def test_scalar_head_gradients() -> None:
         th.testing.assert_close(got.float(), want.float(), rtol=2e-2, atol=2e-2 * float(want.abs().max()))
 
 
+@pytest.mark.parametrize("dtype", [th.bfloat16, th.float16])
+def test_sign_bit_relu_equals_relu(dtype: th.dtype) -> None:
+    """The integer-view ReLU: the same values as torch.relu (special values but NaN included) on a fresh
+    tensor (in place) and on a view (a new tensor, the view untouched), and the same gradient."""
+    from agents.maddpg.policies import SignBitReLU, _activate
+
+    gen = th.Generator().manual_seed(0)
+    special = th.tensor([0.0, -0.0, 1e-40, -1e-40, float("inf"), -float("inf"), 3.0, -3.0])
+    base = th.cat([th.randn(1000, generator=gen), special])
+    for as_view in (False, True):
+        leaf = base.clone().requires_grad_()
+        x = leaf.to(dtype)
+        if as_view:
+            x = x.view(2, -1)[1]
+        want = th.relu(x.detach().clone())
+        y = _activate(th.nn.ReLU(), x)
+        assert y.grad_fn is not None and "SignBitReLU" in type(y.grad_fn).__name__
+        assert th.equal(y, want)  # -0.0 gives +0.0 here (torch.relu keeps -0.0): equal values
+        assert not bool((y.view(th.int16) < 0).any())  # no sign bit left
+        g = th.randn(y.shape, generator=gen).to(dtype)
+        (got,) = th.autograd.grad(y, leaf, g)
+        ref_leaf = base.clone().requires_grad_()
+        ref_x = ref_leaf.to(dtype).view(2, -1)[1] if as_view else ref_leaf.to(dtype)
+        (ref,) = th.autograd.grad(th.relu(ref_x), ref_leaf, g)
+        assert th.equal(got, ref)
+    view = base.to(dtype).view(2, -1)[1]
+    before = view.clone()
+    SignBitReLU.apply(view)
+    assert th.equal(view.view(th.int16), before.view(th.int16))  # a view is not overwritten
+
+
 @pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh])
 def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation: type[th.nn.Module]) -> None:
     """Critics (forward and q_own_action) and actors (shared by group) compute the same function as

@@ -21,6 +21,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from torch.nn import functional as F
 
+from agents.allocator import retain_freed_memory
 from agents.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from agents.maddpg.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
 
@@ -108,6 +109,11 @@ class MADDPG(OffPolicyAlgorithm):
     :param correction_penalty: weight of ``mean(c^2)`` added to the actor loss for the
         ``"residual"`` action head (c the bounded correction to straight-line pursuit; ours): a
         correction must earn its keep in Q. 0: none.
+    :param retain_memory: keep freed memory in the process (glibc's malloc thresholds, see
+        :func:`agents.allocator.retain_freed_memory`; process-wide, once): each update allocates
+        dozens of megabyte-sized activations, which otherwise fault their pages in again on every
+        update. 2.8x to 3.4x against the per-agent loop at 20 agents (``bench/maddpg_update.py``).
+        False leaves the allocator as it is.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
@@ -150,6 +156,7 @@ class MADDPG(OffPolicyAlgorithm):
         anchor_weight: float = 2.5,
         reward_scale: float = 1.0,
         correction_penalty: float = 0.0,
+        retain_memory: bool = True,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -218,6 +225,7 @@ class MADDPG(OffPolicyAlgorithm):
             raise ValueError(f"correction_penalty must be a finite number >= 0, got {correction_penalty!r}")
         self.reward_scale = float(reward_scale)
         self.correction_penalty = float(correction_penalty)
+        self.retain_memory = bool(retain_memory)
         self._n_critic_updates = 0
         if _init_setup_model:
             self._setup_model()
@@ -233,6 +241,8 @@ class MADDPG(OffPolicyAlgorithm):
                              f"n_agents {obs_space.shape[0]}, got {act_space}")
         if self.replay_buffer_class is None:
             self.replay_buffer_class = MultiAgentReplayBuffer
+        if getattr(self, "retain_memory", True):  # models saved before the flag existed: the default
+            retain_freed_memory()
         super()._setup_model()
         self._create_aliases()
         self._check_action_noise()

@@ -125,8 +125,12 @@ class SignBitReLU(th.autograd.Function):
     views, 1.7x faster. For 16-bit floats only: on float32 the same update was 4-8% slower than
     with ``torch.relu_`` (measured interleaved in one process), while bfloat16's was 1-6% faster.
 
-    In place on ``x`` unless it is a view (see :func:`_activate`). The result equals
-    ``torch.relu`` bit for bit, -0.0 and -inf giving +0.0, except a NaN with the sign bit set,
+    In place on ``x`` unless it is a view (see :func:`_activate`), and in place on the incoming
+    gradient in the backward (3-5% faster updates at 20 agents, measured interleaved): only for the
+    stacks in this module, where the ReLU's output is the input of the next stacked layer or of
+    :class:`_ScalarHead`, so the incoming gradient is that matmul's fresh input gradient, which
+    nothing else holds. The result equals
+    ``torch.relu``'s (-0.0 gives +0.0, an equal value) except for a NaN with the sign bit set,
     which gives 0 (the losses' finiteness checks still see a NaN in the weights or inputs: it
     reaches the outputs through the other units)."""
 
@@ -146,8 +150,8 @@ class SignBitReLU(th.autograd.Function):
     def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
         (y,) = ctx.saved_tensors
         it = INT_VIEW[y.dtype]
-        g = grad.to(y.dtype).contiguous()
-        return th.ops.aten.threshold_backward(g.view(it), y.view(it), 0).view(y.dtype)
+        g = grad.to(y.dtype).contiguous().view(it)  # overwritten in place: see the class docstring
+        return th.ops.aten.threshold_backward.grad_input(g, y.view(it), 0, grad_input=g).view(y.dtype)
 
 
 def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
