@@ -260,9 +260,9 @@ class MultiAgentActor(nn.Module):
         :param dtype: matmul dtype (None: float32; MADDPG's update passes its ``train_dtype``)."""
         if groups is None:
             groups = None if self.n_groups == self.groups.numel() else self.groups
-        # (N, D, B): feature-major, one baddbmm per layer; the transpose and the cast are one copy
-        x = th.empty((obs.shape[1], obs.shape[2], obs.shape[0]), dtype=dtype or th.float32, device=obs.device)
-        x = x.copy_(obs.permute(1, 2, 0))
+        if dtype not in (None, th.float32):
+            obs = obs.to(dtype)  # cast, then transpose the smaller tensor (a transposing cast is slower)
+        x = obs.permute(1, 2, 0).contiguous()        # (N, D, B): feature-major, one baddbmm per layer
         for k, layer in enumerate(self.layers):
             x = layer.forward_t(x, groups)
             if k < len(self.layers) - 1:
@@ -357,12 +357,15 @@ class CentralCritic(nn.Module):
         ``[W_1 b_1 .. W_I b_I]^T [x 1]^T`` (I*H, X+1) @ (X+1, B) (the biases ride along as a column
         of ones, so no full-size bias copy is made)."""
         cd = self.compute_dtype
-        ones = obs.new_ones(obs.shape[0], 1, dtype=cd)
-        x = th.cat([obs.flatten(1).to(cd), self._features(actions, obs).flatten(1).to(cd), ones], dim=1)
+        z, f = obs.flatten(1), self._features(actions, obs).flatten(1)
+        x = obs.new_empty((obs.shape[0], z.shape[1] + f.shape[1] + 1), dtype=cd)  # cast while copying in
+        x[:, : z.shape[1]].copy_(z)
+        x[:, z.shape[1]: -1].copy_(f)
+        x[:, -1] = 1.0
         first = self.layers[0]
         n, x_dim, h = first.weight.shape
-        w = th.cat([first.weight.transpose(1, 2), first.bias.unsqueeze(-1)], dim=2).reshape(n * h, x_dim + 1)
-        return th.mm(w.to(cd), x.t()).view(n, h, -1)
+        w = th.cat([first.weight.transpose(1, 2).to(cd), first.bias.unsqueeze(-1).to(cd)], dim=2)
+        return th.mm(w.reshape(n * h, x_dim + 1), x.t()).view(n, h, -1)
 
     def _rest(self, h: th.Tensor) -> th.Tensor:
         """:param h: (I, H, B) first-layer pre-activations (compute dtype). :return: (B, I), float32
