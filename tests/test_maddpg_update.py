@@ -142,8 +142,8 @@ def test_scalar_head_gradients() -> None:
     ref_out = th.baddbmm(b32.unsqueeze(-1), w32.transpose(1, 2), hb.float())
     ref = th.autograd.grad(ref_out, (hb, w32, b32), g)
     bound = 2.0 ** -8 * th.bmm(w32.abs().transpose(1, 2), hb.float().abs())
-    assert bool(((out - ref_out).abs() <= bound + 1e-6).all())
-    assert float((out - ref_out).abs().max()) > 0  # the rounding is there: the bound is what is tested
+    assert bool(((out - ref_out).detach().abs() <= bound.detach() + 1e-6).all())
+    assert float((out - ref_out).detach().abs().max()) > 0  # the rounding is there: the bound is what is tested
     assert th.equal(_ScalarHead.apply(th.zeros_like(hb), w32, b32), b32.unsqueeze(-1).expand(4, 1, 300))
     for got, want in zip(grads, ref, strict=True):
         assert got.dtype == want.dtype
