@@ -7,10 +7,10 @@ A MADDPG update allocates and frees dozens of (I, H, B) activations of megabytes
 update faults its pages in again: 4,000-7,000 page faults (16-28 MiB) per update at 20 agents,
 batch 1256, on our 2-core machine. With the thresholds and the heap's top pad raised, the faults
 stop after the first updates, and the batched bfloat16 update's speed-up over the same per-agent
-loop in the same process went from 2.76-3.02x to 3.37-3.49x (the loop itself faults only while it
-warms up; ``bench/maddpg_update.py`` measures both settings). The price is that the process's resident memory stays
-at its peak instead of shrinking after a step, as with the jemalloc and tcmalloc allocators that
-PyTorch's CPU performance guide recommends.
+loop in the same process went from 2.73-3.02x to 3.19-3.58x (the loop itself faults only while it
+warms up; ``bench/maddpg_update.py`` measures both settings). The price is that the process's
+resident memory stays at its peak instead of shrinking after a step, as with the jemalloc and
+tcmalloc allocators that PyTorch's CPU performance guide recommends.
 """
 
 from __future__ import annotations
@@ -51,9 +51,12 @@ def _set_thresholds() -> bool:
         return False
     try:
         libc = ctypes.CDLL(name)
-        mallopt, _ = libc.mallopt, libc.gnu_get_libc_version  # glibc only
-    except (OSError, AttributeError):
+    except OSError:
         return False
+    if not (hasattr(libc, "gnu_get_libc_version") and hasattr(libc, "mallopt")):  # glibc only
+        return False
+    mallopt = libc.mallopt
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     settings = ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD))
-    return all([bool(mallopt(param, value)) for param, value in settings])
+    results = [bool(mallopt(param, value)) for param, value in settings]  # every setting, even after a refusal
+    return all(results)

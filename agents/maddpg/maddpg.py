@@ -112,8 +112,8 @@ class MADDPG(OffPolicyAlgorithm):
     :param retain_memory: keep freed memory in the process (glibc's malloc thresholds, see
         :func:`agents.allocator.retain_freed_memory`; process-wide, once): each update allocates
         dozens of megabyte-sized activations, which otherwise fault their pages in again on every
-        update. 2.8x to 3.4x against the per-agent loop at 20 agents (``bench/maddpg_update.py``).
-        False leaves the allocator as it is.
+        update: 4,000-7,000 page faults, up to a fifth of an update's time at 20 agents (README,
+        Performance; ``bench/maddpg_update.py`` times both). False leaves the allocator as it is.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).

@@ -291,9 +291,9 @@ class _ScalarHead(th.autograd.Function):
     order of the rounding already in h's own entries) and the bias is added in float32, so the output
     (N, 1, B) is float32 and a constant part of Q carried by the bias is not rounded. The gradients
     do not depend on that rounding: eq. 15's actor gradient is the same as with a float32 sum. This
-    replaced a float32 sum over h cast to float32, which cost three full-size casts per update (10
-    ms of 80 at 20 agents). The backward forms ``dq/dh = w dq`` straight in h's dtype (a bfloat16
-    matmul) instead of in float32 followed by a full-size cast."""
+    replaced a float32 sum over h cast to float32, which cost three full-size casts per update (8-10%
+    of the update at 20 agents, measured interleaved). The backward forms ``dq/dh = w dq`` straight
+    in h's dtype (a bfloat16 matmul) instead of in float32 followed by a full-size cast."""
 
     @staticmethod
     def forward(ctx: Any, h: th.Tensor, w: th.Tensor, b: th.Tensor) -> th.Tensor:
