@@ -404,10 +404,12 @@ def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) ->
             break
         vel, alloc = policy.step(engine)
         active_before = engine.p_active & live[:, None]
+        targets_before = engine.e_active.copy()
         engine.step(vel)
         _, nn_dist = nearest_neighbour(engine)
         _, no_dist = nearest_obstacle(engine)
-        r = path_rewards(engine, np.asarray(alloc, dtype=np.int64), active_before, nn_dist, no_dist)
+        r = path_rewards(engine, np.asarray(alloc, dtype=np.int64), active_before, nn_dist, no_dist,
+                         targets_before)
         ret += r.sum(axis=1)
     if not np.isfinite(ret).all():
         raise ValueError("episode returns contain NaN or inf")

@@ -2,7 +2,9 @@
 
 :class:`ReferenceEngine` is :class:`swarm_gym.engine.SwarmEngine` with the original numpy
 ``step`` (and the functions it calls) restored verbatim; reset, seeding and the state arrays are the
-engine's own. ``bench/engine.py`` times it beside the current step ("before" vs "after") and
+engine's own. The world-v2 rules were added to it in their plainest form: captures completed to a
+maximum matching by the engine's :func:`~swarm_gym.engine.augment_matching` in every world, and
+collisions counted once per contact. ``bench/engine.py`` times it beside the current step ("before" vs "after") and
 ``tests/test_engine_speedpath.py`` checks that every current backend follows the same
 trajectories.
 """
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_gym.engine import EVADERS_WIN, ONGOING, PURSUERS_WIN, StepEvents, SwarmEngine
+from swarm_gym.engine import EVADERS_WIN, ONGOING, PURSUERS_WIN, StepEvents, SwarmEngine, augment_matching
 from swarm_gym.scenario import ScenarioConfig
 
 
@@ -35,7 +37,7 @@ def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray
     captor = np.full((n_b, n_j), -1, dtype=np.int64)
     if not eligible.any():
         return captured, captor
-    eligible = eligible.copy()
+    original, eligible = eligible, eligible.copy()
     while eligible.any():
         dd = np.where(eligible, dist, np.inf)
         best_p = np.argmin(dd, axis=1)
@@ -53,6 +55,13 @@ def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray
         busy = np.zeros((n_b, n_i), dtype=bool)
         busy[bb, ii] = True
         eligible &= ~busy[:, :, None] & ~taken[:, None, :]
+    for b in range(n_b):
+        target = np.full(n_i, -1, dtype=np.int64)
+        for j in range(n_j):
+            if captor[b, j] >= 0:
+                target[captor[b, j]] = j
+        augment_matching(original[b], captor[b], target)
+        captured[b] = captor[b] >= 0
     return captured, captor
 
 
@@ -126,8 +135,12 @@ class ReferenceEngine(SwarmEngine):
         self.e_vel = self.e_vel * self.e_active[..., None]
         self.p_vel = self.p_vel * self.p_active[..., None]
 
-        coll = self.count_collisions() * p_move
-        self.collisions += coll.sum(axis=1)
+        pp, po = self.touching(p_move)
+        new_pp, new_po = pp & ~self.pp_contact, po & ~self.po_contact
+        self.pp_contact, self.po_contact = pp, po
+        coll = new_pp.sum(axis=2) + new_po.sum(axis=2)
+        new_coll = np.triu(new_pp, 1).sum(axis=(1, 2)) + new_po.sum(axis=(1, 2))
+        self.collisions += new_coll
         self.t = self.t + live
 
         half = self.n_evaders / 2.0
@@ -143,7 +156,7 @@ class ReferenceEngine(SwarmEngine):
                            np.where(p_win | ((none_left | timeout) & (n_arr <= half)), PURSUERS_WIN, ONGOING))
         self.outcome = np.where(live, outcome, self.outcome)
         return StepEvents(new_captures=new_capt, captured_by=self.captured_by.copy(), new_arrivals=new_arr,
-                          pursuer_collisions=coll, terminated=decided, truncated=truncated,
+                          pursuer_collisions=coll, new_collisions=new_coll, terminated=decided, truncated=truncated,
                           outcome=self.outcome.copy())
 
     def _move_obstacles(self, live: np.ndarray) -> None:
@@ -161,13 +174,11 @@ class ReferenceEngine(SwarmEngine):
         self.o_vel = np.where(over | under, -self.o_vel, self.o_vel)
         self.o_pos = pos
 
-    def count_collisions(self) -> np.ndarray:
+    def touching(self, movers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         c = self.config
+        on = self.p_active & movers
         d_pp = pairwise_distance(self.p_pos, self.p_pos)
-        both = self.p_active[:, :, None] & self.p_active[:, None, :]
-        np.einsum("bii->bi", both)[...] = False
-        n = np.sum(both & (d_pp < 2 * c.agent_radius), axis=2)
-        if self.n_obstacles:
-            d_po = pairwise_distance(self.p_pos, self.o_pos)
-            n = n + np.sum(d_po < c.agent_radius + c.obstacle_radius, axis=2)
-        return n * self.p_active
+        pp = on[:, :, None] & on[:, None, :] & (d_pp < 2 * c.agent_radius) & ~np.eye(self.n_pursuers, dtype=bool)
+        d_po = pairwise_distance(self.p_pos, self.o_pos)
+        po = on[:, :, None] & (d_po < c.agent_radius + c.obstacle_radius)
+        return pp, po

@@ -3,10 +3,11 @@
 One call advances all B worlds; per world it runs the same operations, in the same order and
 with the same floating-point expressions, as the numpy path of ``engine.py``: APF evaders
 (eq. 38), first-order moves (eq. 13_1) clipped to the arena (eq. 0), obstacle moves with
-reflection, captures (rules 1-3, matched in rounds: each evader claims its nearest free
-pursuer, each pursuer keeps its nearest claimant), arrivals, collisions and the outcome (rules
-4-5). Distances are compared as ``sqrt(dx * dx + dy * dy)`` and the repulsion sum of eq. 38 is
-accumulated in repulsor order, so both paths give bit-identical trajectories
+reflection, captures (rules 1-3: matched in rounds, each evader claims its nearest free
+pursuer, each pursuer keeps its nearest claimant, then completed to a maximum matching by the
+engine's own :func:`~swarm_gym.engine.augment_matching`, compiled), arrivals, contact onsets as
+collisions and the outcome (rules 4-5). Distances are compared as ``sqrt(dx * dx + dy * dy)``
+and the repulsion sum of eq. 38 is accumulated in repulsor order, so both paths give bit-identical trajectories
 (``tests/test_engine_speedpath.py`` checks it).
 
 Compiled with ``cache=True``: the first use on a machine compiles once (seconds) and later
@@ -20,6 +21,10 @@ import types
 
 import numpy as np
 from numba import njit, prange
+
+from swarm_gym.engine import augment_matching
+
+_augment = njit(cache=True, nogil=True)(augment_matching)
 
 
 def pack_constants(capture_radius, p_vmax, e_vmax, target, half_extent, dt, influence_range, target_radius,
@@ -36,14 +41,14 @@ _SQ_MARGIN = 1.0 + 1e-9
 
 
 def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, e_active, e_captured,
-                e_arrived, captured_by, t, outcome, collisions, vel_cmd, consts, n_p_pos, n_p_vel, n_e_pos,
-                n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll,
-                terminated, truncated):  # pragma: no cover
+                e_arrived, captured_by, t, outcome, collisions, pp_contact, po_contact, vel_cmd, consts, n_p_pos,
+                n_p_vel, n_e_pos, n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr,
+                coll, new_coll, terminated, truncated):  # pragma: no cover
     """Advance every world by one step; returns False (and changes nothing) on a non-finite command.
 
     ``consts`` comes from :func:`pack_constants`. Arrays named ``n_*`` receive the new state
-    (the numpy path replaces those arrays each step); the boolean masks and ``collisions`` are
-    updated in place, as in the numpy path.
+    (the numpy path replaces those arrays each step); the boolean masks, the contact states and
+    ``collisions`` are updated in place.
     """
     n_b, n_i = p_pos.shape[0], p_pos.shape[1]
     n_j, n_k = e_pos.shape[1], o_pos.shape[1]
@@ -72,6 +77,9 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
     best_p_all = np.empty((n_b, n_j), dtype=np.int64)
     best_e_all = np.empty((n_b, n_i), dtype=np.int64)
     best_d_all = np.empty((n_b, n_i))
+    elig0_all = np.empty((n_b, n_i, n_j), dtype=np.bool_)
+    captor_all = np.empty((n_b, n_j), dtype=np.int64)
+    target_all = np.empty((n_b, n_i), dtype=np.int64)
     for b in prange(n_b):
         p_move, d_pe, elig = p_move_all[b], d_pe_all[b], elig_all[b]
         best_p, best_e, best_d = best_p_all[b], best_e_all[b], best_d_all[b]
@@ -168,6 +176,10 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
         for j in range(n_j):
             new_capt[b, j] = False
             n_captured_by[b, j] = captured_by[b, j]
+        elig0 = elig0_all[b]
+        for i in range(n_i):
+            for j in range(n_j):
+                elig0[i, j] = elig[i, j]
         while n_elig > 0:
             for j in range(n_j):
                 best_p[j] = -1
@@ -198,6 +210,27 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
                     if elig[ii, j]:
                         elig[ii, j] = False
                         n_elig -= 1
+        # an uncaptured evader still in range (of a busy pursuer): complete to a maximum matching
+        left = False
+        for j in range(n_j):
+            if not new_capt[b, j]:
+                for i in range(n_i):
+                    if elig0[i, j]:
+                        left = True
+        if left:
+            captor, target = captor_all[b], target_all[b]
+            for i in range(n_i):
+                target[i] = -1
+            for j in range(n_j):
+                captor[j] = -1
+                if new_capt[b, j]:
+                    captor[j] = n_captured_by[b, j]
+                    target[captor[j]] = j
+            if _augment(elig0, captor, target) > 0:
+                for j in range(n_j):
+                    if captor[j] >= 0:
+                        new_capt[b, j] = True
+                        n_captured_by[b, j] = captor[j]
         for j in range(n_j):
             if new_capt[b, j]:
                 e_captured[b, j] = True
@@ -219,28 +252,39 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
                 any_active = True
             n_capt += e_captured[b, j]
             n_arr += e_arrived[b, j]
-        # --- collisions of active pursuers (with active pursuers and obstacles)
+        # --- collisions: contacts that start this step (a pursuer pair counts once)
         total = 0
         for i in range(n_i):
+            coll[b, i] = 0
             if not p_active[b, i]:
                 n_p_vel[b, i, 0] *= 0.0
                 n_p_vel[b, i, 1] *= 0.0
-            c = 0
-            if p_active[b, i] and p_move[i]:
-                px, py = n_p_pos[b, i, 0], n_p_pos[b, i, 1]
-                for i2 in range(n_i):
-                    if i2 != i and p_active[b, i2]:
-                        dx, dy = px - n_p_pos[b, i2, 0], py - n_p_pos[b, i2, 1]
-                        d2 = dx * dx + dy * dy
-                        if d2 < coll_pp2 and math.sqrt(d2) < coll_pp:
-                            c += 1
-                for k in range(n_k):
+        for i in range(n_i):
+            on_i = p_active[b, i] and p_move[i]
+            px, py = n_p_pos[b, i, 0], n_p_pos[b, i, 1]
+            for i2 in range(i + 1, n_i):
+                touch = False
+                if on_i and p_active[b, i2] and p_move[i2]:
+                    dx, dy = px - n_p_pos[b, i2, 0], py - n_p_pos[b, i2, 1]
+                    d2 = dx * dx + dy * dy
+                    touch = d2 < coll_pp2 and math.sqrt(d2) < coll_pp
+                if touch and not pp_contact[b, i, i2]:
+                    coll[b, i] += 1
+                    coll[b, i2] += 1
+                    total += 1
+                pp_contact[b, i, i2] = touch
+                pp_contact[b, i2, i] = touch
+            for k in range(n_k):
+                touch = False
+                if on_i:
                     dx, dy = px - n_o_pos[b, k, 0], py - n_o_pos[b, k, 1]
                     d2 = dx * dx + dy * dy
-                    if d2 < coll_po2 and math.sqrt(d2) < coll_po:
-                        c += 1
-            coll[b, i] = c
-            total += c
+                    touch = d2 < coll_po2 and math.sqrt(d2) < coll_po
+                if touch and not po_contact[b, i, k]:
+                    coll[b, i] += 1
+                    total += 1
+                po_contact[b, i, k] = touch
+        new_coll[b] = total
         collisions[b] += total
         # --- rules 4-5: outcome
         tn = tb + (1 if live else 0)

@@ -8,8 +8,9 @@ seeded alike.
 
 Order of one step: evaders pick their APF direction (eq. 38) from the current positions; all
 agents and obstacles move (eq. 13_1) and are clipped to the arena (eq. 0; obstacles reflect);
-captures are resolved (rules 1-3); evaders reach the target; collisions are counted; the
-outcome is decided (rules 4-5).
+captures are resolved (rules 1-3, as a maximum matching); evaders reach the target; contacts
+that start this step are counted as collisions (once per contact); the outcome is decided
+(rules 4-5).
 """
 
 from __future__ import annotations
@@ -69,8 +70,10 @@ class StepEvents:
     :ivar new_captures: (B, J) bool, evaders captured this step.
     :ivar captured_by: (B, J) int, index of the capturing pursuer (-1 where none, ever).
     :ivar new_arrivals: (B, J) bool, evaders that reached the target this step.
-    :ivar pursuer_collisions: (B, I) int, collisions of each active pursuer this step
-        (with other pursuers and with obstacles).
+    :ivar pursuer_collisions: (B, I) int, contacts that each active pursuer started this step
+        (with other pursuers and with obstacles; a contact counts once, when it starts).
+    :ivar new_collisions: (B,) int, contacts started this step: pursuer pairs (a pair counts
+        once) plus pursuer-obstacle pairs; ``collisions`` is their running sum.
     :ivar terminated: (B,) bool, outcome decided before the time limit.
     :ivar truncated: (B,) bool, time limit reached without an earlier decision.
     :ivar outcome: (B,) int, 1 pursuers win, -1 evaders win, 0 ongoing.
@@ -80,6 +83,7 @@ class StepEvents:
     captured_by: np.ndarray
     new_arrivals: np.ndarray
     pursuer_collisions: np.ndarray
+    new_collisions: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
     outcome: np.ndarray
@@ -104,12 +108,63 @@ def clip_speed(vel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     return vel * factor[..., None]
 
 
-def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rules 1-3: each evader in range is taken by its nearest free pursuer; a pursuer takes at
-    most one evader (its nearest claimant).
+def augment_matching(eligible: np.ndarray, captor: np.ndarray, target: np.ndarray) -> int:
+    """Grow one world's capture matching to maximum cardinality (Kuhn's augmenting paths).
 
-    Resolved in rounds (each round matches at least one pair per world that has any left), so
-    the loop runs over matching rounds, usually one, never over agents.
+    Starting from the greedy matching, each unmatched evader in index order searches, breadth
+    first with pursuers in index order, for an alternating path that ends at a free pursuer, and
+    flips it: every pair matched before stays captured (possibly by another pursuer) and one more
+    is added. No augmenting path from an evader now means none later (Berge), so one pass gives a
+    maximum matching. Plain loops over arrays so that the compiled step runs the same function.
+
+    :param eligible: (I, J) bool, pairs within capture range with both agents active.
+    :param captor: (J,) int, matched pursuer per evader (-1: none); updated in place.
+    :param target: (I,) int, matched evader per pursuer (-1: none); updated in place.
+    :return: the number of pairs added.
+    """
+    n_i, n_j = eligible.shape
+    reached_from = np.empty(n_i, dtype=np.int64)
+    queue = np.empty(n_j, dtype=np.int64)
+    added = 0
+    for root in range(n_j):
+        if captor[root] >= 0:
+            continue
+        for i in range(n_i):
+            reached_from[i] = -1
+        head, tail, free = 0, 1, -1
+        queue[0] = root
+        while head < tail and free < 0:
+            j = queue[head]
+            head += 1
+            for i in range(n_i):
+                if eligible[i, j] and reached_from[i] < 0:
+                    reached_from[i] = j
+                    if target[i] < 0:
+                        free = i
+                        break
+                    queue[tail] = target[i]
+                    tail += 1
+        i = free
+        while i >= 0:                               # flip the path back to the root
+            j = reached_from[i]
+            before = captor[j]
+            captor[j] = i
+            target[i] = j
+            i = before
+        if free >= 0:
+            added += 1
+    return added
+
+
+def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rules 1-3 as a maximum matching: as many evaders as possible are captured this step, each
+    by one pursuer, and a pursuer captures at most one evader (rule 3).
+
+    The nearest pairs are matched first, in rounds (each evader claims its nearest free pursuer,
+    each pursuer keeps its nearest claimant; usually one round, never a loop over agents). Where
+    that leaves a feasible capture out (an evader in range only of a pursuer that took another
+    evader, which a third pursuer could have taken), :func:`augment_matching` completes the
+    matching; it runs only in the worlds that need it.
 
     :param dist: (B, I, J) pursuer-evader distances.
     :param eligible: (B, I, J) bool, pairs within capture range with both agents active.
@@ -120,9 +175,9 @@ def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray
     captor = np.full((n_b, n_j), -1, dtype=np.int64)
     if not eligible.any():
         return captured, captor
-    eligible = eligible.copy()
-    while eligible.any():
-        dd = np.where(eligible, dist, np.inf)
+    left = eligible.copy()
+    while left.any():
+        dd = np.where(left, dist, np.inf)
         best_p = np.argmin(dd, axis=1)                                   # (B, J)
         has_p = np.isfinite(np.min(dd, axis=1))                          # (B, J)
         claims = (best_p[:, None, :] == np.arange(n_i)[None, :, None]) & has_p[:, None, :]
@@ -137,8 +192,39 @@ def resolve_captures(dist: np.ndarray, eligible: np.ndarray) -> tuple[np.ndarray
         captured |= taken
         busy = np.zeros((n_b, n_i), dtype=bool)
         busy[bb, ii] = True
-        eligible &= ~busy[:, :, None] & ~taken[:, None, :]
+        left &= ~busy[:, :, None] & ~taken[:, None, :]
+    # an uncaptured evader still in range (of a busy pursuer): try to augment that world
+    for b in np.nonzero((eligible & ~captured[:, None, :]).any(axis=(1, 2)))[0]:
+        target = np.full(n_i, -1, dtype=np.int64)
+        jj = np.nonzero(captor[b] >= 0)[0]
+        target[captor[b, jj]] = jj
+        if augment_matching(eligible[b], captor[b], target):
+            captured[b] = captor[b] >= 0
     return captured, captor
+
+
+def spaced_band(rng: np.random.Generator, n: int, x_range: tuple[float, float], y_range: tuple[float, float],
+                spacing: float, max_rounds: int = 1000) -> np.ndarray:
+    """``n`` uniform points in a rectangle, no two closer than ``spacing`` (start positions).
+
+    All points are drawn, then the later point of every too-close pair is drawn again, until none
+    is left (a few rounds at the presets' densities; ScenarioConfig caps the density at 40%).
+
+    :return: (n, 2) float64 positions.
+    """
+    def draw(m: int) -> np.ndarray:
+        return np.stack([rng.uniform(*x_range, size=m), rng.uniform(*y_range, size=m)], axis=-1)
+
+    pts = draw(n)
+    if spacing <= 0 or n < 2:
+        return pts
+    for _ in range(max_rounds):
+        d = pairwise_distance(pts[None], pts[None])[0]
+        redo = np.triu(d < spacing, 1).any(axis=0)          # the later point of each close pair
+        if not redo.any():
+            return pts
+        pts[redo] = draw(int(redo.sum()))
+    raise RuntimeError(f"could not place {n} agents {spacing} m apart in {x_range} x {y_range}")
 
 
 class SwarmEngine:
@@ -147,7 +233,9 @@ class SwarmEngine:
     State arrays (float64, B leading): ``p_pos``/``p_vel`` (B, I, 2), ``e_pos``/``e_vel``
     (B, J, 2), ``o_pos``/``o_vel`` (B, K, 2); masks ``p_active`` (B, I), ``e_active``,
     ``e_captured``, ``e_arrived`` (B, J); ``captured_by`` (B, J); ``t`` (B,) steps taken;
-    ``outcome`` (B,); ``collisions`` (B,) running count of pursuer collisions.
+    ``outcome`` (B,); ``collisions`` (B,) running count of collisions, one per contact (a pursuer
+    pair or a pursuer-obstacle pair that starts touching); ``pp_contact`` (B, I, I) and
+    ``po_contact`` (B, I, K) the pairs touching now.
 
     :param config: the scenario.
     :param n_worlds: B.
@@ -189,6 +277,8 @@ class SwarmEngine:
         self.t = np.zeros(b, dtype=np.int64)
         self.outcome = np.zeros(b, dtype=np.int64)
         self.collisions = np.zeros(b, dtype=np.int64)
+        self.pp_contact = np.zeros((b, i, i), dtype=bool)
+        self.po_contact = np.zeros((b, i, k), dtype=bool)
         root = np.random.SeedSequence(seed)
         self.rngs = [np.random.default_rng(s) for s in root.spawn(self.n_worlds)]
         # the evader repulsion mask: evader j is not its own repulsor (W = I + J + K)
@@ -235,6 +325,8 @@ class SwarmEngine:
         self.t[idx] = 0
         self.outcome[idx] = ONGOING
         self.collisions[idx] = 0
+        self.pp_contact[idx] = False
+        self.po_contact[idx] = False
 
     def _draw(self, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         """One episode's random draws, in a fixed order (the reproducibility contract)."""
@@ -243,9 +335,8 @@ class SwarmEngine:
         half_w = c.scaled_start_width / 2.0
 
         def band(n: int, cx: float) -> np.ndarray:
-            x = rng.uniform(cx - c.start_depth / 2, cx + c.start_depth / 2, size=n)
-            y = rng.uniform(-half_w, half_w, size=n)
-            return np.stack([x, y], axis=-1)
+            return spaced_band(rng, n, (cx - c.start_depth / 2, cx + c.start_depth / 2), (-half_w, half_w),
+                               c.start_spacing)
 
         p = band(c.n_pursuers, c.pursuer_start_x)
         e = band(c.n_evaders, c.evader_start_x)
@@ -323,8 +414,8 @@ class SwarmEngine:
         self.e_vel = self.e_vel * self.e_active[..., None]
         self.p_vel = self.p_vel * self.p_active[..., None]
 
-        coll = self.count_collisions() * p_move
-        self.collisions += coll.sum(axis=1)
+        coll, new_coll = self._new_contacts(p_move)
+        self.collisions += new_coll
         self.t = self.t + live
 
         # rules 4-5: outcome
@@ -341,8 +432,8 @@ class SwarmEngine:
                            np.where(p_win | ((none_left | timeout) & (n_arr <= half)), PURSUERS_WIN, ONGOING))
         self.outcome = np.where(live, outcome, self.outcome)
         return StepEvents(new_captures=new_capt, captured_by=self.captured_by.copy(), new_arrivals=new_arr,
-                          pursuer_collisions=coll, terminated=decided, truncated=truncated,
-                          outcome=self.outcome.copy())
+                          pursuer_collisions=coll, new_collisions=new_coll, terminated=decided,
+                          truncated=truncated, outcome=self.outcome.copy())
 
     def _step_numba(self, vel: np.ndarray) -> StepEvents:
         """:meth:`step` through the compiled kernel (same trajectory as the numpy path)."""
@@ -363,20 +454,22 @@ class SwarmEngine:
                                          np.empty_like(self.outcome))
         new_capt, new_arr = np.empty((b, j), dtype=bool), np.empty((b, j), dtype=bool)
         coll = np.empty((b, i), dtype=np.int64)
+        new_coll = np.empty(b, dtype=np.int64)
         terminated, truncated = np.empty(b, dtype=bool), np.empty(b, dtype=bool)
         ok = self._kernel(
             self.p_pos, self.p_vel, self.e_pos, self.e_vel, self.o_pos, self.o_vel, self.o_schedule,
             self.p_active, self.e_active, self.e_captured, self.e_arrived, self.captured_by, self.t,
-            self.outcome, self.collisions, vel, self._constants, n_p_pos, n_p_vel, n_e_pos, n_e_vel, n_o_pos,
-            n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll, terminated, truncated)
+            self.outcome, self.collisions, self.pp_contact, self.po_contact, vel, self._constants, n_p_pos,
+            n_p_vel, n_e_pos, n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll,
+            new_coll, terminated, truncated)
         if not ok:
             raise ValueError("pursuer_velocity contains NaN or inf")
         self.p_pos, self.p_vel, self.e_pos, self.e_vel = n_p_pos, n_p_vel, n_e_pos, n_e_vel
         self.o_pos, self.o_vel = n_o_pos, n_o_vel
         self.captured_by, self.t, self.outcome = n_captured_by, n_t, n_outcome
         return StepEvents(new_captures=new_capt, captured_by=n_captured_by.copy(), new_arrivals=new_arr,
-                          pursuer_collisions=coll, terminated=terminated, truncated=truncated,
-                          outcome=n_outcome.copy())
+                          pursuer_collisions=coll, new_collisions=new_coll, terminated=terminated,
+                          truncated=truncated, outcome=n_outcome.copy())
 
     def _move_obstacles(self, live: np.ndarray) -> None:
         if self.n_obstacles == 0:
@@ -394,21 +487,38 @@ class SwarmEngine:
         self.o_vel = np.where(over | under, -self.o_vel, self.o_vel)
         self.o_pos = pos
 
-    def count_collisions(self) -> np.ndarray:
-        """Collisions of each active pursuer with active pursuers and with obstacles, (B, I)."""
+    def contacts(self, movers: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs touching now: pursuer pairs ``(B, I, I)`` (symmetric, both active) closer than
+        2 rho_u, and pursuer-obstacle pairs ``(B, I, K)`` (pursuer active) closer than rho_u + rho_o.
+
+        :param movers: (B, I) bool, also required of the pursuers (the step passes the ones that
+            moved in a live world); default all.
+        """
         c = self.config
+        on = self.p_active if movers is None else self.p_active & movers
         d_pp = pairwise_distance(self.p_pos, self.p_pos)
-        both = self.p_active[:, :, None] & self.p_active[:, None, :]
-        np.einsum("bii->bi", both)[...] = False
-        n = np.sum(both & (d_pp < 2 * c.agent_radius), axis=2)
-        if self.n_obstacles:
-            d_po = pairwise_distance(self.p_pos, self.o_pos)
-            n = n + np.sum(d_po < c.agent_radius + c.obstacle_radius, axis=2)
-        return n * self.p_active
+        pp = on[:, :, None] & on[:, None, :] & (d_pp < 2 * c.agent_radius)
+        np.einsum("bii->bi", pp)[...] = False
+        po = on[:, :, None] & (pairwise_distance(self.p_pos, self.o_pos) < c.agent_radius + c.obstacle_radius)
+        return pp, po
+
+    def count_collisions(self) -> np.ndarray:
+        """Current contacts of each active pursuer (with active pursuers and obstacles), (B, I)."""
+        pp, po = self.contacts()
+        return pp.sum(axis=2) + po.sum(axis=2)
+
+    def _new_contacts(self, movers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contacts that start this step: per pursuer (B, I) and in all (B,), a pair counted once;
+        the contact state is updated."""
+        pp, po = self.contacts(movers)
+        new_pp, new_po = pp & ~self.pp_contact, po & ~self.po_contact
+        self.pp_contact, self.po_contact = pp, po
+        per_pursuer = new_pp.sum(axis=2) + new_po.sum(axis=2)
+        return per_pursuer, new_pp.sum(axis=(1, 2)) // 2 + new_po.sum(axis=(1, 2))
 
     # ----------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:
         """A copy of the state arrays (for rendering and tests)."""
         keys = ("p_pos", "p_vel", "e_pos", "e_vel", "o_pos", "o_vel", "p_active", "e_active",
-                "e_captured", "e_arrived", "captured_by", "t", "outcome", "collisions")
+                "e_captured", "e_arrived", "captured_by", "t", "outcome", "collisions", "pp_contact", "po_contact")
         return {k: getattr(self, k).copy() for k in keys}

@@ -61,11 +61,17 @@ class ScenarioConfig:
     :param target_radius: an evader within this distance of the target has arrived.
     :param dt: time step delta-t of eq. 13_1.
     :param max_steps: episode horizon in steps (T_l).
-    :param capture_radius_range: rho_c spread evenly over ``n_ability_levels`` levels.
+    :param capture_radius_range: rho_c spread evenly over ``n_ability_levels`` levels (the paper's
+        0.6-1.0 m).
+    :param capture_radius_scale: the calibration knob: every rho_c is ``capture_radius_range``'s
+        level times this factor (1 = the paper's radii). The calibrated presets set it per size
+        (:data:`CALIBRATED_CAPTURE_SCALE`; why this knob: the README's calibration section).
     :param pursuer_vmax_range: pursuers' v_max spread evenly over the levels.
     :param evader_vmax_range: evaders' v_max spread evenly over the levels.
     :param n_ability_levels: number of ability levels; agent i has level ``i % n_ability_levels``.
     :param agent_radius: rho_u.
+    :param start_spacing: minimum centre distance between two agents of one side at t = 0, so that
+        no agents overlap at the start (ours; must be > 2 rho_u for no contact at t = 0).
     :param obstacle_radius: rho_o.
     :param obstacle_speed_range: obstacle speed drawn uniformly in this range each interval.
     :param obstacle_interval: steps between obstacle velocity resamples.
@@ -95,10 +101,12 @@ class ScenarioConfig:
     dt: float = 0.25
     max_steps: int = 300
     capture_radius_range: tuple[float, float] = (0.6, 1.0)
+    capture_radius_scale: float = 1.0
     pursuer_vmax_range: tuple[float, float] = (0.5, 0.5)
     evader_vmax_range: tuple[float, float] = (0.6, 1.0)
     n_ability_levels: int = 5
     agent_radius: float = 0.2
+    start_spacing: float = 0.5
     obstacle_radius: float = 0.5
     obstacle_speed_range: tuple[float, float] = (0.2, 0.5)
     obstacle_interval: int = 25
@@ -122,9 +130,9 @@ class ScenarioConfig:
         _check_count("obstacle_interval", self.obstacle_interval, 1)
         _check_count("interaction_step", self.interaction_step, 1)
         for name in ("arena_length", "arena_width", "start_depth", "start_width", "target_radius",
-                     "dt", "agent_radius", "obstacle_radius", "influence_range"):
+                     "dt", "agent_radius", "obstacle_radius", "influence_range", "capture_radius_scale"):
             _check_positive(name, getattr(self, name))
-        for name in ("r_a", "r_b", "r_c", "d_thr"):
+        for name in ("r_a", "r_b", "r_c", "d_thr", "start_spacing"):
             _check_positive(name, getattr(self, name), allow_zero=True)
         for name in ("w1", "w2"):
             _check_positive(name, getattr(self, name), allow_zero=True)
@@ -148,6 +156,14 @@ class ScenarioConfig:
                     f"x in [{x0}, {x1}], y in [{-half_w}, {half_w}] lies outside the arena "
                     f"x in [{-hx}, {hx}], y in [{-hy}, {hy}]"
                 )
+        # start spacing: a side's discs of diameter start_spacing must fill at most 40% of its band
+        # (random sequential placement jams near 55%), so that spaced starts can always be drawn
+        band = self.start_depth * self.scaled_start_width
+        for side, n in (("pursuer", self.n_pursuers), ("evader", self.n_evaders)):
+            if n * math.pi * (self.start_spacing / 2) ** 2 > 0.4 * band:
+                raise ValueError(
+                    f"ScenarioConfig.start_spacing {self.start_spacing} is too large for {n} {side}s in a "
+                    f"{self.start_depth} x {self.scaled_start_width} m start band")
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -172,8 +188,8 @@ class ScenarioConfig:
 
     @property
     def capture_radii(self) -> np.ndarray:
-        """rho_c of each pursuer, shape (I,)."""
-        return self._levels(self.n_pursuers, self.capture_radius_range)
+        """rho_c of each pursuer, shape (I,): the level's radius times ``capture_radius_scale``."""
+        return self._levels(self.n_pursuers, self.capture_radius_range) * self.capture_radius_scale
 
     @property
     def pursuer_vmax(self) -> np.ndarray:
@@ -199,27 +215,80 @@ class ScenarioConfig:
         return dataclasses.replace(self, **overrides)
 
 
-def preset(name: str, **overrides: object) -> ScenarioConfig:
-    """A named preset: ``"V10"`` .. ``"V35"`` (4 obstacles) or ``"V20-O8"`` (8 obstacles).
+FAMILIES = ("calibrated", "paper")
+PRESET_OBSTACLES = (4, 8)
 
-    Keyword overrides replace fields, e.g. ``preset("V10", n_obstacles=8, max_steps=100)``.
+
+def parse_preset(name: str) -> tuple[int, int, str]:
+    """``"V20"`` -> (20, 4, "calibrated"); ``"V20-O8"``, ``"v20-o8-paper"``, ``"V20-PAPER"`` likewise.
+
+    :raises ValueError: naming the preset list when ``name`` is not a preset.
     """
-    key = name.upper().replace("_", "-")
-    base, _, obs = key.partition("-")
-    if not base.startswith("V") or not base[1:].isdigit() or int(base[1:]) not in PRESET_SIZES:
+    if not isinstance(name, str):
+        raise ValueError(f"scenario must be a preset name or a ScenarioConfig, got {type(name).__name__}")
+    parts = name.upper().replace("_", "-").split("-")
+    base, rest = parts[0], parts[1:]
+    family = "calibrated"
+    if rest and rest[-1] == "PAPER":
+        family, rest = "paper", rest[:-1]
+    if (not base.startswith("V") or not base[1:].isdigit() or int(base[1:]) not in PRESET_SIZES
+            or len(rest) > 1):
         raise ValueError(f"unknown scenario {name!r}; presets are {', '.join(list_presets())}")
-    n = int(base[1:])
     k = 4
-    if obs:
-        if obs not in ("O4", "O8"):
+    if rest:
+        if rest[0] not in ("O4", "O8"):
             raise ValueError(f"unknown obstacle suffix in {name!r}; use -O4 or -O8")
-        k = int(obs[1:])
-    cfg = ScenarioConfig(n_pursuers=n, n_evaders=n, n_obstacles=k, name=name.upper())
+        k = int(rest[0][1:])
+    return int(base[1:]), k, family
+
+
+def calibrated_values(n: int, n_obstacles: int) -> dict[str, object]:
+    """The fitted fields (``capture_radius_scale``, ``max_steps``) of the calibrated preset with
+    ``n`` agents per side.
+
+    Fitted for 4 and 8 obstacles (``python -m swarm_gym.calibrate --fit``); other obstacle counts
+    (an override such as ``n_obstacles=0``) take the 4-obstacle values.
+    """
+    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
+
+    key = (n, n_obstacles if n_obstacles in PRESET_OBSTACLES else 4)
+    out: dict[str, object] = {}
+    if key in CAPTURE_RADIUS_SCALE:
+        out["capture_radius_scale"] = float(CAPTURE_RADIUS_SCALE[key])
+    if key in MAX_STEPS:
+        out["max_steps"] = int(MAX_STEPS[key])
+    return out
+
+
+def preset(name: str, **overrides: object) -> ScenarioConfig:
+    """A named preset: ``"V10"`` .. ``"V35"`` (4 obstacles) or ``"V20-O8"`` (8 obstacles), from the
+    calibrated family by default, or the paper-constant family with the suffix ``-paper``
+    (``"V20-paper"``, ``"V20-O8-paper"``: every size with the paper's capture radii).
+
+    The calibrated family differs from the paper's constants in ``capture_radius_scale`` and, where
+    the floor needs it, the time limit ``max_steps``, fitted per size and obstacle count so that
+    the strongest scripted policy wins inside the design bands (README, "Calibration"). Keyword
+    overrides replace fields, e.g. ``preset("V10", n_obstacles=8, max_steps=100)``; an
+    ``n_obstacles`` override takes the values fitted for that obstacle count, an explicit
+    ``capture_radius_scale`` or ``max_steps`` wins over the table.
+    """
+    n, k, family = parse_preset(name)
+    k_eff = overrides.get("n_obstacles", k)
+    fitted: dict[str, object] = {}
+    if family == "calibrated" and isinstance(k_eff, int) and not isinstance(k_eff, bool):
+        fitted = calibrated_values(n, k_eff)
+    label = f"V{n}" + ("" if k == 4 else f"-O{k}") + ("-paper" if family == "paper" else "")
+    cfg = ScenarioConfig(n_pursuers=n, n_evaders=n, n_obstacles=k, name=label, **fitted)
     return cfg.replace(**overrides) if overrides else cfg
 
 
-def list_presets() -> list[str]:
-    return [f"V{n}{suffix}" for n in PRESET_SIZES for suffix in ("", "-O8")]
+def list_presets(family: str | None = None) -> list[str]:
+    """The preset names: the calibrated family (default), ``"paper"``, or ``"all"``."""
+    fams = {None: ("calibrated",), "calibrated": ("calibrated",), "paper": ("paper",), "all": FAMILIES}
+    if family not in fams:
+        raise ValueError(f"family must be one of {FAMILIES} or 'all', got {family!r}")
+    return [f"V{n}{suffix}{'-paper' if fam == 'paper' else ''}" for fam in fams[family]
+            for n in PRESET_SIZES for suffix in ("", "-O8")]
 
 
 def resolve(scenario: str | ScenarioConfig | None, **overrides: object) -> ScenarioConfig:

@@ -12,7 +12,16 @@ import math
 import numpy as np
 import pytest
 
-from swarm_gym.engine import BACKEND_ENV, EVADERS_WIN, ONGOING, PURSUERS_WIN, SwarmEngine, clip_speed, resolve_backend
+from swarm_gym.engine import (
+    BACKEND_ENV,
+    EVADERS_WIN,
+    ONGOING,
+    PURSUERS_WIN,
+    SwarmEngine,
+    clip_speed,
+    pairwise_distance,
+    resolve_backend,
+)
 from swarm_gym.evaders import apf_direction
 from swarm_gym.scenario import ScenarioConfig, preset
 
@@ -450,9 +459,9 @@ def test_worlds_end_independently() -> None:
 def test_collision_counting_hand_built() -> None:
     cfg = slow_config(n_pursuers=7, n_evaders=2, n_obstacles=2)   # rho_u 0.2, rho_o 0.5
     eng = hand_built(cfg)
-    eng.p_pos[0] = [[0.0, 0.0],       # p0-p1 0.3 m < 2 rho_u = 0.4: one collision each
+    eng.p_pos[0] = [[0.0, 0.0],       # p0-p1 0.3 m < 2 rho_u = 0.4: one contact for the pair
                     [0.3, 0.0],
-                    [5.0, 0.0],       # p2-o0 0.6 m < rho_u + rho_o = 0.7: one collision
+                    [5.0, 0.0],       # p2-o0 0.6 m < rho_u + rho_o = 0.7: one contact
                     [-5.0, 0.0],      # p3-o1 0.75 m > 0.7: none
                     [-10.0, 5.0],     # p4-p5 0.45 m > 0.4: none
                     [-10.45, 5.0],
@@ -460,15 +469,93 @@ def test_collision_counting_hand_built() -> None:
     eng.o_pos[0] = [[5.6, 0.0], [-5.0, 0.75]]
     eng.p_active[0, 6] = False
     expected = np.array([1, 1, 1, 0, 0, 0, 0])
-    np.testing.assert_array_equal(eng.count_collisions()[0], expected)
-    # through step (nothing moves: pursuers still, obstacles stopped): counted every step it lasts
-    for n in range(1, 4):
+    np.testing.assert_array_equal(eng.count_collisions()[0], expected)   # touching now, per pursuer
+    # the first step counts each contact once: the p0-p1 pair once (not once per pursuer), p2-o0 once
+    ev = eng.step(still(eng))
+    np.testing.assert_array_equal(ev.pursuer_collisions[0], expected)
+    assert ev.new_collisions[0] == 2 and eng.collisions[0] == 2
+    # nothing moves (pursuers still, obstacles stopped): a contact that lasts counts no more
+    for _ in range(3):
         ev = eng.step(still(eng))
-        np.testing.assert_array_equal(ev.pursuer_collisions[0], expected)
-        assert eng.collisions[0] == 3 * n
-    # pursuer-pursuer and pursuer-obstacle counts add for one pursuer: move o0 onto p0
-    eng.o_pos[0, 0] = [0.0, 0.5]      # p0-o0 0.5 m < 0.7; p1-o0 0.583 m < 0.7
+        np.testing.assert_array_equal(ev.pursuer_collisions[0], 0)
+        assert ev.new_collisions[0] == 0 and eng.collisions[0] == 2
+    # p1 leaves p0 and comes back: a new contact
+    eng.p_pos[0, 1] = [0.6, 0.0]
+    eng.step(still(eng))
+    assert eng.collisions[0] == 2
+    eng.p_pos[0, 1] = [0.3, 0.0]
+    ev = eng.step(still(eng))
+    np.testing.assert_array_equal(ev.pursuer_collisions[0], [1, 1, 0, 0, 0, 0, 0])
+    assert eng.collisions[0] == 3
+    # pursuer-pursuer and pursuer-obstacle contacts add for one pursuer: move o0 onto p0 and p1
+    eng.o_pos[0, 0] = [0.0, 0.5]      # p0-o0 0.5 m < 0.7; p1-o0 0.583 m < 0.7; p2 leaves o0
     np.testing.assert_array_equal(eng.count_collisions()[0], [2, 2, 0, 0, 0, 0, 0])
+    ev = eng.step(still(eng))
+    np.testing.assert_array_equal(ev.pursuer_collisions[0], [1, 1, 0, 0, 0, 0, 0])
+    assert ev.new_collisions[0] == 2 and eng.collisions[0] == 5
+
+
+def test_simultaneous_captures_are_a_maximum_matching() -> None:
+    """p0 can capture e0 and e1 (e0 nearer), p1 only e0. The nearest-first greedy gives p0 e0 and
+    leaves e1 out; the maximum matching captures both: p0 takes e1, p1 takes e0 (rule 3 holds)."""
+    cfg = slow_config(n_pursuers=3, n_evaders=3, n_obstacles=0)
+    eng = hand_built(cfg)                       # rho_c 0.6, 0.8, 1.0 by level
+    eng.p_pos[0] = [[0.0, 0.0], [-1.0, 0.0], [-10.0, -8.0]]
+    eng.e_pos[0] = [[-0.3, 0.0],                # p0 0.3 m, p1 0.7 m (< 0.8): both in range
+                    [0.5, 0.0],                 # p0 0.5 m (< 0.6), p1 1.5 m: only p0
+                    [10.0, 8.0]]                # far from everyone
+    ev = eng.step(still(eng))
+    np.testing.assert_array_equal(ev.new_captures[0], [True, True, False])
+    assert ev.captured_by[0, 0] == 1 and ev.captured_by[0, 1] == 0
+    np.testing.assert_array_equal(eng.p_active[0], [False, False, True])
+    # without the conflict the nearest pursuer still takes its evader
+    eng2 = hand_built(cfg)
+    eng2.p_pos[0] = [[0.0, 0.0], [-1.0, 0.0], [-10.0, -8.0]]
+    eng2.e_pos[0] = [[-0.3, 0.0], [10.0, 0.0], [10.0, 8.0]]
+    ev2 = eng2.step(still(eng2))
+    assert ev2.captured_by[0, 0] == 0 and ev2.new_captures[0].sum() == 1
+
+
+def test_augment_matching_reaches_maximum_cardinality() -> None:
+    """Random bipartite graphs: the augmented matching is a valid matching as large as the
+    maximum (checked by brute force over permutations on small graphs)."""
+    import itertools
+
+    from swarm_gym.engine import augment_matching
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n_i, n_j = (int(n) for n in rng.integers(1, 5, size=2))
+        elig = rng.random((n_i, n_j)) < 0.45
+        captor = np.full(n_j, -1, dtype=np.int64)
+        target = np.full(n_i, -1, dtype=np.int64)
+        for j in range(n_j):                    # a greedy start: first free eligible pursuer
+            free = [i for i in range(n_i) if elig[i, j] and target[i] < 0]
+            if free and rng.random() < 0.7:
+                captor[j], target[free[0]] = free[0], j
+        augment_matching(elig, captor, target)
+        matched = np.nonzero(captor >= 0)[0]
+        assert all(elig[captor[j], j] and target[captor[j]] == j for j in matched)
+        assert len(set(captor[matched].tolist())) == len(matched)          # rule 3
+        best = max(sum(1 for i, j in zip(perm, range(n_j), strict=True) if i is not None and elig[i, j])
+                   for perm in itertools.permutations(list(range(n_i)) + [None] * n_j, n_j))
+        assert len(matched) == best
+
+
+def test_starts_keep_their_spacing() -> None:
+    """No two agents of a side start closer than start_spacing (> 2 rho_u: no contact at t = 0),
+    also in the densest preset, and the engine counts no collision before anyone moves."""
+    for name in ("V10", "V35", "V35-O8"):
+        cfg = preset(name)
+        eng = SwarmEngine(cfg, n_worlds=64, seed=3)
+        eng.reset()
+        for pos in (eng.p_pos, eng.e_pos):
+            d = pairwise_distance(pos, pos)
+            d[:, np.arange(pos.shape[1]), np.arange(pos.shape[1])] = np.inf
+            assert d.min() >= cfg.start_spacing > 2 * cfg.agent_radius
+        assert not eng.count_collisions().any()
+    with pytest.raises(ValueError, match="start_spacing"):
+        preset("V35", start_spacing=1.5)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -516,22 +603,24 @@ def test_batch_world_equals_single_engine_with_same_seed() -> None:
         singles.append(e)
     for b, e in enumerate(singles):
         assert np.array_equal(batch.p_pos[b], e.p_pos[0]) and np.array_equal(batch.o_schedule[b], e.o_schedule[0])
+    happened = 0
     for t in range(120):       # past the time limit of 80, with an auto-reset of finished worlds
         cmd = chase_nearest(batch) + rng.normal(0.0, 0.5, size=(3, 10, 2))
         ev = batch.step(cmd)
+        happened += int(ev.new_collisions.sum() + ev.new_captures.sum())
         evs = [e.step(cmd[b:b + 1]) for b, e in enumerate(singles)]
         for b, (e, ev_b) in enumerate(zip(singles, evs, strict=True)):
             for key, value in e.state_dict().items():
                 assert np.array_equal(getattr(batch, key)[b], value[0]), (t, b, key)
-            for field in ("new_captures", "captured_by", "new_arrivals", "pursuer_collisions", "terminated",
-                          "truncated", "outcome"):
+            for field in ("new_captures", "captured_by", "new_arrivals", "pursuer_collisions", "new_collisions",
+                          "terminated", "truncated", "outcome"):
                 assert np.array_equal(getattr(ev, field)[b], getattr(ev_b, field)[0]), (t, b, field)
         done = np.nonzero(ev.terminated | ev.truncated)[0]
         if done.size:
             batch.reset(worlds=done)
             for b in done:
                 singles[b].reset()
-    assert batch.collisions.sum() + batch.e_captured.sum() > 0
+    assert happened > 0
 
 
 def test_seed_list_must_match_worlds() -> None:

@@ -21,8 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 from _reference_engine import ReferenceEngine  # noqa: E402
 
 STATE = ("p_pos", "p_vel", "e_pos", "e_vel", "o_pos", "o_vel", "p_active", "e_active", "e_captured",
-         "e_arrived", "captured_by", "t", "outcome", "collisions")
-EVENTS = ("new_captures", "captured_by", "new_arrivals", "pursuer_collisions", "terminated", "truncated", "outcome")
+         "e_arrived", "captured_by", "t", "outcome", "collisions", "pp_contact", "po_contact")
+EVENTS = ("new_captures", "captured_by", "new_arrivals", "pursuer_collisions", "new_collisions", "terminated",
+          "truncated", "outcome")
 
 
 def fast_backends() -> list[str]:

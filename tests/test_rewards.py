@@ -226,3 +226,29 @@ def test_chain_from_distances() -> None:
     r1 = local_allocation_reward(e_two, e_one)                                  # 0.2
     r2 = global_allocation_reward(e_two, 2)                                     # 0.3
     assert static_allocation_reward(r1, r2, 0.5) == pytest.approx(0.25)
+
+
+def test_no_path_reward_toward_a_target_out_of_play() -> None:
+    """Eqs. 9-13 in the lower env: p0 and p1 both chase e0; p1 captures it. The capture step still
+    pays p0's r_int toward e0, later steps pay none (the observation shows no target any more),
+    while eq. 9 on the frozen evader's position would keep paying -d / rho_c."""
+    from swarm_gym.envs.lower import LowerCore
+    from swarm_gym.scenario import ScenarioConfig
+
+    cfg = ScenarioConfig(n_pursuers=2, n_evaders=2, n_obstacles=0, evader_vmax_range=(0.01, 0.01))
+    core = LowerCore(cfg, 1, allocator=lambda eng: np.zeros((eng.n_worlds, 2), dtype=np.int64),
+                     interaction_step=100)
+    core.reset()
+    eng = core.engine
+    eng.p_pos[0] = [[-10.0, -8.0], [0.0, 0.0]]
+    eng.e_pos[0] = [[0.3, 0.0], [15.0, 8.0]]          # e0 inside p1's capture radius (0.6 m)
+    still = np.full((1, 2, 2), [-1.0, 0.0])           # zero speed (eq. 8)
+    r, ev, _ = core.step(still)
+    assert ev.new_captures[0, 0] and ev.captured_by[0, 0] == 1
+    d0 = float(np.hypot(*(eng.e_pos[0, 0] - eng.p_pos[0, 0])))
+    np.testing.assert_allclose(r[0, 0], cfg.w2 * (-d0 / cfg.capture_radii[0]))   # paid in the capture step
+    assert core.observe()[0, 0, 2:4].tolist() == [0.0, 0.0]                   # e0 no longer shown
+    for _ in range(3):
+        r, _, _ = core.step(still)
+        assert r[0, 0] == 0.0                          # no r_int toward the frozen e0, no r_avo here
+        assert r[0, 1] == 0.0                          # p1 is frozen (rule 3)

@@ -29,9 +29,22 @@ def test_presets_sizes_and_obstacles(size: int, n_obstacles: int) -> None:
 def test_preset_list_is_sizes_times_obstacles() -> None:
     assert sorted(list_presets()) == sorted(
         [f"V{n}" for n in (10, 15, 20, 25, 30, 35)] + [f"V{n}-O8" for n in (10, 15, 20, 25, 30, 35)])
+    assert list_presets("paper") == [f"{name}-paper" for name in list_presets()]
+    assert sorted(list_presets("all")) == sorted(list_presets() + list_presets("paper"))
+    for name in list_presets("all"):                   # every listed name is a preset of its own name
+        assert preset(name).name == name
+    with pytest.raises(ValueError, match="family"):
+        list_presets("fitted")
 
 
-@pytest.mark.parametrize("name", ["V12", "V40", "X10", "V", "V20-O5", "V20-8", "20"])
+@pytest.mark.parametrize("name", ["V20-paper", "v20-o8-PAPER", "V20_O8_paper"])
+def test_paper_family_by_name(name: str) -> None:
+    cfg = preset(name)
+    assert cfg.capture_radius_scale == 1.0 and cfg.max_steps == 300 and cfg.name.endswith("-paper")
+    assert cfg.n_pursuers == 20 and cfg.n_obstacles == (8 if "8" in name[3:] else 4)
+
+
+@pytest.mark.parametrize("name", ["V12", "V40", "X10", "V", "V20-O5", "V20-8", "20", "V20-O8-O4", "V20-fitted"])
 def test_unknown_preset_raises(name: str) -> None:
     with pytest.raises(ValueError, match="unknown"):
         preset(name)
@@ -39,8 +52,13 @@ def test_unknown_preset_raises(name: str) -> None:
 
 def test_paper_constants_in_default() -> None:
     """The constants the paper itself gives (Sec. V-A): 40 x 20 m arena, radii 0.2 / 0.5 m,
-    rho_c evenly 0.6..1.0 m and evader v_max evenly 0.6..1.0 m/s over 5 levels, pursuer v_max 0.5."""
-    cfg = preset("V10")
+    rho_c evenly 0.6..1.0 m and evader v_max evenly 0.6..1.0 m/s over 5 levels, pursuer v_max 0.5,
+    in the paper-constant family; the calibrated V10 differs in its capture radii alone."""
+    cfg = preset("V10-paper")
+    assert ScenarioConfig() == cfg and cfg.capture_radius_scale == 1.0 and cfg.max_steps == 300
+    calibrated = preset("V10")
+    assert calibrated.replace(capture_radius_scale=1.0) == cfg
+    np.testing.assert_allclose(calibrated.capture_radii, cfg.capture_radii * calibrated.capture_radius_scale)
     assert (cfg.arena_length, cfg.arena_width) == (40.0, 20.0)
     assert cfg.half_extent == (20.0, 10.0)
     assert (cfg.agent_radius, cfg.obstacle_radius) == (0.2, 0.5)

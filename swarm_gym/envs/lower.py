@@ -32,15 +32,21 @@ def validate_box_action(action: np.ndarray, shape: tuple[int, ...], name: str = 
 
 
 def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.ndarray,
-                 nn_dist: np.ndarray, no_dist: np.ndarray) -> np.ndarray:
+                 nn_dist: np.ndarray, no_dist: np.ndarray, targets_before: np.ndarray) -> np.ndarray:
     """Per-pursuer r_path (eq. 13) after a step, (B, I); zero for pursuers frozen before the step.
 
-    r_int (eq. 9) uses the distance to the allocated evader (0 where none); r_avo (eqs. 10-12) the
-    distances to the nearest obstacle and nearest active neighbour (centre to centre).
+    r_int (eq. 9) uses the distance to the allocated evader; it is 0 where there is none and where
+    the allocated evader had left play (captured or arrived) before the step, since the observation
+    no longer shows it (ours: zeroed until the next allocation; README, "Differences from the paper").
+    The step in which the target leaves play still pays its r_int, capture bonus included. r_avo
+    (eqs. 10-12) uses the distances to the nearest obstacle and nearest active neighbour.
+
+    :param targets_before: (B, J) bool, the evaders in play before the step (``e_active``).
     """
     c = engine.config
-    has = allocation >= 0
-    tgt = np.take_along_axis(engine.e_pos, np.maximum(allocation, 0)[..., None], axis=1)
+    safe = np.maximum(allocation, 0)
+    has = (allocation >= 0) & np.take_along_axis(targets_before, safe, axis=1)
+    tgt = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
     d_t = np.sqrt(np.sum((tgt - engine.p_pos) ** 2, axis=-1))
     r_int = np.where(has, R.intrinsic_reward(d_t, engine.capture_radius, c.r_a), 0.0)
     r_obs = R.obstacle_avoidance_reward(no_dist, c.agent_radius, c.obstacle_radius, c.d_thr, c.r_b)
@@ -107,11 +113,12 @@ class LowerCore:
         """
         eng = self.engine
         active_before = eng.p_active & (eng.outcome == 0)[:, None]
+        targets_before = eng.e_active.copy()
         events = eng.step(action_to_velocity(action, eng.p_vmax))
         nn_idx, nn_dist = nearest_neighbour(eng)
         no_idx, no_dist = nearest_obstacle(eng)
         self._nearest = (nn_idx, no_idx)          # reused by observe() until the next reset or step
-        r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist)
+        r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist, targets_before)
         self.since_alloc += 1
         live = eng.outcome == 0
         due = np.nonzero(live & (self.since_alloc >= self.interaction_step))[0]

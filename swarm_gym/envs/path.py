@@ -43,7 +43,7 @@ def step_info(core: LowerCore, world: int, agent_rewards: np.ndarray, events: An
         "arrivals": int(eng.e_arrived[world].sum()),
         "collisions": int(eng.collisions[world]),
         "step_captures": int(events.new_captures[world].sum()),
-        "step_collisions": int(events.pursuer_collisions[world].sum()),
+        "step_collisions": int(events.new_collisions[world]),
         "outcome": int(eng.outcome[world]),
     }
     if done:
