@@ -1,19 +1,23 @@
-"""Calibration of the world: pursuer win rates of the scripted policies over fixed instances.
+"""Calibration of the world: win rates of the scripted policies over fixed instances, and the fit.
 
-``python -m swarm_gym.calibrate`` runs stand-still, nearest-chase and greedy-pursuit pursuers on
-100 fixed instances per scenario (V10 .. V35, 4 obstacles) and prints win rates with 95% Wilson
-confidence intervals, mean captures, arrivals and collisions; ``--out table.md`` / ``table.csv``
-writes the table too. All instances of one scenario are stepped as one batch of worlds.
+``python -m swarm_gym.calibrate`` (``swarm-hrl calibrate``) plays every scripted policy (stand-still,
+nearest-chase, greedy pursuit, greedy lead) on 100 fixed instances per preset, V10 .. V35 with 4
+and 8 obstacles, for the calibrated family and the paper-constant family, and prints win rates
+with 95% Wilson intervals, the captured and arrived fractions and the collisions; ``--out
+table.md`` / ``table.csv`` writes the table too. All instances of a preset step as one batch.
+
+``--fit`` bisects the calibration knob, ``ScenarioConfig.capture_radius_scale``, per preset so that
+the strongest scripted policy wins inside the band (:data:`BANDS`); where the floor (stand-still)
+then wins more than 10% by time-outs, the time limit ``max_steps`` (T_l) is raised along
+:data:`MAX_STEPS_LADDER` and the radius refitted. The fitted values go into
+:mod:`swarm_gym._fitted`, the presets' table. A preset already in band at the paper's radii
+(scale 1) keeps them. Why these knobs: the README's calibration section.
 
 Fixed instances: instance k of a set with base seed s is the world drawn by
-``numpy.random.default_rng(s + k)`` (``engine.seed([s + k for k in range(n)])``), the world an env
-gives after ``reset(seed=s + k)``. Instance k is thus the same whatever the number of instances
-(the first 60 of a 100-instance run are a 60-instance run), and with the default base seed
-:data:`CALIBRATION_SEED` the calibration instances are the evaluation instances of
-``agents.evaluate`` (its ``EVAL_SEED``).
-
-design.md's bands: stand-still wins at most 10% at every size; nearest-chase wins between 10% and
-75% at V10, V15 and V20; the best scripted baseline stays below 90%.
+``numpy.random.default_rng(s + k)``, the world an env gives after ``reset(seed=s + k)``; instance k
+is the same whatever the number of instances (the first 60 of a 100-instance run are a
+60-instance run). With the default base seed :data:`CALIBRATION_SEED` they are the evaluation
+instances of ``agents.evaluate``.
 """
 
 from __future__ import annotations
@@ -27,13 +31,14 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.io import atomic_write_text
-from swarm_gym.policies import GreedyPursuit, nearest_chase, stand_still
-from swarm_gym.scenario import PRESET_SIZES, ScenarioConfig, preset
+from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
+from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset
 
 CALIBRATION_SEED = 10_000
 DEFAULT_SCENARIOS = tuple(f"V{n}" for n in PRESET_SIZES)
@@ -41,11 +46,20 @@ POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
     "stand-still": lambda: stand_still,
     "nearest-chase": lambda: nearest_chase,
     "greedy-pursuit": lambda: GreedyPursuit(),
+    "greedy-lead": lambda: GreedyLead(),
 }
-BANDS = {
-    "stand-still": {"sizes": DEFAULT_SCENARIOS, "low": 0.0, "high": 0.10},
-    "nearest-chase": {"sizes": ("V10", "V15", "V20"), "low": 0.10, "high": 0.75},
-}
+#: the floor: pursuers that never move (not a contender for "strongest")
+FLOOR = "stand-still"
+#: design bands of the strongest scripted policy's win rate, by obstacle count; the floor's ceiling
+BANDS: dict[int, tuple[float, float]] = {4: (0.60, 0.80), 8: (0.55, 0.85)}
+FLOOR_MAX = 0.10
+#: the fit aims at the band's centre; instances of the fast test's subset must stay in band too
+FIT_TARGET = 0.70
+FIT_SUBSET = 60
+FIT_RANGE = (0.2, 1.0)
+#: the second knob: time limits tried, shortest first, until the floor is in band as well
+MAX_STEPS_LADDER = (300, 350, 400, 450, 500, 600)
+FITTED_MODULE = Path(__file__).with_name("_fitted.py")
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -80,6 +94,11 @@ class CalibrationRow:
     steps: float
     density_scaled: bool
     n_obstacles: int
+    family: str = "calibrated"
+    capture_radius_scale: float = 1.0
+    max_steps: int = 300
+    captured_fraction: float = 0.0
+    arrived_fraction: float = 0.0
 
 
 def run_instances(config: ScenarioConfig, policy: Callable[[SwarmEngine], np.ndarray], n_instances: int,
@@ -110,13 +129,38 @@ def run_instances(config: ScenarioConfig, policy: Callable[[SwarmEngine], np.nda
     }
 
 
-def scenario_config(name: str, n_obstacles: int = 4, density_scaled: bool = False) -> ScenarioConfig:
-    return preset(name, n_obstacles=n_obstacles, density_scaled=density_scaled)
+def scenario_config(name: str, n_obstacles: int = 4, density_scaled: bool = False,
+                    family: str = "calibrated", **overrides: object) -> ScenarioConfig:
+    """The preset ``name`` (``"V20"``) with ``n_obstacles`` obstacles from ``family``."""
+    if family not in FAMILIES:
+        raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
+    label = name + ("" if n_obstacles == 4 else f"-O{n_obstacles}") if n_obstacles in PRESET_OBSTACLES else name
+    label += "-paper" if family == "paper" else ""
+    return preset(label, n_obstacles=n_obstacles, density_scaled=density_scaled, **overrides)
+
+
+def play(cfg: ScenarioConfig, policies: Sequence[str], n: int, seed: int, family: str) -> list[CalibrationRow]:
+    """One row per policy for the scenario ``cfg`` on ``n`` fixed instances."""
+    rows = []
+    for pol in policies:
+        res = run_instances(cfg, POLICIES[pol](), n, seed)
+        wins = int(np.sum(res["outcome"] == PURSUERS_WIN))
+        lo, hi = wilson_interval(wins, n)
+        rows.append(CalibrationRow(
+            scenario=cfg.name.replace("-paper", ""), policy=pol, n_instances=n, wins=wins, win_rate=wins / n,
+            ci_low=lo, ci_high=hi, captures=float(res["captures"].mean()), arrivals=float(res["arrivals"].mean()),
+            collisions=float(res["collisions"].mean()), steps=float(res["steps"].mean()),
+            density_scaled=cfg.density_scaled, n_obstacles=cfg.n_obstacles, family=family,
+            capture_radius_scale=cfg.capture_radius_scale, max_steps=cfg.max_steps,
+            captured_fraction=float(res["captures"].mean()) / cfg.n_evaders,
+            arrived_fraction=float(res["arrivals"].mean()) / cfg.n_evaders))
+    return rows
 
 
 def calibration_table(scenarios: Sequence[str] = DEFAULT_SCENARIOS, n_instances: int | dict[str, int] = 100,
                       n_obstacles: int = 4, density_scaled: bool = False,
-                      policies: Sequence[str] = tuple(POLICIES), seed: int = CALIBRATION_SEED) -> list[CalibrationRow]:
+                      policies: Sequence[str] = tuple(POLICIES), seed: int = CALIBRATION_SEED,
+                      family: str = "calibrated") -> list[CalibrationRow]:
     """The calibration table as data: one row per (scenario, policy).
 
     :param n_instances: instances per scenario, or a dict scenario -> count.
@@ -126,49 +170,156 @@ def calibration_table(scenarios: Sequence[str] = DEFAULT_SCENARIOS, n_instances:
         raise ValueError(f"unknown policy name(s) {unknown}; known: {list(POLICIES)}")
     rows = []
     for name in scenarios:
-        cfg = scenario_config(name, n_obstacles, density_scaled)
         n = n_instances[name] if isinstance(n_instances, dict) else n_instances
-        for pol in policies:
-            res = run_instances(cfg, POLICIES[pol](), n, seed)
-            wins = int(np.sum(res["outcome"] == PURSUERS_WIN))
-            lo, hi = wilson_interval(wins, n)
-            rows.append(CalibrationRow(
-                scenario=name.upper(), policy=pol, n_instances=n, wins=wins, win_rate=wins / n, ci_low=lo,
-                ci_high=hi, captures=float(res["captures"].mean()), arrivals=float(res["arrivals"].mean()),
-                collisions=float(res["collisions"].mean()), steps=float(res["steps"].mean()),
-                density_scaled=density_scaled, n_obstacles=n_obstacles))
+        rows += play(scenario_config(name, n_obstacles, density_scaled, family), policies, n, seed, family)
     return rows
 
 
+def strongest(rows: Sequence[CalibrationRow]) -> dict[str, CalibrationRow]:
+    """Per scenario, the row of the strongest scripted policy (highest win rate, floor excluded)."""
+    best: dict[str, CalibrationRow] = {}
+    for r in rows:
+        if r.policy != FLOOR and (r.scenario not in best or r.win_rate > best[r.scenario].win_rate):
+            best[r.scenario] = r
+    return best
+
+
 def band_violations(rows: Sequence[CalibrationRow]) -> list[str]:
-    """design.md's bands checked on a table: a list of violations (empty when all hold)."""
+    """The design bands checked on a table: a list of violations (empty when all hold).
+
+    The strongest scripted policy wins 60-80% with 4 obstacles, 55-85% with 8 (other obstacle
+    counts are not banded); the floor (stand-still) wins at most 10%.
+    """
     out = []
     for r in rows:
-        band = BANDS.get(r.policy)
-        if band and r.scenario in band["sizes"] and not band["low"] <= r.win_rate <= band["high"]:
-            out.append(f"{r.policy} at {r.scenario}: {r.win_rate:.0%} outside [{band['low']:.0%}, {band['high']:.0%}]")
-        if r.win_rate >= 0.90:
-            out.append(f"{r.policy} at {r.scenario}: {r.win_rate:.0%} >= 90% (design.md: scripted baselines should "
-                       "stay below 90%, to leave learning room)")
+        if r.policy == FLOOR and r.win_rate > FLOOR_MAX:
+            out.append(f"{FLOOR} at {r.scenario}: {r.win_rate:.0%} > {FLOOR_MAX:.0%}")
+    for s, r in strongest(rows).items():
+        lo, hi = BANDS.get(r.n_obstacles, (0.0, 1.0))
+        if not lo <= r.win_rate <= hi:
+            out.append(f"strongest ({r.policy}) at {s}: {r.win_rate:.0%} outside [{lo:.0%}, {hi:.0%}]")
     return out
 
 
+# --------------------------------------------------------------------------------------------
+# the fit
+def strongest_rate(cfg: ScenarioConfig, n: int, seed: int, policies: Sequence[str]) -> tuple[float, float, str]:
+    """(win rate on n instances, on the first FIT_SUBSET of them, policy) of the strongest policy."""
+    best = (-1.0, -1.0, "")
+    for pol in policies:
+        if pol == FLOOR:
+            continue
+        won = run_instances(cfg, POLICIES[pol](), n, seed)["outcome"] == PURSUERS_WIN
+        rate = (float(won.mean()), float(won[:FIT_SUBSET].mean()), pol)
+        best = max(best, rate)
+    return best
+
+
+def fit_scale(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
+              policies: Sequence[str] = tuple(POLICIES), iterations: int = 12) -> dict[str, object]:
+    """Bisect ``capture_radius_scale`` so that the strongest scripted policy wins in band.
+
+    The strongest policy's win rate grows with the capture radii. Scale 1 (the paper's radii) is
+    kept when it is in band on the n instances and on their first :data:`FIT_SUBSET`; otherwise
+    the bisection on :data:`FIT_RANGE` aims at :data:`FIT_TARGET` and returns, of the scales it
+    tried, the one closest to the target whose two rates are both in band (rounded to 1e-3).
+    """
+    lo_band, hi_band = BANDS[cfg.n_obstacles if cfg.n_obstacles in BANDS else 4]
+
+    def score(scale: float) -> tuple[float, float, str]:
+        return strongest_rate(cfg.replace(capture_radius_scale=scale), n, seed, policies)
+
+    def ok(rates: tuple[float, float, str]) -> bool:
+        return lo_band <= rates[0] <= hi_band and lo_band <= rates[1] <= hi_band
+
+    tried = {1.0: score(1.0)}
+    if not ok(tried[1.0]):
+        lo, hi = FIT_RANGE
+        for _ in range(iterations):
+            mid = round((lo + hi) / 2, 3)
+            if mid in tried:
+                break
+            tried[mid] = score(mid)
+            lo, hi = (mid, hi) if tried[mid][0] < FIT_TARGET else (lo, mid)
+    good = [s for s in tried if ok(tried[s])]
+    if not good:
+        raise RuntimeError(f"no capture_radius_scale in {sorted(tried)} puts {cfg.name} in band "
+                           f"[{lo_band:.0%}, {hi_band:.0%}]: {tried}")
+    best = 1.0 if ok(tried[1.0]) else min(good, key=lambda s: (abs(tried[s][0] - FIT_TARGET), s))
+    rate, subset, pol = tried[best]
+    return {"scale": best, "win_rate": rate, "subset_win_rate": subset, "policy": pol, "tried": len(tried)}
+
+
+def fit_preset(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
+               policies: Sequence[str] = tuple(POLICIES)) -> dict[str, object]:
+    """:func:`fit_scale` at the shortest time limit of :data:`MAX_STEPS_LADDER` (from the preset's
+    own) at which the floor also stays in band (at most 10% on the n instances and their subset)."""
+    for steps in [t for t in MAX_STEPS_LADDER if t >= cfg.max_steps]:
+        fit = fit_scale(cfg.replace(max_steps=steps), n, seed, policies)
+        fitted = cfg.replace(max_steps=steps, capture_radius_scale=fit["scale"])
+        won = run_instances(fitted, POLICIES[FLOOR](), n, seed)["outcome"] == PURSUERS_WIN
+        floor = (float(won.mean()), float(won[:FIT_SUBSET].mean()))
+        if max(floor) <= FLOOR_MAX:
+            return {**fit, "max_steps": steps, "floor_win_rate": floor[0]}
+    raise RuntimeError(f"{cfg.name}: stand-still wins more than {FLOOR_MAX:.0%} at every time limit tried")
+
+
+def fitted_source(fits: dict[tuple[int, int], dict[str, object]], n: int, seed: int) -> str:
+    """The text of :mod:`swarm_gym._fitted` for the given fits."""
+    lines = ['"""Fitted calibration values of the presets (written by ``python -m swarm_gym.calibrate --fit``).',
+             "", "Do not edit by hand: rerun the fit. ``CAPTURE_RADIUS_SCALE[(n, k)]`` and ``MAX_STEPS[(n, k)]`` are",
+             "the calibrated ``ScenarioConfig.capture_radius_scale`` and ``max_steps`` of the preset with n pursuers,",
+             "n evaders and k obstacles; ``FIT`` records how they were fitted and the strongest scripted policy's",
+             "win rate (on the n instances and on their first ``subset``) at those values.",
+             '"""', "", "CAPTURE_RADIUS_SCALE: dict[tuple[int, int], float] = {"]
+    lines += [f"    ({k[0]}, {k[1]}): {v['scale']!r}," for k, v in sorted(fits.items())]
+    lines += ["}", "MAX_STEPS: dict[tuple[int, int], int] = {"]
+    lines += [f"    ({k[0]}, {k[1]}): {v.get('max_steps', 300)!r}," for k, v in sorted(fits.items())]
+    lines += ["}", "FIT: dict[str, object] = {",
+              f"    \"seed\": {seed}, \"n_instances\": {n}, \"subset\": {FIT_SUBSET}, \"target\": {FIT_TARGET},",
+              f"    \"bands\": {BANDS!r}, \"floor_max\": {FLOOR_MAX!r},", "    \"strongest\": {"]
+    lines += [f"        ({k[0]}, {k[1]}): ({v['policy']!r}, {v['win_rate']!r}, {v['subset_win_rate']!r}),"
+              for k, v in sorted(fits.items())]
+    lines += ["    },", "}", ""]
+    return "\n".join(lines)
+
+
+def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = PRESET_OBSTACLES, n: int = 100,
+                seed: int = CALIBRATION_SEED, write: bool = True,
+                progress: Callable[[str], None] = print) -> dict[tuple[int, int], dict[str, object]]:
+    """Fit every preset and (``write``) rewrite :mod:`swarm_gym._fitted` atomically."""
+    fits = {}
+    for k in obstacles:
+        for size in sizes:
+            cfg = scenario_config(f"V{size}", k, family="paper")
+            fits[(size, k)] = fit = fit_preset(cfg, n, seed)
+            progress(f"V{size} with {k} obstacles: capture_radius_scale {fit['scale']}, max_steps {fit['max_steps']} "
+                     f"-> {fit['policy']} {fit['win_rate']:.0%} (first {FIT_SUBSET}: {fit['subset_win_rate']:.0%}), "
+                     f"stand-still {fit['floor_win_rate']:.0%}")
+    if write:
+        atomic_write_text(FITTED_MODULE, fitted_source(fits, n, seed))
+    return fits
+
+
 def to_markdown(rows: Sequence[CalibrationRow]) -> str:
-    """The table as GitHub Markdown: one line per scenario, one column group per policy."""
+    """The table as GitHub Markdown: one line per scenario (with its capture-radius scale), one
+    column per policy: W.R. [95% Wilson CI] (captured fraction / arrived fraction / collisions)."""
     pols = list(dict.fromkeys(r.policy for r in rows))
     scen = list(dict.fromkeys(r.scenario for r in rows))
     cell = {(r.scenario, r.policy): r for r in rows}
-    head = "| scenario | n | " + " | ".join(f"{p} W.R. [95% CI] (capt / arr / coll)" for p in pols) + " |"
-    lines = [head, "|---|---|" + "---|" * len(pols)]
+    head = "| scenario | rho_c scale | T_l | n | " + " | ".join(pols) + " |"
+    lines = [head, "|---|---|---|---|" + "---|" * len(pols)]
+    best = {s: r.policy for s, r in strongest(rows).items()}
     for s in scen:
-        n = next(cell[(s, p)].n_instances for p in pols if (s, p) in cell)
+        first = next(cell[(s, p)] for p in pols if (s, p) in cell)
         cells = []
         for p in pols:
             r = cell.get((s, p))
-            cells.append("" if r is None else
-                         f"{r.win_rate:.0%} [{r.ci_low:.0%}, {r.ci_high:.0%}] "
-                         f"({r.captures:.1f} / {r.arrivals:.1f} / {r.collisions:.1f})")
-        lines.append(f"| {s} | {n} | " + " | ".join(cells) + " |")
+            text = "" if r is None else (f"{r.win_rate:.0%} [{r.ci_low:.0%}, {r.ci_high:.0%}] "
+                                         f"({r.captured_fraction:.2f} / {r.arrived_fraction:.2f} / {r.collisions:.0f})")
+            cells.append(f"**{text}**" if r is not None and best.get(s) == p else text)
+        lines.append(f"| {s} | {first.capture_radius_scale:g} | {first.max_steps} | {first.n_instances} | "
+                     + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -191,7 +342,10 @@ def write_table(rows: Sequence[CalibrationRow], path: str | os.PathLike) -> None
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--n-instances", type=int, default=100, help="fixed instances per scenario")
-    parser.add_argument("--obstacles", type=int, default=4, help="moving obstacles per world")
+    parser.add_argument("--obstacles", type=int, nargs="+", default=list(PRESET_OBSTACLES),
+                        help="moving obstacles per world (one table each)")
+    parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES),
+                        help="preset families: calibrated (the defaults) and paper (the paper's radii everywhere)")
     parser.add_argument("--density-scaled", action="store_true",
                         help="arena width and start bands scaled with sqrt(N / 10)")
     parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="preset names")
@@ -199,26 +353,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=CALIBRATION_SEED, help="base seed: instance k uses seed + k")
     parser.add_argument("--out", action="append", default=[],
                         help="also write the table here (.md or .csv); may be repeated")
-    parser.add_argument("--check", action="store_true", help="exit 1 when design.md's bands are violated")
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 when the calibrated family leaves the design bands")
+    parser.add_argument("--fit", action="store_true",
+                        help="first refit capture_radius_scale per preset and rewrite swarm_gym/_fitted.py")
     return parser
 
 
 def run_from_args(args: argparse.Namespace) -> int:
     if args.n_instances < 1:
         raise ValueError(f"--n-instances must be >= 1, got {args.n_instances}")
+    bad_k = [k for k in args.obstacles if k < 0]
+    if bad_k:
+        raise ValueError(f"--obstacles must be >= 0, got {bad_k}")
+    if args.fit:
+        sizes = sorted({preset(s).n_pursuers for s in args.scenarios})
+        start = time.perf_counter()
+        fit_presets(sizes, [k for k in args.obstacles if k in PRESET_OBSTACLES], args.n_instances, args.seed)
+        print(f"fitted in {time.perf_counter() - start:.1f} s; wrote {FITTED_MODULE.name}")
+        import importlib
+
+        from swarm_gym import _fitted
+        importlib.reload(_fitted)
     start = time.perf_counter()
-    rows = calibration_table(args.scenarios, args.n_instances, args.obstacles, args.density_scaled,
-                             args.policies, args.seed)
-    arena = "density-scaled arena" if args.density_scaled else "paper's arena (40 x 20 m)"
-    print(f"Pursuer win rates, {args.obstacles} obstacles, {arena}, seed {args.seed}:")
-    print(to_markdown(rows), end="")
+    arena = "density-scaled arena" if args.density_scaled else "the paper's arena (40 x 20 m)"
+    all_rows, bad = [], []
+    for family in args.families:
+        for k in args.obstacles:
+            rows = calibration_table(args.scenarios, args.n_instances, k, args.density_scaled, args.policies,
+                                     args.seed, family)
+            all_rows += rows
+            print(f"\n{family} presets, {k} obstacles, {arena}, {args.n_instances} instances from seed {args.seed}; "
+                  "W.R. [95% CI] (captured / arrived fraction / collisions), strongest in bold:")
+            print(to_markdown(rows), end="")
+            for line in band_violations(rows):
+                print(f"band: {family}: {line}")
+                bad += [line] if family == "calibrated" else []
     print(f"({time.perf_counter() - start:.1f} s)")
     for path in args.out:
-        write_table(rows, path)
+        write_table(all_rows, path)
         print(f"wrote {path}")
-    bad = band_violations(rows)
-    for line in bad:
-        print(f"band: {line}")
     return 1 if (args.check and bad) else 0
 
 

@@ -11,6 +11,8 @@ decision vectorized over worlds and evaders.
 - :func:`greedy_allocation` + :func:`pure_pursuit` = :class:`GreedyPursuit`: allocation greedy on
   the effectiveness of eq. 43 (largest marginal gain, eq. 44), refreshed every H steps, each
   pursuer heading straight at its allocated evader.
+- :class:`GreedyLead`: the same allocation with :func:`lead_pursuit` (aim at the evader's
+  predicted position), the strongest scripted policy.
 
 The lower layer's action (docs/interfaces.md, eq. 8): ``a in [-1, 1]^2``, speed
 ``(a0 + 1) / 2 * v_max``, heading ``psi = pi * a1``. :func:`velocity_to_action` and
@@ -292,6 +294,20 @@ class GreedyPursuit:
 
     def __call__(self, engine: SwarmEngine) -> np.ndarray:
         return pure_pursuit(engine, self.allocate(engine))
+
+
+class GreedyLead(GreedyPursuit):
+    """:class:`GreedyPursuit`'s allocation with lead pursuit (:func:`lead_pursuit`): each pursuer
+    heads at its evader's predicted position. The strongest scripted policy of the project (the
+    calibration's yardstick and the lower layer's pre-training teacher)."""
+
+    def __init__(self, horizon: int | None = None, order: str = "index", refresh_on_loss: bool = True,
+                 lead: float = 0.8, max_lead_s: float = 3.0) -> None:
+        super().__init__(horizon, order, refresh_on_loss)
+        self.lead, self.max_lead_s = lead, max_lead_s
+
+    def __call__(self, engine: SwarmEngine) -> np.ndarray:
+        return lead_pursuit(engine, self.allocate(engine), self.lead, self.max_lead_s)
 
 
 def greedy_pursuit(horizon: int | None = None, order: str = "index") -> GreedyPursuit:

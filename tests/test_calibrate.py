@@ -22,6 +22,7 @@ from swarm_gym.calibrate import (
 )
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.policies import nearest_chase, stand_still
+from swarm_gym.scenario import preset
 
 
 def test_wilson_interval_by_hand():
@@ -57,44 +58,87 @@ def test_instances_are_fixed_by_seed():
         run_instances(cfg, stand_still, 0)
 
 
-def test_calibration_bands():
-    """design.md's bands on the first 60 of the 100 fixed instances per scenario.
+@pytest.mark.parametrize("n_obstacles", [4, 8])
+def test_calibration_bands(n_obstacles):
+    """The bands on the first 60 of the 100 fixed instances, at V10, V20 and V35: the strongest
+    scripted policy wins 60-80% (4 obstacles) or 55-85% (8), stand-still at most 10%.
 
-    Tolerance: none on the bands themselves, the instance set being fixed the rates are
-    deterministic. The 60-instance subset is a fair stand-in for the 100 of the README's table:
-    the 100-instance rates (stand-still <= 3%, nearest-chase 22% to 54% at V10-V20) sit more than
-    two binomial standard errors of a 60-sample (<= 6.5 points) inside the bands, so the subset
-    can only leave a band if the world changed. The full table is checked by the slow test below.
+    The instance set is fixed, so the rates are deterministic; the fit (``--fit``) keeps the first
+    60 in band as well as the 100, so this subset can only leave a band if the world changed.
+    The full table is checked by the slow test below.
     """
-    rows = calibration_table(("V10", "V15", "V20"), 60, policies=("stand-still", "nearest-chase"))
-    bad = [v for v in band_violations(rows) if ">= 90%" not in v]
-    assert not bad, bad
-    rates = {(r.scenario, r.policy): r.win_rate for r in rows}
-    assert all(rates[(s, "stand-still")] <= 0.10 for s in ("V10", "V15", "V20"))
-    assert all(0.10 <= rates[(s, "nearest-chase")] <= 0.75 for s in ("V10", "V15", "V20"))
+    rows = calibration_table(("V10", "V20", "V35"), 60, n_obstacles=n_obstacles)
+    assert not band_violations(rows), band_violations(rows)
+    best = calibrate.strongest(rows)
+    lo, hi = calibrate.BANDS[n_obstacles]
+    assert set(best) == {s + ("" if n_obstacles == 4 else "-O8") for s in ("V10", "V20", "V35")}
+    assert all(lo <= r.win_rate <= hi and r.policy != "stand-still" for r in best.values())
     for r in rows:
         assert r.n_instances == 60 and r.ci_low <= r.win_rate <= r.ci_high
-        assert 0 <= r.captures <= 10 + 10 and r.arrivals >= 0 and r.collisions >= 0
+        assert 0 <= r.captured_fraction <= 1 and 0 <= r.arrived_fraction <= 1 and r.collisions >= 0
+        assert r.captured_fraction + r.arrived_fraction <= 1
 
 
-def test_stand_still_band_large_sizes():
-    rows = calibration_table(("V25", "V30", "V35"), 30, policies=("stand-still",))
-    assert all(r.win_rate <= 0.10 for r in rows), [(r.scenario, r.win_rate) for r in rows]
+def test_band_violations_are_reported():
+    """A hand-made table: the strongest policy above its band, the floor above 10%."""
+    def row(policy, rate, k=4, scenario="V20"):
+        return calibrate.CalibrationRow(scenario, policy, 100, int(rate * 100), rate, 0.0, 1.0, 0.0, 0.0, 0.0,
+                                        0.0, False, k)
+    assert not band_violations([row("stand-still", 0.05), row("nearest-chase", 0.5), row("greedy-lead", 0.7)])
+    bad = band_violations([row("stand-still", 0.2), row("greedy-lead", 0.5), row("greedy-pursuit", 0.82)])
+    assert len(bad) == 2 and "stand-still" in bad[0] and "greedy-pursuit" in bad[1] and "82%" in bad[1]
+    assert not band_violations([row("greedy-lead", 0.84, k=8)])          # 8 obstacles: 55-85%
+
+
+def test_paper_family_and_fitted_presets():
+    """The calibrated presets use the fitted knob; the paper family keeps the paper's radii."""
+    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
+
+    for (n, k), scale in CAPTURE_RADIUS_SCALE.items():
+        name = f"V{n}" + ("" if k == 4 else "-O8")
+        assert preset(name).capture_radius_scale == scale
+        assert preset(f"V{n}", n_obstacles=k).capture_radius_scale == scale     # an override finds it too
+        paper = preset(name + "-paper")
+        assert paper.capture_radius_scale == 1.0 and paper.name == name + "-paper"
+        np.testing.assert_allclose(preset(name).capture_radii, paper.capture_radii * scale)
+    assert len(CAPTURE_RADIUS_SCALE) == 12
+    assert CAPTURE_RADIUS_SCALE[(10, 8)] == 1.0     # V10-O8 was in band at the paper's radii: kept
+    for (n, k), steps in MAX_STEPS.items():         # the second knob: a longer time limit where needed
+        assert preset(f"V{n}", n_obstacles=k).max_steps == steps >= 300
+        assert preset(f"V{n}-paper", n_obstacles=k).max_steps == 300
+    assert preset("V20", capture_radius_scale=0.9).capture_radius_scale == 0.9          # explicit wins
+
+
+def test_fit_bisects_into_the_band(tmp_path):
+    """The fit on a small instance set: a scale whose strongest-policy rate is in band on the set
+    and on its first 60; the written module reads back the same values."""
+    import runpy
+
+    cfg = scenario_config("V20", 4, family="paper")
+    fit = calibrate.fit_scale(cfg, n=60, policies=("stand-still", "greedy-lead"), iterations=8)
+    assert 0.2 <= fit["scale"] < 1.0 and 0.60 <= fit["win_rate"] <= 0.80 and fit["policy"] == "greedy-lead"
+    again = calibrate.strongest_rate(cfg.replace(capture_radius_scale=fit["scale"]), 60, CALIBRATION_SEED,
+                                     ("greedy-lead",))
+    assert again[0] == fit["win_rate"]
+    path = tmp_path / "fitted.py"
+    path.write_text(calibrate.fitted_source({(20, 4): fit}, 60, CALIBRATION_SEED))
+    ns = runpy.run_path(str(path))
+    assert ns["CAPTURE_RADIUS_SCALE"] == {(20, 4): fit["scale"]} and ns["FIT"]["n_instances"] == 60
+    assert ns["MAX_STEPS"] == {(20, 4): 300}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("density_scaled", [False, True])
-def test_full_calibration_table(density_scaled):
-    """The README's table: 100 instances, V10..V35; stand-still and nearest-chase bands hold."""
-    rows = calibration_table(n_instances=100, density_scaled=density_scaled)
-    bad = [v for v in band_violations(rows) if ">= 90%" not in v]
-    assert not bad, bad
+@pytest.mark.parametrize("n_obstacles", [4, 8])
+def test_full_calibration_table(n_obstacles):
+    """The README's table: 100 instances, V10..V35, calibrated family: every band holds."""
+    rows = calibration_table(n_instances=100, n_obstacles=n_obstacles)
+    assert not band_violations(rows), band_violations(rows)
 
 
 def test_table_formats_and_files(tmp_path):
     rows = calibration_table(("V10",), 4, policies=("stand-still", "greedy-pursuit"))
     md = calibrate.to_markdown(rows)
-    assert md.count("\n") == 3 and "| V10 | 4 |" in md and "greedy-pursuit" in md
+    assert md.count("\n") == 3 and "| V10 | 0.95 | 300 | 4 |" in md and "greedy-pursuit" in md
     parsed = list(csv.DictReader(io.StringIO(calibrate.to_csv(rows))))
     assert [p["policy"] for p in parsed] == ["stand-still", "greedy-pursuit"]
     assert float(parsed[1]["win_rate"]) == rows[1].win_rate
@@ -111,13 +155,18 @@ def test_table_formats_and_files(tmp_path):
 def test_calibrate_module_cli(tmp_path, capsys):
     out = tmp_path / "cal.md"
     rc = calibrate.main(["--scenarios", "V10", "V15", "--n-instances", "5", "--out", str(out),
-                         "--out", str(tmp_path / "cal.csv"), "--density-scaled", "--obstacles", "8"])
+                         "--out", str(tmp_path / "cal.csv"), "--density-scaled", "--obstacles", "8",
+                         "--families", "calibrated"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "density-scaled" in text and "8 obstacles" in text and "| V15 | 5 |" in text
+    assert "density-scaled" in text and "8 obstacles" in text and "| V15-O8 |" in text
     assert out.read_text().startswith("| scenario |")
     rows = list(csv.DictReader((tmp_path / "cal.csv").open()))
-    assert len(rows) == 6 and {r["n_obstacles"] for r in rows} == {"8"} and rows[0]["density_scaled"] == "True"
+    assert len(rows) == 8 and {r["n_obstacles"] for r in rows} == {"8"} and rows[0]["density_scaled"] == "True"
+    # both families, both obstacle counts by default: four tables
+    assert calibrate.main(["--scenarios", "V10", "--n-instances", "3", "--policies", "stand-still"]) == 0
+    text = capsys.readouterr().out
+    assert all(f"{fam} presets, {k} obstacles" in text for fam in ("calibrated", "paper") for k in (4, 8))
     with pytest.raises(ValueError, match="n-instances"):
         calibrate.main(["--n-instances", "0"])
 
@@ -125,7 +174,7 @@ def test_calibrate_module_cli(tmp_path, capsys):
 # --------------------------------------------------------------------------------------------
 def test_cli_calibrate_subcommand(capsys):
     assert cli.main(["calibrate", "--scenarios", "V10", "--n-instances", "3", "--policies", "stand-still"]) == 0
-    assert "| V10 | 3 |" in capsys.readouterr().out
+    assert "| V10 | 0.95 | 300 | 3 |" in capsys.readouterr().out
 
 
 def test_cli_demo_writes_gif_and_png(tmp_path, capsys):
