@@ -147,7 +147,7 @@ def play(cfg: ScenarioConfig, policies: Sequence[str], n: int, seed: int, family
         wins = int(np.sum(res["outcome"] == PURSUERS_WIN))
         lo, hi = wilson_interval(wins, n)
         rows.append(CalibrationRow(
-            scenario=cfg.name.replace("-paper", ""), policy=pol, n_instances=n, wins=wins, win_rate=wins / n,
+            scenario=cfg.name, policy=pol, n_instances=n, wins=wins, win_rate=wins / n,
             ci_low=lo, ci_high=hi, captures=float(res["captures"].mean()), arrivals=float(res["arrivals"].mean()),
             collisions=float(res["collisions"].mean()), steps=float(res["steps"].mean()),
             density_scaled=cfg.density_scaled, n_obstacles=cfg.n_obstacles, family=family,
@@ -302,8 +302,19 @@ def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = 
 
 
 def to_markdown(rows: Sequence[CalibrationRow]) -> str:
-    """The table as GitHub Markdown: one line per scenario (with its capture-radius scale), one
-    column per policy: W.R. [95% Wilson CI] (captured fraction / arrived fraction / collisions)."""
+    """The table as GitHub Markdown: one line per scenario (with its capture-radius scale and time
+    limit), one column per policy: W.R. [95% Wilson CI] (captured fraction / arrived fraction /
+    collisions per episode), the strongest in bold. Rows of several families or obstacle counts
+    give one titled table each."""
+    groups = list(dict.fromkeys((r.family, r.n_obstacles) for r in rows))
+    if len(groups) > 1:
+        return "\n".join(f"{fam} presets, {k} obstacles:\n\n" +
+                         _markdown_table([r for r in rows if (r.family, r.n_obstacles) == (fam, k)])
+                         for fam, k in groups)
+    return _markdown_table(rows)
+
+
+def _markdown_table(rows: Sequence[CalibrationRow]) -> str:
     pols = list(dict.fromkeys(r.policy for r in rows))
     scen = list(dict.fromkeys(r.scenario for r in rows))
     cell = {(r.scenario, r.policy): r for r in rows}
