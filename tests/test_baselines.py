@@ -11,9 +11,14 @@ import itertools
 import numpy as np
 import pytest
 
+from agents.baselines import BASELINES, GameTheoryPursuit
 from agents.baselines.common import capture_time, max_weight_assignment
+from agents.baselines.game_theory import apollonius_pursuit, coalition_utilities, nash_allocation
+from swarm_gym.calibrate import run_instances
 from swarm_gym.engine import SwarmEngine
-from swarm_gym.scenario import ScenarioConfig
+from swarm_gym.policies import allocation_gain, lead_pursuit, nearest_chase, nearest_evader
+from swarm_gym.rewards import effectiveness
+from swarm_gym.scenario import ScenarioConfig, preset
 
 
 def hand_built(cfg: ScenarioConfig, p_pos: list, e_pos: list) -> SwarmEngine:
@@ -71,7 +76,94 @@ def test_capture_time_solves_the_apollonius_boundary() -> None:
     assert np.linalg.norm(rel + ve * t) == pytest.approx(0.5 * t + 0.8)
 
 
+# ------------------------------------------------------------------------------------------------
+# game theory [liu2022distributed]
+def test_nash_allocation_is_an_equilibrium_and_beats_greedy() -> None:
+    # pursuer 0 suits both evaders, pursuer 1 only evader 0: the greedy order (pursuer 0 first)
+    # wastes pursuer 0 on evader 0; the game's equilibrium splits them.
+    q = np.array([[[0.50, 0.45], [0.40, 0.01]]])
+    vmax = np.array([1.0, 1.0])
+    act_p, act_e = np.ones((1, 2), dtype=bool), np.ones((1, 2), dtype=bool)
+    alloc = nash_allocation(q, act_p, act_e, vmax)
+    assert alloc.tolist() == [[1, 0]]
+    u = coalition_utilities(q, alloc, vmax, act_e)
+    assert np.all(u[0, [0, 1], alloc[0]] >= u[0].max(axis=1) - 1e-12)  # no profitable deviation
+
+    def total(a: np.ndarray) -> float:
+        return float(effectiveness(q, a[:, :, None] == np.arange(2), vmax)[0])
+    best = max(total(np.array([c])) for c in itertools.product(range(2), repeat=2))
+    assert total(alloc) == pytest.approx(best)
+    # eq. 44's greedy in index order on the same q: pursuer 0 takes evader 0, then so does pursuer 1
+    miss, greedy = np.ones(2), []
+    for i in range(2):
+        j = int(np.argmax(allocation_gain(q[0, i], miss, vmax)))
+        greedy.append(j)
+        miss[j] *= 1.0 - q[0, i, j]
+    assert greedy == [0, 0] and total(np.array([greedy])) < total(alloc)
+
+
+def test_nash_allocation_stops_at_an_equilibrium_on_random_games() -> None:
+    rng = np.random.default_rng(3)
+    q = rng.uniform(0.01, 0.6, size=(20, 6, 4))
+    vmax = np.linspace(0.6, 1.0, 4)
+    act_p = rng.uniform(size=(20, 6)) < 0.9
+    act_e = np.ones((20, 4), dtype=bool)
+    alloc = nash_allocation(q, act_p, act_e, vmax)
+    u = coalition_utilities(q, alloc, vmax, act_e)
+    cur = np.take_along_axis(u, np.maximum(alloc, 0)[..., None], axis=2)[..., 0]
+    assert np.all(np.where(act_p, u.max(axis=2) - cur, 0.0) <= 1e-9)
+    assert np.all((alloc >= 0) == act_p)
+
+
+def test_interception_pursuit_catches_a_straight_runner_that_pure_and_lead_pursuit_miss() -> None:
+    # the evader ignores repulsion (tiny influence range), so it runs straight at the target:
+    # the opposing strategy the game is solved against
+    cfg = ScenarioConfig(n_pursuers=1, n_evaders=1, n_obstacles=0, evader_vmax_range=(0.8, 0.8),
+                         capture_radius_range=(1.0, 1.0), influence_range=0.01)
+
+    def play(policy: object) -> tuple[bool, int]:
+        eng = hand_built(cfg, [[0.0, -6.0]], [[12.0, 6.0]])
+        for _ in range(cfg.max_steps):
+            if eng.outcome[0] != 0:
+                break
+            eng.step(policy(eng))
+        return bool(eng.e_captured[0, 0]), int(eng.t[0])
+
+    eng = hand_built(cfg, [[0.0, -6.0]], [[12.0, 6.0]])
+    route = (eng.target - eng.e_pos[0, 0]) / np.linalg.norm(eng.target - eng.e_pos[0, 0]) * 0.8
+    t_pred = float(capture_time(eng.e_pos[0, 0] - eng.p_pos[0, 0], route, np.array(0.5), np.array(1.0)))
+    caught, steps = play(GameTheoryPursuit())
+    assert caught and abs(steps * cfg.dt - t_pred) <= 2 * cfg.dt
+    assert not play(nearest_chase)[0]
+    assert not play(lambda e: lead_pursuit(e, nearest_evader(e)))[0]
+    v = apollonius_pursuit(eng, np.array([[0]]))
+    assert np.linalg.norm(v) == pytest.approx(0.5)
+
+
+# ------------------------------------------------------------------------------------------------
+# the engine-policy interface
+@pytest.mark.parametrize("name", sorted(BASELINES))
+def test_baseline_plays_through_the_engine_interface(name: str) -> None:
+    policy = BASELINES[name]()
+    cfg = preset("V10", max_steps=60)
+    eng = SwarmEngine(cfg, n_worlds=3, seed=2)
+    eng.reset()
+    for _ in range(40):
+        alloc = policy.allocate(eng)
+        assert alloc.shape == (3, 10) and np.issubdtype(alloc.dtype, np.integer)
+        assert np.all((alloc >= -1) & (alloc < 10)) and np.all(alloc[~eng.p_active] == -1)
+        vel = policy(eng)
+        assert vel.shape == (3, 10, 2) and np.all(np.isfinite(vel))
+        assert np.all(np.linalg.norm(vel, axis=-1) <= eng.p_vmax + 1e-9)
+        assert np.all(vel[~eng.p_active] == 0.0)
+        eng.step(vel)
+    policy.reset()
+    res = run_instances(cfg, BASELINES[name](), 4)
+    assert res["outcome"].shape == (4,) and np.all(res["outcome"] != 0)
+
+
 @pytest.mark.parametrize("make", [
+    lambda: GameTheoryPursuit(horizon=0), lambda: GameTheoryPursuit(fallback=-1.0),
     lambda: max_weight_assignment(np.ones((1, 2, 2)), np.ones((1, 2, 3), dtype=bool)),
     lambda: max_weight_assignment(-np.ones((1, 2, 2)), np.ones((1, 2, 2), dtype=bool)),
 ])

@@ -1,2 +1,26 @@
-"""The scripted baselines of the paper's Sec. V-B, one module each (shared machinery in
-:mod:`agents.baselines.common`)."""
+"""The scripted baselines of the paper's Sec. V-B, one module each.
+
+Every baseline is an engine policy with the interface of
+:class:`~swarm_gym.policies.GreedyPursuit`: ``reset()``, ``allocate(engine) -> (B, I)`` (evader
+per pursuer, -1 none) and ``__call__(engine) -> (B, I, 2)`` world-frame velocities of speed at most
+v_max, vectorized over the engine's B worlds. They read the engine's state only, as the project's
+scripted policies do, and play through the same evaluation code
+(:func:`swarm_gym.calibrate.run_instances`).
+
+- ``"game-theory"``: :class:`~agents.baselines.game_theory.GameTheoryPursuit` [liu2022distributed].
+
+The end-to-end DRL baseline [qu2023pursuit] needs training and lives with the learners.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from agents.baselines.game_theory import GameTheoryPursuit
+
+#: factories of fresh baseline policies by name
+BASELINES: dict[str, Callable[[], GameTheoryPursuit]] = {
+    "game-theory": GameTheoryPursuit,
+}
+
+__all__ = ["BASELINES", "GameTheoryPursuit"]
