@@ -11,8 +11,9 @@ import itertools
 import numpy as np
 import pytest
 
-from agents.baselines import BASELINES, GameTheoryPursuit
+from agents.baselines import BASELINES, ExpertSystem, GameTheoryPursuit
 from agents.baselines.common import capture_time, max_weight_assignment
+from agents.baselines.expert import CHASE, GUARD, INTERCEPT, motion_states, rule_based_allocation
 from agents.baselines.game_theory import apollonius_pursuit, coalition_utilities, nash_allocation
 from swarm_gym.calibrate import run_instances
 from swarm_gym.engine import SwarmEngine
@@ -141,6 +142,33 @@ def test_interception_pursuit_catches_a_straight_runner_that_pure_and_lead_pursu
 
 
 # ------------------------------------------------------------------------------------------------
+# expert system [hou2023hierarchical]
+def test_rules_cover_the_most_threatening_evader_first() -> None:
+    cfg = ScenarioConfig(n_pursuers=2, n_evaders=2, n_obstacles=0)
+    # evader 0 is 13 m from the target, evader 1 18 m; pursuer 0 is ahead of both, nearer to
+    # evader 1; rule A1 gives evader 0 (the threat) the ahead pursuer, evader 1 the other one
+    eng = hand_built(cfg, [[-9.0, 0.5], [6.0, 6.0]], [[-5.0, 3.0], [0.0, 0.0]])
+    eng.e_vmax = np.array([0.8, 0.8])
+    assert rule_based_allocation(eng).tolist() == [[0, 1]]
+    # one-to-one cover of all evaders when I = J
+    v10 = SwarmEngine(preset("V10"), n_worlds=8, seed=5)
+    v10.reset()
+    alloc = rule_based_allocation(v10)
+    assert all(sorted(a.tolist()) == list(range(10)) for a in alloc)
+
+
+def test_state_machine_picks_the_motion_rule_of_the_situation() -> None:
+    cfg = ScenarioConfig(n_pursuers=3, n_evaders=1, n_obstacles=0)
+    # pursuer 0 ahead of the evader and off its route, pursuer 1 behind it, pursuer 2 idle
+    eng = hand_built(cfg, [[0.0, -5.0], [15.0, 0.0], [-15.0, 0.0]], [[10.0, 0.0]])
+    alloc = np.array([[0, 0, -1]])
+    assert motion_states(eng, alloc).tolist() == [[INTERCEPT, CHASE, GUARD]]
+    aim, _ = ExpertSystem().aim_points(eng, alloc)
+    assert aim[0, 0] == pytest.approx([0.0, 0.0])                  # the foot of its route
+    assert aim[0, 2, 1] == pytest.approx(0.0) and aim[0, 2, 0] == pytest.approx(-18.0 + 4.0)  # guard point
+
+
+# ------------------------------------------------------------------------------------------------
 # the engine-policy interface
 @pytest.mark.parametrize("name", sorted(BASELINES))
 def test_baseline_plays_through_the_engine_interface(name: str) -> None:
@@ -164,6 +192,7 @@ def test_baseline_plays_through_the_engine_interface(name: str) -> None:
 
 @pytest.mark.parametrize("make", [
     lambda: GameTheoryPursuit(horizon=0), lambda: GameTheoryPursuit(fallback=-1.0),
+    lambda: ExpertSystem(chase_range=float("nan")), lambda: ExpertSystem(horizon=True),
     lambda: max_weight_assignment(np.ones((1, 2, 2)), np.ones((1, 2, 3), dtype=bool)),
     lambda: max_weight_assignment(-np.ones((1, 2, 2)), np.ones((1, 2, 2), dtype=bool)),
 ])

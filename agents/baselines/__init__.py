@@ -7,6 +7,7 @@ v_max, vectorized over the engine's B worlds. They read the engine's state only,
 scripted policies do, and play through the same evaluation code
 (:func:`swarm_gym.calibrate.run_instances`).
 
+- ``"expert-system"``: :class:`~agents.baselines.expert.ExpertSystem` [hou2023hierarchical].
 - ``"game-theory"``: :class:`~agents.baselines.game_theory.GameTheoryPursuit` [liu2022distributed].
 
 The end-to-end DRL baseline [qu2023pursuit] needs training and lives with the learners.
@@ -16,11 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from agents.baselines.expert import ExpertSystem
 from agents.baselines.game_theory import GameTheoryPursuit
 
 #: factories of fresh baseline policies by name
-BASELINES: dict[str, Callable[[], GameTheoryPursuit]] = {
+BASELINES: dict[str, Callable[[], ExpertSystem | GameTheoryPursuit]] = {
+    "expert-system": ExpertSystem,
     "game-theory": GameTheoryPursuit,
 }
 
-__all__ = ["BASELINES", "GameTheoryPursuit"]
+__all__ = ["BASELINES", "ExpertSystem", "GameTheoryPursuit"]
