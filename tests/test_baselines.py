@@ -11,10 +11,11 @@ import itertools
 import numpy as np
 import pytest
 
-from agents.baselines import BASELINES, ExpertSystem, GameTheoryPursuit
+from agents.baselines import BASELINES, AdaptiveNetworkPursuit, ExpertSystem, GameTheoryPursuit
 from agents.baselines.common import capture_time, max_weight_assignment
 from agents.baselines.expert import CHASE, GUARD, INTERCEPT, motion_states, rule_based_allocation
 from agents.baselines.game_theory import apollonius_pursuit, coalition_utilities, nash_allocation
+from agents.baselines.heuristic import threshold_choice
 from swarm_gym.calibrate import run_instances
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.policies import allocation_gain, lead_pursuit, nearest_chase, nearest_evader
@@ -169,6 +170,43 @@ def test_state_machine_picks_the_motion_rule_of_the_situation() -> None:
 
 
 # ------------------------------------------------------------------------------------------------
+# heuristic [xia2023dynamic]
+def test_adaptive_network_encircles_a_lone_evader() -> None:
+    # four pursuers start in a line on the target side of a near-still evader; the heuristic
+    # surrounds it (it lies inside their convex hull, every bearing gap < 180 degrees) before
+    # closing in, while nearest-chase arrives from one side
+    cfg = ScenarioConfig(n_pursuers=4, n_evaders=1, n_obstacles=0, evader_vmax_range=(0.01, 0.01))
+
+    def largest_gap_at_approach(policy: object) -> float:
+        eng = hand_built(cfg, np.stack([np.full(4, -8.0), np.linspace(-3.0, 3.0, 4)], axis=-1), [[5.0, 0.0]])
+        for _ in range(cfg.max_steps):
+            rel = eng.p_pos[0] - eng.e_pos[0]
+            if np.linalg.norm(rel, axis=1).min() < 1.5 or eng.outcome[0] != 0:
+                break
+            eng.step(policy(eng))
+        assert eng.e_active[0, 0]                                  # not yet captured
+        ang = np.sort(np.arctan2(rel[:, 1], rel[:, 0]))
+        return float(np.max(np.diff(np.r_[ang, ang[0] + 2.0 * np.pi])))
+
+    assert largest_gap_at_approach(AdaptiveNetworkPursuit()) < np.pi
+    assert largest_gap_at_approach(nearest_chase) > np.pi
+
+
+def test_threshold_rule_spreads_tasks_over_linked_neighbours_only() -> None:
+    # both pursuers feel evader 0 most; pursuer 0 more strongly
+    s = np.array([[[0.04, 0.01], [0.03, 0.02]]])
+    linked = np.array([[[0.0, 1.0], [1.0, 0.0]]])
+    commit = np.full((1, 2), -1)
+    for _ in range(3):
+        commit = threshold_choice(s, linked, commit)
+    assert commit.tolist() == [[0, 1]]                              # pursuer 1 yields to its neighbour
+    alone = np.full((1, 2), -1)
+    for _ in range(3):
+        alone = threshold_choice(s, np.zeros_like(linked), alone)
+    assert alone.tolist() == [[0, 0]]                               # unlinked: neither knows the other
+
+
+# ------------------------------------------------------------------------------------------------
 # the engine-policy interface
 @pytest.mark.parametrize("name", sorted(BASELINES))
 def test_baseline_plays_through_the_engine_interface(name: str) -> None:
@@ -193,6 +231,8 @@ def test_baseline_plays_through_the_engine_interface(name: str) -> None:
 @pytest.mark.parametrize("make", [
     lambda: GameTheoryPursuit(horizon=0), lambda: GameTheoryPursuit(fallback=-1.0),
     lambda: ExpertSystem(chase_range=float("nan")), lambda: ExpertSystem(horizon=True),
+    lambda: AdaptiveNetworkPursuit(shrink=1.5), lambda: AdaptiveNetworkPursuit(comm_range=0.0),
+    lambda: AdaptiveNetworkPursuit(settle_rounds=0),
     lambda: max_weight_assignment(np.ones((1, 2, 2)), np.ones((1, 2, 3), dtype=bool)),
     lambda: max_weight_assignment(-np.ones((1, 2, 2)), np.ones((1, 2, 2), dtype=bool)),
 ])

@@ -9,6 +9,7 @@ scripted policies do, and play through the same evaluation code
 
 - ``"expert-system"``: :class:`~agents.baselines.expert.ExpertSystem` [hou2023hierarchical].
 - ``"game-theory"``: :class:`~agents.baselines.game_theory.GameTheoryPursuit` [liu2022distributed].
+- ``"heuristic"``: :class:`~agents.baselines.heuristic.AdaptiveNetworkPursuit` [xia2023dynamic].
 
 The end-to-end DRL baseline [qu2023pursuit] needs training and lives with the learners.
 """
@@ -19,11 +20,13 @@ from collections.abc import Callable
 
 from agents.baselines.expert import ExpertSystem
 from agents.baselines.game_theory import GameTheoryPursuit
+from agents.baselines.heuristic import AdaptiveNetworkPursuit
 
 #: factories of fresh baseline policies by name
-BASELINES: dict[str, Callable[[], ExpertSystem | GameTheoryPursuit]] = {
+BASELINES: dict[str, Callable[[], ExpertSystem | GameTheoryPursuit | AdaptiveNetworkPursuit]] = {
     "expert-system": ExpertSystem,
     "game-theory": GameTheoryPursuit,
+    "heuristic": AdaptiveNetworkPursuit,
 }
 
-__all__ = ["BASELINES", "ExpertSystem", "GameTheoryPursuit"]
+__all__ = ["BASELINES", "AdaptiveNetworkPursuit", "ExpertSystem", "GameTheoryPursuit"]
