@@ -223,7 +223,16 @@ def test_baseline_plays_through_the_engine_interface(name: str) -> None:
         assert np.all(np.linalg.norm(vel, axis=-1) <= eng.p_vmax + 1e-9)
         assert np.all(vel[~eng.p_active] == 0.0)
         eng.step(vel)
-    policy.reset()
+    policy.reset()                                                  # a reset policy plays as a fresh one
+    fresh, twin = BASELINES[name](), SwarmEngine(cfg, n_worlds=3, seed=2)
+    eng = SwarmEngine(cfg, n_worlds=3, seed=2)
+    eng.reset()
+    twin.reset()
+    for _ in range(20):
+        vel = policy(eng)
+        np.testing.assert_array_equal(vel, fresh(twin))
+        eng.step(vel)
+        twin.step(vel)
     res = run_instances(cfg, BASELINES[name](), 4)
     assert res["outcome"].shape == (4,) and np.all(res["outcome"] != 0)
 

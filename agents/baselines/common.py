@@ -185,7 +185,8 @@ class ReallocatingPolicy:
 
     Subclasses implement :meth:`_allocate_worlds` (a fresh allocation for some worlds) and
     :meth:`__call__`; :meth:`allocate` decides which worlds are due, as
-    :class:`~swarm_gym.policies.GreedyPursuit` does.
+    :class:`~swarm_gym.policies.GreedyPursuit` does. Stateful: call :meth:`reset` when the engine
+    is reset.
 
     :param horizon: H, steps between two allocations (default: the scenario's interaction_step).
     :param refresh_on_loss: also re-allocate a world as soon as one of its targets leaves play.

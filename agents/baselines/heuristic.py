@@ -119,7 +119,8 @@ class AdaptiveNetworkPursuit:
     """Distributed swarm confrontation on a bio-inspired mobile adaptive network, after Xia et al.'s
     dynamic adaptive-network model of swarm confrontation [xia2023dynamic] (paper Sec. V-B 3).
 
-    Every step, each pursuer reads only its network neighbours (:func:`adjacency`):
+    Every step, each pursuer reads only its network neighbours (:func:`adjacency`). Stateful (the
+    tasks carry over from step to step): call :meth:`reset` when the engine is reset.
 
     - allocation: one round of the response-threshold rule (:func:`threshold_choice`) on the
       stimuli of :func:`stimulus`, warm-started from the previous step's tasks (``settle_rounds``
