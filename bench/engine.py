@@ -132,9 +132,13 @@ def case_ours(impl: str, cfg: ScenarioConfig, batch: int, policy: str, seed: int
 
 def case_mpe(n: int, n_obstacles: int) -> Case:
     """PettingZoo MPE simple_tag (parallel API, continuous zero actions), one env step per call."""
-    from mpe2 import simple_tag_v3
+    import importlib
 
-    env = simple_tag_v3.parallel_env(num_good=n, num_adversaries=n, num_obstacles=n_obstacles,
+    try:                                   # mpe2 1.2 renamed the env's version
+        simple_tag = importlib.import_module("mpe2.simple_tag_v4")
+    except ImportError:
+        simple_tag = importlib.import_module("mpe2.simple_tag_v3")
+    env = simple_tag.parallel_env(num_good=n, num_adversaries=n, num_obstacles=n_obstacles,
                                      max_cycles=10**9, continuous_actions=True)
     env.reset(seed=0)
     actions = {a: np.zeros(env.action_space(a).shape, dtype=np.float32) for a in env.agents}

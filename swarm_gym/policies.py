@@ -51,10 +51,18 @@ def action_to_velocity(action: np.ndarray, vmax: np.ndarray) -> np.ndarray:
         raise ValueError(f"action must have shape (..., I, 2), got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError("action contains NaN or inf")
-    a = np.clip(a, -1.0, 1.0)
-    speed = (a[..., 0] + 1.0) / 2.0 * np.asarray(vmax, dtype=np.float64)
+    return clipped_action_velocity(np.clip(a, -1.0, 1.0), np.asarray(vmax, dtype=np.float64))
+
+
+def clipped_action_velocity(a: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """:func:`action_to_velocity` without its checks, for actions already validated and clipped
+    to [-1, 1] (float64 (..., I, 2); the envs' step validates once)."""
+    speed = (a[..., 0] + 1.0) / 2.0 * vmax
     psi = np.pi * a[..., 1]
-    return np.stack([speed * np.cos(psi), speed * np.sin(psi)], axis=-1)
+    out = np.empty(a.shape)
+    np.multiply(speed, np.cos(psi), out=out[..., 0])
+    np.multiply(speed, np.sin(psi), out=out[..., 1])
+    return out
 
 
 def velocity_to_action(velocity: np.ndarray, vmax: np.ndarray) -> np.ndarray:

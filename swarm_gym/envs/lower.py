@@ -14,8 +14,9 @@ import numpy as np
 
 from swarm_gym import rewards as R
 from swarm_gym.engine import StepEvents, SwarmEngine
+from swarm_gym.envs._kernels import lower_step_kernel, pack_reward_constants
 from swarm_gym.observe import lower_observation, nearest_neighbour, nearest_obstacle
-from swarm_gym.policies import action_to_velocity, greedy_allocation
+from swarm_gym.policies import clipped_action_velocity, greedy_allocation
 from swarm_gym.scenario import ScenarioConfig
 
 Allocator = Callable[[SwarmEngine], np.ndarray]
@@ -26,9 +27,9 @@ def validate_box_action(action: np.ndarray, shape: tuple[int, ...], name: str = 
     a = np.asarray(action, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or inf")
-    return np.clip(a, -1.0, 1.0)
+    return np.clip(a, -1.0, 1.0, out=a if a is not action else None)
 
 
 def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.ndarray,
@@ -63,10 +64,12 @@ class LowerCore:
     :param allocator: ``engine -> (B, I) int`` allocation (default: greedy on eq. 43).
     :param interaction_step: H, steps between two allocator calls.
     :param ability_obs: append rho_c and v_max to each observation row.
+    :param compiled: nearest entities and rewards by the compiled kernel when numba is available
+        (the same bytes as the numpy path, which runs otherwise).
     """
 
     def __init__(self, config: ScenarioConfig, n_worlds: int = 1, allocator: Allocator | None = None,
-                 interaction_step: int | None = None, ability_obs: bool = False) -> None:
+                 interaction_step: int | None = None, ability_obs: bool = False, compiled: bool = True) -> None:
         self.config = config
         self.engine = SwarmEngine(config, n_worlds=n_worlds)
         if allocator is None:
@@ -79,6 +82,8 @@ class LowerCore:
         self.since_alloc = np.zeros(n_worlds, dtype=np.int64)
         self.obs_dim = 16 + (2 if ability_obs else 0)
         self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        self._kernel = lower_step_kernel() if compiled else None
+        self._reward_consts = pack_reward_constants(config)
 
     def set_interaction_step(self, h: int) -> None:
         if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
@@ -108,17 +113,24 @@ class LowerCore:
     def step(self, action: np.ndarray) -> tuple[np.ndarray, StepEvents, np.ndarray]:
         """One lower step in every world.
 
-        :param action: (B, I, 2), validated and clipped by the caller.
+        :param action: (B, I, 2) float64, validated and clipped by the caller (:func:`validate_box_action`).
         :return: (agent rewards (B, I) float64, events, active_before (B, I)).
         """
         eng = self.engine
         active_before = eng.p_active & (eng.outcome == 0)[:, None]
         targets_before = eng.e_active.copy()
-        events = eng.step(action_to_velocity(action, eng.p_vmax))
-        nn_idx, nn_dist = nearest_neighbour(eng)
-        no_idx, no_dist = nearest_obstacle(eng)
+        events = eng.step(clipped_action_velocity(action, eng.p_vmax))
+        if self._kernel is not None:
+            b, i = eng.n_worlds, eng.n_pursuers
+            nn_idx, no_idx = np.empty((b, i), dtype=np.int64), np.empty((b, i), dtype=np.int64)
+            nn_dist, no_dist, r = np.empty((b, i)), np.empty((b, i)), np.empty((b, i))
+            self._kernel(eng.p_pos, eng.p_active, active_before, eng.e_pos, targets_before, self.allocation,
+                         eng.o_pos, eng.capture_radius, self._reward_consts, nn_idx, nn_dist, no_idx, no_dist, r)
+        else:
+            nn_idx, nn_dist = nearest_neighbour(eng)
+            no_idx, no_dist = nearest_obstacle(eng)
+            r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist, targets_before)
         self._nearest = (nn_idx, no_idx)          # reused by observe() until the next reset or step
-        r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist, targets_before)
         self.since_alloc += 1
         live = eng.outcome == 0
         due = np.nonzero(live & (self.since_alloc >= self.interaction_step))[0]

@@ -32,23 +32,26 @@ def lower_spaces(config: ScenarioConfig, ability_obs: bool) -> tuple[spaces.Box,
     return obs, act
 
 
-def step_info(core: LowerCore, world: int, agent_rewards: np.ndarray, events: Any, done: bool) -> dict[str, Any]:
-    """The documented ``info`` dict of one world after a lower step (docs/interfaces.md)."""
+def step_infos(core: LowerCore, agent_rewards: np.ndarray, events: Any, dones: np.ndarray) -> list[dict[str, Any]]:
+    """The documented ``info`` dict of every world after a lower step (docs/interfaces.md).
+
+    Built from whole-batch arrays: one copy or reduction per key for all worlds, then per world a
+    dict of Python scalars and row views of those fresh arrays (nothing is shared with the env's
+    state, and nothing from one step is reused by the next).
+    """
     eng = core.engine
-    info: dict[str, Any] = {
-        "agent_rewards": agent_rewards[world].astype(np.float32),
-        "agent_active": eng.p_active[world].copy(),
-        "allocation": core.allocation[world].copy(),
-        "captures": int(eng.e_captured[world].sum()),
-        "arrivals": int(eng.e_arrived[world].sum()),
-        "collisions": int(eng.collisions[world]),
-        "step_captures": int(events.new_captures[world].sum()),
-        "step_collisions": int(events.new_collisions[world]),
-        "outcome": int(eng.outcome[world]),
-    }
-    if done:
-        info["is_success"] = bool(eng.outcome[world] == 1)
-    return info
+    rewards = agent_rewards.astype(np.float32)
+    active, allocation = eng.p_active.copy(), core.allocation.copy()
+    captures, arrivals = eng.e_captured.sum(axis=1).tolist(), eng.e_arrived.sum(axis=1).tolist()
+    collisions, outcome = eng.collisions.tolist(), eng.outcome.tolist()
+    step_captures, step_collisions = events.new_captures.sum(axis=1).tolist(), events.new_collisions.tolist()
+    infos = [{"agent_rewards": rewards[b], "agent_active": active[b], "allocation": allocation[b],
+              "captures": captures[b], "arrivals": arrivals[b], "collisions": collisions[b],
+              "step_captures": step_captures[b], "step_collisions": step_collisions[b], "outcome": outcome[b]}
+             for b in range(eng.n_worlds)]
+    for b in np.flatnonzero(dones).tolist():
+        infos[b]["is_success"] = outcome[b] == 1
+    return infos
 
 
 class SwarmPathEnv(gym.Env):
@@ -99,7 +102,7 @@ class SwarmPathEnv(gym.Env):
         r, events, _ = self.core.step(a[None])
         terminated, truncated = bool(events.terminated[0]), bool(events.truncated[0])
         self._done = terminated or truncated
-        info = step_info(self.core, 0, r, events, self._done)
+        info = step_infos(self.core, r, events, np.array([self._done]))[0]
         if self.render_mode == "human":
             self.render()
         return self.core.observe()[0], float(r[0].sum()), terminated, truncated, info
@@ -167,7 +170,7 @@ class SwarmPathVecEnv(VecEnv):
         self._actions = None
         dones = events.terminated | events.truncated
         obs = self.core.observe()
-        infos = [step_info(self.core, b, r, events, bool(dones[b])) for b in range(self.num_envs)]
+        infos = step_infos(self.core, r, events, dones)
         finished = np.nonzero(dones)[0]
         if finished.size:
             for b in finished:
