@@ -6,9 +6,10 @@ Rows (zero actions; V10, V20 and V35, 4 obstacles):
   ``simple_tag`` (``mpe2``, parallel API, N adversaries vs N good agents, 4 landmarks);
 - ``SwarmPathVecEnv(B)`` for B = 64 and 256 (one ``VecEnv.step`` with SB3's auto-reset) against
   VMAS ``simple_tag`` on CPU with B vectorized envs;
-- ``gym.make("SwarmAlloc-v0")`` (one allocation decision) and ``gym.make("SwarmHRL-v0")`` (one
-  upper decision, which runs H lower steps of lead pursuit on a round's last decision): no peer,
-  rates only.
+- ``gym.make("SwarmAlloc-v0")`` (one allocation decision): no peer, rates only;
+- ``SwarmHRLVecEnv(64)`` (one upper decision in each of 64 worlds; a round's last decision runs H
+  lower steps of lead pursuit) against ``gym.make("SwarmHRL-v0")`` with the same lower policy:
+  upper decisions per second.
 
 A world-step is one env step of one world, so a VecEnv of B worlds makes B world-steps per call.
 Every case is timed round-robin with the others (``_common.time_interleaved``), so the ratios
@@ -43,10 +44,11 @@ from _common import (  # noqa: E402
 from engine import case_mpe, case_vmas, peer_status  # noqa: E402
 
 import swarm_gym  # noqa: E402,F401  (registers the envs)
-from swarm_gym.envs import SwarmPathVecEnv  # noqa: E402
+from swarm_gym.envs import SwarmHRLVecEnv, SwarmPathVecEnv  # noqa: E402
 from swarm_gym.policies import LeadPursuit  # noqa: E402
 
 MPE_TARGET, VMAS_TARGET = 100.0, 100.0          # Performance v2's targets at V10 (B = 1 vs MPE, 256 vs VMAS)
+HRL_TARGET, HRL_BATCH = 20.0, 64                # SwarmHRLVecEnv(64) vs SwarmHRL-v0, upper decisions/s
 
 
 def case_gym(env_id: str, scenario: str, **kwargs: object):
@@ -76,6 +78,18 @@ def case_vec(scenario: str, batch: int):
     return (lambda: venv.step(zero)), False
 
 
+def case_hrl_vec(scenario: str, batch: int):
+    """One ``SwarmHRLVecEnv.step`` per call: each world allocates its pursuer to the first evader
+    in play (the same choice as the single-env case)."""
+    venv = SwarmHRLVecEnv(batch, scenario=scenario, lower_policy=LeadPursuit(), seed=0)
+    state = {"obs": venv.reset()}
+
+    def call() -> None:
+        state["obs"] = venv.step(np.argmax(state["obs"]["action_mask"], axis=1))[0]
+
+    return call, False
+
+
 def run(args: argparse.Namespace) -> str:
     set_threads(1)
     peers = peer_status()
@@ -97,14 +111,16 @@ def run(args: argparse.Namespace) -> str:
         meta[(v, "alloc")] = ("`gym.make(\"SwarmAlloc-v0\")` (decisions)", 1, None)
         cases[(v, "hrl")] = case_gym("SwarmHRL-v0", v, lower_policy=LeadPursuit())
         meta[(v, "hrl")] = ("`gym.make(\"SwarmHRL-v0\")` (upper decisions)", 1, None)
+        cases[(v, "hrlvec")] = case_hrl_vec(v, HRL_BATCH)
+        meta[(v, "hrlvec")] = (f"`SwarmHRLVecEnv({HRL_BATCH})` (upper decisions)", HRL_BATCH, "hrl")
     start = time.perf_counter()
     def progress(key: object, r: int) -> None:
         if args.verbose:
             print(f"  round {r + 1}: {key}", flush=True)
 
     timing = time_interleaved(cases, min_time=args.min_time, repeats=args.repeats, progress=progress)
-    peer_name = {"mpe": "MPE simple_tag (mpe2), 1 env"} | {f"vmas{b}": f"VMAS simple_tag (CPU), {b} envs"
-                                                           for b in args.batches}
+    peer_name = {"mpe": "MPE simple_tag (mpe2), 1 env", "hrl": "`gym.make(\"SwarmHRL-v0\")`, same lower policy"}
+    peer_name |= {f"vmas{b}": f"VMAS simple_tag (CPU), {b} envs" for b in args.batches}
     rows, summary = [], []
     for (v, kind), (label, batch, peer) in meta.items():
         t = timing[(v, kind)]
@@ -112,11 +128,11 @@ def run(args: argparse.Namespace) -> str:
         cells = [v, label, fmt_rate(rate), f"{t.median / batch * 1e6:.2f}"]
         if peer is not None:
             p = timing[(v, peer)]
-            peer_rate = (1 if peer == "mpe" else int(peer[4:])) / p.median
+            peer_rate = (int(peer[4:]) if peer.startswith("vmas") else 1) / p.median
             ratio = rate / peer_rate
             cells += [peer_name[peer], fmt_rate(peer_rate), fmt_ratio(ratio)]
-            if v == "V10" and kind in ("path1", "vec256"):
-                target = MPE_TARGET if kind == "path1" else VMAS_TARGET
+            if v == "V10" and kind in ("path1", "vec256", "hrlvec"):
+                target = {"path1": MPE_TARGET, "vec256": VMAS_TARGET, "hrlvec": HRL_TARGET}[kind]
                 summary.append(f"- {label} at V10: {ratio:.1f}x {peer_name[peer]} (target {target:.0f}x: "
                                f"{'met' if ratio >= target else 'missed'})")
         else:
@@ -127,6 +143,7 @@ def run(args: argparse.Namespace) -> str:
               "median of interleaved rounds)", ""]
     lines.append(markdown_table(["scenario", "ours", "world-steps/s", "us / world-step", "peer", "peer world-steps/s",
                                  "ratio"], rows))
+    lines += ["", "Rows marked (decisions) count upper decisions per world as its steps."]
     lines += ["", *summary, ""]
     return "\n".join(lines)
 

@@ -41,14 +41,15 @@ _SQ_MARGIN = 1.0 + 1e-9
 
 
 def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active, e_active, e_captured,
-                e_arrived, captured_by, t, outcome, collisions, pp_contact, po_contact, vel_cmd, consts, n_p_pos,
-                n_p_vel, n_e_pos, n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr,
+                e_arrived, captured_by, t, outcome, collisions, pp_contact, po_contact, step_mask, vel_cmd, consts,
+                n_p_pos, n_p_vel, n_e_pos, n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr,
                 coll, new_coll, terminated, truncated):  # pragma: no cover
     """Advance every world by one step; returns False (and changes nothing) on a non-finite command.
 
     ``consts`` comes from :func:`pack_constants`. Arrays named ``n_*`` receive the new state
     (the numpy path replaces those arrays each step); the boolean masks, the contact states and
-    ``collisions`` are updated in place.
+    ``collisions`` are updated in place. Worlds where ``step_mask`` is False are paused: their new
+    state is a copy of the old and they report no events.
     """
     n_b, n_i = p_pos.shape[0], p_pos.shape[1]
     n_j, n_k = e_pos.shape[1], o_pos.shape[1]
@@ -81,6 +82,22 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
     captor_all = np.empty((n_b, n_j), dtype=np.int64)
     target_all = np.empty((n_b, n_i), dtype=np.int64)
     for b in prange(n_b):
+        if not step_mask[b]:
+            for i in range(n_i):
+                coll[b, i] = 0
+                for a in range(2):
+                    n_p_pos[b, i, a], n_p_vel[b, i, a] = p_pos[b, i, a], p_vel[b, i, a]
+            for j in range(n_j):
+                new_capt[b, j], new_arr[b, j] = False, False
+                n_captured_by[b, j] = captured_by[b, j]
+                for a in range(2):
+                    n_e_pos[b, j, a], n_e_vel[b, j, a] = e_pos[b, j, a], e_vel[b, j, a]
+            for k in range(n_k):
+                for a in range(2):
+                    n_o_pos[b, k, a], n_o_vel[b, k, a] = o_pos[b, k, a], o_vel[b, k, a]
+            n_t[b], n_outcome[b], new_coll[b] = t[b], outcome[b], 0
+            terminated[b], truncated[b] = False, False
+            continue
         p_move, d_pe, elig = p_move_all[b], d_pe_all[b], elig_all[b]
         best_p, best_e, best_d = best_p_all[b], best_e_all[b], best_d_all[b]
         live = outcome[b] == 0

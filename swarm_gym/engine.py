@@ -292,6 +292,7 @@ class SwarmEngine:
         # the compiled step (bench/engine.py swaps in the multi-threaded build of the same source)
         self._kernel = _NUMBA.step_worlds if self.backend == "numba" else None
         self._constants_from: tuple[np.ndarray, ...] = ()
+        self._all_worlds = np.ones(b, dtype=bool)
 
     # ----------------------------------------------------------------------------------------
     def seed(self, seeds: list[int | None] | int | None) -> None:
@@ -362,11 +363,13 @@ class SwarmEngine:
         direction = apf_direction_wj(self.e_pos, self.target, rep_pos, mask, self.config.influence_range)
         return direction * (self.e_vmax[None, :, None] * self.e_active[..., None])
 
-    def step(self, pursuer_velocity: np.ndarray) -> StepEvents:
-        """Advance every world by one step dt.
+    def step(self, pursuer_velocity: np.ndarray, worlds: np.ndarray | None = None) -> StepEvents:
+        """Advance every world by one step dt (or only the worlds in ``worlds``).
 
         :param pursuer_velocity: (B, I, 2) commanded velocities in the world frame (m/s);
             speeds above v_max are scaled down (eq. 0); inactive pursuers stay put.
+        :param worlds: optional (B,) bool, the worlds to advance; the others keep their state to
+            the bit (time, velocities and contacts included) and report no events, as if paused.
         """
         c = self.config
         dt = c.dt
@@ -374,19 +377,30 @@ class SwarmEngine:
         vel = np.asarray(pursuer_velocity, dtype=np.float64)
         if vel.shape != expected:
             raise ValueError(f"pursuer_velocity must have shape {expected}, got {vel.shape}")
+        if worlds is not None:
+            worlds = np.asarray(worlds)
+            if worlds.shape != (self.n_worlds,) or worlds.dtype != bool:
+                raise ValueError(f"worlds must be a bool mask of shape {(self.n_worlds,)}, got {worlds.dtype} "
+                                 f"{worlds.shape}")
         if self.backend != "numpy":
-            return self._step_numba(vel)
+            return self._step_numba(vel, worlds)
         if not np.isfinite(vel).all():
             raise ValueError("pursuer_velocity contains NaN or inf")
         live = self.outcome == ONGOING                                   # (B,)
+        paused = None if worlds is None or worlds.all() else ~worlds
+        if paused is not None:
+            live = live & worlds
         p_move = self.p_active & live[:, None]
         e_vel = self.evader_velocities() * live[:, None, None]
         p_vel = clip_speed(vel, self.p_vmax) * p_move[..., None]
-        self.p_vel = p_vel
-        self.e_vel = e_vel
         lo, hi = -self.half_extent, self.half_extent
         self.p_pos = np.clip(self.p_pos + dt * p_vel, lo, hi)
         self.e_pos = np.clip(self.e_pos + dt * e_vel, lo, hi)
+        if paused is not None:                       # paused worlds keep their velocities
+            p_vel = np.where(paused[:, None, None], self.p_vel, p_vel)
+            e_vel = np.where(paused[:, None, None], self.e_vel, e_vel)
+        self.p_vel = p_vel
+        self.e_vel = e_vel
         self._move_obstacles(live)
 
         # rules 1-3: captures
@@ -409,12 +423,13 @@ class SwarmEngine:
         ay = self.e_pos[..., 1] - self.target[1]
         new_arr = np.sqrt(ax * ax + ay * ay) < c.target_radius
         new_arr &= self.e_active
+        new_arr &= live[:, None]
         self.e_arrived |= new_arr
         self.e_active &= ~new_arr
         self.e_vel = self.e_vel * self.e_active[..., None]
         self.p_vel = self.p_vel * self.p_active[..., None]
 
-        coll, new_coll = self._new_contacts(p_move)
+        coll, new_coll = self._new_contacts(p_move, paused)
         self.collisions += new_coll
         self.t = self.t + live
 
@@ -435,7 +450,7 @@ class SwarmEngine:
                           pursuer_collisions=coll, new_collisions=new_coll, terminated=decided,
                           truncated=truncated, outcome=self.outcome.copy())
 
-    def _step_numba(self, vel: np.ndarray) -> StepEvents:
+    def _step_numba(self, vel: np.ndarray, worlds: np.ndarray | None = None) -> StepEvents:
         """:meth:`step` through the compiled kernel (same trajectory as the numpy path)."""
         src = (self.capture_radius, self.p_vmax, self.e_vmax, self.target, self.half_extent)
         cf = self._constants_from
@@ -459,7 +474,8 @@ class SwarmEngine:
         ok = self._kernel(
             self.p_pos, self.p_vel, self.e_pos, self.e_vel, self.o_pos, self.o_vel, self.o_schedule,
             self.p_active, self.e_active, self.e_captured, self.e_arrived, self.captured_by, self.t,
-            self.outcome, self.collisions, self.pp_contact, self.po_contact, vel, self._constants, n_p_pos,
+            self.outcome, self.collisions, self.pp_contact, self.po_contact, self._all_worlds if worlds is None
+            else worlds, vel, self._constants, n_p_pos,
             n_p_vel, n_e_pos, n_e_vel, n_o_pos, n_o_vel, n_captured_by, n_t, n_outcome, new_capt, new_arr, coll,
             new_coll, terminated, truncated)
         if not ok:
@@ -507,10 +523,13 @@ class SwarmEngine:
         pp, po = self.contacts()
         return pp.sum(axis=2) + po.sum(axis=2)
 
-    def _new_contacts(self, movers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _new_contacts(self, movers: np.ndarray, paused: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Contacts that start this step: per pursuer (B, I) and in all (B,), a pair counted once;
-        the contact state is updated."""
+        the contact state is updated (not in ``paused`` worlds)."""
         pp, po = self.contacts(movers)
+        if paused is not None:
+            pp = np.where(paused[:, None, None], self.pp_contact, pp)
+            po = np.where(paused[:, None, None], self.po_contact, po)
         new_pp, new_po = pp & ~self.pp_contact, po & ~self.po_contact
         self.pp_contact, self.po_contact = pp, po
         per_pursuer = new_pp.sum(axis=2) + new_po.sum(axis=2)

@@ -677,3 +677,37 @@ def test_backends_give_bit_identical_trajectories(backend: str) -> None:
         for key in s1:
             assert np.array_equal(s1[key], s2[key]), (t, key)
     assert runs[0][-1]["e_captured"].any()
+
+
+def test_paused_worlds_keep_their_state_and_the_others_match() -> None:
+    """engine.step(v, worlds=mask): masked-out worlds keep every state array to the bit (time,
+    velocities and contacts too) and report no events; the stepped worlds follow the trajectory
+    they follow in an engine that steps them alone."""
+    cfg = preset("V10", n_obstacles=8)
+    seeds = [5, 6, 7, 8]
+    eng = SwarmEngine(cfg, n_worlds=4)
+    eng.seed(seeds)
+    eng.reset()
+    alone = SwarmEngine(cfg, n_worlds=2)
+    alone.seed([seeds[0], seeds[2]])
+    alone.reset()
+    rng = np.random.default_rng(1)
+    mask = np.array([True, False, True, False])
+    for step in range(150):
+        v = chase_nearest(eng) + rng.normal(0.0, 0.3, size=(4, 10, 2))
+        if step % 40 == 39:                       # now and then the paused worlds move once
+            eng.step(v, worlds=~mask)
+        before = {k: val[~mask] for k, val in eng.state_dict().items()}
+        ev = eng.step(v, worlds=mask)
+        ev_alone = alone.step(v[mask])
+        for k, val in eng.state_dict().items():
+            np.testing.assert_array_equal(val[~mask], before[k], err_msg=f"paused {k} at {step}")
+        for k in ("new_captures", "new_arrivals", "pursuer_collisions", "new_collisions", "terminated",
+                  "truncated"):
+            assert not getattr(ev, k)[~mask].any(), k
+            np.testing.assert_array_equal(getattr(ev, k)[mask], getattr(ev_alone, k))
+        if step % 40 != 39:
+            for k, val in alone.state_dict().items():
+                np.testing.assert_array_equal(eng.state_dict()[k][mask], val, err_msg=f"stepped {k} at {step}")
+    with pytest.raises(ValueError, match="worlds"):
+        eng.step(np.zeros((4, 10, 2)), worlds=np.array([1, 0, 1, 0]))

@@ -110,16 +110,18 @@ class LowerCore:
         return lower_observation(self.engine, self.allocation, ability=self.ability_obs, nn_idx=nn_idx,
                                  no_idx=no_idx)
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, StepEvents, np.ndarray]:
-        """One lower step in every world.
+    def step(self, action: np.ndarray, worlds: np.ndarray | None = None) -> tuple[np.ndarray, StepEvents, np.ndarray]:
+        """One lower step in every world (or in the worlds of the bool mask ``worlds``; the others
+        are paused: no move, zero rewards, no allocation refresh, see :meth:`SwarmEngine.step`).
 
         :param action: (B, I, 2) float64, validated and clipped by the caller (:func:`validate_box_action`).
         :return: (agent rewards (B, I) float64, events, active_before (B, I)).
         """
         eng = self.engine
-        active_before = eng.p_active & (eng.outcome == 0)[:, None]
+        live = eng.outcome == 0 if worlds is None else (eng.outcome == 0) & worlds
+        active_before = eng.p_active & live[:, None]
         targets_before = eng.e_active.copy()
-        events = eng.step(clipped_action_velocity(action, eng.p_vmax))
+        events = eng.step(clipped_action_velocity(action, eng.p_vmax), worlds)
         if self._kernel is not None:
             b, i = eng.n_worlds, eng.n_pursuers
             nn_idx, no_idx = np.empty((b, i), dtype=np.int64), np.empty((b, i), dtype=np.int64)
@@ -131,8 +133,8 @@ class LowerCore:
             no_idx, no_dist = nearest_obstacle(eng)
             r = path_rewards(eng, self.allocation, active_before, nn_dist, no_dist, targets_before)
         self._nearest = (nn_idx, no_idx)          # reused by observe() until the next reset or step
-        self.since_alloc += 1
-        live = eng.outcome == 0
-        due = np.nonzero(live & (self.since_alloc >= self.interaction_step))[0]
+        stepped = np.ones(eng.n_worlds, dtype=bool) if worlds is None else worlds
+        self.since_alloc += stepped
+        due = np.nonzero(stepped & (eng.outcome == 0) & (self.since_alloc >= self.interaction_step))[0]
         self.allocate(due)
         return r, events, active_before

@@ -1,0 +1,313 @@
+"""SwarmHRLVecEnv: the options wrapper (SwarmHRL-v0) for B worlds at once, as an SB3 ``VecEnv``.
+
+B worlds share one batched engine, and each sits at its own point of its own allocation round.
+A ``step`` takes one upper decision per world (eqs. 2-4). The worlds whose round that decision
+completes run their options together: H lower steps of the embedded lower policy (eq. 22), where
+the policy acts on all of them in one call and the other worlds are paused
+(:meth:`SwarmEngine.step` with ``worlds=``). H is per world (``env_method("set_interaction_step",
+h, indices=...)``). The lower-step hook receives batched transitions. With B = 1 it follows
+SwarmHRL-v0 step for step: same seed, same actions, equal observations, rewards and infos
+(``tests/test_hrl_vec.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from swarm_gym import rewards as R
+from swarm_gym.envs.alloc import alloc_spaces
+from swarm_gym.envs.hrl import call_lower_policy
+from swarm_gym.envs.lower import LowerCore, validate_box_action
+from swarm_gym.observe import alloc_features, capture_matrix
+from swarm_gym.scenario import ScenarioConfig, resolve
+
+BatchHook = Callable[[dict[str, Any]], None]
+
+
+class BatchedRounds:
+    """Sequential allocation rounds of the active pursuers, one per world (eqs. 2-4, 44-45).
+
+    The batched form of :class:`swarm_gym.envs.alloc.AllocationRound`: world b allocates its
+    active pursuers in index order, ``order[b, :n[b]]``, decision ``k[b]`` of them being next.
+    """
+
+    def __init__(self, core: LowerCore) -> None:
+        self.core = core
+        eng = core.engine
+        b, i, j = eng.n_worlds, eng.n_pursuers, eng.n_evaders
+        self.q = np.zeros((b, i, j))
+        self.allocation = np.zeros((b, i, j), dtype=bool)
+        self.order = np.zeros((b, i), dtype=np.int64)
+        self.n = np.zeros(b, dtype=np.int64)
+        self.k = np.zeros(b, dtype=np.int64)
+        self.value = np.zeros(b)
+
+    def start(self, worlds: np.ndarray) -> None:
+        """New rounds in the given worlds (indices) from their current state."""
+        if len(worlds) == 0:
+            return
+        eng = self.core.engine
+        self.q[worlds] = capture_matrix(eng)[worlds]                     # eq. 41
+        self.allocation[worlds] = False
+        active = eng.p_active[worlds]
+        self.order[worlds] = np.argsort(~active, axis=1, kind="stable")  # active pursuers first, in order
+        self.n[worlds] = active.sum(axis=1)
+        self.k[worlds] = 0
+        self.value[worlds] = 0.0
+
+    @property
+    def pursuer(self) -> np.ndarray:
+        """(B,) the pursuer each world allocates next (its last one once the round is done; 0 if none)."""
+        pos = np.clip(np.minimum(self.k, self.n - 1), 0, None)
+        return np.where(self.n > 0, self.order[np.arange(len(self.n)), pos], 0)
+
+    def assign(self, j: np.ndarray, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Allocate each world's current pursuer to evader ``j[b]`` where ``worlds``.
+
+        :return: (r_allo,1 (eq. 44), r_allo (eq. 4 on a round's last decision, w1 r_allo,1 before),
+            last decision of the round) per world, (B,) each; zeros elsewhere.
+        """
+        eng = self.core.engine
+        idx = np.flatnonzero(worlds)
+        self.allocation[idx, self.pursuer[idx], j[idx]] = True
+        before = self.value.copy()
+        value = R.effectiveness(self.q, self.allocation, eng.e_vmax)             # eq. 43
+        self.value = np.where(worlds, value, self.value)
+        r_local = np.where(worlds, R.local_allocation_reward(self.value, before), 0.0)
+        self.k += worlds
+        last = worlds & (self.k >= self.n)
+        w1 = eng.config.w1
+        r_global = R.global_allocation_reward(self.value, eng.n_pursuers)        # eq. 45
+        r_allo = np.where(last, R.static_allocation_reward(r_local, r_global, w1), w1 * r_local)
+        return r_local, r_allo, last
+
+    def vectors(self, worlds: np.ndarray) -> np.ndarray:
+        """The allocations of the given worlds as one evader index per pursuer, (W, I), -1 where none."""
+        a = self.allocation[worlds]
+        return np.where(a.any(axis=2), np.argmax(a, axis=2), -1)
+
+
+class SwarmHRLVecEnv(VecEnv):
+    """SwarmHRL-v0 for ``n_envs`` worlds in one batched engine, with SB3's auto-reset.
+
+    :param n_envs: B.
+    :param scenario: preset name or ScenarioConfig.
+    :param lower_policy: as SwarmHRL-v0's, called on a batch ``(W, I, D)`` of observations (SB3
+        models and the scripted lower policies accept one); default straight-line pursuit.
+    :param interaction_step: initial H of every world (default: the scenario's).
+    :param lower_step_callback: called after every batched lower step with ``obs``, ``action``,
+        ``agent_rewards``, ``next_obs``, ``terminated``, ``truncated``, ``agent_active`` (each with
+        a leading axis over the W worlds that stepped) and ``worlds`` (their indices).
+    :param ability_obs, path_weight, outcome_reward: as SwarmHRL-v0's.
+    :param seed: world b is seeded with ``seed + b`` at the first reset (DummyVecEnv's convention).
+    :param overrides: ScenarioConfig fields.
+    """
+
+    def __init__(self, n_envs: int = 8, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
+                 interaction_step: int | None = None, lower_step_callback: BatchHook | None = None,
+                 ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
+                 seed: int | None = None, **overrides: Any) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+        self.config = resolve(scenario, **overrides)
+        for name, value in (("path_weight", path_weight), ("outcome_reward", outcome_reward)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.path_weight, self.outcome_reward = float(path_weight), float(outcome_reward)
+        if lower_policy is None:
+            from swarm_gym.policies import StraightLinePursuit
+
+            lower_policy = StraightLinePursuit()
+        self.lower_policy = lower_policy
+        self.lower_step_callback = lower_step_callback
+        # the allocation is set per option; no refresh in between (H is tracked per world here)
+        self.core = LowerCore(self.config, n_envs, allocator=lambda engine: self.core.allocation,
+                              interaction_step=2**62, ability_obs=ability_obs)
+        h = self.config.interaction_step if interaction_step is None else interaction_step
+        self.h = np.full(n_envs, self._checked_h(h), dtype=np.int64)
+        self.rounds = BatchedRounds(self.core)
+        obs_space, act_space = alloc_spaces(self.config)
+        self.render_mode = None
+        self.metadata = {"render_modes": []}
+        super().__init__(n_envs, obs_space, act_space)
+        self._actions: np.ndarray | None = None
+        self._seed = seed
+
+    @property
+    def engine(self):  # noqa: ANN201
+        return self.core.engine
+
+    @staticmethod
+    def _checked_h(h: Any) -> int:
+        if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
+            raise ValueError(f"interaction_step H must be a positive integer, got {h!r}")
+        return int(h)
+
+    # --- per-world H and lower policy, through env_method --------------------------------------
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        idx = list(self._get_indices(indices))
+        if method_name == "set_interaction_step":
+            h = self._checked_h(method_args[0] if method_args else method_kwargs["h"])
+            self.h[idx] = h
+            return [None] * len(idx)
+        if method_name == "get_interaction_step":
+            return [int(self.h[b]) for b in idx]
+        method = getattr(self, method_name)
+        return [method(*method_args, **method_kwargs) for _ in idx]
+
+    def set_lower_policy(self, policy: Any) -> None:
+        self.lower_policy = policy
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        self._seed = seed
+        return [None if seed is None else seed + b for b in range(self.num_envs)]
+
+    def action_masks(self) -> np.ndarray:
+        """(B, J) bool, the evaders still in play per world (sb3-contrib's convention)."""
+        return self.engine.e_active.copy()
+
+    def close(self) -> None:
+        return None
+
+    # --- reset and step -----------------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        feats, mask = alloc_features(self.engine, self.rounds.pursuer, self.rounds.allocation, self.rounds.q)
+        return {"candidates": feats, "action_mask": mask}
+
+    def _reset_worlds(self, worlds: np.ndarray) -> None:
+        self.core.reset(worlds)
+        self.core.allocation[worlds] = -1
+        self.rounds.start(worlds)
+
+    def reset(self) -> VecEnvObs:
+        if self._seed is not None:
+            self.engine.seed([self._seed + b for b in range(self.num_envs)])
+            self._seed = None
+        self._reset_worlds(np.arange(self.num_envs))
+        self.reset_infos = self._infos()
+        return self._observe()
+
+    def _infos(self) -> list[dict[str, Any]]:
+        eng, rnd = self.engine, self.rounds
+        pursuer = rnd.pursuer.tolist()
+        value, left = rnd.value.tolist(), (rnd.n - rnd.k).tolist()
+        captures, arrivals = eng.e_captured.sum(axis=1).tolist(), eng.e_arrived.sum(axis=1).tolist()
+        collisions, outcome, t, h = eng.collisions.tolist(), eng.outcome.tolist(), eng.t.tolist(), self.h.tolist()
+        allocation = rnd.allocation.copy()
+        return [{"effectiveness": value[b], "allocation": allocation[b], "pursuer": pursuer[b],
+                 "decisions_left": left[b], "interaction_step": h[b], "captures": captures[b],
+                 "arrivals": arrivals[b], "collisions": collisions[b], "outcome": outcome[b], "t": t[b]}
+                for b in range(self.num_envs)]
+
+    def step_async(self, actions: np.ndarray) -> None:
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,) or not (np.issubdtype(a.dtype, np.integer) or
+                                               (np.issubdtype(a.dtype, np.floating) and np.all(a == np.round(a)))):
+            raise ValueError(f"actions must be {self.num_envs} integer evader indices, got {a.dtype} {a.shape}")
+        a = a.astype(np.int64)
+        n_j = self.config.n_evaders
+        bad = np.flatnonzero((a < 0) | (a >= n_j))
+        if bad.size:
+            raise ValueError(f"action {a[bad[0]]} of world {bad[0]} is out of range for Discrete({n_j})")
+        masked = np.flatnonzero(~self.engine.e_active[np.arange(self.num_envs), a])
+        if masked.size:
+            b = masked[0]
+            raise ValueError(f"action {a[b]} of world {b} selects an evader that is no longer in play "
+                             f"(action_mask[{a[b]}] == 0)")
+        self._actions = a
+
+    def run_options(self, worlds: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Run the lower policy for up to H[b] steps in the worlds of the bool mask, together.
+
+        :return: (path reward sum, captures, steps run, terminated, truncated), (B,) each.
+        """
+        core, b_all = self.core, self.num_envs
+        path, captures, steps = np.zeros(b_all), np.zeros(b_all, dtype=np.int64), np.zeros(b_all, dtype=np.int64)
+        terminated, truncated = np.zeros(b_all, dtype=bool), np.zeros(b_all, dtype=bool)
+        running = worlds.copy()
+        obs = core.observe()
+        n_i = self.config.n_pursuers
+        while running.any():
+            idx = np.flatnonzero(running)
+            sub = validate_box_action(call_lower_policy(self.lower_policy, obs[idx]), (len(idx), n_i, 2),
+                                      "lower policy action")
+            action = np.zeros((b_all, n_i, 2))
+            action[idx] = sub
+            r, events, _ = core.step(action, worlds=running)
+            next_obs = core.observe()
+            steps[idx] += 1
+            path[idx] += r[idx].sum(axis=1)
+            captures[idx] += events.new_captures[idx].sum(axis=1)
+            terminated[idx], truncated[idx] = events.terminated[idx], events.truncated[idx]
+            if self.lower_step_callback is not None:
+                self.lower_step_callback({"obs": obs[idx], "action": sub.astype(np.float32),
+                                          "agent_rewards": r[idx], "next_obs": next_obs[idx],
+                                          "terminated": terminated[idx], "truncated": truncated[idx],
+                                          "agent_active": core.engine.p_active[idx], "worlds": idx})
+            obs = next_obs
+            running &= (steps < self.h) & ~terminated & ~truncated
+        return path, captures, steps, terminated, truncated
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        a, self._actions = self._actions, None
+        rnd, b_all = self.rounds, self.num_envs
+        r_local, r_allo, last = rnd.assign(a, np.ones(b_all, dtype=bool))
+        reward = r_allo.copy()
+        info_extra: dict[int, dict[str, Any]] = {}
+        terminated, truncated = np.zeros(b_all, dtype=bool), np.zeros(b_all, dtype=bool)
+        if last.any():
+            opt = np.flatnonzero(last)
+            self.core.allocation[opt] = rnd.vectors(opt)
+            path, captures, steps, terminated, truncated = self.run_options(last)
+            reward = np.where(last, R.total_reward(steps, r_allo, self.path_weight * path, captures), reward)
+            rnd.start(opt)
+            # rounds with no pursuer left to allocate: the lower world runs on until the end
+            extra = last & ~(terminated | truncated) & (rnd.n == 0)
+            while extra.any():
+                e_path, e_capt, e_steps, e_term, e_trunc = self.run_options(extra)
+                reward = np.where(extra, reward + (self.path_weight * e_path + e_capt), reward)
+                steps = steps + e_steps
+                terminated, truncated = np.where(extra, e_term, terminated), np.where(extra, e_trunc, truncated)
+                rnd.start(np.flatnonzero(extra))
+                extra &= ~(terminated | truncated) & (rnd.n == 0)
+            for b in opt.tolist():
+                info_extra[b] = {"option_steps": int(steps[b]), "round_path_reward": float(path[b]),
+                                 "round_captures": int(captures[b]), "round_r_allo": float(r_allo[b])}
+        dones = terminated | truncated
+        obs = self._observe()
+        infos = self._infos()
+        r_local_list, time_limit = r_local.tolist(), (truncated & ~terminated).tolist()
+        for b in range(b_all):     # "TimeLimit.truncated" on every step, as SB3's DummyVecEnv gives it
+            infos[b].update(info_extra.get(b, {"option_steps": 0}), r_allo_local=r_local_list[b])
+            infos[b]["TimeLimit.truncated"] = time_limit[b]
+        finished = np.flatnonzero(dones)
+        if finished.size:
+            won = self.engine.outcome[finished] == 1
+            if self.outcome_reward:
+                reward[finished] += np.where(won, self.outcome_reward, -self.outcome_reward)
+            for k, b in enumerate(finished.tolist()):
+                infos[b]["is_success"] = bool(won[k])
+                infos[b]["terminal_observation"] = {key: value[b].copy() for key, value in obs.items()}
+            self._reset_worlds(finished)
+            obs = self._observe()
+        return obs, reward.astype(np.float32), dones, infos
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs
