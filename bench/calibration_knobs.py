@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from swarm_gym.calibrate import CALIBRATION_SEED, FLOOR, POLICIES, run_instances, scenario_config
+from swarm_gym.calibrate import CALIBRATION_SEED, FLOOR, run_instances, scenario_config, scripted_policies
 from swarm_gym.engine import PURSUERS_WIN
 from swarm_gym.io import atomic_write_text
 
@@ -31,7 +31,7 @@ KNOBS = {
 
 def strongest(cfg, n: int) -> tuple[str, float, float, float]:
     best = ("", -1.0, 0.0, 0.0)
-    for name, make in POLICIES.items():
+    for name, make in scripted_policies().items():
         if name == FLOOR:
             continue
         res = run_instances(cfg, make(), n, CALIBRATION_SEED)

@@ -24,6 +24,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
+import importlib
+import importlib.metadata
 import io
 import math
 import os
@@ -48,6 +51,9 @@ POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
     "greedy-pursuit": lambda: GreedyPursuit(),
     "greedy-lead": lambda: GreedyLead(),
 }
+#: group of the package entry points that add scripted policies to the calibration (each names a
+#: dict name -> factory of engine policies; ``agents.baselines`` registers the paper's baselines)
+ENTRY_POINT_GROUP = "swarm_gym.scripted_policies"
 #: the floor: pursuers that never move (not a contender for "strongest")
 FLOOR = "stand-still"
 #: design bands of the strongest scripted policy's win rate, by obstacle count; the floor's ceiling
@@ -60,6 +66,20 @@ FIT_RANGE = (0.2, 1.0)
 #: the second knob: time limits tried, shortest first, until the floor is in band as well
 MAX_STEPS_LADDER = (300, 350, 400, 450, 500, 600)
 FITTED_MODULE = Path(__file__).with_name("_fitted.py")
+
+
+@functools.cache
+def scripted_policies() -> dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]]:
+    """Every scripted policy of the calibration: :data:`POLICIES` and those that installed packages
+    register under the entry-point group :data:`ENTRY_POINT_GROUP` (loaded once; a plugin that
+    fails to import raises, so that no policy is dropped without a word)."""
+    out = dict(POLICIES)
+    for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        for name, factory in ep.load().items():
+            if name in out:
+                raise ValueError(f"scripted policy {name!r} of entry point {ep.value!r} is already registered")
+            out[name] = factory
+    return out
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -143,7 +163,7 @@ def play(cfg: ScenarioConfig, policies: Sequence[str], n: int, seed: int, family
     """One row per policy for the scenario ``cfg`` on ``n`` fixed instances."""
     rows = []
     for pol in policies:
-        res = run_instances(cfg, POLICIES[pol](), n, seed)
+        res = run_instances(cfg, scripted_policies()[pol](), n, seed)
         wins = int(np.sum(res["outcome"] == PURSUERS_WIN))
         lo, hi = wilson_interval(wins, n)
         rows.append(CalibrationRow(
@@ -159,20 +179,30 @@ def play(cfg: ScenarioConfig, policies: Sequence[str], n: int, seed: int, family
 
 def calibration_table(scenarios: Sequence[str] = DEFAULT_SCENARIOS, n_instances: int | dict[str, int] = 100,
                       n_obstacles: int = 4, density_scaled: bool = False,
-                      policies: Sequence[str] = tuple(POLICIES), seed: int = CALIBRATION_SEED,
+                      policies: Sequence[str] | None = None, seed: int = CALIBRATION_SEED,
                       family: str = "calibrated") -> list[CalibrationRow]:
     """The calibration table as data: one row per (scenario, policy).
 
     :param n_instances: instances per scenario, or a dict scenario -> count.
+    :param policies: names from :func:`scripted_policies` (default: all).
     """
-    unknown = [p for p in policies if p not in POLICIES]
-    if unknown:
-        raise ValueError(f"unknown policy name(s) {unknown}; known: {list(POLICIES)}")
+    policies = check_policies(policies)
     rows = []
     for name in scenarios:
         n = n_instances[name] if isinstance(n_instances, dict) else n_instances
         rows += play(scenario_config(name, n_obstacles, density_scaled, family), policies, n, seed, family)
     return rows
+
+
+def check_policies(policies: Sequence[str] | None) -> tuple[str, ...]:
+    """The policy names, all of :func:`scripted_policies` when None; unknown names raise."""
+    known = scripted_policies()
+    if policies is None:
+        return tuple(known)
+    unknown = [p for p in policies if p not in known]
+    if unknown:
+        raise ValueError(f"unknown policy name(s) {unknown}; known: {list(known)}")
+    return tuple(policies)
 
 
 def strongest(rows: Sequence[CalibrationRow]) -> dict[str, CalibrationRow]:
@@ -203,26 +233,29 @@ def band_violations(rows: Sequence[CalibrationRow]) -> list[str]:
 
 # --------------------------------------------------------------------------------------------
 # the fit
-def strongest_rate(cfg: ScenarioConfig, n: int, seed: int, policies: Sequence[str]) -> tuple[float, float, str]:
+def strongest_rate(cfg: ScenarioConfig, n: int, seed: int,
+                   policies: Sequence[str] | None = None) -> tuple[float, float, str]:
     """(win rate on n instances, on the first FIT_SUBSET of them, policy) of the strongest policy."""
     best = (-1.0, -1.0, "")
-    for pol in policies:
+    for pol in check_policies(policies):
         if pol == FLOOR:
             continue
-        won = run_instances(cfg, POLICIES[pol](), n, seed)["outcome"] == PURSUERS_WIN
+        won = run_instances(cfg, scripted_policies()[pol](), n, seed)["outcome"] == PURSUERS_WIN
         rate = (float(won.mean()), float(won[:FIT_SUBSET].mean()), pol)
         best = max(best, rate)
     return best
 
 
 def fit_scale(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
-              policies: Sequence[str] = tuple(POLICIES), iterations: int = 12) -> dict[str, object]:
+              policies: Sequence[str] | None = None, iterations: int = 12,
+              tolerance: float = 0.03) -> dict[str, object]:
     """Bisect ``capture_radius_scale`` so that the strongest scripted policy wins in band.
 
     The strongest policy's win rate grows with the capture radii. Scale 1 (the paper's radii) is
     kept when it is in band on the n instances and on their first :data:`FIT_SUBSET`; otherwise
-    the bisection on :data:`FIT_RANGE` aims at :data:`FIT_TARGET` and returns, of the scales it
-    tried, the one closest to the target whose two rates are both in band (rounded to 1e-3).
+    the bisection on :data:`FIT_RANGE` aims at :data:`FIT_TARGET` (stopping once a scale is in
+    band within ``tolerance`` of it) and returns, of the scales it tried, the one closest to the
+    target whose two rates are both in band (rounded to 1e-3).
     """
     lo_band, hi_band = BANDS[cfg.n_obstacles if cfg.n_obstacles in BANDS else 4]
 
@@ -240,6 +273,8 @@ def fit_scale(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
             if mid in tried:
                 break
             tried[mid] = score(mid)
+            if ok(tried[mid]) and abs(tried[mid][0] - FIT_TARGET) <= tolerance:
+                break
             lo, hi = (mid, hi) if tried[mid][0] < FIT_TARGET else (lo, mid)
     good = [s for s in tried if ok(tried[s])]
     if not good:
@@ -251,13 +286,13 @@ def fit_scale(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
 
 
 def fit_preset(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
-               policies: Sequence[str] = tuple(POLICIES)) -> dict[str, object]:
+               policies: Sequence[str] | None = None) -> dict[str, object]:
     """:func:`fit_scale` at the shortest time limit of :data:`MAX_STEPS_LADDER` (from the preset's
     own) at which the floor also stays in band (at most 10% on the n instances and their subset)."""
     for steps in [t for t in MAX_STEPS_LADDER if t >= cfg.max_steps]:
         fit = fit_scale(cfg.replace(max_steps=steps), n, seed, policies)
         fitted = cfg.replace(max_steps=steps, capture_radius_scale=fit["scale"])
-        won = run_instances(fitted, POLICIES[FLOOR](), n, seed)["outcome"] == PURSUERS_WIN
+        won = run_instances(fitted, scripted_policies()[FLOOR](), n, seed)["outcome"] == PURSUERS_WIN
         floor = (float(won.mean()), float(won[:FIT_SUBSET].mean()))
         if max(floor) <= FLOOR_MAX:
             return {**fit, "max_steps": steps, "floor_win_rate": floor[0]}
@@ -360,7 +395,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--density-scaled", action="store_true",
                         help="arena width and start bands scaled with sqrt(N / 10)")
     parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="preset names")
-    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
+    parser.add_argument("--policies", nargs="+", default=None,
+                        help=f"scripted policies (default: all; built in: {', '.join(POLICIES)}, plus the "
+                             f"entry points of {ENTRY_POINT_GROUP}, e.g. the paper's baselines)")
     parser.add_argument("--seed", type=int, default=CALIBRATION_SEED, help="base seed: instance k uses seed + k")
     parser.add_argument("--out", action="append", default=[],
                         help="also write the table here (.md or .csv); may be repeated")

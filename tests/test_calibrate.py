@@ -102,7 +102,8 @@ def test_paper_family_and_fitted_presets():
         assert paper.capture_radius_scale == 1.0 and paper.name == name + "-paper"
         np.testing.assert_allclose(preset(name).capture_radii, paper.capture_radii * scale)
     assert len(CAPTURE_RADIUS_SCALE) == 12
-    assert CAPTURE_RADIUS_SCALE[(10, 8)] == 1.0     # V10-O8 was in band at the paper's radii: kept
+    lo, hi = calibrate.FIT_RANGE
+    assert all(lo <= s <= hi for s in CAPTURE_RADIUS_SCALE.values())
     for (n, k), steps in MAX_STEPS.items():         # the second knob: a longer time limit where needed
         assert preset(f"V{n}", n_obstacles=k).max_steps == steps >= 300
         assert preset(f"V{n}-paper", n_obstacles=k).max_steps == 300
@@ -138,7 +139,8 @@ def test_full_calibration_table(n_obstacles):
 def test_table_formats_and_files(tmp_path):
     rows = calibration_table(("V10",), 4, policies=("stand-still", "greedy-pursuit"))
     md = calibrate.to_markdown(rows)
-    assert md.count("\n") == 3 and "| V10 | 0.95 | 300 | 4 |" in md and "greedy-pursuit" in md
+    head = f"| V10 | {preset('V10').capture_radius_scale:g} | 300 | 4 |"
+    assert md.count("\n") == 3 and head in md and "greedy-pursuit" in md
     parsed = list(csv.DictReader(io.StringIO(calibrate.to_csv(rows))))
     assert [p["policy"] for p in parsed] == ["stand-still", "greedy-pursuit"]
     assert float(parsed[1]["win_rate"]) == rows[1].win_rate
@@ -162,7 +164,9 @@ def test_calibrate_module_cli(tmp_path, capsys):
     assert "density-scaled" in text and "8 obstacles" in text and "| V15-O8 |" in text
     assert out.read_text().startswith("| scenario |")
     rows = list(csv.DictReader((tmp_path / "cal.csv").open()))
-    assert len(rows) == 8 and {r["n_obstacles"] for r in rows} == {"8"} and rows[0]["density_scaled"] == "True"
+    n_policies = len(calibrate.scripted_policies())
+    assert len(rows) == 2 * n_policies and {r["n_obstacles"] for r in rows} == {"8"}
+    assert rows[0]["density_scaled"] == "True"
     # both families, both obstacle counts by default: four tables
     assert calibrate.main(["--scenarios", "V10", "--n-instances", "3", "--policies", "stand-still"]) == 0
     text = capsys.readouterr().out
@@ -174,7 +178,7 @@ def test_calibrate_module_cli(tmp_path, capsys):
 # --------------------------------------------------------------------------------------------
 def test_cli_calibrate_subcommand(capsys):
     assert cli.main(["calibrate", "--scenarios", "V10", "--n-instances", "3", "--policies", "stand-still"]) == 0
-    assert "| V10 | 0.95 | 300 | 3 |" in capsys.readouterr().out
+    assert f"| V10 | {preset('V10').capture_radius_scale:g} | 300 | 3 |" in capsys.readouterr().out
 
 
 def test_cli_demo_writes_gif_and_png(tmp_path, capsys):
@@ -217,3 +221,15 @@ def test_cli_default_plugins_register():
     loaded = cli.load_plugins(sub)
     assert set(loaded) <= set(cli.PLUGIN_MODULES)
     assert len(sub.choices) >= len(loaded)
+
+
+def test_baselines_join_the_calibration_through_the_entry_point():
+    """The paper's baselines (agents.baselines) register under swarm_gym's entry-point group, so
+    the calibration's "strongest scripted policy" includes them without swarm_gym importing agents."""
+    from agents.baselines import BASELINES
+
+    known = calibrate.scripted_policies()
+    assert set(calibrate.POLICIES) | set(BASELINES) == set(known)
+    assert all(known[name] is factory for name, factory in BASELINES.items())
+    with pytest.raises(ValueError, match="unknown policy"):
+        calibrate.check_policies(["expert"])
