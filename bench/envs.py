@@ -7,8 +7,9 @@ Rows (zero actions; V10, V20 and V35, 4 obstacles):
 - ``SwarmPathVecEnv(B)`` for B = 64 and 256 (one ``VecEnv.step`` with SB3's auto-reset) against
   VMAS ``simple_tag`` on CPU with B vectorized envs;
 - ``gym.make("SwarmAlloc-v0")`` (one allocation decision): no peer, rates only;
-- ``SwarmHRLVecEnv(64)`` (one upper decision in each of 64 worlds; a round's last decision runs H
-  lower steps of lead pursuit) against ``gym.make("SwarmHRL-v0")`` with the same lower policy:
+- ``SwarmHRLVecEnv(64)`` and ``(256)`` (one upper decision in each world; a round's last decision
+  runs H lower steps) against ``gym.make("SwarmHRL-v0")`` with the same lower policy, a torch MLP
+  of the MADDPG actor's shape (16-64-64-2, random weights; ``--lower lead`` for lead pursuit):
   upper decisions per second.
 
 A world-step is one env step of one world, so a VecEnv of B worlds makes B world-steps per call.
@@ -48,7 +49,7 @@ from swarm_gym.envs import SwarmHRLVecEnv, SwarmPathVecEnv  # noqa: E402
 from swarm_gym.policies import LeadPursuit  # noqa: E402
 
 MPE_TARGET, VMAS_TARGET = 100.0, 100.0          # Performance v2's targets at V10 (B = 1 vs MPE, 256 vs VMAS)
-HRL_TARGET, HRL_BATCH = 20.0, 64                # SwarmHRLVecEnv(64) vs SwarmHRL-v0, upper decisions/s
+HRL_TARGET, HRL_BATCHES = 20.0, (64, 256)       # SwarmHRLVecEnv(64) vs SwarmHRL-v0, upper decisions/s
 
 
 def case_gym(env_id: str, scenario: str, **kwargs: object):
@@ -78,10 +79,27 @@ def case_vec(scenario: str, batch: int):
     return (lambda: venv.step(zero)), False
 
 
-def case_hrl_vec(scenario: str, batch: int):
+def lower_policy(kind: str):
+    """The lower policy of the options rows: lead pursuit, or an MLP of the MADDPG actor's shape."""
+    if kind == "lead":
+        return LeadPursuit()
+    import torch
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(16, 64), torch.nn.ReLU(), torch.nn.Linear(64, 64), torch.nn.ReLU(),
+                              torch.nn.Linear(64, 2), torch.nn.Tanh())
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return net(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    return act
+
+
+def case_hrl_vec(scenario: str, batch: int, lower: str):
     """One ``SwarmHRLVecEnv.step`` per call: each world allocates its pursuer to the first evader
     in play (the same choice as the single-env case)."""
-    venv = SwarmHRLVecEnv(batch, scenario=scenario, lower_policy=LeadPursuit(), seed=0)
+    venv = SwarmHRLVecEnv(batch, scenario=scenario, lower_policy=lower_policy(lower), seed=0)
     state = {"obs": venv.reset()}
 
     def call() -> None:
@@ -109,17 +127,18 @@ def run(args: argparse.Namespace) -> str:
                 cases[(v, f"vmas{b}")] = case_vmas(n, 4, b)
         cases[(v, "alloc")] = case_gym("SwarmAlloc-v0", v)
         meta[(v, "alloc")] = ("`gym.make(\"SwarmAlloc-v0\")` (decisions)", 1, None)
-        cases[(v, "hrl")] = case_gym("SwarmHRL-v0", v, lower_policy=LeadPursuit())
+        cases[(v, "hrl")] = case_gym("SwarmHRL-v0", v, lower_policy=lower_policy(args.lower))
         meta[(v, "hrl")] = ("`gym.make(\"SwarmHRL-v0\")` (upper decisions)", 1, None)
-        cases[(v, "hrlvec")] = case_hrl_vec(v, HRL_BATCH)
-        meta[(v, "hrlvec")] = (f"`SwarmHRLVecEnv({HRL_BATCH})` (upper decisions)", HRL_BATCH, "hrl")
+        for b in HRL_BATCHES:
+            cases[(v, f"hrlvec{b}")] = case_hrl_vec(v, b, args.lower)
+            meta[(v, f"hrlvec{b}")] = (f"`SwarmHRLVecEnv({b})` (upper decisions)", b, "hrl")
     start = time.perf_counter()
     def progress(key: object, r: int) -> None:
         if args.verbose:
             print(f"  round {r + 1}: {key}", flush=True)
 
     timing = time_interleaved(cases, min_time=args.min_time, repeats=args.repeats, progress=progress)
-    peer_name = {"mpe": "MPE simple_tag (mpe2), 1 env", "hrl": "`gym.make(\"SwarmHRL-v0\")`, same lower policy"}
+    peer_name = {"mpe": "MPE simple_tag (mpe2), 1 env", "hrl": f"`gym.make(\"SwarmHRL-v0\")`, same {args.lower} policy"}
     peer_name |= {f"vmas{b}": f"VMAS simple_tag (CPU), {b} envs" for b in args.batches}
     rows, summary = [], []
     for (v, kind), (label, batch, peer) in meta.items():
@@ -131,8 +150,8 @@ def run(args: argparse.Namespace) -> str:
             peer_rate = (int(peer[4:]) if peer.startswith("vmas") else 1) / p.median
             ratio = rate / peer_rate
             cells += [peer_name[peer], fmt_rate(peer_rate), fmt_ratio(ratio)]
-            if v == "V10" and kind in ("path1", "vec256", "hrlvec"):
-                target = {"path1": MPE_TARGET, "vec256": VMAS_TARGET, "hrlvec": HRL_TARGET}[kind]
+            if v == "V10" and kind in ("path1", "vec256", "hrlvec64"):
+                target = {"path1": MPE_TARGET, "vec256": VMAS_TARGET, "hrlvec64": HRL_TARGET}[kind]
                 summary.append(f"- {label} at V10: {ratio:.1f}x {peer_name[peer]} (target {target:.0f}x: "
                                f"{'met' if ratio >= target else 'missed'})")
         else:
@@ -154,6 +173,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 35])
     p.add_argument("--batches", type=int, nargs="+", default=[64, 256])
     p.add_argument("--no-peers", action="store_true")
+    p.add_argument("--lower", choices=["mlp", "lead"], default="mlp", help="lower policy of the options rows")
     p.add_argument("--verbose", action="store_true")
     p.add_argument("--out", default=None, help="result file (default results/bench/envs.md)")
     args = p.parse_args(argv)
