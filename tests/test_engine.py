@@ -20,18 +20,14 @@ from swarm_gym.engine import (
     SwarmEngine,
     clip_speed,
     pairwise_distance,
-    resolve_backend,
 )
 from swarm_gym.evaders import apf_direction
 from swarm_gym.scenario import ScenarioConfig, preset
+from tests.backends import engine_backends
 
 
 def _available_backends() -> list[str]:
-    try:
-        resolve_backend("numba")
-    except ValueError:
-        return ["numpy"]
-    return ["numpy", "numba"]
+    return engine_backends()
 
 
 @pytest.fixture(autouse=True, params=_available_backends())

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_gym.engine import BACKEND_ENV, StepEvents, SwarmEngine, resolve_backend
+from swarm_gym.engine import BACKEND_ENV, StepEvents, SwarmEngine
 from swarm_gym.scenario import ScenarioConfig, preset
+from tests.backends import engine_backends
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 from _reference_engine import ReferenceEngine  # noqa: E402
@@ -27,11 +28,7 @@ EVENTS = ("new_captures", "captured_by", "new_arrivals", "pursuer_collisions", "
 
 
 def fast_backends() -> list[str]:
-    try:
-        resolve_backend("numba")
-    except ValueError:
-        return ["numpy"]
-    return ["numpy", "numba"]
+    return engine_backends()
 
 
 def chase(eng: SwarmEngine, rng: np.random.Generator, noise: float = 0.3) -> np.ndarray:

@@ -8,8 +8,9 @@ import pytest
 from swarm_gym.envs._kernels import lower_step_kernel
 from swarm_gym.envs.lower import LowerCore
 from swarm_gym.scenario import preset
+from tests.backends import numba_expected
 
-pytestmark = pytest.mark.skipif(lower_step_kernel() is None, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not numba_expected(), reason="SWARM_GYM_TEST_BACKENDS=numpy: numpy path only")
 
 
 @pytest.mark.parametrize("scenario, obstacles", [("V10", 8), ("V35", 4), ("V10", 0)])
@@ -19,6 +20,7 @@ def test_compiled_lower_step_equals_numpy(scenario: str, obstacles: int) -> None
     to the byte."""
     cfg = preset(scenario, n_obstacles=obstacles, max_steps=120, pursuer_vmax_range=(0.9, 1.2))
     cores = [LowerCore(cfg, 6, interaction_step=7, compiled=flag) for flag in (True, False)]
+    assert lower_step_kernel() is not None, "numba is installed but the lower-step kernel did not compile"
     assert cores[0]._kernel is not None and cores[1]._kernel is None
     for core in cores:
         core.engine.seed(list(range(6)))
