@@ -15,12 +15,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from swarm_gym import rewards as R
 from swarm_gym.envs.alloc import alloc_spaces
+from swarm_gym.envs.batched import BatchedVecEnv, check_n_envs
 from swarm_gym.envs.hrl import call_lower_policy
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.observe import alloc_features, capture_matrix
@@ -92,7 +92,7 @@ class BatchedRounds:
         return np.where(a.any(axis=2), np.argmax(a, axis=2), -1)
 
 
-class SwarmHRLVecEnv(VecEnv):
+class SwarmHRLVecEnv(BatchedVecEnv):
     """SwarmHRL-v0 for ``n_envs`` worlds in one batched engine, with SB3's auto-reset.
 
     :param n_envs: B.
@@ -112,8 +112,6 @@ class SwarmHRLVecEnv(VecEnv):
                  interaction_step: int | None = None, lower_step_callback: BatchHook | None = None,
                  ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
                  seed: int | None = None, **overrides: Any) -> None:
-        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         self.config = resolve(scenario, **overrides)
         for name, value in (("path_weight", path_weight), ("outcome_reward", outcome_reward)):
             if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
@@ -126,21 +124,13 @@ class SwarmHRLVecEnv(VecEnv):
         self.lower_policy = lower_policy
         self.lower_step_callback = lower_step_callback
         # the allocation is set per option; no refresh in between (H is tracked per world here)
-        self.core = LowerCore(self.config, n_envs, allocator=lambda engine: self.core.allocation,
-                              interaction_step=2**62, ability_obs=ability_obs)
+        core = LowerCore(self.config, check_n_envs(n_envs), allocator=lambda engine: core.allocation,
+                         interaction_step=2**62, ability_obs=ability_obs)
+        super().__init__(core, *alloc_spaces(self.config), seed=seed)
         h = self.config.interaction_step if interaction_step is None else interaction_step
         self.h = np.full(n_envs, self._checked_h(h), dtype=np.int64)
         self.rounds = BatchedRounds(self.core)
-        obs_space, act_space = alloc_spaces(self.config)
-        self.render_mode = None
-        self.metadata = {"render_modes": []}
-        super().__init__(n_envs, obs_space, act_space)
         self._actions: np.ndarray | None = None
-        self._seed = seed
-
-    @property
-    def engine(self):  # noqa: ANN201
-        return self.core.engine
 
     @staticmethod
     def _checked_h(h: Any) -> int:
@@ -158,31 +148,14 @@ class SwarmHRLVecEnv(VecEnv):
             return [None] * len(idx)
         if method_name == "get_interaction_step":
             return [int(self.h[b]) for b in idx]
-        method = getattr(self, method_name)
-        return [method(*method_args, **method_kwargs) for _ in idx]
+        return super().env_method(method_name, *method_args, indices=indices, **method_kwargs)
 
     def set_lower_policy(self, policy: Any) -> None:
         self.lower_policy = policy
 
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
-
-    def seed(self, seed: int | None = None) -> Sequence[None | int]:
-        self._seed = seed
-        return [None if seed is None else seed + b for b in range(self.num_envs)]
-
     def action_masks(self) -> np.ndarray:
         """(B, J) bool, the evaders still in play per world (sb3-contrib's convention)."""
         return self.engine.e_active.copy()
-
-    def close(self) -> None:
-        return None
 
     # --- reset and step -----------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
@@ -195,9 +168,7 @@ class SwarmHRLVecEnv(VecEnv):
         self.rounds.start(worlds)
 
     def reset(self) -> VecEnvObs:
-        if self._seed is not None:
-            self.engine.seed([self._seed + b for b in range(self.num_envs)])
-            self._seed = None
+        self._seed_worlds()
         self._reset_worlds(np.arange(self.num_envs))
         self.reset_infos = self._infos()
         return self._observe()

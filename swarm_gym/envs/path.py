@@ -17,8 +17,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from swarm_gym.envs.batched import BatchedVecEnv, check_n_envs
 from swarm_gym.envs.lower import Allocator, LowerCore, validate_box_action
 from swarm_gym.scenario import ScenarioConfig, resolve
 
@@ -123,7 +124,7 @@ class SwarmPathEnv(gym.Env):
             render.close_human()
 
 
-class SwarmPathVecEnv(VecEnv):
+class SwarmPathVecEnv(BatchedVecEnv):
     """SwarmPath-v0 for ``n_envs`` worlds in one batched engine, with SB3's auto-reset.
 
     World b is seeded like ``DummyVecEnv`` seeds its b-th env (``seed + b``), so it follows the
@@ -133,29 +134,13 @@ class SwarmPathVecEnv(VecEnv):
     def __init__(self, n_envs: int = 8, scenario: str | ScenarioConfig | None = "V10",
                  allocator: Allocator | None = None, interaction_step: int | None = None,
                  ability_obs: bool = False, seed: int | None = None, **overrides: Any) -> None:
-        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-            raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
         self.config = resolve(scenario, **overrides)
-        self.core = LowerCore(self.config, n_envs, allocator, interaction_step, ability_obs)
-        obs_space, act_space = lower_spaces(self.config, ability_obs)
-        self.render_mode = None
-        self.metadata = {"render_modes": ["rgb_array"]}
-        super().__init__(n_envs, obs_space, act_space)
+        core = LowerCore(self.config, check_n_envs(n_envs), allocator, interaction_step, ability_obs)
+        super().__init__(core, *lower_spaces(self.config, ability_obs), seed=seed, render_modes=["rgb_array"])
         self._actions: np.ndarray | None = None
-        self._seed = seed
-
-    @property
-    def engine(self):  # noqa: ANN201
-        return self.core.engine
-
-    def seed(self, seed: int | None = None) -> Sequence[None | int]:
-        self._seed = seed
-        return [None if seed is None else seed + b for b in range(self.num_envs)]
 
     def reset(self) -> VecEnvObs:
-        if self._seed is not None:
-            self.core.engine.seed([self._seed + b for b in range(self.num_envs)])
-            self._seed = None
+        self._seed_worlds()
         self.core.reset()
         self.reset_infos = [{"allocation": self.core.allocation[b].copy()} for b in range(self.num_envs)]
         return self.core.observe()
@@ -180,27 +165,6 @@ class SwarmPathVecEnv(VecEnv):
             self.core.reset(finished)
             obs = self.core.observe()
         return obs, r.sum(axis=1).astype(np.float32), dones, infos
-
-    def close(self) -> None:
-        return None
-
-    # --- VecEnv plumbing: attributes and methods of "the envs" live on this object ----------
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        return list(self._get_indices(indices))
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
-        method = getattr(self, method_name)
-        return [method(*method_args, **method_kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
 
     def set_interaction_step(self, h: int) -> None:
         self.core.set_interaction_step(h)
