@@ -256,12 +256,62 @@ def greedy_allocation_arrays(p_pos: np.ndarray, p_active: np.ndarray, e_pos: np.
     return alloc
 
 
-class GreedyPursuit:
-    """Greedy allocation (eq. 43) refreshed every H steps, plus pure pursuit of the allocation.
+def check_horizon(horizon: object) -> int | None:
+    """``horizon`` (steps between two allocations) after checking it is None or a positive integer."""
+    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int | np.integer)
+                                or horizon < 1):
+        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    return None if horizon is None else int(horizon)
 
-    Stateful: call :meth:`reset` when the engine is reset. A world's allocation is recomputed at
-    its step counts ``t % H == 0``; with ``refresh_on_loss`` also as soon as an allocated evader
-    has left play (captured or arrived), so that no pursuer idles for the rest of a round.
+
+class ReallocatingPolicy:
+    """The re-allocation schedule of a scripted policy: a world's allocation is recomputed at its
+    step counts ``t % H == 0`` and, with ``refresh_on_loss``, as soon as an allocated evader has
+    left play (captured or arrived), so that no pursuer idles for the rest of a round.
+
+    Subclasses implement :meth:`_allocate_worlds` (a fresh allocation for some worlds) and
+    ``__call__`` (velocities). Stateful: call :meth:`reset` when the engine is reset.
+
+    :param horizon: H, steps between two allocations (default: the scenario's interaction_step).
+    :param refresh_on_loss: also re-allocate a world when one of its targets leaves play.
+    """
+
+    def __init__(self, horizon: int | None = None, refresh_on_loss: bool = True) -> None:
+        self.horizon = check_horizon(horizon)
+        self.refresh_on_loss = bool(refresh_on_loss)
+        self.allocation: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.allocation = None
+
+    def _allocate_worlds(self, engine: SwarmEngine, worlds: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def allocate(self, engine: SwarmEngine) -> np.ndarray:
+        """The current allocation (B, I) int (evader per pursuer, -1 none), refreshed where due."""
+        h = self.horizon or engine.config.interaction_step
+        shape = (engine.n_worlds, engine.n_pursuers)
+        if self.allocation is None or self.allocation.shape != shape:
+            due = np.ones(engine.n_worlds, dtype=bool)
+            self.allocation = np.full(shape, -1, dtype=np.int64)
+        else:
+            due = engine.t % h == 0
+            if self.refresh_on_loss:
+                alloc = self.allocation
+                lost = (alloc >= 0) & ~np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
+                due |= (lost & engine.p_active).any(axis=1)
+        due &= engine.outcome == 0
+        if due.any():
+            worlds = np.nonzero(due)[0]
+            self.allocation = self.allocation.copy()
+            self.allocation[worlds] = self._allocate_worlds(engine, worlds)
+        self.allocation = np.where(engine.p_active, self.allocation, -1)
+        return self.allocation
+
+
+class GreedyPursuit(ReallocatingPolicy):
+    """Greedy allocation (eq. 43) on :class:`ReallocatingPolicy`'s schedule, plus pure pursuit of
+    the allocation.
 
     :param horizon: H, steps between two allocations (default: the scenario's interaction_step).
     :param order: see :func:`greedy_allocation`.
@@ -269,36 +319,13 @@ class GreedyPursuit:
     """
 
     def __init__(self, horizon: int | None = None, order: str = "index", refresh_on_loss: bool = True) -> None:
-        if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int | np.integer)
-                                    or horizon < 1):
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        super().__init__(horizon, refresh_on_loss)
         if order not in ("index", "best"):
             raise ValueError(f"order must be 'index' or 'best', got {order!r}")
-        self.horizon = horizon
         self.order = order
-        self.refresh_on_loss = refresh_on_loss
-        self.allocation: np.ndarray | None = None
 
-    def reset(self) -> None:
-        self.allocation = None
-
-    def allocate(self, engine: SwarmEngine) -> np.ndarray:
-        """The current allocation (B, I), refreshed in the worlds that are due."""
-        h = self.horizon or engine.config.interaction_step
-        if self.allocation is None or self.allocation.shape != (engine.n_worlds, engine.n_pursuers):
-            self.allocation = greedy_allocation(engine, self.order)
-            return self.allocation
-        due = engine.t % h == 0
-        if self.refresh_on_loss:
-            alloc = self.allocation
-            lost = (alloc >= 0) & ~np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
-            due |= (lost & engine.p_active).any(axis=1)
-        if due.any():
-            worlds = np.nonzero(due)[0]
-            self.allocation = self.allocation.copy()
-            self.allocation[worlds] = greedy_allocation(engine, self.order, worlds)
-        self.allocation = np.where(engine.p_active, self.allocation, -1)
-        return self.allocation
+    def _allocate_worlds(self, engine: SwarmEngine, worlds: np.ndarray) -> np.ndarray:
+        return greedy_allocation(engine, self.order, worlds)
 
     def __call__(self, engine: SwarmEngine) -> np.ndarray:
         return pure_pursuit(engine, self.allocate(engine))

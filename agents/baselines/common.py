@@ -23,14 +23,6 @@ def check_positive(name: str, value: object, allow_zero: bool = False) -> float:
     return v
 
 
-def check_horizon(horizon: object) -> int | None:
-    """``horizon`` (steps between two allocations) after checking it is None or a positive integer."""
-    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int | np.integer)
-                                or horizon < 1):
-        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-    return None if horizon is None else int(horizon)
-
-
 def unit(vec: np.ndarray) -> np.ndarray:
     """``vec / |vec|`` along the last axis (zero where ``vec`` is zero)."""
     n = np.sqrt(np.sum(vec * vec, axis=-1, keepdims=True))
@@ -178,48 +170,3 @@ def max_weight_assignment(weight: np.ndarray, valid: np.ndarray) -> np.ndarray:
     alloc = alloc[:, 1:n_i + 1]
     ok = np.take_along_axis(valid, np.maximum(alloc, 0)[..., None], axis=2)[..., 0]
     return np.where((alloc >= 0) & ok, alloc, -1)
-
-
-class ReallocatingPolicy:
-    """Bookkeeping of a policy that re-allocates every H steps and when a target leaves play.
-
-    Subclasses implement :meth:`_allocate_worlds` (a fresh allocation for some worlds) and
-    :meth:`__call__`; :meth:`allocate` decides which worlds are due, as
-    :class:`~swarm_gym.policies.GreedyPursuit` does. Stateful: call :meth:`reset` when the engine
-    is reset.
-
-    :param horizon: H, steps between two allocations (default: the scenario's interaction_step).
-    :param refresh_on_loss: also re-allocate a world as soon as one of its targets leaves play.
-    """
-
-    def __init__(self, horizon: int | None = None, refresh_on_loss: bool = True) -> None:
-        self.horizon = check_horizon(horizon)
-        self.refresh_on_loss = bool(refresh_on_loss)
-        self.allocation: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self.allocation = None
-
-    def _allocate_worlds(self, engine: SwarmEngine, worlds: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def allocate(self, engine: SwarmEngine) -> np.ndarray:
-        """The current allocation (B, I) int (evader per pursuer, -1 none), refreshed where due."""
-        h = self.horizon or engine.config.interaction_step
-        shape = (engine.n_worlds, engine.n_pursuers)
-        if self.allocation is None or self.allocation.shape != shape:
-            due = np.ones(engine.n_worlds, dtype=bool)
-            self.allocation = np.full(shape, -1, dtype=np.int64)
-        else:
-            due = engine.t % h == 0
-            if self.refresh_on_loss:
-                alloc = self.allocation
-                lost = (alloc >= 0) & ~np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
-                due |= (lost & engine.p_active).any(axis=1)
-        due &= engine.outcome == 0
-        if due.any():
-            worlds = np.nonzero(due)[0]
-            self.allocation = self.allocation.copy()
-            self.allocation[worlds] = self._allocate_worlds(engine, worlds)
-        self.allocation = np.where(engine.p_active, self.allocation, -1)
-        return self.allocation

@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 from agents.baselines.common import (
-    ReallocatingPolicy,
     capture_time,
     check_positive,
     evader_observed_velocity,
@@ -19,7 +18,7 @@ from agents.baselines.common import (
     unit,
 )
 from swarm_gym.engine import SwarmEngine, pairwise_distance
-from swarm_gym.policies import _checked_allocation, _head_at
+from swarm_gym.policies import ReallocatingPolicy, _checked_allocation, _head_at
 from swarm_gym.rewards import capture_probability
 
 
