@@ -46,9 +46,13 @@ def _engine(name: str, seeds: list[int]) -> SwarmEngine:
 
 
 def test_greedy_hierarchy_reproduces_scripted_greedy_pursuit():
-    """greedy_allocation above StraightLinePursuit, H = 16 == GreedyPursuit(16) (same rounds)."""
-    hrl = evaluate(HierarchicalPolicy(greedy_allocation, StraightLinePursuit(), 16), "V10", 24)
-    ref = evaluate(greedy_pursuit_policy(16, refresh_on_loss=False), "V10", 24)
+    """greedy_allocation above StraightLinePursuit, H = 16 == GreedyPursuit(16) (same rounds).
+
+    On the paper-constant V10: the two differ by float32 rounding of the actions, and the calibrated
+    V10's smaller capture discs put one of these 24 instances on a capture that the rounding flips
+    (greedy pursuit also wins only 3% there, too few for the check below)."""
+    hrl = evaluate(HierarchicalPolicy(greedy_allocation, StraightLinePursuit(), 16), "V10-paper", 24)
+    ref = evaluate(greedy_pursuit_policy(16, refresh_on_loss=False), "V10-paper", 24)
     np.testing.assert_array_equal(hrl.outcome, ref.outcome)
     np.testing.assert_array_equal(hrl.captures, ref.captures)
     np.testing.assert_array_equal(hrl.arrivals, ref.arrivals)
@@ -170,7 +174,10 @@ def test_any_scenario_size_and_decision_time():
 
 def test_torch_models_on_another_size_match_the_options_env():
     """Real (untrained) size-free networks: a Q-policy and shared MADDPG actors built for V10 act on
-    V15; the batched policy equals SwarmHRL-v0 stepped world by world with the same networks."""
+    V15; the batched policy equals SwarmHRL-v0 stepped world by world with the same networks.
+
+    On the paper-constant V15: the batched forward and the env's differ in the last bits, and the
+    calibrated V15's smaller capture discs put one of the three instances on a capture that flips."""
     import torch as th
 
     qpol_mod = pytest.importorskip("agents.imve_dqn.policies")
@@ -181,10 +188,10 @@ def test_torch_models_on_another_size_match_the_options_env():
     upper = qpol_mod.SwarmQPolicy(obs_space, act_space, lambda _: 1e-3, net_arch=[16])
     lower = MADDPGPolicy(spaces.Box(-10, 10, (10, 16), np.float32), spaces.Box(-1, 1, (10, 2), np.float32),
                          lambda _: 1e-3, net_arch=[16], share_actor="level")
-    res = evaluate(HierarchicalPolicy(upper, lower, 16), "V15", 3, seed=5)
+    res = evaluate(HierarchicalPolicy(upper, lower, 16), "V15-paper", 3, seed=5)
     for k, s in enumerate(res.seeds):
         acc: list[float] = []
-        env = SwarmHRLEnv("V15", lower_policy=lower, interaction_step=16,
+        env = SwarmHRLEnv("V15-paper", lower_policy=lower, interaction_step=16,
                           lower_step_callback=lambda d, p=acc: p.append(float(d["agent_rewards"].sum())))
         obs, info = env.reset(seed=s)
         done = False
