@@ -26,9 +26,11 @@ from typing import Any
 
 import numpy as np
 
+from swarm_gym.constants import EVAL_SEED
+
 PLUGIN_MODULES = ["agents.maddpg.pretrain", "agents.pretrain_upper", "agents.itm", "agents.evaluate"]
 DEMO_SCENARIO = "V10"
-DEMO_SEED = 10_000
+DEMO_SEED = EVAL_SEED
 
 
 def _module_missing(exc: ModuleNotFoundError, name: str) -> bool:

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, run_episode
+from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import (
@@ -56,8 +57,6 @@ from swarm_gym.policies import (
 )
 from swarm_gym.scenario import ScenarioConfig, resolve
 
-#: base seed of the fixed evaluation instance sets (instance k uses seed EVAL_SEED + k)
-EVAL_SEED = 10_000
 #: the 97.5% quantile of the standard normal distribution (two-sided 95% intervals)
 Z95 = 1.959963984540054
 

@@ -29,6 +29,7 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.allocation_solver import solve_exact, solve_greedy, solve_random
 from agents.imve_dqn import IMVEDQN
 from swarm_gym import rewards as R
+from swarm_gym.constants import UPPER_EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
 from swarm_gym.observe import alloc_features, capture_matrix
@@ -40,7 +41,6 @@ PRETRAIN_DEFAULTS: dict[str, Any] = dict(
     train_freq=1, gradient_steps=4, target_update_interval=1, exploration_fraction=0.3,
     exploration_final_eps=0.02, policy_kwargs=dict(net_arch=[64, 64]),
 )
-EVAL_SEED = 1_000_000
 
 
 class InstancePool(gym.Wrapper):
@@ -168,7 +168,7 @@ def learned_allocation(model: Any, engine: SwarmEngine) -> np.ndarray:
 
 
 def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
-                        seed: int = EVAL_SEED) -> dict[str, dict[str, float]]:
+                        seed: int = UPPER_EVAL_SEED) -> dict[str, dict[str, float]]:
     """Eq. 43 of the learned, exact, greedy and random allocations on ``n_instances`` fixed instances.
 
     :return: per method: ``effectiveness`` (mean E), ``ratio`` (mean of E / E_opt), ``min_ratio``,

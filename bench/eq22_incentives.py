@@ -17,10 +17,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from swarm_gym.constants import EVAL_SEED
 from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.observe import ALLOC_FEATURES
 
-EVAL_SEED = 10_000
 DIST, GAIN = ALLOC_FEATURES.index("dist"), ALLOC_FEATURES.index("gain_ij")
 Rule = Callable[[np.ndarray, np.ndarray, np.random.Generator], int]
 RULES: dict[str, Rule] = {

@@ -30,12 +30,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from swarm_gym.constants import EVAL_SEED as CALIBRATION_SEED
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import PRESET_SIZES, ScenarioConfig, preset
 
-CALIBRATION_SEED = 10_000
 DEFAULT_SCENARIOS = tuple(f"V{n}" for n in PRESET_SIZES)
 POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
     "stand-still": lambda: stand_still,

@@ -26,10 +26,9 @@ from torch.nn import functional as F
 
 from agents.maddpg.maddpg import MADDPG
 from agents.maddpg.policies import polar_features
+from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
-
-EVAL_SEED = 10_000  # instance b of an evaluation set is seeded EVAL_SEED + b (training uses other seeds)
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 

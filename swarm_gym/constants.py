@@ -1,0 +1,13 @@
+"""Constants shared by the environments, the algorithms and the benchmarks (one definition each).
+
+Fixed instances: instance k of a set with base seed s is the world drawn by
+``numpy.random.default_rng(s + k)``, the world an env gives after ``reset(seed=s + k)``.
+"""
+
+from __future__ import annotations
+
+#: base seed of the fixed evaluation instances (calibration, ``swarm-hrl eval``, the demo, the
+#: lower layer's evaluation); training never draws these seeds
+EVAL_SEED = 10_000
+#: base seed of the held-out allocation instances of the upper layer's pre-training evaluation
+UPPER_EVAL_SEED = 1_000_000
