@@ -7,10 +7,10 @@ Built-in subcommands:
   episode GIF and a trajectory figure in the style of the paper's Fig. 6, and the learning curves.
 - ``swarm-hrl calibrate``: the calibration table (same options as ``python -m swarm_gym.calibrate``).
 
-Other modules add their own subcommands: each module of :data:`PLUGIN_MODULES` that exists is
-imported and its ``add_cli(subparsers)`` called (a module that is not there is skipped; any other
-error while importing it propagates). Subcommands set ``func`` with ``set_defaults``; an integer
-it returns is the exit status.
+The other subcommands live beside their code: :data:`SUBCOMMANDS` names, for each one, the module
+whose ``add_cli(subparsers)`` adds it. Registration is explicit and fails loudly: a module that
+cannot be imported, has no ``add_cli``, or does not add the subcommands registered to it raises.
+Subcommands set ``func`` with ``set_defaults``; an integer it returns is the exit status.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import importlib
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,36 +28,40 @@ import numpy as np
 
 from swarm_gym.constants import EVAL_SEED
 
-PLUGIN_MODULES = ["agents.maddpg.pretrain", "agents.pretrain_upper", "agents.itm", "agents.evaluate"]
+#: subcommand -> the module whose ``add_cli(subparsers)`` adds it
+SUBCOMMANDS: dict[str, str] = {
+    "pretrain-lower": "agents.maddpg.pretrain",
+    "pretrain-upper": "agents.pretrain_upper",
+    "train": "agents.itm",
+    "eval": "agents.evaluate",
+}
+#: the subcommands that this module adds itself
+BUILTIN_SUBCOMMANDS = ("demo", "calibrate")
 DEMO_SCENARIO = "V10"
 DEMO_SEED = EVAL_SEED
 
 
-def _module_missing(exc: ModuleNotFoundError, name: str) -> bool:
-    """Whether ``exc`` says that ``name`` itself (or a package above it) does not exist."""
-    missing = exc.name or ""
-    return missing == name or name.startswith(missing + ".")
+def register_subcommands(subparsers: Any, registry: Mapping[str, str] = SUBCOMMANDS) -> list[str]:
+    """Import each module of ``registry`` and call its ``add_cli(subparsers)`` once.
 
-
-def load_plugins(subparsers: Any, modules: Sequence[str] = PLUGIN_MODULES) -> list[str]:
-    """Import each plugin module that exists and call its ``add_cli(subparsers)``.
-
-    :return: the names of the modules that added subcommands.
+    :return: the modules imported, in order.
+    :raises ImportError: a registered module cannot be imported.
+    :raises RuntimeError: a module has no ``add_cli``, or its ``add_cli`` did not add a subcommand
+        registered to it.
     """
-    loaded = []
-    for name in modules:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if _module_missing(exc, name):
-                continue
-            raise
+    modules: dict[str, list[str]] = {}
+    for command, name in registry.items():
+        modules.setdefault(name, []).append(command)
+    for name, commands in modules.items():
+        mod = importlib.import_module(name)
         add_cli = getattr(mod, "add_cli", None)
         if add_cli is None:
-            raise AttributeError(f"plugin module {name} has no add_cli(subparsers)")
+            raise RuntimeError(f"CLI module {name} has no add_cli(subparsers)")
         add_cli(subparsers)
-        loaded.append(name)
-    return loaded
+        missing = [c for c in commands if c not in subparsers.choices]
+        if missing:
+            raise RuntimeError(f"CLI module {name} did not add its subcommand(s) {', '.join(missing)}")
+    return list(modules)
 
 
 # --------------------------------------------------------------------------------------------
@@ -163,7 +167,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return run_from_args(args)
 
 
-def build_parser(plugins: Sequence[str] = PLUGIN_MODULES) -> argparse.ArgumentParser:
+def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.ArgumentParser:
     from swarm_gym.calibrate import add_arguments
 
     parser = argparse.ArgumentParser(prog="swarm-hrl", description="UQ-HRL swarm confrontation: environments, "
@@ -183,7 +187,7 @@ def build_parser(plugins: Sequence[str] = PLUGIN_MODULES) -> argparse.ArgumentPa
     cal = sub.add_parser("calibrate", help="pursuer win rates of the scripted policies (python -m swarm_gym.calibrate)")
     add_arguments(cal)
     cal.set_defaults(func=_cmd_calibrate)
-    load_plugins(sub, plugins)
+    register_subcommands(sub, registry)
     return parser
 
 

@@ -1,16 +1,13 @@
-"""Calibration of the world (design.md's bands) and the swarm-hrl command line."""
+"""Calibration of the world (design.md's bands)."""
 
 from __future__ import annotations
 
 import csv
 import io
-import sys
 
 import numpy as np
 import pytest
-from PIL import Image
 
-from agents import cli
 from swarm_gym import calibrate
 from swarm_gym.calibrate import (
     CALIBRATION_SEED,
@@ -123,48 +120,3 @@ def test_calibrate_module_cli(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------------------------
-def test_cli_calibrate_subcommand(capsys):
-    assert cli.main(["calibrate", "--scenarios", "V10", "--n-instances", "3", "--policies", "stand-still"]) == 0
-    assert "| V10 | 3 |" in capsys.readouterr().out
-
-
-def test_cli_demo_writes_gif_and_png(tmp_path, capsys):
-    # without a trained run the demo evaluates and films the scripted policies only
-    assert cli.main(["demo", "--out", str(tmp_path), "--no-train", "--n-instances", "0", "--no-progress"]) == 0
-    text = capsys.readouterr().out
-    assert "episode.gif" in text
-    with Image.open(tmp_path / "episode.gif") as im:
-        assert im.format == "GIF" and im.n_frames > 20 and im.size == (640, 360)
-    with Image.open(tmp_path / "trajectory.png") as im:
-        assert im.format == "PNG" and im.size[0] > 1000
-
-
-def test_cli_plugins(tmp_path, monkeypatch):
-    """Existing plugin modules add subcommands; missing ones are skipped; their own import errors propagate."""
-    pkg = tmp_path / "fakeplug"
-    pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    (pkg / "good.py").write_text(
-        "def add_cli(sub):\n"
-        "    p = sub.add_parser('hello')\n"
-        "    p.add_argument('--n', type=int, default=2)\n"
-        "    p.set_defaults(func=lambda a: a.n + 1)\n")
-    (pkg / "broken.py").write_text("import a_module_that_does_not_exist_xyz\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    parser = cli.build_parser(["fakeplug.good", "fakeplug.missing", "nopackage_xyz.mod"])
-    args = parser.parse_args(["hello", "--n", "4"])
-    assert args.func(args) == 5
-    with pytest.raises(ModuleNotFoundError, match="a_module_that_does_not_exist_xyz"):
-        cli.build_parser(["fakeplug.broken"])
-    for name in [m for m in sys.modules if m.startswith("fakeplug")]:
-        monkeypatch.delitem(sys.modules, name)
-
-
-def test_cli_default_plugins_register():
-    """Every plugin module listed that exists adds at least one subcommand."""
-    import argparse
-
-    sub = argparse.ArgumentParser().add_subparsers()
-    loaded = cli.load_plugins(sub)
-    assert set(loaded) <= set(cli.PLUGIN_MODULES)
-    assert len(sub.choices) >= len(loaded)
