@@ -59,3 +59,34 @@ def test_retained_memory_stops_the_updates_page_faults() -> None:
     retained, found = _faults(True), _faults(False)
     assert found > 5000, found  # the ten updates fault their activations in again
     assert 4 * retained < found, (retained, found)
+
+
+# a saved MADDPG loaded in a fresh process: the allocator changes only once it trains
+LOAD_SCRIPT = """
+import sys
+import torch as th
+th.set_num_threads(1)
+from stable_baselines3.common.logger import Logger
+from agents import allocator
+from agents.maddpg import MADDPG
+from swarm_gym.envs.path import SwarmPathVecEnv
+m = MADDPG.load(sys.argv[1], env=SwarmPathVecEnv(1, scenario="V10"))
+print(allocator._applied)
+m.set_logger(Logger(folder=None, output_formats=[]))
+m.learn(40)
+print(allocator._applied)
+"""
+
+
+def test_load_changes_nothing_process_wide(tmp_path) -> None:
+    from agents.maddpg import MADDPG
+    from swarm_gym.envs.path import SwarmPathVecEnv
+
+    model = MADDPG("MlpPolicy", SwarmPathVecEnv(1, scenario="V10"), batch_size=16, learning_starts=20,
+                   buffer_size=100, seed=0, policy_kwargs=dict(net_arch=[8]))
+    model.save(tmp_path / "m.zip")
+    out = subprocess.run([sys.executable, "-c", LOAD_SCRIPT, str(tmp_path / "m.zip")], cwd=ROOT, check=True,
+                         capture_output=True, text=True, timeout=300)
+    after_load, after_learn = out.stdout.split()[-2:]
+    assert after_load == "None"                      # load() left malloc as the process found it
+    assert after_learn == str(retain_freed_memory())  # the first update applied retain_memory=True

@@ -110,7 +110,8 @@ class MADDPG(OffPolicyAlgorithm):
         ``"residual"`` action head (c the bounded correction to straight-line pursuit; ours): a
         correction must earn its keep in Q. 0: none.
     :param retain_memory: keep freed memory in the process (glibc's malloc thresholds, see
-        :func:`agents.allocator.retain_freed_memory`; process-wide, once): each update allocates
+        :func:`agents.allocator.retain_freed_memory`; process-wide, once: at construction,
+        or for a loaded model at its first :meth:`train` call, never in ``load()``): each update allocates
         dozens of megabyte-sized activations, which otherwise fault their pages in again on every
         update: 4,000-7,000 page faults, up to a fifth of an update's time at 20 agents (README,
         Performance; ``bench/maddpg_update.py`` times both). False leaves the allocator as it is.
@@ -228,6 +229,8 @@ class MADDPG(OffPolicyAlgorithm):
         self.retain_memory = bool(retain_memory)
         self._n_critic_updates = 0
         if _init_setup_model:
+            if self.retain_memory:  # before the replay buffer is allocated; load() skips this
+                retain_freed_memory()
             self._setup_model()
 
     # ----------------------------------------------------------------------------------------
@@ -241,8 +244,6 @@ class MADDPG(OffPolicyAlgorithm):
                              f"n_agents {obs_space.shape[0]}, got {act_space}")
         if self.replay_buffer_class is None:
             self.replay_buffer_class = MultiAgentReplayBuffer
-        if getattr(self, "retain_memory", True):  # models saved before the flag existed: the default
-            retain_freed_memory()
         super()._setup_model()
         self._create_aliases()
         self._check_action_noise()
@@ -376,6 +377,8 @@ class MADDPG(OffPolicyAlgorithm):
         :meth:`CentralCritic.q_own_action`), then clips every agent's (or actor group's) gradient
         norm to ``max_grad_norm`` on its own, as a per-agent loop does, and steps both optimizers.
         """
+        if getattr(self, "retain_memory", True):  # models saved before the flag existed: the default
+            retain_freed_memory()
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
