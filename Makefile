@@ -35,13 +35,13 @@ calibrate: $(STAMP)
 
 bench: $(STAMP)
 	$(PIP) install -q -c constraints.txt -e ".[bench]"
-	$(PY) bench/engine.py
-	$(PY) bench/decision_time.py
-	$(PY) bench/maddpg_update.py
-	$(PY) bench/training.py --quick
+	$(PY) -m bench.engine
+	$(PY) -m bench.decision_time
+	$(PY) -m bench.maddpg_update
+	$(PY) -m bench.training --quick
 
 bench-training: $(STAMP)
-	$(PY) bench/training.py
+	$(PY) -m bench.training
 
 clean:
 	rm -rf $(VENV) build *.egg-info

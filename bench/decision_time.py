@@ -2,7 +2,7 @@
 
 Ti. is the paper's definition: the wall seconds of all pursuers' target-allocation and
 path-planning decisions in one episode (building their observations and calling the policies),
-the simulator excluded (:mod:`agents.evaluate`). Each instance runs alone (B = 1, as the paper
+the simulator excluded (:mod:`agents.evaluation.evaluate`). Each instance runs alone (B = 1, as the paper
 measures it); the table gives the mean over the instances, the mean episode length, Ti. scaled to
 a full 300-step episode (the issue's targets are per 300-step episode), and the paper's UQ-HRL
 figure beside it with the ratio paper / ours. The paper's figures come from a desktop i7, ours from
@@ -16,7 +16,7 @@ Rows:
   ITM preset trains (the size-free masked Q-network [64, 64] above with the 5-member ensemble that
   sets H by eq. 21 once per round, MADDPG actors [64, 64] shared by ability level with the residual
   head below), through
-  the lean inference of :mod:`agents.inference` (what :class:`HierarchicalPolicy` uses for SB3
+  the lean inference of :mod:`agents.inference.forward` (what :class:`HierarchicalPolicy` uses for SB3
   models): decision time does not depend on the weights, so this row is measured even when no
   trained model is at hand.
 - ``uq_hrl_untrained_fixed_h``: the same with H fixed at 16 (no ensemble call).
@@ -28,7 +28,7 @@ Rows:
 More policies: add a factory ``config -> policy`` to :data:`POLICIES` (or pass ``extra`` to
 :func:`run`); any object with ``reset(engine)``, ``step(engine)`` and ``decision_seconds`` works.
 
-Run: ``python bench/decision_time.py`` (writes ``results/bench/decision_time.md``);
+Run: ``python -m bench.decision_time`` (writes ``results/bench/decision_time.md``);
 ``--quick`` for fewer instances and sizes.
 """
 
@@ -38,19 +38,14 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from _common import environment_lines, markdown_table, set_threads, write_result  # noqa: E402
-
-from agents.evaluate import EVAL_SEED, SCRIPTED, evaluate, hierarchical_from_paths  # noqa: E402
-from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, ensemble_h_fn  # noqa: E402
-from swarm_gym.scenario import ScenarioConfig, preset  # noqa: E402
+from agents.evaluation.evaluate import EVAL_SEED, SCRIPTED, evaluate, hierarchical_from_paths
+from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, ensemble_h_fn
+from bench._common import environment_lines, markdown_table, set_threads, write_result
+from swarm_gym.scenario import ScenarioConfig, preset
 
 SIZES = ("V10", "V15", "V20", "V25", "V30", "V35")
 #: the paper's UQ-HRL Ti. (s): Table II (V10-V20) and Table III (V25-V35), by number of obstacles
@@ -74,10 +69,10 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
     import torch as th
     from gymnasium import spaces
 
-    from agents.imve_dqn import IMVEDQN
-    from agents.imve_dqn.policies import SwarmQPolicy
-    from agents.itm import ITMConfig
-    from agents.maddpg.policies import MADDPGPolicy
+    from agents.hrl.itm import ITMConfig
+    from agents.lower.policies import MADDPGPolicy
+    from agents.upper import IMVEDQN
+    from agents.upper.policies import SwarmQPolicy
     from swarm_gym.envs.alloc import alloc_spaces
 
     th.manual_seed(0)
@@ -89,7 +84,7 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
     else:
         obs_space, act_space = alloc_spaces(preset("V10"))
         upper = SwarmQPolicy(obs_space, act_space, lambda _: 1e-3, **itm.upper_kwargs["policy_kwargs"])
-    from agents.maddpg.pretrain import RESIDUAL_SCALE
+    from agents.lower.pretrain import RESIDUAL_SCALE
 
     lower = MADDPGPolicy(spaces.Box(-10, 10, (10, 16), np.float32), spaces.Box(-1, 1, (10, 2), np.float32),
                          lambda _: 1e-3, share_actor="level", action_head="residual", residual_scale=RESIDUAL_SCALE)
@@ -100,7 +95,7 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
 
 def untrained_uq_hrl(config: ScenarioConfig) -> HierarchicalPolicy:
     """UQ-HRL's decision path with trained-shape random networks (built for V10, acting on
-    ``config``'s size), H from the ensemble (eq. 21), through the lean inference of :mod:`agents.inference`."""
+    ``config``'s size), H from the ensemble (eq. 21), through the lean inference of :mod:`agents.inference.forward`."""
     upper, lower = _untrained_models(ensemble=True)
     return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
 
@@ -185,7 +180,7 @@ def to_markdown(rows: list[dict[str, Any]], n_instances: int, seed: int, header:
         "Episodes end when decided, so Ti. per 300 steps scales each episode's Ti. to the full horizon; "
         "'paper / ours' compares the paper's UQ-HRL figure (desktop i7) with this row's Ti. per 300 steps. "
         "uq_hrl_untrained*: the UQ-HRL decision path with random weights in the trained shapes (timing only; "
-        "its W.R. means nothing); *_sb3 through SB3's predict, the others through agents.inference.",
+        "its W.R. means nothing); *_sb3 through SB3's predict, the others through agents.inference.forward.",
     ]
     speed = lean_speedups(rows)
     if speed:

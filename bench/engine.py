@@ -1,7 +1,7 @@
 """Engine throughput beside its peers: env-steps/s and agent-steps/s, ratios measured in one run.
 
 Our :class:`swarm_gym.engine.SwarmEngine` (every available step backend, plus the step as first
-written, ``bench/_reference_engine.py``, as "before") against PettingZoo MPE ``simple_tag``
+written, ``tests/reference/engine.py``, as "before") against PettingZoo MPE ``simple_tag``
 (package ``mpe2``) and VMAS ``simple_tag`` on CPU, at matching sizes: N pursuers vs N evaders
 (MPE/VMAS: N adversaries vs N good agents) and 4 obstacles (landmarks), for V10, V20 and V35 at
 B = 1, 64 and 256 worlds. MPE has no batching: it is timed at B = 1 only (B worlds stepped one
@@ -13,8 +13,8 @@ outside the timed region; peers get zero actions. agent-steps/s counts pursuers 
 
 Usage::
 
-    python bench/engine.py            # full run, writes results/bench/engine.md
-    python bench/engine.py --quick    # short run (a few seconds per row)
+    python -m bench.engine            # full run, writes results/bench/engine.md
+    python -m bench.engine --quick    # short run (a few seconds per row)
 """
 
 from __future__ import annotations
@@ -25,14 +25,10 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(1, str(Path(__file__).resolve().parent.parent))
-
-from _common import (  # noqa: E402
+from bench._common import (
     environment_lines,
     fmt_rate,
     fmt_ratio,
@@ -41,10 +37,9 @@ from _common import (  # noqa: E402
     time_interleaved,
     write_result,
 )
-from _reference_engine import ReferenceEngine  # noqa: E402
-
-from swarm_gym.engine import SwarmEngine, resolve_backend  # noqa: E402
-from swarm_gym.scenario import ScenarioConfig, preset  # noqa: E402
+from swarm_gym.engine import SwarmEngine, resolve_backend
+from swarm_gym.scenario import ScenarioConfig, preset
+from tests.reference.engine import ReferenceEngine
 
 # the performance issue's reference figures (another day, another load): the numba prototype at
 # V10 B=256, and the peers it was measured beside; the peers measured in this run rescale it

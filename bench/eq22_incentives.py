@@ -7,7 +7,7 @@ evader, random) and prints, for each ``path_weight`` on the path term, the mean 
 the win rate, the mean length and the mean size of each term per round. A reward that ranks the
 rules against their win rates teaches the upper layer to lose.
 
-Usage: ``python bench/eq22_incentives.py [--instances 40] [--path-weights 1 0] [--h 13]``
+Usage: ``python -m bench.eq22_incentives [--instances 40] [--path-weights 1 0] [--h 13]``
 """
 
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """Does the bfloat16 MADDPG update learn as well as the float32 one? (#6: "without a measured loss in learning")
 
-For every training seed, pre-trains the lower layer twice with :func:`agents.maddpg.pretrain.pretrain_lower`
+For every training seed, pre-trains the lower layer twice with :func:`agents.lower.pretrain.pretrain_lower`
 (its defaults; the same seeds, worlds and budget), once with ``train_dtype="float32"`` and once with
 ``"bfloat16"`` (the ``"auto"`` choice on a CPU with AMX), then evaluates both, and straight-line
 pursuit, on the same fixed V10 instances. Prints each run's table and the paired differences
 bfloat16 - float32 (mean +- standard error over the instances) of the path reward (eq. 13) and of
 the collisions per episode, per seed and pooled over seeds.
 
-Usage: ``python bench/maddpg_precision.py [--seeds 0 1] [--episodes 8] [--n-envs 8] [--out DIR]``
+Usage: ``python -m bench.maddpg_precision [--seeds 0 1] [--episodes 8] [--n-envs 8] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from agents.maddpg.pretrain import evaluate_lower, paired_difference, pretrain_lower
+from agents.lower.pretrain import evaluate_lower, paired_difference, pretrain_lower
 from swarm_gym.policies import StraightLinePursuit
 
 

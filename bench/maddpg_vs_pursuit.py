@@ -1,16 +1,16 @@
 """The lower layer's acceptance table: pre-trained MADDPG against straight-line pursuit on V10.
 
-Pre-trains the lower layer with :func:`agents.maddpg.pretrain.pretrain_lower` (its defaults: the
-residual head behaviour-cloned from :class:`agents.maddpg.pretrain.LeadPursuit`, then MADDPG with
+Pre-trains the lower layer with :func:`agents.lower.pretrain.pretrain_lower` (its defaults: the
+residual head behaviour-cloned from :class:`agents.lower.pretrain.LeadPursuit`, then MADDPG with
 8-step returns and the actor loss anchored to that teacher) on V10 with the greedy allocator
 (``--warm-start pursuit`` trains from the straight-line pursuit warm start instead), then runs the learned
 policy and :class:`swarm_gym.policies.StraightLinePursuit` on the same 100 fixed V10 instances
 (instance b seeded ``EVAL_SEED + b``, never used in training) and prints the table of
-:func:`agents.maddpg.pretrain.compare_with_pursuit` with the paired differences (mean +- standard
+:func:`agents.lower.pretrain.compare_with_pursuit` with the paired differences (mean +- standard
 error) of the path reward (eq. 13) and of the collisions per episode. Exits with status 1 when the
 learned policy is not better than pursuit on both by more than two standard errors.
 
-Usage: ``python bench/maddpg_vs_pursuit.py [--episodes 8] [--n-envs 8] [--seed 0] [--out DIR]``
+Usage: ``python -m bench.maddpg_vs_pursuit [--episodes 8] [--n-envs 8] [--seed 0] [--out DIR]``
 (``--model PATH`` evaluates a saved model instead of training). Measured (8 episodes x 8 worlds,
 2-3 minutes of training on one thread): seed 0, path reward +294 +- 86 and collisions -98 +- 18;
 seed 1, +232 +- 75 and -82 +- 19; seed 2, +278 +- 83 and -82 +- 20 (all better by > 2 s.e.); the
@@ -24,8 +24,8 @@ import time
 
 import torch as th
 
-from agents.maddpg import MADDPG
-from agents.maddpg.pretrain import compare_with_pursuit, pretrain_lower
+from agents.lower import MADDPG
+from agents.lower.pretrain import compare_with_pursuit, pretrain_lower
 
 
 def main(argv: list[str] | None = None) -> int:

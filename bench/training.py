@@ -1,6 +1,6 @@
 """Wall time of the quick ITM preset (Algorithm 1) per phase, and env steps/s during training.
 
-Runs :func:`agents.itm.train_itm` (``scenario="V10"``, ``preset="quick"``, seed 0) in a temporary
+Runs :func:`agents.hrl.itm.train_itm` (``scenario="V10"``, ``preset="quick"``, seed 0) in a temporary
 folder and reads what the run records: ``run.state["wall_seconds"]`` per phase (upper
 pre-training, lower pre-training, cross-training) and the environment steps each phase took:
 
@@ -14,7 +14,7 @@ Steps/s are per phase wall second, so they include the gradient updates (the cos
 not of the simulator alone). The issue's target: the whole quick preset on V10 within 15 minutes
 (900 s) on this machine.
 
-Usage: ``python bench/training.py`` (several minutes; writes ``results/bench/training.md``);
+Usage: ``python -m bench.training`` (several minutes; writes ``results/bench/training.md``);
 ``--quick`` runs a tiny budget (E_pu = 10, E_pl = 1, E_c = 1, 60-step episodes) as a smoke test:
 its times say nothing about the target.
 """
@@ -30,10 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from _common import environment_lines, markdown_table, set_threads, write_result  # noqa: E402
+from bench._common import environment_lines, markdown_table, set_threads, write_result
 
 TARGET_SECONDS = 900.0
 #: the smoke-test budget of ``--quick``
@@ -64,7 +61,7 @@ def measure(scenario: str = "V10", preset: str = "quick", seed: int = 0, quick: 
     :param quick: the tiny smoke-test budget (:data:`QUICK_OVERRIDES`) instead of the preset's.
     :param out: run folder (default: a temporary folder, removed afterwards).
     """
-    from agents.itm import train_itm
+    from agents.hrl.itm import train_itm
 
     overrides = dict(QUICK_OVERRIDES) if quick else {}
     with tempfile.TemporaryDirectory(prefix="itm_bench_") as tmp:

@@ -6,8 +6,8 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 import swarm_gym  # noqa: F401
-from agents.callbacks import EnsembleCallback
-from agents.imve_dqn import IMVEDQN
+from agents.upper import IMVEDQN
+from agents.upper.callbacks import EnsembleCallback
 
 SMALL = dict(learning_starts=30, imve_starts=10**9, ensemble_gradient_steps=0, batch_size=32,
              policy_kwargs=dict(net_arch=[16]), seed=0,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from agents.ensemble import ProbabilisticEnsemble
+from agents.upper.ensemble import ProbabilisticEnsemble
 
 
 def _data(n: int = 400, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.evaluate import (
+from agents.evaluation.evaluate import (
     EVAL_SEED,
     SCRIPTED,
     add_cli,
@@ -23,7 +23,7 @@ from agents.evaluate import (
     scripted_policy,
     wilson_interval,
 )
-from agents.hrl_policy import HierarchicalPolicy
+from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv, SwarmPathEnv
 from swarm_gym.observe import ALLOC_FEATURES
@@ -193,8 +193,8 @@ def test_eval_cli_loads_saved_models_and_runs_them_on_another_size(tmp_path, cap
     """SB3 .zip files of both layers (untrained, built on V10) evaluated on V15 through the CLI."""
     import gymnasium as gym
 
-    from agents.imve_dqn import IMVEDQN
-    from agents.maddpg import MADDPG
+    from agents.lower import MADDPG
+    from agents.upper import IMVEDQN
 
     upper = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), policy_kwargs=dict(net_arch=[16]), seed=0)
     lower = MADDPG("MlpPolicy", SwarmPathEnv("V10"), policy_kwargs=dict(net_arch=[16], share_actor="level"),

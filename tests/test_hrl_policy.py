@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from agents.evaluate import evaluate, greedy_pursuit_policy
-from agents.hrl_policy import HierarchicalPolicy, run_episode
+from agents.evaluation.evaluate import evaluate, greedy_pursuit_policy
+from agents.hrl.policy import HierarchicalPolicy, run_episode
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv
 from swarm_gym.envs.alloc import alloc_spaces
@@ -173,8 +173,8 @@ def test_torch_models_on_another_size_match_the_options_env():
     V15; the batched policy equals SwarmHRL-v0 stepped world by world with the same networks."""
     import torch as th
 
-    qpol_mod = pytest.importorskip("agents.imve_dqn.policies")
-    from agents.maddpg.policies import MADDPGPolicy
+    qpol_mod = pytest.importorskip("agents.upper.policies")
+    from agents.lower.policies import MADDPGPolicy
 
     th.manual_seed(0)
     obs_space, act_space = alloc_spaces(preset("V10"))

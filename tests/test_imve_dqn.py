@@ -8,7 +8,7 @@ import pytest
 import torch as th
 
 import swarm_gym  # noqa: F401  (registers the envs)
-from agents.imve_dqn import IMVEDQN, SwarmQPolicy, masked_random_actions
+from agents.upper import IMVEDQN, SwarmQPolicy, masked_random_actions
 from swarm_gym.observe import ALLOC_FEATURE_DIM
 
 SMALL = dict(policy_kwargs=dict(net_arch=[16]), learning_starts=20, batch_size=16, seed=0)

@@ -1,4 +1,4 @@
-"""Lean inference (agents.inference): numpy forwards equal SB3's deterministic predict; the faster
+"""Lean inference (agents.inference.forward): numpy forwards equal SB3's deterministic predict; the faster
 observation builders of swarm_gym.observe give the same bytes as the straightforward ones."""
 
 from __future__ import annotations
@@ -11,9 +11,8 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
-from agents.hrl_policy import HierarchicalPolicy, ensemble_h_fn
-from agents.imve_dqn.policies import SwarmQPolicy
-from agents.inference import (
+from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+from agents.inference.forward import (
     ActorForward,
     QNetForward,
     TorchActorForward,
@@ -21,7 +20,8 @@ from agents.inference import (
     lean_lower,
     lean_upper,
 )
-from agents.maddpg.policies import MADDPGPolicy
+from agents.lower.policies import MADDPGPolicy
+from agents.upper.policies import SwarmQPolicy
 from swarm_gym import observe
 from swarm_gym.engine import SwarmEngine, pairwise_distance
 from swarm_gym.envs.alloc import alloc_spaces
@@ -201,7 +201,7 @@ def test_hierarchical_policy_lean_matches_sb3_path() -> None:
     """Same allocations and velocities through the lean forwards as through SB3's predict."""
     import gymnasium as gym
 
-    from agents.imve_dqn import IMVEDQN
+    from agents.upper import IMVEDQN
 
     th.manual_seed(0)
     upper = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0", scenario="V10"), use_ensemble=True, seed=0,
@@ -332,8 +332,8 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
 def test_ensemble_vhat_equals_the_module_and_follows_its_statistics() -> None:
     import gymnasium as gym
 
-    from agents.imve_dqn import IMVEDQN
-    from agents.inference import EnsembleVHat, lean_vhat
+    from agents.inference.forward import EnsembleVHat, lean_vhat
+    from agents.upper import IMVEDQN
 
     th.manual_seed(0)
     model = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0", scenario="V10"), use_ensemble=True, seed=0,

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from agents.imve_dqn.buffers import OptionDictReplayBuffer
-from agents.itm import ABLATIONS, ITMRun, make_config, train_itm
+from agents.hrl.itm import ABLATIONS, ITMRun, make_config, train_itm
+from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
 
 TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
@@ -129,7 +129,7 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
     import torch as th
 
     run = train_itm("V10", "quick", seed=4, out=tmp_path / "frozen", **{**TINY, "cross_train_upper": False})
-    from agents.imve_dqn import IMVEDQN
+    from agents.upper import IMVEDQN
 
     pre = IMVEDQN.load(tmp_path / "frozen" / "upper_pretrain" / "model.zip", device="cpu").policy.state_dict()
     post = run.upper.policy.state_dict()
@@ -138,7 +138,7 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
 
 
 def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
-    from agents.itm import parse_overrides
+    from agents.hrl.itm import parse_overrides
 
     got = parse_overrides(["outcome_reward=20", "round_path_weight=0.01", "cross_train_upper=false",
                            "lower_warm_start=pursuit"])

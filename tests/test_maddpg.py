@@ -10,7 +10,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from agents.maddpg import MADDPG, CentralCritic, MultiAgentReplayBuffer
+from agents.lower import MADDPG, CentralCritic, MultiAgentReplayBuffer
 from swarm_gym.envs.path import SwarmPathEnv, SwarmPathVecEnv
 
 th.set_num_threads(1)
@@ -249,7 +249,7 @@ def test_polar_head_actions_and_round_trip(tmp_path) -> None:
     act, _ = model.predict(obs, deterministic=True)
     assert act.shape == (2, 3, 2) and np.all(np.abs(act) <= 1)
     west = th.tensor([[[0.5, 1.0]]]), th.tensor([[[0.5, -1.0]]])
-    from agents.maddpg.policies import polar_features
+    from agents.lower.policies import polar_features
 
     th.testing.assert_close(polar_features(west[0]), polar_features(west[1]), atol=1e-6, rtol=0)
     model.save(tmp_path / "polar.zip")
@@ -271,8 +271,8 @@ def test_actor_warmup_keeps_actor_fixed() -> None:
 
 def test_behaviour_clone_and_anchor() -> None:
     """The warm start fits straight-line pursuit (polar head) and the anchored actor loss trains."""
-    from agents.maddpg.policies import polar_features
-    from agents.maddpg.pretrain import behaviour_clone
+    from agents.lower.policies import polar_features
+    from agents.lower.pretrain import behaviour_clone
     from swarm_gym.policies import StraightLinePursuit
 
     env = small_vec(n_envs=2)
@@ -301,7 +301,7 @@ def test_behaviour_clone_and_anchor() -> None:
 def test_residual_head_starts_as_pursuit_and_bounds_the_correction(tmp_path) -> None:
     """A fresh residual actor is straight-line pursuit; a trained one stays within its bounds,
     round-trips through save/load and acts on another swarm size (shared actors)."""
-    from agents.maddpg.policies import polar_features, residual_action
+    from agents.lower.policies import polar_features, residual_action
     from swarm_gym.policies import StraightLinePursuit
 
     env = small_vec()
@@ -349,7 +349,7 @@ def test_reward_scale_multiplies_the_reward_term_of_the_target() -> None:
 
 
 def test_paired_difference_hand_checked() -> None:
-    from agents.maddpg.pretrain import paired_difference
+    from agents.lower.pretrain import paired_difference
 
     m, se = paired_difference(np.array([3.0, 5.0, 4.0]), np.array([1.0, 2.0, 3.0]))
     # d = (2, 3, 1): mean 2, sample std 1, se 1 / sqrt(3)
@@ -361,7 +361,7 @@ def test_paired_difference_hand_checked() -> None:
 def test_pretrain_lower_defaults_write_a_loadable_size_free_model(tmp_path) -> None:
     """The defaults the ITM uses (residual head, pursuit rollouts first, scaled rewards) write a
     model that MADDPG.load restores and that acts on another swarm size; the paper's setting runs too."""
-    from agents.maddpg.pretrain import PAPER_MODEL_KWARGS, pretrain_lower
+    from agents.lower.pretrain import PAPER_MODEL_KWARGS, pretrain_lower
 
     tiny = dict(learning_starts=16, batch_size=32, buffer_size=2000)
     model = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "ours", net_arch=[16],
@@ -476,7 +476,7 @@ def test_n_step_code_with_one_step_equals_the_one_step_targets() -> None:
 
 
 def test_n_step_training_runs_and_pretrain_passes_n_steps(tmp_path) -> None:
-    from agents.maddpg.pretrain import pretrain_lower
+    from agents.lower.pretrain import pretrain_lower
 
     with pytest.raises(ValueError, match="n_steps"):
         MultiAgentReplayBuffer(4, spaces.Box(-1, 1, (2, 3)), spaces.Box(-1, 1, (2, 2)), device="cpu", n_steps=0)
@@ -495,7 +495,7 @@ def test_n_step_training_runs_and_pretrain_passes_n_steps(tmp_path) -> None:
 def test_lead_pursuit_hand_checked() -> None:
     """Target 10 m east moving north at 1 m/s: lead time min(0.8 * 10 / 1, 3) = 3 s, so the pursuer
     heads at (10, 3); no target: zero speed, like straight-line pursuit."""
-    from agents.maddpg.pretrain import LeadPursuit
+    from agents.lower.pretrain import LeadPursuit
 
     obs = np.zeros((2, 16), np.float32)
     obs[0, 2:4] = (1.0, 0.0)     # relative position / POS_SCALE
@@ -511,7 +511,7 @@ def test_lead_pursuit_hand_checked() -> None:
 def test_lead_warm_start_clones_the_teacher_into_the_residual_actor(tmp_path) -> None:
     """warm_start="lead" fits the residual head to LeadPursuit (no training steps here: the
     learning budget is the warm start's), and anchor="lead" regularises towards it."""
-    from agents.maddpg.pretrain import LeadPursuit, behaviour_clone
+    from agents.lower.pretrain import LeadPursuit, behaviour_clone
 
     env = small_vec(n_envs=2)
     model = MADDPG("MlpPolicy", env, seed=0, policy_kwargs=dict(net_arch=[32, 32], action_head="residual",
@@ -525,7 +525,7 @@ def test_lead_warm_start_clones_the_teacher_into_the_residual_actor(tmp_path) ->
     err = np.abs((act[..., 1] - teacher[..., 1] + 1.0) % 2.0 - 1.0)[has]
     assert loss < 0.01 and err.mean() < 0.02, (loss, err.mean())
     with pytest.raises(ValueError, match="anchor"):
-        from agents.maddpg.pretrain import pretrain_lower
+        from agents.lower.pretrain import pretrain_lower
 
         pretrain_lower("V10", episodes=1, n_envs=2, out_dir=tmp_path, anchor="lag", **SMALL)
 
@@ -533,7 +533,7 @@ def test_lead_warm_start_clones_the_teacher_into_the_residual_actor(tmp_path) ->
 def test_pretrain_lower_defaults_follow_the_warm_start(tmp_path) -> None:
     """The lead warm start (default) anchors to LeadPursuit with 8-step returns at gamma 0.9; the
     pursuit warm start keeps its own defaults (penalty 0.3, 1-step, gamma 0.99, no anchor)."""
-    from agents.maddpg.pretrain import LeadPursuit, pretrain_lower
+    from agents.lower.pretrain import LeadPursuit, pretrain_lower
 
     tiny = dict(learning_starts=16, batch_size=32, buffer_size=2000)
     lead = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path / "lead", net_arch=[16],

@@ -2,31 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.logger import Logger
 
-from agents.maddpg import MADDPG
-from agents.maddpg.maddpg import clip_grad_norm_per_group
-from agents.maddpg.policies import native_bf16_matmul, resolve_train_dtype
+from agents.lower import MADDPG
+from agents.lower.maddpg import clip_grad_norm_per_group
+from agents.lower.policies import native_bf16_matmul, resolve_train_dtype
 from swarm_gym.envs.path import SwarmPathVecEnv
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _bench_module():
-    """bench/maddpg_update.py, whose per-agent loop is the reference the batched update must equal."""
-    spec = importlib.util.spec_from_file_location("bench_maddpg_update", ROOT / "bench" / "maddpg_update.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 
 
 def _model(train_dtype: str = "float32", n: int = 4, batch: int = 64, max_grad_norm: float = 1.0) -> MADDPG:
@@ -42,13 +27,12 @@ def test_batched_update_equals_the_per_agent_loop(max_grad_norm: float) -> None:
     """One update from the same weights and batch: the stacked-weight update (simultaneous actor and
     critic steps, per-agent clipping) and the bench's per-agent loop agree to float32 rounding; with
     max_grad_norm 0.05 the clipping binds for every agent, so a joint clip would differ."""
-    bench = _bench_module()
     model = _model(max_grad_norm=max_grad_norm)
-    bench.fill_buffer(model, 128, np.random.default_rng(0))
-    ref = bench.LoopMADDPG(4, model.observation_space.shape[1], 2, [16, 16], lr=model.learning_rate,
+    fill_buffer(model, 128, np.random.default_rng(0))
+    ref = LoopMADDPG(4, model.observation_space.shape[1], 2, [16, 16], lr=model.learning_rate,
                            gamma=model.gamma, tau=model.tau, max_grad_norm=max_grad_norm)
     before = [p.detach().clone() for p in model.critic.parameters()]
-    gap = bench.check_same_update(model, ref, 64)
+    gap = check_same_update(model, ref, 64)
     moved = max(float((p.detach() - b).abs().max()) for p, b in zip(model.critic.parameters(), before, strict=True))
     assert moved > 1e-4  # the update did something
     assert gap < 1e-5
@@ -103,8 +87,7 @@ def test_bfloat16_update_is_mixed_precision_and_close_to_float32() -> None:
     assert 0.0 < rel < 2e-2  # bfloat16 rounding, not a different function
     np.testing.assert_array_equal(m16.predict(obs[0].numpy(), deterministic=True)[0],
                                   m32.predict(obs[0].numpy(), deterministic=True)[0])
-    bench = _bench_module()
-    bench.fill_buffer(m16, 128, np.random.default_rng(0))
+    fill_buffer(m16, 128, np.random.default_rng(0))
     m16.train(gradient_steps=5, batch_size=64)
     assert all(p.dtype == th.float32 and th.isfinite(p).all() for p in m16.policy.parameters())
 
@@ -125,7 +108,7 @@ def test_scalar_head_gradients() -> None:
     """The critics' custom last layer: exact gradients in float64 (gradcheck); in bfloat16 a float32
     output within bfloat16 rounding of the float32 sum (weights and the weighted sum rounded,
     bias not), and the same gradients as autograd through a cast and a matmul, to bfloat16 rounding."""
-    from agents.maddpg.policies import _ScalarHead
+    from agents.lower.policies import _ScalarHead
 
     gen = th.Generator().manual_seed(0)
     h = th.randn(3, 8, 50, dtype=th.double, generator=gen, requires_grad=True)
@@ -154,7 +137,7 @@ def test_scalar_head_gradients() -> None:
 def test_sign_bit_relu_equals_relu(dtype: th.dtype) -> None:
     """The integer-view ReLU: the same values as torch.relu (special values but NaN included) on a fresh
     tensor (in place) and on a view (a new tensor, the view untouched), and the same gradient."""
-    from agents.maddpg.policies import SignBitReLU, _activate
+    from agents.lower.policies import SignBitReLU, _activate
 
     gen = th.Generator().manual_seed(0)
     special = th.tensor([0.0, -0.0, 1e-40, -1e-40, float("inf"), -float("inf"), 3.0, -3.0])
@@ -187,7 +170,7 @@ def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation:
     one nn.functional.linear stack per agent."""
     from torch.nn import functional as F
 
-    from agents.maddpg.policies import CentralCritic, MultiAgentActor
+    from agents.lower.policies import CentralCritic, MultiAgentActor
 
     n, d = 3, 5
     gen = th.Generator().manual_seed(3)
@@ -224,7 +207,7 @@ def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation:
 def test_polyak_update_equals_sb3s() -> None:
     from stable_baselines3.common.utils import polyak_update as sb3_polyak
 
-    from agents.maddpg.maddpg import polyak_update
+    from agents.lower.maddpg import polyak_update
 
     gen = th.Generator().manual_seed(5)
     src = [th.randn(4, 3, generator=gen), th.randn(7, generator=gen)]
@@ -239,7 +222,7 @@ def test_polyak_update_equals_sb3s() -> None:
 
 
 def test_relative_critic_features_by_hand_and_in_the_actor_loss() -> None:
-    from agents.maddpg.policies import CentralCritic, relative_polar_features
+    from agents.lower.policies import CentralCritic, relative_polar_features
 
     obs = th.zeros(1, 2, 16)
     obs[0, 0, 2:4] = th.tensor([0.0, 0.5])     # agent 0's target straight up: bearing pi/2

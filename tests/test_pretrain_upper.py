@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import swarm_gym  # noqa: F401
-from agents.allocation_solver import allocation_value, solve_bruteforce, solve_exact, solve_greedy, solve_random
-from agents.imve_dqn import IMVEDQN
-from agents.pretrain_upper import (
+from agents.upper import IMVEDQN
+from agents.upper.pretrain import (
     InstancePool,
     add_cli,
     allocation_table,
@@ -17,6 +16,7 @@ from agents.pretrain_upper import (
     instance_engine,
     pretrain_upper,
 )
+from agents.upper.solvers import allocation_value, solve_bruteforce, solve_exact, solve_greedy, solve_random
 from swarm_gym.observe import capture_matrix
 from swarm_gym.scenario import ScenarioConfig
 

@@ -1,4 +1,4 @@
-# MADDPG (agents.maddpg.MADDPG), lower layer of UQ-HRL on SwarmPath-v0: rl-baselines3-zoo format.
+# MADDPG (agents.lower.MADDPG), lower layer of UQ-HRL on SwarmPath-v0: rl-baselines3-zoo format.
 # Table I (lower layer): lr 1e-3, gamma 0.99, zeta = tau 0.01, batch 1256, Adam.
 # Exploration is MADDPG's own decaying Gaussian noise (noise_std -> noise_std_final): do not set
 # rl-zoo's `noise_type`, which builds noise of shape action_space.shape[0] (wrong for (I, 2)

@@ -1,7 +1,10 @@
-"""IMVEDQN: the upper layer of UQ-HRL (size-free double DQN with IMVE)."""
+"""Deprecated alias of :mod:`agents.upper`, kept for one release (models saved before the move
+pickled classes under ``agents.imve_dqn.*``; they still load)."""
 
-from agents.imve_dqn.imve_dqn import IMVEDQN, UpperTransitionModel, masked_random_actions, upper_model_inputs
-from agents.imve_dqn.policies import MultiInputPolicy, SwarmQNetwork, SwarmQPolicy
+import sys
 
-__all__ = ["IMVEDQN", "MultiInputPolicy", "SwarmQNetwork", "SwarmQPolicy", "UpperTransitionModel",
-           "masked_random_actions", "upper_model_inputs"]
+from agents.upper import *  # noqa: F403
+from agents.upper import __all__, buffers, imve_dqn, policies  # noqa: F401
+
+for _name in ("buffers", "imve_dqn", "policies"):
+    sys.modules[f"{__name__}.{_name}"] = sys.modules[f"agents.upper.{_name}"]

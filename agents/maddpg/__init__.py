@@ -1,8 +1,10 @@
-"""MADDPG for the lower layer of UQ-HRL (paper Sec. IV-B, eqs. 14-15), in Stable-Baselines3's shape."""
+"""Deprecated alias of :mod:`agents.lower`, kept for one release (models saved before the move
+pickled classes under ``agents.maddpg.*``; they still load)."""
 
-from agents.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
-from agents.maddpg.maddpg import MADDPG
-from agents.maddpg.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor, StackedLinear
+import sys
 
-__all__ = ["MADDPG", "CentralCritic", "MADDPGPolicy", "MlpPolicy", "MultiAgentActor", "MultiAgentReplayBuffer",
-           "MultiAgentReplayBufferSamples", "StackedLinear"]
+from agents.lower import *  # noqa: F403
+from agents.lower import __all__, buffers, maddpg, policies, pretrain  # noqa: F401
+
+for _name in ("buffers", "maddpg", "policies", "pretrain"):
+    sys.modules[f"{__name__}.{_name}"] = sys.modules[f"agents.lower.{_name}"]

@@ -110,7 +110,7 @@ class SwarmQNetwork(BasePolicy):
 
 
 class SwarmQPolicy(BasePolicy):
-    """Policy of :class:`~agents.imve_dqn.IMVEDQN`: online and target :class:`SwarmQNetwork`.
+    """Policy of :class:`~agents.upper.IMVEDQN`: online and target :class:`SwarmQNetwork`.
 
     Mirrors SB3's ``DQNPolicy`` (``q_net``, ``q_net_target``, one optimizer) and accepts
     observations with any number of candidate rows (see the module docstring).

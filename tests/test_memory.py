@@ -1,4 +1,4 @@
-"""agents.allocator: MADDPG's updates stop faulting their pages in once freed memory is retained."""
+"""agents.common.memory: MADDPG's updates stop faulting their pages in once freed memory is retained."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.allocator import retain_freed_memory
+from agents.common.memory import retain_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -18,7 +18,7 @@ import resource, sys
 import numpy as np, torch as th
 th.set_num_threads(1)
 from stable_baselines3.common.logger import Logger
-from agents.maddpg import MADDPG
+from agents.lower import MADDPG
 from swarm_gym.envs.path import SwarmPathVecEnv
 env = SwarmPathVecEnv(1, scenario="V10")
 m = MADDPG("MlpPolicy", env, batch_size=1256, buffer_size=1300, seed=0, retain_memory=sys.argv[1] == "1",
@@ -67,19 +67,19 @@ import sys
 import torch as th
 th.set_num_threads(1)
 from stable_baselines3.common.logger import Logger
-from agents import allocator
-from agents.maddpg import MADDPG
+from agents.common import memory
+from agents.lower import MADDPG
 from swarm_gym.envs.path import SwarmPathVecEnv
 m = MADDPG.load(sys.argv[1], env=SwarmPathVecEnv(1, scenario="V10"))
-print(allocator._applied)
+print(memory._applied)
 m.set_logger(Logger(folder=None, output_formats=[]))
 m.learn(40)
-print(allocator._applied)
+print(memory._applied)
 """
 
 
 def test_load_changes_nothing_process_wide(tmp_path) -> None:
-    from agents.maddpg import MADDPG
+    from agents.lower import MADDPG
     from swarm_gym.envs.path import SwarmPathVecEnv
 
     model = MADDPG("MlpPolicy", SwarmPathVecEnv(1, scenario="V10"), batch_size=16, learning_starts=20,

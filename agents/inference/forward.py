@@ -6,7 +6,7 @@ wrapper, and torch's per-operation overhead, cost far more than the arithmetic. 
 of the paper (Ti., Sec. V-B) is dominated by it. This module runs the same forward passes in numpy:
 
 - :class:`QNetForward`: the size-free Q-network of the upper layer
-  (:class:`agents.imve_dqn.policies.SwarmQNetwork`: row encoder phi, masked mean/max context,
+  (:class:`agents.upper.policies.SwarmQNetwork`: row encoder phi, masked mean/max context,
   scorer psi; invalid candidates get Q = -inf) and its greedy masked argmax (eqs. 2-4).
 - :class:`ActorForward`: the MADDPG actors pi_beta^i(z^i) of the lower layer (eq. 15) with their
   sharing groups and action head (``"tanh"`` or ``"polar"``).
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-#: actor heads the numpy forward implements (agents.maddpg.policies.MultiAgentActor.head)
+#: actor heads the numpy forward implements (agents.lower.policies.MultiAgentActor.head)
 ACTION_HEADS = ("tanh", "polar", "residual")
 #: activations the numpy forward implements, by torch class name
 ACTIVATIONS = {"ReLU": "relu", "Tanh": "tanh"}
@@ -193,7 +193,7 @@ def _kernels() -> dict[str, Any] | None:
 
         @njit(cache=True)
         def residual(obs, x, speed, heading, out):  # pragma: no cover - compiled
-            """The residual head (float32, as :func:`agents.maddpg.policies.residual_action`)."""
+            """The residual head (float32, as :func:`agents.lower.policies.residual_action`)."""
             one, two, pi = np.float32(1.0), np.float32(2.0), np.float32(math.pi)
             for r in range(x.shape[0]):
                 rx, ry = obs[r, 2], obs[r, 3]
@@ -214,7 +214,7 @@ _ACT_CODE = {"relu": 1, "tanh": 2}
 
 # --------------------------------------------------------------------------------------------
 class QNetForward:
-    """Numpy forward of :class:`~agents.imve_dqn.policies.SwarmQNetwork` (upper layer, paper IV-A).
+    """Numpy forward of :class:`~agents.upper.policies.SwarmQNetwork` (upper layer, paper IV-A).
 
     ``h_k = phi(row_k)``, ``c = [masked mean_k h_k, masked max_k h_k]``, ``Q(s, k) = psi([h_k, c])``;
     invalid candidates (``action_mask <= 0.5``) get -inf. psi's first layer is applied as
@@ -353,7 +353,7 @@ class QNetForward:
 
 
 class ActorForward:
-    """Numpy forward of MADDPG's :class:`~agents.maddpg.policies.MultiAgentActor` (eq. 15).
+    """Numpy forward of MADDPG's :class:`~agents.lower.policies.MultiAgentActor` (eq. 15).
 
     Every layer holds the weights of G actors, ``(G, in, out)``; slot n of a swarm of N pursuers
     uses group ``groups_for(N)[n]`` (per pursuer, per ability level ``n % L``, or one for all).
@@ -527,7 +527,7 @@ class ActorForward:
 
     def _residual(self, obs: np.ndarray, c: np.ndarray) -> np.ndarray:
         """The ``"residual"`` head: straight-line pursuit towards the target of eq. 7's columns 2-3
-        plus the bounded correction ``c`` (as :func:`agents.maddpg.policies.residual_action`)."""
+        plus the bounded correction ``c`` (as :func:`agents.lower.policies.residual_action`)."""
         speed, heading = self.residual_scale
         rel = obs[..., 2:4]
         has = (rel != 0.0).any(axis=-1)
@@ -560,7 +560,7 @@ _ENSEMBLE_ACTIVATIONS = {"SiLU": _silu, "ReLU": lambda x: np.maximum(x, np.float
 
 class EnsembleVHat:
     """Numpy V-hat of eq. 20 for the upper layer's transition model (the ensemble M_phi of eq. 16,
-    :class:`agents.imve_dqn.imve_dqn.UpperTransitionModel`), one number per decision.
+    :class:`agents.upper.imve_dqn.UpperTransitionModel`), one number per decision.
 
     Per candidate row k the model input is ``[row_k, row_a, masked mean, masked max, 1{k = a}]``;
     the members' (mean, log-variance) come from the normalised input, the log-variance is soft-bounded

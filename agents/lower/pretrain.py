@@ -24,8 +24,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
-from agents.maddpg.maddpg import MADDPG
-from agents.maddpg.policies import polar_features
+from agents.lower.maddpg import MADDPG
+from agents.lower.policies import polar_features
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
@@ -274,12 +274,12 @@ def pretrain_lower(
     :param n_envs: worlds stepped together (SwarmPathVecEnv).
     :param seed: seed of the model and of the training worlds.
     :param out_dir: folder of ``model.zip``, ``learning_curve.{png,csv}``, ``tb/`` and ``config.json``.
-    :param share_actor: actor sharing mode (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
+    :param share_actor: actor sharing mode (see :class:`~agents.lower.policies.MADDPGPolicy`).
     :param ability_obs: (I, 18) observations with rho_c and v_max.
     :param net_arch: hidden sizes of actors and critics (default [64, 64]).
     :param action_head: ``"residual"`` (default, ours: straight-line pursuit plus a learned bounded
-        correction, see :func:`~agents.maddpg.policies.residual_action`), ``"tanh"`` (the paper's
-        plain actor) or ``"polar"`` (see :class:`~agents.maddpg.policies.MADDPGPolicy`).
+        correction, see :func:`~agents.lower.policies.residual_action`), ``"tanh"`` (the paper's
+        plain actor) or ``"polar"`` (see :class:`~agents.lower.policies.MADDPGPolicy`).
     :param model_kwargs: extra :class:`MADDPG` arguments, plus ``n_steps`` (n-step returns of the
         replay buffer); unset keys take the values of :data:`LOWER_MODEL_DEFAULTS` (lead warm
         start) or :data:`PURSUIT_MODEL_DEFAULTS` (otherwise); pass :data:`PAPER_MODEL_KWARGS` for
@@ -479,7 +479,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.maddpg.pretrain")
+    parser = argparse.ArgumentParser(prog="python -m agents.lower.pretrain")
     sub = parser.add_subparsers(dest="command", required=True)
     add_cli(sub)
     args = parser.parse_args(argv)

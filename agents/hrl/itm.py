@@ -2,14 +2,14 @@
 
 Three phases, each checkpointed so that an interrupted run resumes where it stopped:
 
-1. pre-train the upper layer (:class:`~agents.imve_dqn.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
-   episodes (lines 1-5, :func:`agents.pretrain_upper.pretrain_upper`);
-2. pre-train the lower layer (:class:`~agents.maddpg.MADDPG`) on ``SwarmPath-v0`` for E_pl
-   episodes (lines 6-11, :func:`agents.maddpg.pretrain.pretrain_lower`);
+1. pre-train the upper layer (:class:`~agents.upper.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
+   episodes (lines 1-5, :func:`agents.upper.pretrain.pretrain_upper`);
+2. pre-train the lower layer (:class:`~agents.lower.MADDPG`) on ``SwarmPath-v0`` for E_pl
+   episodes (lines 6-11, :func:`agents.lower.pretrain.pretrain_lower`);
 3. cross-train both on ``SwarmHRL-v0`` for E_c episodes (lines 12-26): the upper model learns the
    options wrapper's decisions with the eq. 22 reward; the embedded lower model acts with a little
    exploration noise, every lower step is stored in its replay buffer and it trains on its own
-   schedule (:class:`LowerCrossTrainer`); :class:`~agents.callbacks.EnsembleCallback` trains the
+   schedule (:class:`LowerCrossTrainer`); :class:`~agents.upper.callbacks.EnsembleCallback` trains the
    ensemble M_phi and rewrites H (eq. 21) before every option.
 
 Ablations (paper Sec. V-D/V-E): ``ITM/UL`` skips the upper pre-training, ``ITM/LL`` the lower,
@@ -43,11 +43,11 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import swarm_gym  # noqa: F401  (registers the envs)
-from agents.callbacks import EnsembleCallback
-from agents.imve_dqn import IMVEDQN
-from agents.maddpg import MADDPG
-from agents.maddpg.buffers import MultiAgentReplayBuffer
-from agents.pretrain_upper import InstancePool
+from agents.lower import MADDPG
+from agents.lower.buffers import MultiAgentReplayBuffer
+from agents.upper import IMVEDQN
+from agents.upper.callbacks import EnsembleCallback
+from agents.upper.pretrain import InstancePool
 from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
@@ -74,7 +74,7 @@ class ITMConfig:
         straight-line pursuit below it, 150 episodes each).
     :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
         (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
-        actors to it (see :func:`~agents.maddpg.pretrain.pretrain_lower`); ``"pursuit"`` clones
+        actors to it (see :func:`~agents.lower.pretrain.pretrain_lower`); ``"pursuit"`` clones
         straight-line pursuit; None starts from random actors as the paper does. Quick preset, V10,
         seed 0, 100 fixed instances: UQ-HRL wins 72% [62.5, 79.9] with ``"lead"``, 41% [31.9, 50.8]
         with ``"pursuit"``.
@@ -326,7 +326,7 @@ class ITMRun:
         self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
 
     def phase_upper(self) -> None:
-        from agents.pretrain_upper import pretrain_upper
+        from agents.upper.pretrain import pretrain_upper
 
         if not self.config.pretrain_upper:
             return
@@ -337,7 +337,7 @@ class ITMRun:
                        env_kwargs={"random_start": cfg.upper_random_start})
 
     def phase_lower(self) -> None:
-        from agents.maddpg.pretrain import pretrain_lower
+        from agents.lower.pretrain import pretrain_lower
 
         if not self.config.pretrain_lower:
             return
@@ -390,7 +390,7 @@ class ITMRun:
             eps = float(kwargs.get("exploration_final_eps", 0.02))
             kwargs.update(gradient_steps=0, exploration_initial_eps=eps, exploration_final_eps=eps)
         if cfg.option_discount == "option":
-            from agents.imve_dqn.buffers import OptionDictReplayBuffer
+            from agents.upper.buffers import OptionDictReplayBuffer
 
             kwargs["replay_buffer_class"] = OptionDictReplayBuffer
             kwargs["replay_buffer_kwargs"] = dict(gamma=float(kwargs.get("gamma", 0.95)),

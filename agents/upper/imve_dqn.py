@@ -9,10 +9,10 @@
   warm-up phase and the bootstrap targets never pick a captured or arrived evader.
 - With an ensemble (``use_ensemble=True``) the loss adds the IMVE loss of eqs. 26-27 over N imagined
   steps from the real replay states, each term weighted by w-hat (eq. 28); N (eq. 23) and w-hat
-  come from :mod:`agents.interaction`. Without it IMVEDQN is plain double DQN (the HRL/IMVE ablation).
+  come from :mod:`agents.upper.truncation`. Without it IMVEDQN is plain double DQN (the HRL/IMVE ablation).
 
 The upper transition model (:class:`UpperTransitionModel`) is a per-candidate-row
-:class:`~agents.ensemble.ProbabilisticEnsemble`, size-free like the Q-network: for every valid
+:class:`~agents.upper.ensemble.ProbabilisticEnsemble`, size-free like the Q-network: for every valid
 row k of a state s and chosen candidate a, the input is the flat vector
 ``[row_k, row_a, mean_rows, max_rows, 1{k = a}]`` (4F + 1 numbers, the pooled rows summarising
 the whole state) and the target is ``[row_k(s') - row_k(s), r, done]`` (F + 2 numbers). The
@@ -37,9 +37,9 @@ from stable_baselines3.dqn import DQN
 from torch import nn
 from torch.nn import functional as F
 
-from agents.ensemble import ProbabilisticEnsemble
-from agents.imve_dqn.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
-from agents.interaction import TruncationConfig
+from agents.upper.ensemble import ProbabilisticEnsemble
+from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
+from agents.upper.truncation import TruncationConfig
 
 SelfIMVEDQN = TypeVar("SelfIMVEDQN", bound="IMVEDQN")
 OBS_BOUND = 10.0
@@ -85,7 +85,7 @@ class UpperTransitionModel(nn.Module):
     """M_phi of eq. 16 for the upper layer, size-free (see the module docstring).
 
     :param n_features: F, the width of a candidate row.
-    :param ensemble_kwargs: keyword arguments of :class:`~agents.ensemble.ProbabilisticEnsemble`.
+    :param ensemble_kwargs: keyword arguments of :class:`~agents.upper.ensemble.ProbabilisticEnsemble`.
     """
 
     def __init__(self, n_features: int, **ensemble_kwargs: Any) -> None:
@@ -152,7 +152,7 @@ class IMVEDQN(DQN):
     :param loss: ``"mse"`` (eq. 5) or ``"huber"``.
     :param use_ensemble: build the probabilistic ensemble and add the IMVE loss (eqs. 26-27).
     :param ensemble_kwargs: keyword arguments of :class:`UpperTransitionModel` / the ensemble.
-    :param truncation_kwargs: fields of :class:`~agents.interaction.TruncationConfig` (eqs. 21, 23, 28).
+    :param truncation_kwargs: fields of :class:`~agents.upper.truncation.TruncationConfig` (eqs. 21, 23, 28).
     :param imve_coef: weight of the IMVE loss beside the TD loss.
     :param ensemble_gradient_steps: ensemble NLL steps per ``train`` call (0: trained elsewhere,
         e.g. by a callback calling :meth:`train_ensemble`).

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl_policy import HierarchicalPolicy, SwarmPolicy, run_episode
+from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text
@@ -95,7 +95,7 @@ def mean_sem(x: np.ndarray) -> tuple[float, float]:
 # --------------------------------------------------------------------------------------------
 # scripted policies as evaluation policies
 class ScriptedPolicy:
-    """A scripted engine policy (:mod:`swarm_gym.policies`) in the :class:`~agents.hrl_policy.SwarmPolicy` shape.
+    """A scripted engine policy (:mod:`swarm_gym.policies`) in the :class:`~agents.hrl.policy.SwarmPolicy` shape.
 
     :param decide: ``engine -> (velocities (B, I, 2), allocation (B, I) or None)``; timed as the
         policy's decisions (Ti.).
@@ -259,8 +259,8 @@ def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_inst
              seed: int = EVAL_SEED, batched: bool = True, name: str | None = None) -> EvalResult:
     """Run ``policy`` on a fixed instance set and collect Re., Ti., W.R. and counts per instance.
 
-    :param policy: a :class:`~agents.hrl_policy.HierarchicalPolicy`, a scripted policy from
-        :data:`SCRIPTED`, or anything with the :class:`~agents.hrl_policy.SwarmPolicy` methods.
+    :param policy: a :class:`~agents.hrl.policy.HierarchicalPolicy`, a scripted policy from
+        :data:`SCRIPTED`, or anything with the :class:`~agents.hrl.policy.SwarmPolicy` methods.
     :param scenario: preset name or ScenarioConfig.
     :param n_instances: n, the size of the instance set (instance k is seeded ``seed + k``).
     :param seed: the set's base seed.
@@ -368,17 +368,17 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
     """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
 
     SB3's ``.zip`` unpickles on load: for trusted files only. The pickle-free forwards for
-    deployment are built from state-dict arrays by :mod:`agents.inference`.
+    deployment are built from state-dict arrays by :mod:`agents.inference.forward`.
     """
     if kind not in ("upper", "lower"):
         raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
     if not Path(path).exists():
         raise ValueError(f"{kind} model file {str(path)!r} does not exist")
     if kind == "lower":
-        from agents.maddpg import MADDPG
+        from agents.lower import MADDPG
 
         return MADDPG.load(path, device="cpu")
-    from agents.imve_dqn import IMVEDQN
+    from agents.upper import IMVEDQN
 
     return IMVEDQN.load(path, device="cpu")
 

@@ -1,13 +1,13 @@
 """Upper-layer pre-training (Algorithm 1, lines 1-5) and the allocation-quality check.
 
-:func:`pretrain_upper` trains :class:`~agents.imve_dqn.IMVEDQN` on SwarmAlloc-v0 for ``E_pu``
+:func:`pretrain_upper` trains :class:`~agents.upper.IMVEDQN` on SwarmAlloc-v0 for ``E_pu``
 episodes (one allocation round each, ``T_u = I`` steps) drawn from a pool of randomly generated
 instances (the paper: E_pu = 300 episodes over 100 instances), with the static reward of eq. 4
 and the loss of eq. 5. It writes the model (``.zip``, atomically), the learning curve of Fig. 4(a)
 (PNG and CSV) and TensorBoard logs.
 
 :func:`evaluate_allocation` measures the learned allocation against the exact optimum of eq. 43
-(:func:`agents.allocation_solver.solve_exact`) on fixed instances, beside sequential greedy and
+(:func:`agents.upper.solvers.solve_exact`) on fixed instances, beside sequential greedy and
 random allocation, and :func:`allocation_table` prints it as Markdown.
 
 CLI: ``swarm-hrl pretrain-upper --scenario V10 --episodes 300 --out runs/upper`` (see :func:`add_cli`).
@@ -26,8 +26,8 @@ import torch as th
 from stable_baselines3.common.monitor import Monitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
-from agents.allocation_solver import solve_exact, solve_greedy, solve_random
-from agents.imve_dqn import IMVEDQN
+from agents.upper import IMVEDQN
+from agents.upper.solvers import solve_exact, solve_greedy, solve_random
 from swarm_gym import rewards as R
 from swarm_gym.constants import UPPER_EVAL_SEED
 from swarm_gym.engine import SwarmEngine

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agents.interaction import TruncationConfig, imve_horizon, imve_weight, interaction_step
+from agents.upper.truncation import TruncationConfig, imve_horizon, imve_weight, interaction_step
 
 v_arrays = arrays(np.float64, st.integers(1, 50), elements=st.floats(0.0, 1e6, allow_nan=False))
 omegas = st.floats(0.01, 100.0)

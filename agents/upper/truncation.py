@@ -1,7 +1,7 @@
 """Adaptive truncation of the hierarchical interaction (paper IV-B, eqs. 21, 23, 28).
 
 Small pure functions, vectorized over samples; each maps the ensemble's uncertainty V-hat
-(eq. 20, one number per sample, see :meth:`agents.ensemble.ProbabilisticEnsemble.uncertainty`)
+(eq. 20, one number per sample, see :meth:`agents.upper.ensemble.ProbabilisticEnsemble.uncertainty`)
 to an integer or a weight that decreases as V-hat grows:
 
 - :func:`interaction_step`: H(s, a) = floor(-omega_3 V-hat + H_base), clipped to [H_min, H_max] (eq. 21);

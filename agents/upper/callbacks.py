@@ -1,6 +1,6 @@
 """EnsembleCallback: the uncertainty-driven interaction step of UQ-HRL (paper IV-C, eqs. 16-21).
 
-During cross-training (Algorithm 1, lines 12-26) the upper layer (:class:`~agents.imve_dqn.IMVEDQN`)
+During cross-training (Algorithm 1, lines 12-26) the upper layer (:class:`~agents.upper.IMVEDQN`)
 learns on ``SwarmHRL-v0``. After every environment step this callback
 
 1. counts the rounds that ended (``info["option_steps"] > 0``) and, every ``train_freq`` rounds,
@@ -28,7 +28,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.imve_dqn.policies import ACTION_MASK, CANDIDATES
+from agents.upper.policies import ACTION_MASK, CANDIDATES
 
 
 class EnsembleCallback(BaseCallback):

@@ -30,10 +30,10 @@ from swarm_gym.constants import EVAL_SEED
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
-    "pretrain-lower": "agents.maddpg.pretrain",
-    "pretrain-upper": "agents.pretrain_upper",
-    "train": "agents.itm",
-    "eval": "agents.evaluate",
+    "pretrain-lower": "agents.lower.pretrain",
+    "pretrain-upper": "agents.upper.pretrain",
+    "train": "agents.hrl.itm",
+    "eval": "agents.evaluation.evaluate",
 }
 #: the subcommands that this module adds itself
 BUILTIN_SUBCOMMANDS = ("demo", "calibrate")
@@ -70,7 +70,7 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
                      size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
     """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities, allocation)``;
     default: greedy pursuit) and write ``episode.gif`` and ``trajectory.png`` (Fig. 6 style) into ``out``."""
-    from agents.evaluate import greedy_pursuit_policy
+    from agents.evaluation.evaluate import greedy_pursuit_policy
     from swarm_gym import render
     from swarm_gym.engine import ONGOING, SwarmEngine
     from swarm_gym.scenario import preset
@@ -111,8 +111,8 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
 
 def uq_hrl_policy(itm_dir: Path) -> Any:
     """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one."""
-    from agents.evaluate import load_model
-    from agents.hrl_policy import HierarchicalPolicy, ensemble_h_fn
+    from agents.evaluation.evaluate import load_model
+    from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 
     upper = load_model(itm_dir / "upper.zip", "upper")
     lower = load_model(itm_dir / "lower.zip", "lower")
@@ -123,8 +123,8 @@ def uq_hrl_policy(itm_dir: Path) -> Any:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from agents.evaluate import compare, scripted_policy
-    from agents.itm import train_itm
+    from agents.evaluation.evaluate import compare, scripted_policy
+    from agents.hrl.itm import train_itm
 
     start = time.perf_counter()
     out = Path(args.out)

@@ -21,9 +21,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from torch.nn import functional as F
 
-from agents.allocator import retain_freed_memory
-from agents.maddpg.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
-from agents.maddpg.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
+from agents.common.memory import retain_freed_memory
+from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
+from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
@@ -64,7 +64,7 @@ class MADDPG(OffPolicyAlgorithm):
     Paper: https://arxiv.org/abs/1706.02275 (MADDPG); UQ-HRL Sec. IV-B uses it for path planning.
     The environment has one Box observation (I, obs_dim) and one Box action (I, act_dim) in
     [-1, 1]; each agent's reward R^i comes from ``info["agent_rewards"]`` and its activity from
-    ``info["agent_active"]`` (see :class:`~agents.maddpg.buffers.MultiAgentReplayBuffer`).
+    ``info["agent_active"]`` (see :class:`~agents.lower.buffers.MultiAgentReplayBuffer`).
 
     Critic loss (eq. 14), per agent i over the agents in play at the start of the step:
     ``L^i = E[(Q^i(z, a) - y^i)^2]``, ``y^i = R^i + gamma (1 - d) m'^i Q'^i(z', mu'(z'))``, where
@@ -110,7 +110,7 @@ class MADDPG(OffPolicyAlgorithm):
         ``"residual"`` action head (c the bounded correction to straight-line pursuit; ours): a
         correction must earn its keep in Q. 0: none.
     :param retain_memory: keep freed memory in the process (glibc's malloc thresholds, see
-        :func:`agents.allocator.retain_freed_memory`; process-wide, once: at construction,
+        :func:`agents.common.memory.retain_freed_memory`; process-wide, once: at construction,
         or for a loaded model at its first :meth:`train` call, never in ``load()``): each update allocates
         dozens of megabyte-sized activations, which otherwise fault their pages in again on every
         update: 4,000-7,000 page faults, up to a fifth of an update's time at 20 agents (README,
@@ -330,7 +330,7 @@ class MADDPG(OffPolicyAlgorithm):
     def critic_targets(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
         """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture
         (rewards times ``reward_scale``). n-step samples (``data.discounts`` set, see
-        :class:`~agents.maddpg.buffers.MultiAgentReplayBuffer`) bootstrap with their own factor
+        :class:`~agents.lower.buffers.MultiAgentReplayBuffer`) bootstrap with their own factor
         ``gamma^m`` (0 without bootstrap) instead of gamma."""
         with th.no_grad():
             next_actions = self.actor_target(data.next_observations, dtype=self.critic.compute_dtype)

@@ -1,0 +1,1 @@
+"""Code shared by both layers: argument validation and the process's memory settings."""

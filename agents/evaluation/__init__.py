@@ -1,0 +1,1 @@
+"""Evaluation on fixed instance sets: scripted policies, Re./Ti./W.R. with intervals, tables."""
