@@ -1,16 +1,11 @@
 """Keep freed memory in the process, so that a training step's large tensors reuse warm pages.
 
 PyTorch's CPU tensors come from the C library's ``malloc``. glibc serves blocks above its mmap
-threshold (128 KiB at start, raised as large blocks are freed) with fresh ``mmap`` pages, and it
-trims the top of its heap back to the OS whenever more than twice that threshold lies free there.
-A MADDPG update allocates and frees dozens of (I, H, B) activations of megabytes each, so every
-update faults its pages in again: 4,000-7,000 page faults (16-28 MiB) per update at 20 agents,
-batch 1256, on our 2-core machine. With the thresholds and the heap's top pad raised, the faults
-stop after the first updates, and the batched bfloat16 update's speed-up over the same per-agent
-loop in the same process went from 2.73-3.02x to 3.19-3.58x (the loop itself faults only while it
-warms up; ``bench/maddpg_update.py`` measures both settings). The price is that the process's
-resident memory stays at its peak instead of shrinking after a step, as with the jemalloc and
-tcmalloc allocators that PyTorch's CPU performance guide recommends.
+threshold with fresh ``mmap`` pages and trims the top of its heap back to the OS, so a MADDPG
+update, which allocates and frees dozens of megabyte-sized (I, H, B) activations, faults its pages
+in again on every update. Raising the thresholds and the heap's top pad stops that; the price is
+that the process's resident memory stays at its peak (as with the jemalloc and tcmalloc allocators
+that PyTorch's CPU performance guide recommends). Measurements: docs/performance.md.
 """
 
 from __future__ import annotations

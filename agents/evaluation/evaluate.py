@@ -1,6 +1,6 @@
 """Evaluation over fixed instance sets: Re., Ti., W.R. with 95% confidence intervals (paper Sec. V-B).
 
-Metrics, defined once here (the README quotes this docstring):
+Metrics, defined once here:
 
 - **Re.** (episode return) of an instance: the sum over the episode's steps of the team path
   reward, i.e. eq. 13's ``r_path = w2 r_int + (1 - w2) r_avo`` summed over the pursuers active at

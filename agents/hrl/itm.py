@@ -70,28 +70,24 @@ class ITMConfig:
     :param use_imve: add the IMVE loss (eqs. 26-27) in cross-training.
     :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
         start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
-        and a model pre-trained only there allocates badly mid-game: 10% vs 44% V10 win rate with
-        straight-line pursuit below it, 150 episodes each).
+        and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
     :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
         (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
         actors to it (see :func:`~agents.lower.pretrain.pretrain_lower`); ``"pursuit"`` clones
-        straight-line pursuit; None starts from random actors as the paper does. Quick preset, V10,
-        seed 0, 100 fixed instances: UQ-HRL wins 72% [62.5, 79.9] with ``"lead"``, 41% [31.9, 50.8]
-        with ``"pursuit"``.
+        straight-line pursuit; None starts from random actors as the paper does (measured:
+        docs/experiments.md).
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
     :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
         it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
-        the pre-training rewards, only disturb the pre-trained allocation (V10 win rate with
-        straight-line pursuit below it: 44% before, 32% after); the ensemble still learns and sets H,
-        the lower layer still learns. The paper preset trains it.
+        the pre-training rewards, only disturb the pre-trained allocation (docs/experiments.md); the
+        ensemble still learns and sets H, the lower layer still learns. The paper preset trains it.
     :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
         puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
         magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
         the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
-        Default 1 (the paper's): 1e-3 did not help in a 6-episode quick cross-training on V10
-        (upper + straight-line pursuit 22% vs 25% win rate).
+        Default 1 (the paper's); 1e-3 did not help (docs/experiments.md).
     :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
         (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; 1: the paper's).
     :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the

@@ -113,8 +113,7 @@ class MADDPG(OffPolicyAlgorithm):
         :func:`agents.common.memory.retain_freed_memory`; process-wide, once: at construction,
         or for a loaded model at its first :meth:`train` call, never in ``load()``): each update allocates
         dozens of megabyte-sized activations, which otherwise fault their pages in again on every
-        update: 4,000-7,000 page faults, up to a fifth of an update's time at 20 agents (README,
-        Performance; ``bench/maddpg_update.py`` times both). False leaves the allocator as it is.
+        update (docs/performance.md). False leaves the allocator as it is.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).

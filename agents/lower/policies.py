@@ -120,13 +120,12 @@ INT_VIEW = {th.bfloat16: th.int16, th.float16: th.int16}
 class SignBitReLU(th.autograd.Function):
     """ReLU through the integer view of the floats' bits: ``max(bits, 0)`` as integers is ``max(x, 0)``
     as floats (positive floats are positive integers, every negative float has the sign bit set),
-    so it runs as the CPU's native integer max, 3x faster than bfloat16's ReLU (which converts to
+    so it runs as the CPU's native integer max instead of bfloat16's ReLU (which converts to
     float32 and back); the backward (``grad where y > 0``) is ``threshold_backward`` on the integer
-    views, 1.7x faster. For 16-bit floats only: on float32 the same update was 4-8% slower than
-    with ``torch.relu_`` (measured interleaved in one process), while bfloat16's was 1-6% faster.
+    views. For 16-bit floats only: on float32 ``torch.relu_`` is faster (docs/performance.md).
 
     In place on ``x`` unless it is a view (see :func:`_activate`), and in place on the incoming
-    gradient in the backward (3-5% faster updates at 20 agents, measured interleaved): only for the
+    gradient in the backward: only for the
     stacks in this module, where the ReLU's output is the input of the next stacked layer or of
     :class:`_ScalarHead`, so the incoming gradient is that matmul's fresh input gradient, which
     nothing else holds. The result equals
@@ -290,9 +289,9 @@ class _ScalarHead(th.autograd.Function):
     (float32 accumulation, the result rounded to bfloat16: a relative error of at most 2^-9, the
     order of the rounding already in h's own entries) and the bias is added in float32, so the output
     (N, 1, B) is float32 and a constant part of Q carried by the bias is not rounded. The gradients
-    do not depend on that rounding: eq. 15's actor gradient is the same as with a float32 sum. This
-    replaced a float32 sum over h cast to float32, which cost three full-size casts per update (8-10%
-    of the update at 20 agents, measured interleaved). The backward forms ``dq/dh = w dq`` straight
+    do not depend on that rounding: eq. 15's actor gradient is the same as with a float32 sum. It
+    replaces a float32 sum over h cast to float32, three full-size casts per update
+    (docs/performance.md). The backward forms ``dq/dh = w dq`` straight
     in h's dtype (a bfloat16 matmul) instead of in float32 followed by a full-size cast."""
 
     @staticmethod
@@ -530,7 +529,7 @@ class MADDPGPolicy(BasePolicy):
 
     def _optimizer_kwargs(self) -> dict[str, Any]:
         """``optimizer_kwargs``, with Adam's fused kernel where the user did not choose (the same update
-        rule, 10% faster MADDPG updates on a CPU: the foreach kernel's launches cost more than the maths)."""
+        rule, faster on a CPU, where the foreach kernel's launches cost more than the maths)."""
         kwargs = dict(self.optimizer_kwargs)
         if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
             kwargs["fused"] = True

@@ -39,24 +39,13 @@ LowerPolicy = Callable[[np.ndarray], np.ndarray]
 #: actor loss anchored to that teacher (TD3+BC style, alpha 20), 8-step returns at
 #: gamma 0.9, critic targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q
 #: of about -500 otherwise) and exploration std 0.15 decaying to 0.05.
-#: Measured on V10 (bench/maddpg_vs_pursuit.py: 8 episodes x 8 worlds, 100 fixed instances, paired
-#: with pursuit, mean +- s.e.): path reward +294 +- 86 and collisions -98 +- 18 (seed 0), +232 +- 75
-#: and -82 +- 19 (seed 1), +278 +- 83 and -82 +- 20 (seed 2). The teacher alone gives +239 +- 78 and
-#: -2 +- 20: paired with it, the learned policy ties on path reward (+55 +- 89 seed 0, -7 +- 94 seed
-#: 1) and has 96 +- 19 (80 +- 20) fewer collisions. Seed 0 with alpha 40: +203 +- 72 and -128 +- 18;
-#: alpha 10: +228 +- 83 and -44 +- 21; alpha 2.5 with a 0.6 s/m lead: +18 +- 82 and +14 +- 23; the
-#: lead warm start without the anchor: +28 +- 55 and +6 +- 24 (MADDPG turns the lead back; these
-#: three with the MADDPG update code before its bfloat16 last layer). Without the lead teacher the
-#: critics do not learn to anticipate the evader: from the pursuit warm start every setting tried
-#: (n-step 1 or 8, gamma 0.99 or 0.9, penalty 0.1 to 0.3, correlated exploration noise, 4x the
-#: gradient steps) stays within 2 s.e. of pursuit on path reward or loses it, and the learned turn
-#: is anti-correlated with the lead (r about -0.5). The paper's setting is ``action_head="tanh",
-#: warm_start=None, anchor=None, model_kwargs=PAPER_MODEL_KWARGS``.
+#: Measured against pursuit and the teacher, with the other settings tried: docs/experiments.md.
+#: The paper's setting is ``action_head="tanh", warm_start=None, anchor=None,
+#: model_kwargs=PAPER_MODEL_KWARGS``.
 LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
                                             correction_penalty=0.0, n_steps=8, gamma=0.9, anchor_weight=20.0)
 #: The defaults with ``warm_start="pursuit"`` (or None): the residual head starts as pursuit and a
-#: penalty of 0.3 keeps its correction small. Measured as above: path reward +14 +- 58, collisions
-#: -24 +- 19; penalty 0.1 and turns up to pi/2: -490 +- 60 and -128 +- 17 (fewer captures).
+#: penalty of 0.3 keeps its correction small (measured: docs/experiments.md).
 PURSUIT_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
                                               correction_penalty=0.3)
 RESIDUAL_SCALE = (1.0, 0.25)
@@ -366,7 +355,7 @@ def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
                          ability_obs: bool = False, return_results: bool = False,
                          **overrides: Any) -> str | tuple[str, dict[str, Any]]:
-    """The README table: the learned lower policy against straight-line pursuit (and the lead-pursuit
+    """The table of docs/experiments.md: the learned lower policy against straight-line pursuit (and the lead-pursuit
     teacher of the default warm start) on fixed instances, followed by the paired differences
     (learned minus pursuit, and learned minus the teacher, same instances) of the path reward
     (eq. 13, sum per episode; higher is better) and of the collisions per episode (lower is better),

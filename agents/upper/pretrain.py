@@ -35,7 +35,7 @@ from swarm_gym.io import atomic_write
 from swarm_gym.observe import alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
 
-#: hyperparameters of the pre-training run (Table I where it speaks; the rest ours, see the README)
+#: hyperparameters of the pre-training run (Table I where it speaks; the rest ours, see docs/differences.md)
 PRETRAIN_DEFAULTS: dict[str, Any] = dict(
     learning_rate=1e-4, gamma=0.95, tau=1e-2, batch_size=120, buffer_size=100_000, learning_starts=200,
     train_freq=1, gradient_steps=4, target_update_interval=1, exploration_fraction=0.3,

@@ -53,11 +53,8 @@ class SwarmHRLEnv(gym.Env):
     :param ability_obs: lower observations with rho_c and v_max appended.
     :param render_mode: ``"rgb_array"`` or ``"human"``.
     :param path_weight: factor on the ``sum r_path`` term of eq. 22 (1: the paper's). Ours, for
-        the upper layer's cross-training: on V10 that term is about -550 per round against about 1.3
-        for ``H r_allo`` and 0.2 for ``r_capt``, so eq. 22 ranks allocations by path cost alone, and
-        since every step costs path reward an episode the evaders win early earns more: with
-        straight-line pursuit below, nearest-evader allocation collects -10143 +- 76 per episode
-        (12% wins) against greedy allocation's -10266 +- 104 (42% wins), 40 instances.
+        the upper layer's cross-training: that term dwarfs the others and rewards an early loss
+        (docs/experiments.md, "the eq. 22 incentives").
     :param outcome_reward: paid at the episode's last decision, ``+outcome_reward`` when the
         pursuers win and ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has
         no outcome term; ours).
