@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm_gym.validation import check_int
+
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "results" / "bench"
 
 
 def set_threads(n: int = 1) -> None:
     """Pin torch (and the BLAS pools through the environment, for child processes) to ``n`` threads."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"threads must be a positive integer, got {n!r}")
+    check_int("threads", n)
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, str(n))
     try:

@@ -56,6 +56,7 @@ from swarm_gym.policies import (
     stand_still,
 )
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
 
 #: the 97.5% quantile of the standard normal distribution (two-sided 95% intervals)
 Z95 = 1.959963984540054
@@ -68,9 +69,8 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
 
     ``(p + z^2 / 2n -+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n)`` with ``p = successes / n``.
     """
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    if isinstance(successes, bool) or not isinstance(successes, int | np.integer) or not 0 <= successes <= n:
+    check_int("n", n)
+    if check_int("successes", successes, minimum=0) > n:
         raise ValueError(f"successes must be an integer in [0, n={n}], got {successes!r}")
     p = successes / n
     denom = 1.0 + z * z / n
@@ -242,11 +242,8 @@ class EvalResult:
 
 def instance_seeds(n_instances: int, seed: int = EVAL_SEED) -> list[int]:
     """The seeds of a fixed instance set: ``[seed + k for k in range(n_instances)]``."""
-    if isinstance(n_instances, bool) or not isinstance(n_instances, int | np.integer) or n_instances < 1:
-        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return [int(seed) + k for k in range(int(n_instances))]
+    n_instances, seed = check_int("n_instances", n_instances), check_int("seed", seed, minimum=0)
+    return [seed + k for k in range(n_instances)]
 
 
 def _engine(config: ScenarioConfig, seeds: list[int]) -> SwarmEngine:

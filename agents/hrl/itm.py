@@ -51,6 +51,7 @@ from agents.upper.pretrain import InstancePool
 from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
+from swarm_gym.validation import check_int
 
 PHASES = ("upper", "lower", "cross", "done")
 
@@ -132,11 +133,9 @@ class ITMConfig:
 
     def __post_init__(self) -> None:
         for name in ("e_pu", "e_pl", "e_c", "lower_envs", "lower_train_freq", "checkpoint_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"ITMConfig.{name} must be a positive integer, got {v!r}")
-        if self.fixed_h is not None and (not isinstance(self.fixed_h, int) or self.fixed_h < 1):
-            raise ValueError(f"ITMConfig.fixed_h must be a positive integer or None, got {self.fixed_h!r}")
+            check_int(f"ITMConfig.{name}", getattr(self, name))
+        if self.fixed_h is not None:
+            check_int("ITMConfig.fixed_h", self.fixed_h)
         if self.option_discount not in ("option", "decision"):
             raise ValueError(f"ITMConfig.option_discount must be 'option' or 'decision', got {self.option_discount!r}")
         resolve(self.scenario, **self.overrides)

@@ -44,6 +44,7 @@ from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.lower import path_rewards
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation, nearest_neighbour, nearest_obstacle
 from swarm_gym.policies import action_to_velocity
+from swarm_gym.validation import check_int
 
 #: H from the round's last allocation decision: ``h_fn(observation, action) -> (n,) int``, with
 #: ``observation`` the upper Dict observation of that decision (``candidates`` (n, J, F),
@@ -92,9 +93,7 @@ def _check_h(h: Any, n: int, where: str) -> np.ndarray:
 
 
 def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+    return check_int(name, value)
 
 
 class HierarchicalPolicy:

@@ -29,6 +29,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from swarm_gym.validation import check_int
+
 
 class MultiAgentReplayBufferSamples(NamedTuple):
     """A batch of B transitions of I agents.
@@ -88,8 +90,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         n_steps: int = 1,
         gamma: float = 0.99,
     ) -> None:
-        if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
-            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+        check_int("n_steps", n_steps)
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 2:

@@ -24,6 +24,7 @@ from torch.nn import functional as F
 from agents.common.memory import retain_freed_memory
 from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
+from swarm_gym.validation import check_int, check_number
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
 
@@ -167,20 +168,16 @@ class MADDPG(OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        for name, value in (("noise_std", noise_std), ("noise_std_final", noise_std_final)):
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        check_number("noise_std", noise_std, minimum=0)
+        check_number("noise_std_final", noise_std_final, minimum=0)
         if not 0.0 < noise_decay_fraction <= 1.0:
             raise ValueError(f"noise_decay_fraction must lie in (0, 1], got {noise_decay_fraction!r}")
         if not 0.0 < tau <= 1.0:
             raise ValueError(f"tau must lie in (0, 1], got {tau!r}")
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
-        if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
-            raise ValueError(f"policy_delay must be a positive integer, got {policy_delay!r}")
-        if isinstance(actor_warmup_updates, bool) or not isinstance(actor_warmup_updates, int) \
-                or actor_warmup_updates < 0:
-            raise ValueError(f"actor_warmup_updates must be an integer >= 0, got {actor_warmup_updates!r}")
+        check_int("policy_delay", policy_delay)
+        check_int("actor_warmup_updates", actor_warmup_updates, minimum=0)
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm!r}")
         super().__init__(
@@ -221,10 +218,8 @@ class MADDPG(OffPolicyAlgorithm):
         self.anchor_weight = anchor_weight
         if not (np.isfinite(reward_scale) and reward_scale > 0):
             raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale!r}")
-        if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
-            raise ValueError(f"correction_penalty must be a finite number >= 0, got {correction_penalty!r}")
         self.reward_scale = float(reward_scale)
-        self.correction_penalty = float(correction_penalty)
+        self.correction_penalty = check_number("correction_penalty", correction_penalty, minimum=0)
         self.retain_memory = bool(retain_memory)
         self._n_critic_updates = 0
         if _init_setup_model:

@@ -37,6 +37,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from swarm_gym.validation import check_int
+
 SHARE_MODES = ("per_agent", "level", "all")
 ACTION_HEADS = ("tanh", "polar", "residual")
 TRAIN_DTYPES = ("auto", "float32", "bfloat16")
@@ -462,8 +464,7 @@ class MADDPGPolicy(BasePolicy):
                              "disagree on n_agents")
         if share_actor not in SHARE_MODES:
             raise ValueError(f"share_actor must be one of {SHARE_MODES}, got {share_actor!r}")
-        if isinstance(n_ability_levels, bool) or not isinstance(n_ability_levels, int) or n_ability_levels < 1:
-            raise ValueError(f"n_ability_levels must be a positive integer, got {n_ability_levels!r}")
+        check_int("n_ability_levels", n_ability_levels)
         if action_head not in ACTION_HEADS:
             raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
         if action_head in ("polar", "residual") and action_space.shape[1] != 2:

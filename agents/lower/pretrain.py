@@ -29,6 +29,7 @@ from agents.lower.policies import polar_features
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
+from swarm_gym.validation import check_int
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 
@@ -79,8 +80,7 @@ def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, s
         ``per_instance`` also ``instance_path_reward`` and ``instance_collisions`` arrays (n,) for
         paired comparisons on the same instances.
     """
-    if isinstance(n_instances, bool) or not isinstance(n_instances, int) or n_instances < 1:
-        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
+    check_int("n_instances", n_instances)
     act = as_policy(policy)
     env = _make_vec_env(scenario, n_instances, seed, ability_obs, **overrides)
     obs = env.reset()
@@ -287,8 +287,7 @@ def pretrain_lower(
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     :return: the trained model.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    check_int("episodes", episodes)
     th.set_num_threads(1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from swarm_gym.validation import check_int
+
 ArrayLike = np.ndarray | th.Tensor
 
 
@@ -64,10 +66,8 @@ class ProbabilisticEnsemble(nn.Module):
                  learning_rate: float = 1e-3, weight_decay: float = 1e-5,
                  logvar_bounds: tuple[float, float] = (-10.0, 0.5), device: th.device | str = "cpu") -> None:
         super().__init__()
-        for name, val, lo in (("input_dim", input_dim, 1), ("output_dim", output_dim, 1), ("n_members", n_members, 1)):
-            if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < lo:
-                raise ValueError(f"{name} must be an integer >= {lo}, got {val!r}")
-        self.input_dim, self.output_dim, self.n_members = int(input_dim), int(output_dim), int(n_members)
+        self.input_dim, self.output_dim = check_int("input_dim", input_dim), check_int("output_dim", output_dim)
+        self.n_members = check_int("n_members", n_members)
         layers: list[nn.Module] = []
         last = self.input_dim
         for h in hidden_sizes:

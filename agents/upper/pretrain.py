@@ -34,6 +34,7 @@ from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
 from swarm_gym.observe import alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
 
 #: hyperparameters of the pre-training run (Table I where it speaks; the rest ours, see docs/differences.md)
 PRETRAIN_DEFAULTS: dict[str, Any] = dict(
@@ -116,10 +117,8 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :param env_kwargs: extra ``SwarmAlloc-v0`` arguments, e.g. ``random_start=150``.
     :return: the trained model.
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    if isinstance(n_instances, bool) or not isinstance(n_instances, int) or n_instances < 0:
-        raise ValueError(f"n_instances must be a non-negative integer, got {n_instances!r}")
+    check_int("episodes", episodes)
+    check_int("n_instances", n_instances, minimum=0)
     cfg = resolve(scenario)
     th.set_num_threads(1)
     env: gym.Env = gym.make("SwarmAlloc-v0", scenario=cfg, **(env_kwargs or {}))

@@ -21,6 +21,7 @@ from swarm_gym import rewards as R
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe import ALLOC_FEATURE_DIM, alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
 
 OBS_BOUND = 10.0
 
@@ -117,9 +118,7 @@ class SwarmAllocEnv(gym.Env):
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", random_start: int = 0,
                  render_mode: str | None = None, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
-        if isinstance(random_start, bool) or not isinstance(random_start, int) or random_start < 0:
-            raise ValueError(f"random_start must be a non-negative integer, got {random_start!r}")
-        self.random_start = random_start
+        self.random_start = check_int("random_start", random_start, minimum=0)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode

@@ -27,6 +27,7 @@ from swarm_gym import rewards as R
 from swarm_gym.envs.alloc import AllocationRound, alloc_spaces, validate_discrete_action
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_number
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 LowerHook = Callable[[dict[str, Any]], None]
@@ -68,11 +69,8 @@ class SwarmHRLEnv(gym.Env):
                  ability_obs: bool = False, render_mode: str | None = None, path_weight: float = 1.0,
                  outcome_reward: float = 0.0, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
-        for name, value in (("path_weight", path_weight), ("outcome_reward", outcome_reward)):
-            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.path_weight = float(path_weight)
-        self.outcome_reward = float(outcome_reward)
+        self.path_weight = check_number("path_weight", path_weight, minimum=0)
+        self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
