@@ -330,3 +330,18 @@ def test_alloc_random_start_draws_mid_game_rounds():
     assert all(np.array_equal(first[k], v) for k, v in env.engine.state_dict().items())   # seeded
     with pytest.raises(ValueError, match="random_start"):
         SwarmAllocEnv("V10", random_start=-1)
+
+
+@pytest.mark.parametrize("env_id", ["SwarmAlloc-v0", "SwarmHRL-v0"])
+def test_allocation_envs_share_their_base(env_id):
+    from swarm_gym.envs.alloc import AllocationEnv
+
+    env = gym.make(env_id, scenario="V10").unwrapped
+    assert isinstance(env, AllocationEnv)
+    with pytest.raises(ValueError, match="render_mode must be one of"):
+        type(env)(scenario="V10", render_mode="ascii")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.action_masks()
+    obs, info = env.reset(seed=3)
+    assert np.array_equal(env.action_masks(), obs["action_mask"].astype(bool))
+    assert {"effectiveness", "allocation", "pursuer"} <= info.keys()

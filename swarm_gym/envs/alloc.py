@@ -101,7 +101,55 @@ class AllocationRound:
         return np.where(a.any(axis=1), np.argmax(a, axis=1), -1)
 
 
-class SwarmAllocEnv(gym.Env):
+class AllocationEnv(gym.Env):
+    """What the two allocation envs share: one world, an :class:`AllocationRound` over it, the
+    allocation spaces, the action mask, the render modes and the reset preamble.
+
+    Subclasses set ``self.engine`` (or a property of that name), call :meth:`_init_allocation`
+    in ``__init__`` and :meth:`_seed_world` first in ``reset``, and say which allocation to draw
+    with :meth:`_render_allocation`.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
+
+    def _init_allocation(self, config: ScenarioConfig, render_mode: str | None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.observation_space, self.action_space = alloc_spaces(config)
+        self.round: AllocationRound | None = None
+
+    def _seed_world(self, seed: int | None) -> None:
+        """Gymnasium's seeding, and the world drawn from the env's generator."""
+        super().reset(seed=seed)
+        self.engine.rngs = [self.np_random]
+
+    def _round_info(self) -> dict[str, Any]:
+        rnd = self.round
+        return {"effectiveness": rnd.value, "allocation": rnd.allocation[0].copy(), "pursuer": rnd.pursuer}
+
+    def action_masks(self) -> np.ndarray:
+        """Valid actions (sb3-contrib's convention), bool (J,)."""
+        if self.round is None:
+            raise RuntimeError("call reset() first")
+        return self.round.mask()
+
+    def _render_allocation(self) -> np.ndarray | None:
+        """The allocation (I,) drawn on the frame, -1 where none (None: no allocation yet)."""
+        raise NotImplementedError
+
+    def render(self):
+        from swarm_gym import render
+
+        alloc = self._render_allocation()
+        if self.render_mode == "rgb_array":
+            return render.render_frame(self.engine, world=0, allocation=alloc)
+        if self.render_mode == "human":
+            render.render_human(self.engine, world=0, allocation=alloc)
+        return None
+
+
+class SwarmAllocEnv(AllocationEnv):
     """Upper-layer target allocation on random instances.
 
     :param scenario: preset name or ScenarioConfig.
@@ -113,28 +161,15 @@ class SwarmAllocEnv(gym.Env):
     :param overrides: ScenarioConfig fields.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
-
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", random_start: int = 0,
                  render_mode: str | None = None, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.random_start = check_int("random_start", random_start, minimum=0)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
+        self._init_allocation(self.config, render_mode)
         self.engine = SwarmEngine(self.config, 1)
-        self.observation_space, self.action_space = alloc_spaces(self.config)
-        self.round: AllocationRound | None = None
-
-    def action_masks(self) -> np.ndarray:
-        """Valid actions (sb3-contrib's convention), bool (J,)."""
-        if self.round is None:
-            raise RuntimeError("call reset() first")
-        return self.round.mask()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self.engine.rngs = [self.np_random]
+        self._seed_world(seed)
         self.engine.reset()
         if self.random_start:
             self._advance(int(self.np_random.integers(0, self.random_start + 1)))
@@ -156,8 +191,7 @@ class SwarmAllocEnv(gym.Env):
                 break
 
     def _info(self) -> dict[str, Any]:
-        rnd = self.round
-        return {"effectiveness": rnd.value, "allocation": rnd.allocation[0].copy(), "pursuer": rnd.pursuer}
+        return self._round_info()
 
     def step(self, action: Any):
         if self.round is None or self.round.done:
@@ -170,12 +204,5 @@ class SwarmAllocEnv(gym.Env):
             self.render()
         return self.round.observation(), float(r), last, False, info
 
-    def render(self):
-        from swarm_gym import render
-
-        alloc = self.round.vector() if self.round is not None else None
-        if self.render_mode == "rgb_array":
-            return render.render_frame(self.engine, world=0, allocation=alloc)
-        if self.render_mode == "human":
-            render.render_human(self.engine, world=0, allocation=alloc)
-        return None
+    def _render_allocation(self) -> np.ndarray | None:
+        return self.round.vector() if self.round is not None else None

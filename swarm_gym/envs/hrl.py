@@ -20,11 +20,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from swarm_gym import rewards as R
-from swarm_gym.envs.alloc import AllocationRound, alloc_spaces, validate_discrete_action
+from swarm_gym.envs.alloc import AllocationEnv, AllocationRound, validate_discrete_action
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_number
@@ -41,7 +40,7 @@ def call_lower_policy(policy: Any, obs: np.ndarray) -> np.ndarray:
     return np.asarray(policy(obs))
 
 
-class SwarmHRLEnv(gym.Env):
+class SwarmHRLEnv(AllocationEnv):
     """Upper-layer allocation with an embedded lower policy run for H steps per round.
 
     :param scenario: preset name or ScenarioConfig.
@@ -71,9 +70,7 @@ class SwarmHRLEnv(gym.Env):
         self.config = resolve(scenario, **overrides)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
+        self._init_allocation(self.config, render_mode)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
 
@@ -83,8 +80,6 @@ class SwarmHRLEnv(gym.Env):
         self._alloc = np.full((1, self.config.n_pursuers), -1, dtype=np.int64)
         self.core = LowerCore(self.config, 1, allocator=lambda _engine: self._alloc,
                               interaction_step=interaction_step, ability_obs=ability_obs)
-        self.observation_space, self.action_space = alloc_spaces(self.config)
-        self.round: AllocationRound | None = None
         self._done = True
         self.frames: list[np.ndarray] | None = None
 
@@ -102,14 +97,8 @@ class SwarmHRLEnv(gym.Env):
     def set_lower_policy(self, policy: Any) -> None:
         self.lower_policy = policy
 
-    def action_masks(self) -> np.ndarray:
-        if self.round is None:
-            raise RuntimeError("call reset() first")
-        return self.round.mask()
-
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self.engine.rngs = [self.np_random]
+        self._seed_world(seed)
         self._alloc[:] = -1
         self.core.reset()
         self.round = AllocationRound(self.engine)
@@ -119,9 +108,7 @@ class SwarmHRLEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         eng = self.engine
         return {
-            "effectiveness": self.round.value,
-            "allocation": self.round.allocation[0].copy(),
-            "pursuer": self.round.pursuer,
+            **self._round_info(),
             "decisions_left": len(self.round.order) - self.round.k,
             "interaction_step": self.core.interaction_step,
             "captures": int(eng.e_captured[0].sum()),
@@ -197,11 +184,5 @@ class SwarmHRLEnv(gym.Env):
                 reward += self.outcome_reward if info["is_success"] else -self.outcome_reward
         return self.round.observation(), reward, terminated, truncated, info
 
-    def render(self):
-        from swarm_gym import render
-
-        if self.render_mode == "rgb_array":
-            return render.render_frame(self.engine, world=0, allocation=self._alloc[0])
-        if self.render_mode == "human":
-            render.render_human(self.engine, world=0, allocation=self._alloc[0])
-        return None
+    def _render_allocation(self) -> np.ndarray | None:
+        return self._alloc[0]
