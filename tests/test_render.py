@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from agents.evaluation import figures
 from swarm_gym import render
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.policies import GreedyPursuit, greedy_allocation
@@ -89,7 +90,7 @@ def test_render_frame_is_fast_enough():
 def test_write_gif_round_trip(tmp_path, episode):
     eng, pol, hist = episode
     frames = [render.render_snapshot(h, size=(320, 180)) for h in hist[::20]]
-    path = render.write_gif(frames, tmp_path / "sub" / "ep.gif", fps=10)
+    path = figures.write_gif(frames, tmp_path / "sub" / "ep.gif", fps=10)
     assert path.exists()
     assert [p.name for p in path.parent.iterdir()] == ["ep.gif"]        # no temporary file left behind
     with Image.open(path) as im:
@@ -101,17 +102,17 @@ def test_write_gif_round_trip(tmp_path, episode):
     # the palette keeps the scene: the last frame decodes close to what was rendered
     assert np.mean(np.abs(last.astype(int) - frames[-1].astype(int))) < 3.0
     with pytest.raises(ValueError, match="empty"):
-        render.write_gif([], tmp_path / "x.gif")
+        figures.write_gif([], tmp_path / "x.gif")
     with pytest.raises(ValueError, match="frames\\[1\\]"):
-        render.write_gif([frames[0], frames[0][:10]], tmp_path / "x.gif")
+        figures.write_gif([frames[0], frames[0][:10]], tmp_path / "x.gif")
     with pytest.raises(ValueError, match="fps"):
-        render.write_gif(frames, tmp_path / "x.gif", fps=0)
+        figures.write_gif(frames, tmp_path / "x.gif", fps=0)
     assert not (tmp_path / "x.gif").exists()
 
 
 def test_trajectory_figure_png(tmp_path, episode):
     eng, pol, hist = episode
-    path = render.trajectory_figure(hist, tmp_path / "traj.png", panels=4)
+    path = figures.trajectory_figure(hist, tmp_path / "traj.png", panels=4)
     assert [p.name for p in tmp_path.iterdir()] == ["traj.png"]
     with Image.open(path) as im:
         assert im.format == "PNG"
@@ -119,7 +120,7 @@ def test_trajectory_figure_png(tmp_path, episode):
         img = np.asarray(im.convert("RGB"))
     assert w > 1000 and 0.4 < h / w < 1.0
     assert _has_colour(img, render.PURSUER) > 200 and _has_colour(img, render.EVADER) > 200
-    single = render.trajectory_figure(hist, tmp_path / "one.png", panels=1, title="one panel")
+    single = figures.trajectory_figure(hist, tmp_path / "one.png", panels=1, title="one panel")
     with Image.open(single) as im:
         assert im.size[0] < w
 
@@ -135,17 +136,17 @@ def test_trajectory_figure_from_state_dicts(tmp_path):
         allocs.append(pol.allocate(eng).copy())
         states.append(eng.state_dict())
         eng.step(pol(eng))
-    path = render.trajectory_figure(states, tmp_path / "w2.png", allocations=allocs, config=cfg, world=2,
+    path = figures.trajectory_figure(states, tmp_path / "w2.png", allocations=allocs, config=cfg, world=2,
                                     panels=[0, 10, 29])
     assert path.stat().st_size > 10_000
     with pytest.raises(ValueError, match="config"):
-        render.trajectory_figure(states, tmp_path / "bad.png")
+        figures.trajectory_figure(states, tmp_path / "bad.png")
     with pytest.raises(ValueError, match="allocations"):
-        render.trajectory_figure(states, tmp_path / "bad.png", allocations=allocs[:3], config=cfg)
+        figures.trajectory_figure(states, tmp_path / "bad.png", allocations=allocs[:3], config=cfg)
     with pytest.raises(ValueError, match="at least one"):
-        render.trajectory_figure([], tmp_path / "bad.png")
+        figures.trajectory_figure([], tmp_path / "bad.png")
     with pytest.raises(ValueError, match="panels"):
-        render.trajectory_figure(states, tmp_path / "bad.png", config=cfg, panels=0)
+        figures.trajectory_figure(states, tmp_path / "bad.png", config=cfg, panels=0)
 
 
 def test_human_viewer_headless(episode):

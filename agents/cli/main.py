@@ -70,6 +70,7 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
                      size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
     """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities, allocation)``;
     default: greedy pursuit) and write ``episode.gif`` and ``trajectory.png`` (Fig. 6 style) into ``out``."""
+    from agents.evaluation import figures
     from agents.evaluation.evaluate import greedy_pursuit_policy
     from swarm_gym import render
     from swarm_gym.engine import ONGOING, SwarmEngine
@@ -97,13 +98,13 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
             vel, alloc = policy.step(engine)
     frames.extend([frames[-1]] * int(fps))                     # hold the last frame for a second
     out.mkdir(parents=True, exist_ok=True)
-    gif = render.write_gif(frames, out / "episode.gif", fps=fps)
+    gif = figures.write_gif(frames, out / "episode.gif", fps=fps)
     last = history[-1]
     n_j = cfg.n_evaders
     n_capt, n_arr = int(last["e_captured"].sum()), int(last["e_arrived"].sum())
-    title = (f"{cfg.name}, {label}, instance seed {seed}: {render._outcome_word(last['outcome'])} at step "
+    title = (f"{cfg.name}, {label}, instance seed {seed}: {render.outcome_word(last['outcome'])} at step "
              f"{int(last['t'])} (captured {n_capt}/{n_j}, arrived {n_arr}/{n_j})")
-    png = render.trajectory_figure(history, out / "trajectory.png", panels=4, title=title)
+    png = figures.trajectory_figure(history, out / "trajectory.png", panels=4, title=title)
     return {"gif": gif, "png": png, "steps": int(last["t"]), "outcome": int(last["outcome"]),
             "captures": int(last["e_captured"].sum()), "arrivals": int(last["e_arrived"].sum()),
             "frames": len(frames)}
