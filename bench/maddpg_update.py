@@ -9,7 +9,7 @@ over agents in Python, as most MADDPG code does.
 
 Both run float32 first, checked equal to rounding after one step from the same weights and batch;
 then the batched update is also timed with ``train_dtype="bfloat16"`` (mixed precision, the
-``"auto"`` choice on a CPU with AMX; see :func:`agents.lower.policies.resolve_train_dtype`).
+``"auto"`` choice on a CPU with AMX; see :func:`agents.lower.nn.resolve_train_dtype`).
 
 Every agent count is timed twice: first with the C library's allocator as the process found it,
 then after :func:`agents.common.memory.retain_freed_memory` (what ``MADDPG(retain_memory=True)``, the
@@ -32,7 +32,7 @@ import torch as th
 
 from agents.common.memory import retain_freed_memory
 from agents.lower import MADDPG
-from agents.lower.policies import native_bf16_matmul
+from agents.lower.nn import native_bf16_matmul
 from bench._common import environment_lines, markdown_table, set_threads, time_interleaved, write_result
 from swarm_gym.envs.path import SwarmPathVecEnv
 from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer

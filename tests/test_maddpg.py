@@ -249,7 +249,7 @@ def test_polar_head_actions_and_round_trip(tmp_path) -> None:
     act, _ = model.predict(obs, deterministic=True)
     assert act.shape == (2, 3, 2) and np.all(np.abs(act) <= 1)
     west = th.tensor([[[0.5, 1.0]]]), th.tensor([[[0.5, -1.0]]])
-    from agents.lower.policies import polar_features
+    from agents.lower.heads import polar_features
 
     th.testing.assert_close(polar_features(west[0]), polar_features(west[1]), atol=1e-6, rtol=0)
     model.save(tmp_path / "polar.zip")
@@ -271,7 +271,7 @@ def test_actor_warmup_keeps_actor_fixed() -> None:
 
 def test_behaviour_clone_and_anchor() -> None:
     """The warm start fits straight-line pursuit (polar head) and the anchored actor loss trains."""
-    from agents.lower.policies import polar_features
+    from agents.lower.heads import polar_features
     from agents.lower.pretrain import behaviour_clone
     from swarm_gym.policies import StraightLinePursuit
 
@@ -301,7 +301,7 @@ def test_behaviour_clone_and_anchor() -> None:
 def test_residual_head_starts_as_pursuit_and_bounds_the_correction(tmp_path) -> None:
     """A fresh residual actor is straight-line pursuit; a trained one stays within its bounds,
     round-trips through save/load and acts on another swarm size (shared actors)."""
-    from agents.lower.policies import polar_features, residual_action
+    from agents.lower.heads import polar_features, residual_action
     from swarm_gym.policies import StraightLinePursuit
 
     env = small_vec()

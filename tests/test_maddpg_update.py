@@ -9,7 +9,7 @@ from stable_baselines3.common.logger import Logger
 
 from agents.lower import MADDPG
 from agents.lower.maddpg import clip_grad_norm_per_group
-from agents.lower.policies import native_bf16_matmul, resolve_train_dtype
+from agents.lower.nn import native_bf16_matmul, resolve_train_dtype
 from swarm_gym.envs.path import SwarmPathVecEnv
 from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 
@@ -108,18 +108,18 @@ def test_scalar_head_gradients() -> None:
     """The critics' custom last layer: exact gradients in float64 (gradcheck); in bfloat16 a float32
     output within bfloat16 rounding of the float32 sum (weights and the weighted sum rounded,
     bias not), and the same gradients as autograd through a cast and a matmul, to bfloat16 rounding."""
-    from agents.lower.policies import _ScalarHead
+    from agents.lower.nn import ScalarHead
 
     gen = th.Generator().manual_seed(0)
     h = th.randn(3, 8, 50, dtype=th.double, generator=gen, requires_grad=True)
     w = th.randn(3, 8, 1, dtype=th.double, generator=gen, requires_grad=True)
     b = th.randn(3, 1, dtype=th.double, generator=gen, requires_grad=True)
-    assert th.autograd.gradcheck(_ScalarHead.apply, (h, w, b))
+    assert th.autograd.gradcheck(ScalarHead.apply, (h, w, b))
     hb = th.randn(4, 64, 300, generator=gen).bfloat16().requires_grad_()
     w32 = th.randn(4, 64, 1, generator=gen, requires_grad=True)
     b32 = th.randn(4, 1, generator=gen, requires_grad=True)
     g = th.randn(4, 1, 300, generator=gen)
-    out = _ScalarHead.apply(hb, w32, b32)
+    out = ScalarHead.apply(hb, w32, b32)
     assert out.dtype == th.float32
     grads = th.autograd.grad(out, (hb, w32, b32), g)
     ref_out = th.baddbmm(b32.unsqueeze(-1), w32.transpose(1, 2), hb.float())
@@ -127,7 +127,7 @@ def test_scalar_head_gradients() -> None:
     bound = 2.0 ** -8 * th.bmm(w32.abs().transpose(1, 2), hb.float().abs())
     assert bool(((out - ref_out).detach().abs() <= bound.detach() + 1e-6).all())
     assert float((out - ref_out).detach().abs().max()) > 0  # the rounding is there: the bound is what is tested
-    assert th.equal(_ScalarHead.apply(th.zeros_like(hb), w32, b32), b32.unsqueeze(-1).expand(4, 1, 300))
+    assert th.equal(ScalarHead.apply(th.zeros_like(hb), w32, b32), b32.unsqueeze(-1).expand(4, 1, 300))
     for got, want in zip(grads, ref, strict=True):
         assert got.dtype == want.dtype
         th.testing.assert_close(got.float(), want.float(), rtol=2e-2, atol=2e-2 * float(want.abs().max()))
@@ -137,7 +137,7 @@ def test_scalar_head_gradients() -> None:
 def test_sign_bit_relu_equals_relu(dtype: th.dtype) -> None:
     """The integer-view ReLU: the same values as torch.relu (special values but NaN included) on a fresh
     tensor (in place) and on a view (a new tensor, the view untouched), and the same gradient."""
-    from agents.lower.policies import SignBitReLU, _activate
+    from agents.lower.nn import SignBitReLU, activate
 
     gen = th.Generator().manual_seed(0)
     special = th.tensor([0.0, -0.0, 1e-40, -1e-40, float("inf"), -float("inf"), 3.0, -3.0])
@@ -148,7 +148,7 @@ def test_sign_bit_relu_equals_relu(dtype: th.dtype) -> None:
         if as_view:
             x = x.view(2, -1)[1]
         want = th.relu(x.detach().clone())
-        y = _activate(th.nn.ReLU(), x)
+        y = activate(th.nn.ReLU(), x)
         assert y.grad_fn is not None and "SignBitReLU" in type(y.grad_fn).__name__
         assert th.equal(y, want)  # -0.0 gives +0.0 here (torch.relu keeps -0.0): equal values
         assert not bool((y.view(th.int16) < 0).any())  # no sign bit left
@@ -222,7 +222,8 @@ def test_polyak_update_equals_sb3s() -> None:
 
 
 def test_relative_critic_features_by_hand_and_in_the_actor_loss() -> None:
-    from agents.lower.policies import CentralCritic, relative_polar_features
+    from agents.lower.heads import relative_polar_features
+    from agents.lower.policies import CentralCritic
 
     obs = th.zeros(1, 2, 16)
     obs[0, 0, 2:4] = th.tensor([0.0, 0.5])     # agent 0's target straight up: bearing pi/2

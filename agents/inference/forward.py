@@ -193,7 +193,7 @@ def _kernels() -> dict[str, Any] | None:
 
         @njit(cache=True)
         def residual(obs, x, speed, heading, out):  # pragma: no cover - compiled
-            """The residual head (float32, as :func:`agents.lower.policies.residual_action`)."""
+            """The residual head (float32, as :func:`agents.lower.heads.residual_action`)."""
             one, two, pi = np.float32(1.0), np.float32(2.0), np.float32(math.pi)
             for r in range(x.shape[0]):
                 rx, ry = obs[r, 2], obs[r, 3]
@@ -527,7 +527,7 @@ class ActorForward:
 
     def _residual(self, obs: np.ndarray, c: np.ndarray) -> np.ndarray:
         """The ``"residual"`` head: straight-line pursuit towards the target of eq. 7's columns 2-3
-        plus the bounded correction ``c`` (as :func:`agents.lower.policies.residual_action`)."""
+        plus the bounded correction ``c`` (as :func:`agents.lower.heads.residual_action`)."""
         speed, heading = self.residual_scale
         rel = obs[..., 2:4]
         has = (rel != 0.0).any(axis=-1)

@@ -27,7 +27,6 @@ are needed only in training).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -37,190 +36,18 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from agents.lower.heads import (
+    ACTION_HEADS,
+    CRITIC_FEATURES,
+    polar_action,
+    polar_features,
+    relative_polar_features,
+    residual_action,
+)
+from agents.lower.nn import TRAIN_DTYPES, ScalarHead, StackedLinear, activate, resolve_train_dtype
 from swarm_gym.validation import check_int
 
 SHARE_MODES = ("per_agent", "level", "all")
-ACTION_HEADS = ("tanh", "polar", "residual")
-TRAIN_DTYPES = ("auto", "float32", "bfloat16")
-CRITIC_FEATURES = ("raw", "polar", "relative")
-
-
-def native_bf16_matmul(device: th.device | str = "cpu") -> bool:
-    """Whether bfloat16 matmuls run natively (and faster than float32) on ``device``: a CPU with
-    AMX tiles (oneDNN uses them), never CUDA here (float32 is fast enough there)."""
-    if th.device(device).type != "cpu":
-        return False
-    is_amx = getattr(th.cpu, "_is_amx_tile_supported", None)
-    try:
-        return bool(is_amx()) if is_amx is not None else False
-    except RuntimeError:  # pragma: no cover - CPU query failed
-        return False
-
-
-def resolve_train_dtype(train_dtype: str, device: th.device | str = "cpu") -> th.dtype:
-    """The matmul dtype of MADDPG's update for ``train_dtype`` in :data:`TRAIN_DTYPES`.
-
-    ``"bfloat16"`` is mixed precision in the update only: the matmuls of the critics (all layers
-    but the last) and of the actors' passes inside the update take bfloat16 inputs and accumulate in
-    float32, while the weights, Adam's state, the Q outputs, the targets and the losses stay float32
-    (the critics' last weighted sum is rounded to bfloat16 before its float32 bias is added, see
-    :class:`_ScalarHead`).
-    Acting (``predict``) always runs in float32. ``"auto"`` picks bfloat16 where it runs natively
-    (:func:`native_bf16_matmul`) and float32 elsewhere.
-    """
-    if train_dtype not in TRAIN_DTYPES:
-        raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
-    if train_dtype == "auto":
-        return th.bfloat16 if native_bf16_matmul(device) else th.float32
-    return th.bfloat16 if train_dtype == "bfloat16" else th.float32
-
-
-class StackedLinear(nn.Module):
-    """G independent linear layers applied as one batched matmul.
-
-    :param n_groups: G, the number of weight sets.
-    :param in_features: input size.
-    :param out_features: output size.
-    """
-
-    def __init__(self, n_groups: int, in_features: int, out_features: int) -> None:
-        super().__init__()
-        self.n_groups, self.in_features, self.out_features = n_groups, in_features, out_features
-        self.weight = nn.Parameter(th.empty(n_groups, in_features, out_features))
-        self.bias = nn.Parameter(th.empty(n_groups, out_features))
-        # nn.Linear's default initialisation, per group
-        bound = 1.0 / math.sqrt(in_features)
-        nn.init.uniform_(self.weight, -bound, bound)
-        nn.init.uniform_(self.bias, -bound, bound)
-
-    def forward_t(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """The same layer on feature-major activations, one fused ``baddbmm`` (bias + w^T x).
-
-        With the batch as the last (contiguous) axis every activation and its gradient stays one
-        dense block, so the element-wise work (activations, their backward) runs on contiguous memory.
-
-        :param x: (N, in, B) inputs of N slots. :param groups: (N,) group of each slot
-        (None: slot n uses group n, N == G); in x's dtype. :return: (N, out, B)."""
-        if groups is None:
-            w, b = self.weight, self.bias
-        else:
-            w, b = self.weight[groups], self.bias[groups]
-        if x.dtype != w.dtype:  # reduced-precision compute (CentralCritic.compute_dtype): cast the weights
-            w, b = w.to(x.dtype), b.to(x.dtype)
-        return th.baddbmm(b.unsqueeze(-1), w.transpose(1, 2), x)
-
-    def forward(self, x: th.Tensor, groups: th.Tensor | None = None) -> th.Tensor:
-        """:param x: (B, N, in) inputs of N slots. :param groups: (N,) group of each slot
-        (None: slot n uses group n, N == G). :return: (B, N, out)."""
-        return self.forward_t(x.permute(1, 2, 0), groups).permute(2, 0, 1)
-
-
-#: the integer type of each float type's bits (same width): an IEEE float's sign bit is the integer's
-INT_VIEW = {th.bfloat16: th.int16, th.float16: th.int16}
-
-
-class SignBitReLU(th.autograd.Function):
-    """ReLU through the integer view of the floats' bits: ``max(bits, 0)`` as integers is ``max(x, 0)``
-    as floats (positive floats are positive integers, every negative float has the sign bit set),
-    so it runs as the CPU's native integer max instead of bfloat16's ReLU (which converts to
-    float32 and back); the backward (``grad where y > 0``) is ``threshold_backward`` on the integer
-    views. For 16-bit floats only: on float32 ``torch.relu_`` is faster (docs/performance.md).
-
-    In place on ``x`` unless it is a view (see :func:`_activate`), and in place on the incoming
-    gradient in the backward: only for the
-    stacks in this module, where the ReLU's output is the input of the next stacked layer or of
-    :class:`_ScalarHead`, so the incoming gradient is that matmul's fresh input gradient, which
-    nothing else holds. The result equals
-    ``torch.relu``'s (-0.0 gives +0.0, an equal value) except for a NaN with the sign bit set,
-    which gives 0 (the losses' finiteness checks still see a NaN in the weights or inputs: it
-    reaches the outputs through the other units)."""
-
-    @staticmethod
-    def forward(ctx: Any, x: th.Tensor) -> th.Tensor:
-        it = INT_VIEW[x.dtype]
-        if x._is_view() or not x.is_contiguous():
-            y = x.view(it).clamp_min(0).view(x.dtype)
-        else:
-            x.view(it).clamp_min_(0)
-            ctx.mark_dirty(x)
-            y = x
-        ctx.save_for_backward(y)
-        return y
-
-    @staticmethod
-    def backward(ctx: Any, grad: th.Tensor) -> th.Tensor:
-        (y,) = ctx.saved_tensors
-        it = INT_VIEW[y.dtype]
-        g = grad.to(y.dtype).contiguous().view(it)  # overwritten in place: see the class docstring
-        return th.ops.aten.threshold_backward.grad_input(g, y.view(it), 0, grad_input=g).view(y.dtype)
-
-
-def _activate(activation: nn.Module, x: th.Tensor) -> th.Tensor:
-    """``activation(x)``; a ReLU runs in place on ``x``, a layer's fresh output that nothing else
-    holds (autograd saves the ReLU's result, not its input), which saves a full-size buffer. Not on
-    a view: autograd would then rebuild the base tensor (a zero fill and a copy) in the backward.
-    On 16-bit floats the ReLU is :class:`SignBitReLU`."""
-    if type(activation) is nn.ReLU:
-        if x.dtype in INT_VIEW:
-            return SignBitReLU.apply(x)
-        if not x._is_view():
-            return th.relu_(x)
-    return activation(x)
-
-
-def polar_action(x: th.Tensor) -> th.Tensor:
-    """The ``"polar"`` actor head for eq. 8's (|v|, psi) actions: three outputs (s, u_x, u_y) give
-    ``a0 = tanh(s)`` and ``a1 = atan2(u_y, u_x) / pi``. Headings psi = -pi and +pi are the same
-    direction; a tanh on a1 must jump between them (a pursuer whose target is behind it), while
-    the direction vector (u_x, u_y) varies smoothly. (Ours: the paper does not say.)"""
-    return th.stack([th.tanh(x[..., 0]), th.atan2(x[..., 2], x[..., 1]) / math.pi], dim=-1)
-
-
-#: columns of the allocated target's relative position in the lower observation (eq. 7)
-TARGET_COLUMNS = slice(2, 4)
-
-
-def residual_action(obs: th.Tensor, correction: th.Tensor, speed_scale: float, heading_scale: float) -> th.Tensor:
-    """The ``"residual"`` actor head (ours): straight-line pursuit plus a bounded learned correction.
-
-    Straight-line pursuit (:class:`swarm_gym.policies.StraightLinePursuit`) heads at full speed
-    (``a0 = 1``) towards the allocated target, whose relative position is in the pursuer's own
-    observation (eq. 7, columns 2-3), so the result is still a decentralised policy
-    ``pi^i(z^i)``. With ``c = tanh(x)`` in [-1, 1]^2 the action is
-    ``a0 = clip(1 - speed_scale * c0, -1, 1)`` (c0 > 0 slows down; c0 < 0 stays at full speed, a
-    flat region that MADDPG's ``correction_penalty`` pulls the actor out of) and
-    ``a1 = wrap(psi_target / pi + heading_scale * c1)`` (the heading turned by at most
-    ``heading_scale * pi``). Rows without a target (or of frozen pursuers) get pursuit's
-    ``(-1, 0)``. A zero correction is exactly straight-line pursuit.
-
-    :param obs: (B, N, D) observations.
-    :param correction: (B, N, 2) in [-1, 1].
-    :return: (B, N, 2) actions in [-1, 1].
-    """
-    rel = obs[..., TARGET_COLUMNS]
-    has = (rel != 0.0).any(dim=-1)
-    psi = th.atan2(rel[..., 1], rel[..., 0]) / math.pi
-    a0 = th.clamp(1.0 - speed_scale * correction[..., 0], min=-1.0, max=1.0)
-    a1 = th.remainder(psi + heading_scale * correction[..., 1] + 1.0, 2.0) - 1.0
-    return th.where(has.unsqueeze(-1), th.stack([a0, a1], dim=-1),
-                    th.tensor([-1.0, 0.0], dtype=obs.dtype, device=obs.device))
-
-
-def relative_polar_features(a: th.Tensor, obs: th.Tensor) -> th.Tensor:
-    """Critic features of (|v|, psi) actions relative to the bearing beta of the allocated target
-    (eq. 7 columns 2-3; 0 without a target): (a0, cos(pi a1 - beta), sin(pi a1 - beta)). Ours: how
-    far a pursuer turns away from its target, directly, instead of an angle difference the critic
-    would have to compose from two inputs."""
-    rel = obs[..., TARGET_COLUMNS]
-    beta = th.atan2(rel[..., 1], rel[..., 0])
-    psi = math.pi * a[..., 1] - beta
-    return th.stack([a[..., 0], th.cos(psi), th.sin(psi)], dim=-1)
-
-
-def polar_features(a: th.Tensor) -> th.Tensor:
-    """Critic features of (|v|, psi) actions: (a0, cos(pi a1), sin(pi a1)), continuous across psi = +-pi."""
-    psi = math.pi * a[..., 1]
-    return th.stack([a[..., 0], th.cos(psi), th.sin(psi)], dim=-1)
 
 
 class MultiAgentActor(nn.Module):
@@ -267,7 +94,7 @@ class MultiAgentActor(nn.Module):
         for k, layer in enumerate(self.layers):
             x = layer.forward_t(x, groups)
             if k < len(self.layers) - 1:
-                x = _activate(self.activation, x)
+                x = activate(self.activation, x)
         return x.permute(2, 0, 1).float()
 
     def head(self, obs: th.Tensor, x: th.Tensor) -> th.Tensor:
@@ -282,33 +109,6 @@ class MultiAgentActor(nn.Module):
         """:param obs: (B, N, obs_dim). :param groups: (N,) or None (the training swarm's).
         :param dtype: matmul dtype (None: float32)."""
         return self.head(obs, self.raw(obs, groups, dtype))
-
-
-class _ScalarHead(th.autograd.Function):
-    """The critics' last layer ``q = w^T h + b`` (out = 1) on reduced-precision activations.
-
-    ``h`` (N, H, B) is bfloat16 and w, b are float32. The weighted sum ``w^T h`` is a bfloat16 matmul
-    (float32 accumulation, the result rounded to bfloat16: a relative error of at most 2^-9, the
-    order of the rounding already in h's own entries) and the bias is added in float32, so the output
-    (N, 1, B) is float32 and a constant part of Q carried by the bias is not rounded. The gradients
-    do not depend on that rounding: eq. 15's actor gradient is the same as with a float32 sum. It
-    replaces a float32 sum over h cast to float32, three full-size casts per update
-    (docs/performance.md). The backward forms ``dq/dh = w dq`` straight
-    in h's dtype (a bfloat16 matmul) instead of in float32 followed by a full-size cast."""
-
-    @staticmethod
-    def forward(ctx: Any, h: th.Tensor, w: th.Tensor, b: th.Tensor) -> th.Tensor:
-        ctx.save_for_backward(h, w)
-        return th.bmm(w.transpose(1, 2).to(h.dtype), h).to(w.dtype) + b.unsqueeze(-1)
-
-    @staticmethod
-    def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, ...]:
-        h, w = ctx.saved_tensors
-        g = grad.to(h.dtype)                                                     # (N, 1, B)
-        grad_h = th.bmm(w.to(h.dtype), g) if ctx.needs_input_grad[0] else None
-        grad_w = th.bmm(h, g.transpose(1, 2)).to(w.dtype) if ctx.needs_input_grad[1] else None
-        grad_b = grad.sum(-1) if ctx.needs_input_grad[2] else None
-        return grad_h, grad_w, grad_b
 
 
 class CentralCritic(nn.Module):
@@ -370,14 +170,14 @@ class CentralCritic(nn.Module):
 
     def _rest(self, h: th.Tensor) -> th.Tensor:
         """:param h: (I, H, B) first-layer pre-activations (compute dtype). :return: (B, I), float32
-        (the last layer's output is float32, see :class:`_ScalarHead`)."""
+        (the last layer's output is float32, see :class:`ScalarHead`)."""
         *hidden, last = self.layers[1:]
         for layer in hidden:
-            h = layer.forward_t(_activate(self.activation, h))
-        h = _activate(self.activation, h)
+            h = layer.forward_t(activate(self.activation, h))
+        h = activate(self.activation, h)
         if h.dtype == th.float32:
             return last.forward_t(h).squeeze(1).t()
-        return _ScalarHead.apply(h, last.weight, last.bias).squeeze(1).t()
+        return ScalarHead.apply(h, last.weight, last.bias).squeeze(1).t()
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """:param obs: (B, I, D). :param actions: (B, I, A). :return: Q^i for every i, (B, I)."""

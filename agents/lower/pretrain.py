@@ -24,8 +24,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
+from agents.lower.heads import polar_features
 from agents.lower.maddpg import MADDPG
-from agents.lower.policies import polar_features
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
@@ -267,7 +267,7 @@ def pretrain_lower(
     :param ability_obs: (I, 18) observations with rho_c and v_max.
     :param net_arch: hidden sizes of actors and critics (default [64, 64]).
     :param action_head: ``"residual"`` (default, ours: straight-line pursuit plus a learned bounded
-        correction, see :func:`~agents.lower.policies.residual_action`), ``"tanh"`` (the paper's
+        correction, see :func:`~agents.lower.heads.residual_action`), ``"tanh"`` (the paper's
         plain actor) or ``"polar"`` (see :class:`~agents.lower.policies.MADDPGPolicy`).
     :param model_kwargs: extra :class:`MADDPG` arguments, plus ``n_steps`` (n-step returns of the
         replay buffer); unset keys take the values of :data:`LOWER_MODEL_DEFAULTS` (lead warm
