@@ -16,7 +16,7 @@ Rows:
   ITM preset trains (the size-free masked Q-network [64, 64] above with the 5-member ensemble that
   sets H by eq. 21 once per round, MADDPG actors [64, 64] shared by ability level with the residual
   head below), through
-  the lean inference of :mod:`agents.inference.forward` (what :class:`HierarchicalPolicy` uses for SB3
+  the lean inference of :mod:`agents.inference` (what :class:`HierarchicalPolicy` uses for SB3
   models): decision time does not depend on the weights, so this row is measured even when no
   trained model is at hand.
 - ``uq_hrl_untrained_fixed_h``: the same with H fixed at 16 (no ensemble call).
@@ -95,7 +95,7 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
 
 def untrained_uq_hrl(config: ScenarioConfig) -> HierarchicalPolicy:
     """UQ-HRL's decision path with trained-shape random networks (built for V10, acting on
-    ``config``'s size), H from the ensemble (eq. 21), through the lean inference of :mod:`agents.inference.forward`."""
+    ``config``'s size), H from the ensemble (eq. 21), through the lean inference of :mod:`agents.inference`."""
     upper, lower = _untrained_models(ensemble=True)
     return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
 
@@ -180,7 +180,7 @@ def to_markdown(rows: list[dict[str, Any]], n_instances: int, seed: int, header:
         "Episodes end when decided, so Ti. per 300 steps scales each episode's Ti. to the full horizon; "
         "'paper / ours' compares the paper's UQ-HRL figure (desktop i7) with this row's Ti. per 300 steps. "
         "uq_hrl_untrained*: the UQ-HRL decision path with random weights in the trained shapes (timing only; "
-        "its W.R. means nothing); *_sb3 through SB3's predict, the others through agents.inference.forward.",
+        "its W.R. means nothing); *_sb3 through SB3's predict, the others through agents.inference.",
     ]
     speed = lean_speedups(rows)
     if speed:

@@ -1,4 +1,4 @@
-"""Lean inference (agents.inference.forward): numpy forwards equal SB3's deterministic predict; the faster
+"""Lean inference (agents.inference): numpy forwards equal SB3's deterministic predict; the faster
 observation builders of swarm_gym.observe give the same bytes as the straightforward ones."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from gymnasium import spaces
 from torch import nn
 
 from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
-from agents.inference.forward import (
+from agents.inference import (
     ActorForward,
     QNetForward,
     TorchActorForward,
@@ -332,7 +332,7 @@ def test_observations_are_byte_identical_to_the_reference(scenario: str, n_world
 def test_ensemble_vhat_equals_the_module_and_follows_its_statistics() -> None:
     import gymnasium as gym
 
-    from agents.inference.forward import EnsembleVHat, lean_vhat
+    from agents.inference import EnsembleVHat, lean_vhat
     from agents.upper import IMVEDQN
 
     th.manual_seed(0)

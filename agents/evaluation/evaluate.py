@@ -365,7 +365,7 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
     """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
 
     SB3's ``.zip`` unpickles on load: for trusted files only. The pickle-free forwards for
-    deployment are built from state-dict arrays by :mod:`agents.inference.forward`.
+    deployment are built from state-dict arrays by :mod:`agents.inference`.
     """
     if kind not in ("upper", "lower"):
         raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")

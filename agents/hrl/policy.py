@@ -20,7 +20,7 @@ the engine's (I, J), and whether a model accepts them is the model's business (t
 Q-network and the shared actors do).
 
 Models trained here (an ``IMVEDQN`` or its ``SwarmQPolicy``, a ``MADDPG`` or its policy) are called
-through :mod:`agents.inference.forward` by default (``lean=True``): their networks' forward passes without
+through :mod:`agents.inference` by default (``lean=True``): their networks' forward passes without
 SB3's ``predict`` wrapper, checked against the modules when the policy is built; the actions are
 SB3's deterministic ones to float32 rounding.
 
@@ -39,7 +39,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agents.inference.forward import lean_lower, lean_upper
+from agents.inference import lean_lower, lean_upper
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.lower import path_rewards
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation, nearest_neighbour, nearest_obstacle
@@ -113,7 +113,7 @@ class HierarchicalPolicy:
         reads it from ``lower.observation_space`` when the lower policy has one (else False).
     :param refresh_on_loss: also re-allocate a world as soon as an allocated evader leaves play
         (captured or arrived); off by default (the paper's fixed rounds of H steps).
-    :param lean: call an IMVEDQN's Q-network and a MADDPG's actors through :mod:`agents.inference.forward`
+    :param lean: call an IMVEDQN's Q-network and a MADDPG's actors through :mod:`agents.inference`
         (their forward passes in numpy, checked against the modules on a probe) instead of SB3's
         ``predict``: the same greedy / deterministic actions to float32 rounding, a fraction of the
         decision time. Other models and callables are called as given either way.
@@ -419,12 +419,12 @@ def ensemble_h_fn(model: Any, lean: bool = True) -> HFn:
     """H from an IMVEDQN's ensemble: eq. 21 applied to V-hat (eq. 20) of the round's last decision.
 
     :param model: an IMVEDQN built with ``use_ensemble=True`` (its ``upper_model`` and ``truncation``).
-    :param lean: compute V-hat with :class:`agents.inference.forward.EnsembleVHat` (numpy, checked against
+    :param lean: compute V-hat with :class:`agents.inference.EnsembleVHat` (numpy, checked against
         the module on a probe; the module's own ``uncertainty`` where it does not match).
     """
     import torch as th
 
-    from agents.inference.forward import lean_vhat
+    from agents.inference import lean_vhat
 
     if getattr(model, "upper_model", None) is None:
         raise ValueError("ensemble_h_fn needs an IMVEDQN with an ensemble (use_ensemble=True)")

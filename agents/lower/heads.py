@@ -7,7 +7,6 @@ import math
 
 import torch as th
 
-ACTION_HEADS = ("tanh", "polar", "residual")
 CRITIC_FEATURES = ("raw", "polar", "relative")
 
 

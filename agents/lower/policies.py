@@ -36,8 +36,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from agents.common.sharing import ACTION_HEADS, SHARE_MODES, actor_groups, n_actor_groups
 from agents.lower.heads import (
-    ACTION_HEADS,
     CRITIC_FEATURES,
     polar_action,
     polar_features,
@@ -46,8 +46,6 @@ from agents.lower.heads import (
 )
 from agents.lower.nn import TRAIN_DTYPES, ScalarHead, StackedLinear, activate, resolve_train_dtype
 from swarm_gym.validation import check_int
-
-SHARE_MODES = ("per_agent", "level", "all")
 
 
 class MultiAgentActor(nn.Module):
@@ -306,17 +304,10 @@ class MADDPGPolicy(BasePolicy):
     # ----------------------------------------------------------------------------------------
     def groups_for(self, n_agents: int) -> np.ndarray:
         """The actor group of each of ``n_agents`` pursuers (any swarm size in the shared modes)."""
-        if self.share_actor == "per_agent":
-            if n_agents != self.n_agents:
-                raise ValueError(f"share_actor='per_agent' has {self.n_agents} actors; got {n_agents} agents "
-                                 "(use share_actor='level' or 'all' to act on another swarm size)")
-            return np.arange(n_agents)
-        if self.share_actor == "level":
-            return np.arange(n_agents) % self.n_ability_levels
-        return np.zeros(n_agents, dtype=np.int64)
+        return actor_groups(self.share_actor, n_agents, self.n_ability_levels, self.n_agents)
 
     def _n_groups(self) -> int:
-        return {"per_agent": self.n_agents, "level": self.n_ability_levels, "all": 1}[self.share_actor]
+        return n_actor_groups(self.share_actor, self.n_agents, self.n_ability_levels)
 
     def _make_actor(self) -> MultiAgentActor:
         return MultiAgentActor(self.obs_dim, self.act_dim, self._actor_arch, self._n_groups(),
