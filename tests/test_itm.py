@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from agents.hrl.itm import ABLATIONS, ITMRun, make_config, train_itm
+from agents.hrl.config import ABLATIONS, make_config
+from agents.hrl.itm import ITMRun, train_itm
 from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
 
@@ -138,7 +139,7 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
 
 
 def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
-    from agents.hrl.itm import parse_overrides
+    from agents.hrl.config import parse_overrides
 
     got = parse_overrides(["outcome_reward=20", "round_path_weight=0.01", "cross_train_upper=false",
                            "lower_warm_start=pursuit"])

@@ -25,227 +25,35 @@ learning curve), ``tb/`` (TensorBoard), ``config.json``.
 from __future__ import annotations
 
 import argparse
-import csv
-import dataclasses
-import io
 import json
 import time
-from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import swarm_gym  # noqa: F401  (registers the envs)
+from agents.common import plots
+from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
+from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
 from agents.lower import MADDPG
-from agents.lower.buffers import MultiAgentReplayBuffer
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
 from agents.upper.pretrain import InstancePool
 from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
-from swarm_gym.validation import check_int
+
+__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "add_cli", "make_config", "parse_overrides",
+           "train_itm"]
 
 PHASES = ("upper", "lower", "cross", "done")
-
-
-@dataclass(frozen=True)
-class ITMConfig:
-    """Budgets and switches of one ITM run.
-
-    :param e_pu: E_pu, upper pre-training episodes (one allocation round each).
-    :param e_pl: E_pl, lower pre-training episodes (of every one of ``lower_envs`` worlds).
-    :param e_c: E_c, cross-training episodes.
-    :param n_instances: size of the pool of random training instances (the paper: 100).
-    :param lower_envs: batched worlds of the lower pre-training.
-    :param pretrain_upper: run phase 1 (False: the ITM/UL ablation).
-    :param pretrain_lower: run phase 2 (False: the ITM/LL ablation).
-    :param fixed_h: fix H (the paper's H = 13, 16, 19 ablation); None: adaptive (eq. 21).
-    :param use_imve: add the IMVE loss (eqs. 26-27) in cross-training.
-    :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
-        start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
-        and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
-    :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
-        (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
-        actors to it (see :func:`~agents.lower.pretrain.pretrain_lower`); ``"pursuit"`` clones
-        straight-line pursuit; None starts from random actors as the paper does (measured:
-        docs/experiments.md).
-    :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
-    :param lower_gradient_steps: gradient steps per lower update.
-    :param lower_noise: std of the lower layer's exploration noise in cross-training.
-    :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
-        it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
-        the pre-training rewards, only disturb the pre-trained allocation (docs/experiments.md); the
-        ensemble still learns and sets H, the lower layer still learns. The paper preset trains it.
-    :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
-        puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
-        magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
-        the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
-        Default 1 (the paper's); 1e-3 did not help (docs/experiments.md).
-    :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
-        (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; 1: the paper's).
-    :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the
-        pursuers (``SwarmHRLEnv``'s ``outcome_reward``; 0: the paper's eq. 22).
-    :param checkpoint_every: cross-training episodes between checkpoints.
-    :param upper_kwargs: IMVEDQN arguments for cross-training.
-    :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
-    :param ensemble: ensemble arguments.
-    :param overrides: ScenarioConfig overrides for every phase (e.g. ``max_steps``).
-    :param option_discount: ``"option"``: gamma^(k / H_base) for an option of k lower steps and 1
-        inside a round (semi-MDP); ``"decision"``: gamma per decision.
-    """
-
-    scenario: str = "V10"
-    e_pu: int = 300
-    e_pl: int = 20
-    e_c: int = 60
-    n_instances: int = 100
-    lower_envs: int = 8
-    pretrain_upper: bool = True
-    pretrain_lower: bool = True
-    fixed_h: int | None = None
-    use_imve: bool = True
-    upper_random_start: int = 150
-    lower_warm_start: str | None = "lead"
-    lower_train_freq: int = 8
-    lower_gradient_steps: int = 1
-    lower_noise: float = 0.05
-    cross_train_upper: bool = True
-    upper_reward_scale: float = 1.0
-    round_path_weight: float = 1.0
-    outcome_reward: float = 0.0
-    checkpoint_every: int = 5
-    option_discount: str = "decision"
-    overrides: dict[str, Any] = field(default_factory=dict)
-    upper_kwargs: dict[str, Any] = field(default_factory=lambda: dict(
-        learning_rate=1e-4, gamma=0.95, tau=1e-2, batch_size=120, buffer_size=50_000, learning_starts=120,
-        gradient_steps=1, exploration_initial_eps=0.2, exploration_final_eps=0.02, exploration_fraction=0.3,
-        imve_starts=20, ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[64, 64])))
-    truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=19.0, omega3=4.0, h_min=13, h_max=19))
-    ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
-
-    def __post_init__(self) -> None:
-        for name in ("e_pu", "e_pl", "e_c", "lower_envs", "lower_train_freq", "checkpoint_every"):
-            check_int(f"ITMConfig.{name}", getattr(self, name))
-        if self.fixed_h is not None:
-            check_int("ITMConfig.fixed_h", self.fixed_h)
-        if self.option_discount not in ("option", "decision"):
-            raise ValueError(f"ITMConfig.option_discount must be 'option' or 'decision', got {self.option_discount!r}")
-        resolve(self.scenario, **self.overrides)
-
-    def to_json(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self), default=list))
-
-
-PRESETS: dict[str, dict[str, Any]] = {
-    # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
-    "paper": dict(e_pu=300, e_pl=20, e_c=60),
-    # fits the demo's time on a 2-core machine
-    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, cross_train_upper=False),
-}
-ABLATIONS: dict[str, dict[str, Any]] = {
-    "none": {},
-    "ITM/UL": dict(pretrain_upper=False),
-    "ITM/LL": dict(pretrain_lower=False),
-    "ITM/UL&LL": dict(pretrain_upper=False, pretrain_lower=False),
-    "H13": dict(fixed_h=13),
-    "H16": dict(fixed_h=16),
-    "H19": dict(fixed_h=19),
-    "noIMVE": dict(use_imve=False),
-}
-
-
-def make_config(preset: str = "quick", ablation: str = "none", **overrides: Any) -> ITMConfig:
-    """An ITMConfig from a preset, an ablation and field overrides."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
-    if ablation not in ABLATIONS:
-        raise ValueError(f"unknown ablation {ablation!r}; choose from {sorted(ABLATIONS)}")
-    return ITMConfig(**{**PRESETS[preset], **ABLATIONS[ablation], **overrides})
-
-
-# --------------------------------------------------------------------------------------------
-class LowerCrossTrainer:
-    """The lower layer inside the options wrapper during cross-training (Algorithm 1, lines 15-17).
-
-    Acts as the embedded lower policy (the MADDPG actors plus Gaussian exploration noise) and as
-    the wrapper's ``lower_step_callback``: every lower step goes into a one-env multi-agent replay
-    buffer and the model takes ``gradient_steps`` updates every ``train_freq`` steps.
-
-    :param model: the MADDPG model.
-    :param train_freq: lower steps between updates.
-    :param gradient_steps: gradient steps per update.
-    :param noise_std: exploration noise (scaled actions); 0 for none.
-    :param buffer_size: replay capacity (lower steps).
-    :param seed: seed of the noise.
-    """
-
-    def __init__(self, model: MADDPG, train_freq: int = 8, gradient_steps: int = 1, noise_std: float = 0.05,
-                 buffer_size: int = 100_000, seed: int | None = None) -> None:
-        self.model = model
-        self.train_freq = train_freq
-        self.gradient_steps = gradient_steps
-        self.noise_std = noise_std
-        self.rng = np.random.default_rng(seed)
-        self.steps = 0
-        self.updates = 0
-        if not isinstance(model.replay_buffer, MultiAgentReplayBuffer) or model.replay_buffer.n_envs != 1:
-            model.replay_buffer = MultiAgentReplayBuffer(buffer_size, model.observation_space, model.action_space,
-                                                         device=model.device, n_envs=1)
-
-    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
-        action, _ = self.model.predict(obs, deterministic=True)
-        if self.noise_std > 0:
-            action = np.clip(action + self.rng.normal(0.0, self.noise_std, size=action.shape), -1.0, 1.0)
-        return action.astype(np.float32), None
-
-    def __call__(self, t: dict[str, Any]) -> None:
-        info = {"agent_rewards": t["agent_rewards"], "agent_active": t["agent_active"],
-                "TimeLimit.truncated": bool(t["truncated"] and not t["terminated"])}
-        self.model.replay_buffer.add(t["obs"][None], t["next_obs"][None], t["action"][None],
-                                     np.array([float(np.sum(t["agent_rewards"]))]),
-                                     np.array([bool(t["terminated"] or t["truncated"])]), [info])
-        self.steps += 1
-        self.model.num_timesteps += 1
-        if self.steps % self.train_freq == 0 and self.model.replay_buffer.size() >= self.model.batch_size:
-            self.model.train(self.gradient_steps, self.model.batch_size)
-            self.updates += self.gradient_steps
-
-
-class CrossTrainingCallback(BaseCallback):
-    """Stops after E_c episodes, records the learning curve, checkpoints every K episodes."""
-
-    def __init__(self, run: ITMRun, target_episodes: int) -> None:
-        super().__init__()
-        self.run = run
-        self.target = target_episodes
-        self._ep_return = 0.0
-
-    def _on_step(self) -> bool:
-        self._ep_return += float(np.asarray(self.locals["rewards"]).sum())
-        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
-            if not done:
-                continue
-            run = self.run
-            run.state["cross_episodes"] += 1
-            run.curve.append((run.state["cross_episodes"], self.num_timesteps, self._ep_return,
-                              float(info.get("is_success", False)), info.get("captures", 0), info.get("arrivals", 0)))
-            self.logger.record("hrl/episode_return", self._ep_return)
-            self.logger.dump(self.num_timesteps)          # one TensorBoard point per cross-training episode
-            self._ep_return = 0.0
-            if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
-                run.checkpoint()
-            if run.state["cross_episodes"] >= self.target:
-                return False
-        return True
 
 
 class ITMRun:
@@ -459,59 +267,14 @@ class ITMRun:
 
     def write_artifacts(self) -> None:
         """h_history.csv + h_over_time.png (Fig. 8), cross_curve.csv/png."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
         cb = self.ens_cb
         assert cb is not None
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(["upper_timestep", "H", "V_hat"])
-        w.writerows(cb.h_history)
-        atomic_write_text(self.out / "h_history.csv", buf.getvalue())
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(["episode", "upper_timestep", "return", "win", "captures", "arrivals"])
-        w.writerows(self.curve)
-        atomic_write_text(self.out / "cross_curve.csv", buf.getvalue())
-
-        fig, ax = plt.subplots(figsize=(6, 3.2))
-        if cb.h_history:
-            hist = np.asarray(cb.h_history, dtype=np.float64)
-            ax.plot(hist[:, 0], hist[:, 1], ".", ms=3, alpha=0.5, label="H per option")
-            k = max(1, len(hist) // 20)
-            csum = np.concatenate([[0.0], np.cumsum(hist[:, 1])])
-            lo = np.maximum(np.arange(len(hist)) - k + 1, 0)
-            trailing = (csum[1:] - csum[lo]) / (np.arange(len(hist)) - lo + 1)      # no edge artefacts
-            ax.plot(hist[:, 0], trailing, label=f"trailing mean of {k}")
-            ax.legend()
-        else:
-            h = self.config.fixed_h or 16
-            ax.axhline(h, label=f"fixed H = {h}")
-            ax.legend()
-        ax.set_xlabel("upper-layer step")
-        ax.set_ylabel("interaction step H")
-        ax.set_title(f"H during cross-training ({self.config.scenario})")
-        fig.tight_layout()
-        atomic_write(self.out / "h_over_time.png", lambda tmp: fig.savefig(tmp, dpi=120))
-        plt.close(fig)
-
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.2))
-        if self.curve:
-            c = np.asarray([row[:4] for row in self.curve], dtype=np.float64)
-            a1.plot(c[:, 0], c[:, 2], "o-", ms=3)
-            wins = np.cumsum(c[:, 3]) / np.arange(1, len(c) + 1)
-            a2.plot(c[:, 0], 100 * wins, "o-", ms=3)
-        a1.set_xlabel("cross-training episode")
-        a1.set_ylabel("episode return (eq. 22 summed)")
-        a2.set_xlabel("cross-training episode")
-        a2.set_ylabel("running win rate (%)")
-        fig.suptitle(f"Cross-training on {self.config.scenario}")
-        fig.tight_layout()
-        atomic_write(self.out / "cross_curve.png", lambda tmp: fig.savefig(tmp, dpi=120))
-        plt.close(fig)
+        plots.write_csv(self.out / "h_history.csv", ["upper_timestep", "H", "V_hat"], cb.h_history)
+        plots.write_csv(self.out / "cross_curve.csv", ["episode", "upper_timestep", "return", "win", "captures",
+                                                       "arrivals"], self.curve)
+        plots.save_h_over_time(self.out / "h_over_time.png", cb.h_history, self.config.fixed_h or 16,
+                               self.config.scenario)
+        plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
 
 
 def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
@@ -523,25 +286,6 @@ def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "non
     config = make_config(preset, ablation, scenario=scenario, **overrides)
     run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
     return run.run(resume=resume, until_episodes=until_episodes)
-
-
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``["e_c=10", "outcome_reward=20", "cross_train_upper=false"]`` -> ITMConfig overrides; values
-    are JSON (numbers, true/false, null, lists, objects), anything else a string."""
-    names = {f.name for f in fields(ITMConfig)}
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        if key in ("scenario",) or key not in names:
-            raise ValueError(f"--set {key}: not an ITMConfig field; choose from {sorted(names - {'scenario'})}")
-        try:
-            out[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            out[key] = raw
-    return out
 
 
 def _cli(args: argparse.Namespace) -> int:

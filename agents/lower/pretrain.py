@@ -10,8 +10,6 @@ set of instances and reports the mean path reward (eq. 13) and collisions per ep
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import os
 from collections.abc import Callable
@@ -24,6 +22,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
+from agents.common import plots
 from agents.lower.heads import polar_features
 from agents.lower.maddpg import MADDPG
 from swarm_gym.constants import EVAL_SEED
@@ -152,34 +151,10 @@ class EpisodeCurveCallback(BaseCallback):
 
 def save_learning_curve(rows: list[tuple[int, float, float, float]], out_dir: Path, window: int = 8) -> Path:
     """Write ``learning_curve.csv`` and ``learning_curve.png`` (the paper's Fig. 4b)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(["episode", "timesteps", "episode_return", "collisions", "captures"])
-    for k, row in enumerate(rows):
-        w.writerow([k + 1, *row])
-    atomic_write_text(out_dir / "learning_curve.csv", buf.getvalue())
-    png_path = out_dir / "learning_curve.png"
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    if rows:
-        ret = np.array([r[1] for r in rows])
-        ep = np.arange(1, len(ret) + 1)
-        ax.plot(ep, ret, alpha=0.3, color="tab:blue", label="episode")
-        if len(ret) >= window:
-            smooth = np.convolve(ret, np.ones(window) / window, mode="valid")
-            ax.plot(ep[window - 1:], smooth, color="tab:blue", label=f"mean of {window}")
-        ax.legend()
-    ax.set_xlabel("episode")
-    ax.set_ylabel("path reward (eq. 13, sum)")
-    ax.set_title("Lower-layer pre-training (Fig. 4b)")
-    fig.tight_layout()
-    atomic_write(png_path, lambda tmp: fig.savefig(tmp, dpi=120))
-    plt.close(fig)
-    return png_path
+    header = ["episode", "timesteps", "episode_return", "collisions", "captures"]
+    plots.write_csv(out_dir / "learning_curve.csv", header, [[k + 1, *row] for k, row in enumerate(rows)])
+    return plots.save_learning_curve(out_dir / "learning_curve.png", [r[1] for r in rows], window,
+                                     "path reward (eq. 13, sum)", "Lower-layer pre-training (Fig. 4b)")
 
 
 def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit_updates: int = 1500,

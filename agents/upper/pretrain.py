@@ -16,7 +16,6 @@ CLI: ``swarm-hrl pretrain-upper --scenario V10 --episodes 300 --out runs/upper``
 from __future__ import annotations
 
 import argparse
-import csv
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,7 @@ import torch as th
 from stable_baselines3.common.monitor import Monitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
+from agents.common import plots
 from agents.upper import IMVEDQN
 from agents.upper.solvers import solve_exact, solve_greedy, solve_random
 from swarm_gym import rewards as R
@@ -68,37 +68,15 @@ class InstancePool(gym.Wrapper):
 
 def save_learning_curve(returns: np.ndarray, path: str | Path, window: int = 20, title: str = "") -> None:
     """Fig. 4(a): episode return (eq. 4 summed over the round) per episode, moving mean +- std; PNG + CSV."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
     r = np.asarray(returns, dtype=np.float64)
     if r.ndim != 1 or r.size == 0:
         raise ValueError(f"returns must be a non-empty 1-D array, got shape {r.shape}")
     w = max(1, min(window, r.size))
-    mean = np.array([r[max(0, k - w + 1): k + 1].mean() for k in range(r.size)])
-    std = np.array([r[max(0, k - w + 1): k + 1].std() for k in range(r.size)])
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ep = np.arange(1, r.size + 1)
-    ax.plot(ep, mean, label=f"mean of last {w}")
-    ax.fill_between(ep, mean - std, mean + std, alpha=0.3)
-    ax.set_xlabel("episode")
-    ax.set_ylabel("episode return (eq. 4)")
-    ax.set_title(title or "Upper-layer pre-training (target allocation)")
-    ax.legend()
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
-    plt.close(fig)
-
-    def write_csv(tmp: str) -> None:
-        with open(tmp, "w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(["episode", "return", "moving_mean", "moving_std"])
-            wr.writerows(zip(ep, r, mean, std, strict=True))
-
-    atomic_write(path.with_suffix(".csv"), write_csv)
+    mean, std = plots.trailing_mean_std(r, w)
+    plots.save_learning_curve(path, r, w, "episode return (eq. 4)",
+                              title or "Upper-layer pre-training (target allocation)")
+    plots.write_csv(Path(path).with_suffix(".csv"), ["episode", "return", "moving_mean", "moving_std"],
+                    zip(np.arange(1, r.size + 1), r, mean, std, strict=True))
 
 
 def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, n_instances: int = 100,

@@ -1,0 +1,146 @@
+"""The configuration of an ITM run (Algorithm 1): one typed field per budget and switch, presets
+and ablations, and ``KEY=VALUE`` overrides from the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from swarm_gym.scenario import resolve
+from swarm_gym.validation import check_int
+
+
+@dataclass(frozen=True)
+class ITMConfig:
+    """Budgets and switches of one ITM run.
+
+    :param e_pu: E_pu, upper pre-training episodes (one allocation round each).
+    :param e_pl: E_pl, lower pre-training episodes (of every one of ``lower_envs`` worlds).
+    :param e_c: E_c, cross-training episodes.
+    :param n_instances: size of the pool of random training instances (the paper: 100).
+    :param lower_envs: batched worlds of the lower pre-training.
+    :param pretrain_upper: run phase 1 (False: the ITM/UL ablation).
+    :param pretrain_lower: run phase 2 (False: the ITM/LL ablation).
+    :param fixed_h: fix H (the paper's H = 13, 16, 19 ablation); None: adaptive (eq. 21).
+    :param use_imve: add the IMVE loss (eqs. 26-27) in cross-training.
+    :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
+        start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
+        and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
+    :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
+        (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
+        actors to it (see :func:`~agents.lower.pretrain.pretrain_lower`); ``"pursuit"`` clones
+        straight-line pursuit; None starts from random actors as the paper does (measured:
+        docs/experiments.md).
+    :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
+    :param lower_gradient_steps: gradient steps per lower update.
+    :param lower_noise: std of the lower layer's exploration noise in cross-training.
+    :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
+        it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
+        the pre-training rewards, only disturb the pre-trained allocation (docs/experiments.md); the
+        ensemble still learns and sets H, the lower layer still learns. The paper preset trains it.
+    :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
+        puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
+        magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
+        the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
+        Default 1 (the paper's); 1e-3 did not help (docs/experiments.md).
+    :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
+        (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; 1: the paper's).
+    :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the
+        pursuers (``SwarmHRLEnv``'s ``outcome_reward``; 0: the paper's eq. 22).
+    :param checkpoint_every: cross-training episodes between checkpoints.
+    :param upper_kwargs: IMVEDQN arguments for cross-training.
+    :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
+    :param ensemble: ensemble arguments.
+    :param overrides: ScenarioConfig overrides for every phase (e.g. ``max_steps``).
+    :param option_discount: ``"option"``: gamma^(k / H_base) for an option of k lower steps and 1
+        inside a round (semi-MDP); ``"decision"``: gamma per decision.
+    """
+
+    scenario: str = "V10"
+    e_pu: int = 300
+    e_pl: int = 20
+    e_c: int = 60
+    n_instances: int = 100
+    lower_envs: int = 8
+    pretrain_upper: bool = True
+    pretrain_lower: bool = True
+    fixed_h: int | None = None
+    use_imve: bool = True
+    upper_random_start: int = 150
+    lower_warm_start: str | None = "lead"
+    lower_train_freq: int = 8
+    lower_gradient_steps: int = 1
+    lower_noise: float = 0.05
+    cross_train_upper: bool = True
+    upper_reward_scale: float = 1.0
+    round_path_weight: float = 1.0
+    outcome_reward: float = 0.0
+    checkpoint_every: int = 5
+    option_discount: str = "decision"
+    overrides: dict[str, Any] = field(default_factory=dict)
+    upper_kwargs: dict[str, Any] = field(default_factory=lambda: dict(
+        learning_rate=1e-4, gamma=0.95, tau=1e-2, batch_size=120, buffer_size=50_000, learning_starts=120,
+        gradient_steps=1, exploration_initial_eps=0.2, exploration_final_eps=0.02, exploration_fraction=0.3,
+        imve_starts=20, ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[64, 64])))
+    truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=19.0, omega3=4.0, h_min=13, h_max=19))
+    ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
+
+    def __post_init__(self) -> None:
+        for name in ("e_pu", "e_pl", "e_c", "lower_envs", "lower_train_freq", "checkpoint_every"):
+            check_int(f"ITMConfig.{name}", getattr(self, name))
+        if self.fixed_h is not None:
+            check_int("ITMConfig.fixed_h", self.fixed_h)
+        if self.option_discount not in ("option", "decision"):
+            raise ValueError(f"ITMConfig.option_discount must be 'option' or 'decision', got {self.option_discount!r}")
+        resolve(self.scenario, **self.overrides)
+
+    def to_json(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self), default=list))
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
+    "paper": dict(e_pu=300, e_pl=20, e_c=60),
+    # fits the demo's time on a 2-core machine
+    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, cross_train_upper=False),
+}
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "none": {},
+    "ITM/UL": dict(pretrain_upper=False),
+    "ITM/LL": dict(pretrain_lower=False),
+    "ITM/UL&LL": dict(pretrain_upper=False, pretrain_lower=False),
+    "H13": dict(fixed_h=13),
+    "H16": dict(fixed_h=16),
+    "H19": dict(fixed_h=19),
+    "noIMVE": dict(use_imve=False),
+}
+
+
+def make_config(preset: str = "quick", ablation: str = "none", **overrides: Any) -> ITMConfig:
+    """An ITMConfig from a preset, an ablation and field overrides."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+    if ablation not in ABLATIONS:
+        raise ValueError(f"unknown ablation {ablation!r}; choose from {sorted(ABLATIONS)}")
+    return ITMConfig(**{**PRESETS[preset], **ABLATIONS[ablation], **overrides})
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["e_c=10", "outcome_reward=20", "cross_train_upper=false"]`` -> ITMConfig overrides; values
+    are JSON (numbers, true/false, null, lists, objects), anything else a string."""
+    names = {f.name for f in fields(ITMConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        if key in ("scenario",) or key not in names:
+            raise ValueError(f"--set {key}: not an ITMConfig field; choose from {sorted(names - {'scenario'})}")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
