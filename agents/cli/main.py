@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.common.cli import run_parsed
 from swarm_gym.constants import EVAL_SEED
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
@@ -200,9 +201,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError:                     # the scripted commands need no torch
         pass
     np.set_printoptions(precision=4, suppress=True)
-    args = build_parser().parse_args(argv)
-    result = args.func(args)
-    return result if isinstance(result, int) else 0
+    parser = build_parser()
+    return run_parsed(parser, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.common.cli import subcommand_main
 from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
@@ -443,13 +444,10 @@ def run_cli(args: argparse.Namespace) -> ComparisonTable:
     return table
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="swarm-hrl")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_cli(sub)
-    args = parser.parse_args(argv)
-    args.func(args)
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m agents.evaluation.evaluate ARGS`` = ``swarm-hrl eval ARGS``."""
+    return subcommand_main(add_cli, "eval", argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
+from agents.common.cli import subcommand_main
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
 from agents.lower import MADDPG
@@ -50,7 +51,7 @@ from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
 
-__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "add_cli", "make_config", "parse_overrides",
+__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "add_cli", "main", "make_config", "parse_overrides",
            "train_itm"]
 
 PHASES = ("upper", "lower", "cross", "done")
@@ -311,3 +312,12 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.hrl.itm ARGS`` = ``swarm-hrl train ARGS``."""
+    return subcommand_main(add_cli, "train", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -23,6 +23,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
 from agents.common import plots
+from agents.common.cli import subcommand_main
 from agents.lower.heads import polar_features
 from agents.lower.maddpg import MADDPG
 from swarm_gym.constants import EVAL_SEED
@@ -442,11 +443,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.lower.pretrain")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_cli(sub)
-    args = parser.parse_args(argv)
-    return int(args.func(args))
+    """``python -m agents.lower.pretrain ARGS`` = ``swarm-hrl pretrain-lower ARGS``."""
+    return subcommand_main(add_cli, "pretrain-lower", argv)
 
 
 if __name__ == "__main__":

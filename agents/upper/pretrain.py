@@ -26,6 +26,7 @@ from stable_baselines3.common.monitor import Monitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
+from agents.common.cli import subcommand_main
 from agents.upper import IMVEDQN
 from agents.upper.solvers import solve_exact, solve_greedy, solve_random
 from swarm_gym import rewards as R
@@ -212,15 +213,10 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cli)
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="pretrain-upper")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_cli(sub)
-    args = parser.parse_args(["pretrain-upper", *(argv or [])])
-    args.func(args)
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.upper.pretrain ARGS`` = ``swarm-hrl pretrain-upper ARGS``."""
+    return subcommand_main(add_cli, "pretrain-upper", argv)
 
 
 if __name__ == "__main__":
-    import sys
-
-    main(sys.argv[1:])
+    raise SystemExit(main())
