@@ -42,9 +42,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation.evaluate import EVAL_SEED, SCRIPTED, evaluate, hierarchical_from_paths
+from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
+from agents.evaluation.scripted import SCRIPTED
 from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, ensemble_h_fn
 from bench._common import environment_lines, markdown_table, set_threads, write_result
+from swarm_gym.constants import EVAL_SEED
 from swarm_gym.scenario import ScenarioConfig, preset
 
 SIZES = ("V10", "V15", "V20", "V25", "V30", "V35")

@@ -10,19 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from agents.evaluation.evaluate import (
-    EVAL_SEED,
-    SCRIPTED,
-    add_cli,
-    build_policies,
-    compare,
-    evaluate,
-    instance_seeds,
-    mean_sem,
-    nearest_chase_policy,
-    scripted_policy,
-    wilson_interval,
-)
+from agents.evaluation.evaluate import EVAL_SEED, add_cli, build_policies, compare, evaluate, instance_seeds
+from agents.evaluation.scripted import SCRIPTED, nearest_chase_policy, scripted_policy
+from agents.evaluation.stats import mean_sem, wilson_interval
 from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv, SwarmPathEnv

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from agents.evaluation.evaluate import evaluate, greedy_pursuit_policy
+from agents.evaluation.evaluate import evaluate
+from agents.evaluation.scripted import greedy_pursuit_policy
 from agents.hrl.policy import HierarchicalPolicy, run_episode
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv

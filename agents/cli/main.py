@@ -72,7 +72,7 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
     """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities, allocation)``;
     default: greedy pursuit) and write ``episode.gif`` and ``trajectory.png`` (Fig. 6 style) into ``out``."""
     from agents.evaluation import figures
-    from agents.evaluation.evaluate import greedy_pursuit_policy
+    from agents.evaluation.scripted import greedy_pursuit_policy
     from swarm_gym import render
     from swarm_gym.engine import ONGOING, SwarmEngine
     from swarm_gym.scenario import preset
@@ -125,7 +125,8 @@ def uq_hrl_policy(itm_dir: Path) -> Any:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from agents.evaluation.evaluate import compare, scripted_policy
+    from agents.evaluation.evaluate import compare
+    from agents.evaluation.scripted import scripted_policy
     from agents.hrl.itm import train_itm
 
     start = time.perf_counter()
