@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
-from agents.lower.pretrain import evaluate_lower, paired_difference, pretrain_lower
+from agents.evaluation.lower import evaluate_lower
+from agents.evaluation.stats import paired_difference
+from agents.lower.pretrain import pretrain_lower
 from swarm_gym.policies import StraightLinePursuit
 
 

@@ -24,8 +24,9 @@ import time
 
 import torch as th
 
+from agents.evaluation.lower import compare_with_pursuit
 from agents.lower import MADDPG
-from agents.lower.pretrain import compare_with_pursuit, pretrain_lower
+from agents.lower.pretrain import pretrain_lower
 
 
 def main(argv: list[str] | None = None) -> int:

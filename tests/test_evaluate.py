@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from agents.evaluation.evaluate import EVAL_SEED, add_cli, build_policies, compare, evaluate, instance_seeds
+from agents.cli.eval import add_cli
+from agents.evaluation.evaluate import EVAL_SEED, build_policies, compare, evaluate, instance_seeds
 from agents.evaluation.scripted import SCRIPTED, nearest_chase_policy, scripted_policy
 from agents.evaluation.stats import mean_sem, wilson_interval
 from agents.hrl.policy import HierarchicalPolicy

@@ -349,7 +349,7 @@ def test_reward_scale_multiplies_the_reward_term_of_the_target() -> None:
 
 
 def test_paired_difference_hand_checked() -> None:
-    from agents.lower.pretrain import paired_difference
+    from agents.evaluation.stats import paired_difference
 
     m, se = paired_difference(np.array([3.0, 5.0, 4.0]), np.array([1.0, 2.0, 3.0]))
     # d = (2, 3, 1): mean 2, sample std 1, se 1 / sqrt(3)

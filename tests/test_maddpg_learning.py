@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch as th
 
+from agents.evaluation.lower import evaluate_lower
 from agents.lower import MADDPG
-from agents.lower.pretrain import evaluate_lower
 from swarm_gym.envs.path import SwarmPathVecEnv
 from swarm_gym.policies import StraightLinePursuit
 

@@ -7,15 +7,10 @@ import numpy as np
 import pytest
 
 import swarm_gym  # noqa: F401
+from agents.cli.pretrain_upper import add_cli
+from agents.evaluation.upper import allocation_table, evaluate_allocation, instance_engine
 from agents.upper import IMVEDQN
-from agents.upper.pretrain import (
-    InstancePool,
-    add_cli,
-    allocation_table,
-    evaluate_allocation,
-    instance_engine,
-    pretrain_upper,
-)
+from agents.upper.pretrain import InstancePool, pretrain_upper
 from agents.upper.solvers import allocation_value, solve_bruteforce, solve_exact, solve_greedy, solve_random
 from swarm_gym.observe import capture_matrix
 from swarm_gym.scenario import ScenarioConfig

@@ -31,10 +31,10 @@ from swarm_gym.constants import EVAL_SEED
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
-    "pretrain-lower": "agents.lower.pretrain",
-    "pretrain-upper": "agents.upper.pretrain",
-    "train": "agents.hrl.itm",
-    "eval": "agents.evaluation.evaluate",
+    "pretrain-lower": "agents.cli.pretrain_lower",
+    "pretrain-upper": "agents.cli.pretrain_upper",
+    "train": "agents.cli.train",
+    "eval": "agents.cli.eval",
 }
 #: the subcommands that this module adds itself
 BUILTIN_SUBCOMMANDS = ("demo", "calibrate")

@@ -30,20 +30,18 @@ The default base seed is :data:`EVAL_SEED`, so "the 100 V10 instances" are alway
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.common.cli import subcommand_main
-from agents.evaluation.scripted import SCRIPTED, scripted_policy
+from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.stats import Z95, mean_sem, wilson_interval
 from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.constants import EVAL_SEED
@@ -270,13 +268,6 @@ def hierarchical_from_paths(upper: str | None, lower: str | None, interaction_st
     return HierarchicalPolicy(up, lo, interaction_step=interaction_step)
 
 
-def _split_names(text: str) -> list[str]:
-    names = [s.strip() for s in text.split(",") if s.strip()]
-    if not names:
-        raise ValueError("--policies names no policy")
-    return names
-
-
 def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
                    interaction_step: int = 16) -> dict[str, SwarmPolicy]:
     """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
@@ -292,41 +283,3 @@ def build_policies(names: Iterable[str], upper: str | None = None, lower: str | 
     if (upper or lower) and "uq_hrl" not in out:
         out["uq_hrl"] = hierarchical_from_paths(upper, lower, interaction_step)
     return out
-
-
-def add_cli(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``eval`` subcommand to an ``argparse`` subparsers object (``swarm-hrl eval ...``)."""
-    p = subparsers.add_parser("eval", help="evaluate policies on a fixed instance set (Re., Ti., W.R.)")
-    p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
-    p.add_argument("--n-instances", type=int, default=100)
-    p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
-    p.add_argument("--policies", default="stand_still,nearest_chase,greedy_pursuit,greedy_lead",
-                   help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
-    p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
-    p.add_argument("--lower", default=None, help="lower-layer model (.zip)")
-    p.add_argument("--interaction-step", type=int, default=16, help="fixed H for uq_hrl")
-    p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
-    p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
-    p.set_defaults(func=run_cli)
-    return p
-
-
-def run_cli(args: argparse.Namespace) -> ComparisonTable:
-    import torch as th
-
-    th.set_num_threads(1)
-    policies = build_policies(_split_names(args.policies), args.upper, args.lower, args.interaction_step)
-    table = compare(policies, args.scenario, args.n_instances, args.seed, batched=not args.per_episode,
-                    out=args.out)
-    print(f"torch threads: {th.get_num_threads()}")
-    print(table.markdown())
-    return table
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m agents.evaluation.evaluate ARGS`` = ``swarm-hrl eval ARGS``."""
-    return subcommand_main(add_cli, "eval", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -24,7 +24,6 @@ learning curve), ``tb/`` (TensorBoard), ``config.json``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -40,7 +39,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
-from agents.common.cli import subcommand_main
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
 from agents.lower import MADDPG
@@ -51,7 +49,7 @@ from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
 
-__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "add_cli", "main", "make_config", "parse_overrides",
+__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "make_config", "parse_overrides",
            "train_itm"]
 
 PHASES = ("upper", "lower", "cross", "done")
@@ -287,37 +285,3 @@ def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "non
     config = make_config(preset, ablation, scenario=scenario, **overrides)
     run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
     return run.run(resume=resume, until_episodes=until_episodes)
-
-
-def _cli(args: argparse.Namespace) -> int:
-    run = train_itm(args.scenario, args.preset, args.ablation, args.seed, args.out, resume=args.resume,
-                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
-                    **parse_overrides(args.set))
-    print(json.dumps(run.state, indent=2))
-    return 0
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train")
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--preset", default="quick", choices=sorted(PRESETS))
-    p.add_argument("--ablation", default="none", choices=sorted(ABLATIONS))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/itm")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--until-episodes", type=int, default=None,
-                   help="stop cross-training after this many episodes in all (resume later with --resume)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--verbose", type=int, default=0)
-    p.set_defaults(func=_cli)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.hrl.itm ARGS`` = ``swarm-hrl train ARGS``."""
-    return subcommand_main(add_cli, "train", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,15 +1,14 @@
-"""Lower-layer pre-training (Algorithm 1, lines 6-11) and evaluation on SwarmPath-v0.
+"""Lower-layer pre-training (Algorithm 1, lines 6-11) on SwarmPath-v0.
 
 ``pretrain_lower`` trains MADDPG for E_pl episodes of T_l = 300 steps on a scenario with the
 greedy allocator (eq. 43) and writes the model (``.zip``), the learning curve (the paper's
-Fig. 4b, PNG and CSV) and TensorBoard logs. ``evaluate_lower`` runs any lower policy on a fixed
-set of instances and reports the mean path reward (eq. 13) and collisions per episode;
-``swarm-hrl pretrain-lower`` is the CLI entry.
+Fig. 4b, PNG and CSV) and TensorBoard logs. :func:`agents.evaluation.lower.evaluate_lower` runs
+any lower policy on fixed instances; ``swarm-hrl pretrain-lower`` (:mod:`agents.cli.pretrain_lower`)
+is the CLI entry.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from collections.abc import Callable
@@ -23,10 +22,8 @@ from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
 from agents.common import plots
-from agents.common.cli import subcommand_main
 from agents.lower.heads import polar_features
 from agents.lower.maddpg import MADDPG
-from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
 from swarm_gym.validation import check_int
@@ -54,7 +51,8 @@ PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise
                                           correction_penalty=0.0, n_steps=1, gamma=0.99)
 
 
-def _make_vec_env(scenario: str, n_envs: int, seed: int | None, ability_obs: bool, **overrides: Any):
+def make_vec_env(scenario: str, n_envs: int, seed: int | None, ability_obs: bool, **overrides: Any):
+    """A SwarmPathVecEnv of ``n_envs`` batched worlds (training and evaluation build theirs alike)."""
     from swarm_gym.envs.path import SwarmPathVecEnv
 
     return SwarmPathVecEnv(n_envs, scenario=scenario, ability_obs=ability_obs, seed=seed, **overrides)
@@ -67,72 +65,6 @@ def as_policy(policy: Any) -> LowerPolicy:
     if callable(policy):
         return policy
     raise ValueError(f"policy must be callable or have predict(), got {type(policy).__name__}")
-
-
-def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
-                   ability_obs: bool = False, per_instance: bool = False, **overrides: Any) -> dict[str, Any]:
-    """Run ``policy`` on ``n_instances`` fixed instances (instance b seeded ``seed + b``), one
-    episode each, all worlds batched in one engine.
-
-    :return: ``path_reward`` (mean over episodes of the episode's summed eq. 13 over pursuers and
-        steps), ``path_reward_step`` (mean eq. 13 per active pursuer-step), ``collisions``,
-        ``captures``, ``arrivals`` (per episode), ``win_rate`` and ``steps`` (mean length); with
-        ``per_instance`` also ``instance_path_reward`` and ``instance_collisions`` arrays (n,) for
-        paired comparisons on the same instances.
-    """
-    check_int("n_instances", n_instances)
-    act = as_policy(policy)
-    env = _make_vec_env(scenario, n_instances, seed, ability_obs, **overrides)
-    obs = env.reset()
-    n = n_instances
-    running = np.ones(n, dtype=bool)
-    ret = np.zeros(n)
-    agent_steps = np.zeros(n)
-    length = np.zeros(n)
-    final: dict[str, np.ndarray] = {k: np.zeros(n) for k in ("collisions", "captures", "arrivals", "win")}
-    while running.any():
-        active = np.any(obs != 0.0, axis=-1)  # frozen pursuers' rows are zeros
-        action = np.asarray(act(obs), dtype=np.float32).reshape(env.num_envs, *env.action_space.shape)
-        obs, rewards, dones, infos = env.step(action)
-        ret += rewards * running
-        agent_steps += active.sum(axis=1) * running
-        length += running
-        for b in np.nonzero(dones & running)[0]:  # loop over finished worlds, not agents
-            info = infos[b]
-            final["collisions"][b] = info["collisions"]
-            final["captures"][b] = info["captures"]
-            final["arrivals"][b] = info["arrivals"]
-            final["win"][b] = float(info.get("is_success", False))
-        running &= ~dones
-    env.close()
-    if not np.all(np.isfinite(ret)):
-        raise ValueError("evaluation returned a non-finite path reward")
-    out: dict[str, Any] = {
-        "path_reward": float(ret.mean()),
-        "path_reward_std": float(ret.std()),
-        "path_reward_step": float(ret.sum() / max(agent_steps.sum(), 1.0)),
-        "collisions": float(final["collisions"].mean()),
-        "captures": float(final["captures"].mean()),
-        "arrivals": float(final["arrivals"].mean()),
-        "win_rate": float(final["win"].mean()),
-        "steps": float(length.mean()),
-    }
-    if per_instance:
-        out["instance_path_reward"] = ret.copy()
-        out["instance_collisions"] = final["collisions"].copy()
-    return out
-
-
-def comparison_table(results: dict[str, dict[str, float]], n_instances: int, scenario: str) -> str:
-    """A Markdown table of :func:`evaluate_lower` results, one row per policy."""
-    lines = [f"Lower policies on {n_instances} fixed {scenario} instances (greedy allocator), per episode:", "",
-             "| policy | path reward (eq. 13, sum) | path reward / pursuer-step | collisions | captures | "
-             "arrivals | win rate |",
-             "|---|---|---|---|---|---|---|"]
-    for name, r in results.items():
-        lines.append(f"| {name} | {r['path_reward']:.1f} +- {r['path_reward_std']:.1f} | {r['path_reward_step']:.3f} "
-                     f"| {r['collisions']:.2f} | {r['captures']:.2f} | {r['arrivals']:.2f} | {r['win_rate']:.2f} |")
-    return "\n".join(lines)
 
 
 class EpisodeCurveCallback(BaseCallback):
@@ -267,7 +199,7 @@ def pretrain_lower(
     th.set_num_threads(1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    env = VecMonitor(_make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
+    env = VecMonitor(make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
     defaults = LOWER_MODEL_DEFAULTS if warm_start == "lead" else PURSUIT_MODEL_DEFAULTS
@@ -317,135 +249,3 @@ def pretrain_lower(
                 model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)})
     atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
     return model
-
-
-def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    """Mean and standard error of ``a - b`` over paired instances (both (n,), n >= 2)."""
-    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
-    if d.ndim != 1 or d.size < 2:
-        raise ValueError(f"paired arrays must have shape (n,) with n >= 2, got {d.shape}")
-    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))
-
-
-def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
-                         ability_obs: bool = False, return_results: bool = False,
-                         **overrides: Any) -> str | tuple[str, dict[str, Any]]:
-    """The table of docs/experiments.md: the learned lower policy against straight-line pursuit (and the lead-pursuit
-    teacher of the default warm start) on fixed instances, followed by the paired differences
-    (learned minus pursuit, and learned minus the teacher, same instances) of the path reward
-    (eq. 13, sum per episode; higher is better) and of the collisions per episode (lower is better),
-    each as mean +- standard error with its z = mean / se.
-
-    :param return_results: also return the :func:`evaluate_lower` results and the differences
-        against pursuit (``"differences"``) and against the teacher (``"differences_teacher"``).
-    """
-    results = {
-        "straight-line pursuit": evaluate_lower(StraightLinePursuit(), scenario, n_instances, seed, ability_obs,
-                                                per_instance=True, **overrides),
-        "lead pursuit (scripted teacher)": evaluate_lower(LeadPursuit(), scenario, n_instances, seed, ability_obs,
-                                                          per_instance=True, **overrides),
-        "MADDPG (pre-trained)": evaluate_lower(model, scenario, n_instances, seed, ability_obs, per_instance=True,
-                                               **overrides),
-    }
-    learned = results["MADDPG (pre-trained)"]
-    out: dict[str, Any] = {"results": results}
-    lines = [comparison_table(results, n_instances, scenario)]
-    for key, ref, name in (("differences", "straight-line pursuit", "pursuit"),
-                           ("differences_teacher", "lead pursuit (scripted teacher)", "the lead-pursuit teacher")):
-        diffs = {k: paired_difference(learned[f"instance_{k}"], results[ref][f"instance_{k}"])
-                 for k in ("path_reward", "collisions")}
-        out[key] = diffs
-        lines += ["", f"Paired difference, MADDPG minus {name} on the same {n_instances} instances (mean +- s.e.):", ""]
-        for k, label in (("path_reward", "path reward (sum, higher is better)"),
-                         ("collisions", "collisions per episode (lower is better)")):
-            m, se = diffs[k]
-            lines.append(f"- {label}: {m:+.1f} +- {se:.1f} (z = {m / max(se, 1e-12):+.1f})")
-    text = "\n".join(lines)
-    if return_results:
-        return text, out
-    return text
-
-
-def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
-    kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
-              actor_warmup_updates=args.actor_warmup_updates)
-    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty", "anchor_weight", "gamma",
-                 "n_steps"):
-        value = getattr(args, name)
-        if value is not None:
-            kw[name] = value
-    return kw
-
-
-def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
-    if args.paper:
-        args.action_head = "tanh"
-        args.warm_start = "none"
-        args.anchor = "none"
-    model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
-                           out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
-                           net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
-                           verbose=args.verbose,
-                           checkpoint_freq=args.checkpoint_freq,
-                           warm_start=None if args.warm_start == "none" else args.warm_start,
-                           anchor=None if args.anchor == "none" else args.anchor,
-                           model_kwargs=_cli_model_kwargs(args))
-    print(f"model written to {Path(args.out) / 'model.zip'}")
-    if args.eval_instances > 0:
-        print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
-    return 0
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``pretrain-lower`` to the ``swarm-hrl`` command line."""
-    p = subparsers.add_parser("pretrain-lower", help="pre-train the lower layer (MADDPG) on SwarmPath-v0",
-                              description=pretrain_lower.__doc__.splitlines()[0] if pretrain_lower.__doc__ else None)
-    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
-    p.add_argument("--episodes", type=int, default=20, help="E_pl: episodes of every batched world (default 20)")
-    p.add_argument("--n-envs", type=int, default=8, help="batched worlds (default 8)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/pretrain_lower", help="output folder")
-    p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
-    p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
-    p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
-    p.add_argument("--action-head", default="residual", choices=["residual", "tanh", "polar"],
-                   help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
-                        "(a0, a1) (the paper), or polar (speed, direction vector)")
-    p.add_argument("--paper", action="store_true",
-                   help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
-                        "gamma 0.99, std 0.3 noise")
-    p.add_argument("--batch-size", type=int, default=1256)
-    p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "none"],
-                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default) or straight-line "
-                        "pursuit first; none: the paper's random start")
-    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
-                   help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
-                        "lead after the lead warm start, none otherwise")
-    p.add_argument("--anchor-weight", type=float, default=None, help="alpha of the anchored actor loss (default 20)")
-    p.add_argument("--gamma", type=float, default=None, help="discount (default 0.9 with the lead warm start)")
-    p.add_argument("--n-steps", type=int, default=None, help="n-step returns (default 8 with the lead warm start)")
-    p.add_argument("--noise-std", type=float, default=None, help="initial exploration std (default 0.15)")
-    p.add_argument("--noise-std-final", type=float, default=None, help="final exploration std (default 0.05)")
-    p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
-                   "(default 0.05)")
-    p.add_argument("--correction-penalty", type=float, default=None,
-                   help="weight of the residual head's correction penalty (default 0, 0.3 with the pursuit warm "
-                        "start)")
-    p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
-    p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
-    p.add_argument("--eval-instances", type=int, default=100,
-                   help="compare with straight-line pursuit on this many fixed instances (0: skip)")
-    p.add_argument("--progress-bar", action="store_true")
-    p.add_argument("--verbose", type=int, default=1)
-    p.set_defaults(func=_cmd_pretrain_lower)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.lower.pretrain ARGS`` = ``swarm-hrl pretrain-lower ARGS``."""
-    return subcommand_main(add_cli, "pretrain-lower", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

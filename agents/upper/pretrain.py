@@ -1,4 +1,4 @@
-"""Upper-layer pre-training (Algorithm 1, lines 1-5) and the allocation-quality check.
+"""Upper-layer pre-training (Algorithm 1, lines 1-5).
 
 :func:`pretrain_upper` trains :class:`~agents.upper.IMVEDQN` on SwarmAlloc-v0 for ``E_pu``
 episodes (one allocation round each, ``T_u = I`` steps) drawn from a pool of randomly generated
@@ -6,16 +6,14 @@ instances (the paper: E_pu = 300 episodes over 100 instances), with the static r
 and the loss of eq. 5. It writes the model (``.zip``, atomically), the learning curve of Fig. 4(a)
 (PNG and CSV) and TensorBoard logs.
 
-:func:`evaluate_allocation` measures the learned allocation against the exact optimum of eq. 43
-(:func:`agents.upper.solvers.solve_exact`) on fixed instances, beside sequential greedy and
-random allocation, and :func:`allocation_table` prints it as Markdown.
+:func:`agents.evaluation.upper.evaluate_allocation` measures the learned allocation against the
+exact optimum of eq. 43 on fixed instances.
 
-CLI: ``swarm-hrl pretrain-upper --scenario V10 --episodes 300 --out runs/upper`` (see :func:`add_cli`).
+CLI: ``swarm-hrl pretrain-upper --scenario V10 --episodes 300 --out runs/upper`` (:mod:`agents.cli.pretrain_upper`).
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
@@ -26,14 +24,8 @@ from stable_baselines3.common.monitor import Monitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
-from agents.common.cli import subcommand_main
 from agents.upper import IMVEDQN
-from agents.upper.solvers import solve_exact, solve_greedy, solve_random
-from swarm_gym import rewards as R
-from swarm_gym.constants import UPPER_EVAL_SEED
-from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
-from swarm_gym.observe import alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
@@ -116,107 +108,3 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
         if returns.size:
             save_learning_curve(returns, out / "learning_curve.png", title=f"Upper-layer pre-training, {cfg.name}")
     return model
-
-
-def instance_engine(scenario: str | ScenarioConfig, seeds: list[int] | np.ndarray) -> SwarmEngine:
-    """A batched engine whose world b is the instance ``SwarmAlloc-v0.reset(seed=seeds[b])`` draws."""
-    cfg = resolve(scenario)
-    eng = SwarmEngine(cfg, n_worlds=len(seeds))
-    eng.seed([int(s) for s in seeds])
-    eng.reset()
-    return eng
-
-
-def learned_allocation(model: Any, engine: SwarmEngine) -> np.ndarray:
-    """Roll the model's greedy policy through one allocation round in every world at once.
-
-    :return: allocation (B, I, J) bool.
-    """
-    b, n_i, n_j = engine.n_worlds, engine.n_pursuers, engine.n_evaders
-    q = capture_matrix(engine)
-    alloc = np.zeros((b, n_i, n_j), dtype=bool)
-    for i in range(n_i):                                   # the round is sequential by definition
-        feats, mask = alloc_features(engine, np.full(b, i), alloc, q)
-        act, _ = model.predict({"candidates": feats, "action_mask": mask}, deterministic=True)
-        act = np.asarray(act).reshape(b)
-        if not mask[np.arange(b), act].all():
-            raise ValueError("the model chose a masked evader")
-        alloc[np.arange(b), i, act] = True
-    return alloc
-
-
-def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
-                        seed: int = UPPER_EVAL_SEED) -> dict[str, dict[str, float]]:
-    """Eq. 43 of the learned, exact, greedy and random allocations on ``n_instances`` fixed instances.
-
-    :return: per method: ``effectiveness`` (mean E), ``ratio`` (mean of E / E_opt), ``min_ratio``,
-        ``optimal`` (fraction of instances within 1e-9 of the optimum), ``gap_closed`` (mean E minus
-        random's, over the exact optimum's minus random's: how much of the room above random is used).
-    """
-    seeds = seed + np.arange(n_instances)
-    eng = instance_engine(scenario, seeds)
-    q = capture_matrix(eng)
-    vmax = eng.e_vmax
-    rng = np.random.default_rng(seed)
-    values: dict[str, np.ndarray] = {
-        "exact": np.array([solve_exact(q[b], vmax)[0] for b in range(n_instances)]),
-        "learned (IMVEDQN)": R.effectiveness(q, learned_allocation(model, eng), vmax),
-        "greedy": np.array([solve_greedy(q[b], vmax)[0] for b in range(n_instances)]),
-        "random": np.array([solve_random(q[b], vmax, rng=rng)[0] for b in range(n_instances)]),
-    }
-    opt, rand = values["exact"], values["random"]
-    room = float(opt.mean() - rand.mean())
-    return {k: {"effectiveness": float(v.mean()), "ratio": float(np.mean(v / opt)),
-                "min_ratio": float(np.min(v / opt)), "optimal": float(np.mean(v >= opt - 1e-9)),
-                "gap_closed": float((v.mean() - rand.mean()) / room) if room > 0 else float("nan")}
-            for k, v in values.items()}
-
-
-def allocation_table(results: dict[str, dict[str, float]], title: str = "") -> str:
-    """Markdown table of :func:`evaluate_allocation`."""
-    lines = [f"**{title}**", ""] if title else []
-    lines += ["| allocation | mean E (eq. 43) | mean % of exact optimum | worst % | instances at optimum "
-              "| % of the random-to-optimum gap closed |",
-              "|---|---:|---:|---:|---:|---:|"]
-    for name, r in results.items():
-        lines.append(f"| {name} | {r['effectiveness']:.4f} | {100 * r['ratio']:.2f} | {100 * r['min_ratio']:.2f} "
-                     f"| {100 * r['optimal']:.0f}% | {100 * r['gap_closed']:.1f} |")
-    return "\n".join(lines)
-
-
-def _cli(args: argparse.Namespace) -> None:
-    hp: dict[str, Any] = {}
-    if args.gradient_steps is not None:
-        hp["gradient_steps"] = args.gradient_steps
-    model = pretrain_upper(args.scenario, episodes=args.episodes, n_instances=args.instances, seed=args.seed,
-                           out_dir=args.out, use_ensemble=args.ensemble, hyperparams=hp, verbose=args.verbose)
-    if args.eval_instances > 0:
-        res = evaluate_allocation(model, args.scenario, n_instances=args.eval_instances)
-        print(allocation_table(res, f"{args.scenario}: {args.eval_instances} fixed instances, "
-                                    f"after E_pu = {args.episodes} episodes (seed {args.seed})"))
-
-
-def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``pretrain-upper`` subcommand."""
-    p = subparsers.add_parser("pretrain-upper", help="pre-train the upper layer on SwarmAlloc-v0 (Algorithm 1, 1-5)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
-    p.add_argument("--episodes", type=int, default=300, help="E_pu, allocation rounds (default 300)")
-    p.add_argument("--instances", type=int, default=100, help="random training instances (default 100)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/pretrain_upper", help="output directory")
-    p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
-    p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
-    p.add_argument("--eval-instances", type=int, default=100,
-                   help="fixed instances of the allocation-quality table (0: skip)")
-    p.add_argument("--verbose", type=int, default=0)
-    p.set_defaults(func=_cli)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.upper.pretrain ARGS`` = ``swarm-hrl pretrain-upper ARGS``."""
-    return subcommand_main(add_cli, "pretrain-upper", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,57 @@
+"""``swarm-hrl eval``: trained and scripted policies on a fixed instance set (Re., Ti., W.R.)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import Any
+
+from agents.common.cli import subcommand_main
+from agents.evaluation.evaluate import ComparisonTable, build_policies, compare
+from agents.evaluation.scripted import SCRIPTED
+from swarm_gym.constants import EVAL_SEED
+
+
+def split_names(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise ValueError("--policies names no policy")
+    return names
+
+
+def add_cli(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``eval`` subcommand to an ``argparse`` subparsers object (``swarm-hrl eval ...``)."""
+    p = subparsers.add_parser("eval", help="evaluate policies on a fixed instance set (Re., Ti., W.R.)")
+    p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
+    p.add_argument("--n-instances", type=int, default=100)
+    p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
+    p.add_argument("--policies", default="stand_still,nearest_chase,greedy_pursuit,greedy_lead",
+                   help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
+    p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
+    p.add_argument("--lower", default=None, help="lower-layer model (.zip)")
+    p.add_argument("--interaction-step", type=int, default=16, help="fixed H for uq_hrl")
+    p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
+    p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
+    p.set_defaults(func=run_cli)
+    return p
+
+
+def run_cli(args: argparse.Namespace) -> ComparisonTable:
+    import torch as th
+
+    th.set_num_threads(1)
+    policies = build_policies(split_names(args.policies), args.upper, args.lower, args.interaction_step)
+    table = compare(policies, args.scenario, args.n_instances, args.seed, batched=not args.per_episode,
+                    out=args.out)
+    print(f"torch threads: {th.get_num_threads()}")
+    print(table.markdown())
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m agents.cli.eval ARGS`` = ``swarm-hrl eval ARGS``."""
+    return subcommand_main(add_cli, "eval", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

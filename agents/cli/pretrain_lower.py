@@ -1,0 +1,96 @@
+"""``swarm-hrl pretrain-lower``: pre-train the lower layer (MADDPG), then compare it with pursuit."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from agents.common.cli import subcommand_main
+from agents.evaluation.lower import compare_with_pursuit
+from agents.lower.pretrain import PAPER_MODEL_KWARGS, pretrain_lower
+
+
+def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
+    kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
+              actor_warmup_updates=args.actor_warmup_updates)
+    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty", "anchor_weight", "gamma",
+                 "n_steps"):
+        value = getattr(args, name)
+        if value is not None:
+            kw[name] = value
+    return kw
+
+
+def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
+    if args.paper:
+        args.action_head = "tanh"
+        args.warm_start = "none"
+        args.anchor = "none"
+    model = pretrain_lower(scenario=args.scenario, episodes=args.episodes, n_envs=args.n_envs, seed=args.seed,
+                           out_dir=args.out, share_actor=args.share_actor, ability_obs=args.ability_obs,
+                           net_arch=args.net_arch, action_head=args.action_head, progress_bar=args.progress_bar,
+                           verbose=args.verbose,
+                           checkpoint_freq=args.checkpoint_freq,
+                           warm_start=None if args.warm_start == "none" else args.warm_start,
+                           anchor=None if args.anchor == "none" else args.anchor,
+                           model_kwargs=_cli_model_kwargs(args))
+    print(f"model written to {Path(args.out) / 'model.zip'}")
+    if args.eval_instances > 0:
+        print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pretrain-lower`` to the ``swarm-hrl`` command line."""
+    p = subparsers.add_parser("pretrain-lower", help="pre-train the lower layer (MADDPG) on SwarmPath-v0",
+                              description=pretrain_lower.__doc__.splitlines()[0] if pretrain_lower.__doc__ else None)
+    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
+    p.add_argument("--episodes", type=int, default=20, help="E_pl: episodes of every batched world (default 20)")
+    p.add_argument("--n-envs", type=int, default=8, help="batched worlds (default 8)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/pretrain_lower", help="output folder")
+    p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
+    p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
+    p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
+    p.add_argument("--action-head", default="residual", choices=["residual", "tanh", "polar"],
+                   help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
+                        "(a0, a1) (the paper), or polar (speed, direction vector)")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
+                        "gamma 0.99, std 0.3 noise")
+    p.add_argument("--batch-size", type=int, default=1256)
+    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "none"],
+                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default) or straight-line "
+                        "pursuit first; none: the paper's random start")
+    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
+                   help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
+                        "lead after the lead warm start, none otherwise")
+    p.add_argument("--anchor-weight", type=float, default=None, help="alpha of the anchored actor loss (default 20)")
+    p.add_argument("--gamma", type=float, default=None, help="discount (default 0.9 with the lead warm start)")
+    p.add_argument("--n-steps", type=int, default=None, help="n-step returns (default 8 with the lead warm start)")
+    p.add_argument("--noise-std", type=float, default=None, help="initial exploration std (default 0.15)")
+    p.add_argument("--noise-std-final", type=float, default=None, help="final exploration std (default 0.05)")
+    p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
+                   "(default 0.05)")
+    p.add_argument("--correction-penalty", type=float, default=None,
+                   help="weight of the residual head's correction penalty (default 0, 0.3 with the pursuit warm "
+                        "start)")
+    p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
+    p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
+    p.add_argument("--eval-instances", type=int, default=100,
+                   help="compare with straight-line pursuit on this many fixed instances (0: skip)")
+    p.add_argument("--progress-bar", action="store_true")
+    p.add_argument("--verbose", type=int, default=1)
+    p.set_defaults(func=_cmd_pretrain_lower)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.cli.pretrain_lower ARGS`` = ``swarm-hrl pretrain-lower ARGS``."""
+    return subcommand_main(add_cli, "pretrain-lower", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

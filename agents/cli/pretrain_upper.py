@@ -1,0 +1,49 @@
+"""``swarm-hrl pretrain-upper``: pre-train the upper layer, then score its allocation."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from agents.common.cli import subcommand_main
+from agents.evaluation.upper import allocation_table, evaluate_allocation
+from agents.upper import pretrain as pretrain_module
+from agents.upper.pretrain import pretrain_upper
+
+
+def _cli(args: argparse.Namespace) -> None:
+    hp: dict[str, Any] = {}
+    if args.gradient_steps is not None:
+        hp["gradient_steps"] = args.gradient_steps
+    model = pretrain_upper(args.scenario, episodes=args.episodes, n_instances=args.instances, seed=args.seed,
+                           out_dir=args.out, use_ensemble=args.ensemble, hyperparams=hp, verbose=args.verbose)
+    if args.eval_instances > 0:
+        res = evaluate_allocation(model, args.scenario, n_instances=args.eval_instances)
+        print(allocation_table(res, f"{args.scenario}: {args.eval_instances} fixed instances, "
+                                    f"after E_pu = {args.episodes} episodes (seed {args.seed})"))
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pretrain-upper`` subcommand."""
+    p = subparsers.add_parser("pretrain-upper", help="pre-train the upper layer on SwarmAlloc-v0 (Algorithm 1, 1-5)",
+                              description=pretrain_module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
+    p.add_argument("--episodes", type=int, default=300, help="E_pu, allocation rounds (default 300)")
+    p.add_argument("--instances", type=int, default=100, help="random training instances (default 100)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/pretrain_upper", help="output directory")
+    p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
+    p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
+    p.add_argument("--eval-instances", type=int, default=100,
+                   help="fixed instances of the allocation-quality table (0: skip)")
+    p.add_argument("--verbose", type=int, default=0)
+    p.set_defaults(func=_cli)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.cli.pretrain_upper ARGS`` = ``swarm-hrl pretrain-upper ARGS``."""
+    return subcommand_main(add_cli, "pretrain-upper", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

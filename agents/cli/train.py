@@ -1,0 +1,44 @@
+"""``swarm-hrl train``: the integration training method (Algorithm 1), budgeted and resumable."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from agents.common.cli import subcommand_main
+from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
+from agents.hrl.itm import train_itm
+
+
+def _cli(args: argparse.Namespace) -> int:
+    run = train_itm(args.scenario, args.preset, args.ablation, args.seed, args.out, resume=args.resume,
+                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
+                    **parse_overrides(args.set))
+    print(json.dumps(run.state, indent=2))
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train")
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--preset", default="quick", choices=sorted(PRESETS))
+    p.add_argument("--ablation", default="none", choices=sorted(ABLATIONS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/itm")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--until-episodes", type=int, default=None,
+                   help="stop cross-training after this many episodes in all (resume later with --resume)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--verbose", type=int, default=0)
+    p.set_defaults(func=_cli)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.cli.train ARGS`` = ``swarm-hrl train ARGS``."""
+    return subcommand_main(add_cli, "train", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
