@@ -43,6 +43,7 @@ import numpy as np
 
 from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.stats import Z95, mean_sem, wilson_interval
+from agents.evaluation.table import markdown_table
 from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, run_episode
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
@@ -186,18 +187,14 @@ class ComparisonTable:
         mode = "one batched engine, Ti. = batch decision time / n" if r0.batched else "one engine per instance"
         lines = [f"Scenario {r0.scenario}, {r0.n} instances (seeds {r0.seeds[0]}..{r0.seeds[-1]}; {mode}). "
                  "Re.: sum of the team path reward (eq. 13); 95% intervals: mean +- 1.96 s.e. (Re., Ti.), "
-                 "Wilson (W.R.).", "",
-                 "| policy | Re. | Ti. (s) | W.R. (%) | captures | arrivals | collisions |",
-                 "|---|---|---|---|---|---|---|"]
-        for row in self.rows():
-            lines.append(
-                f"| {row['policy']} | {row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}] "
-                f"| {self._ti(row)} "
-                f"| {row['wr']:.0f} [{row['wr_ci_lo']:.1f}, {row['wr_ci_hi']:.1f}] "
-                f"| {row['captures_mean']:.2f} +- {row['captures_sem']:.2f} "
-                f"| {row['arrivals_mean']:.2f} +- {row['arrivals_sem']:.2f} "
-                f"| {row['collisions_mean']:.1f} +- {row['collisions_sem']:.1f} |")
-        return "\n".join(lines) + "\n"
+                 "Wilson (W.R.).", ""]
+        cells = [[row["policy"], f"{row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}]", self._ti(row),
+                  f"{row['wr']:.0f} [{row['wr_ci_lo']:.1f}, {row['wr_ci_hi']:.1f}]",
+                  f"{row['captures_mean']:.2f} +- {row['captures_sem']:.2f}",
+                  f"{row['arrivals_mean']:.2f} +- {row['arrivals_sem']:.2f}",
+                  f"{row['collisions_mean']:.1f} +- {row['collisions_sem']:.1f}"] for row in self.rows()]
+        headers = ["policy", "Re.", "Ti. (s)", "W.R. (%)", "captures", "arrivals", "collisions"]
+        return "\n".join([*lines, *markdown_table(headers, cells)]) + "\n"
 
     @staticmethod
     def _ti(row: dict[str, Any]) -> str:

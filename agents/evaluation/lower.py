@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation.stats import paired_difference
+from agents.evaluation.table import markdown_table
 from agents.lower.pretrain import as_policy, make_vec_env
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
@@ -71,14 +72,13 @@ def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, s
 
 def comparison_table(results: dict[str, dict[str, float]], n_instances: int, scenario: str) -> str:
     """A Markdown table of :func:`evaluate_lower` results, one row per policy."""
-    lines = [f"Lower policies on {n_instances} fixed {scenario} instances (greedy allocator), per episode:", "",
-             "| policy | path reward (eq. 13, sum) | path reward / pursuer-step | collisions | captures | "
-             "arrivals | win rate |",
-             "|---|---|---|---|---|---|---|"]
-    for name, r in results.items():
-        lines.append(f"| {name} | {r['path_reward']:.1f} +- {r['path_reward_std']:.1f} | {r['path_reward_step']:.3f} "
-                     f"| {r['collisions']:.2f} | {r['captures']:.2f} | {r['arrivals']:.2f} | {r['win_rate']:.2f} |")
-    return "\n".join(lines)
+    headers = ["policy", "path reward (eq. 13, sum)", "path reward / pursuer-step", "collisions", "captures",
+               "arrivals", "win rate"]
+    rows = [[name, f"{r['path_reward']:.1f} +- {r['path_reward_std']:.1f}", f"{r['path_reward_step']:.3f}",
+             f"{r['collisions']:.2f}", f"{r['captures']:.2f}", f"{r['arrivals']:.2f}", f"{r['win_rate']:.2f}"]
+            for name, r in results.items()]
+    title = f"Lower policies on {n_instances} fixed {scenario} instances (greedy allocator), per episode:"
+    return "\n".join([title, "", *markdown_table(headers, rows)])
 
 
 def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,

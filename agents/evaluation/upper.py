@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.evaluation.table import markdown_table
 from agents.upper.solvers import solve_exact, solve_greedy, solve_random
 from swarm_gym import rewards as R
 from swarm_gym.constants import UPPER_EVAL_SEED
@@ -72,11 +73,9 @@ def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_in
 
 def allocation_table(results: dict[str, dict[str, float]], title: str = "") -> str:
     """Markdown table of :func:`evaluate_allocation`."""
+    headers = ["allocation", "mean E (eq. 43)", "mean % of exact optimum", "worst %", "instances at optimum",
+               "% of the random-to-optimum gap closed"]
+    rows = [[name, f"{r['effectiveness']:.4f}", f"{100 * r['ratio']:.2f}", f"{100 * r['min_ratio']:.2f}",
+             f"{100 * r['optimal']:.0f}%", f"{100 * r['gap_closed']:.1f}"] for name, r in results.items()]
     lines = [f"**{title}**", ""] if title else []
-    lines += ["| allocation | mean E (eq. 43) | mean % of exact optimum | worst % | instances at optimum "
-              "| % of the random-to-optimum gap closed |",
-              "|---|---:|---:|---:|---:|---:|"]
-    for name, r in results.items():
-        lines.append(f"| {name} | {r['effectiveness']:.4f} | {100 * r['ratio']:.2f} | {100 * r['min_ratio']:.2f} "
-                     f"| {100 * r['optimal']:.0f}% | {100 * r['gap_closed']:.1f} |")
-    return "\n".join(lines)
+    return "\n".join([*lines, *markdown_table(headers, rows, right_align=True)])
