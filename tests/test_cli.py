@@ -95,3 +95,25 @@ def test_bad_input_is_a_one_line_error(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == "swarm-hrl: error: episodes must be a positive integer, got 0"
+
+
+@pytest.mark.parametrize("command, fn, pairs", [
+    ("pretrain-upper", "agents.upper.pretrain:pretrain_upper",
+     {"scenario": "scenario", "episodes": "episodes", "instances": "n_instances", "seed": "seed", "out": "out_dir"}),
+    ("pretrain-lower", "agents.lower.pretrain:pretrain_lower",
+     {"scenario": "scenario", "episodes": "episodes", "n_envs": "n_envs", "seed": "seed", "out": "out_dir",
+      "share_actor": "share_actor", "action_head": "action_head"}),
+    ("train", "agents.hrl.itm:train_itm",
+     {"scenario": "scenario", "preset": "preset", "ablation": "ablation", "seed": "seed", "out": "out"}),
+])
+def test_subcommand_defaults_are_the_functions(command, fn, pairs):
+    """Each default is written once, in the signature of the function the subcommand calls."""
+    import importlib
+    import inspect
+
+    module, name = fn.split(":")
+    sig = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    args = cli.build_parser().parse_args([command])
+    for arg, param in pairs.items():
+        assert getattr(args, arg) == sig[param].default, (arg, param)
+

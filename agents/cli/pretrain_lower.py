@@ -6,9 +6,10 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.common.cli import subcommand_main
+from agents.common.cli import signature_defaults, subcommand_main
+from agents.common.sharing import SHARE_MODES
 from agents.evaluation.lower import compare_with_pursuit
-from agents.lower.pretrain import PAPER_MODEL_KWARGS, pretrain_lower
+from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PAPER_MODEL_KWARGS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
 
 
 def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -46,15 +47,17 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     """Add ``pretrain-lower`` to the ``swarm-hrl`` command line."""
     p = subparsers.add_parser("pretrain-lower", help="pre-train the lower layer (MADDPG) on SwarmPath-v0",
                               description=pretrain_lower.__doc__.splitlines()[0] if pretrain_lower.__doc__ else None)
-    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
-    p.add_argument("--episodes", type=int, default=20, help="E_pl: episodes of every batched world (default 20)")
-    p.add_argument("--n-envs", type=int, default=8, help="batched worlds (default 8)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/pretrain_lower", help="output folder")
-    p.add_argument("--share-actor", default="level", choices=["per_agent", "level", "all"])
+    d, m = signature_defaults(pretrain_lower), LOWER_MODEL_DEFAULTS
+    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--episodes", type=int, default=d["episodes"],
+                   help=f"E_pl: episodes of every batched world (default {d['episodes']})")
+    p.add_argument("--n-envs", type=int, default=d["n_envs"], help=f"batched worlds (default {d['n_envs']})")
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--out", default=d["out_dir"], help=f"output folder (default {d['out_dir']})")
+    p.add_argument("--share-actor", default=d["share_actor"], choices=list(SHARE_MODES))
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
     p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
-    p.add_argument("--action-head", default="residual", choices=["residual", "tanh", "polar"],
+    p.add_argument("--action-head", default=d["action_head"], choices=["residual", "tanh", "polar"],
                    help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
                         "(a0, a1) (the paper), or polar (speed, direction vector)")
     p.add_argument("--paper", action="store_true",
@@ -68,16 +71,21 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
                    help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
                         "lead after the lead warm start, none otherwise")
-    p.add_argument("--anchor-weight", type=float, default=None, help="alpha of the anchored actor loss (default 20)")
-    p.add_argument("--gamma", type=float, default=None, help="discount (default 0.9 with the lead warm start)")
-    p.add_argument("--n-steps", type=int, default=None, help="n-step returns (default 8 with the lead warm start)")
-    p.add_argument("--noise-std", type=float, default=None, help="initial exploration std (default 0.15)")
-    p.add_argument("--noise-std-final", type=float, default=None, help="final exploration std (default 0.05)")
-    p.add_argument("--reward-scale", type=float, default=None, help="factor on rewards in the critic targets "
-                   "(default 0.05)")
+    p.add_argument("--anchor-weight", type=float, default=None,
+                   help=f"alpha of the anchored actor loss (default {m['anchor_weight']:g})")
+    p.add_argument("--gamma", type=float, default=None,
+                   help=f"discount (default {m['gamma']:g} with the lead warm start)")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help=f"n-step returns (default {m['n_steps']} with the lead warm start)")
+    p.add_argument("--noise-std", type=float, default=None,
+                   help=f"initial exploration std (default {m['noise_std']:g})")
+    p.add_argument("--noise-std-final", type=float, default=None,
+                   help=f"final exploration std (default {m['noise_std_final']:g})")
+    p.add_argument("--reward-scale", type=float, default=None,
+                   help=f"factor on rewards in the critic targets (default {m['reward_scale']:g})")
     p.add_argument("--correction-penalty", type=float, default=None,
-                   help="weight of the residual head's correction penalty (default 0, 0.3 with the pursuit warm "
-                        "start)")
+                   help=f"weight of the residual head's correction penalty (default {m['correction_penalty']:g}, "
+                        f"{PURSUIT_MODEL_DEFAULTS['correction_penalty']:g} with the pursuit warm start)")
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from agents.common.cli import subcommand_main
+from agents.common.cli import signature_defaults, subcommand_main
 from agents.evaluation.upper import allocation_table, evaluate_allocation
 from agents.upper import pretrain as pretrain_module
 from agents.upper.pretrain import pretrain_upper
@@ -27,11 +27,14 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``pretrain-upper`` subcommand."""
     p = subparsers.add_parser("pretrain-upper", help="pre-train the upper layer on SwarmAlloc-v0 (Algorithm 1, 1-5)",
                               description=pretrain_module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", default="V10", help="scenario preset (default V10)")
-    p.add_argument("--episodes", type=int, default=300, help="E_pu, allocation rounds (default 300)")
-    p.add_argument("--instances", type=int, default=100, help="random training instances (default 100)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/pretrain_upper", help="output directory")
+    d = signature_defaults(pretrain_upper)
+    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--episodes", type=int, default=d["episodes"],
+                   help=f"E_pu, allocation rounds (default {d['episodes']})")
+    p.add_argument("--instances", type=int, default=d["n_instances"],
+                   help=f"random training instances (default {d['n_instances']})")
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--out", default=d["out_dir"], help=f"output directory (default {d['out_dir']})")
     p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
     p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
     p.add_argument("--eval-instances", type=int, default=100,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from agents.common.cli import subcommand_main
+from agents.common.cli import signature_defaults, subcommand_main
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
 from agents.hrl.itm import train_itm
 
@@ -20,11 +20,12 @@ def _cli(args: argparse.Namespace) -> int:
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train")
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--preset", default="quick", choices=sorted(PRESETS))
-    p.add_argument("--ablation", default="none", choices=sorted(ABLATIONS))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/itm")
+    d = signature_defaults(train_itm)
+    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS))
+    p.add_argument("--ablation", default=d["ablation"], choices=sorted(ABLATIONS))
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--until-episodes", type=int, default=None,
                    help="stop cross-training after this many episodes in all (resume later with --resume)")

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -33,3 +34,10 @@ def run_parsed(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int
     except ValueError as exc:
         parser.error(str(exc))
     return result if isinstance(result, int) else 0
+
+
+def signature_defaults(fn: Callable[..., Any]) -> dict[str, Any]:
+    """The keyword defaults of ``fn``: a subcommand's defaults come from the function it calls, so
+    that each default is written once (in the signature) and the help text quotes it."""
+    return {name: prm.default for name, prm in inspect.signature(fn).parameters.items()
+            if prm.default is not inspect.Parameter.empty}
