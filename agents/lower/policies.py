@@ -13,11 +13,9 @@ Actors (``pi_beta^i(z^i)``, eq. 15) see only their own observation row and can b
 - ``share_actor="all"``: one actor for every pursuer; pair it with ``ability_obs=True``
   observations (I, 18) so rho_c and v_max are visible to it.
 
-Default ``"level"``, by measurement: on V10 (60-step episodes, 4 worlds, 4000 steps, seed 0, 50
-fixed instances) per-agent and level-shared actors reached the same mean eq. 13 reward per
-pursuer-step (-12.71 and -12.72) and similar collisions (44 and 39 per episode); sharing by level
-is size-free and trains 5 actors instead of I, and keeps rho_c and v_max implicit in the actor a
-pursuer uses, so the observation stays eq. 7's (I, 16).
+Default ``"level"``: as good as per-agent actors in our measurement (docs/experiments.md), size-free,
+5 actors instead of I, and rho_c and v_max stay implicit in the actor a pursuer uses, so the
+observation stays eq. 7's (I, 16).
 
 The two shared modes are size-free: a model trained on V20 acts on V35 (:meth:`MADDPGPolicy.predict`
 accepts any number of agent rows). Critics ``Q_theta^i(z, a)`` (eq. 14) are centralised: critic i
