@@ -8,7 +8,8 @@ from gymnasium import spaces
 
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import greedy_pursuit_policy
-from agents.hrl.policy import HierarchicalPolicy, run_episode
+from agents.hrl.episode import run_episode
+from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv
 from swarm_gym.envs.alloc import alloc_spaces

@@ -8,8 +8,7 @@ import torch as th
 from stable_baselines3.common.logger import Logger
 
 from agents.lower import MADDPG
-from agents.lower.maddpg import clip_grad_norm_per_group
-from agents.lower.nn import native_bf16_matmul, resolve_train_dtype
+from agents.lower.nn import clip_grad_norm_per_group, native_bf16_matmul, resolve_train_dtype
 from swarm_gym.envs.path import SwarmPathVecEnv
 from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 
@@ -207,7 +206,7 @@ def test_stacked_critics_and_actors_equal_one_linear_stack_per_agent(activation:
 def test_polyak_update_equals_sb3s() -> None:
     from stable_baselines3.common.utils import polyak_update as sb3_polyak
 
-    from agents.lower.maddpg import polyak_update
+    from agents.lower.nn import polyak_update
 
     gen = th.Generator().manual_seed(5)
     src = [th.randn(4, 3, generator=gen), th.randn(7, generator=gen)]

@@ -44,7 +44,8 @@ import numpy as np
 from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.stats import Z95, mean_sem, wilson_interval
 from agents.evaluation.table import markdown_table
-from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, run_episode
+from agents.hrl.episode import SwarmPolicy, run_episode
+from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agents.hrl.policy import SwarmPolicy
+from agents.hrl.episode import SwarmPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.policies import (
     GreedyPursuit,

@@ -23,40 +23,11 @@ from torch.nn import functional as F
 
 from agents.common.memory import retain_freed_memory
 from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
+from agents.lower.nn import clip_grad_norm_per_group, polyak_update
 from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
 from swarm_gym.validation import check_int, check_number
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
-
-
-@th.no_grad()
-def clip_grad_norm_per_group(parameters: Any, max_norm: float, eps: float = 1e-6) -> th.Tensor:
-    """``clip_grad_norm_`` for each weight set of stacked parameters on its own.
-
-    Every parameter has the group (agent or shared actor) as its first axis; group g's gradient
-    norm is taken over all parameters' slices ``[g]`` and scaled to at most ``max_norm``, exactly as
-    one ``torch.nn.utils.clip_grad_norm_`` call per agent in a loop would.
-
-    :return: the (G,) norms before clipping.
-    """
-    grads = [p.grad for p in parameters if p.grad is not None]
-    if not grads:
-        return th.zeros(0)
-    sq = th.stack([g.pow(2).flatten(1).sum(1) for g in grads]).sum(0)      # (G,)
-    norms = sq.sqrt()
-    scale = (max_norm / (norms + eps)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
-    return norms
-
-
-@th.no_grad()
-def polyak_update(params: Any, target_params: Any, tau: float) -> None:
-    """SB3's ``polyak_update`` (``target <- (1 - tau) target + tau param``) as one fused foreach lerp."""
-    targets, sources = list(target_params), list(params)
-    if len(targets) != len(sources):
-        raise ValueError(f"polyak_update: {len(sources)} parameters but {len(targets)} targets")
-    th._foreach_lerp_(targets, sources, tau)
 
 
 class MADDPG(OffPolicyAlgorithm):
