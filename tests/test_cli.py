@@ -77,18 +77,6 @@ def test_cli_demo_writes_gif_and_png(tmp_path, capsys):
         assert im.format == "PNG" and im.size[0] > 1000
 
 
-@pytest.mark.parametrize("command", sorted(cli.SUBCOMMANDS))
-def test_module_main_is_the_subcommand(command, capsys):
-    """``python -m MODULE ARGS`` runs ``swarm-hrl COMMAND ARGS``: one convention for every module."""
-    import importlib
-
-    module = importlib.import_module(cli.SUBCOMMANDS[command])
-    with pytest.raises(SystemExit) as exc:
-        module.main(["--help"])
-    assert exc.value.code == 0
-    assert f"usage: swarm-hrl {command}" in capsys.readouterr().out
-
-
 def test_bad_input_is_a_one_line_error(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["pretrain-upper", "--episodes", "0"])

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
 from typing import Any
 
-from agents.common.cli import subcommand_main
 from agents.evaluation.evaluate import ComparisonTable, build_policies, compare
 from agents.evaluation.scripted import SCRIPTED
 from swarm_gym.constants import EVAL_SEED
@@ -46,12 +44,3 @@ def run_cli(args: argparse.Namespace) -> ComparisonTable:
     print(f"torch threads: {th.get_num_threads()}")
     print(table.markdown())
     return table
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m agents.cli.eval ARGS`` = ``swarm-hrl eval ARGS``."""
-    return subcommand_main(add_cli, "eval", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -6,18 +6,29 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.common.cli import signature_defaults, subcommand_main
+from agents.common.cli import signature_defaults
 from agents.common.sharing import SHARE_MODES
 from agents.evaluation.lower import compare_with_pursuit
 from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PAPER_MODEL_KWARGS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
+
+#: MADDPG arguments the subcommand exposes: (name, type, help with its default from LOWER_MODEL_DEFAULTS)
+MODEL_OPTIONS: tuple[tuple[str, type, str], ...] = (
+    ("anchor_weight", float, "alpha of the anchored actor loss (default {:g})"),
+    ("gamma", float, "discount (default {:g} with the lead warm start)"),
+    ("n_steps", int, "n-step returns (default {} with the lead warm start)"),
+    ("noise_std", float, "initial exploration std (default {:g})"),
+    ("noise_std_final", float, "final exploration std (default {:g})"),
+    ("reward_scale", float, "factor on rewards in the critic targets (default {:g})"),
+    ("correction_penalty", float, "weight of the residual head's correction penalty (default {:g}, {pursuit:g} with "
+                                  "the pursuit warm start)"),
+)
 
 
 def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
     kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
               actor_warmup_updates=args.actor_warmup_updates)
-    for name in ("reward_scale", "noise_std", "noise_std_final", "correction_penalty", "anchor_weight", "gamma",
-                 "n_steps"):
+    for name, _, _ in MODEL_OPTIONS:
         value = getattr(args, name)
         if value is not None:
             kw[name] = value
@@ -71,21 +82,9 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
                    help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
                         "lead after the lead warm start, none otherwise")
-    p.add_argument("--anchor-weight", type=float, default=None,
-                   help=f"alpha of the anchored actor loss (default {m['anchor_weight']:g})")
-    p.add_argument("--gamma", type=float, default=None,
-                   help=f"discount (default {m['gamma']:g} with the lead warm start)")
-    p.add_argument("--n-steps", type=int, default=None,
-                   help=f"n-step returns (default {m['n_steps']} with the lead warm start)")
-    p.add_argument("--noise-std", type=float, default=None,
-                   help=f"initial exploration std (default {m['noise_std']:g})")
-    p.add_argument("--noise-std-final", type=float, default=None,
-                   help=f"final exploration std (default {m['noise_std_final']:g})")
-    p.add_argument("--reward-scale", type=float, default=None,
-                   help=f"factor on rewards in the critic targets (default {m['reward_scale']:g})")
-    p.add_argument("--correction-penalty", type=float, default=None,
-                   help=f"weight of the residual head's correction penalty (default {m['correction_penalty']:g}, "
-                        f"{PURSUIT_MODEL_DEFAULTS['correction_penalty']:g} with the pursuit warm start)")
+    for name, kind, text in MODEL_OPTIONS:                  # default None: the model's default, quoted
+        p.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
+                       help=text.format(m[name], pursuit=PURSUIT_MODEL_DEFAULTS.get(name)))
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
@@ -93,12 +92,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--progress-bar", action="store_true")
     p.add_argument("--verbose", type=int, default=1)
     p.set_defaults(func=_cmd_pretrain_lower)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.cli.pretrain_lower ARGS`` = ``swarm-hrl pretrain-lower ARGS``."""
-    return subcommand_main(add_cli, "pretrain-lower", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from agents.common.cli import signature_defaults, subcommand_main
+from agents.common.cli import signature_defaults
 from agents.evaluation.upper import allocation_table, evaluate_allocation
 from agents.upper import pretrain as pretrain_module
 from agents.upper.pretrain import pretrain_upper
@@ -41,12 +41,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="fixed instances of the allocation-quality table (0: skip)")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.cli.pretrain_upper ARGS`` = ``swarm-hrl pretrain-upper ARGS``."""
-    return subcommand_main(add_cli, "pretrain-upper", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

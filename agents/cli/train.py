@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from agents.common.cli import signature_defaults, subcommand_main
+from agents.common.cli import signature_defaults
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
 from agents.hrl.itm import train_itm
 
@@ -34,12 +34,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.cli.train ARGS`` = ``swarm-hrl train ARGS``."""
-    return subcommand_main(add_cli, "train", argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

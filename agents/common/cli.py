@@ -1,27 +1,12 @@
-"""The one convention for running a subcommand's module directly: ``python -m MODULE ARGS`` is
-``swarm-hrl COMMAND ARGS`` (the module's ``add_cli(subparsers)`` adds the subcommand to both)."""
+"""What every subcommand shares: how it runs (bad input is a one-line error) and where its
+defaults come from (the signature of the function it calls)."""
 
 from __future__ import annotations
 
 import argparse
 import inspect
-import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
-
-
-def subcommand_main(add_cli: Callable[[Any], Any], command: str, argv: Sequence[str] | None = None) -> int:
-    """Parse ``argv`` (default: the process's arguments) as ``swarm-hrl COMMAND argv`` and run it.
-
-    :return: the exit status: the subcommand's integer result, else 0.
-    """
-    parser = argparse.ArgumentParser(prog="swarm-hrl")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    add_cli(sub)
-    if command not in sub.choices:
-        raise RuntimeError(f"add_cli did not add the subcommand {command!r}")
-    args = parser.parse_args([command, *(sys.argv[1:] if argv is None else argv)])
-    return run_parsed(parser, args)
 
 
 def run_parsed(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
