@@ -152,3 +152,16 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
     run.lower_trainer = None
     env = run._make_env().envs[0].unwrapped
     assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)
+
+
+def test_cross_training_shares_the_pretraining_hyperparameters():
+    """One definition: the upper layer's learning rate, gamma, batch, exploration and net come from
+    the pre-training's defaults, and each config gets its own copy."""
+    from agents.hrl.config import SHARED_UPPER_HYPERPARAMETERS, ITMConfig
+    from agents.upper.pretrain import PRETRAIN_DEFAULTS
+
+    a, b = ITMConfig(), ITMConfig()
+    for key in SHARED_UPPER_HYPERPARAMETERS:
+        assert a.upper_kwargs[key] == PRETRAIN_DEFAULTS[key], key
+    a.upper_kwargs["policy_kwargs"]["net_arch"].append(8)
+    assert b.upper_kwargs["policy_kwargs"] == PRETRAIN_DEFAULTS["policy_kwargs"] == {"net_arch": [64, 64]}

@@ -3,13 +3,21 @@ and ablations, and ``KEY=VALUE`` overrides from the command line."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int
+
+#: the upper layer's hyperparameters that cross-training takes from the pre-training's
+#: :data:`~agents.upper.pretrain.PRETRAIN_DEFAULTS` (one definition; the rest of ``upper_kwargs``
+#: is cross-training's own)
+SHARED_UPPER_HYPERPARAMETERS = ("learning_rate", "gamma", "tau", "batch_size", "exploration_final_eps",
+                                "exploration_fraction", "policy_kwargs")
 
 
 @dataclass(frozen=True)
@@ -50,7 +58,8 @@ class ITMConfig:
     :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the
         pursuers (``SwarmHRLEnv``'s ``outcome_reward``; 0: the paper's eq. 22).
     :param checkpoint_every: cross-training episodes between checkpoints.
-    :param upper_kwargs: IMVEDQN arguments for cross-training.
+    :param upper_kwargs: IMVEDQN arguments for cross-training (those of
+        :data:`SHARED_UPPER_HYPERPARAMETERS` from the pre-training's defaults).
     :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
     :param ensemble: ensemble arguments.
     :param overrides: ScenarioConfig overrides for every phase (e.g. ``max_steps``).
@@ -81,9 +90,9 @@ class ITMConfig:
     option_discount: str = "decision"
     overrides: dict[str, Any] = field(default_factory=dict)
     upper_kwargs: dict[str, Any] = field(default_factory=lambda: dict(
-        learning_rate=1e-4, gamma=0.95, tau=1e-2, batch_size=120, buffer_size=50_000, learning_starts=120,
-        gradient_steps=1, exploration_initial_eps=0.2, exploration_final_eps=0.02, exploration_fraction=0.3,
-        imve_starts=20, ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[64, 64])))
+        **copy.deepcopy({k: PRETRAIN_DEFAULTS[k] for k in SHARED_UPPER_HYPERPARAMETERS}),
+        buffer_size=50_000, learning_starts=120, gradient_steps=1, exploration_initial_eps=0.2,
+        imve_starts=20, ensemble_gradient_steps=0))
     truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=19.0, omega3=4.0, h_min=13, h_max=19))
     ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
 
