@@ -95,7 +95,7 @@ class ITMRun:
     # ---- phases ----------------------------------------------------------------------------
     def run(self, resume: bool = False, until_episodes: int | None = None) -> ITMRun:
         """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
-        episodes in all (a budgeted session), leaving a checkpoint that ``resume=True`` continues."""
+        episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues."""
         self.until = until_episodes
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.load_state():
