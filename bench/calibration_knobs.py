@@ -6,7 +6,7 @@ Not a timing: the measurement behind the calibration's choice of ``capture_radiu
 is printed with its captured and arrived fractions. A usable knob moves that rate through the
 60-80% band at every size, monotonically.
 
-    python bench/calibration_knobs.py [--n-instances 100] [--out results/calibration/knobs.md]
+    python -m bench.calibration_knobs [--n-instances 100] [--out results/calibration/knobs.md]
 """
 
 from __future__ import annotations

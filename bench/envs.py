@@ -18,7 +18,7 @@ compare like with like under the same machine load. Single-world envs are reset 
 region when an episode ends; the VecEnv's auto-reset is inside it (it is part of its step).
 The engine-only breakdown is ``bench/engine.py``.
 
-    python bench/envs.py [--quick] [--sizes 10 20 35]      # writes results/bench/envs.md
+    python -m bench.envs [--quick] [--sizes 10 20 35]      # writes results/bench/envs.md
 """
 
 from __future__ import annotations
@@ -26,14 +26,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import gymnasium as gym  # noqa: E402
-from _common import (  # noqa: E402
+import swarm_gym  # noqa: F401  (registers the envs)
+from bench._common import (
     environment_lines,
     fmt_rate,
     fmt_ratio,
@@ -42,11 +40,9 @@ from _common import (  # noqa: E402
     time_interleaved,
     write_result,
 )
-from engine import case_mpe, case_vmas, peer_status  # noqa: E402
-
-import swarm_gym  # noqa: E402,F401  (registers the envs)
-from swarm_gym.envs import SwarmHRLVecEnv, SwarmPathVecEnv  # noqa: E402
-from swarm_gym.policies import LeadPursuit  # noqa: E402
+from bench.engine import case_mpe, case_vmas, peer_status
+from swarm_gym.envs import SwarmHRLVecEnv, SwarmPathVecEnv
+from swarm_gym.policies import LeadPursuit
 
 MPE_TARGET, VMAS_TARGET = 100.0, 100.0          # Performance v2's targets at V10 (B = 1 vs MPE, 256 vs VMAS)
 HRL_TARGET, HRL_BATCHES = 20.0, (64, 256)       # SwarmHRLVecEnv(64) vs SwarmHRL-v0, upper decisions/s

@@ -5,8 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from agents.imve_dqn.buffers import OptionDictReplayBuffer
-from agents.itm import ABLATIONS, ITMRun, make_config, train_itm
+from agents.hrl.config import ABLATIONS, make_config
+from agents.hrl.itm import ITMRun, train_itm
+from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
 
 TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
@@ -117,19 +118,22 @@ def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, caps
     assert cli.main(["demo", "--out", str(out.parent), "--no-train", "--n-instances", "4", "--no-progress"]) == 0
     text = capsys.readouterr().out
     table = (out.parent / "results.md").read_text()
-    for name in ("UQ-HRL", "nearest_chase", "greedy_pursuit", "greedy_lead", "stand_still"):
+    from agents.evaluation.scripted import DEFAULT_SCRIPTED
+
+    for name in ("UQ-HRL", *DEFAULT_SCRIPTED):           # ours and the paper's baselines
         assert f"| {name} |" in table
+    assert "expert_system" in DEFAULT_SCRIPTED and "heuristic" in DEFAULT_SCRIPTED
     assert "episode of UQ-HRL" in text
     assert (out.parent / "episode.gif").is_file() and (out.parent / "trajectory.png").is_file()
     csv_rows = (out.parent / "results.csv").read_text().strip().splitlines()
-    assert len(csv_rows) == 6 and csv_rows[0].startswith("policy")
+    assert len(csv_rows) == 2 + len(DEFAULT_SCRIPTED) and csv_rows[0].startswith("policy")
 
 
 def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
     import torch as th
 
     run = train_itm("V10", "quick", seed=4, out=tmp_path / "frozen", **{**TINY, "cross_train_upper": False})
-    from agents.imve_dqn import IMVEDQN
+    from agents.upper import IMVEDQN
 
     pre = IMVEDQN.load(tmp_path / "frozen" / "upper_pretrain" / "model.zip", device="cpu").policy.state_dict()
     post = run.upper.policy.state_dict()
@@ -138,7 +142,7 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
 
 
 def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
-    from agents.itm import parse_overrides
+    from agents.hrl.config import parse_overrides
 
     got = parse_overrides(["outcome_reward=20", "round_path_weight=0.01", "cross_train_upper=false",
                            "lower_warm_start=pursuit"])
@@ -151,3 +155,16 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
     run.lower_trainer = None
     env = run._make_env().envs[0].unwrapped
     assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)
+
+
+def test_cross_training_shares_the_pretraining_hyperparameters():
+    """One definition: the upper layer's learning rate, gamma, batch, exploration and net come from
+    the pre-training's defaults, and each config gets its own copy."""
+    from agents.hrl.config import SHARED_UPPER_HYPERPARAMETERS, ITMConfig
+    from agents.upper.pretrain import PRETRAIN_DEFAULTS
+
+    a, b = ITMConfig(), ITMConfig()
+    for key in SHARED_UPPER_HYPERPARAMETERS:
+        assert a.upper_kwargs[key] == PRETRAIN_DEFAULTS[key], key
+    a.upper_kwargs["policy_kwargs"]["net_arch"].append(8)
+    assert b.upper_kwargs["policy_kwargs"] == PRETRAIN_DEFAULTS["policy_kwargs"] == {"net_arch": [64, 64]}

@@ -174,6 +174,11 @@ class AdaptiveNetworkPursuit:
         self._link = None
         self._t = None
 
+    @property
+    def allocation(self) -> np.ndarray | None:
+        """The current tasks (B, I) int, under the name the other scripted policies use."""
+        return self.commit
+
     def allocate(self, engine: SwarmEngine) -> np.ndarray:
         """The tasks (B, I) int after this step's negotiation round (evaluated once per engine step)."""
         shape = (engine.n_worlds, engine.n_pursuers)

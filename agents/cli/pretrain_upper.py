@@ -1,0 +1,43 @@
+"""``swarm-hrl pretrain-upper``: pre-train the upper layer, then score its allocation."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from agents.common.cli import signature_defaults
+from agents.evaluation.upper import allocation_table, evaluate_allocation
+from agents.upper import pretrain as pretrain_module
+from agents.upper.pretrain import pretrain_upper
+
+
+def _cli(args: argparse.Namespace) -> None:
+    hp: dict[str, Any] = {}
+    if args.gradient_steps is not None:
+        hp["gradient_steps"] = args.gradient_steps
+    model = pretrain_upper(args.scenario, episodes=args.episodes, n_instances=args.instances, seed=args.seed,
+                           out_dir=args.out, use_ensemble=args.ensemble, hyperparams=hp, verbose=args.verbose)
+    if args.eval_instances > 0:
+        res = evaluate_allocation(model, args.scenario, n_instances=args.eval_instances)
+        print(allocation_table(res, f"{args.scenario}: {args.eval_instances} fixed instances, "
+                                    f"after E_pu = {args.episodes} episodes (seed {args.seed})"))
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pretrain-upper`` subcommand."""
+    p = subparsers.add_parser("pretrain-upper", help="pre-train the upper layer on SwarmAlloc-v0 (Algorithm 1, 1-5)",
+                              description=pretrain_module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    d = signature_defaults(pretrain_upper)
+    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--episodes", type=int, default=d["episodes"],
+                   help=f"E_pu, allocation rounds (default {d['episodes']})")
+    p.add_argument("--instances", type=int, default=d["n_instances"],
+                   help=f"random training instances (default {d['n_instances']})")
+    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--out", default=d["out_dir"], help=f"output directory (default {d['out_dir']})")
+    p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
+    p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
+    p.add_argument("--eval-instances", type=int, default=100,
+                   help="fixed instances of the allocation-quality table (0: skip)")
+    p.add_argument("--verbose", type=int, default=0)
+    p.set_defaults(func=_cli)

@@ -1,0 +1,283 @@
+"""Evaluation over fixed instance sets: Re., Ti., W.R. with 95% confidence intervals (paper Sec. V-B).
+
+Metrics, defined once here:
+
+- **Re.** (episode return) of an instance: the sum over the episode's steps of the team path
+  reward, i.e. eq. 13's ``r_path = w2 r_int + (1 - w2) r_avo`` summed over the pursuers active at
+  the start of each step (SwarmPath-v0's reward, :func:`swarm_gym.envs.lower.path_rewards`), with
+  r_int (eq. 9) measured against the allocation the policy acted on. Policies without an
+  allocation of their own (stand still) are measured against the greedy allocation of eq. 43
+  refreshed every H steps, SwarmPath-v0's default allocator. Captures are reported beside it, not
+  added to it.
+- **Ti.** (decision time) of an episode: the wall seconds of all pursuers' allocation and
+  path-planning decisions (building their observations and calling the two layers), the
+  simulator excluded. All instances run as one batched engine by default (``batched=True``), so
+  one decision call serves every world and Ti. per episode is the batch's total decision time
+  divided by the number of instances: an amortised figure, smaller than the paper's. With
+  ``batched=False`` every instance runs alone (B = 1) and Ti. is each episode's own decision time,
+  the paper's measurement.
+- **W.R.** (win rate): the percentage of instances won by the pursuers (rules 4-5), with a 95%
+  Wilson score interval (:func:`wilson_interval`).
+- captures, arrivals, collisions: per-episode means with standard errors; Re. and Ti. also get a
+  normal-approximation 95% interval (mean +- 1.96 standard errors).
+
+Seeding (the fixed instance sets): instance k of a set with base seed s is the world drawn by
+``numpy.random.default_rng(s + k)``: the batched engine is seeded with
+``engine.seed([s + k for k in range(n)])``, which is exactly the world ``SwarmPathEnv`` /
+``SwarmHRLEnv`` produce after ``reset(seed=s + k)`` (and world k of ``SwarmPathVecEnv(seed=s)``).
+The default base seed is :data:`EVAL_SEED`, so "the 100 V10 instances" are always the same.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation.scripted import scripted_policy
+from agents.evaluation.stats import Z95, mean_sem, wilson_interval
+from agents.evaluation.table import markdown_table
+from agents.hrl.episode import SwarmPolicy, run_episode
+from agents.hrl.policy import HierarchicalPolicy
+from swarm_gym.constants import EVAL_SEED
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.io import atomic_write_text
+from swarm_gym.policies import (
+    greedy_allocation,
+)
+from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
+
+
+# --------------------------------------------------------------------------------------------
+@dataclass
+class EvalResult:
+    """Per-instance results of one policy on one instance set, and their summaries.
+
+    :ivar returns: (n,) Re. per instance (module docstring).
+    :ivar decision_time: (n,) Ti. per instance in seconds (batched: the batch total / n each).
+    :ivar outcome: (n,) 1 pursuers win, -1 evaders win.
+    """
+
+    policy: str
+    scenario: str
+    seeds: list[int]
+    batched: bool
+    returns: np.ndarray
+    decision_time: np.ndarray
+    outcome: np.ndarray
+    captures: np.ndarray
+    arrivals: np.ndarray
+    collisions: np.ndarray
+    steps: np.ndarray
+    wall_seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def wins(self) -> int:
+        return int(np.sum(self.outcome == 1))
+
+    @property
+    def win_rate(self) -> float:
+        """W.R. in percent."""
+        return 100.0 * self.wins / self.n
+
+    @property
+    def win_rate_ci(self) -> tuple[float, float]:
+        """95% Wilson interval of W.R., in percent."""
+        lo, hi = wilson_interval(self.wins, self.n)
+        return 100.0 * lo, 100.0 * hi
+
+    def ci95(self, name: str) -> tuple[float, float]:
+        """Normal-approximation 95% interval of the mean of a per-instance metric."""
+        m, s = mean_sem(getattr(self, name))
+        return m - Z95 * s, m + Z95 * s
+
+    def summary(self) -> dict[str, Any]:
+        """One row of the comparison table (numbers, not strings)."""
+        row: dict[str, Any] = {"policy": self.policy, "scenario": self.scenario, "n": self.n,
+                               "batched": self.batched}
+        for key, name in (("re", "returns"), ("ti", "decision_time")):
+            m, s = mean_sem(getattr(self, name))
+            lo, hi = self.ci95(name)
+            row.update({f"{key}_mean": m, f"{key}_sem": s, f"{key}_ci_lo": lo, f"{key}_ci_hi": hi})
+        lo, hi = self.win_rate_ci
+        row.update(wr=self.win_rate, wr_ci_lo=lo, wr_ci_hi=hi)
+        for name in ("captures", "arrivals", "collisions", "steps"):
+            m, s = mean_sem(getattr(self, name))
+            row[f"{name}_mean"], row[f"{name}_sem"] = m, s
+        return row
+
+
+def instance_seeds(n_instances: int, seed: int = EVAL_SEED) -> list[int]:
+    """The seeds of a fixed instance set: ``[seed + k for k in range(n_instances)]``."""
+    n_instances, seed = check_int("n_instances", n_instances), check_int("seed", seed, minimum=0)
+    return [seed + k for k in range(n_instances)]
+
+
+def _engine(config: ScenarioConfig, seeds: list[int]) -> SwarmEngine:
+    eng = SwarmEngine(config, n_worlds=len(seeds))
+    eng.seed(list(seeds))
+    return eng
+
+
+def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
+             seed: int = EVAL_SEED, batched: bool = True, name: str | None = None) -> EvalResult:
+    """Run ``policy`` on a fixed instance set and collect Re., Ti., W.R. and counts per instance.
+
+    :param policy: a :class:`~agents.hrl.policy.HierarchicalPolicy`, a scripted policy from
+        :data:`SCRIPTED`, or anything with the :class:`~agents.hrl.policy.SwarmPolicy` methods.
+    :param scenario: preset name or ScenarioConfig.
+    :param n_instances: n, the size of the instance set (instance k is seeded ``seed + k``).
+    :param seed: the set's base seed.
+    :param batched: one engine with B = n (fast; Ti. amortised over the batch) or n engines with
+        B = 1 (Ti. per episode as the paper measures it).
+    :param name: the policy's name in tables.
+    """
+    if not (hasattr(policy, "step") and hasattr(policy, "reset") and hasattr(policy, "decision_seconds")):
+        raise ValueError(f"policy must have reset(engine), step(engine) and decision_seconds, "
+                         f"got {type(policy).__name__}")
+    config = resolve(scenario)
+    seeds = instance_seeds(n_instances, seed)
+    t0 = time.perf_counter()
+    if batched:
+        st = run_episode(policy, _engine(config, seeds))
+        parts = [st]
+        ti = np.full(len(seeds), st.decision_seconds / len(seeds))
+    else:
+        parts = [run_episode(policy, _engine(config, [s])) for s in seeds]
+        ti = np.array([p.decision_seconds for p in parts])
+    cat = lambda key: np.concatenate([getattr(p, key) for p in parts])  # noqa: E731
+    return EvalResult(policy=name or type(policy).__name__, scenario=config.name, seeds=seeds, batched=batched,
+                      returns=cat("returns"), decision_time=ti, outcome=cat("outcome"), captures=cat("captures"),
+                      arrivals=cat("arrivals"), collisions=cat("collisions"), steps=cat("steps"),
+                      wall_seconds=time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------------------------
+# tables
+CSV_COLUMNS = ("policy", "scenario", "n", "batched", "re_mean", "re_sem", "re_ci_lo", "re_ci_hi", "ti_mean",
+               "ti_sem", "ti_ci_lo", "ti_ci_hi", "wr", "wr_ci_lo", "wr_ci_hi", "captures_mean", "captures_sem",
+               "arrivals_mean", "arrivals_sem", "collisions_mean", "collisions_sem", "steps_mean", "steps_sem")
+
+
+@dataclass
+class ComparisonTable:
+    """Results of several policies on one instance set, as Markdown and CSV."""
+
+    results: list[EvalResult]
+
+    def rows(self) -> list[dict[str, Any]]:
+        return [r.summary() for r in self.results]
+
+    def markdown(self) -> str:
+        if not self.results:
+            raise ValueError("ComparisonTable has no results")
+        r0 = self.results[0]
+        mode = "one batched engine, Ti. = batch decision time / n" if r0.batched else "one engine per instance"
+        lines = [f"Scenario {r0.scenario}, {r0.n} instances (seeds {r0.seeds[0]}..{r0.seeds[-1]}; {mode}). "
+                 "Re.: sum of the team path reward (eq. 13); 95% intervals: mean +- 1.96 s.e. (Re., Ti.), "
+                 "Wilson (W.R.).", ""]
+        cells = [[row["policy"], f"{row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}]", self._ti(row),
+                  f"{row['wr']:.0f} [{row['wr_ci_lo']:.1f}, {row['wr_ci_hi']:.1f}]",
+                  f"{row['captures_mean']:.2f} +- {row['captures_sem']:.2f}",
+                  f"{row['arrivals_mean']:.2f} +- {row['arrivals_sem']:.2f}",
+                  f"{row['collisions_mean']:.1f} +- {row['collisions_sem']:.1f}"] for row in self.rows()]
+        headers = ["policy", "Re.", "Ti. (s)", "W.R. (%)", "captures", "arrivals", "collisions"]
+        return "\n".join([*lines, *markdown_table(headers, cells)]) + "\n"
+
+    @staticmethod
+    def _ti(row: dict[str, Any]) -> str:
+        if row["batched"]:                   # one batch total shared by every instance: no spread
+            return f"{row['ti_mean']:.4f}"
+        return f"{row['ti_mean']:.4f} [{row['ti_ci_lo']:.4f}, {row['ti_ci_hi']:.4f}]"
+
+    def csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), lineterminator="\n")
+        w.writeheader()
+        for row in self.rows():
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items() if k in CSV_COLUMNS})
+        return buf.getvalue()
+
+    def write(self, prefix: str | os.PathLike[str]) -> tuple[Path, Path]:
+        """Write ``<prefix>.md`` and ``<prefix>.csv`` atomically; returns their paths."""
+        p = Path(prefix)
+        md, cs = p.with_name(p.name + ".md"), p.with_name(p.name + ".csv")
+        atomic_write_text(md, self.markdown())
+        atomic_write_text(cs, self.csv())
+        return md, cs
+
+
+def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
+            seed: int = EVAL_SEED, batched: bool = True, out: str | os.PathLike[str] | None = None
+            ) -> ComparisonTable:
+    """Evaluate several policies on the same instance set; write ``out``.md/.csv when given.
+
+    :param policies: name -> policy (scripted ones from :func:`scripted_policy`).
+    """
+    if not policies:
+        raise ValueError("policies must name at least one policy")
+    table = ComparisonTable([evaluate(p, scenario, n_instances, seed, batched, name=k) for k, p in policies.items()])
+    if out is not None:
+        table.write(out)
+    return table
+
+
+# --------------------------------------------------------------------------------------------
+# models and the command line
+def load_model(path: str | os.PathLike[str], kind: str) -> Any:
+    """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
+
+    SB3's ``.zip`` unpickles on load: for trusted files only. The pickle-free forwards for
+    deployment are built from state-dict arrays by :mod:`agents.inference`.
+    """
+    if kind not in ("upper", "lower"):
+        raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
+    if not Path(path).exists():
+        raise ValueError(f"{kind} model file {str(path)!r} does not exist")
+    if kind == "lower":
+        from agents.lower import MADDPG
+
+        return MADDPG.load(path, device="cpu")
+    from agents.upper import IMVEDQN
+
+    return IMVEDQN.load(path, device="cpu")
+
+
+def hierarchical_from_paths(upper: str | None, lower: str | None, interaction_step: int = 16) -> HierarchicalPolicy:
+    """UQ-HRL from saved models; a missing layer falls back to its scripted stand-in (greedy
+    allocation on eq. 43 above, straight-line pursuit below)."""
+    from swarm_gym.policies import StraightLinePursuit
+
+    up = load_model(upper, "upper") if upper else greedy_allocation
+    lo = load_model(lower, "lower") if lower else StraightLinePursuit()
+    return HierarchicalPolicy(up, lo, interaction_step=interaction_step)
+
+
+def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
+                   interaction_step: int = 16) -> dict[str, SwarmPolicy]:
+    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
+    added whenever a path is given; a layer without a path falls back to its scripted stand-in)."""
+    out: dict[str, SwarmPolicy] = {}
+    for n in names:
+        if n == "uq_hrl":
+            if not (upper or lower):
+                raise ValueError("policy 'uq_hrl' needs a trained model: give --upper and/or --lower")
+            out[n] = hierarchical_from_paths(upper, lower, interaction_step)
+        else:
+            out[n] = scripted_policy(n)
+    if (upper or lower) and "uq_hrl" not in out:
+        out["uq_hrl"] = hierarchical_from_paths(upper, lower, interaction_step)
+    return out

@@ -1,0 +1,287 @@
+"""The integration training method (ITM) of UQ-HRL: Algorithm 1 of the paper (Sec. IV-D).
+
+Three phases, each checkpointed so that an interrupted run resumes where it stopped:
+
+1. pre-train the upper layer (:class:`~agents.upper.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
+   episodes (lines 1-5, :func:`agents.upper.pretrain.pretrain_upper`);
+2. pre-train the lower layer (:class:`~agents.lower.MADDPG`) on ``SwarmPath-v0`` for E_pl
+   episodes (lines 6-11, :func:`agents.lower.pretrain.pretrain_lower`);
+3. cross-train both on ``SwarmHRL-v0`` for E_c episodes (lines 12-26): the upper model learns the
+   options wrapper's decisions with the eq. 22 reward; the embedded lower model acts with a little
+   exploration noise, every lower step is stored in its replay buffer and it trains on its own
+   schedule (:class:`LowerCrossTrainer`); :class:`~agents.upper.callbacks.EnsembleCallback` trains the
+   ensemble M_phi and rewrites H (eq. 21) before every option.
+
+Ablations (paper Sec. V-D/V-E): ``ITM/UL`` skips the upper pre-training, ``ITM/LL`` the lower,
+``ITM/UL&LL`` both; ``H13``/``H16``/``H19`` fix H; ``noIMVE`` keeps the ensemble for H but drops
+the IMVE loss (the paper's HRL/IMVE).
+
+Artefacts under ``out``: ``state.json`` (phase, counters), ``upper_pretrain/``, ``lower_pretrain/``,
+``cross/`` (models, replay buffers, callback state), ``upper.zip`` and ``lower.zip`` (final models),
+``h_history.csv`` + ``h_over_time.png`` (the paper's Fig. 8), ``cross_curve.csv/png`` (Fig. 5-style
+learning curve), ``tb/`` (TensorBoard), ``config.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import swarm_gym  # noqa: F401  (registers the envs)
+from agents.common import plots
+from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
+from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
+from agents.lower import MADDPG
+from agents.upper import IMVEDQN
+from agents.upper.callbacks import EnsembleCallback
+from agents.upper.pretrain import InstancePool
+from swarm_gym.envs.hrl import SwarmHRLEnv
+from swarm_gym.io import atomic_write, atomic_write_text
+from swarm_gym.scenario import resolve
+
+__all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "make_config", "parse_overrides",
+           "train_itm"]
+
+PHASES = ("upper", "lower", "cross", "done")
+
+
+class ITMRun:
+    """One ITM run in a folder: phases, checkpoints, resume and artefacts."""
+
+    def __init__(self, config: ITMConfig, out: str | Path, seed: int = 0, progress_bar: bool = False,
+                 verbose: int = 0) -> None:
+        self.config = config
+        self.out = Path(out)
+        self.seed = int(seed)
+        self.progress_bar = progress_bar
+        self.verbose = verbose
+        self.state: dict[str, Any] = {"phase": "upper", "cross_episodes": 0, "seed": self.seed,
+                                      "wall_seconds": {}}
+        self.curve: list[tuple[Any, ...]] = []
+        self.upper: IMVEDQN | None = None
+        self.lower: MADDPG | None = None
+        self.lower_trainer: LowerCrossTrainer | None = None
+        self.ens_cb: EnsembleCallback | None = None
+        self.env: DummyVecEnv | None = None
+        self.until: int | None = None
+
+    # ---- state -----------------------------------------------------------------------------
+    @property
+    def state_path(self) -> Path:
+        return self.out / "state.json"
+
+    def save_state(self) -> None:
+        atomic_write_text(self.state_path, json.dumps(self.state, indent=2))
+
+    def load_state(self) -> bool:
+        if not self.state_path.exists():
+            return False
+        self.state = json.loads(self.state_path.read_text())
+        saved = json.loads((self.out / "config.json").read_text())
+        if saved != self.config.to_json():
+            raise ValueError(f"--resume: the configuration differs from the one in {self.out / 'config.json'}")
+        return True
+
+    # ---- phases ----------------------------------------------------------------------------
+    def run(self, resume: bool = False, until_episodes: int | None = None) -> ITMRun:
+        """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
+        episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues."""
+        self.until = until_episodes
+        self.out.mkdir(parents=True, exist_ok=True)
+        if resume and self.load_state():
+            if self.verbose:
+                print(f"resuming {self.out} at phase {self.state['phase']}")
+        else:
+            if (self.out / "state.json").exists():
+                raise ValueError(f"{self.out} holds a run already; pass resume=True (--resume) or another folder")
+            atomic_write_text(self.out / "config.json", json.dumps(self.config.to_json(), indent=2))
+            self.save_state()
+        th.set_num_threads(1)
+        if self.state["phase"] == "upper":
+            self._timed("upper", self.phase_upper)
+            self.state["phase"] = "lower"
+            self.save_state()
+        if self.state["phase"] == "lower":
+            self._timed("lower", self.phase_lower)
+            self.state["phase"] = "cross"
+            self.save_state()
+        if self.state["phase"] == "cross":
+            self._timed("cross", self.phase_cross)
+            if self.state["cross_episodes"] >= self.config.e_c:
+                self.state["phase"] = "done"
+            self.save_state()
+        return self
+
+    def _timed(self, name: str, fn: Any) -> None:
+        t0 = time.perf_counter()
+        fn()
+        self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
+
+    def phase_upper(self) -> None:
+        from agents.upper.pretrain import pretrain_upper
+
+        if not self.config.pretrain_upper:
+            return
+        cfg = self.config
+        pretrain_upper(resolve(cfg.scenario, **cfg.overrides), episodes=cfg.e_pu, n_instances=cfg.n_instances,
+                       seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
+                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
+                       env_kwargs={"random_start": cfg.upper_random_start})
+
+    def phase_lower(self) -> None:
+        from agents.lower.pretrain import pretrain_lower
+
+        if not self.config.pretrain_lower:
+            return
+        pretrain_lower(self.config.scenario, episodes=self.config.e_pl, n_envs=self.config.lower_envs,
+                       seed=self.seed, out_dir=self.out / "lower_pretrain", progress_bar=self.progress_bar,
+                       warm_start=self.config.lower_warm_start, verbose=self.verbose, **self.config.overrides)
+
+    # ---- cross-training --------------------------------------------------------------------
+    def _make_env(self) -> DummyVecEnv:
+        cfg = self.config
+        pool = np.random.default_rng(self.seed).integers(0, 2**31 - 1, cfg.n_instances)
+
+        def make() -> gym.Env:
+            env = SwarmHRLEnv(cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
+                              path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, **cfg.overrides)
+            env = Monitor(InstancePool(env, pool, seed=self.seed + 2))        # episode returns unscaled
+            if cfg.upper_reward_scale != 1.0:
+                env = gym.wrappers.TransformReward(env, lambda r: cfg.upper_reward_scale * r)
+            return env
+
+        return DummyVecEnv([make])
+
+    def _build_lower(self, cross: Path, resume: bool) -> None:
+        cfg = self.config
+        path = cross / "lower.zip"
+        if not (resume and path.exists()):
+            path = self.out / "lower_pretrain" / "model.zip"
+        if path.exists():
+            self.lower = MADDPG.load(path, device="cpu")
+        else:                                         # ITM/LL: a fresh lower model
+            from swarm_gym.envs.path import SwarmPathVecEnv
+
+            self.lower = MADDPG("MlpPolicy", SwarmPathVecEnv(1, cfg.scenario, seed=self.seed, **cfg.overrides),
+                                seed=self.seed,
+                                policy_kwargs=dict(share_actor="level"))
+        self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
+                                               cfg.lower_noise, seed=self.seed + 3)
+        if resume and (cross / "lower_buffer.pkl").exists():
+            self.lower.load_replay_buffer(cross / "lower_buffer.pkl")
+            self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
+        self.lower.set_logger(configure(str(self.out / "tb" / "lower_cross"), ["tensorboard"]))
+
+    def _build_upper(self, cross: Path, resume: bool) -> None:
+        cfg = self.config
+        use_ensemble = cfg.use_imve or cfg.fixed_h is None
+        kwargs = dict(cfg.upper_kwargs)
+        if not cfg.use_imve:
+            kwargs["imve_coef"] = 0.0
+        if not cfg.cross_train_upper:                 # acts (nearly) greedily, collects data, no Q updates
+            eps = float(kwargs.get("exploration_final_eps", 0.02))
+            kwargs.update(gradient_steps=0, exploration_initial_eps=eps, exploration_final_eps=eps)
+        if cfg.option_discount == "option":
+            from agents.upper.buffers import OptionDictReplayBuffer
+
+            kwargs["replay_buffer_class"] = OptionDictReplayBuffer
+            kwargs["replay_buffer_kwargs"] = dict(gamma=float(kwargs.get("gamma", 0.95)),
+                                                  h_ref=float(cfg.truncation.get("h_base", 16.0)))
+        if resume and (cross / "upper.zip").exists():
+            self.upper = IMVEDQN.load(cross / "upper.zip", env=self.env, device="cpu")
+            self.upper.load_replay_buffer(cross / "upper_buffer.pkl")
+        else:
+            self.upper = IMVEDQN("SwarmQPolicy", self.env, use_ensemble=use_ensemble, seed=self.seed,
+                                 truncation_kwargs=cfg.truncation, ensemble_kwargs=cfg.ensemble,
+                                 verbose=self.verbose, **kwargs)
+            pre = self.out / "upper_pretrain" / "model.zip"
+            if pre.exists():
+                self.upper.policy.load_state_dict(IMVEDQN.load(pre, device="cpu").policy.state_dict())
+        self.upper.set_logger(configure(str(self.out / "tb" / "cross"), ["tensorboard", "csv"]))
+
+    def phase_cross(self) -> None:
+        cfg = self.config
+        cross = self.out / "cross"
+        resume = self.state["cross_episodes"] > 0
+        self._build_lower(cross, resume)
+        self.env = self._make_env()
+        self._build_upper(cross, resume)
+        self.ens_cb = EnsembleCallback(fixed_h=cfg.fixed_h,
+                                       min_transitions=cfg.upper_kwargs.get("learning_starts", 120))
+        if resume:
+            self._load_callback_state(cross)
+            if cfg.fixed_h is None and self.ens_cb.last_h:
+                self.env.env_method("set_interaction_step", self.ens_cb.last_h.get(0, 16))
+        target = cfg.e_c if self.until is None else min(cfg.e_c, self.until)
+        remaining = target - self.state["cross_episodes"]
+        if remaining > 0:
+            cross_cb = CrossTrainingCallback(self, target)
+            # an upper bound on upper steps (decisions); the callback stops at E_c episodes
+            sc = resolve(cfg.scenario, **cfg.overrides)
+            budget = remaining * (sc.max_steps // int(cfg.truncation.get("h_min", 1)) + 2) * sc.n_pursuers
+            self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), progress_bar=self.progress_bar,
+                             reset_num_timesteps=not resume)
+        self.checkpoint()
+        self.write_artifacts()
+        if self.state["cross_episodes"] >= cfg.e_c:
+            atomic_write(self.out / "upper.zip", lambda tmp: self.upper.save(tmp))
+            atomic_write(self.out / "lower.zip", lambda tmp: self.lower.save(tmp))
+
+    # ---- checkpoints and artefacts ---------------------------------------------------------
+    def checkpoint(self) -> None:
+        cross = self.out / "cross"
+        assert self.upper is not None and self.lower is not None and self.ens_cb is not None
+        atomic_write(cross / "upper.zip", lambda tmp: self.upper.save(tmp))
+        atomic_write(cross / "upper_buffer.pkl", lambda tmp: self.upper.save_replay_buffer(tmp))
+        atomic_write(cross / "lower.zip", lambda tmp: self.lower.save(tmp))
+        atomic_write(cross / "lower_buffer.pkl", lambda tmp: self.lower.save_replay_buffer(tmp))
+        cb = self.ens_cb
+        atomic_write_text(cross / "callback.json", json.dumps({
+            "rounds": cb.rounds, "episodes": cb.episodes, "h_history": cb.h_history,
+            "last_h": {str(k): v for k, v in cb.last_h.items()}, "wins": list(cb.wins), "curve": self.curve}))
+        self.state["lower_steps"] = self.lower_trainer.steps if self.lower_trainer else 0
+        self.state["upper_timesteps"] = int(self.upper.num_timesteps)
+        self.save_state()
+        if self.verbose:
+            print(f"checkpoint: {self.state['cross_episodes']} cross-training episodes")
+
+    def _load_callback_state(self, cross: Path) -> None:
+        data = json.loads((cross / "callback.json").read_text())
+        cb = self.ens_cb
+        cb.rounds, cb.episodes = int(data["rounds"]), int(data["episodes"])
+        cb.h_history = [tuple(x) for x in data["h_history"]]
+        cb.last_h = {int(k): int(v) for k, v in data["last_h"].items()}
+        cb.wins.extend(data["wins"])
+        self.curve = [tuple(x) for x in data["curve"]]
+
+    def write_artifacts(self) -> None:
+        """h_history.csv + h_over_time.png (Fig. 8), cross_curve.csv/png."""
+        cb = self.ens_cb
+        assert cb is not None
+        plots.write_csv(self.out / "h_history.csv", ["upper_timestep", "H", "V_hat"], cb.h_history)
+        plots.write_csv(self.out / "cross_curve.csv", ["episode", "upper_timestep", "return", "win", "captures",
+                                                       "arrivals"], self.curve)
+        plots.save_h_over_time(self.out / "h_over_time.png", cb.h_history, self.config.fixed_h or 16,
+                               self.config.scenario)
+        plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
+
+
+def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
+              out: str | Path = "runs/itm", resume: bool = False, progress_bar: bool = False, verbose: int = 0,
+              until_episodes: int | None = None, **overrides: Any) -> ITMRun:
+    """Run (or resume) the integration training method; returns the run (see :meth:`ITMRun.run`).
+
+    ``overrides`` are ITMConfig fields (e.g. ``e_c=10``)."""
+    config = make_config(preset, ablation, scenario=scenario, **overrides)
+    run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
+    return run.run(resume=resume, until_episodes=until_episodes)
