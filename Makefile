@@ -19,6 +19,7 @@ $(STAMP): setup.cfg pyproject.toml constraints.txt
 venv: $(STAMP)
 
 test: $(STAMP)
+	$(PY) -m ruff check swarm_gym agents tests bench
 	$(PY) -m pytest -q -m "not slow"
 
 test-all: $(STAMP)
@@ -36,6 +37,7 @@ calibrate: $(STAMP)
 bench: $(STAMP)
 	$(PIP) install -q -c constraints.txt -e ".[bench]"
 	$(PY) -m bench.engine
+	$(PY) -m bench.envs
 	$(PY) -m bench.decision_time
 	$(PY) -m bench.maddpg_update
 	$(PY) -m bench.training --quick

@@ -53,11 +53,17 @@ def thread_settings() -> dict[str, str]:
     return out
 
 
+def _module_name(script: str) -> str:
+    """``-m bench.NAME`` for a benchmark run as a module, else the script's file name."""
+    path = Path(script)
+    return f"-m bench.{path.stem}" if path.parent.name == "bench" else path.name
+
+
 def environment_lines(title: str, argv: Sequence[str] | None = None) -> list[str]:
     """Markdown header lines: what ran, when, on which interpreter, with which thread settings."""
     argv = sys.argv if argv is None else argv
     lines = [f"# {title}", "",
-             f"- command: `python {' '.join(Path(a).name if i == 0 else a for i, a in enumerate(argv))}`",
+             f"- command: `python {' '.join([_module_name(argv[0]), *argv[1:]])}`",
              f"- date: {time.strftime('%Y-%m-%d %H:%M:%S %Z')}",
              f"- python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}"]
     lines += [f"- {k}: {v}" for k, v in thread_settings().items()]
