@@ -17,7 +17,7 @@ Fixed instances: instance k of a set with base seed s is the world drawn by
 ``numpy.random.default_rng(s + k)``, the world an env gives after ``reset(seed=s + k)``; instance k
 is the same whatever the number of instances (the first 60 of a 100-instance run are a
 60-instance run). With the default base seed :data:`CALIBRATION_SEED` they are the evaluation
-instances of ``agents.evaluate``.
+instances of ``agents.evaluation`` (``swarm_gym.constants.EVAL_SEED``).
 """
 
 from __future__ import annotations
