@@ -49,22 +49,103 @@ def validate_discrete_action(action: Any, mask: np.ndarray) -> int:
     return j
 
 
-class AllocationRound:
-    """Sequential allocation of the active pursuers of world 0 of an engine (eqs. 2-4, 44-45)."""
+class BatchedRounds:
+    """Sequential allocation rounds of the active pursuers, one per world (eqs. 2-4, 44-45).
+
+    World b allocates its active pursuers in index order, ``order[b, :n[b]]``, decision ``k[b]``
+    of them being next. :class:`AllocationRound` is its one-world view.
+    """
 
     def __init__(self, engine: SwarmEngine) -> None:
         self.engine = engine
-        cfg = engine.config
-        self.w1 = cfg.w1
+        eng = engine
+        b, i, j = eng.n_worlds, eng.n_pursuers, eng.n_evaders
+        self.q = np.zeros((b, i, j))
+        self.allocation = np.zeros((b, i, j), dtype=bool)
+        self.order = np.zeros((b, i), dtype=np.int64)
+        self.n = np.zeros(b, dtype=np.int64)
+        self.k = np.zeros(b, dtype=np.int64)
+        self.value = np.zeros(b)
+
+    def start(self, worlds: np.ndarray) -> None:
+        """New rounds in the given worlds (indices) from their current state."""
+        if len(worlds) == 0:
+            return
+        eng = self.engine
+        self.q[worlds] = capture_matrix(eng)[worlds]                     # eq. 41
+        self.allocation[worlds] = False
+        active = eng.p_active[worlds]
+        self.order[worlds] = np.argsort(~active, axis=1, kind="stable")  # active pursuers first, in order
+        self.n[worlds] = active.sum(axis=1)
+        self.k[worlds] = 0
+        self.value[worlds] = 0.0
+
+    @property
+    def pursuer(self) -> np.ndarray:
+        """(B,) the pursuer each world allocates next (its last one once the round is done; 0 if none)."""
+        pos = np.clip(np.minimum(self.k, self.n - 1), 0, None)
+        return np.where(self.n > 0, self.order[np.arange(len(self.n)), pos], 0)
+
+    def assign(self, j: np.ndarray, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Allocate each world's current pursuer to evader ``j[b]`` where ``worlds``.
+
+        :return: (r_allo,1 (eq. 44), r_allo (eq. 4 on a round's last decision, w1 r_allo,1 before),
+            last decision of the round) per world, (B,) each; zeros elsewhere.
+        """
+        eng = self.engine
+        idx = np.flatnonzero(worlds)
+        self.allocation[idx, self.pursuer[idx], j[idx]] = True
+        before = self.value.copy()
+        value = R.effectiveness(self.q, self.allocation, eng.e_vmax)             # eq. 43
+        self.value = np.where(worlds, value, self.value)
+        r_local = np.where(worlds, R.local_allocation_reward(self.value, before), 0.0)
+        self.k += worlds
+        last = worlds & (self.k >= self.n)
+        w1 = eng.config.w1
+        r_global = R.global_allocation_reward(self.value, eng.n_pursuers)        # eq. 45
+        r_allo = np.where(last, R.static_allocation_reward(r_local, r_global, w1), w1 * r_local)
+        return r_local, r_allo, last
+
+    def vectors(self, worlds: np.ndarray) -> np.ndarray:
+        """The allocations of the given worlds as one evader index per pursuer, (W, I), -1 where none."""
+        a = self.allocation[worlds]
+        return np.where(a.any(axis=2), np.argmax(a, axis=2), -1)
+
+
+class AllocationRound:
+    """The allocation round of world 0 of an engine (eqs. 2-4, 44-45): :class:`BatchedRounds` for
+    one world, with Python scalars."""
+
+    def __init__(self, engine: SwarmEngine) -> None:
+        self.engine = engine
+        self._rounds = BatchedRounds(engine)
         self.start()
 
     def start(self) -> None:
-        eng = self.engine
-        self.q = capture_matrix(eng)                                     # eq. 41, (1, I, J)
-        self.allocation = np.zeros((1, eng.n_pursuers, eng.n_evaders), dtype=bool)
-        self.order = np.nonzero(eng.p_active[0])[0]
-        self.k = 0
-        self.value = 0.0
+        self._rounds.start(np.zeros(1, dtype=np.int64))
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._rounds.q
+
+    @property
+    def allocation(self) -> np.ndarray:
+        """(1, I, J) bool, the allocation so far."""
+        return self._rounds.allocation
+
+    @property
+    def order(self) -> np.ndarray:
+        """The active pursuers of the round, in the order they are allocated."""
+        return self._rounds.order[0, :self._rounds.n[0]]
+
+    @property
+    def k(self) -> int:
+        return int(self._rounds.k[0])
+
+    @property
+    def value(self) -> float:
+        """Eq. 43 of the allocation so far."""
+        return float(self._rounds.value[0])
 
     @property
     def done(self) -> bool:
@@ -72,9 +153,7 @@ class AllocationRound:
 
     @property
     def pursuer(self) -> int:
-        if len(self.order) == 0:
-            return 0
-        return int(self.order[min(self.k, len(self.order) - 1)])
+        return int(self._rounds.pursuer[0])
 
     def observation(self) -> dict[str, np.ndarray]:
         feats, mask = alloc_features(self.engine, np.array([self.pursuer]), self.allocation, self.q)
@@ -85,20 +164,12 @@ class AllocationRound:
 
     def assign(self, j: int) -> tuple[float, float, bool]:
         """Allocate the current pursuer to evader j: (r_allo,1 (eq. 44), r_allo (eq. 4), last)."""
-        self.allocation[0, self.pursuer, j] = True
-        before = self.value
-        self.value = float(R.effectiveness(self.q, self.allocation, self.engine.e_vmax)[0])
-        r_local = float(R.local_allocation_reward(self.value, before))
-        self.k += 1
-        last = self.done
-        r_global = float(R.global_allocation_reward(self.value, self.engine.n_pursuers)) if last else 0.0
-        r_allo = float(R.static_allocation_reward(r_local, r_global, self.w1)) if last else self.w1 * r_local
-        return r_local, r_allo, last
+        r_local, r_allo, last = self._rounds.assign(np.array([j]), np.ones(1, dtype=bool))
+        return float(r_local[0]), float(r_allo[0]), bool(last[0])
 
     def vector(self) -> np.ndarray:
         """The allocation as one evader index per pursuer (I,), -1 where unallocated."""
-        a = self.allocation[0]
-        return np.where(a.any(axis=1), np.argmax(a, axis=1), -1)
+        return self._rounds.vectors(np.zeros(1, dtype=np.int64))[0]
 
 
 class AllocationEnv(gym.Env):

@@ -19,77 +19,14 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from swarm_gym import rewards as R
-from swarm_gym.envs.alloc import alloc_spaces
+from swarm_gym.envs.alloc import BatchedRounds, alloc_spaces
 from swarm_gym.envs.batched import BatchedVecEnv, check_n_envs
 from swarm_gym.envs.hrl import call_lower_policy
 from swarm_gym.envs.lower import LowerCore, validate_box_action
-from swarm_gym.observe import alloc_features, capture_matrix
+from swarm_gym.observe import alloc_features
 from swarm_gym.scenario import ScenarioConfig, resolve
 
 BatchHook = Callable[[dict[str, Any]], None]
-
-
-class BatchedRounds:
-    """Sequential allocation rounds of the active pursuers, one per world (eqs. 2-4, 44-45).
-
-    The batched form of :class:`swarm_gym.envs.alloc.AllocationRound`: world b allocates its
-    active pursuers in index order, ``order[b, :n[b]]``, decision ``k[b]`` of them being next.
-    """
-
-    def __init__(self, core: LowerCore) -> None:
-        self.core = core
-        eng = core.engine
-        b, i, j = eng.n_worlds, eng.n_pursuers, eng.n_evaders
-        self.q = np.zeros((b, i, j))
-        self.allocation = np.zeros((b, i, j), dtype=bool)
-        self.order = np.zeros((b, i), dtype=np.int64)
-        self.n = np.zeros(b, dtype=np.int64)
-        self.k = np.zeros(b, dtype=np.int64)
-        self.value = np.zeros(b)
-
-    def start(self, worlds: np.ndarray) -> None:
-        """New rounds in the given worlds (indices) from their current state."""
-        if len(worlds) == 0:
-            return
-        eng = self.core.engine
-        self.q[worlds] = capture_matrix(eng)[worlds]                     # eq. 41
-        self.allocation[worlds] = False
-        active = eng.p_active[worlds]
-        self.order[worlds] = np.argsort(~active, axis=1, kind="stable")  # active pursuers first, in order
-        self.n[worlds] = active.sum(axis=1)
-        self.k[worlds] = 0
-        self.value[worlds] = 0.0
-
-    @property
-    def pursuer(self) -> np.ndarray:
-        """(B,) the pursuer each world allocates next (its last one once the round is done; 0 if none)."""
-        pos = np.clip(np.minimum(self.k, self.n - 1), 0, None)
-        return np.where(self.n > 0, self.order[np.arange(len(self.n)), pos], 0)
-
-    def assign(self, j: np.ndarray, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Allocate each world's current pursuer to evader ``j[b]`` where ``worlds``.
-
-        :return: (r_allo,1 (eq. 44), r_allo (eq. 4 on a round's last decision, w1 r_allo,1 before),
-            last decision of the round) per world, (B,) each; zeros elsewhere.
-        """
-        eng = self.core.engine
-        idx = np.flatnonzero(worlds)
-        self.allocation[idx, self.pursuer[idx], j[idx]] = True
-        before = self.value.copy()
-        value = R.effectiveness(self.q, self.allocation, eng.e_vmax)             # eq. 43
-        self.value = np.where(worlds, value, self.value)
-        r_local = np.where(worlds, R.local_allocation_reward(self.value, before), 0.0)
-        self.k += worlds
-        last = worlds & (self.k >= self.n)
-        w1 = eng.config.w1
-        r_global = R.global_allocation_reward(self.value, eng.n_pursuers)        # eq. 45
-        r_allo = np.where(last, R.static_allocation_reward(r_local, r_global, w1), w1 * r_local)
-        return r_local, r_allo, last
-
-    def vectors(self, worlds: np.ndarray) -> np.ndarray:
-        """The allocations of the given worlds as one evader index per pursuer, (W, I), -1 where none."""
-        a = self.allocation[worlds]
-        return np.where(a.any(axis=2), np.argmax(a, axis=2), -1)
 
 
 class SwarmHRLVecEnv(BatchedVecEnv):
@@ -129,7 +66,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         super().__init__(core, *alloc_spaces(self.config), seed=seed)
         h = self.config.interaction_step if interaction_step is None else interaction_step
         self.h = np.full(n_envs, self._checked_h(h), dtype=np.int64)
-        self.rounds = BatchedRounds(self.core)
+        self.rounds = BatchedRounds(self.core.engine)
         self._actions: np.ndarray | None = None
 
     @staticmethod
