@@ -28,7 +28,6 @@ import functools
 import importlib
 import importlib.metadata
 import io
-import math
 import os
 import sys
 import time
@@ -43,6 +42,7 @@ from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset
+from swarm_gym.stats import wilson_interval
 
 DEFAULT_SCENARIOS = tuple(f"V{n}" for n in PRESET_SIZES)
 POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
@@ -80,21 +80,6 @@ def scripted_policies() -> dict[str, Callable[[], Callable[[SwarmEngine], np.nda
                 raise ValueError(f"scripted policy {name!r} of entry point {ep.value!r} is already registered")
             out[name] = factory
     return out
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion (z = 1.96)."""
-    if n <= 0:
-        raise ValueError(f"n must be positive, got {n}")
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes must lie in [0, n={n}], got {successes}")
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)      # exact ends (no rounding residue)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
 
 
 @dataclass
