@@ -43,6 +43,7 @@ from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset
 from swarm_gym.stats import wilson_interval
+from swarm_gym.validation import check_int
 
 DEFAULT_SCENARIOS = tuple(f"V{n}" for n in PRESET_SIZES)
 POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
@@ -114,10 +115,9 @@ def run_instances(config: ScenarioConfig, policy: Callable[[SwarmEngine], np.nda
         their state across the steps of this call).
     :return: per-instance arrays ``outcome``, ``captures``, ``arrivals``, ``collisions``, ``steps``.
     """
-    if isinstance(n_instances, bool) or not isinstance(n_instances, int | np.integer) or n_instances < 1:
-        raise ValueError(f"n_instances must be a positive integer, got {n_instances!r}")
-    engine = SwarmEngine(config, n_worlds=int(n_instances))
-    engine.seed([seed + k for k in range(int(n_instances))])
+    n_instances = check_int("n_instances", n_instances)
+    engine = SwarmEngine(config, n_worlds=n_instances)
+    engine.seed([seed + k for k in range(n_instances)])
     engine.reset()
     for _ in range(config.max_steps):
         if not np.any(engine.outcome == ONGOING):

@@ -16,12 +16,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from swarm_gym.envs.lower import LowerCore
 
 
-def check_n_envs(n_envs: Any) -> int:
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    return n_envs
-
-
 class BatchedVecEnv(VecEnv):
     """A VecEnv over the B worlds of ``core``.
 

@@ -20,11 +20,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from swarm_gym import rewards as R
 from swarm_gym.envs.alloc import BatchedRounds, alloc_spaces
-from swarm_gym.envs.batched import BatchedVecEnv, check_n_envs
+from swarm_gym.envs.batched import BatchedVecEnv
 from swarm_gym.envs.hrl import call_lower_policy
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.observe import alloc_features
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int, check_number
 
 BatchHook = Callable[[dict[str, Any]], None]
 
@@ -50,10 +51,8 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                  ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
                  seed: int | None = None, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
-        for name, value in (("path_weight", path_weight), ("outcome_reward", outcome_reward)):
-            if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.path_weight, self.outcome_reward = float(path_weight), float(outcome_reward)
+        self.path_weight = check_number("path_weight", path_weight, minimum=0)
+        self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
 
@@ -61,26 +60,20 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         self.lower_policy = lower_policy
         self.lower_step_callback = lower_step_callback
         # the allocation is set per option; no refresh in between (H is tracked per world here)
-        core = LowerCore(self.config, check_n_envs(n_envs), allocator=lambda engine: core.allocation,
+        core = LowerCore(self.config, check_int("n_envs", n_envs), allocator=lambda engine: core.allocation,
                          interaction_step=2**62, ability_obs=ability_obs)
         super().__init__(core, *alloc_spaces(self.config), seed=seed)
         h = self.config.interaction_step if interaction_step is None else interaction_step
-        self.h = np.full(n_envs, self._checked_h(h), dtype=np.int64)
+        self.h = np.full(n_envs, check_int("interaction_step H", h), dtype=np.int64)
         self.rounds = BatchedRounds(self.core.engine)
         self._actions: np.ndarray | None = None
-
-    @staticmethod
-    def _checked_h(h: Any) -> int:
-        if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
-            raise ValueError(f"interaction_step H must be a positive integer, got {h!r}")
-        return int(h)
 
     # --- per-world H and lower policy, through env_method --------------------------------------
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
         idx = list(self._get_indices(indices))
         if method_name == "set_interaction_step":
-            h = self._checked_h(method_args[0] if method_args else method_kwargs["h"])
+            h = check_int("interaction_step H", method_args[0] if method_args else method_kwargs["h"])
             self.h[idx] = h
             return [None] * len(idx)
         if method_name == "get_interaction_step":

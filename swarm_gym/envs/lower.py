@@ -18,6 +18,7 @@ from swarm_gym.envs._kernels import lower_step_kernel, pack_reward_constants
 from swarm_gym.observe import lower_observation, nearest_neighbour, nearest_obstacle
 from swarm_gym.policies import clipped_action_velocity, greedy_allocation
 from swarm_gym.scenario import ScenarioConfig
+from swarm_gym.validation import check_int
 
 Allocator = Callable[[SwarmEngine], np.ndarray]
 
@@ -86,9 +87,7 @@ class LowerCore:
         self._reward_consts = pack_reward_constants(config)
 
     def set_interaction_step(self, h: int) -> None:
-        if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
-            raise ValueError(f"interaction_step H must be a positive integer, got {h!r}")
-        self.interaction_step = int(h)
+        self.interaction_step = check_int("interaction_step H", h)
 
     def reset(self, worlds: np.ndarray | None = None) -> None:
         idx = np.arange(self.engine.n_worlds) if worlds is None else np.asarray(worlds)

@@ -19,9 +19,10 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from swarm_gym.envs.batched import BatchedVecEnv, check_n_envs
+from swarm_gym.envs.batched import BatchedVecEnv
 from swarm_gym.envs.lower import Allocator, LowerCore, validate_box_action
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
 
 OBS_BOUND = 10.0
 
@@ -135,7 +136,7 @@ class SwarmPathVecEnv(BatchedVecEnv):
                  allocator: Allocator | None = None, interaction_step: int | None = None,
                  ability_obs: bool = False, seed: int | None = None, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
-        core = LowerCore(self.config, check_n_envs(n_envs), allocator, interaction_step, ability_obs)
+        core = LowerCore(self.config, check_int("n_envs", n_envs), allocator, interaction_step, ability_obs)
         super().__init__(core, *lower_spaces(self.config, ability_obs), seed=seed, render_modes=["rgb_array"])
         self._actions: np.ndarray | None = None
 
