@@ -139,8 +139,7 @@ def scenario_config(name: str, n_obstacles: int = 4, density_scaled: bool = Fals
     """The preset ``name`` (``"V20"``) with ``n_obstacles`` obstacles from ``family``."""
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
-    label = name + ("" if n_obstacles == 4 else f"-O{n_obstacles}") if n_obstacles in PRESET_OBSTACLES else name
-    label += "-paper" if family == "paper" else ""
+    label = name + ("-O8" if n_obstacles == 8 else "") + ("-paper" if family == "paper" else "")
     return preset(label, n_obstacles=n_obstacles, density_scaled=density_scaled, **overrides)
 
 
@@ -304,10 +303,21 @@ def fitted_source(fits: dict[tuple[int, int], dict[str, object]], n: int, seed: 
     return "\n".join(lines)
 
 
+def fitted_table() -> dict[tuple[int, int], dict[str, object]]:
+    """The presets' table as :mod:`swarm_gym._fitted` holds it now, in :func:`fit_preset`'s form."""
+    from swarm_gym import _fitted
+
+    strongest = _fitted.FIT.get("strongest", {})
+    return {key: {"scale": scale, "max_steps": _fitted.MAX_STEPS.get(key, 300), "policy": strongest[key][0],
+                  "win_rate": strongest[key][1], "subset_win_rate": strongest[key][2]}
+            for key, scale in _fitted.CAPTURE_RADIUS_SCALE.items() if key in strongest}
+
+
 def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = PRESET_OBSTACLES, n: int = 100,
-                seed: int = CALIBRATION_SEED, write: bool = True,
-                progress: Callable[[str], None] = print) -> dict[tuple[int, int], dict[str, object]]:
-    """Fit every preset and (``write``) rewrite :mod:`swarm_gym._fitted` atomically."""
+                seed: int = CALIBRATION_SEED, write: bool = True, progress: Callable[[str], None] = print,
+                path: str | os.PathLike = FITTED_MODULE) -> dict[tuple[int, int], dict[str, object]]:
+    """Fit the given presets and (``write``) rewrite the table at ``path`` atomically: the presets
+    fitted replace their rows, the others keep theirs (a partial refit loses nothing)."""
     fits = {}
     for k in obstacles:
         for size in sizes:
@@ -317,7 +327,7 @@ def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = 
                      f"-> {fit['policy']} {fit['win_rate']:.0%} (first {FIT_SUBSET}: {fit['subset_win_rate']:.0%}), "
                      f"stand-still {fit['floor_win_rate']:.0%}")
     if write:
-        atomic_write_text(FITTED_MODULE, fitted_source(fits, n, seed))
+        atomic_write_text(path, fitted_source({**fitted_table(), **fits}, n, seed))
     return fits
 
 
@@ -404,8 +414,6 @@ def run_from_args(args: argparse.Namespace) -> int:
         start = time.perf_counter()
         fit_presets(sizes, [k for k in args.obstacles if k in PRESET_OBSTACLES], args.n_instances, args.seed)
         print(f"fitted in {time.perf_counter() - start:.1f} s; wrote {FITTED_MODULE.name}")
-        import importlib
-
         from swarm_gym import _fitted
         importlib.reload(_fitted)
     start = time.perf_counter()

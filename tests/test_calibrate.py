@@ -183,3 +183,21 @@ def test_baselines_join_the_calibration_through_the_entry_point():
     assert all(known[name] is factory for name, factory in BASELINES.items())
     with pytest.raises(ValueError, match="unknown policy"):
         calibrate.check_policies(["expert"])
+
+
+def test_a_partial_refit_keeps_the_other_presets(tmp_path):
+    """--fit --scenarios V10 replaces V10's rows and keeps every other preset's."""
+    import runpy
+
+    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
+
+    path = tmp_path / "fitted.py"
+    fits = calibrate.fit_presets([10], [4], n=60, progress=lambda line: None, path=path)
+    ns = runpy.run_path(str(path))
+    assert set(ns["CAPTURE_RADIUS_SCALE"]) == set(CAPTURE_RADIUS_SCALE)
+    assert ns["CAPTURE_RADIUS_SCALE"][(10, 4)] == fits[(10, 4)]["scale"]
+    others = [key for key in CAPTURE_RADIUS_SCALE if key != (10, 4)]
+    assert all(ns["CAPTURE_RADIUS_SCALE"][key] == CAPTURE_RADIUS_SCALE[key] for key in others)
+    assert all(ns["MAX_STEPS"][key] == MAX_STEPS[key] for key in others)
+    assert set(ns["FIT"]["strongest"]) == set(CAPTURE_RADIUS_SCALE)
+
