@@ -97,8 +97,7 @@ SCRIPTED: dict[str, Callable[[], SwarmPolicy]] = {
 #: the paper's baselines (Sec. V-B), under the same names with underscores
 SCRIPTED |= {name.replace("-", "_"): (lambda make=make: engine_policy(make())) for name, make in BASELINES.items()}
 #: every scripted policy that the evaluation tables and the demo play, ours and the paper's
-DEFAULT_SCRIPTED = ("stand_still", "nearest_chase", "greedy_pursuit", "greedy_lead", "expert_system", "game_theory",
-                    "heuristic")
+DEFAULT_SCRIPTED = tuple(SCRIPTED)
 
 
 def scripted_policy(name: str) -> SwarmPolicy:
