@@ -153,7 +153,7 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
     run = ITMRun(make_config("quick", **{**TINY, "outcome_reward": 5.0, "round_path_weight": 0.5}),
                  tmp_path / "x", seed=0)
     run.lower_trainer = None
-    env = run._make_env().envs[0].unwrapped
+    env = run._make_env().unwrapped
     assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)
 
 

@@ -29,6 +29,12 @@ class ITMConfig:
     :param e_c: E_c, cross-training episodes.
     :param n_instances: size of the pool of random training instances (the paper: 100).
     :param lower_envs: batched worlds of the lower pre-training.
+    :param n_worlds: worlds that cross-training plays at once
+        (:class:`~swarm_gym.envs.hrl_vec.SwarmHRLVecEnv`); E_c counts the episodes of all of them.
+        The upper layer updates once per batched decision step (every ``n_worlds`` decisions), the
+        lower layer once per ``lower_train_freq`` lower steps of any world. 1: one world, as
+        Algorithm 1 is written. The default was chosen by measurement (docs/experiments.md,
+        "Batched cross-training").
     :param pretrain_upper: run phase 1 (False: the ITM/UL ablation).
     :param pretrain_lower: run phase 2 (False: the ITM/LL ablation).
     :param fixed_h: fix H (the paper's H = 13, 16, 19 ablation); None: adaptive (eq. 21).
@@ -73,6 +79,7 @@ class ITMConfig:
     e_c: int = 60
     n_instances: int = 100
     lower_envs: int = 8
+    n_worlds: int = 1
     pretrain_upper: bool = True
     pretrain_lower: bool = True
     fixed_h: int | None = None
@@ -97,7 +104,7 @@ class ITMConfig:
     ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
 
     def __post_init__(self) -> None:
-        for name in ("e_pu", "e_pl", "e_c", "lower_envs", "lower_train_freq", "checkpoint_every"):
+        for name in ("e_pu", "e_pl", "e_c", "lower_envs", "n_worlds", "lower_train_freq", "checkpoint_every"):
             check_int(f"ITMConfig.{name}", getattr(self, name))
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)

@@ -29,23 +29,21 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
-from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
+from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer, cross_buffer_sizes
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
-from agents.upper.pretrain import InstancePool
-from swarm_gym.envs.hrl import SwarmHRLEnv
+from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
 
@@ -53,6 +51,21 @@ __all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "make_config
            "train_itm"]
 
 PHASES = ("upper", "lower", "cross", "done")
+
+
+class ScaledReward(VecEnvWrapper):
+    """The upper layer's rewards times ``scale`` (``ITMConfig.upper_reward_scale``)."""
+
+    def __init__(self, venv: VecEnv, scale: float) -> None:
+        super().__init__(venv)
+        self.scale = float(scale)
+
+    def reset(self):  # noqa: ANN201 - VecEnvObs
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * self.scale, dones, infos
 
 
 class ITMRun:
@@ -72,7 +85,7 @@ class ITMRun:
         self.lower: MADDPG | None = None
         self.lower_trainer: LowerCrossTrainer | None = None
         self.ens_cb: EnsembleCallback | None = None
-        self.env: DummyVecEnv | None = None
+        self.env: VecEnv | None = None
         self.until: int | None = None
 
     # ---- state -----------------------------------------------------------------------------
@@ -148,19 +161,24 @@ class ITMRun:
                        warm_start=self.config.lower_warm_start, verbose=self.verbose, **self.config.overrides)
 
     # ---- cross-training --------------------------------------------------------------------
-    def _make_env(self) -> DummyVecEnv:
+    def _make_env(self) -> VecEnv:
+        """The options wrapper of ``n_worlds`` worlds on the run's pool of training instances; with
+        one world it plays as ``SwarmHRL-v0`` in an ``InstancePool`` (tests/test_itm_batched.py)."""
         cfg = self.config
         pool = np.random.default_rng(self.seed).integers(0, 2**31 - 1, cfg.n_instances)
+        env: VecEnv = VecMonitor(SwarmHRLVecEnv(            # episode returns unscaled
+            cfg.n_worlds, cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
+            path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, seed=self.seed + 2,
+            instance_seeds=pool, **cfg.overrides))
+        if cfg.upper_reward_scale != 1.0:
+            env = ScaledReward(env, cfg.upper_reward_scale)
+        return env
 
-        def make() -> gym.Env:
-            env = SwarmHRLEnv(cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
-                              path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, **cfg.overrides)
-            env = Monitor(InstancePool(env, pool, seed=self.seed + 2))        # episode returns unscaled
-            if cfg.upper_reward_scale != 1.0:
-                env = gym.wrappers.TransformReward(env, lambda r: cfg.upper_reward_scale * r)
-            return env
-
-        return DummyVecEnv([make])
+    def _buffer_sizes(self, upper_cap: int = 50_000) -> tuple[int, int]:
+        cfg = self.config
+        sc = resolve(cfg.scenario, **cfg.overrides)
+        return cross_buffer_sizes(cfg.e_c, cfg.n_worlds, sc.max_steps, sc.n_pursuers,
+                                  int(cfg.truncation.get("h_min", 1)), upper_cap=upper_cap)
 
     def _build_lower(self, cross: Path, resume: bool) -> None:
         cfg = self.config
@@ -176,7 +194,8 @@ class ITMRun:
                                 seed=self.seed,
                                 policy_kwargs=dict(share_actor="level"))
         self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
-                                               cfg.lower_noise, seed=self.seed + 3)
+                                               cfg.lower_noise, buffer_size=self._buffer_sizes()[0],
+                                               seed=self.seed + 3)
         if resume and (cross / "lower_buffer.pkl").exists():
             self.lower.load_replay_buffer(cross / "lower_buffer.pkl")
             self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
@@ -186,6 +205,7 @@ class ITMRun:
         cfg = self.config
         use_ensemble = cfg.use_imve or cfg.fixed_h is None
         kwargs = dict(cfg.upper_kwargs)
+        kwargs["buffer_size"] = self._buffer_sizes(int(kwargs.get("buffer_size", 50_000)))[1]
         if not cfg.use_imve:
             kwargs["imve_coef"] = 0.0
         if not cfg.cross_train_upper:                 # acts (nearly) greedily, collects data, no Q updates
@@ -220,8 +240,10 @@ class ITMRun:
                                        min_transitions=cfg.upper_kwargs.get("learning_starts", 120))
         if resume:
             self._load_callback_state(cross)
-            if cfg.fixed_h is None and self.ens_cb.last_h:
-                self.env.env_method("set_interaction_step", self.ens_cb.last_h.get(0, 16))
+            if cfg.fixed_h is None:
+                for world, h in self.ens_cb.last_h.items():
+                    if world < cfg.n_worlds:
+                        self.env.env_method("set_interaction_step", h, indices=[world])
         target = cfg.e_c if self.until is None else min(cfg.e_c, self.until)
         remaining = target - self.state["cross_episodes"]
         if remaining > 0:

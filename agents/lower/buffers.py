@@ -164,6 +164,43 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self._current_active = np.where(done_b[:, None], True, next_active & active)
         super().add(obs, next_obs, action, reward, done, infos)
 
+    def add_rows(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, agent_rewards: np.ndarray,
+                 active: np.ndarray, next_active: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
+        """Store W transitions of W different worlds as W consecutive rows of a one-env buffer.
+
+        For the batched options wrapper, where a different subset of worlds steps each time: the
+        activity masks are given (``active`` before the step, ``next_active`` after it) instead of
+        being tracked across calls. One-step samples only (n-step sums would run across worlds).
+        Row for row the same as :meth:`add` with one env, ``reward = agent_rewards.sum()``,
+        ``done = terminated | truncated`` and ``TimeLimit.truncated = truncated & ~terminated``.
+
+        :param obs, next_obs: (W, I, obs_dim). :param action: (W, I, act_dim).
+        :param agent_rewards, active, next_active: (W, I). :param terminated, truncated: (W,).
+        """
+        if self.n_envs != 1 or self.n_steps != 1:
+            raise ValueError(f"add_rows needs a one-env, one-step buffer, got n_envs={self.n_envs}, "
+                             f"n_steps={self.n_steps}")
+        w = len(obs)
+        if w > self.buffer_size:
+            raise ValueError(f"add_rows: {w} rows do not fit a buffer of {self.buffer_size}")
+        r = np.asarray(agent_rewards, dtype=np.float64).reshape(w, self.n_agents)
+        if not np.all(np.isfinite(r)):
+            raise ValueError("add_rows: agent_rewards contains NaN or inf")
+        rows = (self.pos + np.arange(w)) % self.buffer_size
+        act = np.asarray(active, dtype=bool).reshape(w, self.n_agents)
+        term, trunc = np.asarray(terminated, dtype=bool).reshape(w), np.asarray(truncated, dtype=bool).reshape(w)
+        self.observations[rows, 0] = np.asarray(obs).reshape(w, *self.obs_shape)
+        self.next_observations[rows, 0] = np.asarray(next_obs).reshape(w, *self.obs_shape)
+        self.actions[rows, 0] = np.asarray(action).reshape(w, self.action_dim)
+        self.rewards[rows, 0] = r.sum(axis=1)
+        self.dones[rows, 0] = term | trunc
+        self.timeouts[rows, 0] = trunc & ~term
+        self.agent_rewards[rows, 0] = r.astype(np.float32) * act
+        self.active[rows, 0] = act
+        self.next_active[rows, 0] = np.asarray(next_active, dtype=bool).reshape(w, self.n_agents) & act
+        self.full = self.full or self.pos + w >= self.buffer_size
+        self.pos = int((self.pos + w) % self.buffer_size)
+
     def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
         """A tensor on the buffer's device; on the CPU without a copy by default: every sampled array
         is a fresh result of fancy indexing or arithmetic, so it shares no memory with the storage."""

@@ -2,7 +2,9 @@
 
 The "envs" of such a VecEnv are worlds of one object, so attributes and methods of every env live
 on the VecEnv itself; world b is seeded with ``seed + b`` at the first reset, as ``DummyVecEnv``
-seeds its b-th env.
+seeds its b-th env. With an instance pool (the paper's "episodes in 100 randomly generated
+instances"), every reset of a world instead draws one seed of the pool, as
+:class:`~agents.upper.pretrain.InstancePool` does for one env.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from swarm_gym.envs.lower import LowerCore
@@ -20,16 +23,26 @@ class BatchedVecEnv(VecEnv):
     """A VecEnv over the B worlds of ``core``.
 
     :param core: the worlds (``core.engine.n_worlds`` is the number of envs).
-    :param seed: world b is seeded with ``seed + b`` at the first reset (None: unseeded).
+    :param seed: world b is seeded with ``seed + b`` at the first reset (None: unseeded); with
+        ``instance_seeds``, the seed of the draw from the pool.
+    :param instance_seeds: a pool of instance seeds: each reset of world b draws one of them at
+        random (one generator, worlds in index order) and world b plays the instance
+        ``default_rng(drawn seed)`` generates. With B = 1 this is ``InstancePool`` around the
+        single-world env, seeded alike.
     """
 
     def __init__(self, core: LowerCore, observation_space: gym.Space, action_space: gym.Space,
-                 seed: int | None = None, render_modes: Sequence[str] = ()) -> None:
+                 seed: int | None = None, render_modes: Sequence[str] = (),
+                 instance_seeds: Sequence[int] | None = None) -> None:
         self.core = core
         self.render_mode = None
         self.metadata = {"render_modes": list(render_modes)}
         super().__init__(core.engine.n_worlds, observation_space, action_space)
         self._seed = seed
+        if instance_seeds is not None and len(instance_seeds) == 0:
+            raise ValueError("instance_seeds must not be empty")
+        self.instance_seeds = None if instance_seeds is None else [int(s) for s in instance_seeds]
+        self._pool_rng = np.random.default_rng(seed)
 
     @property
     def engine(self):  # noqa: ANN201 - the batched engine
@@ -40,10 +53,21 @@ class BatchedVecEnv(VecEnv):
         return [None if seed is None else seed + b for b in range(self.num_envs)]
 
     def _seed_worlds(self) -> None:
-        """Apply a pending ``seed`` to the worlds' generators (at a reset)."""
+        """Apply a pending ``seed`` to the worlds' generators, or to the pool's draw (at a reset)."""
         if self._seed is not None:
-            self.engine.seed([self._seed + b for b in range(self.num_envs)])
+            if self.instance_seeds is None:
+                self.engine.seed([self._seed + b for b in range(self.num_envs)])
+            else:
+                self._pool_rng = np.random.default_rng(self._seed)
             self._seed = None
+
+    def _draw_instances(self, worlds: np.ndarray) -> None:
+        """Before ``worlds`` are reset: give each the generator of an instance drawn from the pool."""
+        if self.instance_seeds is None:
+            return
+        for b in worlds.tolist():           # one draw per world reset, worlds in index order
+            self.engine.rngs[b] = np.random.default_rng(self.instance_seeds[int(self._pool_rng.integers(
+                len(self.instance_seeds)))])
 
     def close(self) -> None:
         return None

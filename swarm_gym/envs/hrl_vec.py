@@ -39,17 +39,21 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         models and the scripted lower policies accept one); default straight-line pursuit.
     :param interaction_step: initial H of every world (default: the scenario's).
     :param lower_step_callback: called after every batched lower step with ``obs``, ``action``,
-        ``agent_rewards``, ``next_obs``, ``terminated``, ``truncated``, ``agent_active`` (each with
-        a leading axis over the W worlds that stepped) and ``worlds`` (their indices).
+        ``agent_rewards``, ``next_obs``, ``terminated``, ``truncated``, ``agent_active`` (after the
+        step), ``agent_active_before`` (each with a leading axis over the W worlds that stepped) and
+        ``worlds`` (their indices).
     :param ability_obs, path_weight, outcome_reward: as SwarmHRL-v0's.
     :param seed: world b is seeded with ``seed + b`` at the first reset (DummyVecEnv's convention).
+    :param instance_seeds: a pool of instances that every world reset draws from (see
+        :class:`~swarm_gym.envs.batched.BatchedVecEnv`); None: fresh random worlds.
     :param overrides: ScenarioConfig fields.
     """
 
     def __init__(self, n_envs: int = 8, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
                  interaction_step: int | None = None, lower_step_callback: BatchHook | None = None,
                  ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
-                 seed: int | None = None, **overrides: Any) -> None:
+                 seed: int | None = None, instance_seeds: Sequence[int] | None = None,
+                 **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
@@ -62,7 +66,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         # the allocation is set per option; no refresh in between (H is tracked per world here)
         core = LowerCore(self.config, check_int("n_envs", n_envs), allocator=lambda engine: core.allocation,
                          interaction_step=2**62, ability_obs=ability_obs)
-        super().__init__(core, *alloc_spaces(self.config), seed=seed)
+        super().__init__(core, *alloc_spaces(self.config), seed=seed, instance_seeds=instance_seeds)
         h = self.config.interaction_step if interaction_step is None else interaction_step
         self.h = np.full(n_envs, check_int("interaction_step H", h), dtype=np.int64)
         self.rounds = BatchedRounds(self.core.engine)
@@ -93,6 +97,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         return {"candidates": feats, "action_mask": mask}
 
     def _reset_worlds(self, worlds: np.ndarray) -> None:
+        self._draw_instances(worlds)
         self.core.reset(worlds)
         self.core.allocation[worlds] = -1
         self.rounds.start(worlds)
@@ -149,7 +154,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                                       "lower policy action")
             action = np.zeros((b_all, n_i, 2))
             action[idx] = sub
-            r, events, _ = core.step(action, worlds=running)
+            r, events, active_before = core.step(action, worlds=running)
             next_obs = core.observe()
             steps[idx] += 1
             path[idx] += r[idx].sum(axis=1)
@@ -159,7 +164,8 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                 self.lower_step_callback({"obs": obs[idx], "action": sub.astype(np.float32),
                                           "agent_rewards": r[idx], "next_obs": next_obs[idx],
                                           "terminated": terminated[idx], "truncated": truncated[idx],
-                                          "agent_active": core.engine.p_active[idx], "worlds": idx})
+                                          "agent_active": core.engine.p_active[idx],
+                                          "agent_active_before": active_before[idx], "worlds": idx})
             obs = next_obs
             running &= (steps < self.h) & ~terminated & ~truncated
         return path, captures, steps, terminated, truncated

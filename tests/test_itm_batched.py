@@ -1,0 +1,102 @@
+"""Batched cross-training: the options wrapper on an instance pool, the lower layer's batched
+transitions, and an ITM run over several worlds (E_c counted over all of them, resume)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from agents.hrl.cross import LowerCrossTrainer
+from agents.hrl.itm import train_itm
+from agents.lower import MADDPG
+from agents.upper.pretrain import InstancePool
+from swarm_gym.envs import SwarmHRLEnv
+from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
+from swarm_gym.envs.path import SwarmPathVecEnv
+
+KWARGS = {"scenario": "V10", "max_steps": 80}
+POOL = [11, 12, 13]
+
+
+def lower_trainer() -> LowerCrossTrainer:
+    model = MADDPG("MlpPolicy", SwarmPathVecEnv(1, "V10", seed=0), seed=0, batch_size=10**6,
+                   policy_kwargs=dict(share_actor="level"))
+    return LowerCrossTrainer(model, noise_std=0.1, seed=5)
+
+
+def play(env, steps: int, seed: int) -> list[tuple]:
+    rng = np.random.default_rng(seed)
+    obs, out = env.reset(), []
+    for _ in range(steps):
+        mask = obs["action_mask"].astype(bool)
+        obs, r, d, _ = env.step(np.array([rng.choice(np.flatnonzero(m)) for m in mask]))
+        out.append((obs["candidates"].copy(), r.astype(np.float32), d.copy()))
+    return out
+
+
+def test_pool_world_plays_as_instance_pool_env() -> None:
+    """One world on a pool of instances = SwarmHRL-v0 in InstancePool (as the one-world ITM
+    played it), seeded alike: equal observations, rewards, dones, and equal lower transitions
+    stored by the cross-trainer."""
+    t_single, t_batched = lower_trainer(), lower_trainer()
+    single = DummyVecEnv([lambda: Monitor(InstancePool(
+        SwarmHRLEnv(lower_policy=t_single, lower_step_callback=t_single, **KWARGS), POOL, seed=99))])
+    batched = SwarmHRLVecEnv(1, lower_policy=t_batched, lower_step_callback=t_batched, instance_seeds=POOL,
+                             seed=99, **KWARGS)
+    single.seed(3)
+    batched.seed(3)
+    a, b = play(single, 300, 0), play(batched, 300, 0)
+    assert sum(int(x[2].sum()) for x in a) >= 3                       # several episodes, several instances
+    for k, (x, y) in enumerate(zip(a, b, strict=True)):
+        np.testing.assert_array_equal(x[0], y[0], err_msg=f"obs at {k}")
+        np.testing.assert_array_equal(x[1], y[1], err_msg=f"reward at {k}")
+        np.testing.assert_array_equal(x[2], y[2], err_msg=f"done at {k}")
+    rb_s, rb_b = t_single.model.replay_buffer, t_batched.model.replay_buffer
+    assert rb_s.size() == rb_b.size() > 100 and t_single.steps == t_batched.steps
+    n = rb_s.size()
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts", "agent_rewards",
+                 "active", "next_active"):
+        np.testing.assert_array_equal(getattr(rb_s, name)[:n], getattr(rb_b, name)[:n], err_msg=name)
+
+
+def test_pool_draws_only_pool_instances() -> None:
+    """Every world reset plays one of the pool's instances: the starting positions repeat."""
+    env = SwarmHRLVecEnv(4, instance_seeds=[5], seed=0, **KWARGS)
+    env.reset()
+    starts = env.engine.p_pos.copy()
+    np.testing.assert_array_equal(starts[0], starts[3])
+    with pytest.raises(ValueError, match="instance_seeds"):
+        SwarmHRLVecEnv(2, instance_seeds=[], **KWARGS)
+
+
+def test_add_rows_rejects_bad_input() -> None:
+    rb = lower_trainer().model.replay_buffer
+    obs = np.zeros((2, *rb.obs_shape), dtype=np.float32)
+    bad = np.full((2, rb.n_agents), np.nan)
+    act = np.ones((2, rb.n_agents), dtype=bool)
+    with pytest.raises(ValueError, match="agent_rewards"):
+        rb.add_rows(obs, obs, np.zeros((2, rb.n_agents, 2)), bad, act, act, np.zeros(2), np.zeros(2))
+
+
+def test_batched_itm_counts_episodes_in_all_and_resumes(tmp_path) -> None:
+    """Three worlds: E_c counts finished episodes of every world; a run stopped after 2 episodes
+    resumes to E_c with its counters, curve and final models."""
+    cfg = dict(ablation="ITM/UL&LL", e_c=5, n_worlds=3, checkpoint_every=2, cross_train_upper=True,
+               overrides={"max_steps": 60})
+    run = train_itm("V10", preset="quick", out=tmp_path, until_episodes=2, **cfg)
+    assert run.state["cross_episodes"] == 2 and run.state["phase"] == "cross"
+    steps_before = run.state["lower_steps"]
+    assert steps_before > 0 and run.upper.replay_buffer.n_envs == 3
+    run = train_itm("V10", preset="quick", out=tmp_path, resume=True, **cfg)
+    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 5
+    assert [row[0] for row in run.curve] == [1, 2, 3, 4, 5]
+    assert run.state["lower_steps"] > steps_before
+    # every lower step of every world is in the lower layer's replay buffer
+    assert run.lower.replay_buffer.size() == run.state["lower_steps"] < run.lower.replay_buffer.buffer_size
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["n_worlds"] == 3
+    assert (tmp_path / "upper.zip").exists() and (tmp_path / "lower.zip").exists()
