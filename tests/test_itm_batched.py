@@ -100,3 +100,24 @@ def test_batched_itm_counts_episodes_in_all_and_resumes(tmp_path) -> None:
     saved = json.loads((tmp_path / "config.json").read_text())
     assert saved["n_worlds"] == 3
     assert (tmp_path / "upper.zip").exists() and (tmp_path / "lower.zip").exists()
+
+
+def test_parallel_pretraining_gives_the_sequential_layers(tmp_path) -> None:
+    """The two pre-trainings in two processes give the same upper and lower models as in turn."""
+    import torch as th
+
+    from agents.upper import IMVEDQN
+
+    cfg = dict(e_pu=4, e_pl=1, lower_envs=2, lower_warm_start="pursuit", overrides={"max_steps": 40})
+    runs = {flag: train_itm("V10", preset="quick", out=tmp_path / str(flag), until_episodes=0,
+                            parallel_pretrain=flag, **cfg) for flag in (True, False)}
+    assert runs[True].state["phase"] == runs[False].state["phase"] == "cross"
+    assert set(runs[True].state["wall_seconds"]) >= {"pretrain", "upper", "lower"}
+    models = {flag: (IMVEDQN.load(tmp_path / str(flag) / "upper_pretrain" / "model.zip", device="cpu"),
+                     MADDPG.load(tmp_path / str(flag) / "lower_pretrain" / "model.zip", device="cpu"))
+              for flag in runs}
+    for k in (0, 1):
+        a, b = models[True][k].policy.state_dict(), models[False][k].policy.state_dict()
+        assert a.keys() == b.keys()
+        for name in a:
+            assert th.equal(a[name], b[name]), name

@@ -35,6 +35,9 @@ class ITMConfig:
         lower layer once per ``lower_train_freq`` lower steps of any world. 1: one world, as
         Algorithm 1 is written. The default was chosen by measurement (docs/experiments.md,
         "Batched cross-training").
+    :param parallel_pretrain: run phases 1 and 2 at once, the upper pre-training in a second
+        process (they share nothing; the layers are the same as in turn). Default on: on a 2-core
+        machine the two take the time of the longer one (docs/performance.md, "Training time").
     :param pretrain_upper: run phase 1 (False: the ITM/UL ablation).
     :param pretrain_lower: run phase 2 (False: the ITM/LL ablation).
     :param fixed_h: fix H (the paper's H = 13, 16, 19 ablation); None: adaptive (eq. 21).
@@ -80,6 +83,7 @@ class ITMConfig:
     n_instances: int = 100
     lower_envs: int = 8
     n_worlds: int = 1
+    parallel_pretrain: bool = True
     pretrain_upper: bool = True
     pretrain_lower: bool = True
     fixed_h: int | None = None

@@ -25,6 +25,8 @@ learning curve), ``tb/`` (TensorBoard), ``config.json``.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -120,6 +122,11 @@ class ITMRun:
             atomic_write_text(self.out / "config.json", json.dumps(self.config.to_json(), indent=2))
             self.save_state()
         th.set_num_threads(1)
+        both = self.config.pretrain_upper and self.config.pretrain_lower
+        if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
+            self._timed("pretrain", self.pretrain_in_parallel)
+            self.state["phase"] = "cross"
+            self.save_state()
         if self.state["phase"] == "upper":
             self._timed("upper", self.phase_upper)
             self.state["phase"] = "lower"
@@ -139,6 +146,25 @@ class ITMRun:
         t0 = time.perf_counter()
         fn()
         self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
+
+    def pretrain_in_parallel(self) -> None:
+        """Phases 1 and 2 at once: the upper pre-training in a second process, the lower here.
+
+        Algorithm 1's two pre-trainings share nothing (lines 1-5 and 6-11), and each seeds its own
+        model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
+        # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
+        cmd = [sys.executable, "-m", "agents.hrl.itm", "--upper-phase", str(self.out), str(self.seed), str(self.verbose)]
+        with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
+            try:
+                self._timed("lower", self.phase_lower)
+            except BaseException:
+                upper.kill()
+                raise
+            out, err = upper.communicate()
+        if upper.returncode != 0:
+            raise RuntimeError(f"the upper pre-training (in a second process) failed: {err.strip().splitlines()[-1:]}")
+        seconds = float(out.strip().splitlines()[-1])
+        self.state["wall_seconds"]["upper"] = self.state["wall_seconds"].get("upper", 0.0) + seconds
 
     def phase_upper(self) -> None:
         from agents.upper.pretrain import pretrain_upper
@@ -298,6 +324,16 @@ class ITMRun:
         plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
 
 
+def _upper_phase_job(out: str, seed: int, verbose: int) -> float:
+    """The upper pre-training of :meth:`ITMRun.pretrain_in_parallel` (``python -m agents.hrl.itm
+    --upper-phase OUT SEED VERBOSE``), with the run's saved configuration; its seconds."""
+    th.set_num_threads(1)
+    config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
+    t0 = time.perf_counter()
+    ITMRun(config, out, seed=seed, verbose=verbose).phase_upper()
+    return time.perf_counter() - t0
+
+
 def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
               out: str | Path = "runs/itm", resume: bool = False, progress_bar: bool = False, verbose: int = 0,
               until_episodes: int | None = None, **overrides: Any) -> ITMRun:
@@ -307,3 +343,9 @@ def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "non
     config = make_config(preset, ablation, scenario=scenario, **overrides)
     run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
     return run.run(resume=resume, until_episodes=until_episodes)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 5 or sys.argv[1] != "--upper-phase":
+        sys.exit("usage: python -m agents.hrl.itm --upper-phase OUT SEED VERBOSE (run by ITMRun.pretrain_in_parallel)")
+    print(_upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))

@@ -1,0 +1,119 @@
+"""Batched cross-training against one world: wall time and final win rate, paired by instance.
+
+For each seed the paper preset's pre-training (phases 1-2) runs once; cross-training (phase 3,
+E_c = 60) then starts from those same layers once per number of worlds B. Each final UQ-HRL
+(both layers, H from the ensemble, as ``make demo`` plays it) is evaluated on the same 100 fixed
+V10 instances; the differences of B worlds against one are paired by (seed, instance).
+
+    python -m bench.itm_batched --seeds 0 1 2 --worlds 1 8
+
+Every run folder is kept under ``--root``; finished runs and evaluations are skipped on a rerun,
+so an interrupted benchmark resumes. Writes ``--out``.md/.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents.hrl.itm import ITMRun, make_config
+from swarm_gym.io import atomic_write_text
+from swarm_gym.stats import Z95
+
+
+def pretrained(root: Path, seed: int, scenario: str) -> Path:
+    """The folder of the seed's pre-trained layers (phases 1-2 done, cross-training not begun)."""
+    pre = root / f"pre_s{seed}"
+    state = pre / "state.json"
+    if not (state.exists() and json.loads(state.read_text())["phase"] in ("cross", "done")):
+        shutil.rmtree(pre, ignore_errors=True)
+        ITMRun(make_config("paper", scenario=scenario), pre, seed=seed).run(until_episodes=0)
+    return pre
+
+
+def cross_trained(root: Path, pre: Path, seed: int, n_worlds: int, scenario: str) -> Path:
+    """Cross-training with ``n_worlds`` worlds from a copy of the pre-trained folder."""
+    run_dir = root / f"cross_B{n_worlds}_s{seed}"
+    config = make_config("paper", scenario=scenario, n_worlds=n_worlds)
+    if not run_dir.exists():
+        shutil.copytree(pre, run_dir, ignore=shutil.ignore_patterns("cross", "tb"))
+        atomic_write_text(run_dir / "config.json", json.dumps(config.to_json(), indent=2))
+    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
+        ITMRun(config, run_dir, seed=seed).run(resume=True)
+    return run_dir
+
+
+def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
+    """(n,) 1 where UQ-HRL of the run won instance k (cached in the run folder)."""
+    from agents.cli.main import uq_hrl_policy
+    from agents.evaluation.evaluate import evaluate
+
+    cache = run_dir / f"wins_{scenario}_{n_instances}.json"
+    if not cache.exists():
+        result = evaluate(uq_hrl_policy(run_dir), scenario, n_instances)
+        atomic_write_text(cache, json.dumps((result.outcome == 1).astype(int).tolist()))
+    return np.array(json.loads(cache.read_text()), dtype=float)
+
+
+def paired(diff: np.ndarray) -> tuple[float, float, float]:
+    """Mean of paired differences and its normal 95% interval."""
+    half = Z95 * diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
+    return float(diff.mean()), float(diff.mean() - half), float(diff.mean() + half)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--worlds", type=int, nargs="+", default=[1, 8], help="numbers of worlds; the first is the reference")
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--instances", type=int, default=100)
+    p.add_argument("--root", default="runs/itm_batched")
+    p.add_argument("--out", default="results/bench/itm_batched")
+    args = p.parse_args()
+    root = Path(args.root)
+    rows, won = [], {}
+    for seed in args.seeds:
+        t0 = time.perf_counter()
+        pre = pretrained(root, seed, args.scenario)
+        pre_state = json.loads((pre / "state.json").read_text())
+        print(f"seed {seed}: pre-trained in {pre}, {time.perf_counter() - t0:.0f} s", flush=True)
+        for b in args.worlds:
+            run_dir = cross_trained(root, pre, seed, b, args.scenario)
+            won[seed, b] = wins(run_dir, args.scenario, args.instances)
+            state = json.loads((run_dir / "state.json").read_text())
+            rows.append(dict(seed=seed, worlds=b, cross_s=state["wall_seconds"]["cross"],
+                             pretrain_s=pre_state["wall_seconds"].get("pretrain", sum(
+                                 pre_state["wall_seconds"].get(k, 0.0) for k in ("upper", "lower"))),
+                             wr=100 * won[seed, b].mean()))
+            print(rows[-1], flush=True)
+    ref = args.worlds[0]
+    lines = [f"# Batched cross-training, paper preset, {args.scenario}, {args.instances} instances",
+             "", "`python -m bench.itm_batched " + " ".join(
+                 f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else v}" for k, v in vars(args).items()) + "`",
+             "", "| seed | worlds B | cross-training s | W.R. % |", "|---|---|---|---|"]
+    lines += [f"| {r['seed']} | {r['worlds']} | {r['cross_s']:.0f} | {r['wr']:.0f} |" for r in rows]
+    lines += ["", f"| worlds B | mean W.R. % | paired difference to B = {ref}, points [95% CI] | cross-training s, "
+              "mean | ratio to B = " + str(ref) + " |", "|---|---|---|---|---|"]
+    for b in args.worlds:
+        diff = np.concatenate([won[s, b] - won[s, ref] for s in args.seeds])
+        m, lo, hi = paired(100 * diff)
+        t = np.mean([r["cross_s"] for r in rows if r["worlds"] == b])
+        t_ref = np.mean([r["cross_s"] for r in rows if r["worlds"] == ref])
+        wr = np.mean([100 * won[s, b].mean() for s in args.seeds])
+        lines.append(f"| {b} | {wr:.1f} | {m:+.1f} [{lo:+.1f}, {hi:+.1f}] | {t:.0f} | {t_ref / t:.1f}x |")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out.with_suffix(".md"), "\n".join(lines) + "\n")
+    header = "seed,worlds,cross_s,pretrain_s,wr"
+    atomic_write_text(out.with_suffix(".csv"), "\n".join([header] + [
+        f"{r['seed']},{r['worlds']},{r['cross_s']:.1f},{r['pretrain_s']:.1f},{r['wr']:.1f}" for r in rows]) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
