@@ -69,7 +69,8 @@ def paired(diff: np.ndarray) -> tuple[float, float, float]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--worlds", type=int, nargs="+", default=[1, 8], help="numbers of worlds; the first is the reference")
+    p.add_argument("--worlds", type=int, nargs="+", default=[1, 8],
+                   help="numbers of worlds; the first is the reference")
     p.add_argument("--scenario", default="V10")
     p.add_argument("--instances", type=int, default=100)
     p.add_argument("--root", default="runs/itm_batched")

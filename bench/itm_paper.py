@@ -59,8 +59,8 @@ def main() -> None:
     if not out.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text("# Paper-preset ITM, whole run (`python -m bench.itm_paper`)\n\n"
-                       "| commit | scenario | seed | worlds B | pre-trainings | upper s | lower s | pre-training wall s "
-                       "| cross s | total s | peak RSS MiB | upper process peak RSS MiB |\n"
+                       "| commit | scenario | seed | worlds B | pre-trainings | upper s | lower s "
+                       "| pre-training wall s | cross s | total s | peak RSS MiB | upper process peak RSS MiB |\n"
                        "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     with out.open("a") as f:                   # a log of runs: one appended line each
         f.write(row + "\n")

@@ -153,7 +153,8 @@ class ITMRun:
         Algorithm 1's two pre-trainings share nothing (lines 1-5 and 6-11), and each seeds its own
         model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
         # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
-        cmd = [sys.executable, "-m", "agents.hrl.itm", "--upper-phase", str(self.out), str(self.seed), str(self.verbose)]
+        cmd = [sys.executable, "-m", "agents.hrl.itm", "--upper-phase", str(self.out), str(self.seed),
+               str(self.verbose)]
         with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
             try:
                 self._timed("lower", self.phase_lower)
