@@ -74,3 +74,67 @@ def test_logged_win_rate_and_h_history_are_finite():
     assert cb.episodes >= 1 and cb.wins
     assert np.isfinite([v for _, _, v in cb.h_history]).all()
     assert all(13 <= h <= 19 for _, h, _ in cb.h_history)
+
+
+def test_fixed_h_ablation_still_trains_the_ensemble_so_imve_runs():
+    """H13/H16/H19 differ from adaptive H in H alone: the ensemble trains and IMVE starts."""
+    venv = DummyVecEnv([make_hrl for _ in range(2)])
+    model = IMVEDQN("SwarmQPolicy", venv, use_ensemble=True, **{**SMALL, "imve_starts": 2})
+    cb = EnsembleCallback(fixed_h=13, min_transitions=30, gradient_steps=2)
+    calls: list[int] = []
+    imve_loss = model.imve_loss
+    model.imve_loss = lambda *a: (calls.append(1), imve_loss(*a))[1]      # count the IMVE terms computed
+    model.learn(200, callback=cb)
+    assert model.ensemble_updates > 2 and not cb.h_history
+    assert venv.env_method("get_interaction_step") == [13, 13]
+    assert calls
+
+
+def test_h_comes_from_v_hat_at_the_executed_action():
+    """With epsilon = 1 the executed actions are random: each H written equals eq. 21 of V-hat at
+    (s, executed a), which differs from V-hat at the greedy action somewhere."""
+    venv = DummyVecEnv([make_hrl for _ in range(2)])
+    model = IMVEDQN("SwarmQPolicy", venv, use_ensemble=True,
+                    truncation_kwargs=dict(h_base=16, h_min=1, h_max=60, omega3=40.0),
+                    **{**SMALL, "exploration_initial_eps": 1.0, "exploration_final_eps": 1.0, "learning_starts": 0})
+    checked: list[tuple[float, float]] = []
+
+    class Spy(EnsembleCallback):
+        def _set_h(self, indices, obs, actions):
+            super()._set_h(indices, obs, actions)
+            sub = {k: np.asarray(obs[k])[indices] for k in obs}
+            v_exec, _ = self.pair_uncertainty(sub, actions[indices])
+            v_greedy, greedy = self.pair_uncertainty(sub)
+            for n, i in enumerate(indices):
+                assert self.last_h[i] == int(self.model.truncation.h(v_exec[n:n + 1])[0])
+                if greedy[n] != actions[i]:
+                    checked.append((float(v_exec[n]), float(v_greedy[n])))
+
+    model.learn(300, callback=Spy(min_transitions=20, gradient_steps=2))
+    assert checked, "no round closed with a non-greedy action"
+    assert any(a != b for a, b in checked)
+
+
+def test_ensemble_normaliser_counts_each_stored_transition_once():
+    """The running normalisation holds the statistics of the stored transitions, each counted once,
+    however many ensemble steps replayed them (0 or 4 per update)."""
+    import torch as th
+
+    updates = []
+    for steps in (0, 4):
+        env = DummyVecEnv([lambda: gym.make("SwarmAlloc-v0", scenario="V10")])
+        model = IMVEDQN("SwarmQPolicy", env, use_ensemble=True, **{**SMALL, "ensemble_gradient_steps": steps})
+        model.learn(80)
+        rb, n = model.replay_buffer, model.replay_buffer.size()
+        t = lambda a, n=n: th.as_tensor(a[:n, 0])  # noqa: E731
+        x, y = model.upper_model.dataset({k: t(v) for k, v in rb.observations.items()}, t(rb.actions).reshape(-1),
+                                         {k: t(v) for k, v in rb.next_observations.items()}, t(rb.rewards),
+                                         t(rb.dones * (1 - rb.timeouts)))
+        ens = model.ensemble
+        assert float(ens.count) == x.shape[0] > 0
+        np.testing.assert_allclose(ens.out_mean.numpy(), y.double().mean(0).numpy(), atol=1e-5)
+        np.testing.assert_allclose(ens.in_mean.numpy(), x.double().mean(0).numpy(), atol=1e-5)
+        np.testing.assert_allclose(ens.out_m2.numpy(), ((y.double() - y.double().mean(0)) ** 2).sum(0).numpy(),
+                                   rtol=1e-4, atol=1e-5)
+        updates.append(model.ensemble_updates)
+    assert updates[0] == 0 < updates[1]

@@ -25,7 +25,7 @@ _ENSEMBLE_ACTIVATIONS = {"SiLU": _silu, "ReLU": lambda x: np.maximum(x, np.float
 
 class EnsembleVHat:
     """Numpy V-hat of eq. 20 for the upper layer's transition model (the ensemble M_phi of eq. 16,
-    :class:`agents.upper.imve_dqn.UpperTransitionModel`), one number per decision.
+    :class:`agents.upper.world_model.UpperTransitionModel`), one number per decision.
 
     Per candidate row k the model input is ``[row_k, row_a, masked mean, masked max, 1{k = a}]``;
     the members' (mean, log-variance) come from the normalised input, the log-variance is soft-bounded

@@ -7,15 +7,18 @@ learns on ``SwarmHRL-v0``. After every environment step this callback
    trains the model's probabilistic ensemble M_phi on the replay buffer (eq. 18, Algorithm 1
    line 23, "refresh networks Q and M_phi");
 2. for each env whose next decision closes a round (``info["decisions_left"] == 1``), computes
-   V-hat (eq. 20) of the pair (s, a) about to be played, with a the greedy masked action of the
-   online Q-network at s, turns it into H by eq. 21 and writes it into that env with
+   V-hat (eq. 20) of the pair (s, a) about to be played, with a the action the model executes
+   there (exploration included: IMVEDQN calls :meth:`before_actions` between choosing the actions
+   and stepping the env), turns it into H by eq. 21 and writes it into that env with
    ``training_env.env_method("set_interaction_step", H, indices=[i])``: ``env_method`` reaches
    the inner options wrapper through any Gymnasium wrappers, ``set_attr`` would not;
 3. logs ``hrl/H``, ``hrl/V_hat``, ``hrl/N`` (eq. 23 at the same pair), ``hrl/win_rate``,
    ``hrl/captures``, ``hrl/arrivals``, ``hrl/collisions`` and ``hrl/ensemble_nll``, and keeps the
    history of H for the paper's Fig. 8 in :attr:`h_history`.
 
-With ``fixed_h`` it is the paper's fixed-H ablation: H is set once at the start and never changed.
+With ``fixed_h`` it is the paper's fixed-H ablation: H is set once at the start and never changed;
+the ensemble still trains (when the model has one), so that IMVE runs as in the adaptive runs and
+the ablation compares H alone.
 The model's own ``ensemble_gradient_steps`` should be 0 when this callback trains the ensemble.
 """
 
@@ -64,6 +67,7 @@ class EnsembleCallback(BaseCallback):
         self.wins: deque[float] = deque(maxlen=win_window)
         self.h_history: list[tuple[int, int, float]] = []     # (num_timesteps, H, V-hat)
         self.last_h: dict[int, int] = {}                        # env index -> H last written
+        self._closing: list[int] = []                           # envs whose next decision closes a round
 
     # ----------------------------------------------------------------------------------------
     def _on_training_start(self) -> None:
@@ -73,23 +77,32 @@ class EnsembleCallback(BaseCallback):
         if getattr(self.model, "upper_model", None) is None:
             raise ValueError("EnsembleCallback needs an IMVEDQN built with use_ensemble=True "
                              "(or fixed_h for the fixed-H ablation)")
+        self.model.action_hook = self.before_actions
+
+    def _on_training_end(self) -> None:
+        if getattr(self.model, "action_hook", None) == self.before_actions:
+            self.model.action_hook = None
 
     def _on_step(self) -> bool:
         infos: list[dict[str, Any]] = self.locals["infos"]
         dones = np.asarray(self.locals["dones"])
         self._record_episodes(infos, dones)
         ended = sum(1 for info in infos if info.get("option_steps", 0) > 0)
-        if self.fixed_h is not None:
-            return True
         if ended:
             before = self.rounds // self.train_freq
             self.rounds += ended
             if self.rounds // self.train_freq > before:
                 self._train_ensemble()
-        closing = [i for i, info in enumerate(infos) if info.get("decisions_left") == 1 and not dones[i]]
-        if closing and self.model.ensemble_updates > 0:
-            self._set_h(closing)
+        if self.fixed_h is None:
+            self._closing = [i for i, info in enumerate(infos) if info.get("decisions_left") == 1 and not dones[i]]
         return True
+
+    def before_actions(self, obs: dict[str, np.ndarray], actions: np.ndarray) -> None:
+        """IMVEDQN's action hook: set H (eq. 21) in the envs whose round the actions close, from
+        V-hat at the executed pairs (s, a)."""
+        closing, self._closing = self._closing, []
+        if closing and self.model.ensemble_updates > 0:
+            self._set_h(closing, obs, np.asarray(actions).reshape(-1))
 
     # ----------------------------------------------------------------------------------------
     def _record_episodes(self, infos: list[dict[str, Any]], dones: np.ndarray) -> None:
@@ -106,24 +119,30 @@ class EnsembleCallback(BaseCallback):
             self.logger.record("hrl/episodes", self.episodes)
 
     def _train_ensemble(self) -> None:
+        if getattr(self.model, "upper_model", None) is None:          # fixed H without an ensemble
+            return
         if self.gradient_steps == 0 or self.model.replay_buffer.size() < self.min_transitions:
             return
         self.last_nll = self.model.train_ensemble(self.gradient_steps, self.batch_size)
         self.logger.record("hrl/ensemble_nll", self.last_nll)
 
-    def pair_uncertainty(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """(V-hat (n,), greedy actions (n,)) for a batch of upper observations (eq. 20)."""
+    def pair_uncertainty(self, obs: dict[str, np.ndarray], actions: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """(V-hat (n,), actions (n,)) of eq. 20 for a batch of upper observations and the actions
+        taken there (None: the online network's greedy masked actions)."""
         model = self.model
         obs_t, _ = model.policy.obs_to_tensor(obs)
         with th.no_grad():
-            actions = model.policy.q_net._predict(obs_t, deterministic=True).reshape(-1)
-            v_hat = model.upper_model.uncertainty(obs_t[CANDIDATES].float(), obs_t[ACTION_MASK].float(), actions)
-        return v_hat.cpu().numpy().astype(np.float64), actions.cpu().numpy()
+            if actions is None:
+                act = model.policy.q_net._predict(obs_t, deterministic=True).reshape(-1)
+            else:
+                act = th.as_tensor(np.asarray(actions), device=model.device).long().reshape(-1)
+            v_hat = model.upper_model.uncertainty(obs_t[CANDIDATES].float(), obs_t[ACTION_MASK].float(), act)
+        return v_hat.cpu().numpy().astype(np.float64), act.cpu().numpy()
 
-    def _set_h(self, indices: list[int]) -> None:
-        new_obs = self.locals["new_obs"]
-        obs = {k: np.asarray(new_obs[k])[indices] for k in (CANDIDATES, ACTION_MASK)}
-        v_hat, _ = self.pair_uncertainty(obs)
+    def _set_h(self, indices: list[int], obs: dict[str, np.ndarray], actions: np.ndarray) -> None:
+        sub = {k: np.asarray(obs[k])[indices] for k in (CANDIDATES, ACTION_MASK)}
+        v_hat, _ = self.pair_uncertainty(sub, actions[indices])
         h = np.asarray(self.model.truncation.h(v_hat), dtype=np.int64)           # eq. 21
         n = np.asarray(self.model.truncation.n(v_hat), dtype=np.int64)           # eq. 23
         for i, h_i in zip(indices, h, strict=True):

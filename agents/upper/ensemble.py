@@ -15,7 +15,7 @@ the mean over output dimensions of the mixture variance measured in normalised t
 and V-hat is dimensionless (``reduce="max"`` or ``"sum"`` are options).
 
 The ensemble itself is generic (``inputs (n, in) -> targets (n, out)``). What the upper layer
-feeds it is defined in :mod:`agents.upper.imve_dqn` (:func:`~agents.upper.imve_dqn.upper_model_inputs`).
+feeds it is defined in :mod:`agents.upper.world_model` (:func:`~agents.upper.world_model.upper_model_inputs`).
 """
 
 from __future__ import annotations

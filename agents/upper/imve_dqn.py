@@ -11,21 +11,13 @@
   steps from the real replay states, each term weighted by w-hat (eq. 28); N (eq. 23) and w-hat
   come from :mod:`agents.upper.truncation`. Without it IMVEDQN is plain double DQN (the HRL/IMVE ablation).
 
-The upper transition model (:class:`UpperTransitionModel`) is a per-candidate-row
-:class:`~agents.upper.ensemble.ProbabilisticEnsemble`, size-free like the Q-network: for every valid
-row k of a state s and chosen candidate a, the input is the flat vector
-``[row_k, row_a, mean_rows, max_rows, 1{k = a}]`` (4F + 1 numbers, the pooled rows summarising
-the whole state) and the target is ``[row_k(s') - row_k(s), r, done]`` (F + 2 numbers). The
-imagined next state is ``s + mean delta`` (the mixture mean of eq. 19), its reward and done flag
-are read on the chosen row, and V-hat(s, a) (eq. 20) is the mean over the state's valid rows of
-the row's normalised mixture variance averaged over outputs. The action mask is carried over
-unchanged into imagined states (an allocation round never changes it; captures between rounds
-are left to the real data).
+The upper transition model is :class:`~agents.upper.world_model.UpperTransitionModel`.
 """
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Protocol, TypeVar
+from collections.abc import Callable
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -34,15 +26,16 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, PyTorchObs, Schedule
 from stable_baselines3.dqn import DQN
-from torch import nn
 from torch.nn import functional as F
 
 from agents.upper.ensemble import ProbabilisticEnsemble
 from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
 from agents.upper.truncation import TruncationConfig
+from agents.upper.world_model import OBS_BOUND, UpperModel, UpperTransitionModel, upper_model_inputs
+
+__all__ = ["OBS_BOUND", "IMVEDQN", "UpperModel", "UpperTransitionModel", "masked_random_actions", "upper_model_inputs"]
 
 SelfIMVEDQN = TypeVar("SelfIMVEDQN", bound="IMVEDQN")
-OBS_BOUND = 10.0
 
 
 def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
@@ -54,91 +47,6 @@ def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = No
         raise ValueError(f"action_mask must have shape (n, J), got {m.shape}")
     u = np.where(m, np.random.random(m.shape) if rng is None else rng.random(m.shape), -1.0)  # noqa: NPY002
     return np.argmax(u, axis=1)
-
-
-class UpperModel(Protocol):
-    """What the IMVE loss needs from a model of the upper transition (any deterministic or learned one)."""
-
-    def step(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
-             ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """(next candidates (B, J, F), reward (B,), done (B,) float, V-hat (B,)) for the pairs (s, a)."""
-        ...
-
-
-def upper_model_inputs(candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor) -> th.Tensor:
-    """Per-row inputs of the upper transition model: (B, J, F), (B, J), (B,) -> (B, J, 4F + 1).
-
-    Row k: ``[row_k, row_a, masked mean of rows, masked max of rows, 1{k = a}]``."""
-    b, j, f = candidates.shape
-    m = (mask > 0.5).unsqueeze(-1)
-    mean = (candidates * m).sum(1) / m.sum(1).clamp(min=1)
-    mx = th.where(m, candidates, th.full_like(candidates, -th.inf)).max(1).values
-    mx = th.where(th.isfinite(mx), mx, th.zeros_like(mx))
-    a = actions.reshape(-1).long()
-    row_a = candidates[th.arange(b, device=candidates.device), a]
-    chosen = (th.arange(j, device=candidates.device)[None] == a[:, None]).to(candidates.dtype)
-    rep = lambda x: x[:, None].expand(-1, j, -1)  # noqa: E731
-    return th.cat([candidates, rep(row_a), rep(mean), rep(mx), chosen[..., None]], dim=-1)
-
-
-class UpperTransitionModel(nn.Module):
-    """M_phi of eq. 16 for the upper layer, size-free (see the module docstring).
-
-    :param n_features: F, the width of a candidate row.
-    :param ensemble_kwargs: keyword arguments of :class:`~agents.upper.ensemble.ProbabilisticEnsemble`.
-    """
-
-    def __init__(self, n_features: int, **ensemble_kwargs: Any) -> None:
-        super().__init__()
-        self.n_features = int(n_features)
-        kw = {"n_members": 5, "hidden_sizes": (128, 128), "learning_rate": 1e-3, **ensemble_kwargs}
-        self.ensemble = ProbabilisticEnsemble(4 * self.n_features + 1, self.n_features + 2, **kw)
-
-    def dataset(self, obs: PyTorchObs, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor,
-                dones: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """(inputs, targets) of the valid rows of a batch of real transitions."""
-        cand, mask = obs[CANDIDATES].float(), obs[ACTION_MASK].float()
-        x = upper_model_inputs(cand, mask, actions)
-        j = cand.shape[1]
-        extra = th.stack([rewards.reshape(-1), dones.reshape(-1).float()], dim=-1)[:, None].expand(-1, j, -1)
-        y = th.cat([next_obs[CANDIDATES].float() - cand, extra], dim=-1)
-        valid = mask > 0.5
-        return x[valid], y[valid]
-
-    def train_step(self, obs: PyTorchObs, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor,
-                   dones: th.Tensor, batch_size: int | None = None) -> float:
-        """One bootstrapped NLL step (eq. 18) on a batch of real transitions; returns the NLL."""
-        x, y = self.dataset(obs, actions, next_obs, rewards, dones)
-        return self.ensemble.train_step(x, y, batch_size=batch_size)
-
-    @th.no_grad()
-    def _rows(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
-              ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        b, j, f = candidates.shape
-        x = upper_model_inputs(candidates, mask, actions).reshape(b * j, -1)
-        ens = self.ensemble
-        mu_b, logvar_b = ens(ens._norm_in(x))
-        mean = mu_b.mean(0)
-        var = th.clamp((th.exp(logvar_b) + mu_b**2).mean(0) - mean**2, min=0.0)    # eq. 19, normalised
-        std = ens._std(ens.out_m2)
-        mean = (mean * std + ens.out_mean).reshape(b, j, -1)
-        return mean, var.mean(-1).reshape(b, j), mask > 0.5, actions.reshape(-1).long()
-
-    @th.no_grad()
-    def uncertainty(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """V-hat(s, a) of eq. 20, (B,): the mean over valid rows of the per-row V-hat."""
-        _, v_rows, valid, _ = self._rows(candidates, mask, actions)
-        return (v_rows * valid).sum(1) / valid.sum(1).clamp(min=1)
-
-    @th.no_grad()
-    def step(self, candidates: th.Tensor, mask: th.Tensor, actions: th.Tensor
-             ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        mean, v_rows, valid, a = self._rows(candidates, mask, actions)
-        f = self.n_features
-        nxt = (candidates + mean[..., :f]).clamp(-OBS_BOUND, OBS_BOUND) * valid.unsqueeze(-1)
-        at_a = mean[th.arange(len(a), device=a.device), a]
-        v = (v_rows * valid).sum(1) / valid.sum(1).clamp(min=1)
-        return nxt, at_a[:, f], (at_a[:, f + 1] > 0.5).float(), v
 
 
 class IMVEDQN(DQN):
@@ -243,6 +151,10 @@ class IMVEDQN(DQN):
         else:
             self.upper_model = None
 
+    #: called with (observations, actions) after each action choice in ``learn`` and before the
+    #: env steps (not saved); :class:`~agents.upper.callbacks.EnsembleCallback` sets H there
+    action_hook: Callable[[dict[str, np.ndarray], np.ndarray], None] | None = None
+
     @property
     def ensemble(self) -> ProbabilisticEnsemble | None:
         """The probabilistic ensemble M_phi (None for plain double DQN)."""
@@ -264,8 +176,28 @@ class IMVEDQN(DQN):
                        ) -> tuple[np.ndarray, np.ndarray]:
         if self.num_timesteps < learning_starts:
             action = masked_random_actions(np.asarray(self._last_obs[ACTION_MASK]))  # type: ignore[index]
-            return action, action
-        return super()._sample_action(learning_starts, action_noise, n_envs)
+            buffer_action = action
+        else:
+            action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
+        if self.action_hook is not None:       # e.g. EnsembleCallback: H from V-hat at the executed pair
+            self.action_hook(self._last_obs, action)
+        return action, buffer_action
+
+    def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray,
+                          new_obs: np.ndarray | dict[str, np.ndarray], reward: np.ndarray, dones: np.ndarray,
+                          infos: list[dict[str, Any]]) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if isinstance(self.upper_model, UpperTransitionModel):
+            self._fold_stored(replay_buffer)
+
+    def _fold_stored(self, rb: ReplayBuffer) -> None:
+        """Fold the transitions just stored (one per env) into the ensemble's normalisation."""
+        pos = (rb.pos - 1) % rb.buffer_size
+        t = lambda x: th.as_tensor(np.asarray(x), device=self.device)  # noqa: E731
+        obs = {k: t(v[pos]) for k, v in rb.observations.items()}      # type: ignore[union-attr]
+        nxt = {k: t(v[pos]) for k, v in rb.next_observations.items()}  # type: ignore[union-attr]
+        dones = rb.dones[pos] * (1 - rb.timeouts[pos])                 # as sampled: time-outs bootstrap
+        self.upper_model.fold(obs, t(rb.actions[pos]).reshape(-1), nxt, t(rb.rewards[pos]), t(dones))
 
     # --- losses ----------------------------------------------------------------------------------
     def _value(self, obs: PyTorchObs) -> th.Tensor:
