@@ -201,3 +201,27 @@ def test_eval_cli_loads_saved_models_and_runs_them_on_another_size(tmp_path, cap
     res = table.results[1]
     assert res.scenario == "V15" and np.all(res.outcome != 0) and np.all(np.isfinite(res.returns))
     assert "| uq_hrl |" in capsys.readouterr().out
+
+
+def test_uq_hrl_is_evaluated_with_the_ensembles_h_unless_h_is_fixed(tmp_path):
+    """`swarm-hrl eval` plays UQ-HRL as cross-training ran it: H from the ensemble (eq. 21) when the
+    saved upper model has one; a fixed H only when asked for, or for a model without ensemble."""
+    import gymnasium as gym
+
+    from agents.evaluation.evaluate import build_policies
+    from agents.upper import IMVEDQN
+
+    env = gym.make("SwarmAlloc-v0", scenario="V10")
+    paths = {}
+    for name, ens in (("with", True), ("without", False)):
+        IMVEDQN("SwarmQPolicy", env, use_ensemble=ens, seed=0, policy_kwargs=dict(net_arch=[8]),
+                ensemble_kwargs=dict(n_members=2, hidden_sizes=(8,))).save(tmp_path / f"{name}.zip")
+        paths[name] = str(tmp_path / f"{name}.zip")
+    adaptive = build_policies(["uq_hrl"], upper=paths["with"])["uq_hrl"]
+    fixed = build_policies(["uq_hrl"], upper=paths["with"], interaction_step=13)["uq_hrl"]
+    plain = build_policies(["uq_hrl"], upper=paths["without"])["uq_hrl"]
+    assert adaptive.h_fn is not None
+    assert fixed.h_fn is None and fixed.interaction_step == 13
+    assert plain.h_fn is None and plain.interaction_step == 16
+    result = evaluate(adaptive, "V10", n_instances=4)
+    assert result.n == 4 and np.all(np.isfinite(result.returns))

@@ -27,7 +27,9 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
                    help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
     p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
     p.add_argument("--lower", default=None, help="lower-layer model (.zip)")
-    p.add_argument("--interaction-step", type=int, default=16, help="fixed H for uq_hrl")
+    p.add_argument("--interaction-step", type=int, default=None,
+                   help="fixed H for uq_hrl (default: H from the upper model's ensemble, as cross-training set "
+                        "it, or 16 for a model without one)")
     p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
     p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
     p.set_defaults(func=run_cli)

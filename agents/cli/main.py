@@ -113,15 +113,10 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
 
 def uq_hrl_policy(itm_dir: Path) -> Any:
     """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one."""
-    from agents.evaluation.evaluate import load_model
-    from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+    from agents.evaluation.evaluate import hierarchical_from_paths
 
-    upper = load_model(itm_dir / "upper.zip", "upper")
-    lower = load_model(itm_dir / "lower.zip", "lower")
     config = json.loads((itm_dir / "config.json").read_text())
-    if config.get("fixed_h") or getattr(upper, "upper_model", None) is None:
-        return HierarchicalPolicy(upper, lower, interaction_step=int(config.get("fixed_h") or 16))
-    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
+    return hierarchical_from_paths(itm_dir / "upper.zip", itm_dir / "lower.zip", config.get("fixed_h"))
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

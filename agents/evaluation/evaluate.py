@@ -256,18 +256,25 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
     return IMVEDQN.load(path, device="cpu")
 
 
-def hierarchical_from_paths(upper: str | None, lower: str | None, interaction_step: int = 16) -> HierarchicalPolicy:
+def hierarchical_from_paths(upper: str | os.PathLike[str] | None, lower: str | os.PathLike[str] | None,
+                            interaction_step: int | None = None) -> HierarchicalPolicy:
     """UQ-HRL from saved models; a missing layer falls back to its scripted stand-in (greedy
-    allocation on eq. 43 above, straight-line pursuit below)."""
+    allocation on eq. 43 above, straight-line pursuit below).
+
+    :param interaction_step: a fixed H; None (default): H from the upper model's ensemble (eq. 21)
+        when it has one, as it was cross-trained, else 16."""
+    from agents.hrl.policy import ensemble_h_fn
     from swarm_gym.policies import StraightLinePursuit
 
     up = load_model(upper, "upper") if upper else greedy_allocation
     lo = load_model(lower, "lower") if lower else StraightLinePursuit()
-    return HierarchicalPolicy(up, lo, interaction_step=interaction_step)
+    if interaction_step is None and getattr(up, "upper_model", None) is not None:
+        return HierarchicalPolicy(up, lo, h_fn=ensemble_h_fn(up))
+    return HierarchicalPolicy(up, lo, interaction_step=16 if interaction_step is None else interaction_step)
 
 
 def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
-                   interaction_step: int = 16) -> dict[str, SwarmPolicy]:
+                   interaction_step: int | None = None) -> dict[str, SwarmPolicy]:
     """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
     added whenever a path is given; a layer without a path falls back to its scripted stand-in)."""
     out: dict[str, SwarmPolicy] = {}
