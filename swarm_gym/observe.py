@@ -354,3 +354,39 @@ def alloc_features(engine: SwarmEngine, pursuer: np.ndarray, allocation: np.ndar
     mask = engine.e_active.astype(np.int8)
     out *= mask[..., None]
     return out.astype(np.float32), mask
+
+
+#: the columns of eq. 7 kept by :func:`all_evaders_observation` (the allocated target's are dropped)
+OWN_COLUMNS = np.array([0, 1, 4, 5, 6, 7, 8, 9, 12, 13, 14, 15])
+EVADER_SLOT_DIM = 4
+
+
+def all_evaders_observation(engine: SwarmEngine, n_slots: int, nn_idx: np.ndarray | None = None,
+                            no_idx: np.ndarray | None = None) -> np.ndarray:
+    """A per-pursuer observation of every evader instead of an allocated one, float32
+    (B, I, 12 + 4 n_slots): the end-to-end baseline's (no allocation layer).
+
+    Columns 0-11 are eq. 7 without the allocated target (own position scaled to [-1, 1], own
+    velocity, nearest neighbour's and nearest obstacle's relative position and velocity, as
+    :func:`lower_observation`); then ``n_slots`` slots of (relative position / POS_SCALE,
+    velocity) of the active evaders, nearest first. Slots beyond the active evaders, and every
+    row of an inactive pursuer, are zeros. With ``n_slots = J`` the pursuer sees all evaders; on a
+    larger swarm it sees the ``n_slots`` nearest.
+    """
+    n_slots = int(n_slots)
+    if n_slots < 1:
+        raise ValueError(f"n_slots must be >= 1, got {n_slots}")
+    b, n_i, n_j = engine.n_worlds, engine.n_pursuers, engine.n_evaders
+    base = lower_observation(engine, np.full((b, n_i), -1, dtype=np.int64), nn_idx=nn_idx, no_idx=no_idx)
+    rel = engine.e_pos[:, None, :, :] - engine.p_pos[:, :, None, :]                     # (B, I, J, 2)
+    d = np.where(engine.e_active[:, None, :], np.sum(rel * rel, axis=-1), np.inf)       # (B, I, J)
+    k = min(n_slots, n_j)
+    order = np.argsort(d, axis=2, kind="stable")[:, :, :k]                                # nearest first
+    present = np.isfinite(np.take_along_axis(d, order, axis=2))[..., None]
+    slots = np.concatenate([np.take_along_axis(rel, order[..., None], axis=2) / POS_SCALE,
+                            engine.e_vel[np.arange(b)[:, None, None], order]], axis=-1) * present
+    out = np.zeros((b, n_i, OWN_COLUMNS.size + EVADER_SLOT_DIM * n_slots), dtype=np.float32)
+    out[..., :OWN_COLUMNS.size] = base[..., OWN_COLUMNS]
+    out[..., OWN_COLUMNS.size:OWN_COLUMNS.size + EVADER_SLOT_DIM * k] = slots.reshape(b, n_i, -1)
+    out *= engine.p_active[..., None]
+    return out

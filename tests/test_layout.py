@@ -50,10 +50,14 @@ ALLOWED = {
     "agents.lower": {"swarm_gym", "agents.common"},
     "agents.inference": {"swarm_gym", "agents.common"},
     "agents.hrl": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference"},
+    "agents.baselines": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
+                         "agents.hrl"},
     "agents.evaluation": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
-                          "agents.hrl"},
+                          "agents.hrl", "agents.baselines"},
+    "agents.reproduce": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
+                         "agents.hrl", "agents.baselines", "agents.evaluation"},
     "agents.cli": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
-                   "agents.evaluation"},
+                   "agents.baselines", "agents.evaluation", "agents.reproduce"},
 }
 
 

@@ -11,7 +11,8 @@ scripted policies do, and play through the same evaluation code
 - ``"game-theory"``: :class:`~agents.baselines.game_theory.GameTheoryPursuit` [liu2022distributed].
 - ``"heuristic"``: :class:`~agents.baselines.heuristic.AdaptiveNetworkPursuit` [xia2023dynamic].
 
-The end-to-end DRL baseline [qu2023pursuit] needs training and lives with the learners.
+The end-to-end DRL baseline [qu2023pursuit] needs training: :mod:`agents.baselines.e2e_drl` (MADDPG
+on an observation of all evaders; not imported here, so that the scripted ones load without torch).
 """
 
 from __future__ import annotations

@@ -1,0 +1,162 @@
+"""End-to-end DRL baseline (paper Sec. V-B 4): one multi-agent policy with no allocation layer,
+trained with MADDPG on an observation of all evaders, after Qu et al.'s DRL pursuit-evasion
+strategy [qu2023pursuit].
+
+The pursuers' actors map their own observation straight to eq. 8's actions: SwarmPursuit
+(:class:`~swarm_gym.envs.pursuit.SwarmPursuitVecEnv`) shows each pursuer every evader, nearest
+first, beside eq. 7's own, neighbour and obstacle terms, and pays eq. 13 with r_int measured to
+the nearest evader. MADDPG is the lower layer's algorithm (:class:`~agents.lower.MADDPG`, eqs.
+14-15: decentralised actors, centralised critics), trained on the same environment-step budget
+as an ITM run (:func:`itm_env_steps`).
+
+What is simplified: Qu et al. train on a USV pursuit-evasion task with their own reward terms
+(distance, capture, collision); here the reward is eq. 13 with the nearest evader as r_int's
+target (no layer allocates one), so the comparison with UQ-HRL is on the same reward. Actors are
+shared per ability level (``share_actor="level"``), so the model plays larger swarms; there it
+sees the ``n_slots`` nearest evaders (n_slots = the training swarm's J). No warm start, anchor or
+residual head (the paper's plain tanh actor); the critic targets are scaled by 0.05 as in the
+lower pre-training (rewards of about -5 per pursuer-step). Results: the README's Reproduction
+section (a docstring carries no numbers).
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.vec_env import VecMonitor
+
+from agents.hrl.config import ITMConfig
+from agents.inference import lean_lower
+from agents.lower import MADDPG
+from agents.lower.pretrain import EpisodeCurveCallback, pretrain_lower, save_learning_curve
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
+from swarm_gym.io import atomic_write, atomic_write_text
+from swarm_gym.observe import EVADER_SLOT_DIM, OWN_COLUMNS, all_evaders_observation
+from swarm_gym.policies import GreedyPursuit, clipped_action_velocity
+from swarm_gym.scenario import resolve
+from swarm_gym.validation import check_int
+
+#: MADDPG arguments of :func:`train_e2e` unless ``model_kwargs`` sets them: Table I's learning
+#: rate, batch and buffer (MADDPG's defaults), the paper's exploration schedule 0.3 -> 0.05, and
+#: the lower pre-training's critic target scale
+E2E_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.3, noise_std_final=0.05)
+
+
+def itm_env_steps(config: ITMConfig) -> dict[str, int]:
+    """The environment-step budget of an ITM run, per phase and in all: world steps (one engine
+    step of one world, every agent moving once), at most.
+
+    - ``upper``: the upper pre-training's allocation rounds simulate no steps of their own, but
+      SwarmAlloc-v0 advances each round's world by up to ``upper_random_start`` steps of greedy
+      pursuit: ``e_pu * upper_random_start``;
+    - ``lower``: E_pl episodes of T_l steps in each of ``lower_envs`` worlds, plus the warm start's
+      teacher roll-outs (``warm_start_steps`` vector steps of :func:`~agents.lower.pretrain.pretrain_lower`);
+    - ``cross``: E_c episodes of at most T_l steps.
+
+    Phases an ablation skips count 0. T_l is the scenario's ``max_steps`` after ``overrides``.
+    """
+    if not isinstance(config, ITMConfig):
+        raise ValueError(f"config must be an ITMConfig, got {type(config).__name__}")
+    horizon = resolve(config.scenario, **config.overrides).max_steps
+    upper = config.e_pu * config.upper_random_start if config.pretrain_upper else 0
+    lower = 0
+    if config.pretrain_lower:
+        warm = int(inspect.signature(pretrain_lower).parameters["warm_start_steps"].default)
+        lower = config.lower_envs * (config.e_pl * horizon + (warm if config.lower_warm_start else 0))
+    cross = config.e_c * horizon
+    return {"upper": upper, "lower": lower, "cross": cross, "total": upper + lower + cross}
+
+
+def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, out_dir: str | Path | None = None,
+              n_envs: int = 8, n_slots: int | None = None, net_arch: list[int] | None = None,
+              model_kwargs: dict[str, Any] | None = None, verbose: int = 0, **overrides: Any) -> MADDPG:
+    """Train the end-to-end baseline with MADDPG on SwarmPursuit for ``env_steps`` world steps.
+
+    :param scenario: preset name.
+    :param env_steps: the budget in world steps (:func:`itm_env_steps` of the ITM run it is
+        compared with); rounded up to a whole vector step of ``n_envs`` worlds.
+    :param seed: seed of the model and of the training worlds.
+    :param out_dir: where ``model.zip``, ``learning_curve.csv/png`` and ``config.json`` go (None:
+        write nothing).
+    :param n_envs: worlds stepped together.
+    :param n_slots: evader slots per observation row (default: the scenario's J).
+    :param net_arch: hidden sizes of actors and critics (default MADDPG's [64, 64]).
+    :param model_kwargs: MADDPG arguments over :data:`E2E_MODEL_DEFAULTS`.
+    :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
+    """
+    check_int("env_steps", env_steps)
+    t0 = time.perf_counter()
+    env = VecMonitor(SwarmPursuitVecEnv(check_int("n_envs", n_envs), scenario, n_slots=n_slots, seed=seed,
+                                        **overrides))
+    kwargs: dict[str, Any] = {**E2E_MODEL_DEFAULTS, **(model_kwargs or {})}
+    policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
+    policy_kwargs.setdefault("share_actor", "level")
+    policy_kwargs.setdefault("action_head", "tanh")
+    if net_arch is not None:
+        policy_kwargs["net_arch"] = net_arch
+    kwargs.setdefault("learning_starts", min(1256, max(n_envs, env_steps // 4)))
+    kwargs.setdefault("batch_size", min(1256, max(32, env_steps // 4)))
+    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose, **kwargs)
+    curve = EpisodeCurveCallback()
+    model.learn(-(-env_steps // n_envs) * n_envs, callback=CallbackList([curve]))
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
+        save_learning_curve(curve.rows, out)
+        meta = dict(scenario=scenario, env_steps=env_steps, trained_steps=int(model.num_timesteps), seed=seed,
+                    n_envs=n_envs, n_slots=env.venv.n_slots, overrides=overrides,  # type: ignore[attr-defined]
+                    model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)},
+                    wall_seconds=time.perf_counter() - t0)
+        atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
+    return model
+
+
+class EndToEndPolicy:
+    """The trained end-to-end baseline as a :class:`~agents.hrl.episode.SwarmPolicy`.
+
+    Every step: build :func:`~swarm_gym.observe.all_evaders_observation` for all worlds and run the
+    actors once (the lean forward of :mod:`agents.inference`, as UQ-HRL's lower layer): both
+    timed as decisions (Ti.). The policy allocates nothing, so Re.'s r_int is measured against the
+    greedy allocation of eq. 43 refreshed every H steps, as for the other policies without an
+    allocation (:mod:`agents.evaluation.evaluate`); that reference is not timed.
+
+    :param model: a :class:`MADDPG` trained by :func:`train_e2e` (or its policy).
+    :param interaction_step: H of the reference allocation (default: the scenario's).
+    """
+
+    def __init__(self, model: Any, interaction_step: int | None = None) -> None:
+        policy = getattr(model, "policy", model)
+        obs_dim = int(policy.observation_space.shape[-1])
+        if (obs_dim - OWN_COLUMNS.size) % EVADER_SLOT_DIM or obs_dim <= OWN_COLUMNS.size:
+            raise ValueError(f"model observations must have 12 + 4 n_slots columns, got {obs_dim}")
+        self.n_slots = (obs_dim - OWN_COLUMNS.size) // EVADER_SLOT_DIM
+        fwd = lean_lower(model)
+        self._act = fwd if fwd is not None else (lambda obs: policy.predict(obs, deterministic=True)[0])
+        self.decision_seconds = 0.0
+        self._ref = GreedyPursuit(horizon=interaction_step, refresh_on_loss=False)
+
+    @classmethod
+    def load(cls, path: str | Path, interaction_step: int | None = None) -> EndToEndPolicy:
+        """From a ``model.zip`` of :func:`train_e2e` (an SB3 zip: for trusted files only)."""
+        if not Path(path).exists():
+            raise ValueError(f"end-to-end model file {str(path)!r} does not exist")
+        return cls(MADDPG.load(path, device="cpu"), interaction_step)
+
+    def reset(self, engine: SwarmEngine) -> None:
+        self._ref.reset()
+
+    def step(self, engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        t0 = time.perf_counter()
+        obs = all_evaders_observation(engine, self.n_slots)
+        action = np.clip(np.asarray(self._act(obs), dtype=np.float64), -1.0, 1.0)
+        vel = clipped_action_velocity(action, engine.p_vmax) * engine.p_active[..., None]
+        self.decision_seconds += time.perf_counter() - t0
+        return vel, self._ref.allocate(engine)

@@ -1,0 +1,102 @@
+"""The end-to-end DRL baseline (agents/baselines/e2e_drl.py): its observation of all evaders, its
+environment-step budget, a tiny training run played through the evaluator, and that it learns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
+from agents.evaluation.evaluate import evaluate
+from agents.evaluation.scripted import scripted_policy
+from agents.hrl.config import make_config
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
+from swarm_gym.observe import POS_SCALE, all_evaders_observation, lower_observation
+from swarm_gym.scenario import ScenarioConfig, preset
+
+th.set_num_threads(1)
+
+
+def test_observation_shows_every_active_evader_nearest_first() -> None:
+    cfg = ScenarioConfig(n_pursuers=2, n_evaders=3, n_obstacles=0)
+    eng = SwarmEngine(cfg, n_worlds=1, seed=0)
+    eng.reset()
+    eng.p_pos[0] = [[0.0, 0.0], [10.0, 0.0]]
+    eng.e_pos[0] = [[3.0, 4.0], [-1.0, 0.0], [9.0, 1.0]]
+    eng.e_vel[0] = [[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]]
+    obs = all_evaders_observation(eng, n_slots=4)
+    assert obs.shape == (1, 2, 12 + 16)
+    # pursuer 0: evader 1 (1 m), evader 0 (5 m), evader 2; the fourth slot is empty
+    slots = obs[0, 0, 12:].reshape(4, 4)
+    np.testing.assert_allclose(slots[:3, :2] * POS_SCALE, [[-1.0, 0.0], [3.0, 4.0], [9.0, 1.0]], atol=1e-6)
+    np.testing.assert_allclose(slots[:3, 2:], [[0.3, 0.4], [0.1, 0.2], [0.5, 0.6]], atol=1e-6)
+    assert np.all(slots[3] == 0.0)
+    # pursuer 1 sees evader 2 first; a captured evader leaves every slot
+    assert obs[0, 1, 12:14] * POS_SCALE == pytest.approx([-1.0, 1.0], abs=1e-6)
+    eng.e_active[0, 1] = False
+    assert all_evaders_observation(eng, 4)[0, 0, 12:14] * POS_SCALE == pytest.approx([3.0, 4.0], abs=1e-6)
+    # the own, neighbour and obstacle columns are eq. 7's, without the allocated target's
+    ref = lower_observation(eng, np.full((1, 2), -1))
+    np.testing.assert_array_equal(obs[..., :12], ref[..., [0, 1, 4, 5, 6, 7, 8, 9, 12, 13, 14, 15]])
+    with pytest.raises(ValueError, match="n_slots"):
+        all_evaders_observation(eng, 0)
+
+
+def test_env_rewards_r_int_towards_the_nearest_evader() -> None:
+    env = SwarmPursuitVecEnv(2, "V10", seed=3)
+    obs = env.reset()
+    assert obs.shape == (2, 10, 52)
+    from swarm_gym.policies import nearest_evader
+    _, _, _, infos = env.step(np.zeros((2, 10, 2), dtype=np.float32))
+    np.testing.assert_array_equal(infos[0]["allocation"], nearest_evader(env.engine)[0])
+
+
+def test_budget_counts_the_world_steps_of_each_phase() -> None:
+    cfg = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50,
+                      overrides={"max_steps": 100})
+    # upper: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 600 warm-start steps)
+    assert itm_env_steps(cfg) == {"upper": 500, "lower": 3200, "cross": 300, "total": 4000}
+    no_pre = make_config("quick", "ITM/UL&LL", e_c=3, overrides={"max_steps": 100})
+    assert itm_env_steps(no_pre) == {"upper": 0, "lower": 0, "cross": 300, "total": 300}
+    cold = make_config("quick", e_pl=2, lower_envs=4, lower_warm_start=None, overrides={"max_steps": 100})
+    assert itm_env_steps(cold)["lower"] == 800
+    with pytest.raises(ValueError, match="ITMConfig"):
+        itm_env_steps({"e_pu": 1})
+
+
+def test_tiny_training_run_plays_through_the_evaluator(tmp_path) -> None:
+    model = train_e2e("V10", env_steps=400, seed=0, out_dir=tmp_path, n_envs=4, max_steps=40)
+    assert model.num_timesteps == 400
+    for name in ("model.zip", "learning_curve.csv", "learning_curve.png", "config.json"):
+        assert (tmp_path / name).exists(), name
+    policy = EndToEndPolicy.load(tmp_path / "model.zip")
+    res = evaluate(policy, preset("V10", max_steps=40), n_instances=3, name="e2e_drl")
+    assert res.returns.shape == (3,) and np.all(np.isfinite(res.returns)) and np.all(res.outcome != 0)
+    assert policy.decision_seconds > 0.0
+    # the size-free actors play a larger swarm, seeing its 10 nearest evaders
+    big = evaluate(EndToEndPolicy(model), preset("V25", max_steps=20), n_instances=2)
+    assert big.returns.shape == (2,)
+    with pytest.raises(ValueError, match="does not exist"):
+        EndToEndPolicy.load(tmp_path / "missing.zip")
+
+
+# 1 vs 1, no obstacles, a near-still evader 12 m west (as tests/test_maddpg_learning.py)
+ONE_V_ONE = dict(n_pursuers=1, n_evaders=1, n_obstacles=0, max_steps=40, pursuer_start_x=0.0,
+                 evader_start_x=-12.0, evader_vmax_range=(0.05, 0.05))
+
+
+def test_training_moves_re_towards_chasing_the_evader() -> None:
+    """Re. on 32 fixed instances before and after 2000 world steps, against nearest-chase (the
+    optimum of eq. 9 here). Three seeds closed 66%, 69% and 67% of the gap in development; we
+    require a quarter, so a policy that learned nothing or drifted fails."""
+    cfg = preset("V10", **ONE_V_ONE)
+    kw = dict(seed=0, n_envs=4, net_arch=[32, 32], **ONE_V_ONE)
+    fit = dict(learning_starts=256, batch_size=128, buffer_size=20_000, gamma=0.9, gradient_steps=4)
+    untrained = train_e2e("V10", env_steps=4, model_kwargs={**fit, "learning_starts": 10**9}, **kw)
+    before = evaluate(EndToEndPolicy(untrained), cfg, 32).returns.mean()
+    chase = evaluate(scripted_policy("nearest_chase"), cfg, 32).returns.mean()
+    assert chase > before + 50.0                                     # room to learn
+    after = evaluate(EndToEndPolicy(train_e2e("V10", env_steps=2000, model_kwargs=fit, **kw)), cfg, 32).returns.mean()
+    assert after > before + 0.25 * (chase - before), (before, after, chase)
