@@ -8,7 +8,11 @@ Metrics, defined once here:
   r_int (eq. 9) measured against the allocation the policy acted on. Policies without an
   allocation of their own (stand still) are measured against the greedy allocation of eq. 43
   refreshed every H steps, SwarmPath-v0's default allocator. Captures are reported beside it, not
-  added to it.
+  added to it. This is a team total: it grows with the swarm and with the episode's length.
+- **Re./step** (Re. per pursuer-step) of an instance: Re. divided by the pursuer-steps that earned
+  a reward (the pursuers active at the start of each step, summed over the episode): the mean
+  eq. 13 reward of one pursuer in one step, on the same scale for every swarm size. The paper's
+  Re. is on neither scale exactly (README, "Re.").
 - **Ti.** (decision time) of an episode: the wall seconds of all pursuers' allocation and
   path-planning decisions (building their observations and calling the two layers), the
   simulator excluded. All instances run as one batched engine by default (``batched=True``), so
@@ -79,6 +83,14 @@ class EvalResult:
     steps: np.ndarray
     wall_seconds: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    pursuer_steps: np.ndarray | None = None
+
+    @property
+    def returns_per_step(self) -> np.ndarray:
+        """(n,) Re. per pursuer-step (module docstring); NaN without the pursuer-step counts."""
+        if self.pursuer_steps is None:
+            return np.full(self.n, np.nan)
+        return self.returns / np.maximum(self.pursuer_steps, 1)
 
     @property
     def n(self) -> int:
@@ -108,7 +120,10 @@ class EvalResult:
         """One row of the comparison table (numbers, not strings)."""
         row: dict[str, Any] = {"policy": self.policy, "scenario": self.scenario, "n": self.n,
                                "batched": self.batched}
-        for key, name in (("re", "returns"), ("ti", "decision_time")):
+        for key, name in (("re", "returns"), ("re_step", "returns_per_step"), ("ti", "decision_time")):
+            if name == "returns_per_step" and self.pursuer_steps is None:
+                row.update({f"{key}_{s}": float("nan") for s in ("mean", "sem", "ci_lo", "ci_hi")})
+                continue
             m, s = mean_sem(getattr(self, name))
             lo, hi = self.ci95(name)
             row.update({f"{key}_mean": m, f"{key}_sem": s, f"{key}_ci_lo": lo, f"{key}_ci_hi": hi})
@@ -162,12 +177,13 @@ def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_inst
     return EvalResult(policy=name or type(policy).__name__, scenario=config.name, seeds=seeds, batched=batched,
                       returns=cat("returns"), decision_time=ti, outcome=cat("outcome"), captures=cat("captures"),
                       arrivals=cat("arrivals"), collisions=cat("collisions"), steps=cat("steps"),
-                      wall_seconds=time.perf_counter() - t0)
+                      wall_seconds=time.perf_counter() - t0, pursuer_steps=cat("pursuer_steps"))
 
 
 # --------------------------------------------------------------------------------------------
 # tables
-CSV_COLUMNS = ("policy", "scenario", "n", "batched", "re_mean", "re_sem", "re_ci_lo", "re_ci_hi", "ti_mean",
+CSV_COLUMNS = ("policy", "scenario", "n", "batched", "re_mean", "re_sem", "re_ci_lo", "re_ci_hi", "re_step_mean",
+               "re_step_sem", "ti_mean",
                "ti_sem", "ti_ci_lo", "ti_ci_hi", "wr", "wr_ci_lo", "wr_ci_hi", "captures_mean", "captures_sem",
                "arrivals_mean", "arrivals_sem", "collisions_mean", "collisions_sem", "steps_mean", "steps_sem")
 
@@ -187,14 +203,16 @@ class ComparisonTable:
         r0 = self.results[0]
         mode = "one batched engine, Ti. = batch decision time / n" if r0.batched else "one engine per instance"
         lines = [f"Scenario {r0.scenario}, {r0.n} instances (seeds {r0.seeds[0]}..{r0.seeds[-1]}; {mode}). "
-                 "Re.: sum of the team path reward (eq. 13); 95% intervals: mean +- 1.96 s.e. (Re., Ti.), "
+                 "Re.: sum of the team path reward (eq. 13); Re./step: Re. per pursuer-step; "
+                 "95% intervals: mean +- 1.96 s.e. (Re., Ti.), "
                  "Wilson (W.R.).", ""]
-        cells = [[row["policy"], f"{row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}]", self._ti(row),
+        cells = [[row["policy"], f"{row['re_mean']:.1f} [{row['re_ci_lo']:.1f}, {row['re_ci_hi']:.1f}]",
+                  f"{row['re_step_mean']:.3f}", self._ti(row),
                   f"{row['wr']:.0f} [{row['wr_ci_lo']:.1f}, {row['wr_ci_hi']:.1f}]",
                   f"{row['captures_mean']:.2f} +- {row['captures_sem']:.2f}",
                   f"{row['arrivals_mean']:.2f} +- {row['arrivals_sem']:.2f}",
                   f"{row['collisions_mean']:.1f} +- {row['collisions_sem']:.1f}"] for row in self.rows()]
-        headers = ["policy", "Re.", "Ti. (s)", "W.R. (%)", "captures", "arrivals", "collisions"]
+        headers = ["policy", "Re.", "Re./step", "Ti. (s)", "W.R. (%)", "captures", "arrivals", "collisions"]
         return "\n".join([*lines, *markdown_table(headers, cells)]) + "\n"
 
     @staticmethod

@@ -38,6 +38,9 @@ class EpisodeStats:
     :ivar outcome: (B,) 1 pursuers win, -1 evaders win.
     :ivar captures, arrivals, collisions, steps: (B,) int totals.
     :ivar decision_seconds: wall seconds of the policy's decisions for the whole batch.
+    :ivar pursuer_steps: (B,) int, pursuer-steps that earned a reward (the pursuers active at the
+        start of each step, summed over the episode): ``returns / pursuer_steps`` is Re. per
+        pursuer-step.
     """
 
     returns: np.ndarray
@@ -47,6 +50,7 @@ class EpisodeStats:
     collisions: np.ndarray
     steps: np.ndarray
     decision_seconds: float
+    pursuer_steps: np.ndarray | None = None
 
 
 def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) -> EpisodeStats:
@@ -64,6 +68,7 @@ def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) ->
     policy.reset(engine)
     t_before = policy.decision_seconds
     ret = np.zeros(engine.n_worlds)
+    pursuer_steps = np.zeros(engine.n_worlds, dtype=np.int64)
     for _ in range(engine.config.max_steps + 1):
         live = engine.outcome == 0
         if not live.any():
@@ -77,8 +82,10 @@ def run_episode(policy: SwarmPolicy, engine: SwarmEngine, reset: bool = True) ->
         r = path_rewards(engine, np.asarray(alloc, dtype=np.int64), active_before, nn_dist, no_dist,
                          targets_before)
         ret += r.sum(axis=1)
+        pursuer_steps += active_before.sum(axis=1)
     if not np.isfinite(ret).all():
         raise ValueError("episode returns contain NaN or inf")
     return EpisodeStats(returns=ret, outcome=engine.outcome.copy(), captures=engine.e_captured.sum(axis=1),
                         arrivals=engine.e_arrived.sum(axis=1), collisions=engine.collisions.copy(),
-                        steps=engine.t.copy(), decision_seconds=policy.decision_seconds - t_before)
+                        steps=engine.t.copy(), decision_seconds=policy.decision_seconds - t_before,
+                        pursuer_steps=pursuer_steps)
