@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -35,6 +34,7 @@ SUBCOMMANDS: dict[str, str] = {
     "pretrain-upper": "agents.cli.pretrain_upper",
     "train": "agents.cli.train",
     "eval": "agents.cli.eval",
+    "reproduce": "agents.cli.reproduce",
 }
 #: the subcommands that this module adds itself
 BUILTIN_SUBCOMMANDS = ("demo", "calibrate")
@@ -112,16 +112,11 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
 
 
 def uq_hrl_policy(itm_dir: Path) -> Any:
-    """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one."""
-    from agents.evaluation.evaluate import load_model
-    from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+    """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one
+    (:func:`agents.reproduce.tasks.trained_hrl`)."""
+    from agents.reproduce.tasks import trained_hrl
 
-    upper = load_model(itm_dir / "upper.zip", "upper")
-    lower = load_model(itm_dir / "lower.zip", "lower")
-    config = json.loads((itm_dir / "config.json").read_text())
-    if config.get("fixed_h") or getattr(upper, "upper_model", None) is None:
-        return HierarchicalPolicy(upper, lower, interaction_step=int(config.get("fixed_h") or 16))
-    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
+    return trained_hrl(itm_dir)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -1,0 +1,36 @@
+"""``swarm-hrl reproduce EXPERIMENT``: one of the paper's tables or figures (agents/reproduce)."""
+
+from __future__ import annotations
+
+import argparse
+
+from agents.common.cli import signature_defaults
+
+
+def _cli(args: argparse.Namespace) -> int:
+    from agents.reproduce import reproduce
+
+    paths = reproduce(args.experiment, quick=args.quick, seeds=args.seeds, workers=args.workers,
+                      ray_address=args.ray, out=args.out, jobs_root=args.jobs, preset=args.preset)
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    from agents.hrl.config import PRESETS
+    from agents.reproduce import EXPERIMENTS, reproduce
+
+    d = signature_defaults(reproduce)
+    p = subparsers.add_parser("reproduce", help="one of the paper's tables or figures: train, evaluate, write "
+                              "CSV/Markdown/PNG under OUT/EXPERIMENT")
+    p.add_argument("experiment", choices=list(EXPERIMENTS))
+    p.add_argument("--quick", action="store_true", help="tiny budgets (seconds per job), for a first look")
+    p.add_argument("--seeds", type=int, nargs="+", default=list(d["seeds"]), help="training seeds (default 0 1 2)")
+    p.add_argument("--workers", type=int, default=d["workers"], help="local worker processes (default 1)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the jobs on this Ray cluster (pip install "
+                   "'swarm-hrl[ray]')")
+    p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
+    p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); finished jobs are skipped")
+    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
+    p.set_defaults(func=_cli)

@@ -1,0 +1,108 @@
+"""What the experiments share: the run context, the training and evaluation jobs by name, and the
+names of the learned players."""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agents.baselines.e2e_drl import itm_env_steps
+from agents.reproduce.jobs import Job, load_result, run_jobs
+from agents.reproduce.report import write_manifest
+from agents.reproduce.tasks import SCRIPTED_PLAYERS, Budget
+
+#: the player name of each ITM ablation in tables and curves
+ITM_PLAYERS = {"none": "uq_hrl", "noIMVE": "hrl_imve", "H13": "fixed_h13", "H16": "fixed_h16", "H19": "fixed_h19",
+               "ITM/UL": "itm_ul", "ITM/LL": "itm_ll", "ITM/UL&LL": "itm_ul_ll"}
+TASKS = "agents.reproduce.tasks"
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", text)
+
+
+@dataclass
+class Context:
+    """One experiment's run: where it writes, on which seeds and budget, how its jobs run.
+
+    :param out: ``results/EXPERIMENT``.
+    :param jobs_root: the job folders (shared by experiments, so that table3 reuses table2's V20 runs).
+    """
+
+    experiment: str
+    out: Path
+    jobs_root: Path
+    budget: Budget
+    seeds: Sequence[int] = (0, 1, 2)
+    workers: int = 1
+    ray_address: str | None = None
+    started: float = field(default_factory=time.time)
+    results: dict[str, dict[str, Any]] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+
+    def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
+        """Run the jobs (skipping the finished ones) and keep their results for the manifest."""
+        self.skipped += [j.key for j in jobs if load_result(self.jobs_root, j.key) is not None]
+        res = run_jobs(jobs, self.jobs_root, self.workers, self.ray_address)
+        self.results.update(res)
+        return res
+
+    def finish(self, extra: dict[str, Any] | None = None) -> Path:
+        return write_manifest(self.out, self.experiment, self.seeds, self.budget.to_json(), self.results,
+                              self.started, self.skipped, extra)
+
+    # ---- jobs --------------------------------------------------------------------------------
+    def itm_job(self, scenario: str, ablation: str, seed: int) -> Job:
+        return Job(f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}", f"{TASKS}:itm_job",
+                   dict(scenario=scenario, preset_name=self.budget.itm_preset, ablation=ablation, seed=seed,
+                        fields=self.budget.itm_fields))
+
+    def e2e_job(self, scenario: str, seed: int) -> Job:
+        steps = itm_env_steps(self.budget.itm_config(scenario))["total"]
+        overrides = {} if self.budget.max_steps is None else {"max_steps": self.budget.max_steps}
+        return Job(f"{self.budget.tag}/{scenario}/e2e/seed{seed}", f"{TASKS}:e2e_job",
+                   dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides))
+
+    def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False) -> Job:
+        """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key)."""
+        return Job(f"{self.budget.tag}/eval/{scenario}/{slug(name)}/{slug(trained)}", f"{TASKS}:eval_job",
+                   dict(policy=spec, name=name, scenario=scenario, n_instances=self.budget.n_instances,
+                        max_steps=self.budget.max_steps, record_h=record_h))
+
+    def train(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",), e2e: bool = False
+              ) -> dict[tuple[str, str, int], dict[str, Any]]:
+        """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple."""
+        jobs, index = [], []
+        for sc in scenarios:
+            for seed in self.seeds:
+                for ab in ablations:
+                    jobs.append(self.itm_job(sc, ab, seed))
+                    index.append((sc, ab, seed))
+                if e2e:
+                    jobs.append(self.e2e_job(sc, seed))
+                    index.append((sc, "e2e", seed))
+        res = self.run(jobs)
+        return {k: res[j.key] for k, j in zip(index, jobs, strict=True)}
+
+    def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
+                      record_h: bool = False) -> list[Job]:
+        """Evaluation jobs of every trained model on every test scenario."""
+        jobs = []
+        for (sc, ab, seed), r in trained.items():
+            spec = {"kind": "e2e", "model": r["model"]} if ab == "e2e" else {"kind": "itm", "run": r["run"]}
+            name = "e2e_drl" if ab == "e2e" else ITM_PLAYERS.get(ab, slug(ab))
+            jobs += [self.eval_job(spec, name, test, f"{sc}-seed{seed}", record_h) for test in test_scenarios]
+        return jobs
+
+    def scripted_evals(self, test_scenarios: Sequence[str], names: Sequence[str] = SCRIPTED_PLAYERS) -> list[Job]:
+        return [self.eval_job({"kind": "scripted", "name": n}, n, sc, "scripted")
+                for sc in test_scenarios for n in names]
+
+    def evaluate(self, jobs: Sequence[Job]) -> list[dict[str, Any]]:
+        """Run evaluation jobs; their results (``summary``, per-instance arrays) in job order."""
+        res = self.run(jobs)
+        return [res[j.key] for j in jobs]

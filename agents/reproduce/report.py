@@ -1,0 +1,178 @@
+"""What every experiment writes: the manifest (seeds, budgets, versions, commit, wall time), tables
+aggregated over seeds beside the paper's numbers, and curves with the mean and a shaded spread over
+seeds. Everything is written atomically."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.common import plots
+from agents.evaluation.table import markdown_table
+from swarm_gym.io import atomic_write_text
+
+#: the paper's Table II and III as (Re., Ti. in s, W.R. in %), by our policy names and scenario
+PAPER: dict[str, dict[str, tuple[float, float, float]]] = {
+    "expert_system": {"V10": (-1521, 8.26, 86), "V15": (-2603, 8.89, 79), "V20": (-3610, 9.67, 72),
+                      "V25": (-4738, 10.25, 69), "V30": (-5763, 11.03, 66), "V35": (-6984, 12.12, 62),
+                      "V25-O8": (-5392, 10.89, 67), "V30-O8": (-6499, 11.94, 65), "V35-O8": (-7841, 13.17, 60)},
+    "game_theory": {"V10": (-1816, 4.39, 69), "V15": (-2809, 7.71, 72), "V20": (-3804, 10.43, 68),
+                    "V25": (-4799, 14.17, 67), "V30": (-5905, 18.89, 63), "V35": (-7149, 24.32, 60),
+                    "V25-O8": (-5521, 15.87, 66), "V30-O8": (-6737, 20.69, 62), "V35-O8": (-8120, 26.85, 57)},
+    "heuristic": {"V10": (-1564, 6.45, 85), "V15": (-2435, 13.58, 83), "V20": (-3302, 25.30, 80),
+                  "V25": (-4186, 40.82, 78), "V30": (-5094, 61.34, 76), "V35": (-6027, 88.73, 75),
+                  "V25-O8": (-4849, 48.95, 80), "V30-O8": (-5855, 70.47, 75), "V35-O8": (-6834, 99.51, 73)},
+    "e2e_drl": {"V10": (-1703, 0.49, 77), "V15": (-2847, 0.73, 70), "V20": (-3786, 1.06, 69),
+                "V25": (-4832, 1.58, 66), "V30": (-5871, 2.10, 63), "V35": (-6758, 2.86, 65),
+                "V25-O8": (-5296, 1.74, 68), "V30-O8": (-6344, 2.59, 66), "V35-O8": (-7295, 3.37, 65)},
+    "hrl_imve": {"V10": (-1182, 0.86, 93), "V15": (-2091, 1.20, 90), "V20": (-3078, 1.87, 86)},
+    "uq_hrl": {"V10": (-1177, 0.87, 94), "V15": (-2093, 1.22, 90), "V20": (-3071, 1.87, 87),
+               "V25": (-3911, 2.41, 86), "V30": (-4862, 3.05, 84), "V35": (-5703, 4.20, 83),
+               "V25-O8": (-4194, 2.88, 84), "V30-O8": (-5213, 3.61, 83), "V35-O8": (-6159, 4.93, 80)},
+}
+VERSIONED = ("swarm-hrl", "numpy", "torch", "stable-baselines3", "gymnasium", "numba", "matplotlib", "ray")
+
+
+def package_versions() -> dict[str, str | None]:
+    out: dict[str, str | None] = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def git_commit() -> str | None:
+    """The repository's HEAD commit (with ``-dirty`` when the tree has changes), None outside git."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Mapping[str, Any],
+                   jobs: Mapping[str, Mapping[str, Any]], started: float, skipped: Sequence[str],
+                   extra: Mapping[str, Any] | None = None) -> Path:
+    """``manifest.json``: what ran, on which budgets and versions, at which commit, how long."""
+    manifest = {"experiment": experiment, "seeds": list(seeds), "budget": dict(budget),
+                "versions": package_versions(), "commit": git_commit(),
+                "wall_seconds": time.time() - started,
+                "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "jobs": {k: {"seconds": v.get("job_wall_seconds"), "skipped": k in skipped} for k, v in jobs.items()},
+                **(extra or {})}
+    return atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
+
+
+# --------------------------------------------------------------------------------------------
+# tables
+def aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per (policy, scenario): mean and standard deviation over seeds of W.R., Re., Re./step, Ti.
+
+    :param rows: one evaluation summary per (policy, scenario, training seed) (a scripted policy
+        has one row, seed None).
+    """
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["policy"], r["scenario"]), []).append(r)
+    out = []
+    for (policy, scenario), rs in groups.items():
+        row: dict[str, Any] = {"policy": policy, "scenario": scenario, "n_seeds": len(rs), "n_instances": rs[0]["n"]}
+        for key in ("wr", "re_mean", "re_step_mean", "ti_mean"):
+            v = np.array([float(r[key]) for r in rs])
+            row[key] = float(v.mean())
+            row[key + "_std"] = float(v.std(ddof=1)) if v.size > 1 else 0.0
+        out.append(row)
+    return out
+
+
+def _cell(row: Mapping[str, Any] | None, key: str, fmt: str) -> str:
+    if row is None:
+        return "-"
+    s = format(row[key], fmt)
+    return s + (f" +- {format(row[key + '_std'], fmt)}" if row["n_seeds"] > 1 else "")
+
+
+def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str],
+                title: str, paper_key: Mapping[str, str] | None = None) -> tuple[Path, Path]:
+    """``name.csv`` (one row per policy and scenario) and ``name.md`` (one row per policy, per
+    scenario Re., Re./step, Ti., W.R. and the paper's Re. / Ti. / W.R.).
+
+    :param paper_key: our scenario name -> the paper's column (default: the same name).
+    """
+    agg = aggregate(rows)
+    cols = ["policy", "scenario", "n_seeds", "n_instances", "wr", "wr_std", "re_mean", "re_mean_std", "re_step_mean",
+            "re_step_mean_std", "ti_mean", "ti_mean_std"]
+    csv_path = plots.write_csv(out / f"{name}.csv", cols, [[r[c] for c in cols] for r in agg])
+    by = {(r["policy"], r["scenario"]): r for r in agg}
+    policies = list(dict.fromkeys(r["policy"] for r in agg))
+    lines = [f"# {title}", "", "Ours: mean +- standard deviation over training seeds (scripted policies: one "
+             "deterministic run); Re. is the team's summed eq. 13 reward, Re./step the same per pursuer-step "
+             "(README, \"Re.\"). Paper: its Tables II-III (Re. / Ti. / W.R.), on its own Re. scale.", ""]
+    for sc in scenarios:
+        cells = []
+        for p in policies:
+            r = by.get((p, sc))
+            pap = PAPER.get(p, {}).get((paper_key or {}).get(sc, sc))
+            cells.append([p, _cell(r, "re_mean", ".1f"), _cell(r, "re_step_mean", ".3f"), _cell(r, "ti_mean", ".4f"),
+                          _cell(r, "wr", ".1f"), "-" if pap is None else f"{pap[0]:g} / {pap[1]:g} / {pap[2]:g}"])
+        lines += [f"## {sc}", "", *markdown_table(["policy", "Re.", "Re./step", "Ti. (s)", "W.R. (%)",
+                                                   "paper Re. / Ti. / W.R."], cells), ""]
+    md_path = atomic_write_text(out / f"{name}.md", "\n".join(lines))
+    return csv_path, md_path
+
+
+# --------------------------------------------------------------------------------------------
+# curves
+def mean_spread(curves: Sequence[tuple[Sequence[float], Sequence[float]]], n: int = 50
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Curves (x, y) of several seeds on one grid over their common x range: (x, mean, std)."""
+    curves = [(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)) for x, y in curves if len(x)]
+    if not curves:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    lo, hi = max(c[0].min() for c in curves), min(c[0].max() for c in curves)
+    grid = np.linspace(lo, hi, n) if hi > lo else np.array([lo])
+    ys = np.stack([np.interp(grid, x, y) for x, y in curves])
+    return grid, ys.mean(axis=0), ys.std(axis=0)
+
+
+def write_curves(out: Path, name: str, series: Mapping[str, Sequence[tuple[Sequence[float], Sequence[float]]]],
+                 xlabel: str, ylabel: str, title: str, levels: Mapping[str, float] | None = None) -> tuple[Path, Path]:
+    """``name.csv`` (label, x, mean, std, n_seeds) and ``name.png``: per label the mean over seeds
+    with a shaded +- one standard deviation; ``levels`` as dashed horizontal lines."""
+    plt = plots._pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    rows = []
+    for label, curves in series.items():
+        x, m, s = mean_spread(curves)
+        if not x.size:
+            continue
+        rows += [[label, float(a), float(b), float(c), len(curves)] for a, b, c in zip(x, m, s, strict=True)]
+        (line,) = ax.plot(x, m, label=f"{label} (n={len(curves)})")
+        ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.2)
+    for k, (label, v) in enumerate((levels or {}).items()):
+        ax.axhline(v, ls="--", lw=1, color=f"C{(k + len(series)) % 10}", label=label)
+        rows.append([label, float("nan"), float(v), 0.0, 1])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    csv_path = plots.write_csv(out / f"{name}.csv", ["label", "x", "mean", "std", "n_seeds"], rows)
+    return csv_path, plots._save(fig, out / f"{name}.png")
+
+
+def write_text(out: Path, name: str, text: str) -> Path:
+    return atomic_write_text(out / f"{name}.md", text)

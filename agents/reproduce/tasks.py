@@ -1,0 +1,152 @@
+"""The jobs of the reproduction (:mod:`agents.reproduce.jobs`): train an ITM run, train the
+end-to-end baseline, evaluate a policy on an instance set; and the budgets of ``--quick`` and of
+a full run.
+
+Every job function takes ``job_dir`` and JSON arguments and returns a JSON dict. Policies are named
+by a spec: ``{"kind": "scripted", "name": ...}`` (:data:`~agents.evaluation.scripted.SCRIPTED`),
+``{"kind": "itm", "run": folder}`` (UQ-HRL, HRL/IMVE or an ablation, from an ITM folder) or
+``{"kind": "e2e", "model": path}`` (the end-to-end baseline).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
+from agents.evaluation.evaluate import evaluate, load_model
+from agents.evaluation.scripted import scripted_policy
+from agents.hrl.config import make_config
+from agents.hrl.itm import train_itm
+from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+from swarm_gym.constants import EVAL_SEED
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.scenario import preset
+
+#: ITMConfig fields of ``--quick``: a few episodes of 40 steps, no warm start (seconds per run)
+QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_random_start=10, lower_warm_start=None,
+                                 n_instances=4, checkpoint_every=1, overrides={"max_steps": 40})
+#: scripted policies played beside the learned ones (the paper's three non-learning baselines and ours)
+SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase")
+
+
+@dataclass(frozen=True)
+class Budget:
+    """What one reproduction trains and evaluates on.
+
+    :param quick: the tiny ``--quick`` budgets (a test's), else the ITM preset's.
+    :param itm_preset: ITM budget preset (:data:`agents.hrl.config.PRESETS`) of a full run.
+    :param n_instances: evaluation instances per scenario (instance k is seed ``EVAL_SEED + k``).
+    :param max_steps: episode length of the evaluation (None: the scenario's).
+    """
+
+    quick: bool = False
+    itm_preset: str = "paper"
+    n_instances: int = 100
+    max_steps: int | None = None
+    itm_fields: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def make(cls, quick: bool, itm_preset: str = "paper") -> Budget:
+        if quick:
+            return cls(True, "quick", 4, 40, dict(QUICK_ITM))
+        return cls(False, itm_preset, 100, None, {})
+
+    @property
+    def tag(self) -> str:
+        """The budget's part of a job key (quick and full jobs never share a folder)."""
+        return "quick" if self.quick else self.itm_preset
+
+    def itm_config(self, scenario: str, ablation: str = "none") -> Any:
+        return make_config(self.itm_preset, ablation, scenario=scenario, **self.itm_fields)
+
+    def scenario(self, name: str) -> Any:
+        return preset(name) if self.max_steps is None else preset(name, max_steps=self.max_steps)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"quick": self.quick, "itm_preset": self.itm_preset, "n_instances": self.n_instances,
+                "max_steps": self.max_steps, "itm_fields": self.itm_fields}
+
+
+# --------------------------------------------------------------------------------------------
+# job functions
+def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: int,
+            fields: dict[str, Any]) -> dict[str, Any]:
+    """Train (or resume) one ITM run in ``job_dir/run``."""
+    run = train_itm(scenario, preset_name, ablation, seed, Path(job_dir) / "run", resume=True, **fields)
+    return {"run": str(Path(job_dir) / "run"), "state": run.state, "env_steps": itm_env_steps(run.config)}
+
+
+def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Train the end-to-end baseline for ``env_steps`` world steps into ``job_dir``."""
+    model = train_e2e(scenario, env_steps, seed, out_dir=job_dir, **overrides)
+    return {"model": str(Path(job_dir) / "model.zip"), "env_steps": env_steps,
+            "trained_steps": int(model.num_timesteps),
+            "wall_seconds": json.loads((Path(job_dir) / "config.json").read_text())["wall_seconds"]}
+
+
+def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
+    """The trained two-layer policy of an ITM folder: H from the ensemble when the run had one and
+    did not fix H, else the fixed H (16 without one)."""
+    run_dir = Path(run_dir)
+    upper = load_model(run_dir / "upper.zip", "upper")
+    lower = load_model(run_dir / "lower.zip", "lower")
+    config = json.loads((run_dir / "config.json").read_text())
+    if config.get("fixed_h") or getattr(upper, "upper_model", None) is None:
+        return HierarchicalPolicy(upper, lower, interaction_step=int(config.get("fixed_h") or 16))
+    return HierarchicalPolicy(upper, lower, h_fn=ensemble_h_fn(upper))
+
+
+def make_policy(spec: dict[str, Any]) -> Any:
+    """A fresh policy from a spec (module docstring)."""
+    kind = spec.get("kind")
+    if kind == "scripted":
+        return scripted_policy(spec["name"])
+    if kind == "itm":
+        return trained_hrl(spec["run"])
+    if kind == "e2e":
+        return EndToEndPolicy.load(spec["model"])
+    raise ValueError(f"policy spec kind must be 'scripted', 'itm' or 'e2e', got {kind!r}")
+
+
+class HRecorder:
+    """Wraps a :class:`HierarchicalPolicy` and records (step, H) at every re-allocation of world 0..B-1."""
+
+    def __init__(self, policy: HierarchicalPolicy) -> None:
+        self.policy = policy
+        self.trace: list[tuple[int, int, int]] = []          # (world, step, H)
+
+    @property
+    def decision_seconds(self) -> float:
+        return self.policy.decision_seconds
+
+    @decision_seconds.setter
+    def decision_seconds(self, value: float) -> None:
+        self.policy.decision_seconds = value
+
+    def reset(self, engine: SwarmEngine) -> None:
+        self.policy.reset(engine)
+
+    def step(self, engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
+        out = self.policy.step(engine)
+        fresh = np.nonzero((self.policy.since_alloc == 1) & (engine.outcome == 0))[0]
+        self.trace.extend((int(b), int(engine.t[b]), int(self.policy.horizon[b])) for b in fresh)
+        return out
+
+
+def eval_job(job_dir: str, policy: dict[str, Any], name: str, scenario: str, n_instances: int,
+             max_steps: int | None = None, record_h: bool = False) -> dict[str, Any]:
+    """Evaluate one policy on the fixed instance set of a scenario (:func:`agents.evaluation.evaluate`)."""
+    player = make_policy(policy)
+    recorder = HRecorder(player) if record_h and isinstance(player, HierarchicalPolicy) else None
+    config = preset(scenario) if max_steps is None else preset(scenario, max_steps=max_steps)
+    res = evaluate(recorder or player, config, n_instances=n_instances, seed=EVAL_SEED, name=name)
+    out = {"summary": res.summary(), "outcome": res.outcome.tolist(), "returns": res.returns.tolist(),
+           "returns_per_step": res.returns_per_step.tolist()}
+    if recorder is not None:
+        out["h_trace"] = recorder.trace
+    return out

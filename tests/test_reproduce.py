@@ -1,0 +1,131 @@
+"""``swarm-hrl reproduce`` (agents/reproduce): the job runner (process pool, Ray local mode,
+resumption), the tables and curves it writes, and every experiment's ``--quick`` end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from agents.cli.main import main
+from agents.reproduce import EXPERIMENTS, reproduce
+from agents.reproduce.jobs import Job, load_result, result_path, run_jobs
+from agents.reproduce.report import aggregate, mean_spread, write_curves
+
+th.set_num_threads(1)
+
+
+def scripted_eval(key: str, name: str = "greedy_pursuit", scenario: str = "V10") -> Job:
+    """A real job of a few hundredths of a second: a scripted policy on 2 instances of 20 steps."""
+    return Job(key, "agents.reproduce.tasks:eval_job", dict(policy={"kind": "scripted", "name": name}, name=name,
+                                                           scenario=scenario, n_instances=2, max_steps=20))
+
+
+def test_jobs_run_once_and_an_interrupted_run_resumes(tmp_path: Path) -> None:
+    good = [scripted_eval("a"), scripted_eval("b", "nearest_chase")]
+    broken = Job("c", "agents.reproduce.tasks:eval_job", dict(policy={"kind": "nope"}, name="x", scenario="V10",
+                                                              n_instances=2))
+    with pytest.raises(ValueError, match="kind"):           # the run stops at the third job
+        run_jobs([*good, broken], tmp_path)
+    assert load_result(tmp_path, "a") is not None and load_result(tmp_path, "b") is not None
+    assert load_result(tmp_path, "c") is None
+    stamp = {k: os.stat(result_path(tmp_path, k)).st_mtime_ns for k in ("a", "b")}
+    res = run_jobs([*good, scripted_eval("c", "stand_still")], tmp_path)          # the rerun resumes
+    assert {k: os.stat(result_path(tmp_path, k)).st_mtime_ns for k in ("a", "b")} == stamp   # not rerun
+    assert res["c"]["summary"]["policy"] == "stand_still" and res["a"]["summary"]["policy"] == "greedy_pursuit"
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["result.json"]              # no temporary files
+    with pytest.raises(ValueError, match="unique"):
+        run_jobs([good[0], good[0]], tmp_path)
+    with pytest.raises(ValueError, match="key"):
+        Job("../x", "m:f")
+
+
+def test_process_pool_gives_the_in_process_results(tmp_path: Path) -> None:
+    jobs = [scripted_eval("p", "expert_system"), scripted_eval("q", "heuristic")]
+    pooled = run_jobs(jobs, tmp_path / "pool", workers=2)
+    alone = run_jobs(jobs, tmp_path / "alone", workers=1)
+    for k in ("p", "q"):
+        assert pooled[k]["returns"] == alone[k]["returns"] and pooled[k]["outcome"] == alone[k]["outcome"]
+
+
+def test_two_tiny_jobs_on_a_local_ray_instance(tmp_path: Path) -> None:
+    import ray  # the tests extra installs it
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        res = run_jobs([scripted_eval("r1"), scripted_eval("r2", "game_theory")], tmp_path, ray_address="local")
+    finally:
+        ray.shutdown()
+    assert res["r2"]["summary"]["policy"] == "game_theory" and len(res["r1"]["returns"]) == 2
+    assert load_result(tmp_path, "r1") == res["r1"]              # written by the Ray worker, atomically
+
+
+def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) -> None:
+    rows = [{"policy": "p", "scenario": "V10", "n": 4, "wr": w, "re_mean": -w, "re_step_mean": 0.0, "ti_mean": 1.0}
+            for w in (50.0, 70.0, 90.0)]
+    (agg,) = aggregate(rows)
+    assert agg["wr"] == pytest.approx(70.0) and agg["wr_std"] == pytest.approx(20.0) and agg["n_seeds"] == 3
+    x, m, s = mean_spread([([0, 10], [0.0, 1.0]), ([0, 5, 20], [1.0, 1.0, 1.0])], n=3)
+    np.testing.assert_allclose(x, [0, 5, 10])                    # the common x range of both seeds
+    np.testing.assert_allclose(m, [0.5, 0.75, 1.0])
+    np.testing.assert_allclose(s, [0.5, 0.25, 0.0])
+    csv_path, png = write_curves(tmp_path, "c", {"a": [([0, 1], [0, 1])] * 3}, "x", "y", "t", {"level": 0.5})
+    assert png.stat().st_size > 0
+    lines = list(csv.DictReader(csv_path.open()))
+    assert {r["label"] for r in lines} == {"a", "level"}
+    assert all(r["n_seeds"] == "3" for r in lines if r["label"] == "a")
+
+
+def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
+    """The default suite's end-to-end check; the slow set runs every experiment with three seeds."""
+    assert main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)]) == 0
+    out = tmp_path / "table2"
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md"]
+    rows = list(csv.DictReader((out / "table2.csv").open()))
+    assert {r["policy"] for r in rows} == {"uq_hrl", "hrl_imve", "e2e_drl", "expert_system", "game_theory",
+                                           "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase"}
+    assert all(r["scenario"] == "V10" and r["n_instances"] == "4" for r in rows)
+    md = (out / "table2.md").read_text()
+    assert "-1177 / 0.87 / 94" in md                               # the paper's UQ-HRL beside ours
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["seeds"] == [0] and manifest["budget"]["quick"] and manifest["versions"]["torch"]
+    assert manifest["wall_seconds"] > 0 and not any(j["skipped"] for j in manifest["jobs"].values())
+    e2e = json.loads(next((tmp_path / "jobs").glob("quick/V10/e2e/seed0/result.json")).read_text())
+    itm = json.loads(next((tmp_path / "jobs").glob("quick/V10/itm-none/seed0/result.json")).read_text())
+    assert e2e["env_steps"] == itm["env_steps"]["total"]          # the same world-step budget
+    # a rerun finds every job done and writes the same table
+    before = (out / "table2.csv").read_text()
+    reproduce("table2", quick=True, seeds=[0], out=tmp_path)
+    assert all(j["skipped"] for j in json.loads((out / "manifest.json").read_text())["jobs"].values())
+    assert (out / "table2.csv").read_text() == before
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unknown experiment"):
+        reproduce("table9", quick=True, out=tmp_path)
+    with pytest.raises(ValueError, match="seeds"):
+        reproduce("table2", quick=True, seeds=[1, 1], out=tmp_path)
+    with pytest.raises(ValueError, match="workers"):
+        reproduce("table2", quick=True, workers=0, out=tmp_path)
+
+
+@pytest.fixture(scope="module")
+def shared_results(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("reproduce")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("experiment", list(EXPERIMENTS))
+def test_every_experiment_quick_writes_its_files(experiment: str, shared_results: Path) -> None:
+    paths = reproduce(experiment, quick=True, seeds=[0, 1, 2], workers=2, out=shared_results)
+    out = shared_results / experiment
+    assert all(p.exists() and p.parent == out for p in paths)
+    kinds = {p.suffix for p in out.iterdir()}
+    assert {".csv", ".md", ".png", ".json"} <= kinds, kinds
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["seeds"] == [0, 1, 2] and manifest["jobs"]
