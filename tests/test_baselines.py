@@ -13,8 +13,8 @@ import pytest
 
 from agents.baselines import BASELINES, AdaptiveNetworkPursuit, ExpertSystem, GameTheoryPursuit
 from agents.baselines.common import capture_time, max_weight_assignment
-from agents.baselines.expert import CHASE, GUARD, INTERCEPT, motion_states, rule_based_allocation
-from agents.baselines.game_theory import apollonius_pursuit, coalition_utilities, nash_allocation
+from agents.baselines.expert import CHASE, GUARD, INTERCEPT, fuzzy_suitability, motion_states, rule_based_allocation
+from agents.baselines.game_theory import apollonius_pursuit, coalition_utilities, interception_payoff, nash_allocation
 from agents.baselines.heuristic import threshold_choice
 from swarm_gym.calibrate import run_instances
 from swarm_gym.engine import SwarmEngine
@@ -117,6 +117,24 @@ def test_nash_allocation_stops_at_an_equilibrium_on_random_games() -> None:
     assert np.all((alloc >= 0) == act_p)
 
 
+def test_game_allocation_on_a_hand_built_engine_is_the_optimum_of_eq_43() -> None:
+    # three pursuers, two evaders: the policy's allocation maximises the coalition's effectiveness
+    # (eq. 43 on the interception payoff) over all 2^3 allocations, and it goes beyond the
+    # one-to-one assignment the best-response dynamics start from (which leaves a pursuer idle)
+    cfg = ScenarioConfig(n_pursuers=3, n_evaders=2, n_obstacles=0)
+    eng = hand_built(cfg, [[-6.0, 4.0], [-6.0, -4.0], [-2.0, 0.0]], [[8.0, 5.0], [8.0, -5.0]])
+    eng.e_vmax = np.array([0.8, 0.6])
+    alloc = GameTheoryPursuit().allocate(eng)
+    q = interception_payoff(eng)
+
+    def total(a: object) -> float:
+        return float(effectiveness(q, np.asarray(a)[None, :, None] == np.arange(2), eng.e_vmax)[0])
+    best = max(total(a) for a in itertools.product(range(2), repeat=3))
+    assert total(alloc[0]) == pytest.approx(best, abs=1e-12)
+    one_to_one = max_weight_assignment(q * eng.e_vmax, np.ones(q.shape, dtype=bool))
+    assert np.any(one_to_one < 0) and np.all(alloc >= 0)
+
+
 def test_interception_pursuit_catches_a_straight_runner_that_pure_and_lead_pursuit_miss() -> None:
     # the evader ignores repulsion (tiny influence range), so it runs straight at the target:
     # the opposing strategy the game is solved against
@@ -156,6 +174,19 @@ def test_rules_cover_the_most_threatening_evader_first() -> None:
     v10.reset()
     alloc = rule_based_allocation(v10)
     assert all(sorted(a.tolist()) == list(range(10)) for a in alloc)
+
+
+def test_reinforce_rule_fires_for_an_evader_about_to_arrive() -> None:
+    cfg = ScenarioConfig(n_pursuers=3, n_evaders=2, n_obstacles=0)
+    # evader 0 is 8.4 s from the target, evader 1 27 s; after rule A1 (pursuer 0 on evader 0,
+    # pursuer 2 on evader 1), rule A2 sends pursuer 1 to the critical evader 0, although it suits
+    # evader 1 better (where rule A3 sends it when no evader is critical)
+    eng = hand_built(cfg, [[-12.0, 1.0], [-12.0, -1.0], [0.0, 8.0]], [[-12.0, 3.0], [2.0, 9.0]])
+    eng.e_vmax = np.array([0.8, 0.8])
+    suit = fuzzy_suitability(eng)[0]
+    assert suit[1, 1] > suit[1, 0]
+    assert rule_based_allocation(eng).tolist() == [[0, 0, 1]]
+    assert rule_based_allocation(eng, critical_time=0.0).tolist() == [[0, 1, 1]]
 
 
 def test_state_machine_picks_the_motion_rule_of_the_situation() -> None:
