@@ -74,8 +74,8 @@ def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) ->
     np.testing.assert_allclose(x, [0, 5, 10])                    # the common x range of both seeds
     np.testing.assert_allclose(m, [0.5, 0.75, 1.0])
     np.testing.assert_allclose(s, [0.5, 0.25, 0.0])
-    csv_path, png = write_curves(tmp_path, "c", {"a": [([0, 1], [0, 1])] * 3}, "x", "y", "t", {"level": 0.5})
-    assert png.stat().st_size > 0
+    csv_path, png, md = write_curves(tmp_path, "c", {"a": [([0, 1], [0, 1])] * 3}, "x", "y", "t", {"level": 0.5})
+    assert png.stat().st_size > 0 and "| a | 3 | 0 +- 0 | 1 +- 0 | 1 |" in md.read_text()
     lines = list(csv.DictReader(csv_path.open()))
     assert {r["label"] for r in lines} == {"a", "level"}
     assert all(r["n_seeds"] == "3" for r in lines if r["label"] == "a")
@@ -85,7 +85,7 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     """The default suite's end-to-end check; the slow set runs every experiment with three seeds."""
     assert main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)]) == 0
     out = tmp_path / "table2"
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md"]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png"]
     rows = list(csv.DictReader((out / "table2.csv").open()))
     assert {r["policy"] for r in rows} == {"uq_hrl", "hrl_imve", "e2e_drl", "expert_system", "game_theory",
                                            "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase"}

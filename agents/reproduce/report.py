@@ -106,9 +106,10 @@ def _cell(row: Mapping[str, Any] | None, key: str, fmt: str) -> str:
 
 
 def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str],
-                title: str, paper_key: Mapping[str, str] | None = None) -> tuple[Path, Path]:
-    """``name.csv`` (one row per policy and scenario) and ``name.md`` (one row per policy, per
-    scenario Re., Re./step, Ti., W.R. and the paper's Re. / Ti. / W.R.).
+                title: str, paper_key: Mapping[str, str] | None = None) -> tuple[Path, Path, Path]:
+    """``name.csv`` (one row per policy and scenario), ``name.md`` (one row per policy, per
+    scenario Re., Re./step, Ti., W.R. and the paper's Re. / Ti. / W.R.) and ``name.png`` (W.R.
+    bars with the spread over seeds).
 
     :param paper_key: our scenario name -> the paper's column (default: the same name).
     """
@@ -131,7 +132,26 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
         lines += [f"## {sc}", "", *markdown_table(["policy", "Re.", "Re./step", "Ti. (s)", "W.R. (%)",
                                                    "paper Re. / Ti. / W.R."], cells), ""]
     md_path = atomic_write_text(out / f"{name}.md", "\n".join(lines))
-    return csv_path, md_path
+    return csv_path, md_path, _table_figure(out / f"{name}.png", by, policies, scenarios, title)
+
+
+def _table_figure(path: Path, by: Mapping[tuple[str, str], Mapping[str, Any]], policies: Sequence[str],
+                  scenarios: Sequence[str], title: str) -> Path:
+    """Grouped bars of W.R. (mean, error bar: std over seeds) per scenario and policy."""
+    plt = plots._pyplot()
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(scenarios) * max(1, len(policies)) / 3), 4))
+    width = 0.8 / max(1, len(policies))
+    for k, p in enumerate(policies):
+        rows = [by.get((p, sc)) for sc in scenarios]
+        x = np.arange(len(scenarios)) + (k - (len(policies) - 1) / 2) * width
+        ax.bar(x, [r["wr"] if r else np.nan for r in rows], width,
+               yerr=[r["wr_std"] if r else 0.0 for r in rows], label=p, capsize=2)
+    ax.set_xticks(np.arange(len(scenarios)), scenarios)
+    ax.set_ylabel("W.R. (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=6, ncol=3)
+    return plots._save(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -149,9 +169,11 @@ def mean_spread(curves: Sequence[tuple[Sequence[float], Sequence[float]]], n: in
 
 
 def write_curves(out: Path, name: str, series: Mapping[str, Sequence[tuple[Sequence[float], Sequence[float]]]],
-                 xlabel: str, ylabel: str, title: str, levels: Mapping[str, float] | None = None) -> tuple[Path, Path]:
-    """``name.csv`` (label, x, mean, std, n_seeds) and ``name.png``: per label the mean over seeds
-    with a shaded +- one standard deviation; ``levels`` as dashed horizontal lines."""
+                 xlabel: str, ylabel: str, title: str, levels: Mapping[str, float] | None = None
+                 ) -> tuple[Path, Path, Path]:
+    """``name.csv`` (label, x, mean, std, n_seeds), ``name.png`` (per label the mean over seeds
+    with a shaded +- one standard deviation; ``levels`` as dashed horizontal lines) and ``name.md``
+    (each curve's first and last point)."""
     plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     rows = []
@@ -171,7 +193,17 @@ def write_curves(out: Path, name: str, series: Mapping[str, Sequence[tuple[Seque
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     csv_path = plots.write_csv(out / f"{name}.csv", ["label", "x", "mean", "std", "n_seeds"], rows)
-    return csv_path, plots._save(fig, out / f"{name}.png")
+    md = [f"# {title}", "", f"Mean and standard deviation over seeds of {ylabel} against {xlabel} "
+          f"(`{name}.csv`, `{name}.png`).", ""]
+    cells = []
+    for label, curves in series.items():
+        x, m, s = mean_spread(curves)
+        cells.append([label, len(curves), "-" if not x.size else f"{m[0]:.4g} +- {s[0]:.3g}",
+                      "-" if not x.size else f"{m[-1]:.4g} +- {s[-1]:.3g}", "-" if not x.size else f"{x[-1]:g}"])
+    cells += [[label, 1, f"{v:.4g}", f"{v:.4g}", "level"] for label, v in (levels or {}).items()]
+    md += markdown_table(["curve", "seeds", "first", "last", "last x"], cells)
+    atomic_write_text(out / f"{name}.md", "\n".join(md) + "\n")
+    return csv_path, plots._save(fig, out / f"{name}.png"), out / f"{name}.md"
 
 
 def write_text(out: Path, name: str, text: str) -> Path:
