@@ -129,3 +129,8 @@ def test_every_experiment_quick_writes_its_files(experiment: str, shared_results
     assert {".csv", ".md", ".png", ".json"} <= kinds, kinds
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seeds"] == [0, 1, 2] and manifest["jobs"]
+    for csv_path in out.glob("*.csv"):                            # every curve and table has its rows
+        rows = list(csv.DictReader(csv_path.open()))
+        assert rows, csv_path.name
+        if "n_seeds" in rows[0] and "label" in rows[0]:
+            assert all(r["n_seeds"] == "3" for r in rows if r["x"] != "nan"), csv_path.name

@@ -69,7 +69,8 @@ class Context:
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False) -> Job:
         """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key)."""
-        return Job(f"{self.budget.tag}/eval/{scenario}/{slug(name)}/{slug(trained)}", f"{TASKS}:eval_job",
+        suffix = "-h" if record_h else ""                 # a trace of H is another result
+        return Job(f"{self.budget.tag}/eval/{scenario}/{slug(name)}/{slug(trained)}{suffix}", f"{TASKS}:eval_job",
                    dict(policy=spec, name=name, scenario=scenario, n_instances=self.budget.n_instances,
                         max_steps=self.budget.max_steps, record_h=record_h))
 

@@ -190,7 +190,8 @@ def write_curves(out: Path, name: str, series: Mapping[str, Sequence[tuple[Seque
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     csv_path = plots.write_csv(out / f"{name}.csv", ["label", "x", "mean", "std", "n_seeds"], rows)
     md = [f"# {title}", "", f"Mean and standard deviation over seeds of {ylabel} against {xlabel} "
