@@ -83,7 +83,8 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
 
     :param workers: local processes (spawn context); 1 runs the jobs in this process.
     :param ray_address: run on the Ray cluster at this address (``ray.init(address=...)``; a Ray
-        instance this process has initialised already is used as it is). Needs the ``ray`` extra.
+        instance this process has initialised already is used as it is). Needs the ``ray`` extra
+        on every node, and ``root`` on a file system every node mounts (the workers write there).
     """
     keys = [j.key for j in jobs]
     if len(set(keys)) != len(keys):
