@@ -138,3 +138,20 @@ def test_ensemble_normaliser_counts_each_stored_transition_once():
                                    rtol=1e-4, atol=1e-5)
         updates.append(model.ensemble_updates)
     assert updates[0] == 0 < updates[1]
+
+
+def test_a_model_saves_while_the_callback_has_its_action_hook_set(tmp_path):
+    """ITM checkpoints save the upper model in the middle of learn(): the hook is not saved."""
+    venv = DummyVecEnv([make_hrl])
+    model = IMVEDQN("SwarmQPolicy", venv, use_ensemble=True, **SMALL)
+
+    class SaveMidway(EnsembleCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls == 5:
+                assert self.model.action_hook is not None
+                self.model.save(tmp_path / "mid.zip")
+            return super()._on_step()
+
+    model.learn(20, callback=SaveMidway())
+    assert model.action_hook is None
+    assert IMVEDQN.load(tmp_path / "mid.zip").action_hook is None

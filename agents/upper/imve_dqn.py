@@ -329,7 +329,7 @@ class IMVEDQN(DQN):
                              progress_bar=progress_bar)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "upper_model", "truncation"]
+        return [*super()._excluded_save_params(), "upper_model", "truncation", "action_hook"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, other = super()._get_torch_save_params()
