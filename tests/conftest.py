@@ -1,5 +1,25 @@
 """Shared test set-up: one torch thread (a busy 2-core machine slows badly with two)."""
 
+import pytest
 import torch
 
 torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="session")
+def itm_run(tmp_path_factory):
+    """One finished tiny ITM run (V10, every phase), shared by the tests that read its files."""
+    from agents.hrl.itm import train_itm
+    from tests.test_itm import TINY
+
+    out = tmp_path_factory.mktemp("itm_run") / "itm"
+    train_itm("V10", "quick", seed=0, out=out, **TINY)
+    return out
+
+
+@pytest.fixture(scope="session")
+def itm_bundle(itm_run, tmp_path_factory):
+    """The bundle of :func:`itm_run` (``swarm-hrl export``)."""
+    from agents.hrl.export import export_run
+
+    return export_run(itm_run, tmp_path_factory.mktemp("bundle") / "bundle")

@@ -238,22 +238,24 @@ def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "
 # --------------------------------------------------------------------------------------------
 # models and the command line
 def load_model(path: str | os.PathLike[str], kind: str) -> Any:
-    """Load a trained layer from an SB3 ``.zip``: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG).
+    """Load a trained layer: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG) from an SB3 ``.zip``, or
+    that layer's numpy forward from a bundle folder (``swarm-hrl export``).
 
-    SB3's ``.zip`` unpickles on load: for trusted files only. The pickle-free forwards for
-    deployment are built from state-dict arrays by :mod:`agents.inference`.
+    Neither runs code from the file: the zip goes through :func:`agents.hrl.model_files.load_layer`
+    (every pickled entry rebuilt from its readable fields, or refused), the bundle through
+    :func:`agents.inference.bundle.read_bundle` (JSON and safetensors, sha256-checked).
     """
     if kind not in ("upper", "lower"):
         raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
     if not Path(path).exists():
         raise ValueError(f"{kind} model file {str(path)!r} does not exist")
-    if kind == "lower":
-        from agents.lower import MADDPG
+    if Path(path).is_dir():
+        from agents.inference.bundle import read_bundle
 
-        return MADDPG.load(path, device="cpu")
-    from agents.upper import IMVEDQN
+        return read_bundle(path).forward(kind)
+    from agents.hrl.model_files import load_layer
 
-    return IMVEDQN.load(path, device="cpu")
+    return load_layer(path, kind)
 
 
 def hierarchical_from_paths(upper: str | None, lower: str | None, interaction_step: int = 16) -> HierarchicalPolicy:

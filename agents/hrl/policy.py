@@ -119,6 +119,7 @@ class HierarchicalPolicy:
         if ability_obs is None:
             space = getattr(lower, "observation_space", None)
             ability_obs = bool(space is not None and getattr(space, "shape", None) and space.shape[-1] == 18)
+            ability_obs = ability_obs or getattr(lower, "obs_dim", None) == 18     # a bundle's ActorForward
         self.ability_obs = bool(ability_obs)
         self.refresh_on_loss = bool(refresh_on_loss)
         self.lean = bool(lean)

@@ -1,0 +1,110 @@
+"""SwarmCommander: a deployment bundle driving a real swarm, numpy in and out (paper Sec. VI).
+
+``SwarmCommander.load(BUNDLE).act(pursuer_positions, evader_positions, obstacle_positions, ...)``
+returns each pursuer's velocity command and the allocation in force, as the trained
+:class:`~agents.hrl.policy.HierarchicalPolicy` would in the simulator: the positions and velocities
+are written into a one-world :class:`~swarm_gym.engine.SwarmEngine` of the bundle's scenario, whose
+observation builders (eqs. 3, 7) feed the bundle's numpy forwards; H comes from the ensemble's
+V-hat through eq. 21 (or is fixed), and the commander keeps the allocation schedule between calls
+(one call per control step). Nothing here imports SB3 or torch: a robot needs numpy, safetensors
+and this package.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from agents.hrl.policy import HierarchicalPolicy
+from agents.inference.bundle import Bundle, read_bundle
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.scenario import resolve
+
+
+def truncated_h(v_hat: np.ndarray, omega3: float, h_base: float, h_min: int, h_max: int, **_: Any) -> np.ndarray:
+    """Eq. 21 in numpy: H = floor(-omega_3 V-hat + H_base) in [H_min, H_max] (as
+    :func:`agents.upper.truncation.interaction_step`, without its torch import)."""
+    v = np.asarray(v_hat, dtype=np.float64)
+    if np.isnan(v).any():
+        raise ValueError("v_hat contains NaN")
+    return np.clip(np.floor(-omega3 * v + h_base), h_min, h_max).astype(np.int64)
+
+
+class SwarmCommander:
+    """Both layers of a bundle, acting on one swarm's measured state.
+
+    :param bundle: a loaded bundle (:func:`agents.inference.bundle.read_bundle`).
+    """
+
+    def __init__(self, bundle: Bundle) -> None:
+        cfg = bundle.config
+        self.bundle = bundle
+        self.scenario = resolve(cfg.get("scenario", "V10"), **dict(cfg.get("overrides", {})))
+        h_fn = None
+        if cfg.get("h_from_ensemble"):
+            vhat, trunc = bundle.forward("ensemble"), dict(cfg["truncation"])
+
+            def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
+                return truncated_h(vhat(obs["candidates"], obs["action_mask"], action), **trunc)
+
+        self.policy = HierarchicalPolicy(bundle.forward("upper"), bundle.forward("lower"),
+                                         interaction_step=int(cfg.get("interaction_step", 16)), h_fn=h_fn,
+                                         ability_obs=bool(cfg.get("ability_obs", False)), lean=False)
+        self.engine = SwarmEngine(self.scenario, n_worlds=1)
+        self.reset()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> SwarmCommander:
+        """From a bundle folder (``swarm-hrl export``); BundleError if it is missing, damaged or edited."""
+        return cls(read_bundle(path))
+
+    def reset(self) -> None:
+        """A new engagement: forget the allocation schedule."""
+        self.engine.p_active[:] = True
+        self.engine.e_active[:] = True
+        self.engine.outcome[:] = 0
+        self.policy.reset(self.engine)
+
+    def _set(self, name: str, value: Any, shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
+        arr = np.asarray(value, dtype=dtype)
+        if arr.shape != shape:
+            raise ValueError(f"{name} must have shape {shape} (scenario {self.scenario.name}), got {arr.shape}")
+        if arr.dtype != bool and not np.isfinite(arr).all():
+            raise ValueError(f"{name} contains NaN or inf")
+        return arr
+
+    def act(self, pursuer_positions: Any, evader_positions: Any, obstacle_positions: Any,
+            pursuer_velocities: Any = None, evader_velocities: Any = None, obstacle_velocities: Any = None,
+            pursuer_active: Any = None, evader_active: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """One control step's commands.
+
+        :param pursuer_positions: (I, 2) metres, the arena frame of the scenario.
+        :param evader_positions: (J, 2). :param obstacle_positions: (K, 2).
+        :param pursuer_velocities: (I, 2) m/s (default zero); likewise for evaders and obstacles.
+        :param pursuer_active: (I,) bool, pursuers still in play (default all); likewise for evaders
+            (an evader captured or arrived is inactive).
+        :return: (velocity commands (I, 2) m/s, allocation (I,) int, the evader each pursuer
+            pursues, -1 for none).
+        """
+        e, c = self.engine, self.scenario
+        n_i, n_j, n_k = c.n_pursuers, c.n_evaders, c.n_obstacles
+        e.p_pos[0] = self._set("pursuer_positions", pursuer_positions, (n_i, 2))
+        e.e_pos[0] = self._set("evader_positions", evader_positions, (n_j, 2))
+        e.o_pos[0] = self._set("obstacle_positions", obstacle_positions, (n_k, 2))
+        zeros = np.zeros
+        e.p_vel[0] = self._set("pursuer_velocities", zeros((n_i, 2)) if pursuer_velocities is None
+                               else pursuer_velocities, (n_i, 2))
+        e.e_vel[0] = self._set("evader_velocities", zeros((n_j, 2)) if evader_velocities is None
+                               else evader_velocities, (n_j, 2))
+        e.o_vel[0] = self._set("obstacle_velocities", zeros((n_k, 2)) if obstacle_velocities is None
+                               else obstacle_velocities, (n_k, 2))
+        e.p_active[0] = True if pursuer_active is None else self._set("pursuer_active", pursuer_active, (n_i,), bool)
+        e.e_active[0] = True if evader_active is None else self._set("evader_active", evader_active, (n_j,), bool)
+        e.outcome[0] = 0
+        vel, alloc = self.policy.step(e)
+        return vel[0], alloc[0]
+
+
+__all__ = ["SwarmCommander", "truncated_h"]
