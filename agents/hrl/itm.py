@@ -41,6 +41,7 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
+from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
@@ -168,7 +169,7 @@ class ITMRun:
         if not (resume and path.exists()):
             path = self.out / "lower_pretrain" / "model.zip"
         if path.exists():
-            self.lower = MADDPG.load(path, device="cpu")
+            self.lower = load_layer(path, "lower")
         else:                                         # ITM/LL: a fresh lower model
             from swarm_gym.envs.path import SwarmPathVecEnv
 
@@ -178,7 +179,8 @@ class ITMRun:
         self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
                                                cfg.lower_noise, seed=self.seed + 3)
         if resume and (cross / "lower_buffer.pkl").exists():
-            self.lower.load_replay_buffer(cross / "lower_buffer.pkl")
+            load_own_replay_buffer(self.lower, cross / "lower_buffer.pkl", self.out,
+                                   self.state.get("buffer_sha256", {}).get("lower_buffer.pkl"))
             self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
         self.lower.set_logger(configure(str(self.out / "tb" / "lower_cross"), ["tensorboard"]))
 
@@ -198,15 +200,17 @@ class ITMRun:
             kwargs["replay_buffer_kwargs"] = dict(gamma=float(kwargs.get("gamma", 0.95)),
                                                   h_ref=float(cfg.truncation.get("h_base", 16.0)))
         if resume and (cross / "upper.zip").exists():
-            self.upper = IMVEDQN.load(cross / "upper.zip", env=self.env, device="cpu")
-            self.upper.load_replay_buffer(cross / "upper_buffer.pkl")
+            self.upper = load_layer(cross / "upper.zip", "upper", env=self.env,
+                                    **{k: kwargs[k] for k in ("train_freq",) if k in kwargs})
+            load_own_replay_buffer(self.upper, cross / "upper_buffer.pkl", self.out,
+                                   self.state.get("buffer_sha256", {}).get("upper_buffer.pkl"))
         else:
             self.upper = IMVEDQN("SwarmQPolicy", self.env, use_ensemble=use_ensemble, seed=self.seed,
                                  truncation_kwargs=cfg.truncation, ensemble_kwargs=cfg.ensemble,
                                  verbose=self.verbose, **kwargs)
             pre = self.out / "upper_pretrain" / "model.zip"
             if pre.exists():
-                self.upper.policy.load_state_dict(IMVEDQN.load(pre, device="cpu").policy.state_dict())
+                self.upper.policy.load_state_dict(load_layer(pre, "upper").policy.state_dict())
         self.upper.set_logger(configure(str(self.out / "tb" / "cross"), ["tensorboard", "csv"]))
 
     def phase_cross(self) -> None:
@@ -249,6 +253,7 @@ class ITMRun:
         atomic_write_text(cross / "callback.json", json.dumps({
             "rounds": cb.rounds, "episodes": cb.episodes, "h_history": cb.h_history,
             "last_h": {str(k): v for k, v in cb.last_h.items()}, "wins": list(cb.wins), "curve": self.curve}))
+        self.state["buffer_sha256"] = {n: file_sha256(cross / n) for n in ("upper_buffer.pkl", "lower_buffer.pkl")}
         self.state["lower_steps"] = self.lower_trainer.steps if self.lower_trainer else 0
         self.state["upper_timesteps"] = int(self.upper.num_timesteps)
         self.save_state()

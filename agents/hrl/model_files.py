@@ -275,3 +275,34 @@ def load_layer(path: str | os.PathLike[str], kind: str, env: Any = None, **overr
 
 
 __all__ = ["ALLOWED_CLASSES", "BUNDLE_HINT", "load_layer", "load_sb3_zip", "read_zip_data", "rebuild_entries"]
+
+
+# --------------------------------------------------------------------------------------------
+# replay buffers: pickles, read only back into the run that wrote them
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load_own_replay_buffer(model: Any, path: str | os.PathLike[str], run_dir: str | os.PathLike[str],
+                           expected_sha256: str | None) -> None:
+    """``model.load_replay_buffer(path)`` (SB3's pickle) only for a buffer this run wrote.
+
+    A replay buffer is a pickle, so it is never read from anywhere a user points: only while a run
+    resumes, from inside its own folder, and only when the file's sha256 is the one the run recorded
+    in its ``state.json`` when it wrote the checkpoint.
+
+    :raises UnsafeModelError: the file lies outside ``run_dir`` or differs from what the run wrote.
+    """
+    path, run_dir = Path(path).resolve(), Path(run_dir).resolve()
+    if run_dir not in path.parents:
+        raise UnsafeModelError(f"replay buffer {path} is outside the run folder {run_dir}; it is not read")
+    if expected_sha256 is None or file_sha256(path) != expected_sha256:
+        raise UnsafeModelError(f"replay buffer {path} is not the one this run wrote (its sha256 differs from "
+                               f"state.json); it is not read. Start a new run, or resume without this file")
+    model.load_replay_buffer(path)
