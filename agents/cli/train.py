@@ -11,9 +11,16 @@ from agents.hrl.itm import train_itm
 
 
 def _cli(args: argparse.Namespace) -> int:
-    run = train_itm(args.scenario, args.preset, args.ablation, args.seed, args.out, resume=args.resume,
+    preset, ablation, fields = args.preset, args.ablation, {}
+    if args.config:                                  # the file's fields, then --set on top
+        from agents.hrl.config_file import read_config_file
+
+        preset, ablation, fields = read_config_file(args.config)
+    fields = {**fields, **parse_overrides(args.set)}
+    scenario = fields.pop("scenario", args.scenario)
+    run = train_itm(scenario, preset, ablation, args.seed, args.out, resume=args.resume,
                     progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
-                    **parse_overrides(args.set))
+                    **fields)
     print(json.dumps(run.state, indent=2))
     return 0
 
@@ -31,6 +38,9 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="stop cross-training after this many episodes in all (resume later with --resume)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="YAML of ITMConfig fields (and preset, ablation), read with yaml.safe_load; replaces "
+                        "--preset/--ablation, --set applies on top")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

@@ -1,0 +1,160 @@
+"""ITM configurations from YAML files (``swarm-hrl train --config FILE``), validated field by field.
+
+The file is read with ``yaml.safe_load`` only (a ``!!python/...`` tag is an error, never an
+object), and must be a mapping of :class:`~agents.hrl.config.ITMConfig` fields, either at the top
+or under the single key ``SwarmHRL-v0`` (the rl-baselines3-zoo layout of ``zoo_configs/``), with two
+optional keys of its own: ``preset`` and ``ablation``. Unknown keys, wrong types and values out of
+range are :class:`~agents.common.errors.ConfigError` naming the field, e.g. ``config.yml:
+upper_kwargs.gamma must be a finite number in [0, 1], got 2``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+from agents.common.errors import ConfigError
+from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config
+
+ZOO_KEY = "SwarmHRL-v0"
+#: ``(type, minimum, maximum)`` of the scalar fields that need more than their annotation says
+RANGES: dict[str, tuple[float | None, float | None]] = {
+    "n_instances": (1, None), "upper_random_start": (0, None), "lower_gradient_steps": (1, None),
+    "lower_noise": (0.0, None), "upper_reward_scale": (0.0, None), "round_path_weight": (0.0, None),
+    "fixed_h": (1, None),
+}
+UNIT_INTERVAL = {"gamma", "tau", "exploration_final_eps", "exploration_initial_eps", "exploration_fraction"}
+CHOICES = {"lower_warm_start": (None, "lead", "pursuit"), "option_discount": ("option", "decision")}
+
+
+def _type_ok(value: Any, annotation: str) -> bool:
+    kinds = [k.strip() for k in annotation.split("|")]
+    for kind in kinds:
+        if kind == "None" and value is None:
+            return True
+        if kind == "bool" and isinstance(value, bool):
+            return True
+        if kind == "int" and isinstance(value, int) and not isinstance(value, bool):
+            return True
+        if kind == "float" and isinstance(value, int | float) and not isinstance(value, bool):
+            return True
+        if kind == "str" and isinstance(value, str):
+            return True
+        if kind.startswith("dict") and isinstance(value, dict):
+            return True
+    return False
+
+
+def _check_range(where: str, value: Any, lo: float | None, hi: float | None) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    if not math.isfinite(value) or (lo is not None and value < lo) or (hi is not None and value > hi):
+        span = f"in [{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        raise ConfigError(f"{where} must be a finite number {span}, got {value!r}")
+
+
+def _check_keys(where: str, mapping: dict[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(mapping) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+
+
+def _check_nested(name: str, field_name: str, value: dict[str, Any]) -> None:
+    where = f"{name}: {field_name}"
+    if field_name == "upper_kwargs":
+        from agents.upper import IMVEDQN
+
+        params = set(inspect.signature(IMVEDQN.__init__).parameters) - {"self", "policy", "env", "kwargs"}
+        _check_keys(where, value, params)
+        for k, v in value.items():
+            if k in UNIT_INTERVAL:
+                _check_range(f"{where}.{k}", v, 0.0, 1.0)
+            elif isinstance(v, int | float) and not isinstance(v, bool):
+                _check_range(f"{where}.{k}", v, 0.0, None)
+    elif field_name == "truncation":
+        from agents.upper.truncation import TruncationConfig
+
+        _check_keys(where, value, {f.name for f in dataclasses.fields(TruncationConfig)})
+        try:
+            TruncationConfig(**value)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    elif field_name == "ensemble":
+        from agents.upper.ensemble import ProbabilisticEnsemble
+
+        params = set(inspect.signature(ProbabilisticEnsemble.__init__).parameters) - {
+            "self", "input_dim", "output_dim", "device", "activation_fn"}
+        _check_keys(where, value, params)
+        for k, v in value.items():
+            _check_range(f"{where}.{k}", v, 0.0, None)
+
+
+def config_fields(data: Any, name: str = "config") -> tuple[str, str, dict[str, Any]]:
+    """(preset, ablation, ITMConfig fields) of a parsed mapping, each field checked (ConfigError naming it)."""
+    if isinstance(data, dict) and set(data) == {ZOO_KEY}:
+        data = data[ZOO_KEY]
+    if not isinstance(data, dict):
+        raise ConfigError(f"{name}: must be a mapping of ITMConfig fields, got {type(data).__name__}")
+    data = dict(data)
+    preset, ablation = data.pop("preset", "quick"), data.pop("ablation", "none")
+    if preset not in PRESETS:
+        raise ConfigError(f"{name}: preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    if ablation not in ABLATIONS:
+        raise ConfigError(f"{name}: ablation must be one of {sorted(ABLATIONS)}, got {ablation!r}")
+    fields = {f.name: f for f in dataclasses.fields(ITMConfig)}
+    _check_keys(name, data, set(fields) | {"preset", "ablation"})
+    for key, value in data.items():
+        annotation = str(fields[key].type)
+        if not _type_ok(value, annotation):
+            raise ConfigError(f"{name}: {key} must be {annotation}, got {type(value).__name__} {value!r}")
+        if key in CHOICES and value not in CHOICES[key]:
+            raise ConfigError(f"{name}: {key} must be one of {CHOICES[key]}, got {value!r}")
+        if key in RANGES:
+            _check_range(f"{name}: {key}", value, *RANGES[key])
+        elif isinstance(value, int | float):
+            _check_range(f"{name}: {key}", value, None, None)
+        if isinstance(value, dict):
+            _check_nested(name, key, value)
+    try:
+        make_config(preset, ablation, **data)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name}: {str(exc).splitlines()[0]}") from None
+    return preset, ablation, data
+
+
+def config_from_mapping(data: Any, name: str = "config") -> ITMConfig:
+    """An ITMConfig from a parsed mapping (see the module docstring); ConfigError naming the field."""
+    preset, ablation, fields = config_fields(data, name)
+    return make_config(preset, ablation, **fields)
+
+
+def read_config_file(path: str | os.PathLike[str]) -> tuple[str, str, dict[str, Any]]:
+    """(preset, ablation, fields) of a YAML file, read with ``yaml.safe_load`` and checked."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path.name}{where}: not safe YAML: {problem}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path.name}: not a UTF-8 text file") from None
+    return config_fields(data, path.name)
+
+
+def load_config(path: str | os.PathLike[str]) -> ITMConfig:
+    """The ITMConfig of a YAML file, read with ``yaml.safe_load`` (never constructing objects)."""
+    preset, ablation, fields = read_config_file(path)
+    return make_config(preset, ablation, **fields)
+
+
+__all__ = ["ZOO_KEY", "config_fields", "config_from_mapping", "load_config", "read_config_file"]
