@@ -22,6 +22,7 @@ from stable_baselines3.common.utils import safe_mean
 from torch.nn import functional as F
 
 from agents.common.memory import retain_freed_memory
+from agents.common.numerics import check_finite
 from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from agents.lower.nn import clip_grad_norm_per_group, polyak_update
 from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
@@ -355,13 +356,13 @@ class MADDPG(OffPolicyAlgorithm):
             first = self.critic._first(data.observations, data.actions)   # (I, H, B) pre-activations
             q = self.critic._rest(first)
             critic_loss = self._masked_mean(F.mse_loss(q, target, reduction="none"), mask)
-            if not th.isfinite(critic_loss):
-                raise ValueError(f"MADDPG critic loss is not finite ({critic_loss.item()})")
+            check_finite("MADDPG.train", critic_loss=critic_loss)
             self._n_critic_updates += 1
             actor_step = self._n_critic_updates % self.policy_delay == 0
             actor_due = actor_step and self._n_critic_updates > self.actor_warmup_updates
             if actor_step:
                 actor_loss = self._actor_loss(data, first.detach())
+                check_finite("MADDPG.train", actor_loss=actor_loss)
             loss = critic_loss + actor_loss if actor_due else critic_loss
             self.critic.optimizer.zero_grad()
             if actor_due:
@@ -386,6 +387,11 @@ class MADDPG(OffPolicyAlgorithm):
         if actor_losses:
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
         self.logger.record("train/noise_std", self.current_noise_std())
+
+    def _store_transition(self, replay_buffer: Any, buffer_action: np.ndarray, new_obs: Any, reward: np.ndarray,
+                          dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        check_finite(f"MADDPG: the environment's step {self.num_timesteps}", observation=new_obs, reward=reward)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def learn(
         self: SelfMADDPG,

@@ -124,6 +124,12 @@ class EnsembleCallback(BaseCallback):
         new_obs = self.locals["new_obs"]
         obs = {k: np.asarray(new_obs[k])[indices] for k in (CANDIDATES, ACTION_MASK)}
         v_hat, _ = self.pair_uncertainty(obs)
+        bad = np.isnan(v_hat)
+        if bad.any():                      # a diverged ensemble: the most cautious H, counted and logged
+            self.nonfinite_vhat = getattr(self, "nonfinite_vhat", 0) + int(bad.sum())
+            self.logger.record("hrl/nonfinite_vhat", self.nonfinite_vhat)
+            v_hat = np.where(bad, np.inf, v_hat)
+        v_hat = np.maximum(v_hat, 0.0)
         h = np.asarray(self.model.truncation.h(v_hat), dtype=np.int64)           # eq. 21
         n = np.asarray(self.model.truncation.n(v_hat), dtype=np.int64)           # eq. 23
         for i, h_i in zip(indices, h, strict=True):

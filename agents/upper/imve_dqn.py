@@ -37,6 +37,7 @@ from stable_baselines3.dqn import DQN
 from torch import nn
 from torch.nn import functional as F
 
+from agents.common.numerics import check_finite
 from agents.upper.ensemble import ProbabilisticEnsemble
 from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
 from agents.upper.truncation import TruncationConfig
@@ -54,6 +55,20 @@ def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = No
         raise ValueError(f"action_mask must have shape (n, J), got {m.shape}")
     u = np.where(m, np.random.random(m.shape) if rng is None else rng.random(m.shape), -1.0)  # noqa: NPY002
     return np.argmax(u, axis=1)
+
+
+def _sanitize_step(state: th.Tensor, nxt: th.Tensor, r: th.Tensor, d: th.Tensor, v: th.Tensor
+                   ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    """An imagined step with a non-finite next state, reward, done or V-hat (a diverged ensemble)
+    made harmless: that sample's state is kept, the step is terminal, V-hat is +inf (N = 1, the
+    lowest w-hat of eqs. 23, 28); ``bad`` (B,) marks the samples, whose IMVE terms are then skipped.
+    A negative V-hat (a variance below zero by rounding) is clamped to 0."""
+    bad = ~(th.isfinite(nxt).flatten(1).all(1) & th.isfinite(r) & th.isfinite(d) & ~th.isnan(v))
+    if bool(bad.any()):
+        nxt = th.where(bad[:, None, None], state, nxt)
+        r, d = th.where(bad, th.zeros_like(r), r), th.where(bad, th.ones_like(d), d)
+        v = th.where(bad, th.full_like(v, float("inf")), v)
+    return nxt, r, d, th.clamp(v, min=0.0), bad
 
 
 class UpperModel(Protocol):
@@ -299,8 +314,11 @@ class IMVEDQN(DQN):
         n_max = self.truncation.n_max
         states, acts, rewards, dones, weights = [cand], [a], [], [], []
         horizon: th.Tensor | None = None
+        poisoned = th.zeros(a.shape[0], dtype=th.bool, device=cand.device)
         for n in range(n_max):
             nxt, r, d, v = self.upper_model.step(states[n], mask, acts[n])
+            nxt, r, d, v, bad = _sanitize_step(states[n], nxt, r, d, v)   # a NaN model never reaches Q
+            poisoned |= bad
             if horizon is None:
                 horizon = self.truncation.n(v)                           # eq. 23 at the real pair
             weights.append(self.truncation.w(v).float())                 # eq. 28 at (s_hat_n, a_hat_n)
@@ -318,7 +336,8 @@ class IMVEDQN(DQN):
             after = targets[n]
         alive = th.cumprod(th.stack([th.ones_like(dones[0]), *[1.0 - d for d in dones[:-1]]]), dim=0)
         steps = th.arange(n_max, device=cand.device)[:, None]
-        valid = ((steps < horizon[None]).float() * alive)
+        valid = ((steps < horizon[None]).float() * alive) * (~poisoned).float()[None]
+        self.imve_skipped = getattr(self, "imve_skipped", 0) + int(poisoned.sum())
         return {"states": th.stack(states[:n_max]), "actions": th.stack(acts[:n_max]), "targets": th.stack(targets),
                 "weights": th.stack(weights), "valid": valid, "horizon": horizon}
 
@@ -373,8 +392,7 @@ class IMVEDQN(DQN):
                 imve_losses.append(imve.item())
                 horizons.append(roll["horizon"].float().mean().item())
                 weights.append((roll["weights"] * roll["valid"]).sum().item() / max(roll["valid"].sum().item(), 1.0))
-            if not th.isfinite(loss):
-                raise ValueError(f"non-finite loss {loss.item()} in IMVEDQN.train")
+            check_finite("IMVEDQN.train", td_loss=td_loss, loss=loss)
             self.policy.optimizer.zero_grad()
             loss.backward()
             th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
@@ -385,9 +403,15 @@ class IMVEDQN(DQN):
         total = np.mean(td_losses) + (self.imve_coef * np.mean(imve_losses) if imve_losses else 0.0)
         self.logger.record("train/loss", total)
         if imve_losses:
+            self.logger.record("train/imve_skipped", getattr(self, "imve_skipped", 0))
             self.logger.record("train/imve_loss", np.mean(imve_losses))
             self.logger.record("train/imve_N", np.mean(horizons))
             self.logger.record("train/imve_w", np.mean(weights))
+
+    def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any,
+                          reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        check_finite(f"IMVEDQN: the environment's step {self.num_timesteps}", observation=new_obs, reward=reward)
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def learn(self: SelfIMVEDQN, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "IMVEDQN", reset_num_timesteps: bool = True, progress_bar: bool = False,
