@@ -7,14 +7,20 @@ torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
-def itm_run(tmp_path_factory):
-    """One finished tiny ITM run (V10, every phase), shared by the tests that read its files."""
+def itm_trained(tmp_path_factory):
+    """One finished tiny ITM run (V10, every phase): (the run in memory, its folder), shared by the
+    tests that read its files."""
     from agents.hrl.itm import train_itm
     from tests.test_itm import TINY
 
     out = tmp_path_factory.mktemp("itm_run") / "itm"
-    train_itm("V10", "quick", seed=0, out=out, **TINY)
-    return out
+    return train_itm("V10", "quick", seed=0, out=out, **TINY), out
+
+
+@pytest.fixture(scope="session")
+def itm_run(itm_trained):
+    """The folder of :func:`itm_trained`."""
+    return itm_trained[1]
 
 
 @pytest.fixture(scope="session")

@@ -18,10 +18,8 @@ TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instance
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "itm"
-    run = train_itm("V10", "quick", seed=0, out=out, **TINY)
-    return run, out
+def tiny_run(itm_trained):
+    return itm_trained                          # one tiny run for the whole suite (tests/conftest.py)
 
 
 def test_tiny_itm_writes_every_artifact(tiny_run):
@@ -37,6 +35,25 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
     assert curve[0].startswith("episode") and len(curve) == 3
     tags = tensorboard_scalars(out / "tb" / "cross")
     assert "train/td_loss" in tags and "hrl/episode_return" in tags
+
+
+def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
+    from agents.hrl.model_files import load_layer
+
+    run, out = tiny_run
+    rng = np.random.default_rng(0)
+    for kind, live in (("upper", run.upper), ("lower", run.lower)):
+        saved = load_layer(out / f"{kind}.zip", kind)
+        a, b = saved.policy.state_dict(), live.policy.state_dict()
+        assert a.keys() == b.keys() and all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a), kind
+        assert saved.num_timesteps == live.num_timesteps
+        if kind == "upper":
+            obs = {"candidates": rng.normal(size=(5, 10, 19)).astype(np.float32), "action_mask": np.ones((5, 10))}
+            ea, eb = saved.upper_model.state_dict(), live.upper_model.state_dict()
+            assert all(np.array_equal(ea[k].numpy(), eb[k].numpy()) for k in ea)
+        else:
+            obs = rng.normal(size=(5, 10, 16)).astype(np.float32)
+        np.testing.assert_array_equal(saved.predict(obs, deterministic=True)[0], live.predict(obs, deterministic=True)[0])
 
 
 def test_resume_continues_counters_and_buffers(tmp_path):
