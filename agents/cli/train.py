@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from agents.common.cli import signature_defaults
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
+from agents.hrl.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.itm import train_itm
 
 
@@ -18,15 +20,24 @@ def _cli(args: argparse.Namespace) -> int:
         preset, ablation, fields = read_config_file(args.config)
     fields = {**fields, **parse_overrides(args.set)}
     scenario = fields.pop("scenario", args.scenario)
-    run = train_itm(scenario, preset, ablation, args.seed, args.out, resume=args.resume,
-                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
-                    **fields)
+    with stop_on_signal():                           # Ctrl-C: finish the episode, checkpoint, exit 130
+        run = train_itm(scenario, preset, ablation, args.seed, args.out, resume=args.resume,
+                        progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
+                        **fields)
+        interrupted = stop_requested()
     print(json.dumps(run.state, indent=2))
+    if interrupted:
+        print(f"interrupted: checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes; "
+              "continue with --resume", file=sys.stderr)
+        return INTERRUPTED_EXIT
     return 0
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train")
+    p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train",
+                              epilog=f"Ctrl-C (SIGINT) or SIGTERM: the run finishes its current episode (or "
+                              f"pre-training phase), writes its checkpoint and exits with status {INTERRUPTED_EXIT}; "
+                              "--resume continues it.")
     d = signature_defaults(train_itm)
     p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS))

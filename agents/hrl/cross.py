@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.hrl.interrupt import stop_requested
 from agents.lower import MADDPG
 from agents.lower.buffers import MultiAgentReplayBuffer
 
@@ -86,6 +87,6 @@ class CrossTrainingCallback(BaseCallback):
             self._ep_return = 0.0
             if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
                 run.checkpoint()
-            if run.state["cross_episodes"] >= self.target:
+            if run.state["cross_episodes"] >= self.target or stop_requested():   # SIGINT: stop here, checkpointed
                 return False
         return True

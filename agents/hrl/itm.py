@@ -41,6 +41,7 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer
+from agents.hrl.interrupt import stop_requested
 from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
@@ -112,11 +113,11 @@ class ITMRun:
             self._timed("upper", self.phase_upper)
             self.state["phase"] = "lower"
             self.save_state()
-        if self.state["phase"] == "lower":
+        if self.state["phase"] == "lower" and not stop_requested():
             self._timed("lower", self.phase_lower)
             self.state["phase"] = "cross"
             self.save_state()
-        if self.state["phase"] == "cross":
+        if self.state["phase"] == "cross" and not stop_requested():
             self._timed("cross", self.phase_cross)
             if self.state["cross_episodes"] >= self.config.e_c:
                 self.state["phase"] = "done"

@@ -1,0 +1,91 @@
+"""Processes: SIGINT to ``swarm-hrl train`` stops it cleanly with a valid checkpoint; ``--resume`` finishes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from agents.hrl.interrupt import INTERRUPTED_EXIT, request_stop, stop_on_signal, stop_requested
+from tests.test_itm import TINY
+from tests.test_tb_helpers import tensorboard_scalars
+
+E_C = 4
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+
+
+def _fields():
+    return {**json.loads(json.dumps(TINY)), "e_c": E_C}          # tuples as lists, as YAML gives them
+
+
+def _train(*args):
+    return [sys.executable, "-m", "agents.cli", "train", *map(str, args), "--seed", "3", "--no-progress"]
+
+
+def _wait_for_checkpoint(proc, state, timeout=600):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if proc.poll() is not None:
+            raise AssertionError(f"train ended before its first checkpoint: {proc.communicate()}")
+        if state.exists() and json.loads(state.read_text()).get("cross_episodes", 0) >= 1:
+            return
+        time.sleep(0.1)
+    raise AssertionError("no checkpoint in time")
+
+
+def test_stop_flag_is_only_set_inside_the_block():
+    with stop_on_signal():
+        assert not stop_requested()
+        os.kill(os.getpid(), signal.SIGINT)                   # the handler, not KeyboardInterrupt
+        time.sleep(0.01)
+        assert stop_requested()
+    assert not stop_requested()
+    request_stop()
+    assert not stop_requested()                               # outside the block nothing stops
+
+
+@pytest.mark.slow
+def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
+    from agents.hrl.itm import train_itm
+    from agents.hrl.model_files import load_layer
+
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(yaml.safe_dump(_fields()))
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_train("--config", cfg, "--out", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=ENV)
+    _wait_for_checkpoint(proc, out / "state.json")
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)                          # a second Ctrl-C while it stops and saves
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == INTERRUPTED_EXIT, err
+    assert "Traceback" not in err and "continue with --resume" in err
+    state = json.loads((out / "state.json").read_text())
+    k = state["cross_episodes"]
+    assert state["phase"] == "cross" and 1 <= k < E_C
+    assert sorted(p.name for p in out.rglob(".*")) == []                       # no temporary files
+    for kind in ("upper", "lower"):                                            # the checkpoint loads
+        assert load_layer(out / "cross" / f"{kind}.zip", kind).num_timesteps > 0
+
+    done = subprocess.run(_train("--config", cfg, "--out", out, "--resume"), capture_output=True, text=True,
+                          env=ENV, timeout=600)
+    assert done.returncode == 0, done.stderr
+    final = json.loads((out / "state.json").read_text())
+    assert final["phase"] == "done" and final["cross_episodes"] == E_C
+
+    # an uninterrupted run of the same configuration: the same counters (episodes, upper decisions,
+    # lower steps, hence replay-buffer sizes) and the same TensorBoard steps. The buffers' contents
+    # differ: the resumed run draws its next instance and noise afresh (README, "Guarantees").
+    ref_out = tmp_path / "ref"
+    ref = train_itm("V10", "quick", seed=3, out=ref_out, **_fields()).state
+    drop = ("wall_seconds", "buffer_sha256")
+    assert {a: b for a, b in final.items() if a not in drop} == {a: b for a, b in ref.items() if a not in drop}
+    steps = {p: [s for s, _ in tensorboard_scalars(p / "tb" / "cross")["hrl/episode_return"]] for p in (out, ref_out)}
+    assert len(steps[out]) == E_C and steps[out] == steps[ref_out]
