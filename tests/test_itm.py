@@ -53,7 +53,8 @@ def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
             assert all(np.array_equal(ea[k].numpy(), eb[k].numpy()) for k in ea)
         else:
             obs = rng.normal(size=(5, 10, 16)).astype(np.float32)
-        np.testing.assert_array_equal(saved.predict(obs, deterministic=True)[0], live.predict(obs, deterministic=True)[0])
+        np.testing.assert_array_equal(saved.predict(obs, deterministic=True)[0],
+                                      live.predict(obs, deterministic=True)[0])
 
 
 def test_resume_continues_counters_and_buffers(tmp_path):

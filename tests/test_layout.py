@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import importlib
-import pickle
 from pathlib import Path
 
 import pytest
@@ -33,12 +32,15 @@ def test_old_package_names_export_the_algorithms():
     assert MADDPGPolicy.__module__ == "agents.lower.policies" and SwarmQPolicy.__module__ == "agents.upper.policies"
 
 
-def test_class_pickled_under_an_old_name_loads():
-    """SB3 zips cloudpickle the policy class by module path; one saved before the move names the old one."""
+def test_class_named_under_an_old_module_path_resolves():
+    """SB3 zips name the policy class by module path; one saved before the move names the old one,
+    which resolves (as pickle's ``find_class`` would, by import and attribute) to the same class. The
+    safe loader maps the old paths itself (``tests/test_safe_load.py``)."""
+    import importlib
+
     from agents.lower.policies import MADDPGPolicy
 
-    old = b"\x80\x02cagents.maddpg.policies\nMADDPGPolicy\nq\x00."  # pickle.GLOBAL by module path
-    assert pickle.loads(old) is MADDPGPolicy
+    assert importlib.import_module("agents.maddpg.policies").MADDPGPolicy is MADDPGPolicy
 
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -119,6 +119,16 @@ def test_a_disallowed_policy_class_is_refused(itm_run, tmp_path):
         load_layer(tmp_path / "m.zip", "upper")
 
 
+def test_a_zip_saved_under_the_old_module_paths_loads(itm_run, tmp_path):
+    data = _data(itm_run / "lower.zip")
+    data["policy_class"]["__module__"] = "agents.maddpg.policies"          # saved before the move
+    data["replay_buffer_class"]["__module__"] = "agents.maddpg.buffers"
+    _rewrite_zip(itm_run / "lower.zip", tmp_path / "m.zip", {"data": json.dumps(data).encode()})
+    from agents.lower.policies import MADDPGPolicy
+
+    assert type(load_layer(tmp_path / "m.zip", "lower").policy) is MADDPGPolicy
+
+
 def test_safe_load_equals_the_trusted_load(model_zip):
     from agents.lower import MADDPG
     from agents.upper import IMVEDQN
