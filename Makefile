@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(PY) -m bench.decision_time
 	$(PY) -m bench.maddpg_update
 	$(PY) -m bench.training --quick
+	$(PY) -m bench.timings
 
 bench-training: $(STAMP)
 	$(PY) -m bench.training

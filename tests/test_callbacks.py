@@ -71,6 +71,7 @@ def test_logged_win_rate_and_h_history_are_finite():
     model = IMVEDQN("SwarmQPolicy", venv, use_ensemble=True, **SMALL)
     cb = EnsembleCallback(min_transitions=30, gradient_steps=2)
     model.learn(200, callback=cb)
-    assert cb.episodes >= 1 and cb.wins
+    assert cb.episodes >= 1 and len(cb.wins) == min(cb.episodes, cb.wins.maxlen)
+    assert set(cb.wins) <= {0.0, 1.0}                        # one win/loss per finished episode
     assert np.isfinite([v for _, _, v in cb.h_history]).all()
     assert all(13 <= h <= 19 for _, h, _ in cb.h_history)

@@ -182,8 +182,8 @@ def test_torch_models_on_another_size_match_the_options_env():
     calibrated V15's smaller capture discs put one of the three instances on a capture that flips."""
     import torch as th
 
-    qpol_mod = pytest.importorskip("agents.upper.policies")
     from agents.lower.policies import MADDPGPolicy
+    from agents.upper import policies as qpol_mod
 
     th.manual_seed(0)
     obs_space, act_space = alloc_spaces(preset("V10"))

@@ -12,6 +12,7 @@ from agents.evaluation.upper import allocation_table, evaluate_allocation, insta
 from agents.upper import IMVEDQN
 from agents.upper.pretrain import InstancePool, pretrain_upper
 from agents.upper.solvers import allocation_value, solve_bruteforce, solve_exact, solve_greedy, solve_random
+from swarm_gym.constants import UPPER_EVAL_SEED
 from swarm_gym.observe import capture_matrix
 from swarm_gym.scenario import ScenarioConfig
 
@@ -35,17 +36,14 @@ def test_exact_equals_bruteforce(seed: int) -> None:
     assert solve_random(q, vmax, mask, rng=rng)[0] <= val + 1e-12
 
 
-def test_exact_at_v10_beats_greedy_and_is_fast() -> None:
-    import time
-
+def test_exact_at_v10_beats_greedy() -> None:
+    """(Its speed is measured by bench/timings.py, not asserted here.)"""
     eng = instance_engine("V10", [1, 2, 3, 4, 5])
     q = capture_matrix(eng)
-    t = time.perf_counter()
     for b in range(5):
         val, assign = solve_exact(q[b], eng.e_vmax)
         assert val >= solve_greedy(q[b], eng.e_vmax)[0] - 1e-12
         assert allocation_value(q[b], eng.e_vmax, assign) == pytest.approx(val)
-    assert time.perf_counter() - t < 20.0
 
 
 def test_solver_bad_input() -> None:
@@ -81,7 +79,11 @@ def test_pretrain_writes_outputs_and_table(tmp_path) -> None:
     assert list((tmp_path / "tb").glob("IMVEDQN_pretrain_1/events.out.tfevents.*"))
     loaded = IMVEDQN.load(tmp_path / "model.zip")
     res = evaluate_allocation(loaded, cfg, n_instances=10)
-    assert res["exact"]["ratio"] == pytest.approx(1.0)
+    # the optimum the ratios divide by is the brute-force one (not the exact solver compared with itself)
+    eng = instance_engine(cfg, UPPER_EVAL_SEED + np.arange(10))
+    q = capture_matrix(eng)
+    brute = [solve_bruteforce(q[b], eng.e_vmax, np.ones(cfg.n_evaders, bool))[0] for b in range(10)]
+    assert res["exact"]["effectiveness"] == pytest.approx(float(np.mean(brute)))
     for name in ("learned (IMVEDQN)", "greedy", "random"):
         assert 0.0 < res[name]["ratio"] <= 1.0 + 1e-12
     table = allocation_table(res, "t")

@@ -72,19 +72,18 @@ def test_render_frame_trails_and_allocation_forms(episode):
         render.render_frame(eng, size=(0, 10))
 
 
-def test_render_frame_is_fast_enough():
-    """The figure is reused: frames after the first cost well under a tenth of a second."""
-    import time
-
+def test_render_frame_reuses_its_figure():
+    """The figure is built once per world shape and size and reused for every later frame (how fast
+    that is: bench/timings.py, not an assertion here); the frames still change with the state."""
     eng = SwarmEngine(preset("V35"), n_worlds=1, seed=0)
     eng.reset()
     alloc = greedy_allocation(eng)
-    render.render_frame(eng, 0, alloc)
-    start = time.perf_counter()
-    for _ in range(5):
-        render.render_frame(eng, 0, alloc)
-    per_frame = (time.perf_counter() - start) / 5
-    assert per_frame < 0.5, per_frame                     # ~0.04 s on an idle core; generous for a busy one
+    first = render.render_frame(eng, 0, alloc)
+    renderer = render._renderer_for(render.snapshot(eng, 0, alloc), (640, 360))
+    eng.step(np.zeros((1, eng.n_pursuers, 2)) + 1.0)
+    second = render.render_frame(eng, 0, alloc)
+    assert render._renderer_for(render.snapshot(eng, 0, alloc), (640, 360)) is renderer
+    assert first.shape == second.shape and not np.array_equal(first, second)
 
 
 def test_write_gif_round_trip(tmp_path, episode):
