@@ -25,7 +25,6 @@ import time
 import torch as th
 
 from agents.evaluation.lower import compare_with_pursuit
-from agents.lower import MADDPG
 from agents.lower.pretrain import pretrain_lower
 
 
@@ -50,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
               f"seed {args.seed}, "
               f"{time.perf_counter() - t0:.0f} s (torch threads 1)")
     else:
-        model = MADDPG.load(args.model, device="cpu")
+        from agents.hrl.model_files import load_layer
+
+        model = load_layer(args.model, "lower")           # never unpickles the file
     text, res = compare_with_pursuit(model, args.scenario, args.instances, return_results=True)
     print(text)
     (dr, dr_se), (dc, dc_se) = res["differences"]["path_reward"], res["differences"]["collisions"]

@@ -274,3 +274,14 @@ def test_export_cli_writes_a_bundle(itm_run, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:                          # not a run: one line, exit 2
         main(["export", str(tmp_path), "--out", str(tmp_path / "c")])
     assert exc.value.code == 2
+
+
+def test_demo_no_train_evaluates_a_bundle(itm_bundle, tmp_path, capsys):
+    import shutil
+
+    from agents.cli.main import main
+
+    shutil.copytree(itm_bundle, tmp_path / "demo" / "itm")            # OUT/itm holds a bundle, not a run
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--no-train", "--n-instances", "2", "--no-progress"]) == 0
+    assert "| UQ-HRL |" in (tmp_path / "demo" / "results.md").read_text()
+    assert "episode of UQ-HRL" in capsys.readouterr().out

@@ -213,3 +213,18 @@ def test_replay_buffer_is_read_only_as_the_run_wrote_it(itm_run, tmp_path):
     with pytest.raises(UnsafeModelError, match="outside the run folder"):
         load_own_replay_buffer(model, outside, run, file_sha256(outside))
     assert not sentinel.exists()
+
+
+def test_eval_with_a_planted_zip_is_a_one_line_error_and_runs_nothing(itm_run, tmp_path, capsys):
+    """The hole this file closes: ``swarm-hrl eval --upper FILE.zip`` ran code planted in ``data``."""
+    from agents.cli.main import main
+
+    sentinel = tmp_path / "ran"
+    data = _data(itm_run / "upper.zip")
+    data["exploit"] = {":type:": "<class 'builtins.object'>", ":serialized:": _b64(sentinel)}
+    _rewrite_zip(itm_run / "upper.zip", tmp_path / "m.zip", {"data": json.dumps(data).encode()})
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--scenario", "V10", "--n-instances", "1", "--upper", str(tmp_path / "m.zip")])
+    assert exc.value.code == 2 and not sentinel.exists()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "error:" in err and "'exploit'" in err and "swarm-hrl export" in err

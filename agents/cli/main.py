@@ -113,9 +113,16 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
 
 
 def uq_hrl_policy(itm_dir: Path) -> Any:
-    """The trained UQ-HRL of an ITM folder: both layers, H from the ensemble when it has one."""
+    """The trained UQ-HRL of an ITM folder (or of a bundle folder, ``swarm-hrl export``): both
+    layers, H from the ensemble when it has one."""
     from agents.evaluation.evaluate import load_model
     from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+
+    if (itm_dir / "manifest.json").is_file():
+        from agents.hrl.commander import bundle_policy
+        from agents.inference.bundle import read_bundle
+
+        return bundle_policy(read_bundle(itm_dir))
 
     upper = load_model(itm_dir / "upper.zip", "upper")
     lower = load_model(itm_dir / "lower.zip", "lower")
@@ -141,7 +148,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         walls = run.state["wall_seconds"]
         print("      wall seconds per phase: " + ", ".join(f"{k} {v:.0f}" for k, v in walls.items()))
     policies: dict[str, Any] = {}
-    if (itm_dir / "upper.zip").exists():
+    if (itm_dir / "upper.zip").exists() or (itm_dir / "manifest.json").exists():   # a run, or a bundle
         policies["UQ-HRL"] = uq_hrl_policy(itm_dir)
     for name in DEFAULT_SCRIPTED:
         policies[name] = scripted_policy(name)
@@ -185,7 +192,7 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     demo.add_argument("--train-seed", type=int, default=0, help="seed of the training run")
     demo.add_argument("--n-instances", type=int, default=100, help="evaluation instances (default 100)")
     demo.add_argument("--no-train", dest="train", action="store_false",
-                      help="evaluate the models already in OUT/itm (or only the scripted policies)")
+                      help="evaluate the models already in OUT/itm, a run or a bundle (or only the scripted policies)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
     demo.set_defaults(func=_cmd_demo)
     cal = sub.add_parser("calibrate", help="pursuer win rates of the scripted policies (python -m swarm_gym.calibrate)")

@@ -32,6 +32,22 @@ def truncated_h(v_hat: np.ndarray, omega3: float, h_base: float, h_min: int, h_m
     return np.clip(np.floor(-omega3 * v + h_base), h_min, h_max).astype(np.int64)
 
 
+def bundle_policy(bundle: Bundle) -> HierarchicalPolicy:
+    """The bundle's two layers as a :class:`HierarchicalPolicy` (numpy forwards; H by eq. 21 from the
+    ensemble's V-hat, or fixed), for evaluation on the engine like the trained models."""
+    cfg = bundle.config
+    h_fn = None
+    if cfg.get("h_from_ensemble"):
+        vhat, trunc = bundle.forward("ensemble"), dict(cfg["truncation"])
+
+        def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
+            return truncated_h(vhat(obs["candidates"], obs["action_mask"], action), **trunc)
+
+    return HierarchicalPolicy(bundle.forward("upper"), bundle.forward("lower"),
+                              interaction_step=int(cfg.get("interaction_step", 16)), h_fn=h_fn,
+                              ability_obs=bool(cfg.get("ability_obs", False)), lean=False)
+
+
 class SwarmCommander:
     """Both layers of a bundle, acting on one swarm's measured state.
 
@@ -42,16 +58,7 @@ class SwarmCommander:
         cfg = bundle.config
         self.bundle = bundle
         self.scenario = resolve(cfg.get("scenario", "V10"), **dict(cfg.get("overrides", {})))
-        h_fn = None
-        if cfg.get("h_from_ensemble"):
-            vhat, trunc = bundle.forward("ensemble"), dict(cfg["truncation"])
-
-            def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
-                return truncated_h(vhat(obs["candidates"], obs["action_mask"], action), **trunc)
-
-        self.policy = HierarchicalPolicy(bundle.forward("upper"), bundle.forward("lower"),
-                                         interaction_step=int(cfg.get("interaction_step", 16)), h_fn=h_fn,
-                                         ability_obs=bool(cfg.get("ability_obs", False)), lean=False)
+        self.policy = bundle_policy(bundle)
         self.engine = SwarmEngine(self.scenario, n_worlds=1)
         self.reset()
 
@@ -107,4 +114,4 @@ class SwarmCommander:
         return vel[0], alloc[0]
 
 
-__all__ = ["SwarmCommander", "truncated_h"]
+__all__ = ["SwarmCommander", "bundle_policy", "truncated_h"]
