@@ -107,3 +107,14 @@ def test_enospc_while_writing_a_bundle_keeps_the_old_bundle(itm_bundle, tmp_path
     monkeypatch.undo()
     assert _temporaries(tmp_path) == []
     assert read_bundle(b).config["scenario"] == "V10"                   # the old bundle, whole
+
+
+def test_lower_pretraining_checkpoints_are_whole_files(tmp_path):
+    from agents.lower.pretrain import pretrain_lower
+
+    pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path, net_arch=[16], warm_start=None,
+                   anchor=None, checkpoint_freq=40, model_kwargs=dict(batch_size=32), verbose=0)
+    zips = sorted((tmp_path / "checkpoints").glob("maddpg_*_steps.zip"))
+    assert len(zips) >= 2 and _temporaries(tmp_path) == []
+    steps = [load_layer(z, "lower").num_timesteps for z in zips]
+    assert all(s > 0 for s in steps)

@@ -81,8 +81,8 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
     assert final["phase"] == "done" and final["cross_episodes"] == E_C
 
     # an uninterrupted run of the same configuration: the same counters (episodes, upper decisions,
-    # lower steps, hence replay-buffer sizes) and the same TensorBoard steps. The buffers' contents
-    # differ: the resumed run draws its next instance and noise afresh (README, "Guarantees").
+    # lower steps) and the same TensorBoard steps. The buffers' contents differ: the resumed run
+    # draws its next instance and noise afresh (README, "Guarantees").
     ref_out = tmp_path / "ref"
     ref = train_itm("V10", "quick", seed=3, out=ref_out, **_fields()).state
     drop = ("wall_seconds", "buffer_sha256")

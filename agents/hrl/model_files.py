@@ -303,6 +303,6 @@ def load_own_replay_buffer(model: Any, path: str | os.PathLike[str], run_dir: st
     if run_dir not in path.parents:
         raise UnsafeModelError(f"replay buffer {path} is outside the run folder {run_dir}; it is not read")
     if expected_sha256 is None or file_sha256(path) != expected_sha256:
-        raise UnsafeModelError(f"replay buffer {path} is not the one this run wrote (its sha256 differs from "
-                               f"state.json); it is not read. Start a new run, or resume without this file")
+        raise UnsafeModelError(f"replay buffer {path} is not the one this run wrote (its sha256 is not the one in "
+                               f"state.json); it is not read: start a new run")
     model.load_replay_buffer(path)

@@ -142,6 +142,15 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
     return float(loss.item())
 
 
+class AtomicCheckpointCallback(CheckpointCallback):
+    """SB3's CheckpointCallback (models only), each ``model_<steps>_steps.zip`` written atomically."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            atomic_write(self._checkpoint_path(extension="zip"), lambda tmp: self.model.save(tmp))
+        return True
+
+
 def pretrain_lower(
     scenario: str = "V10",
     episodes: int = 20,
@@ -238,8 +247,8 @@ def pretrain_lower(
     curve = EpisodeCurveCallback()
     callbacks: list[BaseCallback] = [curve]
     if checkpoint_freq > 0:
-        callbacks.append(CheckpointCallback(max(1, checkpoint_freq // n_envs), str(out / "checkpoints"),
-                                            name_prefix="maddpg"))
+        callbacks.append(AtomicCheckpointCallback(max(1, checkpoint_freq // n_envs), str(out / "checkpoints"),
+                                                  name_prefix="maddpg"))
     model.learn(total, callback=CallbackList(callbacks), progress_bar=progress_bar, tb_log_name="MADDPG",
                 reset_num_timesteps=reset)
     atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
