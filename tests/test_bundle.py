@@ -24,8 +24,6 @@ from agents.inference.bundle import MANIFEST, read_bundle, sha256
 from agents.upper.truncation import TruncationConfig
 from swarm_gym.engine import ONGOING, SwarmEngine
 
-ort = pytest.importorskip("onnxruntime")        # third-party runtime of the deploy extra, not this package
-
 
 @pytest.fixture(scope="module")
 def layers(itm_run):
@@ -33,6 +31,8 @@ def layers(itm_run):
 
 
 def _session(bundle, name):
+    import onnxruntime as ort  # the deploy extra (installed by make venv with the tests)
+
     return ort.InferenceSession(str(bundle / name), providers=["CPUExecutionProvider"])
 
 
