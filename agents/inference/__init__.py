@@ -12,8 +12,9 @@ of the paper (Ti., Sec. V-B) is dominated by it. This package runs the same forw
   sharing groups and action head (``"tanh"`` or ``"polar"``).
 
 Both are built from a plain mapping ``name -> array`` (the module's ``state_dict`` names) and a
-JSON-able ``spec`` (:meth:`QNetForward.spec`, :meth:`ActorForward.spec`): the pieces of a
-pickle-free deployment format (safetensors for the arrays, JSON for the spec). Built from a live
+JSON-able ``spec`` (:meth:`QNetForward.spec`, :meth:`ActorForward.spec`): the pieces of the
+pickle-free deployment bundle (:mod:`agents.inference.bundle`: safetensors for the arrays, JSON
+for the spec, ``swarm-hrl export`` writes it). Built from a live
 module (:meth:`QNetForward.from_module`, :meth:`ActorForward.from_module`) the arrays are views
 of the module's CPU parameters (no copy), so in-place updates (optimizer steps, ``load_state_dict``,
 polyak averaging) are seen at once.
