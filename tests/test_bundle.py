@@ -285,3 +285,22 @@ def test_demo_no_train_evaluates_a_bundle(itm_bundle, tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "demo"), "--no-train", "--n-instances", "2", "--no-progress"]) == 0
     assert "| UQ-HRL |" in (tmp_path / "demo" / "results.md").read_text()
     assert "episode of UQ-HRL" in capsys.readouterr().out
+
+
+def test_export_of_a_fixed_h_run_has_no_ensemble(itm_run, tmp_path):
+    import shutil
+
+    from agents.hrl.export import export_run
+
+    run = tmp_path / "h16"
+    shutil.copytree(itm_run, run)
+    cfg = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**cfg, "fixed_h": 16}))        # the H16 ablation's config
+    b = read_bundle(export_run(run, tmp_path / "b", onnx=False))
+    assert set(b.forwards) == {"upper", "lower"} and b.config["h_from_ensemble"] is False
+    c = SwarmCommander(b)
+    s = c.scenario
+    rng = np.random.default_rng(0)
+    c.act(rng.uniform(-5, 5, (s.n_pursuers, 2)), rng.uniform(-5, 5, (s.n_evaders, 2)),
+          rng.uniform(-5, 5, (s.n_obstacles, 2)))
+    assert (c.policy.horizon == 16).all()
