@@ -89,3 +89,42 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
     assert {a: b for a, b in final.items() if a not in drop} == {a: b for a, b in ref.items() if a not in drop}
     steps = {p: [s for s, _ in tensorboard_scalars(p / "tb" / "cross")["hrl/episode_return"]] for p in (out, ref_out)}
     assert len(steps[out]) == E_C and steps[out] == steps[ref_out]
+
+
+def test_a_signal_during_the_save_does_not_interrupt_it(itm_run, tmp_path, monkeypatch):
+    """SIGINT raised from inside the checkpoint's writes (twice): the save completes and loads."""
+    import shutil
+
+    import stable_baselines3.common.save_util as save_util
+    import torch as th
+
+    from agents.hrl.config import ITMConfig
+    from agents.hrl.itm import ITMRun
+    from agents.hrl.model_files import load_layer
+    from agents.upper.callbacks import EnsembleCallback
+
+    run_dir = tmp_path / "itm"
+    shutil.copytree(itm_run, run_dir)
+    run = ITMRun(ITMConfig(**json.loads((run_dir / "config.json").read_text())), run_dir)
+    run.state = json.loads((run_dir / "state.json").read_text())
+    run.upper = load_layer(run_dir / "cross" / "upper.zip", "upper")
+    run.lower = load_layer(run_dir / "cross" / "lower.zip", "lower")
+    run.ens_cb = EnsembleCallback()
+    run.upper.num_timesteps += 7
+    real, calls = th.save, {"n": 0}
+
+    def save(obj, f, *args, **kwargs):                 # a Ctrl-C arrives in the middle of each of two writes
+        calls["n"] += 1
+        if calls["n"] in (1, 2):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+        return real(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(save_util.th, "save", save)
+    with stop_on_signal():
+        run.checkpoint()
+        assert stop_requested()
+    monkeypatch.undo()
+    assert sorted(p.name for p in run_dir.rglob(".*")) == []
+    assert load_layer(run_dir / "cross" / "upper.zip", "upper").num_timesteps == run.upper.num_timesteps
+    assert json.loads((run_dir / "state.json").read_text())["upper_timesteps"] == run.upper.num_timesteps
