@@ -81,12 +81,18 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
     assert final["phase"] == "done" and final["cross_episodes"] == E_C
 
     # an uninterrupted run of the same configuration: the same counters (episodes, upper decisions,
-    # lower steps) and the same TensorBoard steps. The buffers' contents differ: the resumed run
-    # draws its next instance and noise afresh (README, "Guarantees").
+    # lower steps, replay-buffer sizes) and the same TensorBoard steps. The buffers' contents differ:
+    # the resumed run draws its next instance and noise afresh (README, "Guarantees").
     ref_out = tmp_path / "ref"
     ref = train_itm("V10", "quick", seed=3, out=ref_out, **_fields()).state
     drop = ("wall_seconds", "buffer_sha256")
     assert {a: b for a, b in final.items() if a not in drop} == {a: b for a, b in ref.items() if a not in drop}
+    sizes = []
+    for p in (out, ref_out):                        # our own runs' buffers, read as the resume reads them
+        model = load_layer(p / "cross" / "upper.zip", "upper")
+        model.load_replay_buffer(p / "cross" / "upper_buffer.pkl")
+        sizes.append(model.replay_buffer.size())
+    assert sizes[0] == sizes[1] == final["upper_timesteps"]          # every counted step is in the buffer
     steps = {p: [s for s, _ in tensorboard_scalars(p / "tb" / "cross")["hrl/episode_return"]] for p in (out, ref_out)}
     assert len(steps[out]) == E_C and steps[out] == steps[ref_out]
 

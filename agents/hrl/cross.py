@@ -73,6 +73,14 @@ class CrossTrainingCallback(BaseCallback):
         self.target = target_episodes
         self._ep_return = 0.0
 
+    def _store_last_transition(self) -> None:
+        """SB3 stores a step's transition after the callbacks and skips it when one stops the run:
+        store the episode's last transition here, so that the buffer a stopped run leaves (and
+        resumes from) has every step that ``num_timesteps`` counts."""
+        loc = self.locals
+        self.model._store_transition(loc["replay_buffer"], loc["buffer_actions"], loc["new_obs"], loc["rewards"],
+                                     loc["dones"], loc["infos"])
+
     def _on_step(self) -> bool:
         self._ep_return += float(np.asarray(self.locals["rewards"]).sum())
         for info, done in zip(self.locals["infos"], self.locals["dones"], strict=True):
@@ -88,5 +96,6 @@ class CrossTrainingCallback(BaseCallback):
             if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
                 run.checkpoint()
             if run.state["cross_episodes"] >= self.target or stop_requested():   # SIGINT: stop here, checkpointed
+                self._store_last_transition()
                 return False
         return True
