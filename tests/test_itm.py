@@ -30,7 +30,8 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
                  "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png", "cross/upper_buffer.pkl",
                  "cross/lower_buffer.pkl", "cross/callback.json"):
         assert (out / name).is_file(), name
-    assert set(run.state["wall_seconds"]) == {"upper", "lower", "cross"}
+    # "pretrain": the wall time of the two pre-trainings run at once (ITMConfig.parallel_pretrain)
+    assert set(run.state["wall_seconds"]) == {"pretrain", "upper", "lower", "cross"}
     curve = (out / "cross_curve.csv").read_text().strip().splitlines()
     assert curve[0].startswith("episode") and len(curve) == 3
     tags = tensorboard_scalars(out / "tb" / "cross")
