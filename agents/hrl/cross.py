@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from agents.hrl.interrupt import stop_requested
 from agents.lower import MADDPG
 from agents.lower.buffers import MultiAgentReplayBuffer
 
@@ -101,6 +102,14 @@ class CrossTrainingCallback(BaseCallback):
         self.target = target_episodes
         self._ep_return: np.ndarray | None = None
 
+    def _store_last_transition(self) -> None:
+        """SB3 stores a step's transition after the callbacks and skips it when one stops the run:
+        store the episode's last transition here, so that the buffer a stopped run leaves (and
+        resumes from) has every step that ``num_timesteps`` counts."""
+        loc = self.locals
+        self.model._store_transition(loc["replay_buffer"], loc["buffer_actions"], loc["new_obs"], loc["rewards"],
+                                     loc["dones"], loc["infos"])
+
     def _on_step(self) -> bool:
         rewards = np.asarray(self.locals["rewards"], dtype=np.float64).reshape(-1)
         if self._ep_return is None:
@@ -118,6 +127,7 @@ class CrossTrainingCallback(BaseCallback):
             self._ep_return[b] = 0.0
             if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
                 run.checkpoint()
-            if run.state["cross_episodes"] >= self.target:
+            if run.state["cross_episodes"] >= self.target or stop_requested():   # SIGINT: stop here, checkpointed
+                self._store_last_transition()
                 return False
         return True
