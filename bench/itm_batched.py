@@ -60,6 +60,18 @@ def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
     return np.array(json.loads(cache.read_text()), dtype=float)
 
 
+def pretrained_wins(pre: Path, scenario: str, n_instances: int) -> np.ndarray:
+    """(n,) wins of the seed's pre-trained pair before cross-training (H = 16; cached)."""
+    from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
+
+    cache = pre / f"wins_{scenario}_{n_instances}.json"
+    if not cache.exists():
+        policy = hierarchical_from_paths(pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip", 16)
+        won = evaluate(policy, scenario, n_instances).outcome == 1
+        atomic_write_text(cache, json.dumps(won.astype(int).tolist()))
+    return np.array(json.loads(cache.read_text()), dtype=float)
+
+
 def paired(diff: np.ndarray) -> tuple[float, float, float]:
     """Mean of paired differences and its normal 95% interval."""
     half = Z95 * diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
@@ -82,6 +94,7 @@ def main() -> None:
         t0 = time.perf_counter()
         pre = pretrained(root, seed, args.scenario)
         pre_state = json.loads((pre / "state.json").read_text())
+        won[seed, "pre"] = pretrained_wins(pre, args.scenario, args.instances)
         print(f"seed {seed}: pre-trained in {pre}, {time.perf_counter() - t0:.0f} s", flush=True)
         for b in args.worlds:
             run_dir = cross_trained(root, pre, seed, b, args.scenario)
@@ -98,6 +111,9 @@ def main() -> None:
                  f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else v}" for k, v in vars(args).items()) + "`",
              "", "| seed | worlds B | cross-training s | W.R. % |", "|---|---|---|---|"]
     lines += [f"| {r['seed']} | {r['worlds']} | {r['cross_s']:.0f} | {r['wr']:.0f} |" for r in rows]
+    pre_wr = [100 * won[s, "pre"].mean() for s in args.seeds]
+    lines += ["", "Pre-trained layers before cross-training (H = 16), W.R. % per seed: "
+              + ", ".join(f"{w:.0f}" for w in pre_wr) + f" (mean {np.mean(pre_wr):.1f})."]
     lines += ["", f"| worlds B | mean W.R. % | paired difference to B = {ref}, points [95% CI] | cross-training s, "
               "mean | ratio to B = " + str(ref) + " |", "|---|---|---|---|---|"]
     for b in args.worlds:
