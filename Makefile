@@ -13,7 +13,7 @@ export PYTHONUNBUFFERED := 1
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
-	$(PIP) install -q -c constraints.txt -e ".[tests,tune,deploy]"
+	$(PIP) install -q -c constraints.txt -e ".[tests,tune,deploy,zoo]"
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -1,6 +1,8 @@
 # IMVEDQN hyperparameters in rl-baselines3-zoo's format (hyperparams/<algo>.yml keyed by env id).
 # Table I of the paper: Adam, learning rate 1e-4, gamma 0.95, refresh factor zeta (tau) 1e-2 every step,
 # batch size 120. The rest is ours (see the README's "Differences from the paper").
+# Keyword arguments are YAML mappings, not Python strings: rl-zoo3 passes a mapping through as it is
+# (it would eval() a string), so nothing in this file runs as code.
 
 # Upper-layer pre-training (Algorithm 1, lines 1-5): E_pu = 300 rounds of I = 10 steps = 3000 steps at V10.
 SwarmAlloc-v0:
@@ -19,7 +21,7 @@ SwarmAlloc-v0:
   exploration_final_eps: 0.02
   loss: mse
   use_ensemble: false
-  policy_kwargs: "dict(net_arch=[64, 64], pooling='meanmax')"
+  policy_kwargs: {net_arch: [64, 64], pooling: meanmax}
 
 # Cross-training on the options wrapper: the ensemble sets H (eq. 21) and IMVE (eqs. 23-28) is on.
 SwarmHRL-v0:
@@ -42,6 +44,7 @@ SwarmHRL-v0:
   imve_starts: 500
   ensemble_gradient_steps: 1
   ensemble_batch_size: 120
-  ensemble_kwargs: "dict(n_members=5, hidden_sizes=(128, 128), learning_rate=1e-3)"
-  truncation_kwargs: "dict(omega3=1.0, h_base=16.0, h_min=13, h_max=19, omega4=1.0, n_base=4.0, n_max=4, omega5=1.0, w_base=1.0, w_min=0.1)"
-  policy_kwargs: "dict(net_arch=[64, 64], pooling='meanmax')"
+  ensemble_kwargs: {n_members: 5, hidden_sizes: [128, 128], learning_rate: !!float 1e-3}
+  truncation_kwargs: {omega3: 1.0, h_base: 16.0, h_min: 13, h_max: 19, omega4: 1.0, n_base: 4.0, n_max: 4,
+                      omega5: 1.0, w_base: 1.0, w_min: 0.1}
+  policy_kwargs: {net_arch: [64, 64], pooling: meanmax}

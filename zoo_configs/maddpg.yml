@@ -20,6 +20,6 @@ SwarmPath-v0:
   noise_std_final: 0.05
   noise_decay_fraction: 0.5
   max_grad_norm: 1.0
-  policy_kwargs: "dict(net_arch=[64, 64], share_actor='level')"
+  policy_kwargs: {net_arch: [64, 64], share_actor: level}   # a mapping: rl-zoo3 would eval() a string
   env_kwargs:
     scenario: V10

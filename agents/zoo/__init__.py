@@ -1,0 +1,18 @@
+"""rl-baselines3-zoo (``rl_zoo3``) for the two layers: IMVEDQN and MADDPG registered in its algorithm
+table, with Optuna samplers for its ``-optimize`` mode.
+
+``python -m agents.zoo train --algo imvedqn --env SwarmAlloc-v0 --gym-packages swarm_gym
+--conf-file zoo_configs/imvedqn.yml`` is rl-zoo3's own ``train`` (likewise ``enjoy``), run after
+:func:`register`. Importing this package needs ``rl_zoo3`` (the ``zoo`` extra).
+"""
+
+from agents.zoo.register import ALGOS, CONVERTERS, SAMPLERS, register, run
+from agents.zoo.samplers import (
+    convert_imvedqn_params,
+    convert_maddpg_params,
+    sample_imvedqn_params,
+    sample_maddpg_params,
+)
+
+__all__ = ["ALGOS", "CONVERTERS", "SAMPLERS", "convert_imvedqn_params", "convert_maddpg_params", "register", "run",
+           "sample_imvedqn_params", "sample_maddpg_params"]
