@@ -103,6 +103,11 @@ def test_subcommand_defaults_are_the_functions(command, fn, pairs):
     module, name = fn.split(":")
     sig = inspect.signature(getattr(importlib.import_module(module), name)).parameters
     args = cli.build_parser().parse_args([command])
+    effective = vars(args)
+    if command == "train":                 # scenario, preset, ablation: the signature's unless --config sets them
+        from agents.cli.train import run_settings
+
+        effective = {**effective, **run_settings(args)}
     for arg, param in pairs.items():
-        assert getattr(args, arg) == sig[param].default, (arg, param)
+        assert effective[arg] == sig[param].default, (arg, param)
 

@@ -52,8 +52,11 @@ ALLOWED = {
     "agents.hrl": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference"},
     "agents.evaluation": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
                           "agents.hrl"},
+    "agents.zoo": {"swarm_gym", "agents.common", "agents.upper", "agents.lower"},
+    "agents.tune": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
+                    "agents.evaluation"},
     "agents.cli": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
-                   "agents.evaluation"},
+                   "agents.evaluation", "agents.zoo", "agents.tune"},
 }
 
 

@@ -35,6 +35,7 @@ SUBCOMMANDS: dict[str, str] = {
     "pretrain-upper": "agents.cli.pretrain_upper",
     "train": "agents.cli.train",
     "eval": "agents.cli.eval",
+    "tune": "agents.cli.tune",
     "zoo": "agents.cli.zoo",
 }
 #: the subcommands that this module adds itself

@@ -7,13 +7,26 @@ import json
 
 from agents.common.cli import signature_defaults
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
+from agents.hrl.config_file import read_config_file
 from agents.hrl.itm import train_itm
 
 
+def run_settings(args: argparse.Namespace) -> dict[str, object]:
+    """Scenario, preset, ablation and ITMConfig fields of a ``train`` command: the signature's
+    defaults, then the ``--config`` file, then the explicit options and ``--set``."""
+    d = signature_defaults(train_itm)
+    settings: dict[str, object] = {"scenario": d["scenario"], "preset": d["preset"], "ablation": d["ablation"]}
+    if args.config:
+        settings.update(read_config_file(args.config))
+    settings.update({k: getattr(args, k) for k in ("scenario", "preset", "ablation") if getattr(args, k) is not None})
+    settings.update(parse_overrides(args.set))
+    return settings
+
+
 def _cli(args: argparse.Namespace) -> int:
-    run = train_itm(args.scenario, args.preset, args.ablation, args.seed, args.out, resume=args.resume,
-                    progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
-                    **parse_overrides(args.set))
+    settings = run_settings(args)
+    run = train_itm(seed=args.seed, out=args.out, resume=args.resume, progress_bar=not args.no_progress,
+                    verbose=args.verbose, until_episodes=args.until_episodes, **settings)
     print(json.dumps(run.state, indent=2))
     return 0
 
@@ -21,9 +34,12 @@ def _cli(args: argparse.Namespace) -> int:
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train")
     d = signature_defaults(train_itm)
-    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
-    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS))
-    p.add_argument("--ablation", default=d["ablation"], choices=sorted(ABLATIONS))
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="YAML settings (an 'itm:' mapping of preset, ablation and ITMConfig fields, e.g. the best "
+                   "trial that swarm-hrl tune writes); the options below override it")
+    p.add_argument("--scenario", default=None, help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help=f"(default {d['preset']})")
+    p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS), help=f"(default {d['ablation']})")
     p.add_argument("--seed", type=int, default=d["seed"])
     p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")

@@ -1,0 +1,88 @@
+"""``swarm-hrl tune``: an Optuna study over UQ-HRL's own knobs (see :mod:`agents.tune`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from agents.hrl.config import ABLATIONS, PRESETS, make_config, parse_overrides
+from agents.hrl.config_file import read_config_file
+
+
+def base_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The study's fixed settings: preset (or ``--config``), ablation, scenario and ``--set``, as
+    complete ITMConfig fields."""
+    settings: dict[str, Any] = {"preset": "quick", "ablation": "none", "scenario": "V10"}
+    if args.config:
+        settings.update(read_config_file(args.config))
+    settings.update({k: getattr(args, k) for k in ("scenario", "preset", "ablation") if getattr(args, k) is not None})
+    settings.update(parse_overrides(args.set))
+    preset, ablation = settings.pop("preset"), settings.pop("ablation")
+    return {"preset": preset, "ablation": ablation, **make_config(preset, ablation, **settings).to_json()}
+
+
+def _cli(args: argparse.Namespace) -> int:
+    from tqdm.auto import tqdm
+
+    from agents.tune import KNOB_NAMES, KNOBS, Objective, default_storage, run_worker
+
+    knobs = KNOBS
+    if args.knobs:
+        names = [n.strip() for n in args.knobs.split(",") if n.strip()]
+        unknown = [n for n in names if n not in KNOB_NAMES]
+        if unknown or not names:
+            raise ValueError(f"--knobs {args.knobs!r}: choose from {', '.join(KNOB_NAMES)}")
+        knobs = tuple(k for k in KNOBS if k.name in names)
+    out = Path(args.out) / args.study_name
+    out.mkdir(parents=True, exist_ok=True)
+    storage = args.storage or default_storage(Path(args.out), args.study_name)
+    objective = Objective(base_settings(args), out / "trials", n_instances=args.n_instances,
+                          eval_seed=args.eval_seed, stages=args.stages, seed=args.seed, knobs=knobs)
+    bar = tqdm(total=args.n_trials, desc=f"study {args.study_name}", unit="trial", disable=args.no_progress)
+
+    def progress(done: int, total: int) -> None:
+        bar.update(min(done, total) - bar.n)
+
+    try:
+        result = run_worker(objective, storage, args.study_name, args.n_trials, args.sampler, args.pruner,
+                            args.sampler_seed, out / "best.yml", progress)
+    finally:
+        bar.close()
+    print(f"this worker ran {result.ran} trial(s); the study holds {len(result.study.trials)}")
+    if result.best_file is not None:
+        best = result.study.best_trial
+        print(f"best trial {best.number}: win rate {best.value:.3f}; wrote {result.best_file} "
+              f"(swarm-hrl train --config {result.best_file})")
+    return 0
+
+
+def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    from agents.tune.objective import TUNE_SEED
+
+    p = subparsers.add_parser("tune", help="Optuna study over UQ-HRL's knobs (omega_1..5, H, N, ensemble, rates, "
+                              "cross-training reward); objective: win rate on fixed instances")
+    p.add_argument("--study-name", default="uq-hrl", help="study to create or resume (default uq-hrl)")
+    p.add_argument("--storage", default=None, metavar="URL",
+                   help="Optuna storage: sqlite:///FILE (default OUT/STUDY.db) or postgresql://... for many workers")
+    p.add_argument("--n-trials", type=int, default=20,
+                   help="trials of the study in total, all workers and earlier runs together (default 20)")
+    p.add_argument("--config", default=None, metavar="FILE", help="fixed settings from a YAML config file")
+    p.add_argument("--scenario", default=None, help="scenario (default V10)")
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="budgets of each trial (default quick)")
+    p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS))
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="fix an ITMConfig field for every trial, e.g. --set e_c=12 (repeatable)")
+    p.add_argument("--knobs", default=None, help="comma-separated subset of the knobs to tune (default all)")
+    p.add_argument("--stages", type=int, default=3,
+                   help="win-rate reports per trial, spread over cross-training (pruning points; default 3)")
+    p.add_argument("--n-instances", type=int, default=20, help="tuning instances (default 20)")
+    p.add_argument("--eval-seed", type=int, default=TUNE_SEED,
+                   help=f"base seed of the tuning instances (default {TUNE_SEED}, apart from eval's)")
+    p.add_argument("--seed", type=int, default=0, help="training seed of every trial")
+    p.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
+    p.add_argument("--sampler-seed", type=int, default=None)
+    p.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    p.add_argument("--out", default="runs/tune", help="folder of the trials' runs and best.yml (default runs/tune)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cli)

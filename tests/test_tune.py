@@ -1,0 +1,192 @@
+"""swarm-hrl tune: the search space, config files, pruning of diverging trials, and workers sharing a
+study on SQLite and on a real PostgreSQL server (started by .ci/run)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+optuna = pytest.importorskip("optuna")
+
+from agents.cli.tune import base_settings  # noqa: E402
+from agents.hrl.config_file import config_from_settings, read_config_file  # noqa: E402
+from agents.tune import KNOBS, Objective, report_points, settings_from_params  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+#: the environment variable through which .ci/run hands the tests its PostgreSQL server
+PG_DSN_VAR = "SWARM_HRL_TEST_POSTGRES_DSN"
+TINY_YAML = """\
+itm:
+  preset: quick
+  e_pu: 20
+  e_pl: 1
+  e_c: 2
+  lower_envs: 2
+  checkpoint_every: 1
+  n_instances: 10
+  cross_train_upper: true
+  lower_warm_start: null
+  overrides: {max_steps: 40}
+  upper_kwargs: {learning_starts: 20, batch_size: 16, buffer_size: 5000, imve_starts: 2,
+                 ensemble_gradient_steps: 0, policy_kwargs: {net_arch: [16]}}
+  ensemble: {n_members: 3, hidden_sizes: [16, 16]}
+"""
+
+
+@pytest.fixture
+def tiny_yaml(tmp_path):
+    path = tmp_path / "tiny.yml"
+    path.write_text(TINY_YAML)
+    return path
+
+
+def tiny_base(path: Path) -> dict:
+    return base_settings(argparse.Namespace(config=str(path), scenario=None, preset=None, ablation=None, set=[]))
+
+
+def workers(tmp_path: Path, storage: str | None, study: str, n_trials: int, n: int = 2) -> list[str]:
+    """Start ``n`` tune workers at once on one study; wait; return each one's stdout."""
+    cmd = [sys.executable, "-m", "agents.cli", "tune", "--config", str(tmp_path / "tiny.yml"), "--study-name", study,
+           "--n-trials", str(n_trials), "--stages", "2", "--n-instances", "4", "--out", str(tmp_path / "tune"),
+           "--sampler", "random", "--no-progress"] + (["--storage", storage] if storage else [])
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(n)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    return [o for o, _ in outs]
+
+
+# ---- pure parts ------------------------------------------------------------------------------
+def test_report_points_spread_over_cross_training():
+    assert report_points(6, 3) == [2, 4, 6]
+    assert report_points(2, 3) == [1, 2]
+    assert report_points(60, 1) == [60]
+    with pytest.raises(ValueError, match="stages"):
+        report_points(6, 0)
+
+
+def test_every_knob_lands_in_a_valid_config(tiny_yaml):
+    """A random point of the whole space is an ITMConfig with each value at its knob's place."""
+    base = tiny_base(tiny_yaml)
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1)).ask()
+    from agents.tune import suggest_params
+
+    params = suggest_params(trial)
+    assert set(params) == {k.name for k in KNOBS}
+    assert params["h_min"] <= params["h_max"]
+    config = config_from_settings(settings_from_params(params, base))
+    assert config.overrides["w1"] == params["omega1"] and config.overrides["max_steps"] == 40
+    assert config.truncation["omega3"] == params["omega3"] and config.truncation["n_max"] == params["n_max"]
+    assert config.ensemble["n_members"] == params["n_members"] and config.ensemble["hidden_sizes"] == [16, 16]
+    assert config.upper_kwargs["learning_rate"] == params["upper_learning_rate"]
+    assert config.upper_kwargs["buffer_size"] == 5000                    # the base's other keys stay
+    assert config.outcome_reward == params["outcome_reward"]
+    with pytest.raises(ValueError, match="unknown tuning parameter 'omega9'"):
+        settings_from_params({"omega9": 1.0}, base)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("itm:\n  e_cc: 3\n", r"itm\.e_cc: not an ITMConfig field"),
+    ("itm:\n  e_c: three\n", r"itm\.e_c: expected int, got str"),
+    ("itm:\n  use_imve: 1\n", r"itm\.use_imve: expected bool"),
+    ("itm:\n  e_c: true\n", r"itm\.e_c: expected int, got bool"),
+    ("itm:\n  truncation: {omega9: 1.0}\n", r"itm\.truncation\.omega9: not a TruncationConfig field"),
+    ("itm:\n  truncation: {h_min: 15, h_max: 13}\n", r"h_min=15 must not exceed h_max=13"),
+    ("itm:\n  ensemble: {members: 3}\n", r"itm\.ensemble\.members: not an ensemble argument"),
+    ("itm:\n  preset: huge\n", r"itm\.preset: unknown preset 'huge'"),
+    ("itm:\n  e_c: 0\n", r"ITMConfig\.e_c"),
+    ("other: {}\n", r"expected a top-level 'itm:' mapping"),
+    ("itm: {}\nextra: 1\n", r"\.extra: not a config section"),
+    ("itm: !!python/object/apply:os.system ['echo hi']\n", "not a safe YAML file"),
+])
+def test_config_file_errors_name_the_field(tmp_path, text, match):
+    path = tmp_path / "bad.yml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match) as exc:
+        read_config_file(path)
+    assert str(path) in str(exc.value)
+
+
+def test_a_diverging_trial_is_pruned_not_a_crash(tmp_path, tiny_yaml):
+    """An upper learning rate of 1e9 sends the Q-loss to inf: the trial is pruned and says why; the
+    study goes on with the next trial."""
+    knobs = tuple(k for k in KNOBS if k.name == "upper_learning_rate")
+    objective = Objective(tiny_base(tiny_yaml), tmp_path / "trials", n_instances=4, stages=2, knobs=knobs)
+    study = optuna.create_study(direction="maximize")
+    with pytest.warns(UserWarning, match="out of range"):
+        study.enqueue_trial({"upper_learning_rate": 1e9})
+        study.optimize(objective, n_trials=1)
+    trial = study.trials[0]
+    assert trial.state == optuna.trial.TrialState.PRUNED
+    assert trial.user_attrs["pruned_because"].startswith("diverged:")
+    assert "inf" in trial.user_attrs["pruned_because"] or "nan" in trial.user_attrs["pruned_because"].lower()
+
+
+# ---- workers ---------------------------------------------------------------------------------
+def test_two_workers_on_one_sqlite_file_respect_n_trials_in_total(tmp_path, tiny_yaml):
+    outs = workers(tmp_path, None, "sq", n_trials=3)
+    storage = f"sqlite:///{tmp_path / 'tune' / 'sq.db'}"
+    study = optuna.load_study(study_name="sq", storage=storage)
+    trials = study.get_trials(deepcopy=False)
+    assert len(trials) == 3
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    assert all(t.state in finished for t in trials)
+    assert all(t.intermediate_values for t in trials if t.state == optuna.trial.TrialState.COMPLETE)
+    assert sum(int(o.split("this worker ran ")[1].split()[0]) for o in outs) == 3
+    assert read_config_file(tmp_path / "tune" / "sq" / "best.yml")["e_c"] == 2
+
+
+def in_process_worker(tmp_path: Path, tiny_yaml: Path, study: str, n_trials: int, **base_changes):
+    from agents.tune import run_worker
+    from agents.tune.study import default_storage
+
+    base = {**tiny_base(tiny_yaml), **base_changes}
+    objective = Objective(base, tmp_path / study, n_instances=4, stages=2)
+    return run_worker(objective, default_storage(tmp_path, study), study, n_trials, "random",
+                      best_file=tmp_path / study / "best.yml")
+
+
+def test_resuming_a_study_by_name_adds_to_it(tmp_path, tiny_yaml):
+    in_process_worker(tmp_path, tiny_yaml, "again", 1)
+    result = in_process_worker(tmp_path, tiny_yaml, "again", 2)
+    assert result.ran == 1 and [t.number for t in result.study.trials] == [0, 1]
+    with pytest.raises(ValueError, match="other fixed settings"):
+        in_process_worker(tmp_path, tiny_yaml, "again", 3, e_c=4)
+
+
+@pytest.mark.slow
+def test_best_trial_is_a_config_that_train_runs(tmp_path, tiny_yaml):
+    import json
+
+    result = in_process_worker(tmp_path, tiny_yaml, "best", 1)
+    best = result.study.best_trial
+    res = subprocess.run([sys.executable, "-m", "agents.cli", "train", "--config", str(result.best_file), "--out",
+                          str(tmp_path / "itm"), "--no-progress", "--set", "e_c=1"],
+                         cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    saved = json.loads((tmp_path / "itm" / "config.json").read_text())
+    assert saved["truncation"]["omega3"] == best.params["omega3"] and saved["e_c"] == 1
+    assert saved["overrides"]["w2"] == best.params["omega2"]
+
+
+def test_two_workers_on_postgresql_share_one_study(tmp_path, tiny_yaml):
+    dsn = os.environ.get(PG_DSN_VAR)
+    if not dsn:
+        pytest.skip(f"{PG_DSN_VAR} is not set: .ci/run starts a PostgreSQL 15 server and sets it")
+    pytest.importorskip("psycopg2", reason="psycopg2-binary is in the tune extra")
+    name = f"pg-{uuid.uuid4().hex[:8]}"
+    workers(tmp_path, dsn, name, n_trials=3)
+    from agents.tune.study import make_storage
+
+    study = optuna.load_study(study_name=name, storage=make_storage(dsn))
+    trials = study.get_trials(deepcopy=False)
+    assert len(trials) == 3
+    assert len({t.user_attrs["worker"] for t in trials}) == 2          # both workers' trials, one study
