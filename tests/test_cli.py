@@ -83,7 +83,7 @@ def test_bad_input_is_a_one_line_error(capsys):
         cli.main(["pretrain-upper", "--episodes", "0"])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1] == "swarm-hrl: error: episodes must be a positive integer, got 0"
+    assert err == ["swarm-hrl pretrain-upper: error: episodes must be a positive integer, got 0"]
 
 
 @pytest.mark.parametrize("command, fn, pairs", [

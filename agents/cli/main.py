@@ -26,12 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from agents.common.cli import run_parsed
+from agents.common.cli import OneLineParser, run_parsed
 from swarm_gym.constants import EVAL_SEED
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
     "pretrain-lower": "agents.cli.pretrain_lower",
+    "render": "agents.cli.render",
     "pretrain-upper": "agents.cli.pretrain_upper",
     "train": "agents.cli.train",
     "eval": "agents.cli.eval",
@@ -68,19 +69,23 @@ def register_subcommands(subparsers: Any, registry: Mapping[str, str] = SUBCOMMA
 
 
 # --------------------------------------------------------------------------------------------
-def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocation (eq. 43) + pure pursuit",
-                     scenario: str = DEMO_SCENARIO, seed: int = DEMO_SEED, frame_every: int = 2, fps: float = 12.0,
-                     size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
+def film_episode(policy: Any = None, scenario: str = DEMO_SCENARIO, seed: int = DEMO_SEED, frame_every: int = 2,
+                 fps: float = 12.0, size: tuple[int, int] = (640, 360),
+                 progress: bool = False) -> tuple[list[np.ndarray], list[dict[str, Any]], Any]:
     """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities, allocation)``;
-    default: greedy pursuit) and write ``episode.gif`` and ``trajectory.png`` (Fig. 6 style) into ``out``."""
-    from agents.evaluation import figures
+    default: greedy pursuit) on instance ``seed``.
+
+    :return: the frames (every ``frame_every``-th step, the last held for a second), the
+        per-step snapshots and the scenario.
+    """
     from agents.evaluation.scripted import greedy_pursuit_policy
     from swarm_gym import render
     from swarm_gym.engine import ONGOING, SwarmEngine
     from swarm_gym.scenario import preset
+    from swarm_gym.validation import check_int
 
-    if frame_every < 1:
-        raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+    check_int("frame_every", frame_every)
+    check_int("--seed", seed, minimum=0)
     policy = greedy_pursuit_policy() if policy is None else policy
     cfg = preset(scenario)
     engine = SwarmEngine(cfg, n_worlds=1)
@@ -91,23 +96,44 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
     history = [render.snapshot(engine, 0, alloc)]
     frames = [render.render_frame(engine, 0, alloc, size=size)]
     trail_len = 60
-    while engine.outcome[0] == ONGOING:
-        engine.step(vel)
-        history.append(render.snapshot(engine, 0, alloc))
-        if len(history) % frame_every == 0 or engine.outcome[0] != ONGOING:
-            trails = render.trails_from_history(history, trail_len)
-            frames.append(render.render_frame(engine, 0, alloc, trails=trails, size=size))
-        if engine.outcome[0] == ONGOING:
-            vel, alloc = policy.step(engine)
+    from tqdm.auto import tqdm
+
+    with tqdm(total=cfg.max_steps, desc="episode", unit="step", disable=not progress) as bar:
+        while engine.outcome[0] == ONGOING:
+            engine.step(vel)
+            bar.update(1)
+            history.append(render.snapshot(engine, 0, alloc))
+            if len(history) % frame_every == 0 or engine.outcome[0] != ONGOING:
+                trails = render.trails_from_history(history, trail_len)
+                frames.append(render.render_frame(engine, 0, alloc, trails=trails, size=size))
+            if engine.outcome[0] == ONGOING:
+                vel, alloc = policy.step(engine)
     frames.extend([frames[-1]] * int(fps))                     # hold the last frame for a second
+    return frames, history, cfg
+
+
+def episode_title(cfg: Any, label: str, seed: int, last: dict[str, Any]) -> str:
+    from swarm_gym import render
+
+    n_j = cfg.n_evaders
+    n_capt, n_arr = int(last["e_captured"].sum()), int(last["e_arrived"].sum())
+    return (f"{cfg.name}, {label}, instance seed {seed}: {render.outcome_word(last['outcome'])} at step "
+            f"{int(last['t'])} (captured {n_capt}/{n_j}, arrived {n_arr}/{n_j})")
+
+
+def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocation (eq. 43) + pure pursuit",
+                     scenario: str = DEMO_SCENARIO, seed: int = DEMO_SEED, frame_every: int = 2, fps: float = 12.0,
+                     size: tuple[int, int] = (640, 360)) -> dict[str, Any]:
+    """Play one episode of ``policy`` (default: greedy pursuit) and write ``episode.gif`` and
+    ``trajectory.png`` (Fig. 6 style) into ``out``."""
+    from agents.evaluation import figures
+
+    frames, history, cfg = film_episode(policy, scenario, seed, frame_every, fps, size)
     out.mkdir(parents=True, exist_ok=True)
     gif = figures.write_gif(frames, out / "episode.gif", fps=fps)
     last = history[-1]
-    n_j = cfg.n_evaders
-    n_capt, n_arr = int(last["e_captured"].sum()), int(last["e_arrived"].sum())
-    title = (f"{cfg.name}, {label}, instance seed {seed}: {render.outcome_word(last['outcome'])} at step "
-             f"{int(last['t'])} (captured {n_capt}/{n_j}, arrived {n_arr}/{n_j})")
-    png = figures.trajectory_figure(history, out / "trajectory.png", panels=4, title=title)
+    png = figures.trajectory_figure(history, out / "trajectory.png", panels=4,
+                                    title=episode_title(cfg, label, seed, last))
     return {"gif": gif, "png": png, "steps": int(last["t"]), "outcome": int(last["outcome"]),
             "captures": int(last["e_captured"].sum()), "arrivals": int(last["e_arrived"].sum()),
             "frames": len(frames)}
@@ -130,6 +156,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from agents.evaluation.evaluate import compare
     from agents.evaluation.scripted import DEFAULT_SCRIPTED, scripted_policy
     from agents.hrl.itm import train_itm
+    from swarm_gym.scenario import resolve
+    from swarm_gym.validation import check_int
+
+    check_int("--n-instances", args.n_instances, minimum=0)
+    resolve(args.scenario)
 
     start = time.perf_counter()
     out = Path(args.out)
@@ -138,7 +169,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         resume = (itm_dir / "state.json").exists()
         print(f"[1/3] quick ITM on {args.scenario} into {itm_dir}" + (" (resuming)" if resume else ""))
         run = train_itm(args.scenario, args.preset, seed=args.train_seed, out=itm_dir, resume=resume,
-                        progress_bar=not args.no_progress)
+                        progress_bar=not args.no_progress, tensorboard_log=args.tensorboard_log)
         walls = run.state["wall_seconds"]
         print("      wall seconds per phase: " + ", ".join(f"{k} {v:.0f}" for k, v in walls.items()))
     policies: dict[str, Any] = {}
@@ -175,9 +206,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.ArgumentParser:
     from swarm_gym.calibrate import add_arguments
 
-    parser = argparse.ArgumentParser(prog="swarm-hrl", description="UQ-HRL swarm confrontation: environments, "
-                                     "training and evaluation")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = OneLineParser(prog="swarm-hrl", description="UQ-HRL swarm confrontation: environments, "
+                           "training and evaluation")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of an error instead of its one-line message")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     demo = sub.add_parser("demo", help="quick ITM on V10, evaluation against the scripted policies, results table, "
                           "episode GIF and Fig. 6-style PNG")
     demo.add_argument("--out", default="results/demo", help="output folder (default results/demo)")
@@ -188,6 +222,7 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     demo.add_argument("--no-train", dest="train", action="store_false",
                       help="evaluate the models already in OUT/itm (or only the scripted policies)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    demo.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard root (default OUT/itm/tb)")
     demo.set_defaults(func=_cmd_demo)
     cal = sub.add_parser("calibrate", help="pursuer win rates of the scripted policies (python -m swarm_gym.calibrate)")
     add_arguments(cal)
@@ -205,7 +240,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     np.set_printoptions(precision=4, suppress=True)
     parser = build_parser()
-    return run_parsed(parser, parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    return run_parsed(parser, args, debug=args.debug)
+
+
+def package_version() -> str:
+    """The installed distribution's version (the source tree's when it is not installed)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swarm-hrl")
+    except PackageNotFoundError:
+        from swarm_gym import __version__
+
+        return __version__
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
                            checkpoint_freq=args.checkpoint_freq,
                            warm_start=None if args.warm_start == "none" else args.warm_start,
                            anchor=None if args.anchor == "none" else args.anchor,
-                           model_kwargs=_cli_model_kwargs(args))
+                           model_kwargs=_cli_model_kwargs(args), tensorboard_log=args.tensorboard_log)
     print(f"model written to {Path(args.out) / 'model.zip'}")
     if args.eval_instances > 0:
         print(compare_with_pursuit(model, args.scenario, args.eval_instances, ability_obs=args.ability_obs))
@@ -89,6 +89,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
                    help="compare with straight-line pursuit on this many fixed instances (0: skip)")
+    p.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard folder (default OUT/tb)")
     p.add_argument("--progress-bar", action="store_true")
     p.add_argument("--verbose", type=int, default=1)
     p.set_defaults(func=_cmd_pretrain_lower)

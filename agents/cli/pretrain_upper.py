@@ -16,7 +16,8 @@ def _cli(args: argparse.Namespace) -> None:
     if args.gradient_steps is not None:
         hp["gradient_steps"] = args.gradient_steps
     model = pretrain_upper(args.scenario, episodes=args.episodes, n_instances=args.instances, seed=args.seed,
-                           out_dir=args.out, use_ensemble=args.ensemble, hyperparams=hp, verbose=args.verbose)
+                           out_dir=args.out, use_ensemble=args.ensemble, hyperparams=hp, verbose=args.verbose,
+                           tensorboard_log=args.tensorboard_log, progress_bar=not args.no_progress)
     if args.eval_instances > 0:
         res = evaluate_allocation(model, args.scenario, n_instances=args.eval_instances)
         print(allocation_table(res, f"{args.scenario}: {args.eval_instances} fixed instances, "
@@ -35,9 +36,11 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help=f"random training instances (default {d['n_instances']})")
     p.add_argument("--seed", type=int, default=d["seed"])
     p.add_argument("--out", default=d["out_dir"], help=f"output directory (default {d['out_dir']})")
+    p.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard folder (default OUT/tb)")
     p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
     p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
     p.add_argument("--eval-instances", type=int, default=100,
                    help="fixed instances of the allocation-quality table (0: skip)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

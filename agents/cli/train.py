@@ -26,7 +26,8 @@ def run_settings(args: argparse.Namespace) -> dict[str, object]:
 def _cli(args: argparse.Namespace) -> int:
     settings = run_settings(args)
     run = train_itm(seed=args.seed, out=args.out, resume=args.resume, progress_bar=not args.no_progress,
-                    verbose=args.verbose, until_episodes=args.until_episodes, **settings)
+                    verbose=args.verbose, until_episodes=args.until_episodes,
+                    tensorboard_log=args.tensorboard_log, **settings)
     print(json.dumps(run.state, indent=2))
     return 0
 
@@ -47,6 +48,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="stop cross-training after this many episodes in all (resume later with --resume)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
+    p.add_argument("--tensorboard-log", default=None, metavar="DIR",
+                   help="TensorBoard root: one folder per phase (default OUT/tb; README 'TensorBoard')")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

@@ -8,6 +8,7 @@ from typing import Any
 
 from agents.hrl.config import ABLATIONS, PRESETS, make_config, parse_overrides
 from agents.hrl.config_file import read_config_file
+from swarm_gym.validation import check_int
 
 
 def base_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -34,10 +35,15 @@ def _cli(args: argparse.Namespace) -> int:
         if unknown or not names:
             raise ValueError(f"--knobs {args.knobs!r}: choose from {', '.join(KNOB_NAMES)}")
         knobs = tuple(k for k in KNOBS if k.name in names)
+    for name in ("n_trials", "stages", "n_instances"):
+        check_int(f"--{name.replace('_', '-')}", getattr(args, name))
+    if args.storage is not None and "://" not in args.storage:
+        raise ValueError(f"--storage must be a database URL (sqlite:///FILE, postgresql://...), got {args.storage!r}")
+    base = base_settings(args)
     out = Path(args.out) / args.study_name
     out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or default_storage(Path(args.out), args.study_name)
-    objective = Objective(base_settings(args), out / "trials", n_instances=args.n_instances,
+    objective = Objective(base, out / "trials", n_instances=args.n_instances,
                           eval_seed=args.eval_seed, stages=args.stages, seed=args.seed, knobs=knobs)
     bar = tqdm(total=args.n_trials, desc=f"study {args.study_name}", unit="trial", disable=args.no_progress)
 

@@ -1,24 +1,54 @@
-"""What every subcommand shares: how it runs (bad input is a one-line error) and where its
-defaults come from (the signature of the function it calls)."""
+"""What every subcommand shares: how it runs (bad input is a one-line error, exit status 2) and
+where its defaults come from (the signature of the function it calls)."""
 
 from __future__ import annotations
 
 import argparse
 import inspect
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
+
+#: exit status of bad input (argparse's), and of an interrupted command (128 + SIGINT)
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+#: exceptions that mean bad input (a value, a path the user gave): one line, not a traceback
+INPUT_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError)
 
 
-def run_parsed(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    """Run the parsed subcommand; a ValueError (bad input) becomes argparse's one-line error, exit 2.
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, ``PROG: error: MESSAGE``, exit status 2
+    (argparse prints its usage first; the usage is in ``--help``)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
+def one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def run_parsed(parser: argparse.ArgumentParser, args: argparse.Namespace, debug: bool = False) -> int:
+    """Run the parsed subcommand.
+
+    Bad input (:data:`INPUT_ERRORS`) ends in one line ``swarm-hrl COMMAND: error: MESSAGE`` on
+    stderr and exit status 2; Ctrl-C in ``swarm-hrl COMMAND: interrupted`` and 130. With ``debug``
+    both propagate with their traceback. Any other exception is a bug and keeps its traceback.
 
     :return: the exit status: the subcommand's integer result, else 0.
+    :raises SystemExit: on bad input or an interrupt.
     """
+    prog = f"{parser.prog} {args.command}" if getattr(args, "command", None) else parser.prog
     try:
         result = args.func(args)
-    except ValueError as exc:
-        parser.error(str(exc))
-    return result if isinstance(result, int) else 0
+    except INPUT_ERRORS as exc:
+        if debug:
+            raise
+        parser.exit(EXIT_USAGE, f"{prog}: error: {one_line(str(exc)) or type(exc).__name__}\n")
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        parser.exit(EXIT_INTERRUPTED, f"{prog}: interrupted\n")
+    return result if isinstance(result, int) and not isinstance(result, bool) else 0
 
 
 def signature_defaults(fn: Callable[..., Any]) -> dict[str, Any]:

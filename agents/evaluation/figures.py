@@ -4,7 +4,7 @@
   windows with pursuers (blue), evaders (red), moving obstacles (grey) and their paths, the target,
   capture radii, allocation lines, numbered agents and captured / arrived markers.
 - :func:`write_gif` writes frames (from :func:`swarm_gym.render.render_frame`) as an animated GIF
-  (Pillow), atomically.
+  (Pillow), atomically; :func:`write_mp4` as an H.264 MP4 (the ffmpeg of ``imageio-ffmpeg``).
 
 Histories are lists of :func:`swarm_gym.render.snapshot` dicts.
 """
@@ -184,12 +184,8 @@ def trajectory_figure(history: Sequence[Mapping[str, Any]], path: str | os.PathL
 
 
 # --------------------------------------------------------------------------------------------
-def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 10.0) -> Path:
-    """Write RGB frames (H, W, 3) uint8 as a looping animated GIF, atomically (temp file + os.replace).
-
-    :param fps: frames per second (GIF delays are whole hundredths of a second, so 1000 / fps is rounded
-        to 10 ms).
-    """
+def check_frames(frames: Sequence[np.ndarray], fps: float) -> None:
+    """:raises ValueError: no frames, a frame that is not (H, W, 3) uint8 of the first's shape, or a bad fps."""
     if len(frames) == 0:
         raise ValueError("frames must not be empty")
     if not (isinstance(fps, int | float) and np.isfinite(fps) and fps > 0):
@@ -199,6 +195,43 @@ def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float 
         f = np.asarray(f)
         if f.ndim != 3 or f.shape[2] != 3 or f.dtype != np.uint8 or f.shape != first.shape:
             raise ValueError(f"frames[{k}] must be (H, W, 3) uint8 of shape {first.shape}, got {f.shape} {f.dtype}")
+
+
+def write_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 10.0) -> Path:
+    """Write RGB frames (H, W, 3) uint8 as an H.264 MP4 (yuv420p, playable everywhere), atomically.
+
+    Odd frame sizes are padded by one black row / column (yuv420p needs even sizes). Needs the
+    ``imageio-ffmpeg`` package (its wheel ships an ffmpeg binary).
+    """
+    check_frames(frames, fps)
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:
+        raise ValueError("MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); .gif works without it") from exc
+    h, w = np.asarray(frames[0]).shape[:2]
+    pad = ((0, h % 2), (0, w % 2), (0, 0))
+
+    def write(tmp: str) -> None:
+        writer = imageio_ffmpeg.write_frames(tmp, (w + w % 2, h + h % 2), fps=float(fps), codec="libx264",
+                                             pix_fmt_in="rgb24", pix_fmt_out="yuv420p", macro_block_size=1,
+                                             ffmpeg_log_level="error", output_params=["-movflags", "+faststart"])
+        writer.send(None)
+        try:
+            for f in frames:
+                writer.send(np.ascontiguousarray(np.pad(np.asarray(f), pad)))
+        finally:
+            writer.close()
+
+    return atomic_write(path, write)
+
+
+def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = 10.0) -> Path:
+    """Write RGB frames (H, W, 3) uint8 as a looping animated GIF, atomically (temp file + os.replace).
+
+    :param fps: frames per second (GIF delays are whole hundredths of a second, so 1000 / fps is rounded
+        to 10 ms).
+    """
+    check_frames(frames, fps)
     from PIL import Image
 
     images = [Image.fromarray(np.asarray(f)) for f in frames]

@@ -11,7 +11,7 @@ from typing import Any
 
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from swarm_gym.scenario import resolve
-from swarm_gym.validation import check_int
+from swarm_gym.validation import check_int, check_number
 
 #: the upper layer's hyperparameters that cross-training takes from the pre-training's
 #: :data:`~agents.upper.pretrain.PRETRAIN_DEFAULTS` (one definition; the rest of ``upper_kwargs``
@@ -44,6 +44,10 @@ class ITMConfig:
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
+    :param lower_learning_rate: the lower layer's learning rate in cross-training (None: the
+        pre-trained model's).
+    :param lower_batch_size: the lower layer's batch size in cross-training (None: the pre-trained
+        model's; its updates start once the cross-training buffer holds one batch).
     :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
         it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
         the pre-training rewards, only disturb the pre-trained allocation (docs/experiments.md); the
@@ -82,6 +86,8 @@ class ITMConfig:
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
     lower_noise: float = 0.05
+    lower_learning_rate: float | None = None
+    lower_batch_size: int | None = None
     cross_train_upper: bool = True
     upper_reward_scale: float = 1.0
     round_path_weight: float = 1.0
@@ -101,6 +107,10 @@ class ITMConfig:
             check_int(f"ITMConfig.{name}", getattr(self, name))
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)
+        if self.lower_batch_size is not None:
+            check_int("ITMConfig.lower_batch_size", self.lower_batch_size)
+        if self.lower_learning_rate is not None:
+            check_number("ITMConfig.lower_learning_rate", self.lower_learning_rate, minimum=0)
         if self.option_discount not in ("option", "decision"):
             raise ValueError(f"ITMConfig.option_discount must be 'option' or 'decision', got {self.option_discount!r}")
         resolve(self.scenario, **self.overrides)

@@ -83,6 +83,10 @@ class CrossTrainingCallback(BaseCallback):
                               float(info.get("is_success", False)), info.get("captures", 0), info.get("arrivals", 0)))
             self.logger.record("hrl/episode_return", self._ep_return)
             self.logger.dump(self.num_timesteps)          # one TensorBoard point per cross-training episode
+            if run.lower is not None and run.lower_trainer is not None:   # the lower layer's (tb/lower_cross)
+                run.lower.logger.record("lower/steps", run.lower_trainer.steps)
+                run.lower.logger.record("lower/updates", run.lower_trainer.updates)
+                run.lower.logger.dump(run.lower.num_timesteps)
             self._ep_return = 0.0
             if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
                 run.checkpoint()

@@ -19,7 +19,8 @@ the IMVE loss (the paper's HRL/IMVE).
 Artefacts under ``out``: ``state.json`` (phase, counters), ``upper_pretrain/``, ``lower_pretrain/``,
 ``cross/`` (models, replay buffers, callback state), ``upper.zip`` and ``lower.zip`` (final models),
 ``h_history.csv`` + ``h_over_time.png`` (the paper's Fig. 8), ``cross_curve.csv/png`` (Fig. 5-style
-learning curve), ``tb/`` (TensorBoard), ``config.json``.
+learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``, ``cross/``,
+``lower_cross/``; another root with ``tensorboard_log``), ``config.json``.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import torch as th
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.utils import ConstantSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import swarm_gym  # noqa: F401  (registers the envs)
@@ -59,9 +61,10 @@ class ITMRun:
     """One ITM run in a folder: phases, checkpoints, resume and artefacts."""
 
     def __init__(self, config: ITMConfig, out: str | Path, seed: int = 0, progress_bar: bool = False,
-                 verbose: int = 0) -> None:
+                 verbose: int = 0, tensorboard_log: str | Path | None = None) -> None:
         self.config = config
         self.out = Path(out)
+        self.tb = Path(tensorboard_log) if tensorboard_log is not None else self.out / "tb"
         self.seed = int(seed)
         self.progress_bar = progress_bar
         self.verbose = verbose
@@ -136,7 +139,8 @@ class ITMRun:
         pretrain_upper(resolve(cfg.scenario, **cfg.overrides), episodes=cfg.e_pu, n_instances=cfg.n_instances,
                        seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
                        hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
-                       env_kwargs={"random_start": cfg.upper_random_start})
+                       env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=self.tb / "upper_pretrain",
+                       progress_bar=self.progress_bar)
 
     def phase_lower(self) -> None:
         from agents.lower.pretrain import pretrain_lower
@@ -145,7 +149,8 @@ class ITMRun:
             return
         pretrain_lower(self.config.scenario, episodes=self.config.e_pl, n_envs=self.config.lower_envs,
                        seed=self.seed, out_dir=self.out / "lower_pretrain", progress_bar=self.progress_bar,
-                       warm_start=self.config.lower_warm_start, verbose=self.verbose, **self.config.overrides)
+                       warm_start=self.config.lower_warm_start, verbose=self.verbose,
+                       tensorboard_log=self.tb / "lower_pretrain", **self.config.overrides)
 
     # ---- cross-training --------------------------------------------------------------------
     def _make_env(self) -> DummyVecEnv:
@@ -175,12 +180,17 @@ class ITMRun:
             self.lower = MADDPG("MlpPolicy", SwarmPathVecEnv(1, cfg.scenario, seed=self.seed, **cfg.overrides),
                                 seed=self.seed,
                                 policy_kwargs=dict(share_actor="level"))
+        if cfg.lower_batch_size is not None:
+            self.lower.batch_size = cfg.lower_batch_size
+        if cfg.lower_learning_rate is not None:
+            self.lower.learning_rate, self.lower.lr_schedule = cfg.lower_learning_rate, ConstantSchedule(
+                cfg.lower_learning_rate)
         self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
                                                cfg.lower_noise, seed=self.seed + 3)
         if resume and (cross / "lower_buffer.pkl").exists():
             self.lower.load_replay_buffer(cross / "lower_buffer.pkl")
             self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
-        self.lower.set_logger(configure(str(self.out / "tb" / "lower_cross"), ["tensorboard"]))
+        self.lower.set_logger(configure(str(self.tb / "lower_cross"), ["tensorboard"]))
 
     def _build_upper(self, cross: Path, resume: bool) -> None:
         cfg = self.config
@@ -207,7 +217,7 @@ class ITMRun:
             pre = self.out / "upper_pretrain" / "model.zip"
             if pre.exists():
                 self.upper.policy.load_state_dict(IMVEDQN.load(pre, device="cpu").policy.state_dict())
-        self.upper.set_logger(configure(str(self.out / "tb" / "cross"), ["tensorboard", "csv"]))
+        self.upper.set_logger(configure(str(self.tb / "cross"), ["tensorboard", "csv"]))
 
     def phase_cross(self) -> None:
         cfg = self.config
@@ -278,10 +288,12 @@ class ITMRun:
 
 def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
               out: str | Path = "runs/itm", resume: bool = False, progress_bar: bool = False, verbose: int = 0,
-              until_episodes: int | None = None, **overrides: Any) -> ITMRun:
+              until_episodes: int | None = None, tensorboard_log: str | Path | None = None,
+              **overrides: Any) -> ITMRun:
     """Run (or resume) the integration training method; returns the run (see :meth:`ITMRun.run`).
 
-    ``overrides`` are ITMConfig fields (e.g. ``e_c=10``)."""
+    ``overrides`` are ITMConfig fields (e.g. ``e_c=10``); ``tensorboard_log`` is the TensorBoard
+    root (default ``out/tb``)."""
     config = make_config(preset, ablation, scenario=scenario, **overrides)
-    run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
+    run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose, tensorboard_log=tensorboard_log)
     return run.run(resume=resume, until_episodes=until_episodes)

@@ -159,6 +159,7 @@ def pretrain_lower(
     warm_start: str | None = "lead",
     warm_start_steps: int = 600,
     anchor: str | None = "auto",
+    tensorboard_log: str | os.PathLike | None = None,
     **overrides: Any,
 ) -> MADDPG:
     """Algorithm 1, lines 6-11: pre-train the lower layer with MADDPG on SwarmPath-v0.
@@ -192,6 +193,7 @@ def pretrain_lower(
     :param anchor: ``"pursuit"`` or ``"lead"``: regularise the actors towards that scripted policy
         (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): ``"lead"`` after the lead
         warm start, None otherwise; None: eq. 15 alone.
+    :param tensorboard_log: TensorBoard folder (default ``out_dir/tb``).
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     :return: the trained model.
     """
@@ -223,8 +225,8 @@ def pretrain_lower(
         if anchor not in ("pursuit", "lead"):
             raise ValueError(f"anchor must be None, 'pursuit' or 'lead', got {anchor!r}")
         kwargs["anchor_policy"] = StraightLinePursuit() if anchor == "pursuit" else LeadPursuit()
-    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(out / "tb"), seed=seed,
-                   verbose=verbose, **kwargs)
+    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(tensorboard_log or out / "tb"),
+                   seed=seed, verbose=verbose, **kwargs)
     reset = True
     if warm_start is not None:
         if warm_start not in ("pursuit", "lead"):
@@ -240,8 +242,9 @@ def pretrain_lower(
     if checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(max(1, checkpoint_freq // n_envs), str(out / "checkpoints"),
                                             name_prefix="maddpg"))
+    # one TensorBoard point per batched episode (the n_envs worlds end together)
     model.learn(total, callback=CallbackList(callbacks), progress_bar=progress_bar, tb_log_name="MADDPG",
-                reset_num_timesteps=reset)
+                reset_num_timesteps=reset, log_interval=n_envs)
     atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
     save_learning_curve(curve.rows, out)
     meta = dict(scenario=scenario, episodes=episodes, n_envs=n_envs, seed=seed, share_actor=share_actor,

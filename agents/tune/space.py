@@ -9,12 +9,13 @@ with the place it goes in an ITM configuration.
 | ``omega5`` | ``truncation`` | eq. 28 (IMVE weight) |
 | ``n_members``, ``ensemble_learning_rate`` | ``ensemble`` | eqs. 17-20 (ensemble M_phi) |
 | ``upper_learning_rate``, ``upper_batch_size`` | ``upper_kwargs`` (cross-training) | Table I |
-| ``lower_noise``, ``lower_train_freq`` | ``lower_noise``, ``lower_train_freq`` | Algorithm 1, l. 15-17 |
+| ``lower_noise``, ``lower_train_freq`` | the same fields | Algorithm 1, l. 15-17 |
+| ``lower_learning_rate``, ``lower_batch_size`` | the same fields (cross-training) | Table I |
 | ``round_path_weight``, ``outcome_reward``, ``upper_reward_scale`` | the same fields | eq. 22 (cross-training reward) |
 
-The lower layer's learning rate and batch size are those of its pre-training defaults
-(``LOWER_MODEL_DEFAULTS``): an ITM configuration has no field for them, so they are not tuned here
-(``swarm-hrl zoo optimize --algo maddpg`` tunes them on SwarmPath-v0).
+The lower layer's learning rate and batch size are tuned for cross-training; its pre-training
+keeps ``LOWER_MODEL_DEFAULTS`` (``swarm-hrl zoo optimize --algo maddpg`` tunes those on
+SwarmPath-v0).
 """
 
 from __future__ import annotations
@@ -67,6 +68,8 @@ KNOBS: tuple[Knob, ...] = (
     Knob("upper_batch_size", ("upper_kwargs", "batch_size"), choices=(32, 64, 120, 256)),
     Knob("lower_noise", ("lower_noise",), 0.0, 0.2),
     Knob("lower_train_freq", ("lower_train_freq",), choices=(4, 8, 16)),
+    Knob("lower_learning_rate", ("lower_learning_rate",), 1e-4, 3e-3, log=True),
+    Knob("lower_batch_size", ("lower_batch_size",), choices=(64, 256, 1256)),
     Knob("round_path_weight", ("round_path_weight",), 0.0, 1.0),
     Knob("outcome_reward", ("outcome_reward",), 0.0, 50.0),
     Knob("upper_reward_scale", ("upper_reward_scale",), 1e-3, 1.0, log=True),

@@ -75,7 +75,8 @@ def save_learning_curve(returns: np.ndarray, path: str | Path, window: int = 20,
 def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, n_instances: int = 100,
                    seed: int = 0, out_dir: str | Path | None = "runs/pretrain_upper", use_ensemble: bool = False,
                    hyperparams: dict[str, Any] | None = None, verbose: int = 0,
-                   env_kwargs: dict[str, Any] | None = None) -> IMVEDQN:
+                   env_kwargs: dict[str, Any] | None = None,
+                   tensorboard_log: str | Path | None = None, progress_bar: bool = False) -> IMVEDQN:
     """Algorithm 1, lines 1-5: pre-train the upper layer for ``episodes`` (E_pu) allocation rounds.
 
     :param scenario: preset name or ScenarioConfig (V10 in the paper's Fig. 4a).
@@ -86,6 +87,8 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :param use_ensemble: train the ensemble and use IMVE during pre-training (the paper does not).
     :param hyperparams: overrides of :data:`PRETRAIN_DEFAULTS` (IMVEDQN keyword arguments).
     :param env_kwargs: extra ``SwarmAlloc-v0`` arguments, e.g. ``random_start=150``.
+    :param tensorboard_log: TensorBoard folder (default ``out_dir/tb``; None without ``out_dir``: none).
+    :param progress_bar: show SB3's progress bar.
     :return: the trained model.
     """
     check_int("episodes", episodes)
@@ -99,9 +102,11 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     env = Monitor(env)
     kwargs = {**PRETRAIN_DEFAULTS, **(hyperparams or {})}
     out = Path(out_dir) if out_dir is not None else None
+    if tensorboard_log is None and out is not None:
+        tensorboard_log = out / "tb"
     model = IMVEDQN("SwarmQPolicy", env, use_ensemble=use_ensemble, seed=seed, verbose=verbose,
-                    tensorboard_log=str(out / "tb") if out is not None else None, **kwargs)
-    model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain")
+                    tensorboard_log=None if tensorboard_log is None else str(tensorboard_log), **kwargs)
+    model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain", progress_bar=progress_bar)
     if out is not None:
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
         returns = np.asarray(env.get_episode_rewards(), dtype=np.float64)
