@@ -190,3 +190,10 @@ def test_two_workers_on_postgresql_share_one_study(tmp_path, tiny_yaml):
     trials = study.get_trials(deepcopy=False)
     assert len(trials) == 3
     assert len({t.user_attrs["worker"] for t in trials}) == 2          # both workers' trials, one study
+
+
+def test_the_example_config_file_is_the_quick_preset():
+    from agents.hrl.config import make_config
+
+    assert config_from_settings(read_config_file(ROOT / "zoo_configs" / "itm.yml")).to_json() \
+        == make_config("quick").to_json()

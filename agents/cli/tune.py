@@ -8,6 +8,7 @@ from typing import Any
 
 from agents.hrl.config import ABLATIONS, PRESETS, make_config, parse_overrides
 from agents.hrl.config_file import read_config_file
+from swarm_gym.constants import TUNE_SEED
 from swarm_gym.validation import check_int
 
 
@@ -26,7 +27,10 @@ def base_settings(args: argparse.Namespace) -> dict[str, Any]:
 def _cli(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
-    from agents.tune import KNOB_NAMES, KNOBS, Objective, default_storage, run_worker
+    try:
+        from agents.tune import KNOB_NAMES, KNOBS, Objective, default_storage, run_worker
+    except ImportError as exc:
+        raise ValueError(f"needs Optuna (pip install 'swarm-hrl[tune]'): {exc}") from exc
 
     knobs = KNOBS
     if args.knobs:
@@ -64,8 +68,6 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    from agents.tune.objective import TUNE_SEED
-
     p = subparsers.add_parser("tune", help="Optuna study over UQ-HRL's knobs (omega_1..5, H, N, ensemble, rates, "
                               "cross-training reward); objective: win rate on fixed instances")
     p.add_argument("--study-name", default="uq-hrl", help="study to create or resume (default uq-hrl)")

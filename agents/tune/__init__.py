@@ -2,10 +2,10 @@
 rate on a fixed instance set as the objective, reported in stages for pruning, on any storage that
 Optuna takes (SQLite by default, PostgreSQL for many workers)."""
 
-from agents.tune.objective import TUNE_SEED, Diverged, Objective, report_points
+from agents.tune.objective import Diverged, Objective, report_points
 from agents.tune.space import KNOB_NAMES, KNOBS, Knob, settings_from_params, suggest_params
 from agents.tune.study import best_yaml, default_storage, make_pruner, make_sampler, open_study, run_worker
 
-__all__ = ["KNOBS", "KNOB_NAMES", "TUNE_SEED", "Diverged", "Knob", "Objective", "best_yaml", "default_storage",
+__all__ = ["KNOBS", "KNOB_NAMES", "Diverged", "Knob", "Objective", "best_yaml", "default_storage",
            "make_pruner", "make_sampler", "open_study", "report_points", "run_worker", "settings_from_params",
            "suggest_params"]

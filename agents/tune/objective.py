@@ -18,12 +18,8 @@ from agents.hrl.config_file import config_from_settings
 from agents.hrl.itm import ITMRun
 from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 from agents.tune.space import KNOBS, Knob, settings_from_params, suggest_params
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import TUNE_SEED
 from swarm_gym.scenario import resolve
-
-#: base seed of the tuning instance set: apart from the evaluation's (``EVAL_SEED``), so that the
-#: reported evaluation is not the set the knobs were chosen on
-TUNE_SEED = EVAL_SEED + 10_000
 
 
 class Diverged(ValueError):
