@@ -130,6 +130,29 @@ def test_a_diverging_trial_is_pruned_not_a_crash(tmp_path, tiny_yaml):
     assert "inf" in trial.user_attrs["pruned_because"] or "nan" in trial.user_attrs["pruned_because"].lower()
 
 
+@pytest.mark.parametrize("pruner", ["median", "halving"])
+def test_a_trial_below_earlier_ones_is_pruned_at_its_first_report(tmp_path, tiny_yaml, pruner):
+    """The staged reports reach the pruner: after an earlier trial that reported 2.0 at every step
+    (above any win rate), a real trial is stopped at its first report (1 episode of 2)."""
+    from optuna.distributions import FloatDistribution
+
+    from agents.tune import make_pruner
+
+    study = optuna.create_study(direction="maximize", pruner=make_pruner(pruner, n_startup_trials=1))
+    dist = {"omega3": FloatDistribution(0.1, 8.0, log=True)}
+    # (successive halving reads an earlier trial's rungs from its system attributes)
+    study.add_trial(optuna.trial.create_trial(params={"omega3": 4.0}, distributions=dist, value=2.0,
+                                              intermediate_values={1: 2.0, 2: 2.0},
+                                              system_attrs={"completed_rung_0": 2.0, "completed_rung_1": 2.0}))
+    knobs = tuple(k for k in KNOBS if k.name == "omega3")
+    study.optimize(Objective(tiny_base(tiny_yaml), tmp_path / "trials", n_instances=4, stages=2, knobs=knobs),
+                   n_trials=1)
+    trial = study.trials[1]
+    assert trial.state == optuna.trial.TrialState.PRUNED
+    assert list(trial.intermediate_values) == [1] and trial.intermediate_values[1] <= 1.0
+    assert trial.user_attrs["pruned_because"].endswith("after 1 episodes")
+
+
 # ---- workers ---------------------------------------------------------------------------------
 def test_two_workers_on_one_sqlite_file_respect_n_trials_in_total(tmp_path, tiny_yaml):
     outs = workers(tmp_path, None, "sq", n_trials=3)
