@@ -4,6 +4,7 @@ instance set and reported to Optuna, so that a pruner can stop a poor trial earl
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,10 @@ from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 from agents.tune.space import KNOBS, Knob, settings_from_params, suggest_params
 from swarm_gym.constants import TUNE_SEED
 from swarm_gym.scenario import resolve
+
+#: what the library's own errors say of a non-finite number (e.g. "non-finite loss inf in IMVEDQN.train",
+#: "v_hat contains NaN"); any other error of a trial is a bug and stops the worker
+NON_FINITE = re.compile(r"\b(nan|inf|infinite|infinity|non-finite|not finite)\b", re.IGNORECASE)
 
 
 class Diverged(ValueError):
@@ -102,8 +107,7 @@ class Objective:
             except (Diverged, FloatingPointError) as exc:
                 raise self._diverged(trial, exc) from exc
             except (ValueError, RuntimeError) as exc:
-                text = str(exc).lower()
-                if "nan" in text or "inf" in text or "finite" in text:
+                if NON_FINITE.search(str(exc)):
                     raise self._diverged(trial, exc) from exc
                 raise
             trial.report(rate, episodes)
