@@ -86,3 +86,15 @@ def test_zoo_optimize_two_trials_with_a_pruner(tmp_path):
     assert all(t.state in done for t in trials)
     assert all(t.intermediate_values for t in trials)        # reported, so the pruner had values to judge
     assert list((tmp_path / "logs" / "imvedqn").glob("report_SwarmAlloc-v0_2-trials-*.csv"))
+
+
+def test_zoo_train_imvedqn_with_the_ensemble_on_swarm_hrl(tmp_path):
+    """The SwarmHRL-v0 section: ensemble and truncation keywords are YAML mappings that reach IMVEDQN."""
+    res = zoo(tmp_path, "train", "--algo", "imvedqn", "--env", "SwarmHRL-v0",
+              "--conf-file", str(ROOT / "zoo_configs" / "imvedqn.yml"), "-n", "40", "--eval-freq", "-1")
+    assert res.returncode == 0, res.stderr[-3000:]
+    from agents.upper import IMVEDQN
+
+    model = IMVEDQN.load(tmp_path / "logs" / "imvedqn" / "SwarmHRL-v0_1" / "SwarmHRL-v0.zip", device="cpu")
+    assert model.use_ensemble and model.ensemble_kwargs["n_members"] == 5
+    assert model.truncation.h_min == 13 and model.truncation.h_max == 19
