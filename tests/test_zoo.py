@@ -57,6 +57,10 @@ def test_zoo_train_imvedqn_on_swarm_alloc(tmp_path):
     from agents.upper import IMVEDQN
 
     assert IMVEDQN.load(model, device="cpu").num_timesteps >= 250
+    res = zoo(tmp_path, "enjoy", "--algo", "imvedqn", "--env", "SwarmAlloc-v0", "--exp-id", "1", "--no-render",
+              "-n", "30")                                   # rl-zoo3's enjoy plays the saved model
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f"Loading {model}" in res.stdout
 
 
 def test_zoo_train_maddpg_on_swarm_path_through_swarm_hrl_zoo(tmp_path):
