@@ -153,6 +153,41 @@ def test_a_trial_below_earlier_ones_is_pruned_at_its_first_report(tmp_path, tiny
     assert trial.user_attrs["pruned_because"].endswith("after 1 episodes")
 
 
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_the_budget_lock_excludes_a_second_worker(tmp_path, backend):
+    """Counting the trials and asking for one is a critical section: a second holder waits."""
+    import threading
+    import time
+
+    from agents.tune.study import budget_lock, driver_url, make_storage
+
+    if backend == "postgresql":
+        url = os.environ.get(PG_DSN_VAR)
+        if not url:
+            pytest.skip(f"{PG_DSN_VAR} is not set: .ci/run starts a PostgreSQL 15 server and sets it")
+    else:
+        url = f"sqlite:///{tmp_path / 'lock.db'}"
+    rdb = make_storage(url)
+    study = optuna.create_study(storage=rdb, study_name=f"lock-{uuid.uuid4().hex[:8]}")
+    order: list[str] = []
+    b_waiting = threading.Event()
+
+    def second() -> None:
+        b_waiting.set()
+        with budget_lock(study, driver_url(url), rdb):
+            order.append("B in")
+
+    with budget_lock(study, driver_url(url), rdb):
+        order.append("A in")
+        thread = threading.Thread(target=second)
+        thread.start()
+        b_waiting.wait(10)
+        time.sleep(0.5)                              # B is at the lock by now (no timing is asserted)
+        order.append("A out")
+    thread.join(30)
+    assert order == ["A in", "A out", "B in"]
+
+
 # ---- workers ---------------------------------------------------------------------------------
 def test_two_workers_on_one_sqlite_file_respect_n_trials_in_total(tmp_path, tiny_yaml):
     outs = workers(tmp_path, None, "sq", n_trials=3)

@@ -5,7 +5,8 @@ Any number of workers share one study through its storage: an SQLite file (the d
 ``runs/tune/``; fine for one worker, tolerable for a few on one machine) or any RDB URL such as
 ``postgresql://user@host/db`` (many workers on many machines; Optuna advises against SQLite for
 parallel workers). ``n_trials`` bounds the study's trials in total: each worker counts the trials
-already in the storage, from every worker and every earlier run, before it asks for a new one.
+already in the storage, from every worker and every earlier run, and asks for a new one under a
+lock that the other workers wait for (:func:`budget_lock`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import json
 import os
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,7 +51,7 @@ def driver_url(url: str) -> str:
     return url
 
 
-def make_storage(url: str) -> optuna.storages.BaseStorage:
+def make_storage(url: str) -> optuna.storages.RDBStorage:
     """An RDB storage for ``url``; SQLite waits up to a minute for a lock another worker holds."""
     if "://" not in url:
         raise ValueError(f"--storage must be a database URL (sqlite:///FILE, postgresql://...), got {url!r}")
@@ -105,10 +107,41 @@ class WorkerResult:
     best_file: Path | None
 
 
+@contextmanager
+def budget_lock(study: optuna.Study, url: str, storage: optuna.storages.RDBStorage) -> Iterator[None]:
+    """Hold the study's budget lock: a file lock beside an SQLite file (its workers share one
+    machine), a PostgreSQL advisory lock keyed by the study's id; other databases: none, so two
+    workers that count at the same instant may both start the study's last trial."""
+    if url.startswith("sqlite:///"):
+        import fcntl
+
+        with open(url[len("sqlite:///"):] + ".lock", "a") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+        return
+    if url.startswith(("postgresql", "postgres")):
+        from sqlalchemy import text
+
+        key = int(study._study_id) + (1 << 40)      # apart from the small keys an application may use
+        with storage.engine.connect() as conn:
+            conn.execute(text("SELECT pg_advisory_lock(:k)"), {"k": key})
+            try:
+                yield
+            finally:
+                conn.execute(text("SELECT pg_advisory_unlock(:k)"), {"k": key})
+        return
+    yield
+
+
 def open_study(storage: str, study_name: str, base: dict[str, Any], sampler: optuna.samplers.BaseSampler,
-               pruner: optuna.pruners.BasePruner) -> optuna.Study:
-    """Create the study or join (resume) it; a study made with other fixed settings is refused."""
-    study = optuna.create_study(storage=make_storage(storage), study_name=study_name, direction="maximize",
+               pruner: optuna.pruners.BasePruner, rdb: optuna.storages.RDBStorage | None = None) -> optuna.Study:
+    """Create the study or join (resume) it; a study made with other fixed settings is refused.
+
+    :param rdb: the opened storage of ``storage`` (default: open it)."""
+    study = optuna.create_study(storage=rdb or make_storage(storage), study_name=study_name, direction="maximize",
                                 sampler=sampler, pruner=pruner, load_if_exists=True)
     text = json.dumps(base, sort_keys=True)
     saved = study.user_attrs.get("base_settings")
@@ -143,10 +176,15 @@ def run_worker(objective: Objective, storage: str, study_name: str, n_trials: in
         raise ValueError(f"--n-trials must be >= 1, got {n_trials}")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     objective.worker = objective.worker or f"{socket.gethostname()}:{os.getpid()}"
-    study = open_study(storage, study_name, objective.base, make_sampler(sampler, sampler_seed), make_pruner(pruner))
+    rdb = make_storage(storage)
+    study = open_study(storage, study_name, objective.base, make_sampler(sampler, sampler_seed), make_pruner(pruner),
+                       rdb)
     ran = 0
-    while len(study.get_trials(deepcopy=False)) < n_trials:
-        trial = study.ask()
+    while True:
+        with budget_lock(study, driver_url(storage), rdb):           # count and ask as one step among the workers
+            if len(study.get_trials(deepcopy=False)) >= n_trials:
+                break
+            trial = study.ask()
         try:
             value = objective(trial)
         except optuna.TrialPruned:
