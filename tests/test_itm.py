@@ -32,7 +32,8 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
                  "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png", "cross/upper_buffer.pkl",
                  "cross/lower_buffer.pkl", "cross/callback.json"):
         assert (out / name).is_file(), name
-    assert set(run.state["wall_seconds"]) == {"upper", "lower", "cross"}
+    # phases 1 and 2 at once by default (ITMConfig.parallel_pretrain): "pretrain" is both together
+    assert set(run.state["wall_seconds"]) == {"pretrain", "upper", "lower", "cross"}
     curve = (out / "cross_curve.csv").read_text().strip().splitlines()
     assert curve[0].startswith("episode") and len(curve) == 3
     tags = tensorboard_scalars(out / "tb" / "cross")
@@ -153,7 +154,7 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
     run = ITMRun(make_config("quick", **{**TINY, "outcome_reward": 5.0, "round_path_weight": 0.5}),
                  tmp_path / "x", seed=0)
     run.lower_trainer = None
-    env = run._make_env().envs[0].unwrapped
+    env = run._make_env().unwrapped
     assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)
 
 
