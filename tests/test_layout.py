@@ -58,8 +58,11 @@ ALLOWED = {
                           "agents.hrl", "agents.baselines"},
     "agents.reproduce": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
                          "agents.hrl", "agents.baselines", "agents.evaluation"},
+    "agents.zoo": {"swarm_gym", "agents.common", "agents.upper", "agents.lower"},
+    "agents.tune": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
+                    "agents.evaluation"},
     "agents.cli": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
-                   "agents.baselines", "agents.evaluation", "agents.reproduce"},
+                   "agents.baselines", "agents.evaluation", "agents.reproduce", "agents.zoo", "agents.tune"},
 }
 
 

@@ -8,22 +8,29 @@ import sys
 
 from agents.common.cli import signature_defaults
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
+from agents.hrl.config_file import read_config_file
 from agents.hrl.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.itm import train_itm
 
 
-def _cli(args: argparse.Namespace) -> int:
-    preset, ablation, fields = args.preset, args.ablation, {}
-    if args.config:                                  # the file's fields, then --set on top
-        from agents.hrl.config_file import read_config_file
+def run_settings(args: argparse.Namespace) -> dict[str, object]:
+    """Scenario, preset, ablation and ITMConfig fields of a ``train`` command: the signature's
+    defaults, then the ``--config`` file, then the explicit options and ``--set``."""
+    d = signature_defaults(train_itm)
+    settings: dict[str, object] = {"scenario": d["scenario"], "preset": d["preset"], "ablation": d["ablation"]}
+    if args.config:
+        settings.update(read_config_file(args.config))
+    settings.update({k: getattr(args, k) for k in ("scenario", "preset", "ablation") if getattr(args, k) is not None})
+    settings.update(parse_overrides(args.set))
+    return settings
 
-        preset, ablation, fields = read_config_file(args.config)
-    fields = {**fields, **parse_overrides(args.set)}
-    scenario = fields.pop("scenario", args.scenario)
+
+def _cli(args: argparse.Namespace) -> int:
+    settings = run_settings(args)
     with stop_on_signal():                           # Ctrl-C: finish the episode, checkpoint, exit 130
-        run = train_itm(scenario, preset, ablation, args.seed, args.out, resume=args.resume,
-                        progress_bar=not args.no_progress, verbose=args.verbose, until_episodes=args.until_episodes,
-                        **fields)
+        run = train_itm(seed=args.seed, out=args.out, resume=args.resume, progress_bar=not args.no_progress,
+                        verbose=args.verbose, until_episodes=args.until_episodes,
+                        tensorboard_log=args.tensorboard_log, **settings)
         interrupted = stop_requested()
     print(json.dumps(run.state, indent=2))
     if interrupted:
@@ -39,9 +46,12 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                               f"pre-training phase), writes its checkpoint and exits with status {INTERRUPTED_EXIT}; "
                               "--resume continues it.")
     d = signature_defaults(train_itm)
-    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
-    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS))
-    p.add_argument("--ablation", default=d["ablation"], choices=sorted(ABLATIONS))
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="YAML settings (an 'itm:' mapping of preset, ablation and ITMConfig fields, e.g. the best "
+                   "trial that swarm-hrl tune writes); the options below override it")
+    p.add_argument("--scenario", default=None, help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help=f"(default {d['preset']})")
+    p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS), help=f"(default {d['ablation']})")
     p.add_argument("--seed", type=int, default=d["seed"])
     p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
@@ -49,9 +59,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="stop cross-training after this many episodes in all (resume later with --resume)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
-    p.add_argument("--config", default=None, metavar="FILE",
-                   help="YAML of ITMConfig fields (and preset, ablation), read with yaml.safe_load; replaces "
-                        "--preset/--ablation, --set applies on top")
+    p.add_argument("--tensorboard-log", default=None, metavar="DIR",
+                   help="TensorBoard root: one folder per phase (default OUT/tb; README 'TensorBoard')")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

@@ -2,8 +2,17 @@
 
 The file is read with ``yaml.safe_load`` only (a ``!!python/...`` tag is an error, never an
 object), and must be a mapping of :class:`~agents.hrl.config.ITMConfig` fields, either at the top
-or under the single key ``SwarmHRL-v0`` (the rl-baselines3-zoo layout of ``zoo_configs/``), with two
-optional keys of its own: ``preset`` and ``ablation``. Unknown keys, wrong types and values out of
+or under the single key ``itm`` (what ``swarm-hrl tune`` writes, ``zoo_configs/itm.yml``) or
+``SwarmHRL-v0`` (the rl-baselines3-zoo layout), with two optional keys of its own: ``preset`` and
+``ablation``::
+
+    itm:
+      preset: quick          # budgets to start from (PRESETS)
+      ablation: none         # ABLATIONS
+      scenario: V10
+      e_c: 6                 # any ITMConfig field
+      truncation: {omega3: 4.0, h_base: 19.0, h_min: 13, h_max: 19}
+ Unknown keys, wrong types and values out of
 range are :class:`~agents.common.errors.ConfigError` naming the field, e.g. ``config.yml:
 upper_kwargs.gamma must be a finite number in [0, 1], got 2``.
 """
@@ -21,6 +30,9 @@ from agents.common.errors import ConfigError
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config
 
 ZOO_KEY = "SwarmHRL-v0"
+CONFIG_KEY = "itm"
+#: the keys of the file that are not ITMConfig fields
+RUN_KEYS = ("preset", "ablation")
 #: ``(type, minimum, maximum)`` of the scalar fields that need more than their annotation says
 RANGES: dict[str, tuple[float | None, float | None]] = {
     "n_instances": (1, None), "upper_random_start": (0, None), "lower_gradient_steps": (1, None),
@@ -95,8 +107,8 @@ def _check_nested(name: str, field_name: str, value: dict[str, Any]) -> None:
 
 def config_fields(data: Any, name: str = "config") -> tuple[str, str, dict[str, Any]]:
     """(preset, ablation, ITMConfig fields) of a parsed mapping, each field checked (ConfigError naming it)."""
-    if isinstance(data, dict) and set(data) == {ZOO_KEY}:
-        data = data[ZOO_KEY]
+    if isinstance(data, dict) and len(data) == 1 and next(iter(data)) in (ZOO_KEY, CONFIG_KEY):
+        data = next(iter(data.values()))
     if not isinstance(data, dict):
         raise ConfigError(f"{name}: must be a mapping of ITMConfig fields, got {type(data).__name__}")
     data = dict(data)
@@ -132,15 +144,14 @@ def config_from_mapping(data: Any, name: str = "config") -> ITMConfig:
     return make_config(preset, ablation, **fields)
 
 
-def read_config_file(path: str | os.PathLike[str]) -> tuple[str, str, dict[str, Any]]:
-    """(preset, ablation, fields) of a YAML file, read with ``yaml.safe_load`` and checked."""
+def _parse_yaml(path: str | os.PathLike[str]) -> Any:
     import yaml
 
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark is not None else ""
@@ -148,13 +159,39 @@ def read_config_file(path: str | os.PathLike[str]) -> tuple[str, str, dict[str, 
         raise ConfigError(f"{path.name}{where}: not safe YAML: {problem}") from None
     except UnicodeDecodeError:
         raise ConfigError(f"{path.name}: not a UTF-8 text file") from None
-    return config_fields(data, path.name)
+
+
+def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The checked settings of a YAML file (ITMConfig fields plus ``preset``/``ablation``), read
+    with ``yaml.safe_load``; ConfigError naming the file and the field."""
+    preset, ablation, fields = config_fields(_parse_yaml(path), Path(path).name)
+    return {"preset": preset, "ablation": ablation, **fields}
 
 
 def load_config(path: str | os.PathLike[str]) -> ITMConfig:
     """The ITMConfig of a YAML file, read with ``yaml.safe_load`` (never constructing objects)."""
-    preset, ablation, fields = read_config_file(path)
-    return make_config(preset, ablation, **fields)
+    return config_from_mapping(_parse_yaml(path), Path(path).name)
 
 
-__all__ = ["ZOO_KEY", "config_fields", "config_from_mapping", "load_config", "read_config_file"]
+def check_settings(settings: Any, where: str = CONFIG_KEY) -> dict[str, Any]:
+    """Check one settings mapping (see the module docstring); return it unchanged."""
+    config_fields(settings, where)
+    return settings
+
+
+def config_from_settings(settings: dict[str, Any], where: str = CONFIG_KEY) -> ITMConfig:
+    """The ITMConfig of a settings mapping (preset, then ablation, then the fields)."""
+    return config_from_mapping(settings, where)
+
+
+def config_yaml(settings: dict[str, Any], header: str = "") -> str:
+    """``settings`` as the text of a config file under ``itm:`` (``header`` lines become comments)."""
+    import yaml
+
+    check_settings(settings)
+    comments = "".join(f"# {line}\n" for line in header.splitlines())
+    return comments + yaml.safe_dump({CONFIG_KEY: settings}, sort_keys=False, default_flow_style=None)
+
+
+__all__ = ["CONFIG_KEY", "ZOO_KEY", "check_settings", "config_fields", "config_from_mapping", "config_from_settings",
+           "config_yaml", "load_config", "read_config_file"]

@@ -19,7 +19,8 @@ the IMVE loss (the paper's HRL/IMVE).
 Artefacts under ``out``: ``state.json`` (phase, counters), ``upper_pretrain/``, ``lower_pretrain/``,
 ``cross/`` (models, replay buffers, callback state), ``upper.zip`` and ``lower.zip`` (final models),
 ``h_history.csv`` + ``h_over_time.png`` (the paper's Fig. 8), ``cross_curve.csv/png`` (Fig. 5-style
-learning curve), ``tb/`` (TensorBoard), ``config.json``.
+learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``, ``cross/``,
+``lower_cross/``; another root with ``tensorboard_log``), ``config.json``.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import ConstantSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
@@ -76,9 +78,10 @@ class ITMRun:
     """One ITM run in a folder: phases, checkpoints, resume and artefacts."""
 
     def __init__(self, config: ITMConfig, out: str | Path, seed: int = 0, progress_bar: bool = False,
-                 verbose: int = 0) -> None:
+                 verbose: int = 0, tensorboard_log: str | Path | None = None) -> None:
         self.config = config
         self.out = Path(out)
+        self.tb = Path(tensorboard_log) if tensorboard_log is not None else self.out / "tb"
         self.seed = int(seed)
         self.progress_bar = progress_bar
         self.verbose = verbose
@@ -156,7 +159,7 @@ class ITMRun:
         model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
         # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
         cmd = [sys.executable, "-m", "agents.hrl.itm", "--upper-phase", str(self.out), str(self.seed),
-               str(self.verbose)]
+               str(self.verbose), str(self.tb)]
         with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
             try:
                 self._timed("lower", self.phase_lower)
@@ -178,7 +181,8 @@ class ITMRun:
         pretrain_upper(resolve(cfg.scenario, **cfg.overrides), episodes=cfg.e_pu, n_instances=cfg.n_instances,
                        seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
                        hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
-                       env_kwargs={"random_start": cfg.upper_random_start})
+                       env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=self.tb / "upper_pretrain",
+                       progress_bar=self.progress_bar)
 
     def phase_lower(self) -> None:
         from agents.lower.pretrain import pretrain_lower
@@ -187,7 +191,8 @@ class ITMRun:
             return
         pretrain_lower(self.config.scenario, episodes=self.config.e_pl, n_envs=self.config.lower_envs,
                        seed=self.seed, out_dir=self.out / "lower_pretrain", progress_bar=self.progress_bar,
-                       warm_start=self.config.lower_warm_start, verbose=self.verbose, **self.config.overrides)
+                       warm_start=self.config.lower_warm_start, verbose=self.verbose,
+                       tensorboard_log=self.tb / "lower_pretrain", **self.config.overrides)
 
     # ---- cross-training --------------------------------------------------------------------
     def _make_env(self) -> VecEnv:
@@ -222,6 +227,11 @@ class ITMRun:
             self.lower = MADDPG("MlpPolicy", SwarmPathVecEnv(1, cfg.scenario, seed=self.seed, **cfg.overrides),
                                 seed=self.seed,
                                 policy_kwargs=dict(share_actor="level"))
+        if cfg.lower_batch_size is not None:
+            self.lower.batch_size = cfg.lower_batch_size
+        if cfg.lower_learning_rate is not None:
+            self.lower.learning_rate, self.lower.lr_schedule = cfg.lower_learning_rate, ConstantSchedule(
+                cfg.lower_learning_rate)
         self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
                                                cfg.lower_noise, buffer_size=self._buffer_sizes()[0],
                                                seed=self.seed + 3)
@@ -229,7 +239,7 @@ class ITMRun:
             load_own_replay_buffer(self.lower, cross / "lower_buffer.pkl", self.out,
                                    self.state.get("buffer_sha256", {}).get("lower_buffer.pkl"))
             self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
-        self.lower.set_logger(configure(str(self.out / "tb" / "lower_cross"), ["tensorboard"]))
+        self.lower.set_logger(configure(str(self.tb / "lower_cross"), ["tensorboard"]))
 
     def _build_upper(self, cross: Path, resume: bool) -> None:
         cfg = self.config
@@ -259,7 +269,7 @@ class ITMRun:
             pre = self.out / "upper_pretrain" / "model.zip"
             if pre.exists():
                 self.upper.policy.load_state_dict(load_layer(pre, "upper").policy.state_dict())
-        self.upper.set_logger(configure(str(self.out / "tb" / "cross"), ["tensorboard", "csv"]))
+        self.upper.set_logger(configure(str(self.tb / "cross"), ["tensorboard", "csv"]))
 
     def phase_cross(self) -> None:
         cfg = self.config
@@ -331,28 +341,32 @@ class ITMRun:
         plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
 
 
-def _upper_phase_job(out: str, seed: int, verbose: int) -> float:
+def _upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | None = None) -> float:
     """The upper pre-training of :meth:`ITMRun.pretrain_in_parallel` (``python -m agents.hrl.itm
-    --upper-phase OUT SEED VERBOSE``), with the run's saved configuration; its seconds."""
+    --upper-phase OUT SEED VERBOSE TB``), with the run's saved configuration and TensorBoard root;
+    its seconds."""
     th.set_num_threads(1)
     config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
     t0 = time.perf_counter()
-    ITMRun(config, out, seed=seed, verbose=verbose).phase_upper()
+    ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log).phase_upper()
     return time.perf_counter() - t0
 
 
 def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
               out: str | Path = "runs/itm", resume: bool = False, progress_bar: bool = False, verbose: int = 0,
-              until_episodes: int | None = None, **overrides: Any) -> ITMRun:
+              until_episodes: int | None = None, tensorboard_log: str | Path | None = None,
+              **overrides: Any) -> ITMRun:
     """Run (or resume) the integration training method; returns the run (see :meth:`ITMRun.run`).
 
-    ``overrides`` are ITMConfig fields (e.g. ``e_c=10``)."""
+    ``overrides`` are ITMConfig fields (e.g. ``e_c=10``); ``tensorboard_log`` is the TensorBoard
+    root (default ``out/tb``)."""
     config = make_config(preset, ablation, scenario=scenario, **overrides)
-    run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose)
+    run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose, tensorboard_log=tensorboard_log)
     return run.run(resume=resume, until_episodes=until_episodes)
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 5 or sys.argv[1] != "--upper-phase":
-        sys.exit("usage: python -m agents.hrl.itm --upper-phase OUT SEED VERBOSE (run by ITMRun.pretrain_in_parallel)")
-    print(_upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))
+    if len(sys.argv) != 6 or sys.argv[1] != "--upper-phase":
+        sys.exit("usage: python -m agents.hrl.itm --upper-phase OUT SEED VERBOSE TB "
+                 "(ITMRun.pretrain_in_parallel runs it)")
+    print(_upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]))
