@@ -24,7 +24,7 @@ CASES = [
     ("train", ["--set", "nosuch=1"], "--set nosuch: not an ITMConfig field"),
     ("train", ["--set", "e_c"], "--set expects KEY=VALUE, got 'e_c'"),
     ("train", ["--preset", "huge"], "argument --preset: invalid choice: 'huge'"),
-    ("train", ["--config", "missing.yml"], "missing.yml: cannot read the config file"),
+    ("train", ["--config", "missing.yml"], "config file 'missing.yml' does not exist"),
     ("train", ["--config", "{bad}"], "itm.e_cc: not an ITMConfig field"),
     ("train", ["--config", "{tagged}"], "not a safe YAML file"),
     ("pretrain-upper", ["--episodes", "0"], "episodes must be a positive integer, got 0"),

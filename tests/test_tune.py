@@ -94,25 +94,27 @@ def test_every_knob_lands_in_a_valid_config(tiny_yaml):
 
 
 @pytest.mark.parametrize("text, match", [
-    ("itm:\n  e_cc: 3\n", r"itm\.e_cc: not an ITMConfig field"),
-    ("itm:\n  e_c: three\n", r"itm\.e_c: expected int, got str"),
-    ("itm:\n  use_imve: 1\n", r"itm\.use_imve: expected bool"),
-    ("itm:\n  e_c: true\n", r"itm\.e_c: expected int, got bool"),
-    ("itm:\n  truncation: {omega9: 1.0}\n", r"itm\.truncation\.omega9: not a TruncationConfig field"),
+    ("itm:\n  e_cc: 3\n", r"unknown key.*e_cc"),
+    ("itm:\n  e_c: three\n", r"e_c must be int, got str"),
+    ("itm:\n  use_imve: 1\n", r"use_imve must be bool"),
+    ("itm:\n  e_c: true\n", r"e_c must be int, got bool"),
+    ("itm:\n  truncation: {omega9: 1.0}\n", r"truncation: unknown key.*omega9"),
     ("itm:\n  truncation: {h_min: 15, h_max: 13}\n", r"h_min=15 must not exceed h_max=13"),
-    ("itm:\n  ensemble: {members: 3}\n", r"itm\.ensemble\.members: not an ensemble argument"),
-    ("itm:\n  preset: huge\n", r"itm\.preset: unknown preset 'huge'"),
+    ("itm:\n  ensemble: {members: 3}\n", r"ensemble: unknown key.*members"),
+    ("itm:\n  preset: huge\n", r"preset must be one of"),
     ("itm:\n  e_c: 0\n", r"ITMConfig\.e_c"),
-    ("other: {}\n", r"expected a top-level 'itm:' mapping"),
-    ("itm: {}\nextra: 1\n", r"\.extra: not a config section"),
-    ("itm: !!python/object/apply:os.system ['echo hi']\n", "not a safe YAML file"),
+    ("other: {}\n", r"unknown key.*other"),
+    ("itm: {}\nextra: 1\n", r"unknown key.*extra"),
+    ("itm: !!python/object/apply:os.system ['echo hi']\n", "not safe YAML"),
 ])
 def test_config_file_errors_name_the_field(tmp_path, text, match):
+    """tune's best.yml layout (an ``itm:`` mapping) goes through the same checks as any config file
+    (tests/test_config_file.py): each error names the file and the field."""
     path = tmp_path / "bad.yml"
     path.write_text(text)
     with pytest.raises(ValueError, match=match) as exc:
         read_config_file(path)
-    assert str(path) in str(exc.value)
+    assert str(exc.value).startswith(path.name)
 
 
 def test_a_diverging_trial_is_pruned_not_a_crash(tmp_path, tiny_yaml):
