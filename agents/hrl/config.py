@@ -33,8 +33,9 @@ class ITMConfig:
         (:class:`~swarm_gym.envs.hrl_vec.SwarmHRLVecEnv`); E_c counts the episodes of all of them.
         The upper layer updates once per batched decision step (every ``n_worlds`` decisions), the
         lower layer once per ``lower_train_freq`` lower steps of any world. 1: one world, as
-        Algorithm 1 is written. The default was chosen by measurement (docs/experiments.md,
-        "Batched cross-training").
+        Algorithm 1 is written. Default 8, by measurement (docs/experiments.md, "Batched
+        cross-training"): on the paper preset, 3 seeds x 100 instances, the same final win rate as
+        one world (paired difference 0.0 [-2.8, +2.8] points) in 2.6x less cross-training time.
     :param parallel_pretrain: run phases 1 and 2 at once, the upper pre-training in a second
         process (they share nothing; the layers are the same as in turn). Default on: on a 2-core
         machine the two take the time of the longer one (docs/performance.md, "Training time").
@@ -86,7 +87,7 @@ class ITMConfig:
     e_c: int = 60
     n_instances: int = 100
     lower_envs: int = 8
-    n_worlds: int = 1
+    n_worlds: int = 8
     parallel_pretrain: bool = True
     pretrain_upper: bool = True
     pretrain_lower: bool = True

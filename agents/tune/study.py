@@ -11,6 +11,7 @@ lock that the other workers wait for (:func:`budget_lock`).
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
@@ -51,6 +52,10 @@ def driver_url(url: str) -> str:
     return url
 
 
+#: what a worker sees when another one is creating Optuna's tables in the same database
+SCHEMA_RACE = ("already exists", "duplicate key", "UNIQUE constraint failed")
+
+
 def make_storage(url: str) -> optuna.storages.RDBStorage:
     """An RDB storage for ``url``; SQLite waits up to a minute for a lock another worker holds."""
     if "://" not in url:
@@ -59,12 +64,19 @@ def make_storage(url: str) -> optuna.storages.RDBStorage:
     kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else {}
     for attempt in range(SCHEMA_RETRIES + 1):
         try:
+            if url.startswith("sqlite:///"):     # one machine: its workers create the tables in turn
+                with open(url[len("sqlite:///"):] + ".lock", "a") as fh:
+                    fcntl.flock(fh, fcntl.LOCK_EX)
+                    try:
+                        return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
+                    finally:
+                        fcntl.flock(fh, fcntl.LOCK_UN)
             return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
         except Exception as exc:           # a driver's own error class (psycopg2, sqlite3, SQLAlchemy)
             text = " ".join(str(exc).split())
             # workers starting together on a new database race to create Optuna's tables: the
             # loser sees them half made; they are there once the winner's transaction ends
-            if attempt < SCHEMA_RETRIES and ("already exists" in text or "duplicate key" in text):
+            if attempt < SCHEMA_RETRIES and any(m in text for m in SCHEMA_RACE):
                 time.sleep(0.5 * (attempt + 1))
                 continue
             raise ValueError(f"--storage {redact(url)}: cannot open the study's database: {text[:300]}") from exc
@@ -113,8 +125,6 @@ def budget_lock(study: optuna.Study, url: str, storage: optuna.storages.RDBStora
     machine), a PostgreSQL advisory lock keyed by the study's id; other databases: none, so two
     workers that count at the same instant may both start the study's last trial."""
     if url.startswith("sqlite:///"):
-        import fcntl
-
         with open(url[len("sqlite:///"):] + ".lock", "a") as fh:
             fcntl.flock(fh, fcntl.LOCK_EX)
             try:
