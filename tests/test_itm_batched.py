@@ -121,3 +121,11 @@ def test_parallel_pretraining_gives_the_sequential_layers(tmp_path) -> None:
         assert a.keys() == b.keys()
         for name in a:
             assert th.equal(a[name], b[name]), name
+
+
+def test_batched_cross_training_reaches_e_c_with_more_worlds_than_episodes(tmp_path) -> None:
+    """E_c smaller than the number of worlds: the decision budget given to learn() covers whole
+    episodes of every world, so the run still ends at E_c episodes (it used to stop at 0)."""
+    run = train_itm("V10", preset="quick", out=tmp_path, ablation="ITM/UL&LL", e_c=2, n_worlds=8,
+                    checkpoint_every=1, overrides={"max_steps": 40})
+    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2

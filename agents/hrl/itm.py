@@ -290,9 +290,12 @@ class ITMRun:
         remaining = target - self.state["cross_episodes"]
         if remaining > 0:
             cross_cb = CrossTrainingCallback(self, target)
-            # an upper bound on upper steps (decisions); the callback stops at E_c episodes
+            # an upper bound on upper steps (decisions, over all worlds); the callback stops at E_c
+            # episodes: each world ends an episode within `per_episode` decisions, so
+            # ceil(remaining / B) episodes of every world suffice
             sc = resolve(cfg.scenario, **cfg.overrides)
-            budget = remaining * (sc.max_steps // int(cfg.truncation.get("h_min", 1)) + 2) * sc.n_pursuers
+            per_episode = (sc.max_steps // int(cfg.truncation.get("h_min", 1)) + 2) * sc.n_pursuers
+            budget = per_episode * cfg.n_worlds * -(-remaining // cfg.n_worlds)
             self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), progress_bar=self.progress_bar,
                              reset_num_timesteps=not resume)
         self.checkpoint()
