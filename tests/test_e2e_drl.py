@@ -54,12 +54,15 @@ def test_env_rewards_r_int_towards_the_nearest_evader() -> None:
 
 
 def test_budget_counts_the_world_steps_of_each_phase() -> None:
-    cfg = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50,
+    cfg = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50, n_worlds=1,
                       overrides={"max_steps": 100})
     # upper: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 600 warm-start steps)
     assert itm_env_steps(cfg) == {"upper": 500, "lower": 3200, "cross": 300, "total": 4000}
-    no_pre = make_config("quick", "ITM/UL&LL", e_c=3, overrides={"max_steps": 100})
+    no_pre = make_config("quick", "ITM/UL&LL", e_c=3, n_worlds=1, overrides={"max_steps": 100})
     assert itm_env_steps(no_pre) == {"upper": 0, "lower": 0, "cross": 300, "total": 300}
+    # batched cross-training: E_c episodes plus the other 7 worlds' episodes under way at the end
+    batched = make_config("quick", "ITM/UL&LL", e_c=3, n_worlds=8, overrides={"max_steps": 100})
+    assert itm_env_steps(batched)["cross"] == (3 + 7) * 100
     cold = make_config("quick", e_pl=2, lower_envs=4, lower_warm_start=None, overrides={"max_steps": 100})
     assert itm_env_steps(cold)["lower"] == 800
     with pytest.raises(ValueError, match="ITMConfig"):

@@ -10,8 +10,10 @@ from agents.hrl.itm import ITMRun, train_itm
 from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
 
+# one world: two short episodes of 8 worlds would end before the ensemble trains (batched runs:
+# tests/test_itm_batched.py)
 TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
-            overrides=dict(max_steps=40),
+            n_worlds=1, overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
             ensemble=dict(n_members=3, hidden_sizes=(16, 16)))
