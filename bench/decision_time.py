@@ -44,7 +44,8 @@ import numpy as np
 
 from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
 from agents.evaluation.scripted import SCRIPTED
-from agents.hrl.policy import HierarchicalPolicy, SwarmPolicy, ensemble_h_fn
+from agents.hrl.episode import SwarmPolicy
+from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 from bench._common import environment_lines, markdown_table, set_threads, write_result
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.scenario import ScenarioConfig, preset
