@@ -17,7 +17,9 @@ import argparse
 import json
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,28 +50,30 @@ def cross_trained(root: Path, pre: Path, seed: int, n_worlds: int, scenario: str
     return run_dir
 
 
-def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
-    """(n,) 1 where UQ-HRL of the run won instance k (cached in the run folder)."""
-    from agents.cli.main import uq_hrl_policy
+def cached_wins(cache: Path, policy: Callable[[], Any], scenario: str, n_instances: int) -> np.ndarray:
+    """(n,) 1 where ``policy()`` won instance k, evaluated once and cached in ``cache``."""
     from agents.evaluation.evaluate import evaluate
 
-    cache = run_dir / f"wins_{scenario}_{n_instances}.json"
     if not cache.exists():
-        result = evaluate(uq_hrl_policy(run_dir), scenario, n_instances)
-        atomic_write_text(cache, json.dumps((result.outcome == 1).astype(int).tolist()))
+        won = evaluate(policy(), scenario, n_instances).outcome == 1
+        atomic_write_text(cache, json.dumps(won.astype(int).tolist()))
     return np.array(json.loads(cache.read_text()), dtype=float)
+
+
+def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
+    """UQ-HRL of a cross-trained run (as ``make demo`` plays it)."""
+    from agents.cli.main import uq_hrl_policy
+
+    return cached_wins(run_dir / f"wins_{scenario}_{n_instances}.json", lambda: uq_hrl_policy(run_dir),
+                       scenario, n_instances)
 
 
 def pretrained_wins(pre: Path, scenario: str, n_instances: int) -> np.ndarray:
-    """(n,) wins of the seed's pre-trained pair before cross-training (H = 16; cached)."""
-    from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
+    """The seed's pre-trained pair before cross-training (H = 16)."""
+    from agents.evaluation.evaluate import hierarchical_from_paths
 
-    cache = pre / f"wins_{scenario}_{n_instances}.json"
-    if not cache.exists():
-        policy = hierarchical_from_paths(pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip", 16)
-        won = evaluate(policy, scenario, n_instances).outcome == 1
-        atomic_write_text(cache, json.dumps(won.astype(int).tolist()))
-    return np.array(json.loads(cache.read_text()), dtype=float)
+    return cached_wins(pre / f"wins_{scenario}_{n_instances}.json", lambda: hierarchical_from_paths(
+        pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip", 16), scenario, n_instances)
 
 
 def paired(diff: np.ndarray) -> tuple[float, float, float]:

@@ -79,9 +79,10 @@ def film_episode(policy: Any = None, scenario: str = DEMO_SCENARIO, seed: int = 
     :return: the frames (every ``frame_every``-th step, the last held for a second), the
         per-step snapshots and the scenario.
     """
+    from agents.evaluation.figures import episode_steps
     from agents.evaluation.scripted import greedy_pursuit_policy
     from swarm_gym import render
-    from swarm_gym.engine import ONGOING, SwarmEngine
+    from swarm_gym.engine import ONGOING
     from swarm_gym.scenario import preset
     from swarm_gym.validation import check_int
 
@@ -89,26 +90,21 @@ def film_episode(policy: Any = None, scenario: str = DEMO_SCENARIO, seed: int = 
     check_int("--seed", seed, minimum=0)
     policy = greedy_pursuit_policy() if policy is None else policy
     cfg = preset(scenario)
-    engine = SwarmEngine(cfg, n_worlds=1)
-    engine.seed([seed])
-    engine.reset()
-    policy.reset(engine)
-    vel, alloc = policy.step(engine)
-    history = [render.snapshot(engine, 0, alloc)]
-    frames = [render.render_frame(engine, 0, alloc, size=size)]
+    history: list[dict[str, Any]] = []
+    frames: list[np.ndarray] = []
     trail_len = 60
     from tqdm.auto import tqdm
 
     with tqdm(total=cfg.max_steps, desc="episode", unit="step", disable=not progress) as bar:
-        while engine.outcome[0] == ONGOING:
-            engine.step(vel)
-            bar.update(1)
+        for engine, alloc in episode_steps(policy, cfg, seed):
             history.append(render.snapshot(engine, 0, alloc))
+            if len(history) == 1:                          # the start
+                frames.append(render.render_frame(engine, 0, alloc, size=size))
+                continue
+            bar.update(1)
             if len(history) % frame_every == 0 or engine.outcome[0] != ONGOING:
                 trails = render.trails_from_history(history, trail_len)
                 frames.append(render.render_frame(engine, 0, alloc, trails=trails, size=size))
-            if engine.outcome[0] == ONGOING:
-                vel, alloc = policy.step(engine)
     frames.extend([frames[-1]] * int(fps))                     # hold the last frame for a second
     return frames, history, cfg
 

@@ -6,13 +6,14 @@
 - :func:`write_gif` writes frames (from :func:`swarm_gym.render.render_frame`) as an animated GIF
   (Pillow), atomically; :func:`write_mp4` as an H.264 MP4 (the ffmpeg of ``imageio-ffmpeg``).
 
-Histories are lists of :func:`swarm_gym.render.snapshot` dicts.
+Histories are lists of :func:`swarm_gym.render.snapshot` dicts; :func:`episode_steps` plays the
+episode they are taken from.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,25 @@ from swarm_gym.render import (
     polylines,
 )
 from swarm_gym.scenario import ScenarioConfig
+
+
+def episode_steps(policy: Any, config: ScenarioConfig, seed: int) -> Iterator[tuple[Any, np.ndarray]]:
+    """Play one episode of ``policy`` (``reset(engine)``, ``step(engine) -> (velocities,
+    allocation)``) on instance ``seed`` in a one-world engine; yield ``(engine, allocation)`` after
+    the reset and after every step, the allocation being the one the pursuers followed."""
+    from swarm_gym.engine import ONGOING, SwarmEngine
+
+    engine = SwarmEngine(config, n_worlds=1)
+    engine.seed([seed])
+    engine.reset()
+    policy.reset(engine)
+    vel, alloc = policy.step(engine)
+    yield engine, alloc
+    while engine.outcome[0] == ONGOING:
+        engine.step(vel)
+        yield engine, alloc
+        if engine.outcome[0] == ONGOING:
+            vel, alloc = policy.step(engine)
 
 
 def _window_bounds(n: int, panels: int | Sequence[int]) -> list[tuple[int, int]]:

@@ -16,6 +16,12 @@ if TYPE_CHECKING:
     from agents.hrl.itm import ITMRun
 
 
+def decisions_per_episode(max_steps: int, n_pursuers: int, h_min: int) -> int:
+    """An upper bound on one world's upper decisions in an episode: at most ``T_l // h_min + 2``
+    rounds of at most I decisions."""
+    return (max_steps // max(1, h_min) + 2) * n_pursuers
+
+
 def cross_buffer_sizes(e_c: int, n_worlds: int, max_steps: int, n_pursuers: int, h_min: int,
                        lower_cap: int = 100_000, upper_cap: int = 50_000) -> tuple[int, int]:
     """Replay capacities that hold every transition of a cross-training run (so nothing is ever
@@ -27,8 +33,7 @@ def cross_buffer_sizes(e_c: int, n_worlds: int, max_steps: int, n_pursuers: int,
     the per-world share gets two episodes and a factor 2 of slack, since worlds finish unevenly.
     """
     lower = min(lower_cap, (e_c + 2 * n_worlds) * max_steps)
-    per_episode = (max_steps // max(1, h_min) + 2) * n_pursuers
-    per_world = 2 * (-(-e_c // n_worlds) + 2) * per_episode
+    per_world = 2 * (-(-e_c // n_worlds) + 2) * decisions_per_episode(max_steps, n_pursuers, h_min)
     return int(lower), int(min(upper_cap, per_world * n_worlds))
 
 

@@ -43,7 +43,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
-from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer, cross_buffer_sizes
+from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer, cross_buffer_sizes, decisions_per_episode
 from agents.hrl.interrupt import stop_requested
 from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.lower import MADDPG
@@ -294,7 +294,7 @@ class ITMRun:
             # episodes: each world ends an episode within `per_episode` decisions, so
             # ceil(remaining / B) episodes of every world suffice
             sc = resolve(cfg.scenario, **cfg.overrides)
-            per_episode = (sc.max_steps // int(cfg.truncation.get("h_min", 1)) + 2) * sc.n_pursuers
+            per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, int(cfg.truncation.get("h_min", 1)))
             budget = per_episode * cfg.n_worlds * -(-remaining // cfg.n_worlds)
             self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), progress_bar=self.progress_bar,
                              reset_num_timesteps=not resume)

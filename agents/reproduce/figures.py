@@ -8,13 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from agents.common import plots
-from agents.evaluation.figures import trajectory_figure
+from agents.evaluation.figures import episode_steps, trajectory_figure
 from agents.reproduce.common import Context
 from agents.reproduce.report import aggregate, write_table
 from agents.reproduce.tasks import trained_hrl
 from swarm_gym import render
 from swarm_gym.constants import EVAL_SEED
-from swarm_gym.engine import ONGOING, SwarmEngine
 from swarm_gym.io import atomic_write_text
 
 
@@ -24,18 +23,8 @@ def fig6(ctx: Context) -> list[Path]:
     trained = ctx.train(["V10"], ablations=("none",))
     run = trained[("V10", "none", ctx.seeds[0])]["run"]
     policy = trained_hrl(run)
-    cfg = ctx.budget.scenario("V10")
-    engine = SwarmEngine(cfg, n_worlds=1)
-    engine.seed([EVAL_SEED])
-    engine.reset()
-    policy.reset(engine)
-    vel, alloc = policy.step(engine)
-    history = [render.snapshot(engine, 0, alloc)]
-    while engine.outcome[0] == ONGOING:
-        engine.step(vel)
-        history.append(render.snapshot(engine, 0, alloc))
-        if engine.outcome[0] == ONGOING:
-            vel, alloc = policy.step(engine)
+    history = [render.snapshot(engine, 0, alloc)
+               for engine, alloc in episode_steps(policy, ctx.budget.scenario("V10"), EVAL_SEED)]
     png = trajectory_figure(history, ctx.out / "fig6.png", panels=4,
                             title=f"Fig. 6: UQ-HRL (seed {ctx.seeds[0]}) on V10, instance seed {EVAL_SEED}")
     last = history[-1]
