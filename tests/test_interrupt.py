@@ -9,10 +9,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+import torch as th
 import yaml
 
-from agents.hrl.interrupt import INTERRUPTED_EXIT, request_stop, stop_on_signal, stop_requested
+from agents.common.interrupt import INTERRUPTED_EXIT, request_stop, stop_on_signal, stop_requested
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
 
@@ -20,8 +22,9 @@ E_C = 4
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
 
-def _fields():
-    return {**json.loads(json.dumps(TINY)), "e_c": E_C}          # tuples as lists, as YAML gives them
+def _fields(**more):
+    # tuples as lists, as YAML gives them; a lower batch that the cross-training reaches
+    return {**json.loads(json.dumps(TINY)), "e_c": E_C, "lower_batch_size": 32, **more}
 
 
 def _train(*args):
@@ -51,12 +54,15 @@ def test_stop_flag_is_only_set_inside_the_block():
 
 
 @pytest.mark.slow
-def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
+@pytest.mark.parametrize("n_worlds", [1, 3])
+def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):
     from agents.hrl.itm import train_itm
     from agents.hrl.model_files import load_layer
+    from tests.test_resume_exact import _buffers, _params
 
+    fields = _fields(n_worlds=n_worlds)
     cfg = tmp_path / "tiny.yml"
-    cfg.write_text(yaml.safe_dump(_fields()))
+    cfg.write_text(yaml.safe_dump(fields))
     out = tmp_path / "run"
     proc = subprocess.Popen(_train("--config", cfg, "--out", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=ENV)
@@ -69,7 +75,7 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
     assert "Traceback" not in err and "continue with --resume" in err
     state = json.loads((out / "state.json").read_text())
     k = state["cross_episodes"]
-    assert state["phase"] == "cross" and 1 <= k < E_C
+    assert state["phase"] == "cross" and 1 <= k < E_C and state["resume_sha256"]   # an exact-resume checkpoint
     assert sorted(p.name for p in out.rglob(".*")) == []                       # no temporary files
     for kind in ("upper", "lower"):                                            # the checkpoint loads
         assert load_layer(out / "cross" / f"{kind}.zip", kind).num_timesteps > 0
@@ -81,18 +87,23 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path):
     assert final["phase"] == "done" and final["cross_episodes"] == E_C
 
     # an uninterrupted run of the same configuration: the same counters (episodes, upper decisions,
-    # lower steps, replay-buffer sizes) and the same TensorBoard steps. The buffers' contents differ:
-    # the resumed run draws its next instance and noise afresh (README, "Guarantees").
+    # lower steps), the same replay buffers and models, the same TensorBoard steps
     ref_out = tmp_path / "ref"
-    ref = train_itm("V10", "quick", seed=3, out=ref_out, **_fields()).state
+    ref = train_itm("V10", "quick", seed=3, out=ref_out, **fields).state
     drop = ("wall_seconds", "buffer_sha256")
     assert {a: b for a, b in final.items() if a not in drop} == {a: b for a, b in ref.items() if a not in drop}
-    sizes = []
-    for p in (out, ref_out):                        # our own runs' buffers, read as the resume reads them
-        model = load_layer(p / "cross" / "upper.zip", "upper")
-        model.load_replay_buffer(p / "cross" / "upper_buffer.pkl")
-        sizes.append(model.replay_buffer.size())
-    assert sizes[0] == sizes[1] == final["upper_timesteps"]          # every counted step is in the buffer
+    for kind in ("upper", "lower"):                 # our own runs' files, read as the resume reads them
+        models = [load_layer(p / f"{kind}.zip", kind) for p in (out, ref_out)]
+        for model, p in zip(models, (out, ref_out), strict=True):
+            model.load_replay_buffer(p / "cross" / f"{kind}_buffer.pkl")
+        a, b = _buffers(models[0]), _buffers(models[1])
+        assert a.keys() == b.keys() and int(a["pos"][0]) > 0
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{kind} replay buffer {key}")
+        pa, pb = _params(models[0]), _params(models[1])
+        assert pa.keys() == pb.keys() and all(th.equal(pa[k], pb[k]) for k in pa), kind
+        if kind == "upper":                                      # every counted decision is in the buffer
+            assert models[0].replay_buffer.size() * n_worlds == final["upper_timesteps"]
     steps = {p: [s for s, _ in tensorboard_scalars(p / "tb" / "cross")["hrl/episode_return"]] for p in (out, ref_out)}
     assert len(steps[out]) == E_C and steps[out] == steps[ref_out]
 
