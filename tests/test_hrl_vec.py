@@ -27,11 +27,17 @@ def assert_same_info(a: dict, b: dict, where: str) -> None:
                                           err_msg=where)
 
 
-@pytest.mark.parametrize("n_envs, hs", [(1, [16]), (3, [16, 5, 9])])
-def test_batched_options_equal_single_envs(n_envs: int, hs: list[int]) -> None:
+EQ22 = {"outcome_reward": 2.0, "path_weight": 0.5}
+#: the outcome reward of cross-training: captures minus arrivals, options that end on a lost target
+OUTCOME = {"outcome_reward": 5.0, "path_weight": 0.0, "allo_weight": 0.0, "arrival_penalty": 1.0, "end_on_loss": True}
+
+
+@pytest.mark.parametrize("n_envs, hs, reward", [(1, [16], EQ22), (3, [16, 5, 9], EQ22), (1, [16], OUTCOME),
+                                                (3, [16, 5, 9], OUTCOME)])
+def test_batched_options_equal_single_envs(n_envs: int, hs: list[int], reward: dict) -> None:
     """Same seeds, same actions, per-world H: equal observations, rewards, dones and infos,
     through options, captures, episode ends and auto-resets."""
-    kwargs = {"scenario": "V10", "max_steps": 90, "outcome_reward": 2.0, "path_weight": 0.5}
+    kwargs = {"scenario": "V10", "max_steps": 90, **reward}
     batched = SwarmHRLVecEnv(n_envs, lower_policy=LeadPursuit(), seed=7, **kwargs)
     singles = DummyVecEnv([lambda: SwarmHRLEnv(lower_policy=LeadPursuit(), **kwargs) for _ in range(n_envs)])
     singles.seed(7)

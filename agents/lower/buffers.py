@@ -16,7 +16,10 @@ With ``n_steps > 1`` (ours, not in the paper; n-step returns as in SB3's ``NStep
 a sample at step t carries, per agent i, ``sum_{k<m} gamma^k R^i_{t+k}`` and the bootstrap
 discount ``gamma^m`` (0 after a termination or once agent i is frozen), with
 ``m = min(n, steps to the end of the episode, steps written after t)``, and the next observation
-of step t + m - 1. A time-limit truncation ends the sum and still bootstraps.
+of step t + m - 1. A time-limit truncation ends the sum and still bootstraps. Rows written by
+:meth:`MultiAgentReplayBuffer.add_rows` for the batched options wrapper, where the worlds that step
+differ from call to call, are linked to the same world's next row, and their n-step sums follow
+the links instead of the row order (cross-training keeps the pre-training's n-step returns).
 """
 
 from __future__ import annotations
@@ -114,6 +117,14 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.next_active = np.zeros(shape, dtype=np.float32)
         # agents in play at the start of the next transition, per env (tracked across add calls)
         self._current_active = np.ones((self.n_envs, self.n_agents), dtype=bool)
+        # add_rows: each row's link to its world's next row, valid while that row's write stamp matches
+        self.linked = False
+        self.next_row = np.full(self.buffer_size, -1, dtype=np.int64)
+        self.next_stamp = np.zeros(self.buffer_size, dtype=np.int64)
+        self.row_stamp = np.zeros(self.buffer_size, dtype=np.int64)
+        self._writes = 0
+        self._world_row = np.full(0, -1, dtype=np.int64)
+        self._world_stamp = np.zeros(0, dtype=np.int64)
 
     def reset_active(self, envs: np.ndarray | None = None) -> None:
         """Mark every agent in play (call when the envs were reset outside of an auto-reset)."""
@@ -165,21 +176,25 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         super().add(obs, next_obs, action, reward, done, infos)
 
     def add_rows(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, agent_rewards: np.ndarray,
-                 active: np.ndarray, next_active: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> None:
+                 active: np.ndarray, next_active: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                 worlds: np.ndarray | None = None) -> None:
         """Store W transitions of W different worlds as W consecutive rows of a one-env buffer.
 
         For the batched options wrapper, where a different subset of worlds steps each time: the
         activity masks are given (``active`` before the step, ``next_active`` after it) instead of
-        being tracked across calls. One-step samples only (n-step sums would run across worlds).
-        Row for row the same as :meth:`add` with one env, ``reward = agent_rewards.sum()``,
-        ``done = terminated | truncated`` and ``TimeLimit.truncated = truncated & ~terminated``.
+        being tracked across calls. Row for row the same as :meth:`add` with one env,
+        ``reward = agent_rewards.sum()``, ``done = terminated | truncated`` and
+        ``TimeLimit.truncated = truncated & ~terminated``. With ``worlds`` each row is linked to its
+        world's previous row, and n-step samples follow those links (module docstring); without
+        it only one-step samples are possible.
 
         :param obs, next_obs: (W, I, obs_dim). :param action: (W, I, act_dim).
         :param agent_rewards, active, next_active: (W, I). :param terminated, truncated: (W,).
+        :param worlds: (W,) int, the world of each row (distinct).
         """
-        if self.n_envs != 1 or self.n_steps != 1:
-            raise ValueError(f"add_rows needs a one-env, one-step buffer, got n_envs={self.n_envs}, "
-                             f"n_steps={self.n_steps}")
+        if self.n_envs != 1 or (self.n_steps != 1 and worlds is None):
+            raise ValueError(f"add_rows needs a one-env buffer, and the rows' worlds for n-step returns; got "
+                             f"n_envs={self.n_envs}, n_steps={self.n_steps}, worlds={worlds}")
         w = len(obs)
         if w > self.buffer_size:
             raise ValueError(f"add_rows: {w} rows do not fit a buffer of {self.buffer_size}")
@@ -198,8 +213,28 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.agent_rewards[rows, 0] = r.astype(np.float32) * act
         self.active[rows, 0] = act
         self.next_active[rows, 0] = np.asarray(next_active, dtype=bool).reshape(w, self.n_agents) & act
+        if worlds is not None:
+            self._link(rows, np.asarray(worlds, dtype=np.int64).reshape(w), term | trunc)
         self.full = self.full or self.pos + w >= self.buffer_size
         self.pos = int((self.pos + w) % self.buffer_size)
+
+    def _link(self, rows: np.ndarray, worlds: np.ndarray, done: np.ndarray) -> None:
+        """Link each world's previous row to its new one (unless the previous one ended an episode)."""
+        stamps = self._writes + 1 + np.arange(len(rows))
+        self._writes += len(rows)
+        self.row_stamp[rows] = stamps
+        self.next_row[rows] = -1
+        if worlds.size and worlds.max() >= self._world_row.size:
+            grow = worlds.max() + 1 - self._world_row.size
+            self._world_row = np.concatenate([self._world_row, np.full(grow, -1, dtype=np.int64)])
+            self._world_stamp = np.concatenate([self._world_stamp, np.zeros(grow, dtype=np.int64)])
+        prev = self._world_row[worlds]
+        ok = (prev >= 0) & (self.row_stamp[np.maximum(prev, 0)] == self._world_stamp[worlds])
+        self.next_row[prev[ok]] = rows[ok]
+        self.next_stamp[prev[ok]] = stamps[ok]
+        self._world_row[worlds] = np.where(done, -1, rows)
+        self._world_stamp[worlds] = stamps
+        self.linked = True
 
     def to_torch(self, array: np.ndarray, copy: bool = False) -> th.Tensor:
         """A tensor on the buffer's device; on the CPU without a copy by default: every sampled array
@@ -209,6 +244,8 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
         # SB3 draws from the global generator seeded by set_random_seed
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
+        if self.n_steps > 1 and self.linked:
+            return self._get_linked_n_step_samples(batch_inds, env)
         if self.n_steps > 1:
             return self._get_n_step_samples(batch_inds, env_indices, env)
         obs = self._normalize_obs(self.observations[batch_inds, env_indices], env)
@@ -227,7 +264,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     def _get_n_step_samples(self, batch_inds: np.ndarray, env_indices: np.ndarray,
                             env: VecNormalize | None) -> MultiAgentReplayBufferSamples:
         """n-step samples (see the module docstring), vectorized over (B, n)."""
-        b, n = len(batch_inds), self.n_steps
+        n = self.n_steps
         steps = np.arange(n)
         idx = (batch_inds[:, None] + steps) % self.buffer_size                     # (B, n)
         e = env_indices[:, None]
@@ -237,6 +274,30 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         # step k belongs to the sum while no earlier step of it ended the episode
         done_before = (np.cumsum(done, axis=1) - done) > 0
         included = (steps < written[:, None]) & ~done_before                       # (B, n), column 0 always
+        return self._n_step_batch(batch_inds, env_indices, idx, included, env)
+
+    def _get_linked_n_step_samples(self, batch_inds: np.ndarray, env: VecNormalize | None
+                                   ) -> MultiAgentReplayBufferSamples:
+        """n-step samples of linked rows (:meth:`add_rows` with ``worlds``): step k of a sum is the
+        row its step k - 1 links to, while the link is current and no earlier step ended the episode."""
+        b, n = len(batch_inds), self.n_steps
+        idx = np.empty((b, n), dtype=np.int64)
+        included = np.zeros((b, n), dtype=bool)
+        idx[:, 0], included[:, 0] = batch_inds, True
+        for k in range(1, n):                                                      # over the n steps
+            p = idx[:, k - 1]
+            nxt = self.next_row[p]
+            good = (included[:, k - 1] & (nxt >= 0) & (self.row_stamp[np.maximum(nxt, 0)] == self.next_stamp[p])
+                    & (self.dones[p, 0] == 0))
+            idx[:, k], included[:, k] = np.where(good, nxt, p), good
+        return self._n_step_batch(batch_inds, np.zeros(b, dtype=np.int64), idx, included, env)
+
+    def _n_step_batch(self, batch_inds: np.ndarray, env_indices: np.ndarray, idx: np.ndarray, included: np.ndarray,
+                      env: VecNormalize | None) -> MultiAgentReplayBufferSamples:
+        """The n-step sums of the rows ``idx`` (B, n) where ``included`` (column 0 always)."""
+        b, n = idx.shape
+        steps = np.arange(n)
+        e = env_indices[:, None]
         length = included.sum(axis=1)                                              # m >= 1
         last = idx[np.arange(b), length - 1]
         weights = (self.gamma ** steps) * included                                 # (B, n)

@@ -40,12 +40,23 @@ class OptionDictReplayBuffer(DictReplayBuffer):
         self.gamma = float(gamma)
         self.h_ref = float(h_ref)
         self.discounts = np.ones((self.buffer_size, self.n_envs), dtype=np.float32)
+        self._log_discount_sum = 0.0     # over the stored rows: the running sum behind decision_discount()
 
     def add(self, obs: dict[str, np.ndarray], next_obs: dict[str, np.ndarray], action: np.ndarray,
             reward: np.ndarray, done: np.ndarray, infos: list[dict[str, Any]]) -> None:
         k = np.array([float(info.get("option_steps", 0)) for info in infos], dtype=np.float64)
-        self.discounts[self.pos] = (self.gamma ** (k / self.h_ref)).astype(np.float32)
+        new = (self.gamma ** (k / self.h_ref)).astype(np.float32)
+        if self.full:                    # the row being overwritten leaves the sum
+            self._log_discount_sum -= float(np.log(self.discounts[self.pos].astype(np.float64)).sum())
+        self._log_discount_sum += float(np.log(new.astype(np.float64)).sum())
+        self.discounts[self.pos] = new
         super().add(obs, next_obs, action, reward, done, infos)
+
+    def decision_discount(self) -> float:
+        """The geometric mean of the stored discounts: the one per-decision discount whose product
+        over the stored decisions equals theirs (``gamma`` while the buffer is empty)."""
+        n = (self.buffer_size if self.full else self.pos) * self.n_envs
+        return self.gamma if n == 0 else float(np.exp(self._log_discount_sum / n))
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> DictReplayBufferSamples:
         # SB3 draws the env index of each sample inside _get_samples; replay that same draw to read

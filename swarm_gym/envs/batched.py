@@ -18,6 +18,26 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from swarm_gym.envs.lower import LowerCore
 
+#: the bit generators a saved generator state may name
+BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+
+
+def generator_from_state(state: dict[str, Any]) -> np.random.Generator:
+    """A numpy Generator in the state ``generator.bit_generator.state`` gave (a JSON-able dict)."""
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in BIT_GENERATORS:
+        raise ValueError(f"generator state: bit_generator must be one of {BIT_GENERATORS}, got {name!r}")
+    bit = getattr(np.random, name)()
+    bit.state = state
+    return np.random.Generator(bit)
+
+
+def check_like(name: str, value: np.ndarray, current: np.ndarray) -> None:
+    """ValueError naming ``name`` unless ``value`` has ``current``'s shape and dtype."""
+    value = np.asarray(value)
+    if value.shape != current.shape or value.dtype != current.dtype:
+        raise ValueError(f"{name}: expected {current.dtype} {current.shape}, got {value.dtype} {value.shape}")
+
 
 class BatchedVecEnv(VecEnv):
     """A VecEnv over the B worlds of ``core``.
@@ -68,6 +88,40 @@ class BatchedVecEnv(VecEnv):
         for b in worlds.tolist():           # one draw per world reset, worlds in index order
             self.engine.rngs[b] = np.random.default_rng(self.instance_seeds[int(self._pool_rng.integers(
                 len(self.instance_seeds)))])
+
+    # --- the worlds' state between two steps, for an exact resume (agents.hrl.resume) ---------
+    def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """(arrays, JSON-able rest): everything the worlds' next steps depend on, between two steps:
+        the engine's arrays, the lower core's allocation schedule and every generator's state."""
+        eng, core = self.engine, self.core
+        arrays = {f"engine.{k}": v for k, v in eng.state_dict().items()}
+        arrays["engine.o_schedule"] = eng.o_schedule.copy()
+        arrays["core.allocation"], arrays["core.since_alloc"] = core.allocation.copy(), core.since_alloc.copy()
+        if core._nearest is not None:
+            arrays["core.nearest_nn"], arrays["core.nearest_no"] = (a.copy() for a in core._nearest)
+        rest = {"world_rngs": [g.bit_generator.state for g in eng.rngs], "pool_rng": self._pool_rng.bit_generator.state,
+                "interaction_step": int(core.interaction_step)}
+        return arrays, rest
+
+    def set_state(self, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> None:
+        """Put the worlds back in the state :meth:`get_state` returned (no reset follows: a pending
+        ``seed`` is dropped). ValueError naming the entry for an array of another shape or dtype."""
+        eng, core = self.engine, self.core
+        for key, value in arrays.items():
+            owner, _, name = key.partition(".")
+            if owner not in ("engine", "core") or name.startswith("nearest_"):
+                continue            # a subclass's entry
+            current = getattr(eng if owner == "engine" else core, name)
+            check_like(key, value, current)
+            setattr(eng if owner == "engine" else core, name, np.array(value, dtype=current.dtype))
+        nearest = [arrays.get(f"core.nearest_{k}") for k in ("nn", "no")]
+        core._nearest = None if nearest[0] is None else (np.array(nearest[0]), np.array(nearest[1]))
+        if len(rest["world_rngs"]) != eng.n_worlds:
+            raise ValueError(f"world_rngs: {len(rest['world_rngs'])} generator states for {eng.n_worlds} worlds")
+        eng.rngs = [generator_from_state(st) for st in rest["world_rngs"]]
+        self._pool_rng = generator_from_state(rest["pool_rng"])
+        core.set_interaction_step(int(rest["interaction_step"]))
+        self._seed = None
 
     def close(self) -> None:
         return None

@@ -32,6 +32,13 @@ LowerPolicy = Callable[[np.ndarray], np.ndarray]
 LowerHook = Callable[[dict[str, Any]], None]
 
 
+def target_lost(engine: Any, allocation: np.ndarray) -> np.ndarray:
+    """(B,) bool: an active pursuer of the world is allocated to an evader no longer in play."""
+    alloc = np.asarray(allocation)
+    live = np.take_along_axis(engine.e_active, np.maximum(alloc, 0), axis=1)
+    return ((alloc >= 0) & ~live & engine.p_active).any(axis=1)
+
+
 def call_lower_policy(policy: Any, obs: np.ndarray) -> np.ndarray:
     """Actions of a lower policy: an object with SB3's ``predict`` or a callable ``obs -> action``."""
     if hasattr(policy, "predict"):
@@ -58,6 +65,14 @@ class SwarmHRLEnv(AllocationEnv):
     :param outcome_reward: paid at the episode's last decision, ``+outcome_reward`` when the
         pursuers win and ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has
         no outcome term; ours).
+    :param allo_weight: factor on eq. 22's ``H r_allo`` term and on the r_allo of a round's
+        earlier decisions (1: the paper's). Ours: positive per-round terms pay for a longer
+        episode (docs/experiments.md, "the eq. 22 incentives").
+    :param arrival_penalty: subtracted per evader that reaches the target during an option (0:
+        the paper's). Ours: with ``path_weight = allo_weight = 0`` a round earns its captures minus
+        its arrivals, and an episode's sum no longer grows with its length.
+    :param end_on_loss: an option also ends after the step in which an allocated evader left play,
+        so the upper layer re-allocates (the evaluation's ``refresh_on_loss``; ours).
     :param overrides: ScenarioConfig fields.
     """
 
@@ -66,10 +81,14 @@ class SwarmHRLEnv(AllocationEnv):
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
                  interaction_step: int | None = None, lower_step_callback: LowerHook | None = None,
                  ability_obs: bool = False, render_mode: str | None = None, path_weight: float = 1.0,
-                 outcome_reward: float = 0.0, **overrides: Any) -> None:
+                 outcome_reward: float = 0.0, allo_weight: float = 1.0, arrival_penalty: float = 0.0,
+                 end_on_loss: bool = False, **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
+        self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
+        self.arrival_penalty = check_number("arrival_penalty", arrival_penalty, minimum=0)
+        self.end_on_loss = bool(end_on_loss)
         self._init_allocation(self.config, render_mode)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
@@ -121,10 +140,13 @@ class SwarmHRLEnv(AllocationEnv):
     def run_option(self, h: int) -> tuple[float, int, int, bool, bool]:
         """Run the lower policy for up to h steps with the current allocation.
 
-        :return: (sum of team path rewards, captures, steps run, terminated, truncated).
+        With ``end_on_loss`` the option also ends after the step in which an allocated evader left
+        play (captured or arrived).
+
+        :return: (sum of team path rewards, captures, arrivals, steps run, terminated, truncated).
         """
         core = self.core
-        path_sum, captures, steps = 0.0, 0, 0
+        path_sum, captures, arrivals, steps = 0.0, 0, 0, 0
         terminated = truncated = False
         obs = core.observe()[0]
         for _ in range(h):
@@ -135,6 +157,7 @@ class SwarmHRLEnv(AllocationEnv):
             steps += 1
             path_sum += float(r[0].sum())
             captures += int(events.new_captures[0].sum())
+            arrivals += int(events.new_arrivals[0].sum())
             terminated, truncated = bool(events.terminated[0]), bool(events.truncated[0])
             if self.lower_step_callback is not None:
                 self.lower_step_callback({"obs": obs, "action": action.astype(np.float32),
@@ -146,9 +169,9 @@ class SwarmHRLEnv(AllocationEnv):
 
                 self.frames.append(render.render_frame(self.engine, world=0, allocation=self._alloc[0]))
             obs = next_obs
-            if terminated or truncated:
+            if terminated or truncated or self.end_on_loss and target_lost(core.engine, core.allocation)[0]:
                 break
-        return path_sum, captures, steps, terminated, truncated
+        return path_sum, captures, arrivals, steps, terminated, truncated
 
     def step(self, action: Any):
         if self._done or self.round is None:
@@ -158,22 +181,23 @@ class SwarmHRLEnv(AllocationEnv):
         if not last:
             info = self._info()
             info.update(option_steps=0, r_allo_local=r_local)
-            return self.round.observation(), float(r_allo), False, False, info
+            return self.round.observation(), float(self.allo_weight * r_allo), False, False, info
         # the round is complete: run the option (eq. 22)
         h = self.core.interaction_step
         self._alloc[0] = self.round.vector()
         self.core.allocation[0] = self._alloc[0]
-        path_sum, captures, steps, terminated, truncated = self.run_option(h)
-        reward = float(R.total_reward(steps, r_allo, self.path_weight * path_sum, captures))
+        path_sum, captures, arrivals, steps, terminated, truncated = self.run_option(h)
+        reward = float(R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path_sum, captures)
+                       - self.arrival_penalty * arrivals)
         option_info = {"option_steps": steps, "round_path_reward": path_sum, "round_captures": captures,
                        "round_r_allo": r_allo, "r_allo_local": r_local}
         # rounds with no pursuer left to allocate: the lower world runs on until the end
         self.round.start()
         while not (terminated or truncated) and self.round.done:
             extra = self.run_option(h)
-            reward += self.path_weight * extra[0] + extra[1]
-            option_info["option_steps"] += extra[2]
-            terminated, truncated = extra[3], extra[4]
+            reward += self.path_weight * extra[0] + extra[1] - self.arrival_penalty * extra[2]
+            option_info["option_steps"] += extra[3]
+            terminated, truncated = extra[4], extra[5]
             self.round.start()
         self._done = terminated or truncated
         info = self._info()

@@ -20,8 +20,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from swarm_gym import rewards as R
 from swarm_gym.envs.alloc import BatchedRounds, alloc_spaces
-from swarm_gym.envs.batched import BatchedVecEnv
-from swarm_gym.envs.hrl import call_lower_policy
+from swarm_gym.envs.batched import BatchedVecEnv, check_like
+from swarm_gym.envs.hrl import call_lower_policy, target_lost
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.observe import alloc_features
 from swarm_gym.scenario import ScenarioConfig, resolve
@@ -42,7 +42,8 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         ``agent_rewards``, ``next_obs``, ``terminated``, ``truncated``, ``agent_active`` (after the
         step), ``agent_active_before`` (each with a leading axis over the W worlds that stepped) and
         ``worlds`` (their indices).
-    :param ability_obs, path_weight, outcome_reward: as SwarmHRL-v0's.
+    :param ability_obs, path_weight, outcome_reward, allo_weight, arrival_penalty, end_on_loss: as
+        SwarmHRL-v0's.
     :param seed: world b is seeded with ``seed + b`` at the first reset (DummyVecEnv's convention).
     :param instance_seeds: a pool of instances that every world reset draws from (see
         :class:`~swarm_gym.envs.batched.BatchedVecEnv`); None: fresh random worlds.
@@ -53,10 +54,14 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                  interaction_step: int | None = None, lower_step_callback: BatchHook | None = None,
                  ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
                  seed: int | None = None, instance_seeds: Sequence[int] | None = None,
+                 allo_weight: float = 1.0, arrival_penalty: float = 0.0, end_on_loss: bool = False,
                  **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
+        self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
+        self.arrival_penalty = check_number("arrival_penalty", arrival_penalty, minimum=0)
+        self.end_on_loss = bool(end_on_loss)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
 
@@ -90,6 +95,25 @@ class SwarmHRLVecEnv(BatchedVecEnv):
     def action_masks(self) -> np.ndarray:
         """(B, J) bool, the evaders still in play per world (sb3-contrib's convention)."""
         return self.engine.e_active.copy()
+
+    # --- state between two steps (exact resume) ------------------------------------------------
+    ROUND_ARRAYS = ("q", "allocation", "order", "n", "k", "value")
+
+    def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """As :meth:`BatchedVecEnv.get_state`, with every world's allocation round and H."""
+        arrays, rest = super().get_state()
+        arrays.update({f"rounds.{k}": getattr(self.rounds, k).copy() for k in self.ROUND_ARRAYS})
+        arrays["h"] = self.h.copy()
+        return arrays, rest
+
+    def set_state(self, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> None:
+        super().set_state(arrays, rest)
+        for k in self.ROUND_ARRAYS:
+            check_like(f"rounds.{k}", arrays[f"rounds.{k}"], getattr(self.rounds, k))
+            setattr(self.rounds, k, np.array(arrays[f"rounds.{k}"]))
+        check_like("h", arrays["h"], self.h)
+        self.h = np.array(arrays["h"])
+        self._actions = None
 
     # --- reset and step -----------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
@@ -140,10 +164,14 @@ class SwarmHRLVecEnv(BatchedVecEnv):
     def run_options(self, worlds: np.ndarray) -> tuple[np.ndarray, ...]:
         """Run the lower policy for up to H[b] steps in the worlds of the bool mask, together.
 
-        :return: (path reward sum, captures, steps run, terminated, truncated), (B,) each.
+        With ``end_on_loss`` a world's option also ends after the step in which one of its
+        allocated evaders left play (captured or arrived).
+
+        :return: (path reward sum, captures, arrivals, steps run, terminated, truncated), (B,) each.
         """
         core, b_all = self.core, self.num_envs
         path, captures, steps = np.zeros(b_all), np.zeros(b_all, dtype=np.int64), np.zeros(b_all, dtype=np.int64)
+        arrivals = np.zeros(b_all, dtype=np.int64)
         terminated, truncated = np.zeros(b_all, dtype=bool), np.zeros(b_all, dtype=bool)
         running = worlds.copy()
         obs = core.observe()
@@ -159,6 +187,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
             steps[idx] += 1
             path[idx] += r[idx].sum(axis=1)
             captures[idx] += events.new_captures[idx].sum(axis=1)
+            arrivals[idx] += events.new_arrivals[idx].sum(axis=1)
             terminated[idx], truncated[idx] = events.terminated[idx], events.truncated[idx]
             if self.lower_step_callback is not None:
                 self.lower_step_callback({"obs": obs[idx], "action": sub.astype(np.float32),
@@ -168,7 +197,9 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                                           "agent_active_before": active_before[idx], "worlds": idx})
             obs = next_obs
             running &= (steps < self.h) & ~terminated & ~truncated
-        return path, captures, steps, terminated, truncated
+            if self.end_on_loss:
+                running &= ~target_lost(core.engine, core.allocation)
+        return path, captures, arrivals, steps, terminated, truncated
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
@@ -176,20 +207,22 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         a, self._actions = self._actions, None
         rnd, b_all = self.rounds, self.num_envs
         r_local, r_allo, last = rnd.assign(a, np.ones(b_all, dtype=bool))
-        reward = r_allo.copy()
+        reward = self.allo_weight * r_allo
         info_extra: dict[int, dict[str, Any]] = {}
         terminated, truncated = np.zeros(b_all, dtype=bool), np.zeros(b_all, dtype=bool)
         if last.any():
             opt = np.flatnonzero(last)
             self.core.allocation[opt] = rnd.vectors(opt)
-            path, captures, steps, terminated, truncated = self.run_options(last)
-            reward = np.where(last, R.total_reward(steps, r_allo, self.path_weight * path, captures), reward)
+            path, captures, arrivals, steps, terminated, truncated = self.run_options(last)
+            total = R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path, captures)
+            reward = np.where(last, total - self.arrival_penalty * arrivals, reward)
             rnd.start(opt)
             # rounds with no pursuer left to allocate: the lower world runs on until the end
             extra = last & ~(terminated | truncated) & (rnd.n == 0)
             while extra.any():
-                e_path, e_capt, e_steps, e_term, e_trunc = self.run_options(extra)
-                reward = np.where(extra, reward + (self.path_weight * e_path + e_capt), reward)
+                e_path, e_capt, e_arr, e_steps, e_term, e_trunc = self.run_options(extra)
+                reward = np.where(extra, reward + (self.path_weight * e_path + e_capt - self.arrival_penalty * e_arr),
+                                  reward)
                 steps = steps + e_steps
                 terminated, truncated = np.where(extra, e_term, terminated), np.where(extra, e_trunc, truncated)
                 rnd.start(np.flatnonzero(extra))
