@@ -231,3 +231,48 @@ def test_buffer_discounts_are_used() -> None:
     logged = model.logger.name_to_value["train/td_loss"]
     assert logged == pytest.approx(((q - y) ** 2).mean().item(), rel=1e-5)
     assert not np.isclose(logged, ((q - y_gamma) ** 2).mean().item(), rtol=1e-3)
+
+
+@pytest.mark.parametrize("form", ["added", "paper"])
+def test_imve_form_sets_what_the_gradient_step_minimises(form: str) -> None:
+    """Defect 8: ``"added"`` steps on eq. 5 + eq. 26, ``"paper"`` on eq. 26 alone (it replaces eq. 5)."""
+    model = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), use_ensemble=True, ensemble_kwargs=ENS,
+                    imve_starts=0, imve_form=form, **SMALL)
+    model.learn(total_timesteps=60)
+    model.train(gradient_steps=1, batch_size=16)
+    values = model.logger.name_to_value
+    td, imve, total = values["train/td_loss"], values["train/imve_loss"], values["train/loss"]
+    assert total == pytest.approx(imve if form == "paper" else td + imve, rel=1e-6)
+    assert not np.isclose(td, imve)
+    with pytest.raises(ValueError, match="imve_form"):
+        IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), imve_form="replace")
+
+
+def test_large_margin_anchor_is_zero_only_when_the_reference_leads_by_the_margin() -> None:
+    from agents.upper.anchor import large_margin_loss
+
+    q = th.tensor([[1.0, 0.2, -th.inf], [0.0, 1.0, 0.7], [0.0, 0.0, 0.0]])
+    mask = th.tensor([[True, True, False], [True, True, True], [False, False, False]])
+    ref = th.tensor([0, 0, 0])
+    # row 0: the reference leads by 0.8 >= 0.5 -> 0; row 1: max(0, 1.5, 1.2) - 0 = 1.5; row 2: no candidate
+    assert large_margin_loss(q, mask, ref, 0.5).item() == pytest.approx(1.5 / 3)
+
+
+def test_the_anchor_pulls_the_greedy_allocation_towards_the_reference() -> None:
+    """With a large anchor weight a fresh network learns the reference network's greedy actions."""
+    env = gym.make("SwarmAlloc-v0")
+    small = {k: v for k, v in SMALL.items() if k != "seed"}
+    reference = IMVEDQN("SwarmQPolicy", env, seed=1, **small)
+    model = IMVEDQN("SwarmQPolicy", env, seed=2, anchor_coef=50.0, anchor_margin=0.5, **small)
+    model.set_anchor(reference.q_net)
+    model.learn(total_timesteps=60)
+    n = model.replay_buffer.size()
+    obs = {k: v[:n, 0] for k, v in model.replay_buffer.observations.items()}    # the states it trains on
+    agree = lambda: float(np.mean(model.predict(obs)[0] == reference.predict(obs)[0]))  # noqa: E731
+    before = agree()
+    model.train(gradient_steps=300, batch_size=32)
+    assert model.logger.name_to_value["train/anchor_loss"] >= 0.0
+    assert agree() > before + 0.4                 # 0.02 -> 0.65 at this commit, lr 1e-4
+    assert "anchor_net" not in model.get_parameters()
+    with pytest.raises(ValueError, match="anchor_coef"):
+        IMVEDQN("SwarmQPolicy", env, anchor_coef=-1.0)

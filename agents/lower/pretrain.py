@@ -22,10 +22,13 @@ from stable_baselines3.common.vec_env import VecMonitor
 from torch.nn import functional as F
 
 from agents.common import plots
+from agents.common.interrupt import StopOnRequest, check_stop
 from agents.lower.heads import polar_features
 from agents.lower.maddpg import MADDPG
+from agents.lower.teachers import InterceptPursuit
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
+from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
@@ -42,11 +45,26 @@ LowerPolicy = Callable[[np.ndarray], np.ndarray]
 #: model_kwargs=PAPER_MODEL_KWARGS``.
 LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
                                             correction_penalty=0.0, n_steps=8, gamma=0.9, anchor_weight=20.0)
+#: The defaults with ``warm_start="intercept"``: those of ``"lead"`` with anchor alpha 5. Under eq. 13
+#: MADDPG pulls the interception clone back towards chasing (r_int pays for nearness to the evader,
+#: not for stepping onto its route): at alpha 20 the V10 win rate above the pre-trained allocation
+#: fell from the clone's 58.0% to 45.5%, at alpha 5 it kept 57.0% with fewer collisions (7.9
+#: against 10.2; docs/experiments.md).
+INTERCEPT_MODEL_DEFAULTS: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, "anchor_weight": 5.0}
 #: The defaults with ``warm_start="pursuit"`` (or None): the residual head starts as pursuit and a
 #: penalty of 0.3 keeps its correction small (measured: docs/experiments.md).
 PURSUIT_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
                                               correction_penalty=0.3)
 RESIDUAL_SCALE = (1.0, 0.25)
+#: the residual head's bounds under the ``"intercept"`` teacher: heading turns up to pi, since a
+#: pursuer that steps onto its evader's route may head at right angles to the evader
+INTERCEPT_RESIDUAL_SCALE = (1.0, 1.0)
+#: the warm starts and anchors :func:`pretrain_lower` knows
+TEACHERS = ("pursuit", "lead", "intercept")
+#: teacher rollouts (vector steps) and least-squares updates of the warm start, per teacher: the
+#: interception teacher switches between two motion rules and repels from neighbours, and 600
+#: rollouts with 1500 updates left the clone 17 W.R. points below it (docs/experiments.md)
+WARM_START_BUDGET = {"pursuit": (600, 1500), "lead": (600, 1500), "intercept": (3000, 6000)}
 PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise_std_final=0.05,
                                           correction_penalty=0.0, n_steps=1, gamma=0.99)
 
@@ -105,6 +123,7 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
     model.replay_buffer.reset_active()
     xs, ys = [], []
     for _ in range(steps):
+        check_stop("the lower layer's warm start")        # Ctrl-C in a training run (agents.common.interrupt)
         target = np.asarray(act_fn(obs), dtype=np.float32)
         noisy = np.clip(target + noise_std * rng.standard_normal(target.shape), -1, 1).astype(np.float32)
         new_obs, rewards, dones, infos = env.step(noisy)
@@ -130,6 +149,7 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
     gen = th.Generator().manual_seed(seed)
     loss = th.zeros(())
     for _ in range(fit_updates):
+        check_stop("the lower layer's warm start")
         idx = th.randint(0, x.shape[0], (batch_size,), generator=gen)
         # every group of actors learns the same teacher: feed the rows through every group at once
         pred = actor(x[idx].unsqueeze(1).expand(-1, n_groups, -1), th.arange(n_groups, device=model.device))
@@ -140,6 +160,18 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         opt.step()
     model.actor_target.load_state_dict(actor.state_dict())
     return float(loss.item())
+
+
+def teacher_policy(name: str, config: Any) -> StraightLinePursuit:
+    """The scripted teacher ``name`` of :data:`TEACHERS` for a scenario: straight-line pursuit,
+    lead pursuit, or route interception (:class:`~agents.lower.teachers.InterceptPursuit`)."""
+    if name == "pursuit":
+        return StraightLinePursuit()
+    if name == "lead":
+        return LeadPursuit()
+    if name == "intercept":
+        return InterceptPursuit.for_scenario(config)
+    raise ValueError(f"unknown teacher {name!r}; teachers are {', '.join(TEACHERS)}")
 
 
 class AtomicCheckpointCallback(CheckpointCallback):
@@ -166,7 +198,8 @@ def pretrain_lower(
     verbose: int = 0,
     checkpoint_freq: int = 0,
     warm_start: str | None = "lead",
-    warm_start_steps: int = 600,
+    warm_start_steps: int | None = None,
+    warm_start_updates: int | None = None,
     anchor: str | None = "auto",
     tensorboard_log: str | os.PathLike | None = None,
     **overrides: Any,
@@ -198,7 +231,9 @@ def pretrain_lower(
         noise into the replay buffer and behaviour-clone it (:func:`behaviour_clone`, ours);
         ``"pursuit"``: the same with straight-line pursuit (the residual head is pursuit already,
         so only the rollouts are kept); None: the paper's start from random actions.
-    :param warm_start_steps: vector steps of teacher rollouts for the warm start.
+    :param warm_start_steps: vector steps of teacher rollouts for the warm start (None: the
+        teacher's entry of :data:`WARM_START_BUDGET`).
+    :param warm_start_updates: least-squares updates of the behaviour cloning (None: likewise).
     :param anchor: ``"pursuit"`` or ``"lead"``: regularise the actors towards that scripted policy
         (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): ``"lead"`` after the lead
         warm start, None otherwise; None: eq. 15 alone.
@@ -213,7 +248,12 @@ def pretrain_lower(
     env = VecMonitor(make_vec_env(scenario, n_envs, seed, ability_obs, **overrides))
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
-    defaults = LOWER_MODEL_DEFAULTS if warm_start == "lead" else PURSUIT_MODEL_DEFAULTS
+    for name, value in (("warm_start", warm_start), ("anchor", anchor)):
+        if value is not None and value not in TEACHERS and not (name == "anchor" and value == "auto"):
+            raise ValueError(f"{name} must be None or one of {', '.join(map(repr, TEACHERS))}, got {value!r}")
+    config = resolve(scenario, **overrides)
+    defaults = {"lead": LOWER_MODEL_DEFAULTS, "intercept": INTERCEPT_MODEL_DEFAULTS}.get(warm_start or "",
+                                                                                        PURSUIT_MODEL_DEFAULTS)
     kwargs: dict[str, Any] = {**defaults, **(model_kwargs or {})}
     n_steps = kwargs.pop("n_steps", 1)
     if n_steps != 1:  # n-step returns of the replay buffer, discounted with the model's gamma
@@ -225,29 +265,28 @@ def pretrain_lower(
     policy_kwargs.setdefault("share_actor", share_actor)
     policy_kwargs.setdefault("action_head", action_head)
     if policy_kwargs["action_head"] == "residual":
-        policy_kwargs.setdefault("residual_scale", RESIDUAL_SCALE)
+        policy_kwargs.setdefault("residual_scale", INTERCEPT_RESIDUAL_SCALE if warm_start == "intercept"
+                                 else RESIDUAL_SCALE)
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
     if anchor == "auto":
-        anchor = "lead" if warm_start == "lead" else None
+        anchor = warm_start if warm_start in ("lead", "intercept") else None
     if anchor is not None:
-        if anchor not in ("pursuit", "lead"):
-            raise ValueError(f"anchor must be None, 'pursuit' or 'lead', got {anchor!r}")
-        kwargs["anchor_policy"] = StraightLinePursuit() if anchor == "pursuit" else LeadPursuit()
+        kwargs["anchor_policy"] = teacher_policy(anchor, config)
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(tensorboard_log or out / "tb"),
                    seed=seed, verbose=verbose, **kwargs)
     reset = True
     if warm_start is not None:
-        if warm_start not in ("pursuit", "lead"):
-            raise ValueError(f"warm_start must be None, 'pursuit' or 'lead', got {warm_start!r}")
-        teacher = StraightLinePursuit() if warm_start == "pursuit" else LeadPursuit()
-        bc_loss = behaviour_clone(model, teacher, env, steps=warm_start_steps, seed=seed)
+        teacher = teacher_policy(warm_start, config)
+        steps, updates = WARM_START_BUDGET[warm_start]
+        bc_loss = behaviour_clone(model, teacher, env, steps=steps if warm_start_steps is None else warm_start_steps,
+                                  fit_updates=updates if warm_start_updates is None else warm_start_updates, seed=seed)
         if verbose:
             print(f"behaviour cloning of {type(teacher).__name__}: fit loss {bc_loss:.4f}")
         model.learning_starts = 0
         reset = False
     curve = EpisodeCurveCallback()
-    callbacks: list[BaseCallback] = [curve]
+    callbacks: list[BaseCallback] = [curve, StopOnRequest("the lower layer's pre-training")]
     if checkpoint_freq > 0:
         callbacks.append(AtomicCheckpointCallback(max(1, checkpoint_freq // n_envs), str(out / "checkpoints"),
                                                   name_prefix="maddpg"))

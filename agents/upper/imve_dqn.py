@@ -29,6 +29,7 @@ from stable_baselines3.dqn import DQN
 from torch.nn import functional as F
 
 from agents.common.numerics import check_finite
+from agents.upper.anchor import large_margin_loss
 from agents.upper.ensemble import ProbabilisticEnsemble
 from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
 from agents.upper.truncation import TruncationConfig
@@ -76,11 +77,19 @@ class IMVEDQN(DQN):
     :param use_ensemble: build the probabilistic ensemble and add the IMVE loss (eqs. 26-27).
     :param ensemble_kwargs: keyword arguments of :class:`UpperTransitionModel` / the ensemble.
     :param truncation_kwargs: fields of :class:`~agents.upper.truncation.TruncationConfig` (eqs. 21, 23, 28).
-    :param imve_coef: weight of the IMVE loss beside the TD loss.
+    :param imve_coef: weight of the IMVE loss beside the TD loss (``imve_form="added"``).
+    :param imve_form: ``"added"`` (default, ours): the TD loss of eq. 5 on the real transition
+        plus ``imve_coef`` times eq. 26; ``"paper"``: eq. 26 replaces eq. 5 once IMVE runs (its
+        n = 0 term is the real pair, with the model's N-step target), the paper's "the loss
+        function in (5) is improved as follows". Measured: docs/experiments.md.
     :param ensemble_gradient_steps: ensemble NLL steps per ``train`` call (0: trained elsewhere,
         e.g. by a callback calling :meth:`train_ensemble`).
     :param ensemble_batch_size: replay transitions per ensemble step.
     :param imve_starts: ensemble updates before the IMVE loss is switched on.
+    :param anchor_coef: weight of the large-margin anchor towards a reference network's greedy
+        allocation (:func:`~agents.upper.anchor.large_margin_loss`; 0: none). The reference is set
+        with :meth:`set_anchor` (ITM: the pre-trained upper layer) and is not saved with the model.
+    :param anchor_margin: its margin m.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -116,9 +125,12 @@ class IMVEDQN(DQN):
         ensemble_kwargs: dict[str, Any] | None = None,
         truncation_kwargs: dict[str, Any] | None = None,
         imve_coef: float = 1.0,
+        imve_form: str = "added",
         ensemble_gradient_steps: int = 1,
         ensemble_batch_size: int = 120,
         imve_starts: int = 500,
+        anchor_coef: float = 0.0,
+        anchor_margin: float = 0.5,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -129,6 +141,10 @@ class IMVEDQN(DQN):
     ) -> None:
         if loss not in ("mse", "huber"):
             raise ValueError(f"loss must be 'mse' or 'huber', got {loss!r}")
+        if imve_form not in ("added", "paper"):
+            raise ValueError(f"imve_form must be 'added' or 'paper', got {imve_form!r}")
+        if not (anchor_coef >= 0 and anchor_margin >= 0):
+            raise ValueError(f"anchor_coef and anchor_margin must be >= 0, got {anchor_coef!r}, {anchor_margin!r}")
         if imve_coef < 0 or ensemble_gradient_steps < 0 or imve_starts < 0:
             raise ValueError("imve_coef, ensemble_gradient_steps and imve_starts must be >= 0")
         self.loss = loss
@@ -136,6 +152,9 @@ class IMVEDQN(DQN):
         self.ensemble_kwargs = dict(ensemble_kwargs or {})
         self.truncation_kwargs = dict(truncation_kwargs or {})
         self.imve_coef = float(imve_coef)
+        self.imve_form = imve_form
+        self.anchor_coef, self.anchor_margin = float(anchor_coef), float(anchor_margin)
+        self.anchor_net: th.nn.Module | None = None
         self.ensemble_gradient_steps = int(ensemble_gradient_steps)
         self.ensemble_batch_size = int(ensemble_batch_size)
         self.imve_starts = int(imve_starts)
@@ -236,7 +255,8 @@ class IMVEDQN(DQN):
         Step n = 0 is the real pair (s_t, a_t); later actions are the online network's masked
         argmax on the imagined states. With ``N = N(s_t, a_t)`` (eq. 23) per sample,
         ``y_n = sum_{i=n}^{N-1} gamma^{i-n} r_hat_i + gamma^{N-n} V(s_hat_N)``, cut at a predicted
-        terminal, where ``V`` is the double-DQN bootstrap value.
+        terminal, where ``V`` is the double-DQN bootstrap value. ``gamma`` is the discount of one
+        decision in the TD target (:meth:`imagined_discount`), so that both targets agree.
 
         :return: dict of ``states (Nmax, B, J, F)``, ``actions (Nmax, B)``, ``targets (Nmax, B)``,
             ``weights (Nmax, B)`` (w-hat of eq. 28), ``valid (Nmax, B)`` and ``horizon (B,)``.
@@ -263,9 +283,10 @@ class IMVEDQN(DQN):
         values = [self._value(self._obs(s, mask)) for s in states[1:]]   # V(s_hat_{n+1}), n = 0..Nmax-1
         targets = [th.zeros_like(rewards[0]) for _ in range(n_max)]
         after = th.zeros_like(rewards[0])
+        gamma = self.imagined_discount()
         for n in range(n_max - 1, -1, -1):                               # backward over the (short) horizon
             boot = th.where(horizon == n + 1, values[n], after)
-            targets[n] = rewards[n] + self.gamma * (1.0 - dones[n]) * boot
+            targets[n] = rewards[n] + gamma * (1.0 - dones[n]) * boot
             after = targets[n]
         alive = th.cumprod(th.stack([th.ones_like(dones[0]), *[1.0 - d for d in dones[:-1]]]), dim=0)
         steps = th.arange(n_max, device=cand.device)[:, None]
@@ -273,6 +294,17 @@ class IMVEDQN(DQN):
         self.imve_skipped = getattr(self, "imve_skipped", 0) + int(poisoned.sum())
         return {"states": th.stack(states[:n_max]), "actions": th.stack(acts[:n_max]), "targets": th.stack(targets),
                 "weights": th.stack(weights), "valid": valid, "horizon": horizon}
+
+    def imagined_discount(self) -> float:
+        """The discount of one imagined decision (defect 3 of the learning issue): gamma, or, when
+        the replay buffer is the semi-MDP one of ``option_discount="option"`` (1 inside a round,
+        gamma^(k / h_ref) after an option of k steps), the geometric mean of its stored discounts
+        (:meth:`~agents.upper.buffers.OptionDictReplayBuffer.decision_discount`): the one
+        per-decision discount whose product over the stored decisions equals the TD targets'. The
+        world model does not predict where a round ends, so IMVE discounts every imagined decision
+        alike (docs/differences.md)."""
+        per_decision = getattr(self.replay_buffer, "decision_discount", None)
+        return self.gamma if per_decision is None else float(per_decision())
 
     @staticmethod
     def _obs(candidates: th.Tensor, mask: th.Tensor) -> dict[str, th.Tensor]:
@@ -307,7 +339,7 @@ class IMVEDQN(DQN):
         if self.ensemble_gradient_steps > 0 and isinstance(self.upper_model, UpperTransitionModel):
             self.logger.record("train/ensemble_nll", self.train_ensemble(self.ensemble_gradient_steps))
         use_imve = self.upper_model is not None and self.imve_coef > 0 and self.ensemble_updates >= self.imve_starts
-        td_losses, imve_losses, horizons, weights = [], [], [], []
+        td_losses, imve_losses, horizons, weights, anchor_losses = [], [], [], [], []
         for _ in range(gradient_steps):
             replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             # n-step / semi-MDP buffers give per-sample discounts (gamma^k), else gamma
@@ -321,10 +353,17 @@ class IMVEDQN(DQN):
             td_losses.append(td_loss.item())
             if use_imve:
                 imve, roll = self.imve_loss(replay_data.observations, replay_data.actions)   # eqs. 26-27
-                loss = loss + self.imve_coef * imve
+                loss = imve if self.imve_form == "paper" else loss + self.imve_coef * imve
                 imve_losses.append(imve.item())
                 horizons.append(roll["horizon"].float().mean().item())
                 weights.append((roll["weights"] * roll["valid"]).sum().item() / max(roll["valid"].sum().item(), 1.0))
+            if self.anchor_net is not None and self.anchor_coef > 0:
+                with th.no_grad():
+                    ref = self.anchor_net(replay_data.observations).argmax(dim=1)
+                q_all, valid = self.q_net.q_values(replay_data.observations)
+                anchor = large_margin_loss(q_all, valid, ref, self.anchor_margin)
+                loss = loss + self.anchor_coef * anchor
+                anchor_losses.append(anchor.item())
             check_finite("IMVEDQN.train", td_loss=td_loss, loss=loss)
             self.policy.optimizer.zero_grad()
             loss.backward()
@@ -333,8 +372,13 @@ class IMVEDQN(DQN):
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/td_loss", np.mean(td_losses))
-        total = np.mean(td_losses) + (self.imve_coef * np.mean(imve_losses) if imve_losses else 0.0)
+        if imve_losses and self.imve_form == "paper":
+            total = float(np.mean(imve_losses))
+        else:
+            total = np.mean(td_losses) + (self.imve_coef * np.mean(imve_losses) if imve_losses else 0.0)
         self.logger.record("train/loss", total)
+        if anchor_losses:
+            self.logger.record("train/anchor_loss", np.mean(anchor_losses))
         if imve_losses:
             self.logger.record("train/imve_skipped", getattr(self, "imve_skipped", 0))
             self.logger.record("train/imve_loss", np.mean(imve_losses))
@@ -348,8 +392,19 @@ class IMVEDQN(DQN):
                              tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
                              progress_bar=progress_bar)
 
+    def set_anchor(self, reference: th.nn.Module | None) -> None:
+        """Anchor the allocation to ``reference``'s greedy actions (a frozen copy is kept; None: off)."""
+        if reference is None:
+            self.anchor_net = None
+            return
+        import copy
+
+        self.anchor_net = copy.deepcopy(reference).to(self.device)
+        self.anchor_net.requires_grad_(False)
+        self.anchor_net.eval()
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "upper_model", "truncation", "action_hook"]
+        return [*super()._excluded_save_params(), "upper_model", "truncation", "action_hook", "anchor_net"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, other = super()._get_torch_save_params()

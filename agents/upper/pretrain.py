@@ -24,6 +24,7 @@ from stable_baselines3.common.monitor import Monitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
+from agents.common.interrupt import StopOnRequest
 from agents.upper import IMVEDQN
 from swarm_gym.io import atomic_write
 from swarm_gym.scenario import ScenarioConfig, resolve
@@ -106,7 +107,9 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
         tensorboard_log = out / "tb"
     model = IMVEDQN("SwarmQPolicy", env, use_ensemble=use_ensemble, seed=seed, verbose=verbose,
                     tensorboard_log=None if tensorboard_log is None else str(tensorboard_log), **kwargs)
-    model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain", progress_bar=progress_bar)
+    # Ctrl-C inside a training run raises Interrupted at the next step (agents.common.interrupt)
+    model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain", progress_bar=progress_bar,
+                callback=StopOnRequest("the upper layer's pre-training"))
     if out is not None:
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
         returns = np.asarray(env.get_episode_rewards(), dtype=np.float64)
