@@ -56,8 +56,14 @@ def test_env_rewards_r_int_towards_the_nearest_evader() -> None:
 def test_budget_counts_the_world_steps_of_each_phase() -> None:
     cfg = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50, n_worlds=1,
                       overrides={"max_steps": 100})
-    # upper: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 600 warm-start steps)
-    assert itm_env_steps(cfg) == {"upper": 500, "lower": 3200, "cross": 300, "total": 4000}
+    # upper: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 3000 warm-start steps of
+    # the interception teacher)
+    assert itm_env_steps(cfg) == {"upper": 500, "lower": 12800, "cross": 300, "total": 13600}
+    lead = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50, n_worlds=1,
+                       lower_warm_start="lead", overrides={"max_steps": 100})
+    assert itm_env_steps(lead)["lower"] == 4 * (2 * 100 + 600)
+    own = make_config("quick", e_pl=2, lower_envs=4, lower_warm_start_steps=50, overrides={"max_steps": 100})
+    assert itm_env_steps(own)["lower"] == 4 * (2 * 100 + 50)
     no_pre = make_config("quick", "ITM/UL&LL", e_c=3, n_worlds=1, overrides={"max_steps": 100})
     assert itm_env_steps(no_pre) == {"upper": 0, "lower": 0, "cross": 300, "total": 300}
     # batched cross-training: E_c episodes plus the other 7 worlds' episodes under way at the end

@@ -12,7 +12,8 @@ from tests.test_tb_helpers import tensorboard_scalars
 
 # one world: two short episodes of 8 worlds would end before the ensemble trains (batched runs:
 # tests/test_itm_batched.py)
-TINY = dict(e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
+TINY = dict(lower_warm_start_steps=20, lower_warm_start_updates=20,
+            e_pu=20, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
             n_worlds=1, overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
@@ -99,6 +100,7 @@ def test_ablations_switch_phases_and_h(tmp_path):
     assert set(ABLATIONS) >= {"ITM/UL", "ITM/LL", "ITM/UL&LL", "H13", "H16", "H19", "noIMVE"}
 
 
+
 @pytest.mark.parametrize("kwargs, field", [(dict(e_c=0), "e_c"), (dict(fixed_h=0), "fixed_h"),
                                            (dict(option_discount="x"), "option_discount")])
 def test_bad_config_names_the_field(kwargs, field):
@@ -130,6 +132,35 @@ def test_option_buffer_discounts_are_gamma_to_option_fraction():
     sample = buf.sample(64)
     assert sample.discounts is not None and sample.discounts.shape == (64, 1)
     json.dumps(float(sample.discounts.mean()))
+    # IMVE's per-decision discount: the geometric mean, over the stored rows as they wrap around
+    assert buf.decision_discount() == pytest.approx(float(np.exp(np.log(d.astype(np.float64)).mean())), rel=1e-9)
+    small = OptionDictReplayBuffer(7, env.observation_space, env.action_space, device="cpu", gamma=0.9, h_ref=16)
+    assert small.decision_discount() == 0.9                     # empty: gamma
+    for k in ks:
+        small.add({k_: v[None] for k_, v in obs.items()}, {k_: v[None] for k_, v in obs.items()}, np.array([[0]]),
+                  np.array([0.0]), np.array([False]), [{"option_steps": k}])
+    kept = np.array(ks[-7:], dtype=np.float64)
+    assert small.decision_discount() == pytest.approx(float(0.9 ** (kept / 16).mean()), rel=1e-6)
+
+
+def test_imve_discounts_imagined_decisions_as_the_td_target_does():
+    """Defect 3: under option discounting IMVE's imagined steps use the buffer's per-decision
+    discount, not gamma per decision."""
+    import gymnasium as gym
+
+    import swarm_gym  # noqa: F401
+    from agents.upper import IMVEDQN
+
+    env = gym.make("SwarmHRL-v0", max_steps=40)
+    model = IMVEDQN("SwarmQPolicy", env, gamma=0.9, buffer_size=50, learning_starts=1000,
+                    replay_buffer_class=OptionDictReplayBuffer, replay_buffer_kwargs=dict(gamma=0.9, h_ref=16.0))
+    assert model.imagined_discount() == 0.9
+    model.learn(30)
+    want = model.replay_buffer.decision_discount()
+    assert model.imagined_discount() == want and 0.9 < want < 1.0
+    plain = IMVEDQN("SwarmQPolicy", env, gamma=0.9, buffer_size=50, learning_starts=1000)
+    plain.learn(30)
+    assert plain.imagined_discount() == 0.9
 
 
 def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, capsys):
@@ -139,12 +170,16 @@ def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, caps
     assert cli.main(["demo", "--out", str(out.parent), "--no-train", "--n-instances", "4", "--no-progress"]) == 0
     text = capsys.readouterr().out
     table = (out.parent / "results.md").read_text()
+    from agents.cli.main import uq_hrl_name
     from agents.evaluation.scripted import DEFAULT_SCRIPTED
 
-    for name in ("UQ-HRL", *DEFAULT_SCRIPTED):           # ours and the paper's baselines
+    ours = uq_hrl_name(out)                               # the row says what is on
+    config = json.loads((out / "config.json").read_text())
+    assert (ours == "UQ-HRL") == (config["cross_train_upper"] and config["use_imve"] and config["fixed_h"] is None)
+    for name in (ours, *DEFAULT_SCRIPTED):               # ours and the paper's baselines
         assert f"| {name} |" in table
     assert "expert_system" in DEFAULT_SCRIPTED and "heuristic" in DEFAULT_SCRIPTED
-    assert "episode of UQ-HRL" in text
+    assert f"episode of {ours}" in text
     assert (out.parent / "episode.gif").is_file() and (out.parent / "trajectory.png").is_file()
     csv_rows = (out.parent / "results.csv").read_text().strip().splitlines()
     assert len(csv_rows) == 2 + len(DEFAULT_SCRIPTED) and csv_rows[0].startswith("policy")
@@ -189,3 +224,40 @@ def test_cross_training_shares_the_pretraining_hyperparameters():
         assert a.upper_kwargs[key] == PRETRAIN_DEFAULTS[key], key
     a.upper_kwargs["policy_kwargs"]["net_arch"].append(8)
     assert b.upper_kwargs["policy_kwargs"] == PRETRAIN_DEFAULTS["policy_kwargs"] == {"net_arch": [64, 64]}
+
+
+def test_dotted_overrides_change_one_key_of_a_dict_field():
+    from agents.hrl.config import parse_overrides
+
+    c = make_config("paper", **parse_overrides(["upper_kwargs.imve_form=paper", "truncation.h_min=10"]))
+    default = make_config("paper")
+    assert c.upper_kwargs == {**default.upper_kwargs, "imve_form": "paper"}
+    assert c.truncation == {**default.truncation, "h_min": 10}
+    with pytest.raises(ValueError, match="only the dict fields"):
+        make_config("paper", **{"e_c.x": 1})
+    with pytest.raises(ValueError, match="not an ITMConfig field"):
+        parse_overrides(["nope.x=1"])
+
+
+def test_the_demo_row_names_what_is_off(tmp_path):
+    from agents.cli.main import uq_hrl_name
+
+    for fields_, want in (({}, "UQ-HRL"), ({"cross_train_upper": False}, "UQ-HRL [upper not cross-trained]"),
+                          ({"use_imve": False, "fixed_h": 13}, "UQ-HRL [no IMVE, H = 13]")):
+        (tmp_path / "config.json").write_text(json.dumps(make_config("paper", **fields_).to_json()))
+        assert uq_hrl_name(tmp_path) == want
+
+
+def test_lower_cross_actor_false_trains_the_critics_only(tmp_path):
+    """ITMConfig(lower_cross_actor=False): cross-training leaves the lower actors as pre-trained."""
+    import torch as th
+
+    from agents.hrl.itm import train_itm
+    from agents.hrl.model_files import load_layer
+
+    run = train_itm("V10", "quick", out=tmp_path, **{**TINY, "lower_cross_actor": False, "lower_batch_size": 32})
+    pre = load_layer(tmp_path / "lower_pretrain" / "model.zip", "lower")
+    assert run.lower_trainer.updates > 0
+    for name, p in run.lower.actor.state_dict().items():
+        assert th.equal(p, pre.actor.state_dict()[name]), name
+    assert any(not th.equal(p, pre.critic.state_dict()[k]) for k, p in run.lower.critic.state_dict().items())

@@ -129,3 +129,51 @@ def test_batched_cross_training_reaches_e_c_with_more_worlds_than_episodes(tmp_p
     run = train_itm("V10", preset="quick", out=tmp_path, ablation="ITM/UL&LL", e_c=2, n_worlds=8,
                     checkpoint_every=1, overrides={"max_steps": 40})
     assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2
+
+
+def test_linked_rows_give_the_n_step_sums_of_each_world_alone() -> None:
+    """Defect 6: rows of interleaved worlds (add_rows with worlds) sample the same n-step returns
+    as one buffer per world filled in order by add() (the contiguous n-step sampler), through
+    episode ends, frozen agents and a wrapped ring."""
+    from gymnasium import spaces
+
+    from agents.lower.buffers import MultiAgentReplayBuffer
+
+    n_i, d, n, gamma = 3, 4, 4, 0.9
+    obs_space = spaces.Box(-1, 1, (n_i, d), dtype=np.float32)
+    act_space = spaces.Box(-1, 1, (n_i, 2), dtype=np.float32)
+    rng = np.random.default_rng(0)
+    mixed = MultiAgentReplayBuffer(70, obs_space, act_space, device="cpu", n_steps=n, gamma=gamma)
+    alone = [MultiAgentReplayBuffer(200, obs_space, act_space, device="cpu", n_steps=n, gamma=gamma)
+             for _ in range(3)]
+    rows_of: list[tuple[int, int]] = []                   # (world, its row in `alone`) per mixed row
+    active = np.ones((3, n_i), dtype=bool)
+    for _ in range(60):
+        worlds = np.sort(rng.choice(3, size=rng.integers(1, 4), replace=False))
+        w = len(worlds)
+        o, o2 = rng.normal(size=(w, n_i, d)).astype(np.float32), rng.normal(size=(w, n_i, d)).astype(np.float32)
+        a, r = rng.uniform(-1, 1, (w, n_i, 2)).astype(np.float32), rng.normal(size=(w, n_i))
+        before = active[worlds].copy()
+        after = before & (rng.random((w, n_i)) > 0.1)
+        term, trunc = rng.random(w) < 0.08, rng.random(w) < 0.04
+        for k, world in enumerate(worlds):               # the reference: world by world, in order
+            rows_of.append((world, alone[world].pos))
+            info = {"agent_rewards": r[k], "agent_active": after[k],
+                    "TimeLimit.truncated": bool(trunc[k] and not term[k])}
+            alone[world].add(o[k:k + 1], o2[k:k + 1], a[k:k + 1], np.array([r[k].sum()]),
+                             np.array([bool(term[k] or trunc[k])]), [info])
+        mixed.add_rows(o, o2, a, r, before, after, term, trunc, worlds=worlds)
+        done = term | trunc
+        active[worlds] = np.where(done[:, None], True, after)
+    assert mixed.full                                      # the ring wrapped: old links are stale
+    kept = np.arange(mixed.buffer_size)
+    got = mixed._get_samples(kept)
+    first = len(rows_of) - mixed.buffer_size              # mixed row r holds rows_of[first + offset]
+    for b, row in enumerate(kept):
+        offset = (row - mixed.pos) % mixed.buffer_size
+        world, ref_row = rows_of[first + offset]
+        ref = alone[world]._get_samples(np.array([ref_row]))
+        for name in ("agent_rewards", "next_active", "discounts", "dones"):
+            np.testing.assert_allclose(getattr(got, name)[b].numpy(), getattr(ref, name)[0].numpy(), rtol=1e-6,
+                                       err_msg=f"{name}, mixed row {row}")
+        np.testing.assert_array_equal(got.next_observations[b].numpy(), ref.next_observations[0].numpy())

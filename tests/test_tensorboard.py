@@ -11,7 +11,8 @@ from agents.hrl.itm import train_itm
 from tests.test_tb_helpers import tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(e_pu=30, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
+TINY = dict(lower_warm_start_steps=20, lower_warm_start_updates=20,
+            e_pu=30, e_pl=1, e_c=2, lower_envs=2, checkpoint_every=1, n_instances=10, cross_train_upper=True,
             lower_batch_size=32, n_worlds=1, overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),

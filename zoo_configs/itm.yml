@@ -10,6 +10,6 @@ itm:
   e_pl: 3                   # E_pl, lower pre-training episodes of every batched world
   e_c: 6                    # E_c, cross-training episodes
   checkpoint_every: 2
-  cross_train_upper: false  # the quick preset keeps the pre-trained allocation (docs/experiments.md)
+  cross_train_upper: true   # anchored to the pre-trained allocation (upper_kwargs.anchor_coef)
   truncation: {h_base: 19.0, omega3: 4.0, h_min: 13, h_max: 19}    # eq. 21
   ensemble: {n_members: 5, hidden_sizes: [64, 64]}

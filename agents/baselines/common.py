@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.lower.teachers import unit  # noqa: F401  (the baselines' unit vectors)
 from swarm_gym.engine import SwarmEngine
 
 
@@ -21,12 +22,6 @@ def check_positive(name: str, value: object, allow_zero: bool = False) -> float:
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
     return v
-
-
-def unit(vec: np.ndarray) -> np.ndarray:
-    """``vec / |vec|`` along the last axis (zero where ``vec`` is zero)."""
-    n = np.sqrt(np.sum(vec * vec, axis=-1, keepdims=True))
-    return np.where(n > 1e-12, vec / np.maximum(n, 1e-12), 0.0)
 
 
 def evader_route_velocity(engine: SwarmEngine) -> np.ndarray:

@@ -21,7 +21,6 @@ section (a docstring carries no numbers).
 
 from __future__ import annotations
 
-import inspect
 import json
 import time
 from pathlib import Path
@@ -34,7 +33,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 from agents.hrl.config import ITMConfig
 from agents.inference import lean_lower
 from agents.lower import MADDPG
-from agents.lower.pretrain import EpisodeCurveCallback, pretrain_lower, save_learning_curve
+from agents.lower.pretrain import WARM_START_BUDGET, EpisodeCurveCallback, save_learning_curve
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.io import atomic_write, atomic_write_text
@@ -57,7 +56,7 @@ def itm_env_steps(config: ITMConfig) -> dict[str, int]:
       SwarmAlloc-v0 advances each round's world by up to ``upper_random_start`` steps of greedy
       pursuit: ``e_pu * upper_random_start``;
     - ``lower``: E_pl episodes of T_l steps in each of ``lower_envs`` worlds, plus the warm start's
-      teacher roll-outs (``warm_start_steps`` vector steps of :func:`~agents.lower.pretrain.pretrain_lower`);
+      teacher roll-outs (the teacher's vector steps in :data:`~agents.lower.pretrain.WARM_START_BUDGET`);
     - ``cross``: E_c episodes of at most T_l steps, plus the episodes the other ``n_worlds - 1``
       worlds of batched cross-training have under way when the E_c-th ends.
 
@@ -69,8 +68,10 @@ def itm_env_steps(config: ITMConfig) -> dict[str, int]:
     upper = config.e_pu * config.upper_random_start if config.pretrain_upper else 0
     lower = 0
     if config.pretrain_lower:
-        warm = int(inspect.signature(pretrain_lower).parameters["warm_start_steps"].default)
-        lower = config.lower_envs * (config.e_pl * horizon + (warm if config.lower_warm_start else 0))
+        warm = 0
+        if config.lower_warm_start:
+            warm = config.lower_warm_start_steps or WARM_START_BUDGET[config.lower_warm_start][0]
+        lower = config.lower_envs * (config.e_pl * horizon + warm)
     cross = (config.e_c + config.n_worlds - 1) * horizon
     return {"upper": upper, "lower": lower, "cross": cross, "total": upper + lower + cross}
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -149,6 +150,23 @@ def uq_hrl_policy(itm_dir: Path) -> Any:
     return trained_hrl(itm_dir)
 
 
+def uq_hrl_name(itm_dir: Path) -> str:
+    """The table name of an ITM folder's trained policy: ``UQ-HRL`` for the full method (upper
+    cross-trained, IMVE on, H from the ensemble), else ``UQ-HRL [...]`` naming what is off."""
+    try:
+        config = json.loads((itm_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return "UQ-HRL"
+    off = []
+    if not config.get("cross_train_upper", True):
+        off.append("upper not cross-trained")
+    if not config.get("use_imve", True):
+        off.append("no IMVE")
+    if config.get("fixed_h") is not None:
+        off.append(f"H = {config['fixed_h']}")
+    return "UQ-HRL" + (f" [{', '.join(off)}]" if off else "")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agents.evaluation.evaluate import compare
     from agents.evaluation.scripted import DEFAULT_SCRIPTED, scripted_policy
@@ -171,7 +189,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print("      wall seconds per phase: " + ", ".join(f"{k} {v:.0f}" for k, v in walls.items()))
     policies: dict[str, Any] = {}
     if (itm_dir / "upper.zip").exists() or (itm_dir / "manifest.json").exists():   # a run, or a bundle
-        policies["UQ-HRL"] = uq_hrl_policy(itm_dir)
+        policies[uq_hrl_name(itm_dir)] = uq_hrl_policy(itm_dir)
     for name in DEFAULT_SCRIPTED:
         policies[name] = scripted_policy(name)
     if args.n_instances > 0:
@@ -180,9 +198,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         table = compare(policies, args.scenario, n_instances=args.n_instances, seed=DEMO_SEED, out=out / "results")
         print(table.markdown(), end="")
         print(f"      wrote {out / 'results.md'} and {out / 'results.csv'}")
-    name = "UQ-HRL" if "UQ-HRL" in policies else "greedy_pursuit"
-    label = "UQ-HRL (IMVEDQN + MADDPG, H from the ensemble)" if name == "UQ-HRL" else "greedy pursuit"
-    policy = uq_hrl_policy(itm_dir) if name == "UQ-HRL" else scripted_policy(name)
+    trained = next((k for k in policies if k.startswith("UQ-HRL")), None)
+    name = trained or "greedy_pursuit"
+    label = f"{trained} (IMVEDQN + MADDPG)" if trained else "greedy pursuit"
+    policy = uq_hrl_policy(itm_dir) if trained else scripted_policy(name)
     ep = run_demo_episode(out, policy, label, args.scenario, DEMO_SEED)
     print(f"[3/3] episode of {name} on instance 0: {ep['steps']} steps, outcome {ep['outcome']:+d}, "
           f"captured {ep['captures']}, arrived {ep['arrivals']}; wrote {ep['gif']} and {ep['png']}")

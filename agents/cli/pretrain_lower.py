@@ -76,12 +76,12 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                         "gamma 0.99, std 0.3 noise")
     p.add_argument("--batch-size", type=int, default=1256)
     p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "none"],
-                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default) or straight-line "
-                        "pursuit first; none: the paper's random start")
-    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "none"],
+    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "intercept", "none"],
+                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default), straight-line "
+                        "pursuit or route interception first; none: the paper's random start")
+    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "intercept", "none"],
                    help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
-                        "lead after the lead warm start, none otherwise")
+                        "the lead or interception teacher after its warm start, none otherwise")
     for name, kind, text in MODEL_OPTIONS:                  # default None: the model's default, quoted
         p.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
                        help=text.format(m[name], pursuit=PURSUIT_MODEL_DEFAULTS.get(name)))

@@ -7,9 +7,9 @@ import json
 import sys
 
 from agents.common.cli import signature_defaults
+from agents.common.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
 from agents.hrl.config_file import read_config_file
-from agents.hrl.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.itm import train_itm
 
 
@@ -33,18 +33,23 @@ def _cli(args: argparse.Namespace) -> int:
                         tensorboard_log=args.tensorboard_log, **settings)
         interrupted = stop_requested()
     print(json.dumps(run.state, indent=2))
-    if interrupted:
-        print(f"interrupted: checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes; "
-              "continue with --resume", file=sys.stderr)
+    if interrupted and run.state["phase"] != "done":
+        cfg, phase = run.config, run.state["phase"]
+        both = phase == "upper" and cfg.parallel_pretrain and cfg.pretrain_upper and cfg.pretrain_lower
+        layers = "both layers" if both else f"the {phase} layer"
+        where = (f"checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes"
+                 if phase == "cross" else
+                 f"{args.out} stopped in the pre-training of {layers}, which --resume runs again")
+        print(f"interrupted: {where}; continue with --resume", file=sys.stderr)
         return INTERRUPTED_EXIT
     return 0
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train",
-                              epilog=f"Ctrl-C (SIGINT) or SIGTERM: the run finishes its current episode (or "
-                              f"pre-training phase), writes its checkpoint and exits with status {INTERRUPTED_EXIT}; "
-                              "--resume continues it.")
+                              epilog=f"Ctrl-C (SIGINT) or SIGTERM: cross-training finishes its current episode and "
+                              "writes its checkpoint, a pre-training phase stops at once (and runs again on resume); "
+                              f"the command exits with status {INTERRUPTED_EXIT} and --resume continues the run.")
     d = signature_defaults(train_itm)
     p.add_argument("--config", default=None, metavar="FILE",
                    help="YAML settings (an 'itm:' mapping of preset, ablation and ITMConfig fields, e.g. the best "
@@ -56,7 +61,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--until-episodes", type=int, default=None,
-                   help="stop cross-training after this many episodes in all (resume later with --resume)")
+                   help="stop cross-training after this many episodes in all (--resume later continues exactly)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR",

@@ -277,20 +277,24 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
 
 
 def hierarchical_from_paths(upper: str | os.PathLike[str] | None, lower: str | os.PathLike[str] | None,
-                            interaction_step: int | None = None) -> HierarchicalPolicy:
+                            interaction_step: int | None = None, refresh_on_loss: bool = False
+                            ) -> HierarchicalPolicy:
     """UQ-HRL from saved models; a missing layer falls back to its scripted stand-in (greedy
     allocation on eq. 43 above, straight-line pursuit below).
 
     :param interaction_step: a fixed H; None (default): H from the upper model's ensemble (eq. 21)
-        when it has one, as it was cross-trained, else 16."""
+        when it has one, as it was cross-trained, else 16.
+    :param refresh_on_loss: also re-allocate when an allocated evader leaves play (as a run
+        cross-trained with ``ITMConfig.end_on_loss`` was trained, and as the scripted policies do)."""
     from agents.hrl.policy import ensemble_h_fn
     from swarm_gym.policies import StraightLinePursuit
 
     up = load_model(upper, "upper") if upper else greedy_allocation
     lo = load_model(lower, "lower") if lower else StraightLinePursuit()
     if interaction_step is None and getattr(up, "upper_model", None) is not None:
-        return HierarchicalPolicy(up, lo, h_fn=ensemble_h_fn(up))
-    return HierarchicalPolicy(up, lo, interaction_step=16 if interaction_step is None else interaction_step)
+        return HierarchicalPolicy(up, lo, h_fn=ensemble_h_fn(up), refresh_on_loss=refresh_on_loss)
+    return HierarchicalPolicy(up, lo, interaction_step=16 if interaction_step is None else interaction_step,
+                              refresh_on_loss=refresh_on_loss)
 
 
 def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,

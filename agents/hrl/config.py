@@ -46,39 +46,56 @@ class ITMConfig:
     :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
         start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
         and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
-    :param lower_warm_start: ``"lead"`` (default, ours) behaviour-clones lead pursuit
-        (:class:`~swarm_gym.policies.LeadPursuit`) before the lower pre-training and anchors the
-        actors to it (see :func:`~agents.lower.pretrain.pretrain_lower`); ``"pursuit"`` clones
-        straight-line pursuit; None starts from random actors as the paper does (measured:
-        docs/experiments.md).
+    :param lower_warm_start: ``"intercept"`` (default, ours) behaviour-clones route interception
+        (:class:`~agents.lower.teachers.InterceptPursuit`, the expert system's motion rules from
+        eq. 7) before the lower pre-training and anchors the actors to it (see
+        :func:`~agents.lower.pretrain.pretrain_lower`); ``"lead"`` clones lead pursuit,
+        ``"pursuit"`` straight-line pursuit; None starts from random actors as the paper does
+        (measured: docs/experiments.md).
+    :param lower_warm_start_steps: teacher rollout steps of the warm start (None: the teacher's
+        entry of :data:`~agents.lower.pretrain.WARM_START_BUDGET`).
+    :param lower_warm_start_updates: its behaviour-cloning updates (None: likewise).
     :param lower_train_freq: lower gradient updates every this many lower steps in cross-training.
     :param lower_gradient_steps: gradient steps per lower update.
     :param lower_noise: std of the lower layer's exploration noise in cross-training.
     :param lower_learning_rate: the lower layer's learning rate in cross-training (None: the
         pre-trained model's).
+    :param lower_cross_actor: train the lower actors in cross-training (default False: the critics
+        only; the actors stay the pre-trained ones, which the cross-training of eq. 13 pulled away
+        from interception: docs/experiments.md).
     :param lower_batch_size: the lower layer's batch size in cross-training (None: the pre-trained
         model's; its updates start once the cross-training buffer holds one batch).
-    :param cross_train_upper: update the upper Q-network in cross-training. The quick preset turns
-        it off (ours, a budget choice): six episodes of eq. 22 returns, hundreds of times larger than
-        the pre-training rewards, only disturb the pre-trained allocation (docs/experiments.md); the
-        ensemble still learns and sets H, the lower layer still learns. The paper preset trains it.
+    :param cross_train_upper: update the upper Q-network in cross-training (both presets; the
+        anchor, ``upper_kwargs["anchor_coef"]``, keeps it near the pre-trained allocation, which
+        unanchored cross-training scrambled: docs/experiments.md).
     :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
         puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
         magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
         the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
         Default 1 (the paper's); 1e-3 did not help (docs/experiments.md).
     :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
-        (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; 1: the paper's).
+        (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; default 0, the paper's 1).
     :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the
-        pursuers (``SwarmHRLEnv``'s ``outcome_reward``; 0: the paper's eq. 22).
+        pursuers (``SwarmHRLEnv``'s ``outcome_reward``; default 5, the paper's eq. 22 has none).
+    :param round_allo_weight: factor on eq. 22's r_allo terms in cross-training
+        (``SwarmHRLEnv``'s ``allo_weight``; default 0, the paper's 1).
+    :param arrival_penalty: subtracted per arrival in a cross-training option (``SwarmHRLEnv``'s
+        ``arrival_penalty``; default 1, the paper's 0). The defaults make a round's reward its
+        captures minus its arrivals, whose episode sum does not grow with the episode's length;
+        ``round_path_weight=1, round_allo_weight=1, arrival_penalty=0, outcome_reward=0`` is eq. 22.
+    :param end_on_loss: an option ends when an allocated evader leaves play, in cross-training
+        (``SwarmHRLEnv``'s ``end_on_loss``; default on, the paper's options run H steps); the
+        trained UQ-HRL is then evaluated re-allocating the same way (``refresh_on_loss``), as the
+        scripted policies are.
     :param checkpoint_every: cross-training episodes between checkpoints.
     :param upper_kwargs: IMVEDQN arguments for cross-training (those of
-        :data:`SHARED_UPPER_HYPERPARAMETERS` from the pre-training's defaults).
+        :data:`SHARED_UPPER_HYPERPARAMETERS` from the pre-training's defaults), with the anchor to
+        the pre-trained allocation on (``anchor_coef=5``, :mod:`agents.upper.anchor`).
     :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
     :param ensemble: ensemble arguments.
     :param overrides: ScenarioConfig overrides for every phase (e.g. ``max_steps``).
-    :param option_discount: ``"option"``: gamma^(k / H_base) for an option of k lower steps and 1
-        inside a round (semi-MDP); ``"decision"``: gamma per decision.
+    :param option_discount: ``"option"`` (default): gamma^(k / H_base) for an option of k lower
+        steps and 1 inside a round (semi-MDP); ``"decision"``: gamma per decision.
     """
 
     scenario: str = "V10"
@@ -94,23 +111,29 @@ class ITMConfig:
     fixed_h: int | None = None
     use_imve: bool = True
     upper_random_start: int = 150
-    lower_warm_start: str | None = "lead"
+    lower_warm_start: str | None = "intercept"
+    lower_warm_start_steps: int | None = None
+    lower_warm_start_updates: int | None = None
     lower_train_freq: int = 8
     lower_gradient_steps: int = 1
     lower_noise: float = 0.05
     lower_learning_rate: float | None = None
     lower_batch_size: int | None = None
+    lower_cross_actor: bool = False
     cross_train_upper: bool = True
     upper_reward_scale: float = 1.0
-    round_path_weight: float = 1.0
-    outcome_reward: float = 0.0
+    round_path_weight: float = 0.0
+    outcome_reward: float = 5.0
+    round_allo_weight: float = 0.0
+    arrival_penalty: float = 1.0
+    end_on_loss: bool = True
     checkpoint_every: int = 5
-    option_discount: str = "decision"
+    option_discount: str = "option"
     overrides: dict[str, Any] = field(default_factory=dict)
     upper_kwargs: dict[str, Any] = field(default_factory=lambda: dict(
         **copy.deepcopy({k: PRETRAIN_DEFAULTS[k] for k in SHARED_UPPER_HYPERPARAMETERS}),
         buffer_size=50_000, learning_starts=120, gradient_steps=1, exploration_initial_eps=0.2,
-        imve_starts=20, ensemble_gradient_steps=0))
+        imve_starts=20, ensemble_gradient_steps=0, anchor_coef=5.0))
     truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=19.0, omega3=4.0, h_min=13, h_max=19))
     ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
 
@@ -119,8 +142,9 @@ class ITMConfig:
             check_int(f"ITMConfig.{name}", getattr(self, name))
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)
-        if self.lower_batch_size is not None:
-            check_int("ITMConfig.lower_batch_size", self.lower_batch_size)
+        for name in ("lower_batch_size", "lower_warm_start_steps", "lower_warm_start_updates"):
+            if getattr(self, name) is not None:
+                check_int(f"ITMConfig.{name}", getattr(self, name))
         if self.lower_learning_rate is not None:
             check_number("ITMConfig.lower_learning_rate", self.lower_learning_rate, minimum=0)
         if self.option_discount not in ("option", "decision"):
@@ -135,7 +159,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
     "paper": dict(e_pu=300, e_pl=20, e_c=60),
     # fits the demo's time on a 2-core machine
-    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, cross_train_upper=False),
+    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2),
 }
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
@@ -155,12 +179,30 @@ def make_config(preset: str = "quick", ablation: str = "none", **overrides: Any)
         raise ValueError(f"unknown preset {preset!r}; choose from {sorted(PRESETS)}")
     if ablation not in ABLATIONS:
         raise ValueError(f"unknown ablation {ablation!r}; choose from {sorted(ABLATIONS)}")
-    return ITMConfig(**{**PRESETS[preset], **ABLATIONS[ablation], **overrides})
+    merged: dict[str, Any] = {**PRESETS[preset], **ABLATIONS[ablation]}
+    dict_fields = {f.name: f for f in fields(ITMConfig) if f.name in DICT_FIELDS}
+    for key, value in overrides.items():
+        field_name, _, sub = key.partition(".")
+        if not sub:
+            merged[key] = value
+            continue
+        if field_name not in dict_fields:
+            raise ValueError(f"{key}: only the dict fields {', '.join(DICT_FIELDS)} take FIELD.KEY overrides")
+        base = merged.get(field_name)
+        if base is None:
+            base = dict_fields[field_name].default_factory()  # type: ignore[misc]
+        merged[field_name] = {**copy.deepcopy(base), sub: value}
+    return ITMConfig(**merged)
+
+
+#: ITMConfig fields that are dicts: ``--set upper_kwargs.imve_form=paper`` changes one key of one
+DICT_FIELDS = ("upper_kwargs", "truncation", "ensemble", "overrides")
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """``["e_c=10", "outcome_reward=20", "cross_train_upper=false"]`` -> ITMConfig overrides; values
-    are JSON (numbers, true/false, null, lists, objects), anything else a string."""
+    """``["e_c=10", "outcome_reward=20", "cross_train_upper=false", "upper_kwargs.gamma=0.99"]`` ->
+    ITMConfig overrides for :func:`make_config`; values are JSON (numbers, true/false, null, lists,
+    objects), anything else a string; ``FIELD.KEY`` sets one key of a dict field."""
     names = {f.name for f in fields(ITMConfig)}
     out: dict[str, Any] = {}
     for item in items:
@@ -168,7 +210,9 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key:
             raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        if key in ("scenario",) or key not in names:
+        if key.partition(".")[0] in DICT_FIELDS and key.partition(".")[2]:
+            pass
+        elif key in ("scenario",) or key not in names:
             raise ValueError(f"--set {key}: not an ITMConfig field; choose from {sorted(names - {'scenario'})}")
         try:
             out[key] = json.loads(raw)

@@ -37,10 +37,11 @@ RUN_KEYS = ("preset", "ablation")
 RANGES: dict[str, tuple[float | None, float | None]] = {
     "n_instances": (1, None), "upper_random_start": (0, None), "lower_gradient_steps": (1, None),
     "lower_noise": (0.0, None), "upper_reward_scale": (0.0, None), "round_path_weight": (0.0, None),
+    "round_allo_weight": (0.0, None), "arrival_penalty": (0.0, None),
     "fixed_h": (1, None),
 }
 UNIT_INTERVAL = {"gamma", "tau", "exploration_final_eps", "exploration_initial_eps", "exploration_fraction"}
-CHOICES = {"lower_warm_start": (None, "lead", "pursuit"), "option_discount": ("option", "decision")}
+CHOICES = {"lower_warm_start": (None, "lead", "pursuit", "intercept"), "option_discount": ("option", "decision")}
 
 
 def _type_ok(value: Any, annotation: str) -> bool:

@@ -17,7 +17,9 @@ Ablations (paper Sec. V-D/V-E): ``ITM/UL`` skips the upper pre-training, ``ITM/L
 the IMVE loss (the paper's HRL/IMVE).
 
 Artefacts under ``out``: ``state.json`` (phase, counters), ``upper_pretrain/``, ``lower_pretrain/``,
-``cross/`` (models, replay buffers, callback state), ``upper.zip`` and ``lower.zip`` (final models),
+``cross/`` (models, replay buffers, callback state; after an early stop ``resume.npz`` and
+``resume.json``, the rest of what an exact resume needs, :mod:`agents.hrl.resume`), ``upper.zip``
+and ``lower.zip`` (final models),
 ``h_history.csv`` + ``h_over_time.png`` (the paper's Fig. 8), ``cross_curve.csv/png`` (Fig. 5-style
 learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``, ``cross/``,
 ``lower_cross/``; another root with ``tensorboard_log``), ``config.json``.
@@ -26,6 +28,7 @@ learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``,
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -37,14 +40,27 @@ import torch as th
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import ConstantSchedule
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
+from agents.common.interrupt import (
+    INTERRUPTED_EXIT,
+    Interrupted,
+    stop_child,
+    stop_on_signal,
+    stop_requested,
+    wait_for_child,
+)
+from agents.hrl import resume as resume_state
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
-from agents.hrl.cross import CrossTrainingCallback, LowerCrossTrainer, cross_buffer_sizes, decisions_per_episode
-from agents.hrl.interrupt import stop_requested
+from agents.hrl.cross import (
+    CrossTrainingCallback,
+    LowerCrossTrainer,
+    ScaledReward,
+    cross_buffer_sizes,
+    decisions_per_episode,
+)
 from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
@@ -57,21 +73,6 @@ __all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "make_config
            "train_itm"]
 
 PHASES = ("upper", "lower", "cross", "done")
-
-
-class ScaledReward(VecEnvWrapper):
-    """The upper layer's rewards times ``scale`` (``ITMConfig.upper_reward_scale``)."""
-
-    def __init__(self, venv: VecEnv, scale: float) -> None:
-        super().__init__(venv)
-        self.scale = float(scale)
-
-    def reset(self):  # noqa: ANN201 - VecEnvObs
-        return self.venv.reset()
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        return obs, rewards * self.scale, dones, infos
 
 
 class ITMRun:
@@ -93,6 +94,7 @@ class ITMRun:
         self.lower_trainer: LowerCrossTrainer | None = None
         self.ens_cb: EnsembleCallback | None = None
         self.env: VecEnv | None = None
+        self.cross_cb: CrossTrainingCallback | None = None
         self.until: int | None = None
 
     # ---- state -----------------------------------------------------------------------------
@@ -115,7 +117,8 @@ class ITMRun:
     # ---- phases ----------------------------------------------------------------------------
     def run(self, resume: bool = False, until_episodes: int | None = None) -> ITMRun:
         """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
-        episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues."""
+        episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues
+        exactly (:mod:`agents.hrl.resume`)."""
         self.until = until_episodes
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.load_state():
@@ -127,25 +130,49 @@ class ITMRun:
             atomic_write_text(self.out / "config.json", json.dumps(self.config.to_json(), indent=2))
             self.save_state()
         th.set_num_threads(1)
-        both = self.config.pretrain_upper and self.config.pretrain_lower
-        if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
-            self._timed("pretrain", self.pretrain_in_parallel)
-            self.state["phase"] = "cross"
+        try:
+            self._pretrain(resumed=resume)
+        except Interrupted:                     # Ctrl-C in a pre-training: it wrote nothing, --resume reruns it
             self.save_state()
-        if self.state["phase"] == "upper":
-            self._timed("upper", self.phase_upper)
-            self.state["phase"] = "lower"
-            self.save_state()
-        if self.state["phase"] == "lower" and not stop_requested():
-            self._timed("lower", self.phase_lower)
-            self.state["phase"] = "cross"
-            self.save_state()
+            return self
         if self.state["phase"] == "cross" and not stop_requested():
             self._timed("cross", self.phase_cross)
             if self.state["cross_episodes"] >= self.config.e_c:
                 self.state["phase"] = "done"
             self.save_state()
         return self
+
+    def _pretrain(self, resumed: bool) -> None:
+        """Phases 1 and 2 (in turn, or at once with ``parallel_pretrain``); a phase that a resumed
+        run finds unfinished starts again from scratch, without the files of its interrupted try."""
+        both = self.config.pretrain_upper and self.config.pretrain_lower
+        if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
+            self._clear_unfinished(resumed, "upper_pretrain", "lower_pretrain")
+            self._timed("pretrain", self.pretrain_in_parallel)
+            self.state["phase"] = "cross"
+            self.save_state()
+        if self.state["phase"] == "upper":
+            self._clear_unfinished(resumed, "upper_pretrain")
+            self._timed("upper", self.phase_upper)
+            self.state["phase"] = "lower"
+            self.save_state()
+        if self.state["phase"] == "lower" and not stop_requested():
+            self._clear_unfinished(resumed, "lower_pretrain")
+            self._timed("lower", self.phase_lower)
+            self.state["phase"] = "cross"
+            self.save_state()
+
+    def _clear_unfinished(self, resumed: bool, *phases: str) -> None:
+        """Remove what an interrupted try of these pre-training phases left (model folder, and the
+        TensorBoard folder when it lies in the run folder: another root may be shared), so that
+        the rerun's files are those of an uninterrupted run."""
+        if not resumed:
+            return
+        own_tb = self.out.resolve() in self.tb.resolve().parents
+        for name in phases:
+            for folder in (self.out / name, *([self.tb / name] if own_tb else [])):
+                if folder.is_dir():
+                    shutil.rmtree(folder)
 
     def _timed(self, name: str, fn: Any) -> None:
         t0 = time.perf_counter()
@@ -163,10 +190,12 @@ class ITMRun:
         with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
             try:
                 self._timed("lower", self.phase_lower)
-            except BaseException:
-                upper.kill()
+                out, err = wait_for_child(upper)
+            except BaseException:               # Ctrl-C (Interrupted) or a failure here: stop the child too
+                stop_child(upper)
                 raise
-            out, err = upper.communicate()
+        if stop_requested() or upper.returncode == INTERRUPTED_EXIT:
+            raise Interrupted("the upper layer's pre-training (in a second process) stopped on request")
         if upper.returncode != 0:
             raise RuntimeError(f"the upper pre-training (in a second process) failed: {err.strip().splitlines()[-1:]}")
         seconds = float(out.strip().splitlines()[-1])
@@ -192,6 +221,8 @@ class ITMRun:
         pretrain_lower(self.config.scenario, episodes=self.config.e_pl, n_envs=self.config.lower_envs,
                        seed=self.seed, out_dir=self.out / "lower_pretrain", progress_bar=self.progress_bar,
                        warm_start=self.config.lower_warm_start, verbose=self.verbose,
+                       warm_start_steps=self.config.lower_warm_start_steps,
+                       warm_start_updates=self.config.lower_warm_start_updates,
                        tensorboard_log=self.tb / "lower_pretrain", **self.config.overrides)
 
     # ---- cross-training --------------------------------------------------------------------
@@ -202,7 +233,8 @@ class ITMRun:
         pool = np.random.default_rng(self.seed).integers(0, 2**31 - 1, cfg.n_instances)
         env: VecEnv = VecMonitor(SwarmHRLVecEnv(            # episode returns unscaled
             cfg.n_worlds, cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
-            path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, seed=self.seed + 2,
+            path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, allo_weight=cfg.round_allo_weight,
+            arrival_penalty=cfg.arrival_penalty, end_on_loss=cfg.end_on_loss, seed=self.seed + 2,
             instance_seeds=pool, **cfg.overrides))
         if cfg.upper_reward_scale != 1.0:
             env = ScaledReward(env, cfg.upper_reward_scale)
@@ -229,6 +261,8 @@ class ITMRun:
                                 policy_kwargs=dict(share_actor="level"))
         if cfg.lower_batch_size is not None:
             self.lower.batch_size = cfg.lower_batch_size
+        if not cfg.lower_cross_actor:                 # critics only: the actors never take a step
+            self.lower.actor_warmup_updates = 2**62
         if cfg.lower_learning_rate is not None:
             self.lower.learning_rate, self.lower.lr_schedule = cfg.lower_learning_rate, ConstantSchedule(
                 cfg.lower_learning_rate)
@@ -269,6 +303,9 @@ class ITMRun:
             pre = self.out / "upper_pretrain" / "model.zip"
             if pre.exists():
                 self.upper.policy.load_state_dict(load_layer(pre, "upper").policy.state_dict())
+        pre = self.out / "upper_pretrain" / "model.zip"
+        if self.upper.anchor_coef > 0 and pre.exists():    # the anchor: the pre-trained allocation
+            self.upper.set_anchor(load_layer(pre, "upper").q_net)
         self.upper.set_logger(configure(str(self.tb / "cross"), ["tensorboard", "csv"]))
 
     def phase_cross(self) -> None:
@@ -287,25 +324,39 @@ class ITMRun:
                     if world < cfg.n_worlds:
                         self.env.env_method("set_interaction_step", h, indices=[world])
         target = cfg.e_c if self.until is None else min(cfg.e_c, self.until)
-        remaining = target - self.state["cross_episodes"]
-        if remaining > 0:
-            cross_cb = CrossTrainingCallback(self, target)
-            # an upper bound on upper steps (decisions, over all worlds); the callback stops at E_c
-            # episodes: each world ends an episode within `per_episode` decisions, so
-            # ceil(remaining / B) episodes of every world suffice
-            sc = resolve(cfg.scenario, **cfg.overrides)
-            per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, int(cfg.truncation.get("h_min", 1)))
-            budget = per_episode * cfg.n_worlds * -(-remaining // cfg.n_worlds)
+        self.cross_cb = cross_cb = CrossTrainingCallback(self, target)
+        sc = resolve(cfg.scenario, **cfg.overrides)
+        per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, int(cfg.truncation.get("h_min", 1)))
+        saved = self.state.get("resume_sha256") if resume else None
+        if saved:                             # an early stop's checkpoint: continue exactly (agents/hrl/resume.py)
+            arrays, rest = resume_state.read(cross, saved)
+            resume_state.restore(self, cross_cb, arrays, rest)
+            cross_cb.count_pending()
+            resume_state.restore_logs(self, rest)
+            budget = int(rest["total_timesteps"]) - self.upper.num_timesteps
+        else:
+            # an upper bound on upper steps (decisions, over all worlds) up to E_c episodes (also for a
+            # budgeted run, whose exploration schedule is then the full run's); the callback stops
+            # the run: each world ends an episode within `per_episode` decisions, so ceil(left / B)
+            # episodes of every world suffice
+            left = cfg.e_c - self.state["cross_episodes"]
+            budget = per_episode * cfg.n_worlds * -(-left // cfg.n_worlds)
+        if target - self.state["cross_episodes"] > 0:
+            if cross_cb.step_unfinished:      # never: its pending episodes reach E_c, and count_pending stops there
+                raise RuntimeError(f"{cross}: the checkpoint's step was not finished; it cannot go on training")
             self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), progress_bar=self.progress_bar,
                              reset_num_timesteps=not resume)
-        self.checkpoint()
+        # stopped early (Ctrl-C, until_episodes) at the end of a step: a checkpoint to resume exactly from
+        self.checkpoint(exact=self.state["cross_episodes"] < cfg.e_c and self.upper._last_obs is not None)
         self.write_artifacts()
         if self.state["cross_episodes"] >= cfg.e_c:
             atomic_write(self.out / "upper.zip", lambda tmp: self.upper.save(tmp))
             atomic_write(self.out / "lower.zip", lambda tmp: self.lower.save(tmp))
 
     # ---- checkpoints and artefacts ---------------------------------------------------------
-    def checkpoint(self) -> None:
+    def checkpoint(self, exact: bool = False) -> None:
+        """Models, replay buffers, callback state and counters; with ``exact`` (between two steps,
+        after an early stop) also what an exact resume needs (:mod:`agents.hrl.resume`)."""
         cross = self.out / "cross"
         assert self.upper is not None and self.lower is not None and self.ens_cb is not None
         atomic_write(cross / "upper.zip", lambda tmp: self.upper.save(tmp))
@@ -317,6 +368,8 @@ class ITMRun:
             "rounds": cb.rounds, "episodes": cb.episodes, "h_history": cb.h_history,
             "last_h": {str(k): v for k, v in cb.last_h.items()}, "wins": list(cb.wins), "curve": self.curve}))
         self.state["buffer_sha256"] = {n: file_sha256(cross / n) for n in ("upper_buffer.pkl", "lower_buffer.pkl")}
+        self.state["resume_sha256"] = (resume_state.write(cross, *resume_state.capture(self, self.cross_cb))
+                                       if exact and self.cross_cb is not None else None)
         self.state["lower_steps"] = self.lower_trainer.steps if self.lower_trainer else 0
         self.state["upper_timesteps"] = int(self.upper.num_timesteps)
         self.save_state()
@@ -372,4 +425,9 @@ if __name__ == "__main__":
     if len(sys.argv) != 6 or sys.argv[1] != "--upper-phase":
         sys.exit("usage: python -m agents.hrl.itm --upper-phase OUT SEED VERBOSE TB "
                  "(ITMRun.pretrain_in_parallel runs it)")
-    print(_upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]))
+    with stop_on_signal():                      # SIGINT (from the parent or the terminal): stop, write nothing
+        try:
+            seconds = _upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
+        except Interrupted:
+            sys.exit(INTERRUPTED_EXIT)
+    print(seconds)

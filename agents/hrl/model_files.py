@@ -49,7 +49,8 @@ MODULE_ALIASES = {"agents.imve_dqn.policies": "agents.upper.policies",
                   "agents.imve_dqn.buffers": "agents.upper.buffers",
                   "agents.maddpg.policies": "agents.lower.policies", "agents.maddpg.buffers": "agents.lower.buffers"}
 #: objects a zip may hold as plain instances, rebuilt from their readable number fields
-ALLOWED_INSTANCES = {"swarm_gym.policies.LeadPursuit", "swarm_gym.policies.StraightLinePursuit"}
+ALLOWED_INSTANCES = {"swarm_gym.policies.LeadPursuit", "swarm_gym.policies.StraightLinePursuit",
+                     "agents.lower.teachers.InterceptPursuit"}
 ACTIVATIONS = {"ReLU", "Tanh", "SiLU", "ELU", "LeakyReLU", "GELU"}
 #: entries SB3 recomputes in ``_setup_model`` / ``_setup_learn`` when they are None
 RECOMPUTED = {"lr_schedule", "exploration_schedule", "_last_obs", "_last_original_obs", "_last_episode_starts",

@@ -41,6 +41,7 @@ import numpy as np
 from agents.hrl.episode import EpisodeStats, run_episode
 from agents.inference import lean_lower, lean_upper
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.envs.hrl import target_lost
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation
 from swarm_gym.policies import action_to_velocity
 from swarm_gym.validation import check_int
@@ -303,9 +304,7 @@ class HierarchicalPolicy:
             return np.nonzero(live)[0]
         due = self.since_alloc >= self.horizon
         if self.refresh_on_loss:
-            a = self.allocation
-            lost = (a >= 0) & ~np.take_along_axis(engine.e_active, np.maximum(a, 0), axis=1) & engine.p_active
-            due |= lost.any(axis=1)
+            due |= target_lost(engine, self.allocation)
         return np.nonzero(due & live)[0]
 
     def step(self, engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:

@@ -93,10 +93,12 @@ def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: d
 
 def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
     """The trained two-layer policy of an ITM folder: H from the ensemble when the run had one and
-    did not fix H, else the fixed H (16 without one)."""
+    did not fix H, else the fixed H (16 without one); re-allocating when a target leaves play if
+    the run was cross-trained so (``end_on_loss``)."""
     run_dir = Path(run_dir)
     config = json.loads((run_dir / "config.json").read_text())
-    return hierarchical_from_paths(run_dir / "upper.zip", run_dir / "lower.zip", config.get("fixed_h"))
+    return hierarchical_from_paths(run_dir / "upper.zip", run_dir / "lower.zip", config.get("fixed_h"),
+                                   refresh_on_loss=bool(config.get("end_on_loss", False)))
 
 
 def make_policy(spec: dict[str, Any]) -> Any:

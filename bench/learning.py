@@ -1,0 +1,130 @@
+"""Does cross-training improve the layers? The learning issue's measurement, paired by instance.
+
+For each seed the paper preset's pre-training (phases 1-2) runs once under ``--root``; each
+variant (a name and ``--set`` overrides of the ITM configuration) cross-trains from a copy of those
+layers. On a fixed instance set (``--instances`` from the evaluation's base seed) it then plays:
+
+- the full method as it was trained (both layers, H from the ensemble, re-allocating when a target
+  leaves play if the run was cross-trained so: :func:`agents.reproduce.tasks.trained_hrl`);
+- its own pre-trained layers, H = 16, re-allocating on a lost target as the variant does;
+- every scripted policy of :data:`agents.evaluation.scripted.SCRIPTED`; the yardstick is the
+  strongest of them on these instances (chosen on the same instances: a bias in its favour).
+
+It prints and writes ``--out``/VARIANT_SCENARIO.md: W.R. per seed, and the pooled differences
+paired by (seed, instance) with their 95% intervals. Finished runs and evaluations are cached, so an
+interrupted measurement resumes.
+
+    python -m bench.learning outcome --seeds 0 1 2 --set round_path_weight=0 --set round_allo_weight=0 \\
+        --set arrival_penalty=1 --set outcome_reward=5 --set option_discount='"option"' --set end_on_loss=true
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.itm_batched import cached_wins, paired
+from swarm_gym.io import atomic_write_text
+
+#: ITMConfig fields that shape the pre-training; a variant that sets one gets its own pre-trained layers
+PRETRAIN_FIELDS = ("e_pu", "e_pl", "lower_envs", "upper_random_start", "lower_warm_start", "n_instances",
+                   "pretrain_upper", "pretrain_lower", "overrides")
+
+
+def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
+    """The seed's pre-trained layers (phases 1-2 done) for the variant's pre-training fields."""
+    from agents.hrl.itm import ITMRun, make_config
+
+    pre_settings = {k: v for k, v in settings.items() if k in PRETRAIN_FIELDS}
+    tag = "_".join(f"{k}-{v}" for k, v in sorted(pre_settings.items())) or "paper"
+    pre = root / f"pre_{scenario}_{tag}_s{seed}"
+    state = pre / "state.json"
+    if not (state.exists() and json.loads(state.read_text())["phase"] in ("cross", "done")):
+        shutil.rmtree(pre, ignore_errors=True)
+        ITMRun(make_config("paper", scenario=scenario, **pre_settings), pre, seed=seed).run(until_episodes=0)
+    return pre
+
+
+def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
+    """The variant's cross-training from a copy of the pre-trained folder."""
+    from agents.hrl.itm import ITMRun, make_config
+
+    run_dir = root / f"{variant}_{scenario}_s{seed}"
+    config = make_config("paper", scenario=scenario, **settings)
+    if not run_dir.exists():
+        shutil.copytree(pre, run_dir, ignore=shutil.ignore_patterns("cross", "tb", "wins_*"))
+        atomic_write_text(run_dir / "config.json", json.dumps(config.to_json(), indent=2))
+    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
+        ITMRun(config, run_dir, seed=seed).run(resume=True)
+    return run_dir
+
+
+def main() -> None:
+    from agents.evaluation.evaluate import hierarchical_from_paths
+    from agents.evaluation.scripted import SCRIPTED, scripted_policy
+    from agents.hrl.config import parse_overrides
+    from agents.reproduce.tasks import trained_hrl
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("variant", help="name of the variant (its run folders and report)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="ITMConfig override of the paper preset (repeatable; values are JSON)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--instances", type=int, default=200)
+    p.add_argument("--root", default="runs/learning")
+    p.add_argument("--out", default="results/learning")
+    args = p.parse_args()
+    settings = parse_overrides(args.set)
+    root, n, sc = Path(args.root), args.instances, args.scenario
+    root.mkdir(parents=True, exist_ok=True)
+    from agents.hrl.itm import make_config
+
+    # the pre-trained layers re-allocate on a lost target as the variant's cross-training does
+    refresh = make_config("paper", scenario=args.scenario, **settings).end_on_loss
+    won: dict[tuple[Any, ...], np.ndarray] = {}
+    for seed in args.seeds:
+        t0 = time.perf_counter()
+        pre = pretrained(root, seed, sc, settings)
+        up, lo = pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip"
+        won[seed, "pre"] = cached_wins(pre / f"wins_h16{'r' if refresh else ''}_{sc}_{n}.json",
+                                       lambda u=up, lo=lo: hierarchical_from_paths(u, lo, 16, refresh_on_loss=refresh),
+                                       sc, n)
+        run_dir = cross_trained(root, pre, args.variant, seed, sc, settings)
+        won[seed, "full"] = cached_wins(run_dir / f"wins_{sc}_{n}.json", lambda run_dir=run_dir: trained_hrl(run_dir),
+                                        sc, n)
+        print(f"seed {seed}: pre-trained {100 * won[seed, 'pre'].mean():.1f}%, full method "
+              f"{100 * won[seed, 'full'].mean():.1f}% ({time.perf_counter() - t0:.0f} s)", flush=True)
+    scripted = {name: cached_wins(root / f"wins_{name}_{sc}_{n}.json", lambda name=name: scripted_policy(name), sc, n)
+                for name in SCRIPTED}
+    best = max(scripted, key=lambda k: scripted[k].mean())
+    full = np.concatenate([won[s, "full"] for s in args.seeds])
+    pre_all = np.concatenate([won[s, "pre"] for s in args.seeds])
+    yard = np.tile(scripted[best], len(args.seeds))
+    cmd = f"python -m bench.learning {args.variant} --seeds {' '.join(map(str, args.seeds))} --scenario {sc} " \
+          f"--instances {n}" + "".join(f" --set {s}" for s in args.set)
+    lines = [f"# {args.variant}: cross-training on {sc}, {n} fixed instances, seeds {args.seeds}", "", f"`{cmd}`", "",
+             "| seed | pre-trained layers, H = 16 | full method | difference |", "|---|---|---|---|"]
+    for s in args.seeds:
+        lines.append(f"| {s} | {100 * won[s, 'pre'].mean():.1f} | {100 * won[s, 'full'].mean():.1f} | "
+                     f"{100 * (won[s, 'full'].mean() - won[s, 'pre'].mean()):+.1f} |")
+    lines += ["", f"Strongest scripted policy on these instances: {best} {100 * scripted[best].mean():.1f}% "
+              "(" + ", ".join(f"{k} {100 * v.mean():.1f}" for k, v in scripted.items()) + ").", "",
+              "| paired by (seed, instance) | W.R. points [95% CI] |", "|---|---|"]
+    for label, diff in (("full method - pre-trained layers", full - pre_all), (f"full method - {best}", full - yard)):
+        m, lo_, hi = paired(100 * diff)
+        lines.append(f"| {label} | {m:+.1f} [{lo_:+.1f}, {hi:+.1f}] |")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / f"{args.variant}_{sc}.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
