@@ -100,6 +100,20 @@ def test_ablations_switch_phases_and_h(tmp_path):
     assert set(ABLATIONS) >= {"ITM/UL", "ITM/LL", "ITM/UL&LL", "H13", "H16", "H19", "noIMVE"}
 
 
+def test_itm_ll_trains_the_fresh_lower_actors(tmp_path):
+    """Without lower pre-training there is no actor to keep: ITM/LL cross-trains the actors, which
+    the default (critics only) would leave at their random initialisation."""
+    import torch as th
+
+    from agents.lower.maddpg import MADDPG
+    from swarm_gym.envs.path import SwarmPathVecEnv
+
+    assert make_config("paper", "ITM/LL").lower_cross_actor and not make_config("paper").lower_cross_actor
+    run = ITMRun(make_config("quick", "ITM/LL", **{**TINY, "e_c": 1, "lower_batch_size": 32}), tmp_path, seed=3).run()
+    fresh = MADDPG("MlpPolicy", SwarmPathVecEnv(1, "V10", seed=3), seed=3, policy_kwargs=dict(share_actor="level"))
+    assert run.lower_trainer.updates > 0
+    assert any(not th.equal(p, fresh.actor.state_dict()[k]) for k, p in run.lower.actor.state_dict().items())
+
 
 @pytest.mark.parametrize("kwargs, field", [(dict(e_c=0), "e_c"), (dict(fixed_h=0), "fixed_h"),
                                            (dict(option_discount="x"), "option_discount")])

@@ -164,8 +164,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
     "ITM/UL": dict(pretrain_upper=False),
-    "ITM/LL": dict(pretrain_lower=False),
-    "ITM/UL&LL": dict(pretrain_upper=False, pretrain_lower=False),
+    # a lower layer that was never pre-trained has no policy to keep: its actors cross-train
+    "ITM/LL": dict(pretrain_lower=False, lower_cross_actor=True),
+    "ITM/UL&LL": dict(pretrain_upper=False, pretrain_lower=False, lower_cross_actor=True),
     "H13": dict(fixed_h=13),
     "H16": dict(fixed_h=16),
     "H19": dict(fixed_h=19),

@@ -1,0 +1,124 @@
+"""The learning issue's ablations, each against the full method, paired by (seed, instance).
+
+Every ablation of :data:`agents.hrl.config.ABLATIONS` (HRL/IMVE, fixed H = 13/16/19, ITM/UL,
+ITM/LL, ITM/UL&LL) cross-trains on the defaults of the paper preset, from the same pre-trained
+layers as the full method (``bench.learning``'s pre-training of each seed). An ablation without a
+pre-training starts that layer fresh: its copy of the pre-trained folder leaves the layer out, as
+the ITM does when it skips the phase. Each is played as it was trained
+(:func:`agents.reproduce.tasks.trained_hrl`) on the same fixed instances, and the report gives its
+W.R. per seed and the pooled difference to the full method with a 95% interval.
+
+    python -m bench.ablations --scenario V10 --seeds 0 1 2 --instances 200
+
+Finished runs and evaluations are cached under ``--root`` (shared with ``bench.learning``), so an
+interrupted measurement resumes; ``--only`` runs some ablations and reports what is finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.itm_batched import cached_wins, paired
+from bench.learning import pretrained
+from swarm_gym.io import atomic_write_text
+
+#: the ablations in the order they run, with the README's names
+ORDER = ("none", "noIMVE", "H13", "H16", "H19", "ITM/UL", "ITM/LL", "ITM/UL&LL")
+LABELS = {"none": "full method (UQ-HRL)", "noIMVE": "HRL/IMVE", "H13": "H = 13", "H16": "H = 16", "H19": "H = 19",
+          "ITM/UL": "ITM/UL", "ITM/LL": "ITM/LL", "ITM/UL&LL": "ITM/UL&LL"}
+
+
+def slug(ablation: str) -> str:
+    return "ab-" + ablation.replace("/", "-").replace("&", "")
+
+
+def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
+    """The ablation's cross-training from a copy of the seed's pre-trained folder, less the layers
+    whose pre-training it skips."""
+    from agents.hrl.config import ABLATIONS
+    from agents.hrl.itm import ITMRun, make_config
+
+    config = make_config("paper", ablation, scenario=scenario, **settings)
+    run_dir = root / f"{slug(ablation)}_{scenario}_s{seed}"
+    if not run_dir.exists():
+        skip = ["cross", "tb", "wins_*"]
+        skip += [] if ABLATIONS[ablation].get("pretrain_upper", True) else ["upper_pretrain"]
+        skip += [] if ABLATIONS[ablation].get("pretrain_lower", True) else ["lower_pretrain"]
+        tmp = run_dir.with_name(run_dir.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        shutil.copytree(pre, tmp, ignore=shutil.ignore_patterns(*skip))
+        atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))
+        tmp.rename(run_dir)
+    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
+        ITMRun(config, run_dir, seed=seed).run(resume=True)
+    return run_dir
+
+
+def main() -> None:
+    from agents.evaluation.scripted import SCRIPTED, scripted_policy
+    from agents.hrl.config import parse_overrides
+    from agents.reproduce.tasks import trained_hrl
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--instances", type=int, default=200)
+    p.add_argument("--only", nargs="+", choices=ORDER, default=list(ORDER), help="ablations to run now")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="ITMConfig override for every ablation (repeatable; values are JSON)")
+    p.add_argument("--root", default="runs/learning")
+    p.add_argument("--out", default="results/learning")
+    args = p.parse_args()
+    settings = parse_overrides(args.set)
+    root, sc, n = Path(args.root), args.scenario, args.instances
+    root.mkdir(parents=True, exist_ok=True)
+    for ablation in [a for a in ORDER if a in args.only]:
+        for seed in args.seeds:
+            run_dir = ablation_run(root, pretrained(root, seed, sc, settings), ablation, seed, sc, settings)
+            won = cached_wins(run_dir / f"wins_{sc}_{n}.json", lambda r=run_dir: trained_hrl(r), sc, n)
+            print(f"{ablation} seed {seed}: {100 * won.mean():.1f}%", flush=True)
+    report = write_report(root, Path(args.out), sc, n, args.seeds, args.set)
+    scripted = {name: cached_wins(root / f"wins_{name}_{sc}_{n}.json", lambda name=name: scripted_policy(name), sc, n)
+                for name in SCRIPTED}
+    best = max(scripted, key=lambda k: scripted[k].mean())
+    report.write_text(report.read_text() + f"\nStrongest scripted policy on these instances: {best} "
+                      f"{100 * scripted[best].mean():.1f}%.\n")
+    print(report.read_text())
+
+
+def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets: list[str]) -> Path:
+    """The Markdown table of every finished ablation (all seeds evaluated) against the full method."""
+    def wins_of(ablation: str) -> np.ndarray | None:
+        files = [root / f"{slug(ablation)}_{sc}_s{s}" / f"wins_{sc}_{n}.json" for s in seeds]
+        if not all(f.exists() for f in files):
+            return None
+        return np.stack([np.array(json.loads(f.read_text()), dtype=float) for f in files])
+
+    full = wins_of("none")
+    cmd = f"python -m bench.ablations --scenario {sc} --seeds {' '.join(map(str, seeds))} --instances {n}" + \
+        "".join(f" --set {s}" for s in sets)
+    lines = [f"# Ablations on {sc}: {n} fixed instances, seeds {seeds}", "", f"`{cmd}`", "",
+             "| variant | W.R. % per seed | pooled W.R. % | minus the full method, paired [95% CI] |",
+             "|---|---|---|---|"]
+    for ablation in ORDER:
+        won = wins_of(ablation)
+        if won is None:
+            continue
+        diff = "" if full is None or ablation == "none" else \
+            "{:+.1f} [{:+.1f}, {:+.1f}]".format(*paired(100 * (won - full).ravel()))
+        lines.append(f"| {LABELS[ablation]} | {' / '.join(f'{100 * w.mean():.1f}' for w in won)} | "
+                     f"{100 * won.mean():.1f} | {diff} |")
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"ablations_{sc}.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+if __name__ == "__main__":
+    main()
