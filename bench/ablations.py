@@ -30,7 +30,8 @@ from swarm_gym.io import atomic_write_text
 
 #: the ablations in the order they run, with the README's names
 ORDER = ("none", "noIMVE", "H13", "H16", "H19", "ITM/UL", "ITM/LL", "ITM/UL&LL")
-LABELS = {"none": "full method (UQ-HRL)", "noIMVE": "HRL/IMVE", "H13": "H = 13", "H16": "H = 16", "H19": "H = 19",
+LABELS = {"pre": "pre-trained layers, H = 16", "none": "full method (UQ-HRL)", "noIMVE": "HRL/IMVE",
+          "H13": "H = 13", "H16": "H = 16", "H19": "H = 19",
           "ITM/UL": "ITM/UL", "ITM/LL": "ITM/LL", "ITM/UL&LL": "ITM/UL&LL"}
 
 
@@ -61,8 +62,10 @@ def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str,
 
 
 def main() -> None:
+    from agents.evaluation.evaluate import hierarchical_from_paths
     from agents.evaluation.scripted import SCRIPTED, scripted_policy
     from agents.hrl.config import parse_overrides
+    from agents.hrl.itm import make_config
     from agents.reproduce.tasks import trained_hrl
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -83,19 +86,31 @@ def main() -> None:
             run_dir = ablation_run(root, pretrained(root, seed, sc, settings), ablation, seed, sc, settings)
             won = cached_wins(run_dir / f"wins_{sc}_{n}.json", lambda r=run_dir: trained_hrl(r), sc, n)
             print(f"{ablation} seed {seed}: {100 * won.mean():.1f}%", flush=True)
-    report = write_report(root, Path(args.out), sc, n, args.seeds, args.set)
+    refresh = make_config("paper", scenario=sc, **settings).end_on_loss
+    pre_files = []
+    for seed in args.seeds:                  # the pre-trained layers, as bench.learning plays them
+        pre = pretrained(root, seed, sc, settings)
+        up, lo = pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip"
+        pre_files.append(pre / f"wins_h16{'r' if refresh else ''}_{sc}_{n}.json")
+        cached_wins(pre_files[-1], lambda u=up, lo=lo: hierarchical_from_paths(u, lo, 16, refresh_on_loss=refresh),
+                    sc, n)
+    report = write_report(root, Path(args.out), sc, n, args.seeds, args.set, pre_files)
     scripted = {name: cached_wins(root / f"wins_{name}_{sc}_{n}.json", lambda name=name: scripted_policy(name), sc, n)
                 for name in SCRIPTED}
     best = max(scripted, key=lambda k: scripted[k].mean())
-    report.write_text(report.read_text() + f"\nStrongest scripted policy on these instances: {best} "
+    atomic_write_text(report, report.read_text() + f"\nStrongest scripted policy on these instances: {best} "
                       f"{100 * scripted[best].mean():.1f}%.\n")
     print(report.read_text())
 
 
-def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets: list[str]) -> Path:
-    """The Markdown table of every finished ablation (all seeds evaluated) against the full method."""
+def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets: list[str],
+                 pre_files: list[Path]) -> Path:
+    """The Markdown table of every finished ablation (all seeds evaluated) against the full method,
+    and of the pre-trained layers (H = 16) they all start from."""
     def wins_of(ablation: str) -> np.ndarray | None:
         files = [root / f"{slug(ablation)}_{sc}_s{s}" / f"wins_{sc}_{n}.json" for s in seeds]
+        if ablation == "pre":
+            files = pre_files
         if not all(f.exists() for f in files):
             return None
         return np.stack([np.array(json.loads(f.read_text()), dtype=float) for f in files])
@@ -106,7 +121,7 @@ def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets:
     lines = [f"# Ablations on {sc}: {n} fixed instances, seeds {seeds}", "", f"`{cmd}`", "",
              "| variant | W.R. % per seed | pooled W.R. % | minus the full method, paired [95% CI] |",
              "|---|---|---|---|"]
-    for ablation in ORDER:
+    for ablation in ("pre", *ORDER):
         won = wins_of(ablation)
         if won is None:
             continue
