@@ -1,0 +1,61 @@
+"""Where does the spread between training seeds come from? Every seed's pre-trained upper layer
+with every seed's pre-trained lower layer, on the same fixed instances.
+
+Reads the pre-trained folders that ``bench.learning`` and ``bench.ablations`` make under ``--root``
+(``pre_SCENARIO_paper_sS``), plays each pair at H = 16, re-allocating when a target leaves play
+(as the pre-trained layers are compared there), and writes a matrix of W.R. with the means by
+upper and by lower to ``--out``/seed_swap_SCENARIO.md. Evaluations are cached beside the folders.
+
+    python -m bench.seed_swap --root runs/learning --scenario V10 --seeds 0 1 2 --instances 200
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from bench.itm_batched import cached_wins
+from swarm_gym.io import atomic_write_text
+
+
+def main() -> None:
+    from agents.evaluation.evaluate import hierarchical_from_paths
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--root", default="runs/learning")
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--instances", type=int, default=200)
+    p.add_argument("--out", default="results/learning")
+    args = p.parse_args()
+    root, sc, n, seeds = Path(args.root), args.scenario, args.instances, args.seeds
+    pre = {s: root / f"pre_{sc}_paper_s{s}" for s in seeds}
+    for d in pre.values():
+        if not (d / "upper_pretrain" / "model.zip").exists() or not (d / "lower_pretrain" / "model.zip").exists():
+            raise SystemExit(f"--root: {d} has no pre-trained upper_pretrain/ and lower_pretrain/ models")
+    wr = np.zeros((len(seeds), len(seeds)))
+    for i, su in enumerate(seeds):
+        for j, sl in enumerate(seeds):
+            cache = pre[su] / f"wins_h16r_{sc}_{n}.json" if su == sl else \
+                pre[su] / f"wins_h16r_lower{sl}_{sc}_{n}.json"
+            up, lo = pre[su] / "upper_pretrain" / "model.zip", pre[sl] / "lower_pretrain" / "model.zip"
+            wr[i, j] = 100 * cached_wins(cache, lambda u=up, lo=lo: hierarchical_from_paths(
+                u, lo, 16, refresh_on_loss=True), sc, n).mean()
+            print(f"upper s{su} x lower s{sl}: {wr[i, j]:.1f}%", flush=True)
+    lines = [f"# Pre-trained layers across seeds on {sc}: {n} fixed instances, H = 16", "",
+             f"`python -m bench.seed_swap --scenario {sc} --seeds {' '.join(map(str, seeds))} --instances {n}`", "",
+             "| upper \\ lower | " + " | ".join(f"lower s{s}" for s in seeds) + " | mean |",
+             "|---|" + "---|" * (len(seeds) + 1)]
+    for i, s in enumerate(seeds):
+        lines.append(f"| upper s{s} | " + " | ".join(f"{v:.1f}" for v in wr[i]) + f" | {wr[i].mean():.1f} |")
+    lines.append("| mean | " + " | ".join(f"{v:.1f}" for v in wr.mean(0)) + f" | {wr.mean():.1f} |")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / f"seed_swap_{sc}.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
