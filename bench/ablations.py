@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from bench.itm_batched import cached_wins, paired
-from bench.learning import pretrained
+from bench.itm_batched import cached_wins, paired, pretrained_wins
+from bench.learning import pretrained, scripted_wins
 from swarm_gym.io import atomic_write_text
 
 #: the ablations in the order they run, with the README's names
@@ -62,8 +62,6 @@ def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str,
 
 
 def main() -> None:
-    from agents.evaluation.evaluate import hierarchical_from_paths
-    from agents.evaluation.scripted import SCRIPTED, scripted_policy
     from agents.hrl.config import parse_overrides
     from agents.hrl.itm import make_config
     from agents.reproduce.tasks import trained_hrl
@@ -87,30 +85,23 @@ def main() -> None:
             won = cached_wins(run_dir / f"wins_{sc}_{n}.json", lambda r=run_dir: trained_hrl(r), sc, n)
             print(f"{ablation} seed {seed}: {100 * won.mean():.1f}%", flush=True)
     refresh = make_config("paper", scenario=sc, **settings).end_on_loss
-    pre_files = []
-    for seed in args.seeds:                  # the pre-trained layers, as bench.learning plays them
-        pre = pretrained(root, seed, sc, settings)
-        up, lo = pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip"
-        pre_files.append(pre / f"wins_h16{'r' if refresh else ''}_{sc}_{n}.json")
-        cached_wins(pre_files[-1], lambda u=up, lo=lo: hierarchical_from_paths(u, lo, 16, refresh_on_loss=refresh),
-                    sc, n)
-    report = write_report(root, Path(args.out), sc, n, args.seeds, args.set, pre_files)
-    scripted = {name: cached_wins(root / f"wins_{name}_{sc}_{n}.json", lambda name=name: scripted_policy(name), sc, n)
-                for name in SCRIPTED}
+    pre_won = np.stack([pretrained_wins(pretrained(root, seed, sc, settings), sc, n, refresh_on_loss=refresh)
+                        for seed in args.seeds])      # the pre-trained layers, as bench.learning plays them
+    scripted = scripted_wins(root, sc, n)
     best = max(scripted, key=lambda k: scripted[k].mean())
-    atomic_write_text(report, report.read_text() + f"\nStrongest scripted policy on these instances: {best} "
-                      f"{100 * scripted[best].mean():.1f}%.\n")
+    report = write_report(root, Path(args.out), sc, n, args.seeds, args.set, pre_won,
+                          f"Strongest scripted policy on these instances: {best} {100 * scripted[best].mean():.1f}%.")
     print(report.read_text())
 
 
 def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets: list[str],
-                 pre_files: list[Path]) -> Path:
+                 pre_won: np.ndarray, footer: str = "") -> Path:
     """The Markdown table of every finished ablation (all seeds evaluated) against the full method,
     and of the pre-trained layers (H = 16) they all start from."""
     def wins_of(ablation: str) -> np.ndarray | None:
-        files = [root / f"{slug(ablation)}_{sc}_s{s}" / f"wins_{sc}_{n}.json" for s in seeds]
         if ablation == "pre":
-            files = pre_files
+            return pre_won
+        files = [root / f"{slug(ablation)}_{sc}_s{s}" / f"wins_{sc}_{n}.json" for s in seeds]
         if not all(f.exists() for f in files):
             return None
         return np.stack([np.array(json.loads(f.read_text()), dtype=float) for f in files])
@@ -131,7 +122,7 @@ def write_report(root: Path, out: Path, sc: str, n: int, seeds: list[int], sets:
                      f"{100 * won.mean():.1f} | {diff} |")
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"ablations_{sc}.md"
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines + ["", footer] if footer else lines) + "\n")
     return path
 
 

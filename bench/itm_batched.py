@@ -68,12 +68,18 @@ def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
                        scenario, n_instances)
 
 
-def pretrained_wins(pre: Path, scenario: str, n_instances: int) -> np.ndarray:
-    """The seed's pre-trained pair before cross-training (H = 16)."""
+def pretrained_wins(pre: Path, scenario: str, n_instances: int, refresh_on_loss: bool = False,
+                    lower_from: Path | None = None) -> np.ndarray:
+    """The seed's pre-trained pair before cross-training (H = 16), cached in ``pre``; re-allocating
+    on a lost target if ``refresh_on_loss``; the lower layer from ``lower_from``'s pre-training if
+    given (``bench.seed_swap``)."""
     from agents.evaluation.evaluate import hierarchical_from_paths
 
-    return cached_wins(pre / f"wins_{scenario}_{n_instances}.json", lambda: hierarchical_from_paths(
-        pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip", 16), scenario, n_instances)
+    lower = pre if lower_from is None else lower_from
+    tag = ("_h16r" if refresh_on_loss else "") + ("" if lower == pre else f"_lower-{lower.name}")
+    return cached_wins(pre / f"wins{tag}_{scenario}_{n_instances}.json", lambda: hierarchical_from_paths(
+        pre / "upper_pretrain" / "model.zip", lower / "lower_pretrain" / "model.zip", 16,
+        refresh_on_loss=refresh_on_loss), scenario, n_instances)
 
 
 def paired(diff: np.ndarray) -> tuple[float, float, float]:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.itm_batched import cached_wins, paired
+from bench.itm_batched import cached_wins, paired, pretrained_wins
 from swarm_gym.io import atomic_write_text
 
 #: ITMConfig fields that shape the pre-training; a variant that sets one gets its own pre-trained layers
@@ -65,9 +65,15 @@ def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str,
     return run_dir
 
 
-def main() -> None:
-    from agents.evaluation.evaluate import hierarchical_from_paths
+def scripted_wins(root: Path, scenario: str, n_instances: int) -> dict[str, np.ndarray]:
+    """Every scripted policy's wins on the fixed instances, cached in ``root``: the yardstick."""
     from agents.evaluation.scripted import SCRIPTED, scripted_policy
+
+    return {name: cached_wins(root / f"wins_{name}_{scenario}_{n_instances}.json",
+                              lambda name=name: scripted_policy(name), scenario, n_instances) for name in SCRIPTED}
+
+
+def main() -> None:
     from agents.hrl.config import parse_overrides
     from agents.reproduce.tasks import trained_hrl
 
@@ -92,17 +98,13 @@ def main() -> None:
     for seed in args.seeds:
         t0 = time.perf_counter()
         pre = pretrained(root, seed, sc, settings)
-        up, lo = pre / "upper_pretrain" / "model.zip", pre / "lower_pretrain" / "model.zip"
-        won[seed, "pre"] = cached_wins(pre / f"wins_h16{'r' if refresh else ''}_{sc}_{n}.json",
-                                       lambda u=up, lo=lo: hierarchical_from_paths(u, lo, 16, refresh_on_loss=refresh),
-                                       sc, n)
+        won[seed, "pre"] = pretrained_wins(pre, sc, n, refresh_on_loss=refresh)
         run_dir = cross_trained(root, pre, args.variant, seed, sc, settings)
         won[seed, "full"] = cached_wins(run_dir / f"wins_{sc}_{n}.json", lambda run_dir=run_dir: trained_hrl(run_dir),
                                         sc, n)
         print(f"seed {seed}: pre-trained {100 * won[seed, 'pre'].mean():.1f}%, full method "
               f"{100 * won[seed, 'full'].mean():.1f}% ({time.perf_counter() - t0:.0f} s)", flush=True)
-    scripted = {name: cached_wins(root / f"wins_{name}_{sc}_{n}.json", lambda name=name: scripted_policy(name), sc, n)
-                for name in SCRIPTED}
+    scripted = scripted_wins(root, sc, n)
     best = max(scripted, key=lambda k: scripted[k].mean())
     full = np.concatenate([won[s, "full"] for s in args.seeds])
     pre_all = np.concatenate([won[s, "pre"] for s in args.seeds])

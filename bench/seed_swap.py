@@ -16,13 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.itm_batched import cached_wins
+from bench.itm_batched import pretrained_wins
 from swarm_gym.io import atomic_write_text
 
 
 def main() -> None:
-    from agents.evaluation.evaluate import hierarchical_from_paths
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--root", default="runs/learning")
     p.add_argument("--scenario", default="V10")
@@ -38,11 +36,7 @@ def main() -> None:
     wr = np.zeros((len(seeds), len(seeds)))
     for i, su in enumerate(seeds):
         for j, sl in enumerate(seeds):
-            cache = pre[su] / f"wins_h16r_{sc}_{n}.json" if su == sl else \
-                pre[su] / f"wins_h16r_lower{sl}_{sc}_{n}.json"
-            up, lo = pre[su] / "upper_pretrain" / "model.zip", pre[sl] / "lower_pretrain" / "model.zip"
-            wr[i, j] = 100 * cached_wins(cache, lambda u=up, lo=lo: hierarchical_from_paths(
-                u, lo, 16, refresh_on_loss=True), sc, n).mean()
+            wr[i, j] = 100 * pretrained_wins(pre[su], sc, n, refresh_on_loss=True, lower_from=pre[sl]).mean()
             print(f"upper s{su} x lower s{sl}: {wr[i, j]:.1f}%", flush=True)
     lines = [f"# Pre-trained layers across seeds on {sc}: {n} fixed instances, H = 16", "",
              f"`python -m bench.seed_swap --scenario {sc} --seeds {' '.join(map(str, seeds))} --instances {n}`", "",

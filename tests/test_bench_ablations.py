@@ -22,10 +22,7 @@ def test_report_pairs_by_seed_and_instance_and_skips_unfinished(tmp_path):
             (d / "wins_V10_50.json").write_text(json.dumps(won[s].tolist()))
     (tmp_path / f"{slug('H19')}_V10_s0").mkdir()       # one seed of H19 only: not reported
     (tmp_path / f"{slug('H19')}_V10_s0" / "wins_V10_50.json").write_text(json.dumps(full[0].tolist()))
-    pre = [tmp_path / f"pre{s}.json" for s in (0, 1)]
-    for f in pre:
-        f.write_text(json.dumps(np.ones(50, int).tolist()))
-    text = write_report(tmp_path, tmp_path / "out", "V10", 50, [0, 1], [], pre).read_text()
+    text = write_report(tmp_path, tmp_path / "out", "V10", 50, [0, 1], [], np.ones((2, 50))).read_text()
     rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines() if line.startswith("| ")}
     m, lo, hi = paired(100 * (worse - full).ravel())
     assert m < 0
