@@ -109,6 +109,8 @@ def test_itm_ll_trains_the_fresh_lower_actors(tmp_path):
     from swarm_gym.envs.path import SwarmPathVecEnv
 
     assert make_config("paper", "ITM/LL").lower_cross_actor and not make_config("paper").lower_cross_actor
+    with pytest.raises(ValueError, match="lower_cross_actor"):
+        make_config("paper", pretrain_lower=False)
     run = ITMRun(make_config("quick", "ITM/LL", **{**TINY, "e_c": 1, "lower_batch_size": 32}), tmp_path, seed=3).run()
     fresh = MADDPG("MlpPolicy", SwarmPathVecEnv(1, "V10", seed=3), seed=3, policy_kwargs=dict(share_actor="level"))
     assert run.lower_trainer.updates > 0

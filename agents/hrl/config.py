@@ -149,6 +149,9 @@ class ITMConfig:
             check_number("ITMConfig.lower_learning_rate", self.lower_learning_rate, minimum=0)
         if self.option_discount not in ("option", "decision"):
             raise ValueError(f"ITMConfig.option_discount must be 'option' or 'decision', got {self.option_discount!r}")
+        if not self.pretrain_lower and not self.lower_cross_actor:
+            raise ValueError("ITMConfig.lower_cross_actor must be true when pretrain_lower is false: a lower layer "
+                             "that was never pre-trained has no actors to keep (the ITM/LL ablation sets both)")
         resolve(self.scenario, **self.overrides)
 
     def to_json(self) -> dict[str, Any]:
