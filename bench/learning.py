@@ -33,7 +33,8 @@ from bench.itm_batched import cached_wins, paired, pretrained_wins
 from swarm_gym.io import atomic_write_text
 
 #: ITMConfig fields that shape the pre-training; a variant that sets one gets its own pre-trained layers
-PRETRAIN_FIELDS = ("e_pu", "e_pl", "lower_envs", "upper_random_start", "lower_warm_start", "n_instances",
+PRETRAIN_FIELDS = ("e_pu", "e_pl", "lower_envs", "upper_random_start", "upper_select_every", "upper_select_instances",
+                   "lower_warm_start", "n_instances",
                    "pretrain_upper", "pretrain_lower", "overrides")
 
 

@@ -118,7 +118,9 @@ def test_itm_ll_trains_the_fresh_lower_actors(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs, field", [(dict(e_c=0), "e_c"), (dict(fixed_h=0), "fixed_h"),
-                                           (dict(option_discount="x"), "option_discount")])
+                                           (dict(option_discount="x"), "option_discount"),
+                                           (dict(upper_select_every=-1), "upper_select_every"),
+                                           (dict(upper_select_instances=0), "upper_select_instances")])
 def test_bad_config_names_the_field(kwargs, field):
     with pytest.raises(ValueError, match=field):
         make_config("quick", **kwargs)

@@ -46,6 +46,10 @@ class ITMConfig:
     :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
         start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
         and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
+    :param upper_select_every: every this many phase-1 episodes, play the upper network on held-out
+        games over the interception teacher and keep the one that won most (ours; 0: the last
+        network, as Algorithm 1; :mod:`agents.upper.selection`, docs/experiments.md).
+    :param upper_select_instances: held-out games per measurement.
     :param lower_warm_start: ``"intercept"`` (default, ours) behaviour-clones route interception
         (:class:`~agents.lower.teachers.InterceptPursuit`, the expert system's motion rules from
         eq. 7) before the lower pre-training and anchors the actors to it (see
@@ -111,6 +115,8 @@ class ITMConfig:
     fixed_h: int | None = None
     use_imve: bool = True
     upper_random_start: int = 150
+    upper_select_every: int = 0
+    upper_select_instances: int = 100
     lower_warm_start: str | None = "intercept"
     lower_warm_start_steps: int | None = None
     lower_warm_start_updates: int | None = None
@@ -140,6 +146,8 @@ class ITMConfig:
     def __post_init__(self) -> None:
         for name in ("e_pu", "e_pl", "e_c", "lower_envs", "n_worlds", "lower_train_freq", "checkpoint_every"):
             check_int(f"ITMConfig.{name}", getattr(self, name))
+        check_int("ITMConfig.upper_select_every", self.upper_select_every, minimum=0)
+        check_int("ITMConfig.upper_select_instances", self.upper_select_instances)
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)
         for name in ("lower_batch_size", "lower_warm_start_steps", "lower_warm_start_updates"):

@@ -211,7 +211,8 @@ class ITMRun:
                        seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
                        hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
                        env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=self.tb / "upper_pretrain",
-                       progress_bar=self.progress_bar)
+                       progress_bar=self.progress_bar, select_every=cfg.upper_select_every,
+                       select_instances=cfg.upper_select_instances)
 
     def phase_lower(self) -> None:
         from agents.lower.pretrain import pretrain_lower

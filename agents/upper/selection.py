@@ -1,0 +1,87 @@
+"""Choosing the upper pre-training's network by the games it wins (ours).
+
+Phase 1 (Algorithm 1, lines 1-5) optimises the static reward of eq. 4, and eq. 4 is a poor proxy
+for winning: at V15 the three seeds' final eq. 4 returns rank their win rates in reverse
+(docs/experiments.md, "Where the seed spread comes from"). :class:`WinRateSelection` plays the
+network under training every ``every`` rounds on held-out games (base seed
+:data:`~swarm_gym.constants.SELECT_SEED`, disjoint from the evaluation's and the tuning's), with
+the lower layer's interception teacher below it (the pre-trained lower layer does not exist yet:
+the two pre-trainings run at once), H = 16 and re-allocation on a lost target, and keeps the
+network that won most. Measured: docs/experiments.md ("Choosing phase 1's network by its wins").
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from swarm_gym.constants import SELECT_SEED
+from swarm_gym.scenario import ScenarioConfig
+from swarm_gym.validation import check_int
+
+
+def held_out_win_rate(model: Any, config: ScenarioConfig, n_instances: int, seed: int = SELECT_SEED) -> float:
+    """W.R. of ``model``'s greedy allocation over the interception teacher on the held-out games."""
+    from agents.evaluation.evaluate import evaluate
+    from agents.hrl.policy import HierarchicalPolicy
+    from agents.lower.teachers import InterceptPursuit
+
+    policy = HierarchicalPolicy(model, InterceptPursuit.for_scenario(config), 16, refresh_on_loss=True)
+    return float(evaluate(policy, config, n_instances, seed=seed).win_rate)
+
+
+class WinRateSelection(BaseCallback):
+    """Every ``every`` rounds, the held-out W.R. (:func:`held_out_win_rate`); at the end of
+    training the network (online and target) that won most is put back, the later on ties.
+
+    :param config: the scenario.
+    :param every: rounds (episodes) between two measurements.
+    :param n_instances: held-out games per measurement.
+    """
+
+    def __init__(self, config: ScenarioConfig, every: int, n_instances: int = 100, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.config = config
+        self.every = check_int("every", every)
+        self.n_instances = check_int("n_instances", n_instances)
+        self.history: list[tuple[int, float]] = []
+        self.best: tuple[float, dict[str, Any]] | None = None
+
+    def _measure(self) -> None:
+        rounds = self.num_timesteps // self.config.n_pursuers
+        wr = held_out_win_rate(self.model, self.config, self.n_instances)
+        self.history.append((rounds, wr))
+        self.logger.record("select/held_out_win_rate", wr)
+        if self.best is None or wr >= self.best[0]:
+            self.best = (wr, copy.deepcopy(self.model.policy.state_dict()))
+        if self.verbose:
+            print(f"round {rounds}: held-out W.R. {wr:.1f}%")
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % (self.every * self.config.n_pursuers) == 0:
+            self._measure()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.history or self.history[-1][0] != self.num_timesteps // self.config.n_pursuers:
+            self._measure()
+        assert self.best is not None
+        self.model.policy.load_state_dict(self.best[1])
+
+    @property
+    def chosen(self) -> tuple[int, float]:
+        """(round, held-out W.R.) of the network put back."""
+        if self.best is None:
+            raise RuntimeError("no measurement yet")
+        return max(self.history, key=lambda rw: (rw[1], rw[0]))
+
+    def write_csv(self, path: str | Path) -> None:
+        """``round, held_out_win_rate, chosen`` per measurement."""
+        from agents.common import plots
+
+        chosen = self.chosen[0]
+        plots.write_csv(Path(path), ["round", "held_out_win_rate", "chosen"],
+                        [(r, w, int(r == chosen)) for r, w in self.history])
