@@ -38,12 +38,21 @@ PRETRAIN_FIELDS = ("e_pu", "e_pl", "lower_envs", "upper_random_start", "upper_se
                    "pretrain_upper", "pretrain_lower", "overrides")
 
 
+def pretrain_tag(settings: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The folder tag of a variant's pre-trained layers and the settings that shape them: those
+    of :data:`PRETRAIN_FIELDS`, dotted ones (``overrides.route_reward``) included; "paper" if none."""
+    pre = {k: v for k, v in settings.items() if k.split(".")[0] in PRETRAIN_FIELDS}
+    flat: dict[str, Any] = {}
+    for k, v in pre.items():
+        flat.update({f"{k}.{kk}": vv for kk, vv in v.items()} if isinstance(v, dict) else {k: v})
+    return "_".join(f"{k}-{v}" for k, v in sorted(flat.items())) or "paper", pre
+
+
 def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The seed's pre-trained layers (phases 1-2 done) for the variant's pre-training fields."""
     from agents.hrl.itm import ITMRun, make_config
 
-    pre_settings = {k: v for k, v in settings.items() if k in PRETRAIN_FIELDS}
-    tag = "_".join(f"{k}-{v}" for k, v in sorted(pre_settings.items())) or "paper"
+    tag, pre_settings = pretrain_tag(settings)
     pre = root / f"pre_{scenario}_{tag}_s{seed}"
     state = pre / "state.json"
     if not (state.exists() and json.loads(state.read_text())["phase"] in ("cross", "done")):

@@ -48,11 +48,41 @@ def static_allocation_reward(r_local: ArrayLike, r_global: ArrayLike, w1: float)
     return w1 * np.asarray(r_local, dtype=np.float64) + (1.0 - w1) * np.asarray(r_global)
 
 
-def intrinsic_reward(distance: ArrayLike, capture_radius: ArrayLike, r_a: float) -> np.ndarray:
-    """Eq. 9: r_int = -||p_i - p_j|| / rho_c,i, plus r_a when within the capture radius."""
+def intrinsic_reward(distance: ArrayLike, capture_radius: ArrayLike, r_a: float,
+                     aim_distance: ArrayLike | None = None) -> np.ndarray:
+    """Eq. 9: r_int = -||p_i - p_j|| / rho_c,i, plus r_a when within the capture radius.
+
+    :param aim_distance: the distance in the first term instead of ``distance`` (the route's,
+        :func:`route_distance`); the capture bonus still tests ``distance``.
+    """
     distance = np.asarray(distance, dtype=np.float64)
     capture_radius = np.asarray(capture_radius, dtype=np.float64)
-    return -distance / capture_radius + np.where(distance < capture_radius, r_a, 0.0)
+    aim = distance if aim_distance is None else np.asarray(aim_distance, dtype=np.float64)
+    return -aim / capture_radius + np.where(distance < capture_radius, r_a, 0.0)
+
+
+def route_distance(pos: np.ndarray, evader: np.ndarray, target: ArrayLike) -> np.ndarray:
+    """Distance from a pursuer to its evader's straight route to the target while it is ahead of the
+    evader on it (0 < along < route length), else to the evader (``ScenarioConfig.route_reward``).
+
+    Continuous where the pursuer passes abeam of the evader (along = 0: the foot point is the
+    evader). The compiled kernel (``swarm_gym.envs._kernels``) repeats these float64 expressions
+    in this order.
+
+    :param pos: (..., 2) pursuer positions; ``evader`` (..., 2) its evader's; ``target`` (2,).
+    """
+    tx, ty = float(target[0]), float(target[1])  # type: ignore[index]
+    ex, ey = evader[..., 0], evader[..., 1]
+    rx, ry = tx - ex, ty - ey
+    length = np.sqrt(rx * rx + ry * ry)
+    safe = np.where(length > 1e-12, length, 1.0)
+    ux, uy = np.where(length > 1e-12, rx / safe, 0.0), np.where(length > 1e-12, ry / safe, 0.0)
+    dx, dy = pos[..., 0] - ex, pos[..., 1] - ey
+    along = dx * ux + dy * uy
+    lx, ly = pos[..., 0] - (ex + ux * along), pos[..., 1] - (ey + uy * along)
+    lateral = np.sqrt(lx * lx + ly * ly)
+    to_evader = np.sqrt(dx * dx + dy * dy)
+    return np.where((along > 0.0) & (along < length), lateral, to_evader)
 
 
 def obstacle_avoidance_reward(distance: ArrayLike, agent_radius: float, obstacle_radius: float,

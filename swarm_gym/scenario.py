@@ -85,6 +85,12 @@ class ScenarioConfig:
     :param d_thr: threat distance of eqs. 11-12.
     :param w1: weight between local and global allocation rewards (eq. 4).
     :param w2: weight between intrinsic and avoidance rewards (eq. 13).
+    :param route_reward: eq. 9's distance term measures a pursuer's distance to its evader's
+        straight route to the target (the foot point) while it is ahead of the evader on that
+        route, and to the evader otherwise; the capture bonus still needs the evader within
+        rho_c (ours: eq. 9 pays for chasing, so the lower layer's updates pull an interception
+        policy back towards chasing; docs/experiments.md, "A lower reward that pays for
+        interception"). False: eq. 9 as the paper.
     :param interaction_step: default interaction step H between two allocations.
     """
 
@@ -119,6 +125,7 @@ class ScenarioConfig:
     d_thr: float = 0.4
     w1: float = 0.5
     w2: float = 0.5
+    route_reward: bool = False
     interaction_step: int = 16
     name: str = field(default="custom", compare=False)
 
@@ -139,6 +146,8 @@ class ScenarioConfig:
             _check_positive(name, getattr(self, name), allow_zero=True)
             if getattr(self, name) > 1:
                 raise ValueError(f"ScenarioConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        if not isinstance(self.route_reward, bool):
+            raise ValueError(f"ScenarioConfig.route_reward must be true or false, got {self.route_reward!r}")
         for name in ("capture_radius_range", "pursuer_vmax_range", "evader_vmax_range",
                      "obstacle_speed_range"):
             _check_range(name, getattr(self, name))

@@ -13,12 +13,13 @@ from tests.backends import numba_expected
 pytestmark = pytest.mark.skipif(not numba_expected(), reason="SWARM_GYM_TEST_BACKENDS=numpy: numpy path only")
 
 
-@pytest.mark.parametrize("scenario, obstacles", [("V10", 8), ("V35", 4), ("V10", 0)])
-def test_compiled_lower_step_equals_numpy(scenario: str, obstacles: int) -> None:
+@pytest.mark.parametrize("scenario, obstacles, route", [("V10", 8, False), ("V35", 4, False), ("V10", 0, False),
+                                                       ("V10", 4, True), ("V35", 4, True)])
+def test_compiled_lower_step_equals_numpy(scenario: str, obstacles: int, route: bool) -> None:
     """Two cores in lockstep, one compiled and one numpy, through captures (frozen pursuers and
     targets out of play), arrivals and resets: rewards, nearest indices and observations agree
     to the byte."""
-    cfg = preset(scenario, n_obstacles=obstacles, max_steps=120, pursuer_vmax_range=(0.9, 1.2))
+    cfg = preset(scenario, n_obstacles=obstacles, max_steps=120, pursuer_vmax_range=(0.9, 1.2), route_reward=route)
     cores = [LowerCore(cfg, 6, interaction_step=7, compiled=flag) for flag in (True, False)]
     assert lower_step_kernel() is not None, "numba is installed but the lower-step kernel did not compile"
     assert cores[0]._kernel is not None and cores[1]._kernel is None

@@ -20,6 +20,7 @@ from swarm_gym.rewards import (
     neighbour_avoidance_reward,
     obstacle_avoidance_reward,
     path_reward,
+    route_distance,
     static_allocation_reward,
     total_reward,
 )
@@ -138,6 +139,24 @@ def test_eq9_intrinsic_reward() -> None:
     np.testing.assert_allclose(intrinsic_reward(np.array([0.3, 2.0]), np.array([0.6, 1.0]), r_a), [2.5, -2.0])
     # r_a = 0 removes the bonus
     assert intrinsic_reward(0.4, rho, 0.0) == pytest.approx(-0.5)
+
+
+def test_route_distance_is_the_foot_point_ahead_and_the_evader_elsewhere() -> None:
+    target = (-18.0, 0.0)
+    evader = np.array([[10.0, 0.0]] * 4)                 # its route runs along y = 0 towards -x
+    pos = np.array([[0.0, 3.0],                          # ahead, 3 m off the route
+                    [0.0, 0.0],                          # ahead, on the route
+                    [12.0, 4.0],                         # behind the evader
+                    [-20.0, 1.0]])                       # beyond the target
+    np.testing.assert_allclose(route_distance(pos, evader, target), [3.0, 0.0, np.hypot(2, 4), np.hypot(30, 1)])
+    # abeam of the evader (along = 0) both measures agree: no jump where the pursuer falls behind
+    np.testing.assert_allclose(route_distance(np.array([[10.0, 2.0]]), evader[:1], target), [2.0])
+
+
+def test_route_reward_keeps_the_capture_bonus_on_the_evader_distance() -> None:
+    # on the route 5 m ahead: the distance term is 0, and no bonus (the evader is 5 m away)
+    assert intrinsic_reward(5.0, 1.0, 3.0, aim_distance=0.0) == pytest.approx(0.0)
+    assert intrinsic_reward(0.5, 1.0, 3.0, aim_distance=0.2) == pytest.approx(-0.2 + 3.0)
 
 
 def test_eq11_obstacle_avoidance_reward() -> None:

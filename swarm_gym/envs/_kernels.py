@@ -1,4 +1,5 @@
-"""Compiled lower-step kernel: nearest neighbour and obstacle, and the path rewards (eqs. 9-13).
+"""Compiled lower-step kernel: nearest neighbour and obstacle, and the path rewards (eqs. 9-13,
+eq. 9 optionally to the evader's route: ``ScenarioConfig.route_reward``).
 
 One call per ``VecEnv.step`` serves every world: it finds each pursuer's nearest active neighbour
 and nearest obstacle (:func:`swarm_gym.observe.nearest_neighbour` / ``nearest_obstacle``) and
@@ -22,7 +23,8 @@ from swarm_gym.observe import _numba_kernel
 def pack_reward_constants(config: Any) -> np.ndarray:
     """The scenario's reward constants as one float64 vector for :func:`lower_step_kernel`."""
     c = config
-    return np.array([c.r_a, c.r_b, c.r_c, c.d_thr, c.w2, c.agent_radius, c.obstacle_radius], dtype=np.float64)
+    return np.array([c.r_a, c.r_b, c.r_c, c.d_thr, c.w2, c.agent_radius, c.obstacle_radius,
+                     float(c.route_reward), c.target[0], c.target[1]], dtype=np.float64)
 
 
 @_numba_kernel
@@ -36,6 +38,7 @@ def lower_step_kernel(njit: Callable[..., Any]) -> object:
         n_k = o_pos.shape[1]
         r_a, r_b, r_c, d_thr, w2 = consts[0], consts[1], consts[2], consts[3], consts[4]
         agent_r, obst_r = consts[5], consts[6]
+        route, tx, ty = consts[7] > 0.5, consts[8], consts[9]
         zone_o = agent_r + obst_r + d_thr
         zone_n = 2.0 * agent_r + d_thr
         for b in range(n_b):
@@ -67,7 +70,19 @@ def lower_step_kernel(njit: Callable[..., Any]) -> object:
                     dx = e_pos[b, a, 0] - px
                     dy = e_pos[b, a, 1] - py
                     d_t = math.sqrt(dx * dx + dy * dy)
-                    r_int = -d_t / cap[i] + (r_a if d_t < cap[i] else 0.0)
+                    aim = d_t
+                    if route:                      # swarm_gym.rewards.route_distance, same order
+                        ex, ey = e_pos[b, a, 0], e_pos[b, a, 1]
+                        rx, ry = tx - ex, ty - ey
+                        length = math.sqrt(rx * rx + ry * ry)
+                        ux, uy = (rx / length, ry / length) if length > 1e-12 else (0.0, 0.0)
+                        ddx, ddy = px - ex, py - ey
+                        along = ddx * ux + ddy * uy
+                        lx, ly = px - (ex + ux * along), py - (ey + uy * along)
+                        lateral = math.sqrt(lx * lx + ly * ly)
+                        to_evader = math.sqrt(ddx * ddx + ddy * ddy)
+                        aim = lateral if (along > 0.0 and along < length) else to_evader
+                    r_int = -aim / cap[i] + (r_a if d_t < cap[i] else 0.0)
                 r_obs = (no_dist[b, i] - zone_o) / zone_o - r_b if no_dist[b, i] < zone_o else 0.0
                 r_nbr = (nn_dist[b, i] - zone_n) / zone_n - r_c if nn_dist[b, i] < zone_n else 0.0
                 reward[b, i] = w2 * r_int + (1.0 - w2) * (r_obs + r_nbr)

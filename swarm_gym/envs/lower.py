@@ -37,7 +37,8 @@ def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.
                  nn_dist: np.ndarray, no_dist: np.ndarray, targets_before: np.ndarray) -> np.ndarray:
     """Per-pursuer r_path (eq. 13) after a step, (B, I); zero for pursuers frozen before the step.
 
-    r_int (eq. 9) uses the distance to the allocated evader; it is 0 where there is none and where
+    r_int (eq. 9) uses the distance to the allocated evader (to its route, while ahead of it, with
+    ``ScenarioConfig.route_reward``: :func:`swarm_gym.rewards.route_distance`); it is 0 where there is none and where
     the allocated evader had left play (captured or arrived) before the step, since the observation
     no longer shows it (ours: zeroed until the next allocation; README, "Differences from the paper").
     The step in which the target leaves play still pays its r_int, capture bonus included. r_avo
@@ -50,7 +51,8 @@ def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.
     has = (allocation >= 0) & np.take_along_axis(targets_before, safe, axis=1)
     tgt = np.take_along_axis(engine.e_pos, safe[..., None], axis=1)
     d_t = np.sqrt(np.sum((tgt - engine.p_pos) ** 2, axis=-1))
-    r_int = np.where(has, R.intrinsic_reward(d_t, engine.capture_radius, c.r_a), 0.0)
+    aim = R.route_distance(engine.p_pos, tgt, c.target) if c.route_reward else None
+    r_int = np.where(has, R.intrinsic_reward(d_t, engine.capture_radius, c.r_a, aim), 0.0)
     r_obs = R.obstacle_avoidance_reward(no_dist, c.agent_radius, c.obstacle_radius, c.d_thr, c.r_b)
     r_nbr = R.neighbour_avoidance_reward(nn_dist, c.agent_radius, c.d_thr, c.r_c)
     r = R.path_reward(r_int, R.avoidance_reward(r_obs, r_nbr), c.w2)
