@@ -15,5 +15,5 @@ TUNE_SEED = 20_000
 #: base seed of the held-out allocation instances of the upper layer's pre-training evaluation
 UPPER_EVAL_SEED = 1_000_000
 #: base seed of the held-out games on which the upper pre-training may choose its network
-#: (``agents.upper.selection``), apart from the evaluation's and the tuning's
+#: (``agents.hrl.selection``), apart from the evaluation's and the tuning's
 SELECT_SEED = 30_000

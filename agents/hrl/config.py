@@ -48,7 +48,7 @@ class ITMConfig:
         and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
     :param upper_select_every: every this many phase-1 episodes, play the upper network on held-out
         games over the interception teacher and keep the one that won most (ours; 0: the last
-        network, as Algorithm 1; :mod:`agents.upper.selection`, docs/experiments.md).
+        network, as Algorithm 1; :mod:`agents.hrl.selection`, docs/experiments.md).
     :param upper_select_instances: held-out games per measurement.
     :param lower_warm_start: ``"intercept"`` (default, ours) behaviour-clones route interception
         (:class:`~agents.lower.teachers.InterceptPursuit`, the expert system's motion rules from

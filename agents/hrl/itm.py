@@ -202,17 +202,22 @@ class ITMRun:
         self.state["wall_seconds"]["upper"] = self.state["wall_seconds"].get("upper", 0.0) + seconds
 
     def phase_upper(self) -> None:
+        from agents.hrl.selection import WinRateSelection
         from agents.upper.pretrain import pretrain_upper
 
         if not self.config.pretrain_upper:
             return
         cfg = self.config
-        pretrain_upper(resolve(cfg.scenario, **cfg.overrides), episodes=cfg.e_pu, n_instances=cfg.n_instances,
+        scenario = resolve(cfg.scenario, **cfg.overrides)
+        selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
+                     if cfg.upper_select_every else None)
+        pretrain_upper(scenario, episodes=cfg.e_pu, n_instances=cfg.n_instances,
                        seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
                        hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
                        env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=self.tb / "upper_pretrain",
-                       progress_bar=self.progress_bar, select_every=cfg.upper_select_every,
-                       select_instances=cfg.upper_select_instances)
+                       progress_bar=self.progress_bar, callbacks=[selection] if selection else None)
+        if selection is not None:
+            selection.write_csv(self.out / "upper_pretrain" / "selection.csv")
 
     def phase_lower(self) -> None:
         from agents.lower.pretrain import pretrain_lower

@@ -27,7 +27,6 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.common.interrupt import StopOnRequest
 from agents.upper import IMVEDQN
-from agents.upper.selection import WinRateSelection
 from swarm_gym.io import atomic_write
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
@@ -80,7 +79,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
                    hyperparams: dict[str, Any] | None = None, verbose: int = 0,
                    env_kwargs: dict[str, Any] | None = None,
                    tensorboard_log: str | Path | None = None, progress_bar: bool = False,
-                   select_every: int = 0, select_instances: int = 100) -> IMVEDQN:
+                   callbacks: list[BaseCallback] | None = None) -> IMVEDQN:
     """Algorithm 1, lines 1-5: pre-train the upper layer for ``episodes`` (E_pu) allocation rounds.
 
     :param scenario: preset name or ScenarioConfig (V10 in the paper's Fig. 4a).
@@ -93,15 +92,12 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :param env_kwargs: extra ``SwarmAlloc-v0`` arguments, e.g. ``random_start=150``.
     :param tensorboard_log: TensorBoard folder (default ``out_dir/tb``; None without ``out_dir``: none).
     :param progress_bar: show SB3's progress bar.
-    :param select_every: every this many episodes, play the network on ``select_instances``
-        held-out games and keep the one that won most (:mod:`agents.upper.selection`; 0: the last
-        network, as Algorithm 1). The choice is written to ``selection.csv``.
-    :param select_instances: held-out games per measurement.
+    :param callbacks: more SB3 callbacks of the run, called before the model is saved (ITM's
+        choice of the network by its wins: :class:`agents.hrl.selection.WinRateSelection`).
     :return: the trained model.
     """
     check_int("episodes", episodes)
     check_int("n_instances", n_instances, minimum=0)
-    check_int("select_every", select_every, minimum=0)
     cfg = resolve(scenario)
     th.set_num_threads(1)
     env: gym.Env = gym.make("SwarmAlloc-v0", scenario=cfg, **(env_kwargs or {}))
@@ -116,16 +112,10 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     model = IMVEDQN("SwarmQPolicy", env, use_ensemble=use_ensemble, seed=seed, verbose=verbose,
                     tensorboard_log=None if tensorboard_log is None else str(tensorboard_log), **kwargs)
     # Ctrl-C inside a training run raises Interrupted at the next step (agents.common.interrupt)
-    callbacks: list[BaseCallback] = [StopOnRequest("the upper layer's pre-training")]
-    selection = WinRateSelection(cfg, select_every, select_instances) if select_every else None
-    if selection is not None:
-        callbacks.append(selection)
     model.learn(total_timesteps=episodes * cfg.n_pursuers, tb_log_name="IMVEDQN_pretrain", progress_bar=progress_bar,
-                callback=CallbackList(callbacks))
+                callback=CallbackList([StopOnRequest("the upper layer's pre-training"), *(callbacks or [])]))
     if out is not None:
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
-        if selection is not None:
-            selection.write_csv(out / "selection.csv")
         returns = np.asarray(env.get_episode_rewards(), dtype=np.float64)
         if returns.size:
             save_learning_curve(returns, out / "learning_curve.png", title=f"Upper-layer pre-training, {cfg.name}")

@@ -16,6 +16,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from swarm_gym.constants import SELECT_SEED
@@ -24,18 +25,24 @@ from swarm_gym.validation import check_int
 
 
 def held_out_win_rate(model: Any, config: ScenarioConfig, n_instances: int, seed: int = SELECT_SEED) -> float:
-    """W.R. of ``model``'s greedy allocation over the interception teacher on the held-out games."""
-    from agents.evaluation.evaluate import evaluate
+    """W.R. % of ``model``'s greedy allocation over the interception teacher on the held-out games
+    (game k seeded ``seed + k``, all played at once, as ``agents.evaluation`` plays them)."""
+    from agents.hrl.episode import run_episode
     from agents.hrl.policy import HierarchicalPolicy
     from agents.lower.teachers import InterceptPursuit
+    from swarm_gym.engine import SwarmEngine
 
     policy = HierarchicalPolicy(model, InterceptPursuit.for_scenario(config), 16, refresh_on_loss=True)
-    return float(evaluate(policy, config, n_instances, seed=seed).win_rate)
+    engine = SwarmEngine(config, n_worlds=n_instances)
+    engine.seed([seed + k for k in range(n_instances)])
+    return float(100.0 * np.mean(run_episode(policy, engine).outcome == 1))
 
 
 class WinRateSelection(BaseCallback):
-    """Every ``every`` rounds, the held-out W.R. (:func:`held_out_win_rate`); at the end of
-    training the network (online and target) that won most is put back, the later on ties.
+    """A callback of the upper pre-training (:func:`agents.upper.pretrain.pretrain_upper`'s
+    ``callbacks``): every ``every`` rounds, the held-out W.R. (:func:`held_out_win_rate`); at the
+    end of training the network (online and target) that won most is put back, the later on ties,
+    before the model is saved.
 
     :param config: the scenario.
     :param every: rounds (episodes) between two measurements.
