@@ -6,6 +6,7 @@ reference measured in the same run and states the thread settings it ran with.
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import sys
@@ -199,3 +200,17 @@ def write_atomic(path: str | os.PathLike[str], text: str) -> Path:
 def write_result(name: str, text: str, out: str | os.PathLike[str] | None = None) -> Path:
     """Write a benchmark's markdown to ``out`` (default ``results/bench/<name>.md``), atomically."""
     return write_atomic(RESULTS_DIR / f"{name}.md" if out is None else out, text)
+
+
+def learning_parser(doc: str, out: bool = True) -> argparse.ArgumentParser:
+    """The arguments that the learning measurements share (``bench.learning``, ``ablations``,
+    ``seed_swap``, ``upper_clone``): ``--seeds``, ``--scenario``, ``--instances``, ``--root`` (the run
+    folders) and, with ``out``, ``--out`` (the reports)."""
+    p = argparse.ArgumentParser(description=doc.splitlines()[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--scenario", default="V10")
+    p.add_argument("--instances", type=int, default=200, help="fixed evaluation instances")
+    p.add_argument("--root", default="runs/learning", help="folder of the runs")
+    if out:
+        p.add_argument("--out", default="results/learning", help="folder of the reports")
+    return p

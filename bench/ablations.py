@@ -16,7 +16,6 @@ interrupted measurement resumes; ``--only`` runs some ablations and reports what
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 from pathlib import Path
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from bench._common import learning_parser
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from bench.learning import pretrained, scripted_wins
 from swarm_gym.io import atomic_write_text
@@ -66,15 +66,10 @@ def main() -> None:
     from agents.hrl.itm import make_config
     from agents.reproduce.tasks import trained_hrl
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--instances", type=int, default=200)
+    p = learning_parser(__doc__)
     p.add_argument("--only", nargs="+", choices=ORDER, default=list(ORDER), help="ablations to run now")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="ITMConfig override for every ablation (repeatable; values are JSON)")
-    p.add_argument("--root", default="runs/learning")
-    p.add_argument("--out", default="results/learning")
     args = p.parse_args()
     settings = parse_overrides(args.set)
     root, sc, n = Path(args.root), args.scenario, args.instances

@@ -20,7 +20,6 @@ interrupted measurement resumes.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import time
@@ -29,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from bench._common import learning_parser
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from swarm_gym.io import atomic_write_text
 
@@ -87,15 +87,10 @@ def main() -> None:
     from agents.hrl.config import parse_overrides
     from agents.reproduce.tasks import trained_hrl
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = learning_parser(__doc__)
     p.add_argument("variant", help="name of the variant (its run folders and report)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="ITMConfig override of the paper preset (repeatable; values are JSON)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--instances", type=int, default=200)
-    p.add_argument("--root", default="runs/learning")
-    p.add_argument("--out", default="results/learning")
     args = p.parse_args()
     settings = parse_overrides(args.set)
     root, n, sc = Path(args.root), args.instances, args.scenario

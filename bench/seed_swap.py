@@ -11,22 +11,17 @@ upper and by lower to ``--out``/seed_swap_SCENARIO.md. Evaluations are cached be
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 
+from bench._common import learning_parser
 from bench.itm_batched import pretrained_wins
 from swarm_gym.io import atomic_write_text
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--root", default="runs/learning")
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--instances", type=int, default=200)
-    p.add_argument("--out", default="results/learning")
+    p = learning_parser(__doc__)
     args = p.parse_args()
     root, sc, n, seeds = Path(args.root), args.scenario, args.instances, args.seeds
     pre = {s: root / f"pre_{sc}_paper_s{s}" for s in seeds}

@@ -27,7 +27,6 @@ pre-trained lower layer (H = 16, re-allocating on a lost target) on the fixed in
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 from dataclasses import dataclass
@@ -195,13 +194,10 @@ def clone_pretrained(path: str | Path, scenario: str | ScenarioConfig = "V10", s
 
 
 def main() -> None:
+    from bench._common import learning_parser
     from bench.itm_batched import pretrained_wins
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--root", default="runs/learning")
-    p.add_argument("--scenario", default="V10")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--instances", type=int, default=200)
+    p = learning_parser(__doc__, out=False)
     p.add_argument("--rounds", type=int, default=2000)
     p.add_argument("--updates", type=int, default=8000)
     p.add_argument("--learning-rate", type=float, default=None)
