@@ -28,10 +28,11 @@ from swarm_gym.engine import SwarmEngine
 from swarm_gym.scenario import preset
 
 #: ITMConfig fields of ``--quick``: a few episodes of 40 steps, no warm start (seconds per run); the
-#: upper layer and its ensemble start learning after 20 decisions, so that H moves (Fig. 8)
+#: upper layer and its ensemble start learning after 10 batched decisions, so that H moves in the second
+#: round of a 40-step episode (Fig. 8; the ensemble sees the replay buffer before SB3 stores the step)
 QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_random_start=10, lower_warm_start=None,
                                  n_instances=4, checkpoint_every=1, overrides={"max_steps": 40},
-                                 upper_kwargs={**ITMConfig().upper_kwargs, "learning_starts": 20, "batch_size": 16})
+                                 upper_kwargs={**ITMConfig().upper_kwargs, "learning_starts": 10, "batch_size": 16})
 #: scripted policies played beside the learned ones (the paper's three non-learning baselines and ours)
 SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase")
 
