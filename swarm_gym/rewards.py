@@ -61,28 +61,45 @@ def intrinsic_reward(distance: ArrayLike, capture_radius: ArrayLike, r_a: float,
     return -aim / capture_radius + np.where(distance < capture_radius, r_a, 0.0)
 
 
+def unit(vec: np.ndarray) -> np.ndarray:
+    """``vec / |vec|`` along the last axis (zero where ``vec`` is zero)."""
+    n = np.sqrt(np.sum(vec * vec, axis=-1, keepdims=True))
+    return np.where(n > 1e-12, vec / np.maximum(n, 1e-12), 0.0)
+
+
+def route_intercept(pos: np.ndarray, evader: np.ndarray, target: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pursuer's place on its evader's straight route to the defended target (the
+    interception teacher's and :func:`route_distance`'s geometry).
+
+    :param pos: (..., 2) pursuer positions; ``evader`` (..., 2) its evader's; ``target`` (2,).
+    :return: ``foot`` (..., 2), the point of the route nearest the pursuer; ``along`` (...), the
+        pursuer's coordinate along the route (0 at the evader, positive towards the target);
+        ``lateral`` (...), its distance from the route; ``route_len`` (...), the evader's distance
+        to the target.
+    """
+    to_target = target - evader
+    route_len = np.sqrt(np.sum(to_target * to_target, axis=-1))
+    route = unit(to_target)
+    along = np.sum((pos - evader) * route, axis=-1)
+    foot = evader + route * along[..., None]
+    lateral = np.sqrt(np.sum((pos - foot) ** 2, axis=-1))
+    return foot, along, lateral, route_len
+
+
 def route_distance(pos: np.ndarray, evader: np.ndarray, target: ArrayLike) -> np.ndarray:
     """Distance from a pursuer to its evader's straight route to the target while it is ahead of the
     evader on it (0 < along < route length), else to the evader (``ScenarioConfig.route_reward``).
 
     Continuous where the pursuer passes abeam of the evader (along = 0: the foot point is the
-    evader). The compiled kernel (``swarm_gym.envs._kernels``) repeats these float64 expressions
-    in this order.
+    evader). The compiled kernel (``swarm_gym.envs._kernels``) repeats :func:`route_intercept`'s
+    float64 expressions in their order.
 
     :param pos: (..., 2) pursuer positions; ``evader`` (..., 2) its evader's; ``target`` (2,).
     """
-    tx, ty = float(target[0]), float(target[1])  # type: ignore[index]
-    ex, ey = evader[..., 0], evader[..., 1]
-    rx, ry = tx - ex, ty - ey
-    length = np.sqrt(rx * rx + ry * ry)
-    safe = np.where(length > 1e-12, length, 1.0)
-    ux, uy = np.where(length > 1e-12, rx / safe, 0.0), np.where(length > 1e-12, ry / safe, 0.0)
-    dx, dy = pos[..., 0] - ex, pos[..., 1] - ey
-    along = dx * ux + dy * uy
-    lx, ly = pos[..., 0] - (ex + ux * along), pos[..., 1] - (ey + uy * along)
-    lateral = np.sqrt(lx * lx + ly * ly)
-    to_evader = np.sqrt(dx * dx + dy * dy)
-    return np.where((along > 0.0) & (along < length), lateral, to_evader)
+    _, along, lateral, route_len = route_intercept(pos, evader, np.asarray(target, dtype=np.float64))
+    to_evader = np.sqrt(np.sum((pos - evader) ** 2, axis=-1))
+    return np.where((along > 0.0) & (along < route_len), lateral, to_evader)
 
 
 def obstacle_avoidance_reward(distance: ArrayLike, agent_radius: float, obstacle_radius: float,

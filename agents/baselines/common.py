@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.lower.teachers import unit  # noqa: F401  (the baselines' unit vectors)
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.rewards import unit  # noqa: F401  (the baselines' unit vectors)
 
 
 def check_positive(name: str, value: object, allow_zero: bool = False) -> float:

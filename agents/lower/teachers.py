@@ -18,34 +18,10 @@ import numpy as np
 
 from swarm_gym.observe import POS_SCALE
 from swarm_gym.policies import TARGET_COLUMNS, TARGET_VELOCITY_COLUMNS, StraightLinePursuit, heading_action, lead_point
+from swarm_gym.rewards import route_intercept, unit
 
 #: columns of the nearest neighbour's and the nearest obstacle's relative positions (eq. 7)
 NEIGHBOUR_COLUMNS, OBSTACLE_COLUMNS = slice(4, 6), slice(6, 8)
-
-
-def unit(vec: np.ndarray) -> np.ndarray:
-    """``vec / |vec|`` along the last axis (zero where ``vec`` is zero)."""
-    n = np.sqrt(np.sum(vec * vec, axis=-1, keepdims=True))
-    return np.where(n > 1e-12, vec / np.maximum(n, 1e-12), 0.0)
-
-
-def route_intercept(pos: np.ndarray, evader: np.ndarray, target: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The pursuer's place on its evader's straight route to the defended target.
-
-    :param pos: (..., 2) pursuer positions; ``evader`` (..., 2) its evader's; ``target`` (2,).
-    :return: ``foot`` (..., 2), the point of the route nearest the pursuer; ``along`` (...), the
-        pursuer's coordinate along the route (0 at the evader, positive towards the target);
-        ``lateral`` (...), its distance from the route; ``route_len`` (...), the evader's distance
-        to the target.
-    """
-    to_target = target - evader
-    route_len = np.sqrt(np.sum(to_target * to_target, axis=-1))
-    route = unit(to_target)
-    along = np.sum((pos - evader) * route, axis=-1)
-    foot = evader + route * along[..., None]
-    lateral = np.sqrt(np.sum((pos - foot) ** 2, axis=-1))
-    return foot, along, lateral, route_len
 
 
 def nearest_repulsion(rel: np.ndarray, radius: float) -> np.ndarray:
