@@ -55,15 +55,15 @@ class WinRateSelection(BaseCallback):
         self.every = check_int("every", every)
         self.n_instances = check_int("n_instances", n_instances)
         self.history: list[tuple[int, float]] = []
-        self.best: tuple[float, dict[str, Any]] | None = None
+        self._chosen_state: dict[str, Any] | None = None
 
     def _measure(self) -> None:
         rounds = self.num_timesteps // self.config.n_pursuers
         wr = held_out_win_rate(self.model, self.config, self.n_instances)
         self.history.append((rounds, wr))
         self.logger.record("select/held_out_win_rate", wr)
-        if self.best is None or wr >= self.best[0]:
-            self.best = (wr, copy.deepcopy(self.model.policy.state_dict()))
+        if self.chosen == (rounds, wr):                  # this network is now the one to keep
+            self._chosen_state = copy.deepcopy(self.model.policy.state_dict())
         if self.verbose:
             print(f"round {rounds}: held-out W.R. {wr:.1f}%")
 
@@ -75,13 +75,13 @@ class WinRateSelection(BaseCallback):
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1][0] != self.num_timesteps // self.config.n_pursuers:
             self._measure()
-        assert self.best is not None
-        self.model.policy.load_state_dict(self.best[1])
+        assert self._chosen_state is not None
+        self.model.policy.load_state_dict(self._chosen_state)
 
     @property
     def chosen(self) -> tuple[int, float]:
-        """(round, held-out W.R.) of the network put back."""
-        if self.best is None:
+        """(round, held-out W.R.) of the network kept: the most wins, the later on ties."""
+        if not self.history:
             raise RuntimeError("no measurement yet")
         return max(self.history, key=lambda rw: (rw[1], rw[0]))
 
