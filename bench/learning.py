@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from bench._common import learning_parser
+from bench._common import learning_parser, write_atomic
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from swarm_gym.io import atomic_write_text
 
@@ -127,9 +127,7 @@ def main() -> None:
     for label, diff in (("full method - pre-trained layers", full - pre_all), (f"full method - {best}", full - yard)):
         m, lo_, hi = paired(100 * diff)
         lines.append(f"| {label} | {m:+.1f} [{lo_:+.1f}, {hi:+.1f}] |")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / f"{args.variant}_{sc}.md", "\n".join(lines) + "\n")
+    write_atomic(Path(args.out) / f"{args.variant}_{sc}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

@@ -15,9 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench._common import learning_parser
+from bench._common import learning_parser, write_atomic
 from bench.itm_batched import pretrained_wins
-from swarm_gym.io import atomic_write_text
 
 
 def main() -> None:
@@ -40,9 +39,7 @@ def main() -> None:
     for i, s in enumerate(seeds):
         lines.append(f"| upper s{s} | " + " | ".join(f"{v:.1f}" for v in wr[i]) + f" | {wr[i].mean():.1f} |")
     lines.append("| mean | " + " | ".join(f"{v:.1f}" for v in wr.mean(0)) + f" | {wr.mean():.1f} |")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / f"seed_swap_{sc}.md", "\n".join(lines) + "\n")
+    write_atomic(Path(args.out) / f"seed_swap_{sc}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
