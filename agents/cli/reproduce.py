@@ -11,7 +11,8 @@ def _cli(args: argparse.Namespace) -> int:
     from agents.reproduce import reproduce
 
     paths = reproduce(args.experiment, quick=args.quick, seeds=args.seeds, workers=args.workers,
-                      ray_address=args.ray, out=args.out, jobs_root=args.jobs, preset=args.preset)
+                      ray_address=args.ray, out=args.out, jobs_root=args.jobs, preset=args.preset,
+                      sizes=args.sizes)
     for p in paths:
         print(f"wrote {p}")
     return 0
@@ -33,4 +34,6 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
     p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); finished jobs are skipped")
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
+    p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE",
+                   help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
     p.set_defaults(func=_cli)

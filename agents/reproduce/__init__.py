@@ -31,7 +31,8 @@ EXPERIMENTS: dict[str, Callable[[Context], list[Path]]] = {
 
 def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1, 2), workers: int = 1,
               ray_address: str | None = None, out: str | os.PathLike[str] = "results",
-              jobs_root: str | os.PathLike[str] | None = None, preset: str = "paper") -> list[Path]:
+              jobs_root: str | os.PathLike[str] | None = None, preset: str = "paper",
+              sizes: Sequence[str] | None = None) -> list[Path]:
     """Run one experiment; returns the files it wrote.
 
     :param experiment: one of :data:`EXPERIMENTS`.
@@ -42,6 +43,8 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     :param out: results folder; the experiment writes ``out/EXPERIMENT/``.
     :param jobs_root: job folders (default ``out/jobs``).
     :param preset: ITM budget preset of a full run (:data:`agents.hrl.config.PRESETS`).
+    :param sizes: only these of the experiment's sizes (its training sizes; table3's test sizes), e.g.
+        to run a full table one size per sitting; None: all of them.
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; choose from {', '.join(EXPERIMENTS)}")
@@ -53,7 +56,8 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     target = Path(out) / experiment
     target.mkdir(parents=True, exist_ok=True)
     ctx = Context(experiment, target, Path(jobs_root) if jobs_root is not None else Path(out) / "jobs",
-                  Budget.make(quick, preset), seeds, workers, ray_address)
+                  Budget.make(quick, preset), seeds, workers, ray_address,
+                  None if sizes is None else [str(s) for s in sizes])
     return EXPERIMENTS[experiment](ctx)
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.baselines.e2e_drl import itm_env_steps
+from agents.hrl.branch import shares_pretraining
 from agents.reproduce.jobs import Job, load_result, run_jobs
 from agents.reproduce.report import write_manifest
 from agents.reproduce.tasks import SCRIPTED_PLAYERS, Budget
@@ -31,6 +32,7 @@ class Context:
 
     :param out: ``results/EXPERIMENT``.
     :param jobs_root: the job folders (shared by experiments, so that table3 reuses table2's V20 runs).
+    :param sizes: run only these of the experiment's sizes (its training sizes; table3's test sizes).
     """
 
     experiment: str
@@ -40,9 +42,19 @@ class Context:
     seeds: Sequence[int] = (0, 1, 2)
     workers: int = 1
     ray_address: str | None = None
+    sizes: Sequence[str] | None = None
     started: float = field(default_factory=time.time)
     results: dict[str, dict[str, Any]] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
+
+    def pick(self, default: Sequence[str]) -> list[str]:
+        """The experiment's sizes: ``default``, or the chosen ones (``--sizes``) among them, in its order."""
+        if self.sizes is None:
+            return list(default)
+        unknown = [s for s in self.sizes if s not in default]
+        if unknown:
+            raise ValueError(f"sizes: {self.experiment} runs {', '.join(default)}; got {', '.join(unknown)}")
+        return [s for s in default if s in self.sizes]
 
     def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
         """Run the jobs (skipping the finished ones) and keep their results for the manifest."""
@@ -52,14 +64,21 @@ class Context:
         return res
 
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
+        extra = {**(extra or {}), **({"sizes": list(self.sizes)} if self.sizes is not None else {})}
         return write_manifest(self.out, self.experiment, self.seeds, self.budget.to_json(), self.results,
-                              self.started, self.skipped, extra)
+                              self.started, self.skipped, extra or None)
 
     # ---- jobs --------------------------------------------------------------------------------
-    def itm_job(self, scenario: str, ablation: str, seed: int) -> Job:
-        return Job(f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}", f"{TASKS}:itm_job",
-                   dict(scenario=scenario, preset_name=self.budget.itm_preset, ablation=ablation, seed=seed,
+    def pretrain_job(self, scenario: str, seed: int) -> Job:
+        return Job(f"{self.budget.tag}/{scenario}/pretrain/seed{seed}", f"{TASKS}:pretrain_job",
+                   dict(scenario=scenario, preset_name=self.budget.itm_preset, seed=seed,
                         fields=self.budget.itm_fields))
+
+    def itm_job(self, scenario: str, ablation: str, seed: int, pretrained: str | None = None) -> Job:
+        kwargs = dict(scenario=scenario, preset_name=self.budget.itm_preset, ablation=ablation, seed=seed,
+                      fields=self.budget.itm_fields)
+        return Job(f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}", f"{TASKS}:itm_job",
+                   {**kwargs, **({"pretrained": pretrained} if pretrained is not None else {})})
 
     def e2e_job(self, scenario: str, seed: int) -> Job:
         steps = itm_env_steps(self.budget.itm_config(scenario))["total"]
@@ -76,18 +95,33 @@ class Context:
 
     def train(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",), e2e: bool = False
               ) -> dict[tuple[str, str, int], dict[str, Any]]:
-        """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple."""
-        jobs, index = [], []
+        """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple.
+
+        Two rounds of jobs: first each (scenario, seed)'s pre-training, shared by every ablation that
+        pre-trains as the full method does (:func:`agents.hrl.branch.shares_pretraining`), beside the
+        end-to-end baselines and the ablations that pre-train otherwise; then the cross-training of
+        the sharing ablations, each from a copy of its seed's pre-trained layers."""
+        first: list[tuple[tuple[str, str, int], Job]] = []
+        shared: list[tuple[str, str, int]] = []
         for sc in scenarios:
             for seed in self.seeds:
-                for ab in ablations:
-                    jobs.append(self.itm_job(sc, ab, seed))
-                    index.append((sc, ab, seed))
+                sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab),
+                                                                        self.budget.itm_config(sc))]
+                if sharing:
+                    first.append(((sc, "pretrain", seed), self.pretrain_job(sc, seed)))
+                    shared += [(sc, ab, seed) for ab in sharing]
+                first += [((sc, ab, seed), self.itm_job(sc, ab, seed)) for ab in ablations if ab not in sharing]
                 if e2e:
-                    jobs.append(self.e2e_job(sc, seed))
-                    index.append((sc, "e2e", seed))
-        res = self.run(jobs)
-        return {k: res[j.key] for k, j in zip(index, jobs, strict=True)}
+                    first.append(((sc, "e2e", seed), self.e2e_job(sc, seed)))
+        res = self.run([j for _, j in first])
+        out = {k: res[j.key] for k, j in first}
+        second = [((sc, ab, seed), self.itm_job(sc, ab, seed, out[(sc, "pretrain", seed)]["run"]))
+                  for sc, ab, seed in shared]
+        res = self.run([j for _, j in second])
+        out.update({k: res[j.key] for k, j in second})
+        order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds
+                 for ab in (*ablations, *(["e2e"] if e2e else []))]
+        return {k: out[k] for k in order}
 
     def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
                       record_h: bool = False) -> list[Job]:

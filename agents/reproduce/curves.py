@@ -19,7 +19,7 @@ from agents.reproduce.report import write_curves, write_table
 
 
 def _sizes(ctx: Context) -> list[str]:
-    return ["V10"] if ctx.budget.quick else ["V10", "V15", "V20"]
+    return ctx.pick(["V10"] if ctx.budget.quick else ["V10", "V15", "V20"])
 
 
 def _read(path: Path) -> list[dict[str, str]]:

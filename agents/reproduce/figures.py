@@ -40,7 +40,7 @@ def fig6(ctx: Context) -> list[Path]:
 
 def fig10(ctx: Context) -> list[Path]:
     """UQ-HRL trained on each training size, tested on every test size with 4 and 8 obstacles."""
-    train = ["V10"] if ctx.budget.quick else ["V10", "V15", "V20"]
+    train = ctx.pick(["V10"] if ctx.budget.quick else ["V10", "V15", "V20"])
     tests = ["V10", "V15"] if ctx.budget.quick else ["V10", "V15", "V20", "V25", "V30", "V35"]
     trained = ctx.train(train)
     paths: list[Path] = []

@@ -15,7 +15,7 @@ from agents.reproduce.report import write_table
 
 
 def table2(ctx: Context) -> list[Path]:
-    sizes = ["V10"] if ctx.budget.quick else ["V10", "V15", "V20"]
+    sizes = ctx.pick(["V10"] if ctx.budget.quick else ["V10", "V15", "V20"])
     trained = ctx.train(sizes, ablations=("none", "noIMVE"), e2e=True)
     jobs = [j for sc in sizes for j in ctx.learned_evals({k: v for k, v in trained.items() if k[0] == sc}, [sc])]
     rows = [r["summary"] for r in ctx.evaluate(jobs + ctx.scripted_evals(sizes))]
@@ -25,7 +25,7 @@ def table2(ctx: Context) -> list[Path]:
 
 def table3(ctx: Context) -> list[Path]:
     train = "V10" if ctx.budget.quick else "V20"
-    sizes = ["V15"] if ctx.budget.quick else ["V25", "V30", "V35"]
+    sizes = ctx.pick(["V15"] if ctx.budget.quick else ["V25", "V30", "V35"])
     tests = [s + o for o in ("", "-O8") for s in sizes]
     trained = ctx.train([train], ablations=("none",), e2e=True)
     rows = [r["summary"] for r in ctx.evaluate(ctx.learned_evals(trained, tests) + ctx.scripted_evals(tests))]

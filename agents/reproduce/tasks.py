@@ -20,8 +20,9 @@ import numpy as np
 from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
 from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
 from agents.evaluation.scripted import scripted_policy
+from agents.hrl.branch import branch, pretrain_only
 from agents.hrl.config import ITMConfig, make_config
-from agents.hrl.itm import train_itm
+from agents.hrl.itm import ITMRun, train_itm
 from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
@@ -77,11 +78,26 @@ class Budget:
 
 # --------------------------------------------------------------------------------------------
 # job functions
+def pretrain_job(job_dir: str, scenario: str, preset_name: str, seed: int, fields: dict[str, Any]) -> dict[str, Any]:
+    """Pre-train (or resume pre-training) both layers of the full method in ``job_dir/run``, for the
+    runs that branch from it (:mod:`agents.hrl.branch`)."""
+    config = make_config(preset_name, "none", scenario=scenario, **fields)
+    run = pretrain_only(config, Path(job_dir) / "run", seed)
+    return {"run": str(run), "state": json.loads((run / "state.json").read_text())}
+
+
 def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: int,
-            fields: dict[str, Any]) -> dict[str, Any]:
-    """Train (or resume) one ITM run in ``job_dir/run``."""
-    run = train_itm(scenario, preset_name, ablation, seed, Path(job_dir) / "run", resume=True, **fields)
-    return {"run": str(Path(job_dir) / "run"), "state": run.state, "env_steps": itm_env_steps(run.config)}
+            fields: dict[str, Any], pretrained: str | None = None) -> dict[str, Any]:
+    """Train (or resume) one ITM run in ``job_dir/run``; with ``pretrained`` (a :func:`pretrain_job`
+    folder of the same seed) it starts from a copy of those pre-trained layers and only cross-trains."""
+    out = Path(job_dir) / "run"
+    if pretrained is None:
+        run = train_itm(scenario, preset_name, ablation, seed, out, resume=True, **fields)
+    else:
+        config = make_config(preset_name, ablation, scenario=scenario, **fields)
+        run = ITMRun(config, branch(pretrained, out, config), seed=seed).run(resume=True)
+    return {"run": str(out), "state": run.state, "env_steps": itm_env_steps(run.config),
+            "pretrained": pretrained}
 
 
 def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: dict[str, Any]) -> dict[str, Any]:

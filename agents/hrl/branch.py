@@ -1,0 +1,89 @@
+"""Sharing pre-trained layers between ITM runs that differ only in cross-training.
+
+The ablations of the paper's Figs. 5, 7 and 9 (HRL/IMVE, fixed H, ITM/UL, ITM/LL) change
+cross-training or skip a pre-training phase, never how a phase pre-trains. Phases 1 and 2 of
+Algorithm 1 are deterministic for a seed, so such a run can start from a copy of the seed's
+pre-trained folder (:func:`pretrain_only`) instead of pre-training again: the same layers at a
+fraction of the cost (a pre-training is about 60 % of a paper-preset run's time on V10-V15).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from agents.hrl.config import ITMConfig
+from swarm_gym.io import atomic_write_text
+
+#: ITMConfig fields that shape phases 1 and 2; runs that agree on them (and on the scenario) have
+#: the same pre-trained layers for a seed
+PRETRAIN_FIELDS = ("scenario", "e_pu", "e_pl", "lower_envs", "upper_random_start", "upper_select_every",
+                   "upper_select_instances", "lower_warm_start", "lower_warm_start_steps",
+                   "lower_warm_start_updates", "n_instances", "overrides")
+#: what a branch leaves behind of the pre-trained folder: cross-training's own files
+_NOT_COPIED = ("cross", "tb", "wins_*", "upper.zip", "lower.zip", "cross_curve.*", "h_history.csv", "h_over_time.png")
+
+
+def pretraining(config: ITMConfig) -> dict[str, Any]:
+    """The part of ``config`` that shapes the pre-trained layers (:data:`PRETRAIN_FIELDS`)."""
+    data = config.to_json()
+    return {k: data[k] for k in PRETRAIN_FIELDS}
+
+
+def shares_pretraining(config: ITMConfig, reference: ITMConfig) -> bool:
+    """Whether ``config`` can branch (:func:`branch`) from the pre-trained folder of ``reference``
+    (a configuration that runs both phases): the same :data:`PRETRAIN_FIELDS`, and at least one phase to
+    take from it."""
+    return (reference.pretrain_upper and reference.pretrain_lower and (config.pretrain_upper or config.pretrain_lower)
+            and pretraining(config) == pretraining(reference))
+
+
+def pretrain_only(config: ITMConfig, out: str | Path, seed: int) -> Path:
+    """Run (or resume) phases 1 and 2 of ``config`` in ``out``; cross-training is left to branches."""
+    from agents.hrl.itm import ITMRun
+
+    if not (config.pretrain_upper and config.pretrain_lower):
+        raise ValueError("pretrain_only needs a configuration that runs both pre-training phases")
+    ITMRun(config, out, seed=seed).run(resume=True, until_episodes=0)
+    return Path(out)
+
+
+def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
+    """A new ITM folder ``out`` for ``config`` holding the pre-trained layers of ``pretrained``
+    (less a phase that ``config`` skips: ``pretrain_upper`` / ``pretrain_lower`` false), ready for
+    ``ITMRun(config, out, seed).run(resume=True)`` to cross-train. An existing ``out`` is kept.
+
+    :raises ValueError: ``pretrained`` has not finished pre-training, or was pre-trained with other
+        :data:`PRETRAIN_FIELDS` than ``config``'s.
+    """
+    pretrained, out = Path(pretrained), Path(out)
+    if out.exists():
+        return out
+    state_path = pretrained / "state.json"
+    if not state_path.exists() or json.loads(state_path.read_text())["phase"] not in ("cross", "done"):
+        raise ValueError(f"{pretrained} has not finished pre-training (state.json phase must be 'cross' or 'done')")
+    theirs = json.loads((pretrained / "config.json").read_text())
+    ours = pretraining(config)
+    differ = sorted(k for k in PRETRAIN_FIELDS if theirs.get(k) != ours[k])
+    if differ:
+        raise ValueError(f"{pretrained} was pre-trained with other settings: {', '.join(differ)}")
+    state = json.loads(state_path.read_text())
+    skip = list(_NOT_COPIED)
+    skip += [] if config.pretrain_upper else ["upper_pretrain"]
+    skip += [] if config.pretrain_lower else ["lower_pretrain"]
+    tmp = out.with_name(out.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(pretrained, tmp, ignore=shutil.ignore_patterns(*skip))
+    state.update(phase="cross", cross_episodes=0,
+                 wall_seconds={k: v for k, v in state.get("wall_seconds", {}).items() if k != "cross"})
+    for key in ("buffer_sha256", "resume_sha256", "lower_steps", "upper_timesteps"):
+        state.pop(key, None)
+    atomic_write_text(tmp / "state.json", json.dumps(state, indent=2))
+    atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))
+    tmp.rename(out)
+    return out
+
+
+__all__ = ["PRETRAIN_FIELDS", "branch", "pretrain_only", "pretraining", "shares_pretraining"]

@@ -1,0 +1,62 @@
+"""agents/hrl/branch.py: runs that differ only in cross-training share one pre-training, and a run
+branched from it is the run trained from scratch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from agents.hrl.branch import branch, pretrain_only, shares_pretraining
+from agents.hrl.config import make_config
+from agents.hrl.itm import ITMRun
+from agents.reproduce.tasks import QUICK_ITM
+from agents.upper.imve_dqn import IMVEDQN
+
+th.set_num_threads(1)
+
+
+def weights(path: Path) -> list[np.ndarray]:
+    model = IMVEDQN.load(path, device="cpu")
+    return [p.detach().numpy().copy() for p in model.policy.parameters()]
+
+
+def test_a_branched_run_is_the_run_trained_from_scratch(tmp_path: Path) -> None:
+    config = make_config("quick", "noIMVE", scenario="V10", **QUICK_ITM)
+    ITMRun(config, tmp_path / "scratch", seed=3).run()
+    pre = pretrain_only(make_config("quick", "none", scenario="V10", **QUICK_ITM), tmp_path / "pre", seed=3)
+    run_dir = branch(pre, tmp_path / "branched", config)
+    assert json.loads((run_dir / "config.json").read_text()) == config.to_json()
+    assert not (run_dir / "cross").exists()
+    ITMRun(config, run_dir, seed=3).run(resume=True)
+    for name in ("upper.zip", "upper_pretrain/model.zip"):
+        for a, b in zip(weights(tmp_path / "scratch" / name), weights(run_dir / name), strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert (json.loads((run_dir / "state.json").read_text())["cross_episodes"]
+            == json.loads((tmp_path / "scratch" / "state.json").read_text())["cross_episodes"] == config.e_c)
+
+
+def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path) -> None:
+    pre = pretrain_only(make_config("quick", "none", scenario="V10", **QUICK_ITM), tmp_path / "pre", seed=0)
+    other = make_config("quick", "none", scenario="V10", **{**QUICK_ITM, "e_pu": 5})
+    with pytest.raises(ValueError, match="e_pu"):
+        branch(pre, tmp_path / "b1", other)
+    with pytest.raises(ValueError, match="has not finished pre-training"):
+        branch(tmp_path / "nothing", tmp_path / "b2", other)
+    assert not (tmp_path / "b1").exists() and not (tmp_path / "b2").exists()
+    # ITM/UL keeps the pre-trained lower layer and leaves the upper one behind
+    ul = make_config("quick", "ITM/UL", scenario="V10", **QUICK_ITM)
+    out = branch(pre, tmp_path / "ul", ul)
+    assert (out / "lower_pretrain").is_dir() and not (out / "upper_pretrain").exists()
+
+
+def test_which_ablations_share_the_full_methods_pretraining() -> None:
+    ref = make_config("paper", scenario="V15")
+    share = {ab: shares_pretraining(make_config("paper", ab, scenario="V15"), ref)
+             for ab in ("noIMVE", "H13", "ITM/UL", "ITM/LL", "ITM/UL&LL")}
+    assert share == {"noIMVE": True, "H13": True, "ITM/UL": True, "ITM/LL": True, "ITM/UL&LL": False}
+    assert not shares_pretraining(make_config("paper", scenario="V10"), ref)        # another scenario
+    assert not shares_pretraining(make_config("paper", scenario="V15", e_pl=3), ref)
