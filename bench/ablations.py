@@ -17,12 +17,12 @@ interrupted measurement resumes; ``--only`` runs some ablations and reports what
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.hrl.branch import branch
 from bench._common import learning_parser
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from bench.learning import pretrained, scripted_wins
@@ -41,21 +41,11 @@ def slug(ablation: str) -> str:
 
 def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The ablation's cross-training from a copy of the seed's pre-trained folder, less the layers
-    whose pre-training it skips."""
-    from agents.hrl.config import ABLATIONS
+    whose pre-training it skips (:func:`agents.hrl.branch.branch`)."""
     from agents.hrl.itm import ITMRun, make_config
 
     config = make_config("paper", ablation, scenario=scenario, **settings)
-    run_dir = root / f"{slug(ablation)}_{scenario}_s{seed}"
-    if not run_dir.exists():
-        skip = ["cross", "tb", "wins_*"]
-        skip += [] if ABLATIONS[ablation].get("pretrain_upper", True) else ["upper_pretrain"]
-        skip += [] if ABLATIONS[ablation].get("pretrain_lower", True) else ["lower_pretrain"]
-        tmp = run_dir.with_name(run_dir.name + ".tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        shutil.copytree(pre, tmp, ignore=shutil.ignore_patterns(*skip))
-        atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))
-        tmp.rename(run_dir)
+    run_dir = branch(pre, root / f"{slug(ablation)}_{scenario}_s{seed}", config)
     if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
         ITMRun(config, run_dir, seed=seed).run(resume=True)
     return run_dir

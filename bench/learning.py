@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
+from agents.hrl.branch import PRETRAIN_FIELDS as BRANCH_FIELDS
+from agents.hrl.branch import branch
 from bench._common import learning_parser, write_atomic
 from bench.itm_batched import cached_wins, paired, pretrained_wins
-from swarm_gym.io import atomic_write_text
 
-#: ITMConfig fields that shape the pre-training; a variant that sets one gets its own pre-trained layers
-PRETRAIN_FIELDS = ("e_pu", "e_pl", "lower_envs", "upper_random_start", "upper_select_every", "upper_select_instances",
-                   "lower_warm_start", "n_instances",
-                   "pretrain_upper", "pretrain_lower", "overrides")
+#: ITMConfig fields that shape the pre-training (:data:`agents.hrl.branch.PRETRAIN_FIELDS`, and the
+#: switches of a skipped phase); a variant that sets one gets its own pre-trained layers
+PRETRAIN_FIELDS = (*(f for f in BRANCH_FIELDS if f != "scenario"), "pretrain_upper", "pretrain_lower")
 
 
 def pretrain_tag(settings: dict[str, Any]) -> tuple[str, dict[str, Any]]:
@@ -62,14 +62,11 @@ def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -
 
 
 def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
-    """The variant's cross-training from a copy of the pre-trained folder."""
+    """The variant's cross-training from a copy of the pre-trained folder (:func:`agents.hrl.branch.branch`)."""
     from agents.hrl.itm import ITMRun, make_config
 
-    run_dir = root / f"{variant}_{scenario}_s{seed}"
     config = make_config("paper", scenario=scenario, **settings)
-    if not run_dir.exists():
-        shutil.copytree(pre, run_dir, ignore=shutil.ignore_patterns("cross", "tb", "wins_*"))
-        atomic_write_text(run_dir / "config.json", json.dumps(config.to_json(), indent=2))
+    run_dir = branch(pre, root / f"{variant}_{scenario}_s{seed}", config)
     if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
         ITMRun(config, run_dir, seed=seed).run(resume=True)
     return run_dir
