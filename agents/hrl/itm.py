@@ -2,6 +2,8 @@
 
 Three phases, each checkpointed so that an interrupted run resumes where it stopped:
 
+Phases 1 and 2 are in :mod:`agents.hrl.pretraining`:
+
 1. pre-train the upper layer (:class:`~agents.upper.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
    episodes (lines 1-5, :func:`agents.upper.pretrain.pretrain_upper`);
 2. pre-train the lower layer (:class:`~agents.lower.MADDPG`) on ``SwarmPath-v0`` for E_pl
@@ -29,8 +31,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -44,14 +44,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
-from agents.common.interrupt import (
-    INTERRUPTED_EXIT,
-    Interrupted,
-    stop_child,
-    stop_on_signal,
-    stop_requested,
-    wait_for_child,
-)
+from agents.common.interrupt import Interrupted, stop_requested
+from agents.hrl import pretraining
 from agents.hrl import resume as resume_state
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import (
@@ -180,56 +174,16 @@ class ITMRun:
         self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
 
     def pretrain_in_parallel(self) -> None:
-        """Phases 1 and 2 at once: the upper pre-training in a second process, the lower here.
-
-        Algorithm 1's two pre-trainings share nothing (lines 1-5 and 6-11), and each seeds its own
-        model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
-        # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
-        cmd = [sys.executable, "-m", "agents.hrl.itm", "--upper-phase", str(self.out), str(self.seed),
-               str(self.verbose), str(self.tb)]
-        with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
-            try:
-                self._timed("lower", self.phase_lower)
-                out, err = wait_for_child(upper)
-            except BaseException:               # Ctrl-C (Interrupted) or a failure here: stop the child too
-                stop_child(upper)
-                raise
-        if stop_requested() or upper.returncode == INTERRUPTED_EXIT:
-            raise Interrupted("the upper layer's pre-training (in a second process) stopped on request")
-        if upper.returncode != 0:
-            raise RuntimeError(f"the upper pre-training (in a second process) failed: {err.strip().splitlines()[-1:]}")
-        seconds = float(out.strip().splitlines()[-1])
-        self.state["wall_seconds"]["upper"] = self.state["wall_seconds"].get("upper", 0.0) + seconds
+        """Phases 1 and 2 at once (:func:`agents.hrl.pretraining.pretrain_in_parallel`)."""
+        pretraining.pretrain_in_parallel(self)
 
     def phase_upper(self) -> None:
-        from agents.hrl.selection import WinRateSelection
-        from agents.upper.pretrain import pretrain_upper
-
-        if not self.config.pretrain_upper:
-            return
-        cfg = self.config
-        scenario = resolve(cfg.scenario, **cfg.overrides)
-        selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
-                     if cfg.upper_select_every else None)
-        pretrain_upper(scenario, episodes=cfg.e_pu, n_instances=cfg.n_instances,
-                       seed=self.seed, out_dir=self.out / "upper_pretrain", verbose=self.verbose,
-                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
-                       env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=self.tb / "upper_pretrain",
-                       progress_bar=self.progress_bar, callbacks=[selection] if selection else None)
-        if selection is not None:
-            selection.write_csv(self.out / "upper_pretrain" / "selection.csv")
+        """Phase 1 (:func:`agents.hrl.pretraining.phase_upper`)."""
+        pretraining.phase_upper(self)
 
     def phase_lower(self) -> None:
-        from agents.lower.pretrain import pretrain_lower
-
-        if not self.config.pretrain_lower:
-            return
-        pretrain_lower(self.config.scenario, episodes=self.config.e_pl, n_envs=self.config.lower_envs,
-                       seed=self.seed, out_dir=self.out / "lower_pretrain", progress_bar=self.progress_bar,
-                       warm_start=self.config.lower_warm_start, verbose=self.verbose,
-                       warm_start_steps=self.config.lower_warm_start_steps,
-                       warm_start_updates=self.config.lower_warm_start_updates,
-                       tensorboard_log=self.tb / "lower_pretrain", **self.config.overrides)
+        """Phase 2 (:func:`agents.hrl.pretraining.phase_lower`)."""
+        pretraining.phase_lower(self)
 
     # ---- cross-training --------------------------------------------------------------------
     def _make_env(self) -> VecEnv:
@@ -403,17 +357,6 @@ class ITMRun:
         plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
 
 
-def _upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | None = None) -> float:
-    """The upper pre-training of :meth:`ITMRun.pretrain_in_parallel` (``python -m agents.hrl.itm
-    --upper-phase OUT SEED VERBOSE TB``), with the run's saved configuration and TensorBoard root;
-    its seconds."""
-    th.set_num_threads(1)
-    config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
-    t0 = time.perf_counter()
-    ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log).phase_upper()
-    return time.perf_counter() - t0
-
-
 def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "none", seed: int = 0,
               out: str | Path = "runs/itm", resume: bool = False, progress_bar: bool = False, verbose: int = 0,
               until_episodes: int | None = None, tensorboard_log: str | Path | None = None,
@@ -425,15 +368,3 @@ def train_itm(scenario: str = "V10", preset: str = "quick", ablation: str = "non
     config = make_config(preset, ablation, scenario=scenario, **overrides)
     run = ITMRun(config, out, seed=seed, progress_bar=progress_bar, verbose=verbose, tensorboard_log=tensorboard_log)
     return run.run(resume=resume, until_episodes=until_episodes)
-
-
-if __name__ == "__main__":
-    if len(sys.argv) != 6 or sys.argv[1] != "--upper-phase":
-        sys.exit("usage: python -m agents.hrl.itm --upper-phase OUT SEED VERBOSE TB "
-                 "(ITMRun.pretrain_in_parallel runs it)")
-    with stop_on_signal():                      # SIGINT (from the parent or the terminal): stop, write nothing
-        try:
-            seconds = _upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
-        except Interrupted:
-            sys.exit(INTERRUPTED_EXIT)
-    print(seconds)

@@ -1,0 +1,114 @@
+"""Phases 1 and 2 of the integration training method (Algorithm 1, lines 1-11) for an
+:class:`~agents.hrl.itm.ITMRun`: the upper pre-training, the lower pre-training, and both at once
+in two processes.
+
+``python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB`` is the second process of
+:func:`pretrain_in_parallel`.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import torch as th
+
+from agents.common.interrupt import (
+    INTERRUPTED_EXIT,
+    Interrupted,
+    stop_child,
+    stop_on_signal,
+    stop_requested,
+    wait_for_child,
+)
+from agents.hrl.config import ITMConfig
+from swarm_gym.scenario import resolve
+
+if TYPE_CHECKING:
+    from agents.hrl.itm import ITMRun
+
+
+def phase_upper(run: ITMRun) -> None:
+    """Phase 1: the upper layer on ``SwarmAlloc-v0`` for E_pu episodes (lines 1-5), with the
+    held-out selection of ``upper_select_every`` when it is set."""
+    from agents.hrl.selection import WinRateSelection
+    from agents.upper.pretrain import pretrain_upper
+
+    cfg = run.config
+    if not cfg.pretrain_upper:
+        return
+    scenario = resolve(cfg.scenario, **cfg.overrides)
+    selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
+                 if cfg.upper_select_every else None)
+    pretrain_upper(scenario, episodes=cfg.e_pu, n_instances=cfg.n_instances,
+                   seed=run.seed, out_dir=run.out / "upper_pretrain", verbose=run.verbose,
+                   hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
+                   env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=run.tb / "upper_pretrain",
+                   progress_bar=run.progress_bar, callbacks=[selection] if selection else None)
+    if selection is not None:
+        selection.write_csv(run.out / "upper_pretrain" / "selection.csv")
+
+
+def phase_lower(run: ITMRun) -> None:
+    """Phase 2: the lower layer on ``SwarmPath-v0`` for E_pl episodes (lines 6-11)."""
+    from agents.lower.pretrain import pretrain_lower
+
+    cfg = run.config
+    if not cfg.pretrain_lower:
+        return
+    pretrain_lower(cfg.scenario, episodes=cfg.e_pl, n_envs=cfg.lower_envs,
+                   seed=run.seed, out_dir=run.out / "lower_pretrain", progress_bar=run.progress_bar,
+                   warm_start=cfg.lower_warm_start, verbose=run.verbose,
+                   warm_start_steps=cfg.lower_warm_start_steps, warm_start_updates=cfg.lower_warm_start_updates,
+                   tensorboard_log=run.tb / "lower_pretrain", **cfg.overrides)
+
+
+def pretrain_in_parallel(run: ITMRun) -> None:
+    """Phases 1 and 2 at once: the upper pre-training in a second process, the lower here.
+
+    Algorithm 1's two pre-trainings share nothing (lines 1-5 and 6-11), and each seeds its own
+    model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
+    # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
+    cmd = [sys.executable, "-m", "agents.hrl.pretraining", "--upper-phase", str(run.out), str(run.seed),
+           str(run.verbose), str(run.tb)]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
+        try:
+            run._timed("lower", run.phase_lower)
+            out, err = wait_for_child(upper)
+        except BaseException:               # Ctrl-C (Interrupted) or a failure here: stop the child too
+            stop_child(upper)
+            raise
+    if stop_requested() or upper.returncode == INTERRUPTED_EXIT:
+        raise Interrupted("the upper layer's pre-training (in a second process) stopped on request")
+    if upper.returncode != 0:
+        raise RuntimeError(f"the upper pre-training (in a second process) failed: {err.strip().splitlines()[-1:]}")
+    seconds = float(out.strip().splitlines()[-1])
+    run.state["wall_seconds"]["upper"] = run.state["wall_seconds"].get("upper", 0.0) + seconds
+
+
+def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | None = None) -> float:
+    """The second process of :func:`pretrain_in_parallel`: phase 1 with the run's saved
+    configuration and TensorBoard root; its seconds."""
+    from agents.hrl.itm import ITMRun
+
+    th.set_num_threads(1)
+    config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
+    t0 = time.perf_counter()
+    phase_upper(ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log))
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 6 or sys.argv[1] != "--upper-phase":
+        sys.exit("usage: python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB "
+                 "(agents.hrl.pretraining.pretrain_in_parallel runs it)")
+    with stop_on_signal():                      # SIGINT (from the parent or the terminal): stop, write nothing
+        try:
+            seconds = upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
+        except Interrupted:
+            sys.exit(INTERRUPTED_EXIT)
+    print(seconds)
