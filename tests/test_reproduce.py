@@ -95,6 +95,7 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seeds"] == [0] and manifest["budget"]["quick"] and manifest["versions"]["torch"]
     assert manifest["wall_seconds"] > 0 and not any(j["skipped"] for j in manifest["jobs"].values())
+    assert {j["commit"] for j in manifest["jobs"].values()} == {manifest["commit"]}   # each job's own commit
     e2e = json.loads(next((tmp_path / "jobs").glob("quick/V10/e2e/seed0/result.json")).read_text())
     itm = json.loads(next((tmp_path / "jobs").glob("quick/V10/itm-none/seed0/result.json")).read_text())
     assert e2e["env_steps"] == itm["env_steps"]["total"]          # the same world-step budget
@@ -112,6 +113,8 @@ def test_bad_arguments_are_one_line_errors(tmp_path: Path) -> None:
         reproduce("table2", quick=True, seeds=[1, 1], out=tmp_path)
     with pytest.raises(ValueError, match="workers"):
         reproduce("table2", quick=True, workers=0, out=tmp_path)
+    with pytest.raises(ValueError, match="^sizes: table2 runs V10; got V15$"):
+        reproduce("table2", quick=True, sizes=["V15"], out=tmp_path)
 
 
 @pytest.fixture(scope="module")

@@ -61,6 +61,8 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     """Run one job in this process and write its result atomically (the worker's entry point)."""
     import torch as th
 
+    from agents.reproduce.report import git_commit
+
     th.set_num_threads(1)
     module, name = job.function.split(":")
     fn = getattr(importlib.import_module(module), name)
@@ -69,6 +71,7 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     t0 = time.perf_counter()
     result = dict(fn(job_dir=str(job_dir), **job.kwargs))
     result["job_wall_seconds"] = time.perf_counter() - t0
+    result["job_commit"] = git_commit()                 # a reproduction may resume across commits
     atomic_write_text(result_path(root, job.key), json.dumps(result, indent=1))
     return result
 

@@ -71,7 +71,8 @@ def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Map
                 "versions": package_versions(), "commit": git_commit(),
                 "wall_seconds": time.time() - started,
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "jobs": {k: {"seconds": v.get("job_wall_seconds"), "skipped": k in skipped} for k, v in jobs.items()},
+                "jobs": {k: {"seconds": v.get("job_wall_seconds"), "commit": v.get("job_commit"),
+                             "skipped": k in skipped} for k, v in jobs.items()},
                 **(extra or {})}
     return atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
 
