@@ -13,7 +13,7 @@ import pytest
 from agents.cli.eval import add_cli
 from agents.evaluation.evaluate import EVAL_SEED, build_policies, compare, evaluate, instance_seeds
 from agents.evaluation.scripted import SCRIPTED, nearest_chase_policy, scripted_policy
-from agents.evaluation.stats import mean_sem, wilson_interval
+from agents.evaluation.stats import mean_sem, paired_win_difference, wilson_interval
 from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs import SwarmHRLEnv, SwarmPathEnv
@@ -115,6 +115,21 @@ def test_wilson_interval_against_hand_calculation():
     for bad in ((11, 10), (-1, 10), (1, 0), (1.5, 10)):
         with pytest.raises(ValueError):
             wilson_interval(*bad)
+
+
+def test_paired_win_difference_against_hand_calculation():
+    ours = np.array([[1, 1, 0, 0], [1, 0, 1, 0]])             # two seeds x four instances
+    scripted = np.array([1, 0, 0, 0])                          # one game per instance, paired with both seeds
+    mean, lo, hi = paired_win_difference(ours, scripted)
+    # differences 0, 100, 0, 0 | 0, 0, 100, 0: mean 25, sd sqrt((2 * 75^2 + 6 * 25^2) / 7)
+    half = 1.959964 * np.sqrt((2 * 75**2 + 6 * 25**2) / 7) / np.sqrt(8)
+    assert mean == 25.0 and abs(lo - (25 - half)) < 1e-4 and abs(hi - (25 + half)) < 1e-4
+    # a learned rival pairs seed by seed; the same policy differs by 0 with an interval of width 0
+    assert paired_win_difference(ours, ours) == (0.0, 0.0, 0.0)
+    assert paired_win_difference(ours, ours[::-1])[0] == 0.0
+    for bad in (ours[0], np.ones((2, 3))):
+        with pytest.raises(ValueError, match="paired wins"):
+            paired_win_difference(ours, bad) if bad.ndim == 2 else paired_win_difference(bad, scripted)
 
 
 def test_result_summary_statistics():

@@ -85,11 +85,20 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     """The default suite's end-to-end check; the slow set runs every experiment with three seeds."""
     assert main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)]) == 0
     out = tmp_path / "table2"
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png",
+                                                     "table2_paired.csv", "table2_paired.md"]
     rows = list(csv.DictReader((out / "table2.csv").open()))
     assert {r["policy"] for r in rows} == {"uq_hrl", "hrl_imve", "e2e_drl", "expert_system", "game_theory",
                                            "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase"}
     assert all(r["scenario"] == "V10" and r["n_instances"] == "4" for r in rows)
+    # the paired differences: UQ-HRL against each of the other eight; paired over the same games, the mean
+    # difference is the difference of the win rates
+    wr = {r["policy"]: float(r["wr"]) for r in rows}
+    paired = list(csv.DictReader((out / "table2_paired.csv").open()))
+    assert sorted(r["policy"] for r in paired) == sorted(set(wr) - {"uq_hrl"})
+    for r in paired:
+        assert abs(float(r["difference"]) - (wr["uq_hrl"] - wr[r["policy"]])) < 1e-9
+        assert float(r["ci_lo"]) <= float(r["difference"]) <= float(r["ci_hi"]) and r["n_games"] == "4"
     md = (out / "table2.md").read_text()
     assert "-1177 / 0.87 / 94" in md                               # the paper's UQ-HRL beside ours
     manifest = json.loads((out / "manifest.json").read_text())

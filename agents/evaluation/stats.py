@@ -8,7 +8,7 @@ import numpy as np
 
 from swarm_gym.stats import Z95, wilson_interval
 
-__all__ = ["Z95", "mean_sem", "wilson_interval"]
+__all__ = ["Z95", "mean_sem", "paired_difference", "paired_win_difference", "wilson_interval"]
 
 def mean_sem(x: np.ndarray) -> tuple[float, float]:
     """Mean and standard error of the mean (0 for a single value)."""
@@ -27,3 +27,22 @@ def paired_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     if d.ndim != 1 or d.size < 2:
         raise ValueError(f"paired arrays must have shape (n,) with n >= 2, got {d.shape}")
     return float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))
+
+
+def paired_win_difference(ours: np.ndarray, theirs: np.ndarray) -> tuple[float, float, float]:
+    """W.R. of ``ours`` minus W.R. of ``theirs`` in points, paired by (training seed, instance), with
+    its normal 95% interval: ``(mean, lo, hi)``.
+
+    :param ours: (S, n) 1 where the policy trained with seed s won instance k (0 otherwise).
+    :param theirs: (S, n) likewise, seed by seed, or (n,) for a policy that does not train (a
+        scripted one plays each instance once; it is paired with every seed's game of it).
+    """
+    a = np.asarray(ours, dtype=np.float64)
+    b = np.asarray(theirs, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] < 1 or b.shape not in (a.shape, a.shape[1:]):
+        raise ValueError(f"paired wins: ours must be (S, n) and theirs (S, n) or (n,), got {a.shape} and {b.shape}")
+    d = 100.0 * (a - np.broadcast_to(b, a.shape)).reshape(-1)
+    if d.size < 2:
+        raise ValueError(f"paired wins need at least 2 games, got {d.size}")
+    half = Z95 * float(d.std(ddof=1)) / math.sqrt(d.size)
+    return float(d.mean()), float(d.mean() - half), float(d.mean() + half)

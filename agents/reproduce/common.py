@@ -46,6 +46,7 @@ class Context:
     started: float = field(default_factory=time.time)
     results: dict[str, dict[str, Any]] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
+    seed_of: dict[str, int | None] = field(default_factory=dict)    # eval job key -> training seed
 
     def pick(self, default: Sequence[str]) -> list[str]:
         """The experiment's sizes: ``default``, or the chosen ones (``--sizes``) among them, in its order."""
@@ -131,13 +132,21 @@ class Context:
             spec = {"kind": "e2e", "model": r["model"]} if ab == "e2e" else {"kind": "itm", "run": r["run"]}
             name = "e2e_drl" if ab == "e2e" else ITM_PLAYERS.get(ab, slug(ab))
             jobs += [self.eval_job(spec, name, test, f"{sc}-seed{seed}", record_h) for test in test_scenarios]
+            self.seed_of.update({j.key: seed for j in jobs[-len(test_scenarios):]})
         return jobs
 
     def scripted_evals(self, test_scenarios: Sequence[str], names: Sequence[str] = SCRIPTED_PLAYERS) -> list[Job]:
-        return [self.eval_job({"kind": "scripted", "name": n}, n, sc, "scripted")
+        jobs = [self.eval_job({"kind": "scripted", "name": n}, n, sc, "scripted")
                 for sc in test_scenarios for n in names]
+        self.seed_of.update({j.key: None for j in jobs})
+        return jobs
 
     def evaluate(self, jobs: Sequence[Job]) -> list[dict[str, Any]]:
         """Run evaluation jobs; their results (``summary``, per-instance arrays) in job order."""
         res = self.run(jobs)
         return [res[j.key] for j in jobs]
+
+    def with_seeds(self, jobs: Sequence[Job], results: Sequence[dict[str, Any]]
+                   ) -> list[tuple[dict[str, Any], int | None]]:
+        """Evaluation results with the training seed of each (None: a scripted policy)."""
+        return [(r, self.seed_of[j.key]) for j, r in zip(jobs, results, strict=True)]

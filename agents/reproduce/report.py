@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from agents.common import plots
+from agents.evaluation.stats import paired_win_difference
 from agents.evaluation.table import markdown_table
 from swarm_gym.io import atomic_write_text
 
@@ -134,6 +135,50 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
                                                    "paper Re. / Ti. / W.R."], cells), ""]
     md_path = atomic_write_text(out / f"{name}.md", "\n".join(lines))
     return csv_path, md_path, _table_figure(out / f"{name}.png", by, policies, scenarios, title)
+
+
+def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], int | None]],
+                 scenarios: Sequence[str], reference: str = "uq_hrl") -> tuple[Path, Path]:
+    """``name_paired.csv/md``: per scenario, ``reference``'s W.R. minus every other policy's, in
+    points, paired by (training seed, instance) with a 95% interval
+    (:func:`agents.evaluation.stats.paired_win_difference`); a learned rival is paired seed by
+    seed, a scripted one (seed None) with every seed's game of each instance.
+
+    :param evals: evaluation results (``summary`` and per-instance ``outcome``) with their training
+        seed (None: a scripted policy).
+    """
+    won: dict[tuple[str, str], dict[int | None, np.ndarray]] = {}
+    for res, seed in evals:
+        key = (res["summary"]["policy"], res["summary"]["scenario"])
+        won.setdefault(key, {})[seed] = np.asarray(res["outcome"]) == 1
+    rows = []
+    for sc in scenarios:
+        ours = won.get((reference, sc))
+        if not ours:
+            continue
+        for (policy, s), theirs in won.items():
+            if s != sc or policy == reference:
+                continue
+            seeds = sorted(k for k in ours if k in theirs) if None not in theirs else sorted(ours)
+            if not seeds:
+                continue
+            a = np.stack([ours[k] for k in seeds])
+            b = theirs[None] if None in theirs else np.stack([theirs[k] for k in seeds])
+            mean, lo, hi = paired_win_difference(a, b)
+            rows.append([sc, policy, len(seeds), a.size, 100.0 * float(np.mean(b)), mean, lo, hi])
+    cols = ["scenario", "policy", "n_seeds", "n_games", "their_wr", "difference", "ci_lo", "ci_hi"]
+    csv_path = plots.write_csv(out / f"{name}_paired.csv", cols, rows)
+    lines = [f"# {reference} against every other policy, paired by instance", "",
+             f"W.R. of {reference} minus the other policy's, in points, over the (training seed, instance) games "
+             "with a normal 95% interval; a scripted policy plays each instance once and is paired with every "
+             "seed's game of it, a learned one seed by seed.", ""]
+    for sc in scenarios:
+        cells = [[r[1], r[2], r[3], f"{r[4]:.1f}", f"{r[5]:+.1f} [{r[6]:+.1f}, {r[7]:+.1f}]"]
+                 for r in sorted((r for r in rows if r[0] == sc), key=lambda r: -r[4])]
+        if cells:
+            lines += [f"## {sc}", "", *markdown_table(["policy", "seeds", "games", "its W.R. (%)",
+                                                       f"{reference} minus it, points [95% CI]"], cells), ""]
+    return csv_path, atomic_write_text(out / f"{name}_paired.md", "\n".join(lines))
 
 
 def _table_figure(path: Path, by: Mapping[tuple[str, str], Mapping[str, Any]], policies: Sequence[str],
