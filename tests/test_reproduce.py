@@ -45,6 +45,33 @@ def test_jobs_run_once_and_an_interrupted_run_resumes(tmp_path: Path) -> None:
         Job("../x", "m:f")
 
 
+def slow_job(job_dir: str, seconds: float) -> dict[str, float]:
+    """A job that takes ``seconds`` (run by the job runner in a worker process)."""
+    import time
+
+    time.sleep(seconds)
+    return {"slept": seconds}
+
+
+def reads_job(job_dir: str, key: str) -> dict[str, bool]:
+    """A job that reports whether job ``key`` had finished when it started."""
+    return {"saw": load_result(Path(job_dir).parents[0], key) is not None}
+
+
+def test_a_job_starts_after_the_jobs_it_waits_for(tmp_path: Path) -> None:
+    first = Job("first", "tests.test_reproduce:slow_job", {"seconds": 1.0})
+    free = Job("free", "tests.test_reproduce:reads_job", {"key": "first"})
+    waits = Job("waits", "tests.test_reproduce:reads_job", {"key": "first"}, after=("first",))
+    res = run_jobs([first, free, waits], tmp_path / "pool", workers=3)
+    assert res["waits"]["saw"] and not res["free"]["saw"]        # the free one ran beside the slow one
+    assert run_jobs([first, waits], tmp_path / "alone")["waits"]["saw"]
+    with pytest.raises(ValueError, match="'waits' waits for 'first'"):
+        run_jobs([waits, first], tmp_path / "order")
+    # a finished dependency needs not be in the list
+    assert run_jobs([Job("again", "tests.test_reproduce:reads_job", {"key": "first"}, after=("first",))],
+                    tmp_path / "alone")["again"]["saw"]
+
+
 def test_process_pool_gives_the_in_process_results(tmp_path: Path) -> None:
     jobs = [scripted_eval("p", "expert_system"), scripted_eval("q", "heuristic")]
     pooled = run_jobs(jobs, tmp_path / "pool", workers=2)
@@ -53,15 +80,19 @@ def test_process_pool_gives_the_in_process_results(tmp_path: Path) -> None:
         assert pooled[k]["returns"] == alone[k]["returns"] and pooled[k]["outcome"] == alone[k]["outcome"]
 
 
-def test_two_tiny_jobs_on_a_local_ray_instance(tmp_path: Path) -> None:
+def test_tiny_jobs_on_a_local_ray_instance(tmp_path: Path) -> None:
     import ray  # the tests extra installs it
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        res = run_jobs([scripted_eval("r1"), scripted_eval("r2", "game_theory")], tmp_path, ray_address="local")
+        res = run_jobs([scripted_eval("r1"), scripted_eval("r2", "game_theory"),
+                        Job("first", "tests.test_reproduce:slow_job", {"seconds": 1.0}),
+                        Job("waits", "tests.test_reproduce:reads_job", {"key": "first"}, after=("first",))],
+                       tmp_path, ray_address="local")
     finally:
         ray.shutdown()
     assert res["r2"]["summary"]["policy"] == "game_theory" and len(res["r1"]["returns"]) == 2
+    assert res["waits"]["saw"]                                    # Ray ran it after the job it waits for
     assert load_result(tmp_path, "r1") == res["r1"]              # written by the Ray worker, atomically
 
 

@@ -75,11 +75,16 @@ class Context:
                    dict(scenario=scenario, preset_name=self.budget.itm_preset, seed=seed,
                         fields=self.budget.itm_fields))
 
-    def itm_job(self, scenario: str, ablation: str, seed: int, pretrained: str | None = None) -> Job:
+    def itm_job(self, scenario: str, ablation: str, seed: int, pretrained: Job | None = None) -> Job:
+        """One ITM run; with ``pretrained`` (a :meth:`pretrain_job`) it cross-trains from a copy of
+        that job's layers once the job is done."""
         kwargs = dict(scenario=scenario, preset_name=self.budget.itm_preset, ablation=ablation, seed=seed,
                       fields=self.budget.itm_fields)
-        return Job(f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}", f"{TASKS}:itm_job",
-                   {**kwargs, **({"pretrained": pretrained} if pretrained is not None else {})})
+        key = f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}"
+        if pretrained is None:
+            return Job(key, f"{TASKS}:itm_job", kwargs)
+        return Job(key, f"{TASKS}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run")},
+                   after=(pretrained.key,))
 
     def e2e_job(self, scenario: str, seed: int) -> Job:
         steps = itm_env_steps(self.budget.itm_config(scenario))["total"]
@@ -98,31 +103,25 @@ class Context:
               ) -> dict[tuple[str, str, int], dict[str, Any]]:
         """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple.
 
-        Two rounds of jobs: first each (scenario, seed)'s pre-training, shared by every ablation that
-        pre-trains as the full method does (:func:`agents.hrl.branch.shares_pretraining`), beside the
-        end-to-end baselines and the ablations that pre-train otherwise; then the cross-training of
-        the sharing ablations, each from a copy of its seed's pre-trained layers."""
-        first: list[tuple[tuple[str, str, int], Job]] = []
-        shared: list[tuple[str, str, int]] = []
+        Each (scenario, seed) is pre-trained once, by a job of its own, for every ablation that
+        pre-trains as the full method does (:func:`agents.hrl.branch.shares_pretraining`); those
+        cross-train from a copy of its layers as soon as it is done. The end-to-end baselines and
+        the ablations that pre-train otherwise are independent jobs. List order is the priority:
+        a seed's cross-trainings come before the next seed's jobs."""
+        jobs: list[Job] = []
+        index: dict[tuple[str, str, int], Job] = {}
         for sc in scenarios:
             for seed in self.seeds:
-                sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab),
-                                                                        self.budget.itm_config(sc))]
-                if sharing:
-                    first.append(((sc, "pretrain", seed), self.pretrain_job(sc, seed)))
-                    shared += [(sc, ab, seed) for ab in sharing]
-                first += [((sc, ab, seed), self.itm_job(sc, ab, seed)) for ab in ablations if ab not in sharing]
+                reference = self.budget.itm_config(sc)
+                sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab), reference)]
+                pre = self.pretrain_job(sc, seed) if sharing else None
+                for ab in ablations:
+                    index[(sc, ab, seed)] = self.itm_job(sc, ab, seed, pre if ab in sharing else None)
                 if e2e:
-                    first.append(((sc, "e2e", seed), self.e2e_job(sc, seed)))
-        res = self.run([j for _, j in first])
-        out = {k: res[j.key] for k, j in first}
-        second = [((sc, ab, seed), self.itm_job(sc, ab, seed, out[(sc, "pretrain", seed)]["run"]))
-                  for sc, ab, seed in shared]
-        res = self.run([j for _, j in second])
-        out.update({k: res[j.key] for k, j in second})
-        order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds
-                 for ab in (*ablations, *(["e2e"] if e2e else []))]
-        return {k: out[k] for k in order}
+                    index[(sc, "e2e", seed)] = self.e2e_job(sc, seed)
+                jobs += ([pre] if pre else []) + [index[k] for k in index if k[0] == sc and k[2] == seed]
+        res = self.run(jobs)
+        return {k: res[j.key] for k, j in index.items()}
 
     def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
                       record_h: bool = False) -> list[Job]:

@@ -17,7 +17,7 @@ import multiprocessing
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,11 +34,13 @@ class Job:
     :param key: the job's folder name under the job root (unique; a path of ``/``-separated parts).
     :param function: ``"package.module:function"``, called as ``function(job_dir=..., **kwargs)``.
     :param kwargs: JSON-serializable keyword arguments.
+    :param after: keys of jobs that must have finished first (earlier in the same run, or done).
     """
 
     key: str
     function: str
     kwargs: dict[str, Any] = field(default_factory=dict)
+    after: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.key or self.key.startswith("/") or ".." in self.key.split("/"):
@@ -76,15 +78,45 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     return result
 
 
-def _ray_execute(job: Job, root: str) -> dict[str, Any]:
-    return execute(job, root)
+def _ray_execute(job: Job, root: str, *after: Any) -> dict[str, Any]:
+    return execute(job, root)            # ``after``: the results of the jobs it waits for (Ray resolves them first)
+
+
+def _check_order(jobs: Sequence[Job], root: str, done: dict[str, Any]) -> None:
+    """Every job's ``after`` jobs come earlier in the list, or have finished (in the list or not)."""
+    seen: set[str] = set()
+    for j in jobs:
+        for a in j.after:
+            if a not in seen and a not in done and (r := load_result(root, a)) is not None:
+                done[a] = r
+        missing = [a for a in j.after if a not in seen and a not in done]
+        if missing:
+            raise ValueError(f"job {j.key!r} waits for {missing[0]!r}, which is neither done nor earlier in the list")
+        seen.add(j.key)
+
+
+def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str, Any]]) -> None:
+    """Run ``todo`` on ``workers`` processes, at most ``workers`` at once: whenever one is free it
+    takes the first job in list order whose ``after`` jobs are done (the list order is the priority)."""
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(todo)
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        running: dict[Future[dict[str, Any]], Job] = {}
+        while pending or running:
+            for j in [j for j in pending if all(a in done for a in j.after)][:workers - len(running)]:
+                running[pool.submit(execute, j, root)] = j
+                pending.remove(j)
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for f in finished:
+                done[running.pop(f).key] = f.result()
 
 
 def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1,
              ray_address: str | None = None) -> dict[str, dict[str, Any]]:
-    """Run the jobs not yet done, skip the rest; returns every job's result by key.
+    """Run the jobs not yet done, skip the rest; returns every job's result by key. A job starts
+    once the jobs of its ``after`` are done.
 
-    :param workers: local processes (spawn context); 1 runs the jobs in this process.
+    :param workers: local processes (spawn context); 1 runs the jobs in this process, in list order.
     :param ray_address: run on the Ray cluster at this address (``ray.init(address=...)``; a Ray
         instance this process has initialised already is used as it is). Needs the ``ray`` extra
         on every node, and ``root`` on a file system every node mounts (the workers write there).
@@ -94,6 +126,7 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
         raise ValueError("job keys must be unique")
     root = str(root)
     done = {j.key: r for j in jobs if (r := load_result(root, j.key)) is not None}
+    _check_order(jobs, root, done)
     todo = [j for j in jobs if j.key not in done]
     if not todo:
         return done
@@ -105,12 +138,13 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
         if not ray.is_initialized():
             ray.init(address=ray_address)
         remote = ray.remote(num_cpus=1)(_ray_execute)
-        results = ray.get([remote.remote(j, root) for j in todo])
+        refs: dict[str, Any] = {}
+        for j in todo:
+            refs[j.key] = remote.remote(j, root, *[refs[a] for a in j.after if a in refs])
+        done.update(zip(refs, ray.get(list(refs.values())), strict=True))
     elif workers <= 1:
-        results = [execute(j, root) for j in todo]
+        for j in todo:
+            done[j.key] = execute(j, root)
     else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-            results = list(pool.map(execute, todo, [root] * len(todo)))
-    done.update({j.key: r for j, r in zip(todo, results, strict=True)})
+        _pool(todo, root, workers, done)
     return done
