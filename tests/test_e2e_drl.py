@@ -3,6 +3,8 @@ environment-step budget, a tiny training run played through the evaluator, and t
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch as th
@@ -11,6 +13,7 @@ from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
 from agents.hrl.config import make_config
+from agents.hrl.model_files import UnsafeModelError
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.observe import POS_SCALE, all_evaders_observation, lower_observation
@@ -109,3 +112,46 @@ def test_training_moves_re_towards_chasing_the_evader() -> None:
     assert chase > before + 50.0                                     # room to learn
     after = evaluate(EndToEndPolicy(train_e2e("V10", env_steps=2000, model_kwargs=fit, **kw)), cfg, 32).returns.mean()
     assert after > before + 0.25 * (chase - before), (before, after, chase)
+
+
+def _actor_weights(model) -> list[np.ndarray]:
+    return [p.detach().numpy().copy() for p in model.policy.parameters()]
+
+
+def test_checkpoints_change_nothing_and_a_stopped_run_resumes(tmp_path) -> None:
+    kw = dict(scenario="V10", env_steps=480, seed=1, n_envs=4, max_steps=40,
+              model_kwargs={"learning_starts": 80, "batch_size": 32})
+    plain = train_e2e(out_dir=tmp_path / "plain", **kw)
+    saved = train_e2e(out_dir=tmp_path / "saved", checkpoint_every=120, **kw)
+    for a, b in zip(_actor_weights(plain), _actor_weights(saved), strict=True):
+        np.testing.assert_array_equal(a, b)                     # saving checkpoints does not move the run
+    ck = tmp_path / "saved" / "checkpoint" / "checkpoint.json"
+    assert json.loads(ck.read_text())["num_timesteps"] == 480
+
+    out = tmp_path / "stopped"
+    stopped = train_e2e(out_dir=out, checkpoint_every=120, until_steps=240, **kw)
+    assert stopped.num_timesteps == 240 and not (out / "model.zip").exists()    # not written as finished
+    data = json.loads((out / "checkpoint" / "checkpoint.json").read_text())
+    assert data["num_timesteps"] == 240 and data["seconds"] > 0
+    with pytest.raises(ValueError, match="other settings: seed"):
+        train_e2e(out_dir=out, resume=True, **{**kw, "seed": 2})
+    resumed = train_e2e(out_dir=out, resume=True, **kw)
+    assert resumed.num_timesteps == 480 and (out / "model.zip").exists()
+    rows = (out / "learning_curve.csv").read_text().splitlines()[1:]
+    assert data["rows"] and len(rows) > len(data["rows"])               # the stopped part's episodes kept
+    assert [int(r.split(",")[1]) for r in rows[:len(data["rows"])]] == [r[0] for r in data["rows"]]
+    assert json.loads((out / "config.json").read_text())["wall_seconds"] > data["seconds"]
+    # a replay buffer that is not the checkpoint's is never unpickled
+    (out / "checkpoint" / "buffer.pkl").write_bytes(b"not the buffer")
+    with pytest.raises(UnsafeModelError, match="not the one this run wrote"):
+        train_e2e(out_dir=out, resume=True, **kw)
+
+
+def test_the_run_sized_buffer_trains_as_maddpgs_default() -> None:
+    kw = dict(scenario="V10", env_steps=240, seed=3, n_envs=4, max_steps=40)
+    fit = {"learning_starts": 40, "batch_size": 32}
+    sized = train_e2e(model_kwargs=fit, **kw)
+    default = train_e2e(model_kwargs={**fit, "buffer_size": 1_000_000}, **kw)
+    assert sized.replay_buffer.buffer_size < default.replay_buffer.buffer_size
+    for a, b in zip(_actor_weights(sized), _actor_weights(default), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -27,10 +27,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecMonitor
 
 from agents.hrl.config import ITMConfig
+from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.inference import lean_lower
 from agents.lower import MADDPG
 from agents.lower.pretrain import WARM_START_BUDGET, EpisodeCurveCallback, save_learning_curve
@@ -76,9 +77,48 @@ def itm_env_steps(config: ITMConfig) -> dict[str, int]:
     return {"upper": upper, "lower": lower, "cross": cross, "total": upper + lower + cross}
 
 
+#: the folder of :func:`train_e2e`'s checkpoint inside ``out_dir``
+CHECKPOINT = "checkpoint"
+
+
+class _Checkpoints(BaseCallback):
+    """Every ``every`` world steps, :func:`save_checkpoint`; stops the training at ``until``."""
+
+    def __init__(self, out: Path, every: int | None, curve: EpisodeCurveCallback, meta: dict[str, Any],
+                 until: int | None, seconds: Any) -> None:
+        super().__init__()
+        self.out, self.every, self.curve, self.meta, self.until = out, every, curve, meta, until
+        self.seconds = seconds                   # () -> the training's seconds so far, earlier sittings included
+        self.next: int | None = None
+
+    def _on_step(self) -> bool:
+        if self.every is None:
+            return True
+        if self.next is None:
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+        if self.num_timesteps >= self.next or (self.until is not None and self.num_timesteps >= self.until):
+            save_checkpoint(self.model, self.out, self.curve.rows, self.meta, self.seconds())
+            self.next = (self.num_timesteps // self.every + 1) * self.every
+        return self.until is None or self.num_timesteps < self.until
+
+
+def save_checkpoint(model: MADDPG, out_dir: Path, rows: list[Any], meta: dict[str, Any], seconds: float) -> Path:
+    """``out_dir/checkpoint/``: the model, its replay buffer and ``checkpoint.json`` (the world
+    steps so far, the learning curve, the settings, the buffer's sha256), written atomically, the
+    json last. A crash checkpoint: it lies inside a step, before SB3 stores that step's transition."""
+    ck = out_dir / CHECKPOINT
+    ck.mkdir(parents=True, exist_ok=True)
+    atomic_write(ck / "model.zip", lambda tmp: model.save(tmp))
+    atomic_write(ck / "buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
+    data = dict(num_timesteps=int(model.num_timesteps), rows=[list(r) for r in rows], meta=meta, seconds=seconds,
+                buffer_sha256=file_sha256(ck / "buffer.pkl"))
+    return atomic_write_text(ck / "checkpoint.json", json.dumps(data))
+
+
 def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, out_dir: str | Path | None = None,
               n_envs: int = 8, n_slots: int | None = None, net_arch: list[int] | None = None,
-              model_kwargs: dict[str, Any] | None = None, verbose: int = 0, **overrides: Any) -> MADDPG:
+              model_kwargs: dict[str, Any] | None = None, verbose: int = 0, checkpoint_every: int | None = None,
+              resume: bool = False, until_steps: int | None = None, **overrides: Any) -> MADDPG:
     """Train the end-to-end baseline with MADDPG on SwarmPursuit for ``env_steps`` world steps.
 
     :param scenario: preset name.
@@ -91,9 +131,21 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     :param n_slots: evader slots per observation row (default: the scenario's J).
     :param net_arch: hidden sizes of actors and critics (default MADDPG's [64, 64]).
     :param model_kwargs: MADDPG arguments over :data:`E2E_MODEL_DEFAULTS`.
+    :param checkpoint_every: world steps between checkpoints in ``out_dir/checkpoint/``
+        (:func:`save_checkpoint`; None: none).
+    :param resume: continue from that checkpoint when there is one: the model, its replay buffer
+        (read only when it is the file the checkpoint recorded), the learning curve, and the
+        exploration schedule at its step; the worlds start new episodes. Settings other than the
+        checkpoint's are refused.
+    :param until_steps: stop after this many world steps, leaving a checkpoint (a budgeted run;
+        ``resume=True`` continues it). The model is then not written as finished.
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     """
     check_int("env_steps", env_steps)
+    if checkpoint_every is not None:
+        check_int("checkpoint_every", checkpoint_every)
+    if (checkpoint_every is not None or resume or until_steps is not None) and out_dir is None:
+        raise ValueError("train_e2e: checkpoint_every, resume and until_steps need out_dir")
     t0 = time.perf_counter()
     env = VecMonitor(SwarmPursuitVecEnv(check_int("n_envs", n_envs), scenario, n_slots=n_slots, seed=seed,
                                         **overrides))
@@ -105,10 +157,35 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         policy_kwargs["net_arch"] = net_arch
     kwargs.setdefault("learning_starts", min(1256, max(n_envs, env_steps // 4)))
     kwargs.setdefault("batch_size", min(1256, max(32, env_steps // 4)))
-    model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose, **kwargs)
+    total = -(-env_steps // n_envs) * n_envs
+    # the run stores at most ``total`` transitions: a buffer of that size samples as MADDPG's 10^6 does,
+    # and a checkpoint pickles no unused rows
+    kwargs.setdefault("buffer_size", total + n_envs)
+    meta = json.loads(json.dumps(dict(scenario=scenario, env_steps=env_steps, seed=seed, n_envs=n_envs, n_slots=n_slots,
+                                      net_arch=net_arch, model_kwargs=kwargs, policy_kwargs=policy_kwargs,
+                                      overrides=overrides), default=str))
     curve = EpisodeCurveCallback()
-    model.learn(-(-env_steps // n_envs) * n_envs, callback=CallbackList([curve]))
-    if out_dir is not None:
+    before = 0.0                                 # seconds of earlier sittings
+    ck = Path(out_dir) / CHECKPOINT if out_dir is not None else None
+    if resume and ck is not None and (ck / "checkpoint.json").exists():
+        data = json.loads((ck / "checkpoint.json").read_text())
+        differ = sorted(k for k in meta if data["meta"].get(k) != meta[k])
+        if differ:
+            raise ValueError(f"train_e2e resume: {ck} was trained with other settings: {', '.join(differ)}")
+        model = load_layer(ck / "model.zip", "lower", env=env)
+        load_own_replay_buffer(model, ck / "buffer.pkl", out_dir, data["buffer_sha256"])
+        model.num_timesteps = int(data["num_timesteps"])
+        curve.rows = [tuple(r) for r in data["rows"]]
+        before = float(data.get("seconds", 0.0))
+    else:
+        model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose, **kwargs)
+    done = int(model.num_timesteps)
+    if done < total:      # the same learn() call as an uninterrupted run, its schedule over ``total`` steps
+        saver = (_Checkpoints(Path(out_dir), checkpoint_every, curve, meta, until_steps,
+                              lambda: before + time.perf_counter() - t0) if ck is not None else None)
+        model.learn(total - done, callback=CallbackList([curve, *([saver] if saver else [])]),
+                    reset_num_timesteps=done == 0)
+    if out_dir is not None and model.num_timesteps >= total:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
@@ -116,7 +193,7 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         meta = dict(scenario=scenario, env_steps=env_steps, trained_steps=int(model.num_timesteps), seed=seed,
                     n_envs=n_envs, n_slots=env.venv.n_slots, overrides=overrides,  # type: ignore[attr-defined]
                     model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)},
-                    wall_seconds=time.perf_counter() - t0)
+                    wall_seconds=before + time.perf_counter() - t0)
         atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
     return model
 

@@ -107,7 +107,7 @@ class Context:
         pre-trains as the full method does (:func:`agents.hrl.branch.shares_pretraining`); those
         cross-train from a copy of its layers as soon as it is done. The end-to-end baselines and
         the ablations that pre-train otherwise are independent jobs. List order is the priority:
-        a seed's cross-trainings come before the next seed's jobs."""
+        the ITM jobs seed by seed, then the end-to-end baselines."""
         jobs: list[Job] = []
         index: dict[tuple[str, str, int], Job] = {}
         for sc in scenarios:
@@ -117,11 +117,13 @@ class Context:
                 pre = self.pretrain_job(sc, seed) if sharing else None
                 for ab in ablations:
                     index[(sc, ab, seed)] = self.itm_job(sc, ab, seed, pre if ab in sharing else None)
-                if e2e:
-                    index[(sc, "e2e", seed)] = self.e2e_job(sc, seed)
-                jobs += ([pre] if pre else []) + [index[k] for k in index if k[0] == sc and k[2] == seed]
+                jobs += ([pre] if pre else []) + [index[(sc, ab, seed)] for ab in ablations]
+        if e2e:                                  # last: they only resume from their own, rarer checkpoints
+            index.update({(sc, "e2e", seed): self.e2e_job(sc, seed) for sc in scenarios for seed in self.seeds})
+            jobs += [index[(sc, "e2e", seed)] for sc in scenarios for seed in self.seeds]
         res = self.run(jobs)
-        return {k: res[j.key] for k, j in index.items()}
+        order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds for ab in (*ablations, "e2e")]
+        return {k: res[index[k].key] for k in order if k in index}
 
     def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
                       record_h: bool = False) -> list[Job]:

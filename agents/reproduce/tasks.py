@@ -34,6 +34,8 @@ from swarm_gym.scenario import preset
 QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_random_start=10, lower_warm_start=None,
                                  n_instances=4, checkpoint_every=1, overrides={"max_steps": 40},
                                  upper_kwargs={**ITMConfig().upper_kwargs, "learning_starts": 10, "batch_size": 16})
+#: checkpoints of the end-to-end baseline per run in a reproduction (it resumes from the last)
+E2E_CHECKPOINTS = 5
 #: scripted policies played beside the learned ones (the paper's three non-learning baselines and ours)
 SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase")
 
@@ -101,8 +103,9 @@ def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: 
 
 
 def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: dict[str, Any]) -> dict[str, Any]:
-    """Train the end-to-end baseline for ``env_steps`` world steps into ``job_dir``."""
-    model = train_e2e(scenario, env_steps, seed, out_dir=job_dir, **overrides)
+    """Train (or resume) the end-to-end baseline for ``env_steps`` world steps into ``job_dir``."""
+    model = train_e2e(scenario, env_steps, seed, out_dir=job_dir, checkpoint_every=max(1, env_steps // E2E_CHECKPOINTS),
+                      resume=True, **overrides)
     return {"model": str(Path(job_dir) / "model.zip"), "env_steps": env_steps,
             "trained_steps": int(model.num_timesteps),
             "wall_seconds": json.loads((Path(job_dir) / "config.json").read_text())["wall_seconds"]}
