@@ -155,3 +155,42 @@ def test_the_run_sized_buffer_trains_as_maddpgs_default() -> None:
     assert sized.replay_buffer.buffer_size < default.replay_buffer.buffer_size
     for a, b in zip(_actor_weights(sized), _actor_weights(default), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_nearest_as_target_is_eq7_with_the_nearest_evader_allocated() -> None:
+    from agents.baselines.e2e_drl import NearestTargetTeacher, nearest_as_target
+    from agents.lower.teachers import InterceptPursuit
+    from swarm_gym.policies import nearest_evader
+
+    cfg = preset("V15")
+    engine = SwarmEngine(cfg, n_worlds=3, seed=5)
+    for _ in range(30):                                            # into the game, some evaders out of play
+        engine.step(np.zeros((3, cfg.n_pursuers, 2)))
+    lower = lower_observation(engine, nearest_evader(engine))
+    mapped = nearest_as_target(all_evaders_observation(engine, cfg.n_evaders))
+    np.testing.assert_allclose(mapped, lower, atol=1e-6)
+    teacher = InterceptPursuit.for_scenario(cfg)
+    np.testing.assert_allclose(NearestTargetTeacher(teacher)(all_evaders_observation(engine, 4)), teacher(lower),
+                               atol=1e-5)
+    with pytest.raises(ValueError, match="needs >= 16 columns"):
+        nearest_as_target(np.zeros((2, 3, 12)))
+
+
+def test_the_warm_start_clones_the_teacher_within_the_budget(tmp_path) -> None:
+    from agents.baselines.e2e_drl import NearestTargetTeacher
+    from agents.lower.teachers import InterceptPursuit
+
+    kw = dict(scenario="V10", env_steps=400, seed=0, n_envs=4, max_steps=40, model_kwargs={"learning_starts": 10**9})
+    warm = train_e2e(out_dir=tmp_path, warm_start="intercept", warm_start_steps=40, warm_start_updates=300, **kw)
+    assert warm.num_timesteps == 400 - 40 * 4                        # the roll-outs are part of the budget
+    assert json.loads((tmp_path / "config.json").read_text())["trained_steps"] == 400
+    cold = train_e2e(**kw)
+    env = SwarmPursuitVecEnv(4, "V10", seed=9, max_steps=40)
+    obs = env.reset()
+    teacher = NearestTargetTeacher(InterceptPursuit.for_scenario(preset("V10")))
+    act = np.asarray(teacher(obs))
+    err = {name: float(np.mean((m.predict(obs, deterministic=True)[0] - act) ** 2)) for name, m in
+           (("warm", warm), ("cold", cold))}
+    assert err["warm"] < 0.5 * err["cold"], err
+    with pytest.raises(ValueError, match="leave nothing"):
+        train_e2e(warm_start="intercept", warm_start_steps=100, **kw)

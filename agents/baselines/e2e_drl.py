@@ -34,7 +34,13 @@ from agents.hrl.config import ITMConfig
 from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
 from agents.inference import lean_lower
 from agents.lower import MADDPG
-from agents.lower.pretrain import WARM_START_BUDGET, EpisodeCurveCallback, save_learning_curve
+from agents.lower.pretrain import (
+    WARM_START_BUDGET,
+    EpisodeCurveCallback,
+    behaviour_clone,
+    save_learning_curve,
+    teacher_policy,
+)
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.io import atomic_write, atomic_write_text
@@ -75,6 +81,34 @@ def itm_env_steps(config: ITMConfig) -> dict[str, int]:
         lower = config.lower_envs * (config.e_pl * horizon + warm)
     cross = (config.e_c + config.n_worlds - 1) * horizon
     return {"upper": upper, "lower": lower, "cross": cross, "total": upper + lower + cross}
+
+
+def nearest_as_target(obs: np.ndarray) -> np.ndarray:
+    """Eq. 7's observation (..., 16) from the end-to-end one (..., 12 + 4 n_slots): the nearest
+    evader (the first slot) in the allocated target's columns, so that a lower-layer teacher can
+    act on it."""
+    obs = np.asarray(obs)
+    if obs.shape[-1] < OWN_COLUMNS.size + EVADER_SLOT_DIM:
+        raise ValueError(f"end-to-end observation needs >= {OWN_COLUMNS.size + EVADER_SLOT_DIM} columns, "
+                         f"got shape {obs.shape}")
+    out = np.zeros((*obs.shape[:-1], 16), dtype=obs.dtype)
+    k = OWN_COLUMNS.size
+    out[..., OWN_COLUMNS] = obs[..., :k]
+    out[..., 2:4] = obs[..., k:k + 2]                    # relative position / POS_SCALE
+    out[..., 10:12] = obs[..., k + 2:k + 4]              # velocity
+    return out
+
+
+class NearestTargetTeacher:
+    """A lower-layer teacher (:mod:`agents.lower.teachers`) that pursues each pursuer's nearest
+    evader: the end-to-end baseline's warm start, the same teacher as UQ-HRL's lower layer with
+    the nearest evader for the allocated one."""
+
+    def __init__(self, teacher: Any) -> None:
+        self.teacher = teacher
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.teacher(nearest_as_target(obs))
 
 
 #: the folder of :func:`train_e2e`'s checkpoint inside ``out_dir``
@@ -118,7 +152,8 @@ def save_checkpoint(model: MADDPG, out_dir: Path, rows: list[Any], meta: dict[st
 def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, out_dir: str | Path | None = None,
               n_envs: int = 8, n_slots: int | None = None, net_arch: list[int] | None = None,
               model_kwargs: dict[str, Any] | None = None, verbose: int = 0, checkpoint_every: int | None = None,
-              resume: bool = False, until_steps: int | None = None, **overrides: Any) -> MADDPG:
+              resume: bool = False, until_steps: int | None = None, warm_start: str | None = None,
+              warm_start_steps: int | None = None, warm_start_updates: int | None = None, **overrides: Any) -> MADDPG:
     """Train the end-to-end baseline with MADDPG on SwarmPursuit for ``env_steps`` world steps.
 
     :param scenario: preset name.
@@ -131,6 +166,13 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     :param n_slots: evader slots per observation row (default: the scenario's J).
     :param net_arch: hidden sizes of actors and critics (default MADDPG's [64, 64]).
     :param model_kwargs: MADDPG arguments over :data:`E2E_MODEL_DEFAULTS`.
+    :param warm_start: a lower-layer teacher (:data:`~agents.lower.pretrain.TEACHERS`, e.g.
+        ``"intercept"``, UQ-HRL's) to behaviour-clone first, aimed at the nearest evader
+        (:class:`NearestTargetTeacher`), with the lower pre-training's budget
+        (:data:`~agents.lower.pretrain.WARM_START_BUDGET`); its roll-outs count in ``env_steps``.
+        None (default): from scratch, as the paper describes the baseline.
+    :param warm_start_steps, warm_start_updates: the warm start's vector steps and least-squares
+        updates instead of its budget's.
     :param checkpoint_every: world steps between checkpoints in ``out_dir/checkpoint/``
         (:func:`save_checkpoint`; None: none).
     :param resume: continue from that checkpoint when there is one: the model, its replay buffer
@@ -158,12 +200,20 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     kwargs.setdefault("learning_starts", min(1256, max(n_envs, env_steps // 4)))
     kwargs.setdefault("batch_size", min(1256, max(32, env_steps // 4)))
     total = -(-env_steps // n_envs) * n_envs
+    warm_steps = 0
+    if warm_start is not None:
+        warm_steps = check_int("warm_start_steps", warm_start_steps or WARM_START_BUDGET[warm_start][0])
+        warm_updates = check_int("warm_start_updates", warm_start_updates or WARM_START_BUDGET[warm_start][1])
+    if warm_steps * n_envs >= total:
+        raise ValueError(f"env_steps {env_steps} leave nothing after the {warm_start!r} warm start's "
+                         f"{warm_steps * n_envs} world steps")
     # the run stores at most ``total`` transitions: a buffer of that size samples as MADDPG's 10^6 does,
     # and a checkpoint pickles no unused rows
     kwargs.setdefault("buffer_size", total + n_envs)
     meta = json.loads(json.dumps(dict(scenario=scenario, env_steps=env_steps, seed=seed, n_envs=n_envs, n_slots=n_slots,
                                       net_arch=net_arch, model_kwargs=kwargs, policy_kwargs=policy_kwargs,
-                                      overrides=overrides), default=str))
+                                      overrides=overrides, warm_start=warm_start, warm_start_steps=warm_steps),
+                                 default=str))
     curve = EpisodeCurveCallback()
     before = 0.0                                 # seconds of earlier sittings
     ck = Path(out_dir) / CHECKPOINT if out_dir is not None else None
@@ -179,18 +229,23 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         before = float(data.get("seconds", 0.0))
     else:
         model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose, **kwargs)
+        if warm_start is not None:
+            teacher = NearestTargetTeacher(teacher_policy(warm_start, resolve(scenario, **overrides)))
+            behaviour_clone(model, teacher, env, steps=warm_steps, fit_updates=warm_updates, seed=seed)
+    total -= warm_steps * n_envs              # the warm start's roll-outs are part of the budget
     done = int(model.num_timesteps)
     if done < total:      # the same learn() call as an uninterrupted run, its schedule over ``total`` steps
         saver = (_Checkpoints(Path(out_dir), checkpoint_every, curve, meta, until_steps,
                               lambda: before + time.perf_counter() - t0) if ck is not None else None)
         model.learn(total - done, callback=CallbackList([curve, *([saver] if saver else [])]),
-                    reset_num_timesteps=done == 0)
+                    reset_num_timesteps=done == 0 and warm_start is None)
     if out_dir is not None and model.num_timesteps >= total:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
         save_learning_curve(curve.rows, out)
-        meta = dict(scenario=scenario, env_steps=env_steps, trained_steps=int(model.num_timesteps), seed=seed,
+        meta = dict(scenario=scenario, env_steps=env_steps, warm_start=warm_start, seed=seed,
+                    trained_steps=int(model.num_timesteps) + warm_steps * n_envs,
                     n_envs=n_envs, n_slots=env.venv.n_slots, overrides=overrides,  # type: ignore[attr-defined]
                     model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)},
                     wall_seconds=before + time.perf_counter() - t0)

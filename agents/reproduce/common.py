@@ -87,10 +87,14 @@ class Context:
                    after=(pretrained.key,))
 
     def e2e_job(self, scenario: str, seed: int) -> Job:
-        steps = itm_env_steps(self.budget.itm_config(scenario))["total"]
+        """The end-to-end baseline on the ITM run's world-step budget, warm-started by the same
+        teacher as the ITM's lower layer (aimed at the nearest evader; ``--quick``: none)."""
+        config = self.budget.itm_config(scenario)
+        steps = itm_env_steps(config)["total"]
         overrides = {} if self.budget.max_steps is None else {"max_steps": self.budget.max_steps}
-        return Job(f"{self.budget.tag}/{scenario}/e2e/seed{seed}", f"{TASKS}:e2e_job",
-                   dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides))
+        warm = config.lower_warm_start
+        return Job(f"{self.budget.tag}/{scenario}/e2e{'-' + warm if warm else ''}/seed{seed}", f"{TASKS}:e2e_job",
+                   dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False) -> Job:
         """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key)."""

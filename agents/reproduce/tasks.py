@@ -102,13 +102,15 @@ def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: 
             "pretrained": pretrained}
 
 
-def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: dict[str, Any]) -> dict[str, Any]:
-    """Train (or resume) the end-to-end baseline for ``env_steps`` world steps into ``job_dir``."""
-    model = train_e2e(scenario, env_steps, seed, out_dir=job_dir, checkpoint_every=max(1, env_steps // E2E_CHECKPOINTS),
-                      resume=True, **overrides)
-    return {"model": str(Path(job_dir) / "model.zip"), "env_steps": env_steps,
-            "trained_steps": int(model.num_timesteps),
-            "wall_seconds": json.loads((Path(job_dir) / "config.json").read_text())["wall_seconds"]}
+def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: dict[str, Any],
+            warm_start: str | None = None) -> dict[str, Any]:
+    """Train (or resume) the end-to-end baseline for ``env_steps`` world steps into ``job_dir``,
+    behaviour-cloning ``warm_start`` first (aimed at the nearest evader) when it is given."""
+    train_e2e(scenario, env_steps, seed, out_dir=job_dir, checkpoint_every=max(1, env_steps // E2E_CHECKPOINTS),
+              resume=True, warm_start=warm_start, **overrides)
+    config = json.loads((Path(job_dir) / "config.json").read_text())
+    return {"model": str(Path(job_dir) / "model.zip"), "env_steps": env_steps, "warm_start": warm_start,
+            "trained_steps": config["trained_steps"], "wall_seconds": config["wall_seconds"]}
 
 
 def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
