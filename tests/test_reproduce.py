@@ -177,3 +177,15 @@ def test_every_experiment_quick_writes_its_files(experiment: str, shared_results
         assert rows, csv_path.name
         if "n_seeds" in rows[0] and "label" in rows[0]:
             assert all(r["n_seeds"] == "3" for r in rows if r["x"] != "nan"), csv_path.name
+
+
+def test_a_warm_started_end_to_end_model_gets_its_own_evaluation(tmp_path: Path) -> None:
+    from agents.reproduce.common import Context
+    from agents.reproduce.tasks import Budget
+
+    ctx = Context("table2", tmp_path, tmp_path / "jobs", Budget.make(False), [0])
+    plain = ctx.learned_evals({("V10", "e2e", 0): {"model": "a/model.zip", "warm_start": None}}, ["V10"])
+    warm = ctx.learned_evals({("V10", "e2e", 0): {"model": "b/model.zip", "warm_start": "intercept"}}, ["V10"])
+    assert plain[0].key != warm[0].key and warm[0].key.endswith("V10-seed0-intercept")
+    assert ctx.e2e_job("V10", 0).kwargs["warm_start"] == "intercept"        # the ITM lower layer's teacher
+    assert Context("table2", tmp_path, tmp_path, Budget.make(True), [0]).e2e_job("V10", 0).kwargs["warm_start"] is None

@@ -131,12 +131,14 @@ class Context:
 
     def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
                       record_h: bool = False) -> list[Job]:
-        """Evaluation jobs of every trained model on every test scenario."""
+        """Evaluation jobs of every trained model on every test scenario; a warm-started end-to-end
+        model's key names its teacher, so that it never reuses the evaluation of a plain one."""
         jobs = []
         for (sc, ab, seed), r in trained.items():
             spec = {"kind": "e2e", "model": r["model"]} if ab == "e2e" else {"kind": "itm", "run": r["run"]}
             name = "e2e_drl" if ab == "e2e" else ITM_PLAYERS.get(ab, slug(ab))
-            jobs += [self.eval_job(spec, name, test, f"{sc}-seed{seed}", record_h) for test in test_scenarios]
+            label = f"{sc}-seed{seed}" + (f"-{r['warm_start']}" if ab == "e2e" and r.get("warm_start") else "")
+            jobs += [self.eval_job(spec, name, test, label, record_h) for test in test_scenarios]
             self.seed_of.update({j.key: seed for j in jobs[-len(test_scenarios):]})
         return jobs
 
