@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl.branch import branch
+from agents.hrl.branch import cross_train_from
 from bench._common import learning_parser
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from bench.learning import pretrained, scripted_wins
@@ -42,13 +42,10 @@ def slug(ablation: str) -> str:
 def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The ablation's cross-training from a copy of the seed's pre-trained folder, less the layers
     whose pre-training it skips (:func:`agents.hrl.branch.branch`)."""
-    from agents.hrl.itm import ITMRun, make_config
+    from agents.hrl.itm import make_config
 
-    config = make_config("paper", ablation, scenario=scenario, **settings)
-    run_dir = branch(pre, root / f"{slug(ablation)}_{scenario}_s{seed}", config)
-    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
-        ITMRun(config, run_dir, seed=seed).run(resume=True)
-    return run_dir
+    return cross_train_from(pre, root / f"{slug(ablation)}_{scenario}_s{seed}",
+                            make_config("paper", ablation, scenario=scenario, **settings), seed).out
 
 
 def main() -> None:

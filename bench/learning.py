@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from agents.hrl.branch import PRETRAIN_FIELDS as BRANCH_FIELDS
-from agents.hrl.branch import branch
+from agents.hrl.branch import cross_train_from
 from bench._common import learning_parser, write_atomic
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 
@@ -63,13 +63,10 @@ def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -
 
 def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The variant's cross-training from a copy of the pre-trained folder (:func:`agents.hrl.branch.branch`)."""
-    from agents.hrl.itm import ITMRun, make_config
+    from agents.hrl.itm import make_config
 
-    config = make_config("paper", scenario=scenario, **settings)
-    run_dir = branch(pre, root / f"{variant}_{scenario}_s{seed}", config)
-    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
-        ITMRun(config, run_dir, seed=seed).run(resume=True)
-    return run_dir
+    return cross_train_from(pre, root / f"{variant}_{scenario}_s{seed}",
+                            make_config("paper", scenario=scenario, **settings), seed).out
 
 
 def scripted_wins(root: Path, scenario: str, n_instances: int) -> dict[str, np.ndarray]:

@@ -244,12 +244,12 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
         save_learning_curve(curve.rows, out)
-        meta = dict(scenario=scenario, env_steps=env_steps, warm_start=warm_start, seed=seed,
-                    trained_steps=int(model.num_timesteps) + warm_steps * n_envs,
-                    n_envs=n_envs, n_slots=env.venv.n_slots, overrides=overrides,  # type: ignore[attr-defined]
-                    model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)},
-                    wall_seconds=before + time.perf_counter() - t0)
-        atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
+        config = dict(scenario=scenario, env_steps=env_steps, warm_start=warm_start, seed=seed,
+                      trained_steps=int(model.num_timesteps) + warm_steps * n_envs,
+                      n_envs=n_envs, n_slots=env.venv.n_slots, overrides=overrides,  # type: ignore[attr-defined]
+                      model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)},
+                      wall_seconds=before + time.perf_counter() - t0)
+        atomic_write_text(out / "config.json", json.dumps(config, indent=2))
     return model
 
 

@@ -41,8 +41,7 @@ def paired_win_difference(ours: np.ndarray, theirs: np.ndarray) -> tuple[float, 
     b = np.asarray(theirs, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] < 1 or b.shape not in (a.shape, a.shape[1:]):
         raise ValueError(f"paired wins: ours must be (S, n) and theirs (S, n) or (n,), got {a.shape} and {b.shape}")
-    d = 100.0 * (a - np.broadcast_to(b, a.shape)).reshape(-1)
-    if d.size < 2:
-        raise ValueError(f"paired wins need at least 2 games, got {d.size}")
-    half = Z95 * float(d.std(ddof=1)) / math.sqrt(d.size)
-    return float(d.mean()), float(d.mean() - half), float(d.mean() + half)
+    if a.size < 2:
+        raise ValueError(f"paired wins need at least 2 games, got {a.size}")
+    mean, sem = paired_difference(100.0 * a.reshape(-1), 100.0 * np.broadcast_to(b, a.shape).reshape(-1))
+    return mean, mean - Z95 * sem, mean + Z95 * sem

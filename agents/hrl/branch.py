@@ -12,10 +12,13 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.hrl.config import ITMConfig
 from swarm_gym.io import atomic_write_text
+
+if TYPE_CHECKING:
+    from agents.hrl.itm import ITMRun
 
 #: ITMConfig fields that shape phases 1 and 2; runs that agree on them (and on the scenario) have
 #: the same pre-trained layers for a seed
@@ -62,14 +65,14 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     if out.exists():
         return out
     state_path = pretrained / "state.json"
-    if not state_path.exists() or json.loads(state_path.read_text())["phase"] not in ("cross", "done"):
+    state = json.loads(state_path.read_text()) if state_path.exists() else {}
+    if state.get("phase") not in ("cross", "done"):
         raise ValueError(f"{pretrained} has not finished pre-training (state.json phase must be 'cross' or 'done')")
     theirs = json.loads((pretrained / "config.json").read_text())
     ours = pretraining(config)
     differ = sorted(k for k in PRETRAIN_FIELDS if theirs.get(k) != ours[k])
     if differ:
         raise ValueError(f"{pretrained} was pre-trained with other settings: {', '.join(differ)}")
-    state = json.loads(state_path.read_text())
     skip = list(_NOT_COPIED)
     skip += [] if config.pretrain_upper else ["upper_pretrain"]
     skip += [] if config.pretrain_lower else ["lower_pretrain"]
@@ -86,4 +89,12 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     return out
 
 
-__all__ = ["PRETRAIN_FIELDS", "branch", "pretrain_only", "pretraining", "shares_pretraining"]
+def cross_train_from(pretrained: str | Path, out: str | Path, config: ITMConfig, seed: int) -> ITMRun:
+    """:func:`branch` ``out`` from ``pretrained`` (kept if it exists) and run or resume its
+    cross-training; a finished run is returned as it is."""
+    from agents.hrl.itm import ITMRun
+
+    return ITMRun(config, branch(pretrained, out, config), seed=seed).run(resume=True)
+
+
+__all__ = ["PRETRAIN_FIELDS", "branch", "cross_train_from", "pretrain_only", "pretraining", "shares_pretraining"]

@@ -115,9 +115,9 @@ class Context:
         jobs: list[Job] = []
         index: dict[tuple[str, str, int], Job] = {}
         for sc in scenarios:
+            reference = self.budget.itm_config(sc)
+            sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab), reference)]
             for seed in self.seeds:
-                reference = self.budget.itm_config(sc)
-                sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab), reference)]
                 pre = self.pretrain_job(sc, seed) if sharing else None
                 for ab in ablations:
                     index[(sc, ab, seed)] = self.itm_job(sc, ab, seed, pre if ab in sharing else None)

@@ -20,9 +20,9 @@ import numpy as np
 from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
 from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
 from agents.evaluation.scripted import scripted_policy
-from agents.hrl.branch import branch, pretrain_only
+from agents.hrl.branch import cross_train_from, pretrain_only
 from agents.hrl.config import ITMConfig, make_config
-from agents.hrl.itm import ITMRun, train_itm
+from agents.hrl.itm import train_itm
 from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
@@ -96,8 +96,7 @@ def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: 
     if pretrained is None:
         run = train_itm(scenario, preset_name, ablation, seed, out, resume=True, **fields)
     else:
-        config = make_config(preset_name, ablation, scenario=scenario, **fields)
-        run = ITMRun(config, branch(pretrained, out, config), seed=seed).run(resume=True)
+        run = cross_train_from(pretrained, out, make_config(preset_name, ablation, scenario=scenario, **fields), seed)
     return {"run": str(out), "state": run.state, "env_steps": itm_env_steps(run.config),
             "pretrained": pretrained}
 
