@@ -72,6 +72,41 @@ def test_a_job_starts_after_the_jobs_it_waits_for(tmp_path: Path) -> None:
                     tmp_path / "alone")["again"]["saw"]
 
 
+def lock_job(job_dir: str) -> dict[str, int]:
+    """A job that reports which process holds its folder's lock while it runs."""
+    return {"holder": json.loads((Path(job_dir) / "lock").read_text())["pid"], "me": os.getpid()}
+
+
+def _run_in_another_process(root: str) -> None:
+    run_jobs([Job("x", "tests.test_reproduce:slow_job", {"seconds": 3.0})], root)
+
+
+def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
+    import multiprocessing
+    import time
+
+    res = run_jobs([Job("held", "tests.test_reproduce:lock_job")], tmp_path)
+    assert res["held"]["holder"] == res["held"]["me"] and not (tmp_path / "held" / "lock").exists()
+    other = multiprocessing.get_context("spawn").Process(target=_run_in_another_process, args=(str(tmp_path),))
+    other.start()
+    try:
+        for _ in range(600):                                # until the other run holds the job
+            if (tmp_path / "x" / "lock").exists() or not other.is_alive():
+                break
+            time.sleep(0.05)
+        with pytest.raises(RuntimeError, match=f"running in process {other.pid} on"):
+            run_jobs([Job("x", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)
+    finally:
+        other.join()
+    assert other.exitcode == 0 and load_result(tmp_path, "x")["slept"] == 3.0        # the other run finished it
+    assert not (tmp_path / "x" / "lock").exists()
+    # a lock left by a process that died is taken over
+    (tmp_path / "y").mkdir()
+    (tmp_path / "y" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": other.pid}))
+    assert run_jobs([Job("y", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["y"]["slept"] == 0.0
+    assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["result.json"]
+
+
 def test_process_pool_gives_the_in_process_results(tmp_path: Path) -> None:
     jobs = [scripted_eval("p", "expert_system"), scripted_eval("q", "heuristic")]
     pooled = run_jobs(jobs, tmp_path / "pool", workers=2)
@@ -142,8 +177,12 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     # a rerun finds every job done and writes the same table
     before = (out / "table2.csv").read_text()
     reproduce("table2", quick=True, seeds=[0], out=tmp_path)
-    assert all(j["skipped"] for j in json.loads((out / "manifest.json").read_text())["jobs"].values())
+    again = json.loads((out / "manifest.json").read_text())
+    assert all(j["skipped"] for j in again["jobs"].values())
     assert (out / "table2.csv").read_text() == before
+    # the whole cost survives a sitting that only skipped
+    assert again["job_seconds_total"] == manifest["job_seconds_total"] > 0
+    assert again["first_job_started_utc"] == manifest["first_job_started_utc"] is not None
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path: Path) -> None:

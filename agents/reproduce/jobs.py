@@ -7,6 +7,10 @@ the runner writes the returned dict to ``root/<key>/result.json`` atomically whe
 returns. The presence of ``result.json`` means done: a rerun skips the job and reads the file,
 so an interrupted reproduction resumes where it stopped (a training job resumes its own
 checkpoints, see :func:`agents.hrl.itm.train_itm`).
+
+A running job holds ``root/<key>/lock`` (created with ``O_EXCL``; it names the host and pid), so
+that two reproductions sharing a job root never run, or resume, the same job at once: the second
+stops with an error naming the holder. A lock left by a process that died is taken over.
 """
 
 from __future__ import annotations
@@ -15,9 +19,11 @@ import importlib
 import json
 import multiprocessing
 import os
+import socket
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +31,7 @@ from typing import Any
 from swarm_gym.io import atomic_write_text
 
 RESULT = "result.json"
+LOCK = "lock"
 
 
 @dataclass(frozen=True)
@@ -59,6 +66,52 @@ def load_result(root: str | os.PathLike[str], key: str) -> dict[str, Any] | None
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:                  # another user's process
+        return True
+    return True
+
+
+@contextmanager
+def job_lock(job_dir: Path) -> Iterator[None]:
+    """Hold ``job_dir/lock`` while the body runs. Raises RuntimeError if a live process holds it
+    (on this host, or any process on another host: only its owner can tell if it still runs);
+    a lock of a dead process on this host is taken over."""
+    path, host = job_dir / LOCK, socket.gethostname()
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                holder = json.loads(path.read_text())
+            except (OSError, ValueError):    # vanished, or being written: look again
+                time.sleep(0.1)
+                continue
+            if holder.get("host") != host or _alive(int(holder.get("pid", -1))):
+                raise RuntimeError(f"job {job_dir} is running in process {holder.get('pid')} on {holder.get('host')} "
+                                   f"(since {holder.get('started_utc')}); if that process has ended, delete {path}"
+                                   ) from None
+            path.unlink(missing_ok=True)     # its holder died: take it over
+            continue
+        with os.fdopen(fd, "w") as f:
+            json.dump({"host": host, "pid": os.getpid(), "started_utc": _utc()}, f)
+        break
+    else:
+        raise RuntimeError(f"job {job_dir}: could not take {path}")
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
 def execute(job: Job, root: str) -> dict[str, Any]:
     """Run one job in this process and write its result atomically (the worker's entry point)."""
     import torch as th
@@ -70,11 +123,15 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     fn = getattr(importlib.import_module(module), name)
     job_dir = Path(root) / job.key
     job_dir.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    result = dict(fn(job_dir=str(job_dir), **job.kwargs))
-    result["job_wall_seconds"] = time.perf_counter() - t0
-    result["job_commit"] = git_commit()                 # a reproduction may resume across commits
-    atomic_write_text(result_path(root, job.key), json.dumps(result, indent=1))
+    with job_lock(job_dir):
+        if (done := load_result(root, job.key)) is not None:    # finished by another run meanwhile
+            return done
+        started, t0 = _utc(), time.perf_counter()
+        result = dict(fn(job_dir=str(job_dir), **job.kwargs))
+        result["job_wall_seconds"] = time.perf_counter() - t0
+        result["job_started_utc"] = started
+        result["job_commit"] = git_commit()                 # a reproduction may resume across commits
+        atomic_write_text(result_path(root, job.key), json.dumps(result, indent=1))
     return result
 
 

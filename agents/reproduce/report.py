@@ -67,10 +67,17 @@ def git_commit() -> str | None:
 def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Mapping[str, Any],
                    jobs: Mapping[str, Mapping[str, Any]], started: float, skipped: Sequence[str],
                    extra: Mapping[str, Any] | None = None) -> Path:
-    """``manifest.json``: what ran, on which budgets and versions, at which commit, how long."""
+    """``manifest.json``: what ran, on which budgets and versions, at which commit, how long.
+
+    ``wall_seconds`` is this sitting's; ``job_seconds_total`` sums every job's own seconds over all
+    the sittings that made the results, and ``first_job_started_utc`` is the earliest job's start
+    (among jobs that recorded one)."""
+    starts = sorted(v["job_started_utc"] for v in jobs.values() if v.get("job_started_utc"))
     manifest = {"experiment": experiment, "seeds": list(seeds), "budget": dict(budget),
                 "versions": package_versions(), "commit": git_commit(),
                 "wall_seconds": time.time() - started,
+                "job_seconds_total": float(sum(v.get("job_wall_seconds") or 0.0 for v in jobs.values())),
+                "first_job_started_utc": starts[0] if starts else None,
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "jobs": {k: {"seconds": v.get("job_wall_seconds"), "commit": v.get("job_commit"),
                              "skipped": k in skipped} for k, v in jobs.items()},
