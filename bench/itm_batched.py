@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,31 +22,21 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl.itm import ITMRun, make_config
+from agents.evaluation.stats import Z95, paired_difference
+from agents.hrl.branch import cross_train_from, pretrain_only
+from agents.hrl.itm import make_config
 from swarm_gym.io import atomic_write_text
-from swarm_gym.stats import Z95
 
 
 def pretrained(root: Path, seed: int, scenario: str) -> Path:
     """The folder of the seed's pre-trained layers (phases 1-2 done, cross-training not begun)."""
-    pre = root / f"pre_s{seed}"
-    state = pre / "state.json"
-    if not (state.exists() and json.loads(state.read_text())["phase"] in ("cross", "done")):
-        shutil.rmtree(pre, ignore_errors=True)
-        ITMRun(make_config("paper", scenario=scenario), pre, seed=seed).run(until_episodes=0)
-    return pre
+    return pretrain_only(make_config("paper", scenario=scenario), root / f"pre_s{seed}", seed)
 
 
 def cross_trained(root: Path, pre: Path, seed: int, n_worlds: int, scenario: str) -> Path:
     """Cross-training with ``n_worlds`` worlds from a copy of the pre-trained folder."""
-    run_dir = root / f"cross_B{n_worlds}_s{seed}"
     config = make_config("paper", scenario=scenario, n_worlds=n_worlds)
-    if not run_dir.exists():
-        shutil.copytree(pre, run_dir, ignore=shutil.ignore_patterns("cross", "tb"))
-        atomic_write_text(run_dir / "config.json", json.dumps(config.to_json(), indent=2))
-    if json.loads((run_dir / "state.json").read_text())["phase"] != "done":
-        ITMRun(config, run_dir, seed=seed).run(resume=True)
-    return run_dir
+    return cross_train_from(pre, root / f"cross_B{n_worlds}_s{seed}", config, seed).out
 
 
 def cached_wins(cache: Path, policy: Callable[[], Any], scenario: str, n_instances: int) -> np.ndarray:
@@ -83,9 +72,10 @@ def pretrained_wins(pre: Path, scenario: str, n_instances: int, refresh_on_loss:
 
 
 def paired(diff: np.ndarray) -> tuple[float, float, float]:
-    """Mean of paired differences and its normal 95% interval."""
-    half = Z95 * diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
-    return float(diff.mean()), float(diff.mean() - half), float(diff.mean() + half)
+    """Mean of paired differences and its normal 95% interval
+    (:func:`agents.evaluation.stats.paired_difference`)."""
+    mean, sem = paired_difference(diff, np.zeros_like(diff))
+    return mean, mean - Z95 * sem, mean + Z95 * sem
 
 
 def main() -> None:

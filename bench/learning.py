@@ -20,8 +20,6 @@ interrupted measurement resumes.
 
 from __future__ import annotations
 
-import json
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.hrl.branch import PRETRAIN_FIELDS as BRANCH_FIELDS
-from agents.hrl.branch import cross_train_from
+from agents.hrl.branch import cross_train_from, pretrain_only
 from bench._common import learning_parser, write_atomic
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 
@@ -49,16 +47,13 @@ def pretrain_tag(settings: dict[str, Any]) -> tuple[str, dict[str, Any]]:
 
 
 def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
-    """The seed's pre-trained layers (phases 1-2 done) for the variant's pre-training fields."""
-    from agents.hrl.itm import ITMRun, make_config
+    """The seed's pre-trained layers (phases 1-2 done) for the variant's pre-training fields
+    (:func:`agents.hrl.branch.pretrain_only`)."""
+    from agents.hrl.itm import make_config
 
     tag, pre_settings = pretrain_tag(settings)
-    pre = root / f"pre_{scenario}_{tag}_s{seed}"
-    state = pre / "state.json"
-    if not (state.exists() and json.loads(state.read_text())["phase"] in ("cross", "done")):
-        shutil.rmtree(pre, ignore_errors=True)
-        ITMRun(make_config("paper", scenario=scenario, **pre_settings), pre, seed=seed).run(until_episodes=0)
-    return pre
+    return pretrain_only(make_config("paper", scenario=scenario, **pre_settings),
+                         root / f"pre_{scenario}_{tag}_s{seed}", seed)
 
 
 def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:

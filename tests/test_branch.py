@@ -49,8 +49,16 @@ def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path
     assert not (tmp_path / "b1").exists() and not (tmp_path / "b2").exists()
     # ITM/UL keeps the pre-trained lower layer and leaves the upper one behind
     ul = make_config("quick", "ITM/UL", scenario="V10", **QUICK_ITM)
+    (pre / "wins_V10_4.json").write_text("[1, 1, 1, 1]")     # a cached evaluation of the pre-trained pair
     out = branch(pre, tmp_path / "ul", ul)
     assert (out / "lower_pretrain").is_dir() and not (out / "upper_pretrain").exists()
+    assert not (out / "wins_V10_4.json").exists()          # the branch's own evaluation is cached under that name
+    # a folder that skipped the upper pre-training cannot give one: ITM/UL branches from it, the full method does not
+    no_upper = pretrain_only(ul, tmp_path / "no_upper", seed=0)
+    assert (no_upper / "lower_pretrain").is_dir() and not (no_upper / "upper_pretrain").exists()
+    with pytest.raises(ValueError, match="pretrain_upper"):
+        branch(no_upper, tmp_path / "b3", make_config("quick", "none", scenario="V10", **QUICK_ITM))
+    assert (branch(no_upper, tmp_path / "ul2", ul) / "lower_pretrain").is_dir()
 
 
 def test_which_ablations_share_the_full_methods_pretraining() -> None:

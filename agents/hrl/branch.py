@@ -44,11 +44,10 @@ def shares_pretraining(config: ITMConfig, reference: ITMConfig) -> bool:
 
 
 def pretrain_only(config: ITMConfig, out: str | Path, seed: int) -> Path:
-    """Run (or resume) phases 1 and 2 of ``config`` in ``out``; cross-training is left to branches."""
+    """Run (or resume) the pre-training phases of ``config`` (1 and 2, less a phase it skips) in
+    ``out``; cross-training is left to branches."""
     from agents.hrl.itm import ITMRun
 
-    if not (config.pretrain_upper and config.pretrain_lower):
-        raise ValueError("pretrain_only needs a configuration that runs both pre-training phases")
     ITMRun(config, out, seed=seed).run(resume=True, until_episodes=0)
     return Path(out)
 
@@ -58,8 +57,8 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     (less a phase that ``config`` skips: ``pretrain_upper`` / ``pretrain_lower`` false), ready for
     ``ITMRun(config, out, seed).run(resume=True)`` to cross-train. An existing ``out`` is kept.
 
-    :raises ValueError: ``pretrained`` has not finished pre-training, or was pre-trained with other
-        :data:`PRETRAIN_FIELDS` than ``config``'s.
+    :raises ValueError: ``pretrained`` has not finished pre-training, was pre-trained with other
+        :data:`PRETRAIN_FIELDS` than ``config``'s, or skipped a phase that ``config`` takes from it.
     """
     pretrained, out = Path(pretrained), Path(out)
     if out.exists():
@@ -71,6 +70,7 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     theirs = json.loads((pretrained / "config.json").read_text())
     ours = pretraining(config)
     differ = sorted(k for k in PRETRAIN_FIELDS if theirs.get(k) != ours[k])
+    differ += [k for k in ("pretrain_upper", "pretrain_lower") if getattr(config, k) and not theirs.get(k, True)]
     if differ:
         raise ValueError(f"{pretrained} was pre-trained with other settings: {', '.join(differ)}")
     skip = list(_NOT_COPIED)
