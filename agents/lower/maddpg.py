@@ -24,7 +24,7 @@ from torch.nn import functional as F
 from agents.common.memory import retain_freed_memory
 from agents.common.numerics import check_finite
 from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
-from agents.lower.nn import clip_grad_norm_per_group, polyak_update
+from agents.lower.nn import clip_grad_norm_per_group, masked_agent_mean, polyak_update
 from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
 from swarm_gym.validation import check_int, check_number
 
@@ -288,11 +288,6 @@ class MADDPG(OffPolicyAlgorithm):
         super().dump_logs()
 
     # ----------------------------------------------------------------------------------------
-    @staticmethod
-    def _masked_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
-        """Per-agent mean over the batch where mask is 1, summed over agents: (B, I) -> ()."""
-        return ((x * mask).sum(0) / mask.sum(0).clamp(min=1.0)).sum()
-
     def critic_targets(self, data: MultiAgentReplayBufferSamples) -> th.Tensor:
         """y^i of eq. 14 for every agent, (B, I): no bootstrap after a termination or a capture
         (rewards times ``reward_scale``). n-step samples (``data.discounts`` set, see
@@ -321,17 +316,17 @@ class MADDPG(OffPolicyAlgorithm):
         finally:
             self.critic.requires_grad_(True)
         if self.anchor_policy is None:
-            actor_loss = -self._masked_mean(q_own, mask)
+            actor_loss = -masked_agent_mean(q_own, mask)
         else:
             anchor = th.as_tensor(np.asarray(self.anchor_policy(data.observations.cpu().numpy())),
                                   dtype=th.float32, device=self.device)
             feat = self.critic._features
             dev = ((feat(own, data.observations) - feat(anchor, data.observations)) ** 2).sum(-1)
             scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
-            actor_loss = self._masked_mean(-scale * q_own + dev, mask)
+            actor_loss = masked_agent_mean(-scale * q_own + dev, mask)
         if self.correction_penalty > 0 and self.actor.action_head == "residual":
             penalty = (th.tanh(raw) ** 2).sum(-1)
-            actor_loss = actor_loss + self.correction_penalty * self._masked_mean(penalty, mask)
+            actor_loss = actor_loss + self.correction_penalty * masked_agent_mean(penalty, mask)
         return actor_loss
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
@@ -355,7 +350,7 @@ class MADDPG(OffPolicyAlgorithm):
             target = self.critic_targets(data)
             first = self.critic._first(data.observations, data.actions)   # (I, H, B) pre-activations
             q = self.critic._rest(first)
-            critic_loss = self._masked_mean(F.mse_loss(q, target, reduction="none"), mask)
+            critic_loss = masked_agent_mean(F.mse_loss(q, target, reduction="none"), mask)
             check_finite("MADDPG.train", critic_loss=critic_loss)
             self._n_critic_updates += 1
             actor_step = self._n_critic_updates % self.policy_delay == 0

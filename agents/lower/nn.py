@@ -195,3 +195,8 @@ def polyak_update(params: Any, target_params: Any, tau: float) -> None:
     if len(targets) != len(sources):
         raise ValueError(f"polyak_update: {len(sources)} parameters but {len(targets)} targets")
     th._foreach_lerp_(targets, sources, tau)
+
+
+def masked_agent_mean(x: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """Per-agent mean over the batch where mask is 1, summed over agents: (B, I) -> ()."""
+    return ((x * mask).sum(0) / mask.sum(0).clamp(min=1.0)).sum()

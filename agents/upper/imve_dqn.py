@@ -4,7 +4,8 @@
   choosing and the target network evaluating; ``gamma_k`` is the replay buffer's ``discounts`` when
   it provides them (SB3's n-step buffer, or gamma^k of a semi-MDP option that ran k steps), else
   gamma. MSE loss as in eq. 5 (``loss="huber"`` for SB3's smooth L1).
-- Soft target update of eq. 6 with zeta = ``tau`` = 1e-2 after every environment step.
+- Soft target update of eq. 6 with zeta = ``tau`` = 1e-2 after every environment step (with B worlds,
+  every vector step of B transitions, SB3's rule; its warning about it is silenced at interval 1).
 - Action masks (``obs["action_mask"]``) everywhere: greedy actions, epsilon-exploration, the
   warm-up phase and the bootstrap targets never pick a captured or arrived evader.
 - With an ensemble (``use_ensemble=True``) the loss adds the IMVE loss of eqs. 26-27 over N imagined
@@ -16,6 +17,7 @@ The upper transition model is :class:`~agents.upper.world_model.UpperTransitionM
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
@@ -31,38 +33,19 @@ from torch.nn import functional as F
 from agents.common.numerics import check_finite
 from agents.upper.anchor import large_margin_loss
 from agents.upper.ensemble import ProbabilisticEnsemble
-from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy
+from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy, masked_random_actions
 from agents.upper.truncation import TruncationConfig
-from agents.upper.world_model import OBS_BOUND, UpperModel, UpperTransitionModel, upper_model_inputs
+from agents.upper.world_model import (
+    OBS_BOUND,
+    UpperModel,
+    UpperTransitionModel,
+    sanitize_imagined_step,
+    upper_model_inputs,
+)
 
 __all__ = ["OBS_BOUND", "IMVEDQN", "UpperModel", "UpperTransitionModel", "masked_random_actions", "upper_model_inputs"]
 
 SelfIMVEDQN = TypeVar("SelfIMVEDQN", bound="IMVEDQN")
-
-
-def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-    """One uniformly random valid action per row of ``mask (n, J)``; a row without any valid action
-    gets 0 (only possible on terminal observations). Without ``rng`` numpy's global generator is
-    used, which SB3's ``set_random_seed`` seeds (as DQN's own exploration)."""
-    m = np.asarray(mask) > 0.5
-    if m.ndim != 2:
-        raise ValueError(f"action_mask must have shape (n, J), got {m.shape}")
-    u = np.where(m, np.random.random(m.shape) if rng is None else rng.random(m.shape), -1.0)  # noqa: NPY002
-    return np.argmax(u, axis=1)
-
-
-def _sanitize_step(state: th.Tensor, nxt: th.Tensor, r: th.Tensor, d: th.Tensor, v: th.Tensor
-                   ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-    """An imagined step with a non-finite next state, reward, done or V-hat (a diverged ensemble)
-    made harmless: that sample's state is kept, the step is terminal, V-hat is +inf (N = 1, the
-    lowest w-hat of eqs. 23, 28); ``bad`` (B,) marks the samples, whose IMVE terms are then skipped.
-    A negative V-hat (a variance below zero by rounding) is clamped to 0."""
-    bad = ~(th.isfinite(nxt).flatten(1).all(1) & th.isfinite(r) & th.isfinite(d) & ~th.isnan(v))
-    if bool(bad.any()):
-        nxt = th.where(bad[:, None, None], state, nxt)
-        r, d = th.where(bad, th.zeros_like(r), r), th.where(bad, th.ones_like(d), d)
-        v = th.where(bad, th.full_like(v, float("inf")), v)
-    return nxt, r, d, th.clamp(v, min=0.0), bad
 
 
 class IMVEDQN(DQN):
@@ -177,7 +160,10 @@ class IMVEDQN(DQN):
         if not isinstance(self.observation_space, spaces.Dict) or CANDIDATES not in self.observation_space.spaces:
             raise ValueError(f"IMVEDQN needs a Dict(candidates, action_mask) observation space, "
                              f"got {self.observation_space}")
-        super()._setup_model()
+        with warnings.catch_warnings():
+            if self.target_update_interval == 1:       # one soft update per vector step is the intended one
+                warnings.filterwarnings("ignore", "The number of environments used is greater than the target")
+            super()._setup_model()
         self.truncation = TruncationConfig(**self.truncation_kwargs)
         if self.use_ensemble:
             n_features = self.observation_space[CANDIDATES].shape[1]
@@ -270,7 +256,7 @@ class IMVEDQN(DQN):
         poisoned = th.zeros(a.shape[0], dtype=th.bool, device=cand.device)
         for n in range(n_max):
             nxt, r, d, v = self.upper_model.step(states[n], mask, acts[n])
-            nxt, r, d, v, bad = _sanitize_step(states[n], nxt, r, d, v)   # a NaN model never reaches Q
+            nxt, r, d, v, bad = sanitize_imagined_step(states[n], nxt, r, d, v)   # a NaN model never reaches Q
             poisoned |= bad
             if horizon is None:
                 horizon = self.truncation.n(v)                           # eq. 23 at the real pair

@@ -197,3 +197,14 @@ class SwarmQPolicy(BasePolicy):
 
 
 MultiInputPolicy = SwarmQPolicy
+
+
+def masked_random_actions(mask: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+    """One uniformly random valid action per row of ``mask (n, J)``; a row without any valid action
+    gets 0 (only possible on terminal observations). Without ``rng`` numpy's global generator is
+    used, which SB3's ``set_random_seed`` seeds (as DQN's own exploration)."""
+    m = np.asarray(mask) > 0.5
+    if m.ndim != 2:
+        raise ValueError(f"action_mask must have shape (n, J), got {m.shape}")
+    u = np.where(m, np.random.random(m.shape) if rng is None else rng.random(m.shape), -1.0)  # noqa: NPY002
+    return np.argmax(u, axis=1)

@@ -119,3 +119,17 @@ class UpperTransitionModel(nn.Module):
         at_a = mean[th.arange(len(a), device=a.device), a]
         v = (v_rows * valid).sum(1) / valid.sum(1).clamp(min=1)
         return nxt, at_a[:, f], (at_a[:, f + 1] > 0.5).float(), v
+
+
+def sanitize_imagined_step(state: th.Tensor, nxt: th.Tensor, r: th.Tensor, d: th.Tensor, v: th.Tensor
+                   ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+    """An imagined step with a non-finite next state, reward, done or V-hat (a diverged ensemble)
+    made harmless: that sample's state is kept, the step is terminal, V-hat is +inf (N = 1, the
+    lowest w-hat of eqs. 23, 28); ``bad`` (B,) marks the samples, whose IMVE terms are then skipped.
+    A negative V-hat (a variance below zero by rounding) is clamped to 0."""
+    bad = ~(th.isfinite(nxt).flatten(1).all(1) & th.isfinite(r) & th.isfinite(d) & ~th.isnan(v))
+    if bool(bad.any()):
+        nxt = th.where(bad[:, None, None], state, nxt)
+        r, d = th.where(bad, th.zeros_like(r), r), th.where(bad, th.ones_like(d), d)
+        v = th.where(bad, th.full_like(v, float("inf")), v)
+    return nxt, r, d, th.clamp(v, min=0.0), bad
