@@ -194,3 +194,23 @@ def test_the_warm_start_clones_the_teacher_within_the_budget(tmp_path) -> None:
     assert err["warm"] < 0.5 * err["cold"], err
     with pytest.raises(ValueError, match="leave nothing"):
         train_e2e(warm_start="intercept", warm_start_steps=100, **kw)
+
+
+def test_the_teacher_plays_as_a_policy_on_the_end_to_end_observation() -> None:
+    from agents.baselines.e2e_drl import NearestTargetTeacher, NearestTeacherPolicy
+    from agents.lower.teachers import InterceptPursuit
+    from swarm_gym.policies import clipped_action_velocity
+
+    cfg = preset("V10")
+    engine = SwarmEngine(cfg, n_worlds=2, seed=3)
+    for _ in range(20):
+        engine.step(np.zeros((2, cfg.n_pursuers, 2)))
+    policy = NearestTeacherPolicy("intercept", "V10")
+    policy.reset(engine)
+    vel, allocation = policy.step(engine)
+    act = NearestTargetTeacher(InterceptPursuit.for_scenario(cfg))(all_evaders_observation(engine, cfg.n_evaders))
+    expected = clipped_action_velocity(np.clip(act, -1, 1), engine.p_vmax) * engine.p_active[..., None]
+    np.testing.assert_allclose(vel, expected, atol=1e-6)
+    assert allocation.shape == (2, cfg.n_pursuers) and policy.decision_seconds > 0
+    res = evaluate(NearestTeacherPolicy("intercept", "V10"), "V10", n_instances=2)
+    assert res.outcome.shape == (2,) and np.all(np.isfinite(res.returns))

@@ -294,3 +294,18 @@ class EndToEndPolicy:
         vel = clipped_action_velocity(action, engine.p_vmax) * engine.p_active[..., None]
         self.decision_seconds += time.perf_counter() - t0
         return vel, self._ref.allocate(engine)
+
+
+class NearestTeacherPolicy(EndToEndPolicy):
+    """The end-to-end warm start's teacher itself as a policy: ``teacher``
+    (:data:`~agents.lower.pretrain.TEACHERS`) aimed at each pursuer's nearest evader
+    (:class:`NearestTargetTeacher`), on the observation the end-to-end actors see. What a clone of
+    it can reach (``bench.e2e_warm_start``); Re. and Ti. as :class:`EndToEndPolicy`'s.
+    """
+
+    def __init__(self, teacher: str, scenario: Any, interaction_step: int | None = None) -> None:
+        self.n_slots = 1                                  # the teacher reads the nearest slot only
+        self._act = NearestTargetTeacher(teacher_policy(teacher, resolve(scenario)
+                                                        if isinstance(scenario, str) else scenario))
+        self.decision_seconds = 0.0
+        self._ref = GreedyPursuit(horizon=interaction_step, refresh_on_loss=False)
