@@ -66,8 +66,9 @@ def main() -> None:
     root.mkdir(parents=True, exist_ok=True)
     lines = [f"# The end-to-end baseline's warm start on {sc}, {n} fixed instances", "",
              "`python -m bench.e2e_warm_start " + " ".join(
-                 f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else v}" for k, v in vars(args).items()
-                 if v is not None) + "`", "", "| player | W.R. % | captures per episode | Re. |", "|---|---|---|---|"]
+                 f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else 'JOBS' if k == 'jobs' else v}"
+                 for k, v in vars(args).items() if v is not None) + "`", "",
+             "| player | W.R. % | captures per episode | Re. |", "|---|---|---|---|"]
     lines.append(row(f"the teacher ({args.teacher}, nearest evader)", summary(
         root / f"teacher_{args.teacher}_{sc}_{n}.json", lambda: NearestTeacherPolicy(args.teacher, sc), sc, n)))
     for seed in args.seeds:
