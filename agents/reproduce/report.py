@@ -69,9 +69,10 @@ def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Map
                    extra: Mapping[str, Any] | None = None) -> Path:
     """``manifest.json``: what ran, on which budgets and versions, at which commit, how long.
 
-    ``wall_seconds`` is this sitting's; ``job_seconds_total`` sums every job's own seconds over all
-    the sittings that made the results, and ``first_job_started_utc`` is the earliest job's start
-    (among jobs that recorded one)."""
+    ``wall_seconds`` is this sitting's; ``job_seconds_total`` sums every job's seconds in the
+    sitting that finished it, whichever sitting that was (a job that resumed from a checkpoint
+    counts its last sitting only), and ``first_job_started_utc`` is the earliest of those
+    sittings' starts (among jobs that recorded one)."""
     starts = sorted(v["job_started_utc"] for v in jobs.values() if v.get("job_started_utc"))
     manifest = {"experiment": experiment, "seeds": list(seeds), "budget": dict(budget),
                 "versions": package_versions(), "commit": git_commit(),
