@@ -14,7 +14,7 @@ import torch as th
 
 from agents.cli.main import main
 from agents.reproduce import EXPERIMENTS, reproduce
-from agents.reproduce.jobs import Job, load_result, result_path, run_jobs
+from agents.reproduce.jobs import Job, JobLockedError, execute, load_result, result_path, run_jobs
 from agents.reproduce.report import aggregate, mean_spread, write_curves
 
 th.set_num_threads(1)
@@ -94,8 +94,10 @@ def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
             if (tmp_path / "x" / "lock").exists() or not other.is_alive():
                 break
             time.sleep(0.05)
-        with pytest.raises(RuntimeError, match=f"running in process {other.pid} on"):
+        with pytest.raises(JobLockedError, match=f"running in process {other.pid} on"):
             run_jobs([Job("x", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)
+        with pytest.raises(JobLockedError, match=f"running in process {other.pid} on"):   # inside a job, too
+            execute(Job("x", "tests.test_reproduce:slow_job", {"seconds": 0.0}), str(tmp_path))
     finally:
         other.join()
     assert other.exitcode == 0 and load_result(tmp_path, "x")["slept"] == 3.0        # the other run finished it
@@ -105,6 +107,17 @@ def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
     (tmp_path / "y" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": other.pid}))
     assert run_jobs([Job("y", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["y"]["slept"] == 0.0
     assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["result.json"]
+
+
+def test_a_second_reproduction_on_running_jobs_is_a_one_line_error(tmp_path: Path, capsys) -> None:
+    held = tmp_path / "jobs" / "quick" / "V10" / "pretrain" / "seed0"      # held by this live process
+    held.mkdir(parents=True)
+    (held / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": os.getpid()}))
+    with pytest.raises(SystemExit) as stop:
+        main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert stop.value.code == 2 and "\n" not in err and f"running in process {os.getpid()}" in err
+    assert sorted(p.name for p in held.iterdir()) == ["lock"]             # nothing started
 
 
 def test_process_pool_gives_the_in_process_results(tmp_path: Path) -> None:

@@ -10,7 +10,8 @@ checkpoints, see :func:`agents.hrl.itm.train_itm`).
 
 A running job holds ``root/<key>/lock`` (created with ``O_EXCL``; it names the host and pid), so
 that two reproductions sharing a job root never run, or resume, the same job at once: the second
-stops with an error naming the holder. A lock left by a process that died is taken over.
+stops with a :class:`JobLockedError` naming the holder, before it starts anything when it can see
+the lock then. A lock left by a process that died is taken over.
 """
 
 from __future__ import annotations
@@ -76,32 +77,52 @@ def _alive(pid: int) -> bool:
     return True
 
 
+class JobLockedError(BlockingIOError):
+    """Another process runs the job (an OSError: the command line prints it as one line)."""
+
+
+def lock_holder(job_dir: Path) -> dict[str, Any] | None:
+    """Who holds ``job_dir/lock`` (host, pid, start), if a live process does: any process on another
+    host counts as live (only its owner can tell); a dead one on this host does not."""
+    try:
+        holder = json.loads((job_dir / LOCK).read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):            # being written: its writer is alive
+        return {"host": "?", "pid": "?", "started_utc": "?"}
+    alive = holder.get("host") != socket.gethostname() or _alive(int(holder.get("pid", -1)))
+    return holder if alive else None
+
+
+def _locked(job_dir: Path, holder: dict[str, Any]) -> JobLockedError:
+    return JobLockedError(f"job {job_dir} is running in process {holder.get('pid')} on {holder.get('host')} "
+                          f"(since {holder.get('started_utc')}); if that process has ended, delete {job_dir / LOCK}")
+
+
 @contextmanager
 def job_lock(job_dir: Path) -> Iterator[None]:
-    """Hold ``job_dir/lock`` while the body runs. Raises RuntimeError if a live process holds it
-    (on this host, or any process on another host: only its owner can tell if it still runs);
-    a lock of a dead process on this host is taken over."""
-    path, host = job_dir / LOCK, socket.gethostname()
-    for _ in range(3):
+    """Hold ``job_dir/lock`` while the body runs.
+
+    :raises JobLockedError: a live process holds it (:func:`lock_holder`); a lock of a dead process
+        on this host is taken over.
+    """
+    path = job_dir / LOCK
+    for _ in range(20):
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            try:
-                holder = json.loads(path.read_text())
-            except (OSError, ValueError):    # vanished, or being written: look again
-                time.sleep(0.1)
+            if (holder := lock_holder(job_dir)) is not None:
+                if holder.get("pid") != "?":
+                    raise _locked(job_dir, holder) from None
+                time.sleep(0.05)             # its writer is about to finish the file
                 continue
-            if holder.get("host") != host or _alive(int(holder.get("pid", -1))):
-                raise RuntimeError(f"job {job_dir} is running in process {holder.get('pid')} on {holder.get('host')} "
-                                   f"(since {holder.get('started_utc')}); if that process has ended, delete {path}"
-                                   ) from None
             path.unlink(missing_ok=True)     # its holder died: take it over
             continue
         with os.fdopen(fd, "w") as f:
-            json.dump({"host": host, "pid": os.getpid(), "started_utc": _utc()}, f)
+            json.dump({"host": socket.gethostname(), "pid": os.getpid(), "started_utc": _utc()}, f)
         break
     else:
-        raise RuntimeError(f"job {job_dir}: could not take {path}")
+        raise _locked(job_dir, lock_holder(job_dir) or {})
     try:
         yield
     finally:
@@ -187,6 +208,9 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
     todo = [j for j in jobs if j.key not in done]
     if not todo:
         return done
+    for j in todo:                       # another run holds one: stop before starting anything
+        if (holder := lock_holder(Path(root) / j.key)) is not None:
+            raise _locked(Path(root) / j.key, holder)
     if ray_address is not None:
         try:
             import ray
