@@ -62,8 +62,14 @@ def test_a_job_starts_after_the_jobs_it_waits_for(tmp_path: Path) -> None:
     first = Job("first", "tests.test_reproduce:slow_job", {"seconds": 1.0})
     free = Job("free", "tests.test_reproduce:reads_job", {"key": "first"})
     waits = Job("waits", "tests.test_reproduce:reads_job", {"key": "first"}, after=("first",))
-    res = run_jobs([first, free, waits], tmp_path / "pool", workers=3)
+    lines: list[str] = []
+    res = run_jobs([first, free, waits], tmp_path / "pool", workers=3, log=lines.append)
     assert res["waits"]["saw"] and not res["free"]["saw"]        # the free one ran beside the slow one
+    # the progress lines: a count, then each job's start and end; "waits" starts once "first" is done
+    assert lines[0] == "jobs: 3 in all, 0 done, 3 to run" and len(lines) == 7
+    done_first = next(i for i, x in enumerate(lines) if x.startswith("jobs: [") and " first done in " in x)
+    assert lines.index("jobs: started waits") > done_first
+    assert sorted(x.split("] ")[0] for x in lines if x.startswith("jobs: [")) == [f"jobs: [{k}/3" for k in (1, 2, 3)]
     assert run_jobs([first, waits], tmp_path / "alone")["waits"]["saw"]
     with pytest.raises(ValueError, match="'waits' waits for 'first'"):
         run_jobs([waits, first], tmp_path / "order")

@@ -4,6 +4,7 @@ names of the learned players."""
 from __future__ import annotations
 
 import re
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -60,7 +61,8 @@ class Context:
     def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
         """Run the jobs (skipping the finished ones) and keep their results for the manifest."""
         self.skipped += [j.key for j in jobs if load_result(self.jobs_root, j.key) is not None]
-        res = run_jobs(jobs, self.jobs_root, self.workers, self.ray_address)
+        res = run_jobs(jobs, self.jobs_root, self.workers, self.ray_address,
+                       log=lambda line: print(line, file=sys.stderr, flush=True))
         self.results.update(res)
         return res
 

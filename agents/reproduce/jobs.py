@@ -22,7 +22,7 @@ import multiprocessing
 import os
 import socket
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -173,9 +173,26 @@ def _check_order(jobs: Sequence[Job], root: str, done: dict[str, Any]) -> None:
         seen.add(j.key)
 
 
-def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str, Any]]) -> None:
+class _Progress:
+    """One line per job that starts and ends (``log``, e.g. ``print`` to stderr; None: silent)."""
+
+    def __init__(self, total: int, log: Callable[[str], None] | None) -> None:
+        self.total, self.n, self.log = total, 0, log
+
+    def started(self, key: str) -> None:
+        if self.log is not None:
+            self.log(f"jobs: started {key}")
+
+    def finished(self, key: str, result: dict[str, Any]) -> None:
+        self.n += 1
+        if self.log is not None:
+            self.log(f"jobs: [{self.n}/{self.total}] {key} done in {result.get('job_wall_seconds', 0.0) / 60:.1f} min")
+
+
+def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str, Any]], progress: _Progress) -> None:
     """Run ``todo`` on ``workers`` processes, at most ``workers`` at once: whenever one is free it
-    takes the first job in list order whose ``after`` jobs are done (the list order is the priority)."""
+    takes the first job in list order whose ``after`` jobs are done (the list order is the priority).
+    A failed job stops new starts; the running ones finish (or stop at Ctrl-C and resume later)."""
     ctx = multiprocessing.get_context("spawn")
     pending = list(todo)
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
@@ -184,13 +201,19 @@ def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str
             for j in [j for j in pending if all(a in done for a in j.after)][:workers - len(running)]:
                 running[pool.submit(execute, j, root)] = j
                 pending.remove(j)
+                progress.started(j.key)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for f in finished:
-                done[running.pop(f).key] = f.result()
+                job = running.pop(f)
+                if f.exception() is not None and progress.log is not None:
+                    progress.log(f"jobs: {job.key} failed ({type(f.exception()).__name__}); waiting for the "
+                                 f"{len(running)} running job(s) to end, starting no more")
+                done[job.key] = f.result()
+                progress.finished(job.key, done[job.key])
 
 
 def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1,
-             ray_address: str | None = None) -> dict[str, dict[str, Any]]:
+             ray_address: str | None = None, log: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:
     """Run the jobs not yet done, skip the rest; returns every job's result by key. A job starts
     once the jobs of its ``after`` are done.
 
@@ -198,6 +221,7 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
     :param ray_address: run on the Ray cluster at this address (``ray.init(address=...)``; a Ray
         instance this process has initialised already is used as it is). Needs the ``ray`` extra
         on every node, and ``root`` on a file system every node mounts (the workers write there).
+    :param log: takes one line per job started and finished, and a count first (None: silent).
     """
     keys = [j.key for j in jobs]
     if len(set(keys)) != len(keys):
@@ -211,6 +235,9 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
     for j in todo:                       # another run holds one: stop before starting anything
         if (holder := lock_holder(Path(root) / j.key)) is not None:
             raise _locked(Path(root) / j.key, holder)
+    progress = _Progress(len(todo), log)
+    if log is not None:
+        log(f"jobs: {len(jobs)} in all, {len(jobs) - len(todo)} done, {len(todo)} to run")
     if ray_address is not None:
         try:
             import ray
@@ -222,10 +249,18 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
         refs: dict[str, Any] = {}
         for j in todo:
             refs[j.key] = remote.remote(j, root, *[refs[a] for a in j.after if a in refs])
-        done.update(zip(refs, ray.get(list(refs.values())), strict=True))
+            progress.started(j.key)                 # submitted: Ray starts it when its inputs are ready
+        key_of = {ref: key for key, ref in refs.items()}
+        waiting = list(refs.values())
+        while waiting:
+            ready, waiting = ray.wait(waiting, num_returns=1)
+            done[key_of[ready[0]]] = ray.get(ready[0])
+            progress.finished(key_of[ready[0]], done[key_of[ready[0]]])
     elif workers <= 1:
         for j in todo:
+            progress.started(j.key)
             done[j.key] = execute(j, root)
+            progress.finished(j.key, done[j.key])
     else:
-        _pool(todo, root, workers, done)
+        _pool(todo, root, workers, done, progress)
     return done
