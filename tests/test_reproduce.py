@@ -13,7 +13,7 @@ import pytest
 import torch as th
 
 from agents.cli.main import main
-from agents.reproduce import EXPERIMENTS, reproduce
+from agents.reproduce import EXPERIMENTS, reproduce, status
 from agents.reproduce.jobs import Job, JobLockedError, execute, load_result, result_path, run_jobs
 from agents.reproduce.report import aggregate, mean_spread, write_curves
 
@@ -168,6 +168,9 @@ def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) ->
 
 def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     """The default suite's end-to-end check; the slow set runs every experiment with three seeds."""
+    before_run = status("table2", quick=True, seeds=[0], out=tmp_path)
+    assert before_run[0].startswith("table2: ") and " to run" in before_run[0] and "done" not in before_run[0]
+    assert not (tmp_path / "table2").exists()                       # --status writes nothing
     assert main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)]) == 0
     out = tmp_path / "table2"
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png",
@@ -202,6 +205,24 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     # the whole cost survives a sitting that only skipped
     assert again["job_seconds_total"] == manifest["job_seconds_total"] > 0
     assert again["first_job_started_utc"] == manifest["first_job_started_utc"] is not None
+    # --status: every job done; then one evaluation undone and one training job held by a live process
+    lines = status("table2", quick=True, seeds=[0], out=tmp_path)
+    assert lines[-1].startswith("every job is done") and all(x.split()[0] == "done" for x in lines[1:-1])
+    jobs = tmp_path / "jobs" / "quick"
+    (jobs / "eval" / "V10" / "heuristic" / "scripted" / "result.json").unlink()
+    (jobs / "V10" / "e2e" / "seed0" / "result.json").rename(jobs / "V10" / "e2e" / "seed0" / "kept.json")
+    (jobs / "V10" / "e2e" / "seed0" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(),
+                                                                      "pid": os.getpid()}))
+    lines = status("table2", quick=True, seeds=[0], out=tmp_path)
+    state = {x.split()[1]: x.split()[0] for x in lines[1:-1]}
+    assert state["quick/V10/e2e/seed0"] == "running" and state["quick/V10/itm-none/seed0"] == "done"
+    assert "quick/eval/V10/heuristic/scripted" not in state        # its stage waits for the training stage
+    assert lines[-1].startswith("the stages after")
+    (jobs / "V10" / "e2e" / "seed0" / "lock").unlink()
+    (jobs / "V10" / "e2e" / "seed0" / "kept.json").rename(jobs / "V10" / "e2e" / "seed0" / "result.json")
+    lines = status("table2", quick=True, seeds=[0], out=tmp_path)
+    assert [x.split()[:2] for x in lines[1:-1] if x.split()[0] != "done"] == [
+        ["partial", "quick/eval/V10/heuristic/scripted"]]
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path: Path) -> None:

@@ -8,8 +8,12 @@ from agents.common.cli import signature_defaults
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from agents.reproduce import reproduce
+    from agents.reproduce import reproduce, status
 
+    if args.status:
+        print("\n".join(status(args.experiment, quick=args.quick, seeds=args.seeds, out=args.out,
+                                jobs_root=args.jobs, preset=args.preset, sizes=args.sizes)))
+        return 0
     paths = reproduce(args.experiment, quick=args.quick, seeds=args.seeds, workers=args.workers,
                       ray_address=args.ray, out=args.out, jobs_root=args.jobs, preset=args.preset,
                       sizes=args.sizes)
@@ -36,4 +40,6 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
     p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE",
                    help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
+    p.add_argument("--status", action="store_true",
+                   help="list the experiment's jobs (done, running, partial, to run) without running any")
     p.set_defaults(func=_cli)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from agents.reproduce import curves, figures, tables
 from agents.reproduce.common import Context
+from agents.reproduce.status import StatusContext, status_lines
 from agents.reproduce.tasks import Budget
 
 #: experiment name -> its function
@@ -46,6 +47,22 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     :param sizes: only these of the experiment's sizes (its training sizes; table3's test sizes), e.g.
         to run a full table one size per sitting; None: all of them.
     """
+    ctx = _context(Context, experiment, quick, seeds, workers, ray_address, out, jobs_root, preset, sizes)
+    return EXPERIMENTS[experiment](ctx)
+
+
+def status(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1, 2),
+           out: str | os.PathLike[str] = "results", jobs_root: str | os.PathLike[str] | None = None,
+           preset: str = "paper", sizes: Sequence[str] | None = None) -> list[str]:
+    """Where a reproduction with these arguments stands (:mod:`agents.reproduce.status`): one line
+    per job, done, running, partial or to run; nothing runs and nothing is written."""
+    ctx = _context(StatusContext, experiment, quick, seeds, 1, None, out, jobs_root, preset, sizes, mkdir=False)
+    return status_lines(ctx, EXPERIMENTS[experiment])
+
+
+def _context(cls: type[Context], experiment: str, quick: bool, seeds: Sequence[int], workers: int,
+             ray_address: str | None, out: str | os.PathLike[str], jobs_root: str | os.PathLike[str] | None,
+             preset: str, sizes: Sequence[str] | None, mkdir: bool = True) -> Context:
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; choose from {', '.join(EXPERIMENTS)}")
     seeds = [int(s) for s in seeds]
@@ -54,11 +71,11 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     target = Path(out) / experiment
-    target.mkdir(parents=True, exist_ok=True)
-    ctx = Context(experiment, target, Path(jobs_root) if jobs_root is not None else Path(out) / "jobs",
-                  Budget.make(quick, preset), seeds, workers, ray_address,
-                  None if sizes is None else [str(s) for s in sizes])
-    return EXPERIMENTS[experiment](ctx)
+    if mkdir:
+        target.mkdir(parents=True, exist_ok=True)
+    return cls(experiment, target, Path(jobs_root) if jobs_root is not None else Path(out) / "jobs",
+               Budget.make(quick, preset), seeds, workers, ray_address,
+               None if sizes is None else [str(s) for s in sizes])
 
 
-__all__ = ["EXPERIMENTS", "reproduce"]
+__all__ = ["EXPERIMENTS", "reproduce", "status"]
