@@ -113,6 +113,11 @@ def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
     (tmp_path / "y" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": other.pid}))
     assert run_jobs([Job("y", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["y"]["slept"] == 0.0
     assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["result.json"]
+    # ... and so is one whose pid now names another process (a pid reused in a later sitting or boot)
+    (tmp_path / "z").mkdir()
+    (tmp_path / "z" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": os.getpid(),
+                                                     "process": "another-boot:1"}))
+    assert run_jobs([Job("z", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["z"]["slept"] == 0.0
 
 
 def test_a_second_reproduction_on_running_jobs_is_a_one_line_error(tmp_path: Path, capsys) -> None:

@@ -67,14 +67,25 @@ def load_result(root: str | os.PathLike[str], key: str) -> dict[str, Any] | None
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def _alive(pid: int) -> bool:
+def _identity(pid: int) -> str | None:
+    """The boot and start time of process ``pid`` (Linux ``/proc``): a pid reused after the holder
+    died, or after a reboot, has another; None where ``/proc`` cannot tell."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return f"{boot}:{stat.rsplit(')', 1)[1].split()[19]}"      # field 22, starttime
+    except (OSError, IndexError):
+        return None
+
+
+def _alive(pid: int, identity: str | None = None) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:                  # another user's process
-        return True
-    return True
+        pass
+    return identity is None or _identity(pid) in (identity, None)
 
 
 class JobLockedError(BlockingIOError):
@@ -83,14 +94,15 @@ class JobLockedError(BlockingIOError):
 
 def lock_holder(job_dir: Path) -> dict[str, Any] | None:
     """Who holds ``job_dir/lock`` (host, pid, start), if a live process does: any process on another
-    host counts as live (only its owner can tell); a dead one on this host does not."""
+    host counts as live (only its owner can tell); on this host, a pid that no longer runs, or now
+    names another process (another start time or boot), does not."""
     try:
         holder = json.loads((job_dir / LOCK).read_text())
     except FileNotFoundError:
         return None
     except (OSError, ValueError):            # being written: its writer is alive
         return {"host": "?", "pid": "?", "started_utc": "?"}
-    alive = holder.get("host") != socket.gethostname() or _alive(int(holder.get("pid", -1)))
+    alive = holder.get("host") != socket.gethostname() or _alive(int(holder.get("pid", -1)), holder.get("process"))
     return holder if alive else None
 
 
@@ -119,7 +131,8 @@ def job_lock(job_dir: Path) -> Iterator[None]:
             path.unlink(missing_ok=True)     # its holder died: take it over
             continue
         with os.fdopen(fd, "w") as f:
-            json.dump({"host": socket.gethostname(), "pid": os.getpid(), "started_utc": _utc()}, f)
+            json.dump({"host": socket.gethostname(), "pid": os.getpid(), "process": _identity(os.getpid()),
+                       "started_utc": _utc()}, f)
         break
     else:
         raise _locked(job_dir, lock_holder(job_dir) or {})
