@@ -53,6 +53,45 @@ def test_stop_flag_is_only_set_inside_the_block():
     assert not stop_requested()                               # outside the block nothing stops
 
 
+_ORPHAN_CHILD = """
+import sys, time
+from agents.common.interrupt import stop_on_signal, stop_requested, stop_when_orphaned
+with stop_on_signal():
+    stop_when_orphaned(every=0.05)
+    open(sys.argv[1] + ".ready", "w").close()
+    while not stop_requested():
+        time.sleep(0.05)
+open(sys.argv[1], "w").write("stopped")
+"""
+_ORPHAN_PARENT = """
+import subprocess, sys, time
+subprocess.Popen([sys.executable, "-c", sys.argv[1], sys.argv[2]])
+time.sleep(600)
+"""
+
+
+def test_a_child_stops_when_its_parent_is_killed_outright(tmp_path):
+    """The upper pre-training's second process (ITMConfig.parallel_pretrain) must not outlive a
+    parent killed with SIGKILL, which cannot forward a signal to it."""
+    marker = tmp_path / "child"
+    parent = subprocess.Popen([sys.executable, "-c", _ORPHAN_PARENT, _ORPHAN_CHILD, str(marker)], env=ENV)
+    try:
+        for _ in range(1200):
+            if marker.with_suffix(".ready").exists():
+                break
+            time.sleep(0.05)
+        assert marker.with_suffix(".ready").exists() and not marker.exists()     # the child runs
+        parent.kill()
+        parent.wait()
+        for _ in range(1200):
+            if marker.exists():
+                break
+            time.sleep(0.05)
+    finally:
+        parent.kill()
+    assert marker.read_text() == "stopped"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("n_worlds", [1, 3])
 def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):

@@ -14,9 +14,11 @@ It lives in ``agents.common`` so that both layers' pre-trainings can check it.
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -83,6 +85,23 @@ def stop_on_signal(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -
 
 
 # ---- a child process of the run (ITMConfig.parallel_pretrain) --------------------------------
+def stop_when_orphaned(parent: int | None = None, every: float = 1.0) -> threading.Thread:
+    """Request a stop (:func:`request_stop`, as a signal does) once the process that started this one
+    has ended (``parent``, default this process's parent now). A child whose parent was killed
+    outright (SIGKILL: nothing could forward a signal) must not go on writing into a run folder
+    that a resumed run will use. Effective inside :func:`stop_on_signal`."""
+    parent = os.getppid() if parent is None else parent
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(every)
+        request_stop()
+
+    thread = threading.Thread(target=watch, name="stop-when-orphaned", daemon=True)
+    thread.start()
+    return thread
+
+
 def wait_for_child(proc: subprocess.Popen) -> tuple[str, str]:
     """The child's (stdout, stderr) once it ends; :class:`Interrupted` as soon as a stop is requested."""
     while True:

@@ -23,6 +23,7 @@ from agents.common.interrupt import (
     stop_child,
     stop_on_signal,
     stop_requested,
+    stop_when_orphaned,
     wait_for_child,
 )
 from agents.hrl.config import ITMConfig
@@ -107,6 +108,7 @@ if __name__ == "__main__":
         sys.exit("usage: python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB "
                  "(agents.hrl.pretraining.pretrain_in_parallel runs it)")
     with stop_on_signal():                      # SIGINT (from the parent or the terminal): stop, write nothing
+        stop_when_orphaned()                    # ... and so if the parent is killed outright
         try:
             seconds = upper_phase_job(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5])
         except Interrupted:
