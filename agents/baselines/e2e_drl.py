@@ -271,9 +271,13 @@ class EndToEndPolicy:
         obs_dim = int(policy.observation_space.shape[-1])
         if (obs_dim - OWN_COLUMNS.size) % EVADER_SLOT_DIM or obs_dim <= OWN_COLUMNS.size:
             raise ValueError(f"model observations must have 12 + 4 n_slots columns, got {obs_dim}")
-        self.n_slots = (obs_dim - OWN_COLUMNS.size) // EVADER_SLOT_DIM
         fwd = lean_lower(model)
-        self._act = fwd if fwd is not None else (lambda obs: policy.predict(obs, deterministic=True)[0])
+        self._setup(fwd if fwd is not None else (lambda obs: policy.predict(obs, deterministic=True)[0]),
+                    (obs_dim - OWN_COLUMNS.size) // EVADER_SLOT_DIM, interaction_step)
+
+    def _setup(self, act: Any, n_slots: int, interaction_step: int | None) -> None:
+        """The actors ``act(obs) -> actions`` on ``n_slots`` evader slots, and the reference allocation."""
+        self._act, self.n_slots = act, n_slots
         self.decision_seconds = 0.0
         self._ref = GreedyPursuit(horizon=interaction_step, refresh_on_loss=False)
 
@@ -304,8 +308,6 @@ class NearestTeacherPolicy(EndToEndPolicy):
     """
 
     def __init__(self, teacher: str, scenario: Any, interaction_step: int | None = None) -> None:
-        self.n_slots = 1                                  # the teacher reads the nearest slot only
-        self._act = NearestTargetTeacher(teacher_policy(teacher, resolve(scenario)
-                                                        if isinstance(scenario, str) else scenario))
-        self.decision_seconds = 0.0
-        self._ref = GreedyPursuit(horizon=interaction_step, refresh_on_loss=False)
+        config = resolve(scenario) if isinstance(scenario, str) else scenario
+        self._setup(NearestTargetTeacher(teacher_policy(teacher, config)), 1,   # it reads the nearest slot only
+                    interaction_step)

@@ -106,9 +106,14 @@ def lock_holder(job_dir: Path) -> dict[str, Any] | None:
     return holder if alive else None
 
 
+def describe_holder(holder: dict[str, Any]) -> str:
+    """``process PID on HOST since TIME``: a lock's holder (:func:`lock_holder`) in one phrase."""
+    return f"process {holder.get('pid')} on {holder.get('host')} since {holder.get('started_utc')}"
+
+
 def _locked(job_dir: Path, holder: dict[str, Any]) -> JobLockedError:
-    return JobLockedError(f"job {job_dir} is running in process {holder.get('pid')} on {holder.get('host')} "
-                          f"(since {holder.get('started_utc')}); if that process has ended, delete {job_dir / LOCK}")
+    return JobLockedError(f"job {job_dir} is running in {describe_holder(holder)}; "
+                          f"if that process has ended, delete {job_dir / LOCK}")
 
 
 @contextmanager

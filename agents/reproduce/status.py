@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.reproduce.common import Context
-from agents.reproduce.jobs import Job, load_result, lock_holder
+from agents.reproduce.jobs import Job, describe_holder, load_result, lock_holder
 
 
 class _Stop(Exception):
@@ -44,17 +44,16 @@ def job_progress(job_dir: Path) -> str:
     return ""
 
 
-def job_state(root: Path, job: Job) -> tuple[str, str]:
-    """(state, detail) of one job: ``done``, ``running``, ``partial`` or ``to run``."""
+def job_state(root: Path, job: Job) -> tuple[str, str, dict[str, Any] | None]:
+    """(state, detail, result) of one job: ``done`` (with its result), ``running``, ``partial`` or ``to run``."""
     job_dir = root / job.key
     if (r := load_result(root, job.key)) is not None:
-        return "done", f"{(r.get('job_wall_seconds') or 0.0) / 60:.1f} min, commit {str(r.get('job_commit'))[:7]}"
+        return "done", f"{(r.get('job_wall_seconds') or 0.0) / 60:.1f} min, commit {str(r.get('job_commit'))[:7]}", r
     if (holder := lock_holder(job_dir)) is not None:
-        where = f"process {holder.get('pid')} on {holder.get('host')} since {holder.get('started_utc')}"
-        return "running", "; ".join(x for x in (where, job_progress(job_dir)) if x)
+        return "running", "; ".join(x for x in (describe_holder(holder), job_progress(job_dir)) if x), None
     if job_dir.exists():
-        return "partial", job_progress(job_dir)
-    return "to run", f"after {', '.join(job.after)}" if job.after else ""
+        return "partial", job_progress(job_dir), None
+    return "to run", f"after {', '.join(job.after)}" if job.after else "", None
 
 
 @dataclass
@@ -66,10 +65,10 @@ class StatusContext(Context):
 
     def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
         states = [job_state(self.jobs_root, j) for j in jobs]
-        self.rows += [(state, j.key, detail) for j, (state, detail) in zip(jobs, states, strict=True)]
-        if any(state != "done" for state, _ in states):
+        self.rows += [(state, j.key, detail) for j, (state, detail, _) in zip(jobs, states, strict=True)]
+        if any(result is None for _, _, result in states):
             raise _Stop
-        res = {j.key: load_result(self.jobs_root, j.key) or {} for j in jobs}
+        res = {j.key: result for j, (_, _, result) in zip(jobs, states, strict=True) if result is not None}
         self.results.update(res)
         return res
 
