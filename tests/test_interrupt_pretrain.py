@@ -91,3 +91,51 @@ def test_sigint_during_pretraining_stops_then_resume_completes(tmp_path, paralle
         assert (out / name).is_file(), name
     # the rerun phase's TensorBoard folder holds one run, as an uninterrupted run's does
     assert len(list((tb / "lower_pretrain").iterdir())) == 1
+
+
+@pytest.mark.slow
+def test_resume_keeps_a_finished_upper_pretraining(tmp_path):
+    """Parallel pre-training stopped after the upper child has finished (its ``done.json`` written)
+    but in the lower phase: ``--resume`` reruns only the lower phase and keeps the upper model."""
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(yaml.safe_dump({**_fields(), "e_pu": 2, "e_pl": 20, "e_c": 1, "parallel_pretrain": True}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_train("--config", cfg, "--out", out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=ENV)
+    # the child has ended (a zombie until the parent reaps it, after its lower phase)
+    _wait_for(lambda: (out / "upper_pretrain" / "done.json").is_file()
+              and not any(_alive(c) for c in _children(proc.pid)), proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)                     # a hang guard, not a timing
+    assert proc.returncode == INTERRUPTED_EXIT, err
+    assert "pre-training of the lower layer (the upper one finished and is kept)" in err.strip().splitlines()[-1]
+    assert json.loads((out / "state.json").read_text())["phase"] == "upper"
+    assert not (out / "lower_pretrain" / "model.zip").exists()
+    model = (out / "upper_pretrain" / "model.zip").read_bytes()
+    seconds = json.loads((out / "upper_pretrain" / "done.json").read_text())["seconds"]
+
+    done = subprocess.run(_train("--config", cfg, "--out", out, "--resume"), capture_output=True, text=True,
+                          env=ENV, timeout=900)
+    assert done.returncode == 0, done.stderr
+    assert (out / "upper_pretrain" / "model.zip").read_bytes() == model       # not retrained
+    final = json.loads((out / "state.json").read_text())
+    assert final["phase"] == "done" and final["wall_seconds"]["upper"] == pytest.approx(seconds)
+    assert len(list((out / "tb" / "upper_pretrain").iterdir())) == 1         # the one run, kept
+    assert len(list((out / "tb" / "lower_pretrain").iterdir())) == 1         # the rerun only
+
+
+def test_a_changed_upper_model_is_not_kept(tmp_path):
+    """``done.json`` names its model by sha256: a model that differs from it (or no record) is not
+    a finished phase 1, so a resumed run retrains it."""
+    from agents.hrl.pretraining import finished_upper_seconds, mark_upper_done
+
+    (tmp_path / "upper_pretrain").mkdir()
+    model = tmp_path / "upper_pretrain" / "model.zip"
+    model.write_bytes(b"a model")
+    assert finished_upper_seconds(tmp_path) is None
+    mark_upper_done(tmp_path, 12.5)
+    assert finished_upper_seconds(tmp_path) == 12.5
+    model.write_bytes(b"another model")
+    assert finished_upper_seconds(tmp_path) is None
+    (tmp_path / "upper_pretrain" / "done.json").write_text("{not json")
+    assert finished_upper_seconds(tmp_path) is None

@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from agents.common.cli import signature_defaults
 from agents.common.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
 from agents.hrl.config_file import read_config_file
 from agents.hrl.itm import train_itm
+from agents.hrl.pretraining import finished_upper_seconds
 
 
 def run_settings(args: argparse.Namespace) -> dict[str, object]:
@@ -36,7 +38,9 @@ def _cli(args: argparse.Namespace) -> int:
     if interrupted and run.state["phase"] != "done":
         cfg, phase = run.config, run.state["phase"]
         both = phase == "upper" and cfg.parallel_pretrain and cfg.pretrain_upper and cfg.pretrain_lower
-        layers = "both layers" if both else f"the {phase} layer"
+        kept = both and finished_upper_seconds(Path(args.out)) is not None
+        layers = ("the lower layer (the upper one finished and is kept)" if kept else
+                  "both layers" if both else f"the {phase} layer")
         where = (f"checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes"
                  if phase == "cross" else
                  f"{args.out} stopped in the pre-training of {layers}, which --resume runs again")

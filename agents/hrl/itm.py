@@ -138,11 +138,13 @@ class ITMRun:
 
     def _pretrain(self, resumed: bool) -> None:
         """Phases 1 and 2 (in turn, or at once with ``parallel_pretrain``); a phase that a resumed
-        run finds unfinished starts again from scratch, without the files of its interrupted try."""
+        run finds unfinished starts again from scratch, without the files of its interrupted try
+        (a finished upper phase of a parallel pre-training is kept: ``upper_pretrain/done.json``)."""
         both = self.config.pretrain_upper and self.config.pretrain_lower
         if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
-            self._clear_unfinished(resumed, "upper_pretrain", "lower_pretrain")
-            self._timed("pretrain", self.pretrain_in_parallel)
+            kept = pretraining.finished_upper_seconds(self.out) if resumed else None
+            self._clear_unfinished(resumed, *(() if kept is not None else ("upper_pretrain",)), "lower_pretrain")
+            self._timed("pretrain", lambda: self.pretrain_in_parallel(kept))
             self.state["phase"] = "cross"
             self.save_state()
         if self.state["phase"] == "upper":
@@ -173,9 +175,9 @@ class ITMRun:
         fn()
         self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
 
-    def pretrain_in_parallel(self) -> None:
+    def pretrain_in_parallel(self, upper_done: float | None = None) -> None:
         """Phases 1 and 2 at once (:func:`agents.hrl.pretraining.pretrain_in_parallel`)."""
-        pretraining.pretrain_in_parallel(self)
+        pretraining.pretrain_in_parallel(self, upper_done)
 
     def phase_upper(self) -> None:
         """Phase 1 (:func:`agents.hrl.pretraining.phase_upper`)."""

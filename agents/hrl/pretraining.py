@@ -3,7 +3,9 @@
 in two processes.
 
 ``python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB`` is the second process of
-:func:`pretrain_in_parallel`.
+:func:`pretrain_in_parallel`. Its last act is ``upper_pretrain/done.json`` (its seconds and the
+model's sha256): a resumed parallel pre-training whose upper phase had finished keeps that layer
+and reruns only the lower phase (:func:`finished_upper_seconds`).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from agents.common.interrupt import (
     wait_for_child,
 )
 from agents.hrl.config import ITMConfig
+from agents.hrl.model_files import file_sha256
+from swarm_gym.io import atomic_write_text
 from swarm_gym.scenario import resolve
 
 if TYPE_CHECKING:
@@ -68,11 +72,44 @@ def phase_lower(run: ITMRun) -> None:
                    tensorboard_log=run.tb / "lower_pretrain", **cfg.overrides)
 
 
-def pretrain_in_parallel(run: ITMRun) -> None:
-    """Phases 1 and 2 at once: the upper pre-training in a second process, the lower here.
+#: written by the upper pre-training's process once its model is saved
+UPPER_DONE = "upper_pretrain/done.json"
+
+
+def mark_upper_done(out: Path, seconds: float) -> None:
+    """Record a finished upper pre-training in ``out``: its seconds and its model's sha256."""
+    record = {"seconds": seconds, "model_sha256": file_sha256(out / "upper_pretrain" / "model.zip")}
+    atomic_write_text(out / UPPER_DONE, json.dumps(record, indent=2))
+
+
+def finished_upper_seconds(out: Path) -> float | None:
+    """The seconds of the upper pre-training in ``out`` if it finished (``done.json`` names the
+    model that is there), else None. Phase 1 is deterministic for a seed and independent of phase
+    2, so a resumed run that keeps it has the layer a rerun would give."""
+    done, model = out / UPPER_DONE, out / "upper_pretrain" / "model.zip"
+    if not (done.is_file() and model.is_file()):
+        return None
+    try:
+        record = json.loads(done.read_text())
+        seconds = float(record["seconds"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return seconds if record.get("model_sha256") == file_sha256(model) else None
+
+
+def pretrain_in_parallel(run: ITMRun, upper_done: float | None = None) -> None:
+    """Phases 1 and 2 at once: the upper pre-training in a second process, the lower here; with
+    ``upper_done`` (the seconds of a kept, finished phase 1: :func:`finished_upper_seconds`) only
+    the lower one.
 
     Algorithm 1's two pre-trainings share nothing (lines 1-5 and 6-11), and each seeds its own
     model, so the layers are those of the sequential run (tests/test_itm_batched.py)."""
+    if upper_done is not None:
+        if run.verbose:
+            print(f"keeping the finished upper pre-training in {run.out / 'upper_pretrain'}; rerunning the lower one")
+        run._timed("lower", run.phase_lower)
+        run.state["wall_seconds"]["upper"] = run.state["wall_seconds"].get("upper", 0.0) + upper_done
+        return
     # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
     cmd = [sys.executable, "-m", "agents.hrl.pretraining", "--upper-phase", str(run.out), str(run.seed),
            str(run.verbose), str(run.tb)]
@@ -100,7 +137,9 @@ def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | No
     config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
     t0 = time.perf_counter()
     phase_upper(ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log))
-    return time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    mark_upper_done(Path(out), seconds)
+    return seconds
 
 
 if __name__ == "__main__":
