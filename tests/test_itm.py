@@ -279,3 +279,21 @@ def test_lower_cross_actor_false_trains_the_critics_only(tmp_path):
     for name, p in run.lower.actor.state_dict().items():
         assert th.equal(p, pre.actor.state_dict()[name]), name
     assert any(not th.equal(p, pre.critic.state_dict()[k]) for k, p in run.lower.critic.state_dict().items())
+
+
+def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, monkeypatch):
+    """The upper budget is a bound on decisions per episode; re-allocations on a lost target can
+    exceed it. A run whose bound runs out first goes on from its exact checkpoint to E_c episodes
+    and writes its final models (the V20 reproduction's runs stopped at 57-59 of 60)."""
+    import agents.hrl.itm as itm
+
+    real = itm.decisions_per_episode
+    monkeypatch.setattr(itm, "decisions_per_episode", lambda t, i, h: max(1, real(t, i, h) // 6))
+    run = train_itm("V10", "quick", seed=0, out=tmp_path / "short", **{**TINY, "e_c": 3})
+    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 3
+    assert (tmp_path / "short" / "upper.zip").is_file() and (tmp_path / "short" / "lower.zip").is_file()
+    curve = (tmp_path / "short" / "cross_curve.csv").read_text().strip().splitlines()
+    assert len(curve) == 4                                   # three episodes, each once
+    # more than one pass: the first bound (3 episodes' worth of the shrunk bound) was not enough
+    first = 3 * itm.decisions_per_episode(40, 10, int(run.config.truncation.get("h_min", 1)))
+    assert run.state["upper_timesteps"] > first

@@ -131,10 +131,33 @@ class ITMRun:
             return self
         if self.state["phase"] == "cross" and not stop_requested():
             self._timed("cross", self.phase_cross)
+            while self._bound_ran_out():
+                self._close_env()
+                self._timed("cross", self.phase_cross)
             if self.state["cross_episodes"] >= self.config.e_c:
                 self.state["phase"] = "done"
             self.save_state()
         return self
+
+    def _bound_ran_out(self) -> bool:
+        """Whether cross-training ended short of its target for want of budget (not on a stop
+        request), with an exact checkpoint to go on from; an error if the last pass took no step."""
+        target = self.config.e_c if self.until is None else min(self.config.e_c, self.until)
+        done, steps = self.state["cross_episodes"], self.state.get("upper_timesteps")
+        if done >= target or stop_requested() or not self.state.get("resume_sha256"):
+            return False
+        if steps == getattr(self, "_last_pass_steps", None):
+            raise RuntimeError(f"{self.out}: cross-training stopped at {done} of {target} episodes and a further "
+                               "pass took no step")
+        self._last_pass_steps = steps
+        if self.verbose:
+            print(f"cross-training: the bound on upper decisions ran out at {done} of {target} episodes; going on")
+        return True
+
+    def _close_env(self) -> None:
+        if self.env is not None:
+            self.env.close()
+            self.env = None
 
     def _pretrain(self, resumed: bool) -> None:
         """Phases 1 and 2 (in turn, or at once with ``parallel_pretrain``); a phase that a resumed
@@ -273,7 +296,7 @@ class ITMRun:
     def phase_cross(self) -> None:
         cfg = self.config
         cross = self.out / "cross"
-        resume = self.state["cross_episodes"] > 0
+        resume = self.state["cross_episodes"] > 0 or bool(self.state.get("resume_sha256"))
         self._build_lower(cross, resume)
         self.env = self._make_env()
         self._build_upper(cross, resume)
@@ -296,12 +319,14 @@ class ITMRun:
             cross_cb.count_pending()
             resume_state.restore_logs(self, rest)
             budget = int(rest["total_timesteps"]) - self.upper.num_timesteps
-        else:
-            # an upper bound on upper steps (decisions, over all worlds) up to E_c episodes (also for a
-            # budgeted run, whose exploration schedule is then the full run's); the callback stops
-            # the run: each world ends an episode within `per_episode` decisions, so ceil(left / B)
-            # episodes of every world suffice
-            left = cfg.e_c - self.state["cross_episodes"]
+        # an upper bound on upper steps (decisions, over all worlds) up to E_c episodes (also for a
+        # budgeted run, whose exploration schedule is then the full run's); the callback stops
+        # the run: a world ends an episode within about `per_episode` decisions, so ceil(left / B)
+        # episodes of every world suffice. Re-allocations on a lost target (end_on_loss) add rounds
+        # beyond it; a run whose bound ran out first goes on from its exact checkpoint with a fresh
+        # bound for the episodes left (ITMRun.run; README, "Differences from the paper")
+        left = cfg.e_c - self.state["cross_episodes"]
+        if not saved or budget <= 0:
             budget = per_episode * cfg.n_worlds * -(-left // cfg.n_worlds)
         if target - self.state["cross_episodes"] > 0:
             if cross_cb.step_unfinished:      # never: its pending episodes reach E_c, and count_pending stops there
