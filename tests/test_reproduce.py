@@ -256,6 +256,8 @@ def test_every_experiment_quick_writes_its_files(experiment: str, shared_results
     assert {".csv", ".md", ".png", ".json"} <= kinds, kinds
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seeds"] == [0, 1, 2] and manifest["jobs"]
+    for text_file in [*out.glob("*.md"), *out.glob("*.csv"), out / "manifest.json"]:   # results get committed:
+        assert str(shared_results) not in text_file.read_text(), text_file.name         # no path of this machine
     for csv_path in out.glob("*.csv"):                            # every curve and table has its rows
         rows = list(csv.DictReader(csv_path.open()))
         assert rows, csv_path.name

@@ -28,7 +28,9 @@ def fig6(ctx: Context) -> list[Path]:
     png = trajectory_figure(history, ctx.out / "fig6.png", panels=4,
                             title=f"Fig. 6: UQ-HRL (seed {ctx.seeds[0]}) on V10, instance seed {EVAL_SEED}")
     last = history[-1]
-    text = (f"# Fig. 6\n\nUQ-HRL trained with seed {ctx.seeds[0]} ({run}), V10 instance seed {EVAL_SEED}: outcome "
+    where = Path(run).relative_to(ctx.jobs_root) if Path(run).is_relative_to(ctx.jobs_root) else Path(run).name
+    text = (f"# Fig. 6\n\nUQ-HRL trained with seed {ctx.seeds[0]} (job folder `{where}`), V10 instance seed "
+            f"{EVAL_SEED}: outcome "
             f"{int(last['outcome']):+d} at step {int(last['t'])}, captured {int(np.sum(last['e_captured']))}, "
             f"arrived {int(np.sum(last['e_arrived']))}, collisions {int(last['collisions'])}.\n")
     csv_path = plots.write_csv(ctx.out / "fig6.csv", ["t", "outcome", "captured", "arrived", "collisions"],
