@@ -65,7 +65,7 @@ def fig10(ctx: Context) -> list[Path]:
                              f"Fig. 10: train size x test size, {8 if suffix else 4} obstacles")
         ax = axes[0, k]
         im = ax.imshow(grid, vmin=0, vmax=100, cmap="viridis", aspect="auto")
-        ax.set_xticks(range(len(cols)), cols)
+        ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right")
         ax.set_yticks(range(len(train)), train)
         ax.set_xlabel("test")
         ax.set_ylabel("train")
