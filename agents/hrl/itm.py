@@ -90,6 +90,7 @@ class ITMRun:
         self.env: VecEnv | None = None
         self.cross_cb: CrossTrainingCallback | None = None
         self.until: int | None = None
+        self._last_pass_steps: int | None = None      # upper steps when the last cross-training pass ended
 
     # ---- state -----------------------------------------------------------------------------
     @property
@@ -146,7 +147,7 @@ class ITMRun:
         done, steps = self.state["cross_episodes"], self.state.get("upper_timesteps")
         if done >= target or stop_requested() or not self.state.get("resume_sha256"):
             return False
-        if steps == getattr(self, "_last_pass_steps", None):
+        if steps == self._last_pass_steps:
             raise RuntimeError(f"{self.out}: cross-training stopped at {done} of {target} episodes and a further "
                                "pass took no step")
         self._last_pass_steps = steps
