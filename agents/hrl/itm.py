@@ -140,10 +140,15 @@ class ITMRun:
             self.save_state()
         return self
 
+    @property
+    def cross_target(self) -> int:
+        """The cross-training episodes this call of :meth:`run` goes to: E_c, or ``until_episodes``."""
+        return self.config.e_c if self.until is None else min(self.config.e_c, self.until)
+
     def _bound_ran_out(self) -> bool:
         """Whether cross-training ended short of its target for want of budget (not on a stop
         request), with an exact checkpoint to go on from; an error if the last pass took no step."""
-        target = self.config.e_c if self.until is None else min(self.config.e_c, self.until)
+        target = self.cross_target
         done, steps = self.state["cross_episodes"], self.state.get("upper_timesteps")
         if done >= target or stop_requested() or not self.state.get("resume_sha256"):
             return False
@@ -309,7 +314,7 @@ class ITMRun:
                 for world, h in self.ens_cb.last_h.items():
                     if world < cfg.n_worlds:
                         self.env.env_method("set_interaction_step", h, indices=[world])
-        target = cfg.e_c if self.until is None else min(cfg.e_c, self.until)
+        target = self.cross_target
         self.cross_cb = cross_cb = CrossTrainingCallback(self, target)
         sc = resolve(cfg.scenario, **cfg.overrides)
         per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, int(cfg.truncation.get("h_min", 1)))
