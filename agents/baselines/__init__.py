@@ -11,6 +11,12 @@ scripted policies do, and play through the same evaluation code
 - ``"game-theory"``: :class:`~agents.baselines.game_theory.GameTheoryPursuit` [liu2022distributed].
 - ``"heuristic"``: :class:`~agents.baselines.heuristic.AdaptiveNetworkPursuit` [xia2023dynamic].
 
+Our own stronger scripted references (:data:`REFERENCES`) are shown beside them and are not part
+of the calibration's bands:
+
+- ``"threshold-intercept"``: :class:`~agents.baselines.threshold_intercept.ThresholdIntercept`,
+  the heuristic's threshold allocation as one sequential pass over the interception teacher.
+
 The end-to-end DRL baseline [qu2023pursuit] needs training: :mod:`agents.baselines.e2e_drl` (MADDPG
 on an observation of all evaders; not imported here, so that the scripted ones load without torch).
 """
@@ -22,6 +28,7 @@ from collections.abc import Callable
 from agents.baselines.expert import ExpertSystem
 from agents.baselines.game_theory import GameTheoryPursuit
 from agents.baselines.heuristic import AdaptiveNetworkPursuit
+from agents.baselines.threshold_intercept import ThresholdIntercept
 
 #: factories of fresh baseline policies by name
 BASELINES: dict[str, Callable[[], ExpertSystem | GameTheoryPursuit | AdaptiveNetworkPursuit]] = {
@@ -30,4 +37,10 @@ BASELINES: dict[str, Callable[[], ExpertSystem | GameTheoryPursuit | AdaptiveNet
     "heuristic": AdaptiveNetworkPursuit,
 }
 
-__all__ = ["BASELINES", "AdaptiveNetworkPursuit", "ExpertSystem", "GameTheoryPursuit"]
+#: our own scripted references, stronger than the paper's baselines (not in the calibration's bands)
+REFERENCES: dict[str, Callable[[], ThresholdIntercept]] = {
+    "threshold-intercept": ThresholdIntercept,
+}
+
+__all__ = ["BASELINES", "REFERENCES", "AdaptiveNetworkPursuit", "ExpertSystem", "GameTheoryPursuit",
+           "ThresholdIntercept"]

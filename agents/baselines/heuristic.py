@@ -9,38 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from agents.baselines.common import check_positive, repulsion, unit
-from swarm_gym.engine import SwarmEngine, pairwise_distance
-from swarm_gym.rewards import capture_probability
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.threat import adjacency, bump, stimulus
 
-
-def bump(z: np.ndarray, h: float = 0.2) -> np.ndarray:
-    """Olfati-Saber's bump function rho_h: 1 on [0, h), a cosine fall to 0 on [h, 1], 0 beyond."""
-    z = np.asarray(z, dtype=np.float64)
-    fall = 0.5 * (1.0 + np.cos(np.pi * (z - h) / (1.0 - h)))
-    return np.where(z < h, 1.0, np.where(z <= 1.0, fall, 0.0))
-
-
-def adjacency(engine: SwarmEngine, comm_range: float) -> np.ndarray:
-    """The adaptive network's link weights between pursuers, (B, I, I) in [0, 1].
-
-    Active pursuers closer than ``comm_range`` are linked with weight ``bump(d / comm_range)``;
-    the links rewire every step as the pursuers move. No self-links.
-    """
-    d = pairwise_distance(engine.p_pos, engine.p_pos)
-    both = engine.p_active[:, :, None] & engine.p_active[:, None, :]
-    both &= ~np.eye(engine.n_pursuers, dtype=bool)[None]
-    return np.where(both, bump(d / comm_range), 0.0)
-
-
-def stimulus(engine: SwarmEngine) -> np.ndarray:
-    """Each pursuer's stimulus from each evader, (B, I, J): eq. 41's capture probability times the
-    evader's value (its eq. 43 term) over the evader's time to the target (its urgency); zero for
-    inactive pairs."""
-    q = capture_probability(engine.capture_radius[None, :, None], pairwise_distance(engine.p_pos, engine.e_pos))
-    to_target = np.sqrt(np.sum((engine.target - engine.e_pos) ** 2, axis=-1))
-    urgency = engine.e_vmax[None, :] / np.maximum(to_target / engine.e_vmax[None, :], 1.0)        # (B, J)
-    s = q * urgency[:, None, :]
-    return np.where(engine.p_active[:, :, None] & engine.e_active[:, None, :], s, 0.0)
+__all__ = ["AdaptiveNetworkPursuit", "adjacency", "bump", "encirclement_slots", "stimulus", "threshold_choice"]
 
 
 def threshold_choice(s: np.ndarray, link: np.ndarray, commit: np.ndarray, theta0: float = 0.05,

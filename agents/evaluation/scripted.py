@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.baselines import BASELINES
+from agents.baselines import BASELINES, REFERENCES
 from agents.hrl.episode import SwarmPolicy
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.policies import (
@@ -96,6 +96,9 @@ SCRIPTED: dict[str, Callable[[], SwarmPolicy]] = {
 }
 #: the paper's baselines (Sec. V-B), under the same names with underscores
 SCRIPTED |= {name.replace("-", "_"): (lambda make=make: engine_policy(make())) for name, make in BASELINES.items()}
+#: our own stronger references (:data:`agents.baselines.REFERENCES`), shown beside the paper's
+SCRIPTED |= {name.replace("-", "_"): (lambda make=make: engine_policy(make(), make().horizon))
+             for name, make in REFERENCES.items()}
 #: every scripted policy that the evaluation tables and the demo play, ours and the paper's
 DEFAULT_SCRIPTED = tuple(SCRIPTED)
 
