@@ -43,6 +43,7 @@ from agents.inference import lean_lower, lean_upper
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.hrl import target_lost
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation
+from swarm_gym.observe_ext import ThreatContext, check_features, extended_features
 from swarm_gym.policies import action_to_velocity
 from swarm_gym.validation import check_int
 
@@ -101,10 +102,15 @@ class HierarchicalPolicy:
         (their forward passes in numpy, checked against the modules on a probe) instead of SB3's
         ``predict``: the same greedy / deterministic actions to float32 rounding, a fraction of the
         decision time. Other models and callables are called as given either way.
+    :param features: the upper layer's candidate rows: ``"paper"`` (eqs. 2-3,
+        :func:`swarm_gym.observe.alloc_features`) or ``"extended"`` (ours, with the threat-weighted
+        stimulus, crowding, the previous task, the clock and the score:
+        :mod:`swarm_gym.observe_ext`); the previous tasks are the allocation in force.
     """
 
     def __init__(self, upper: Any, lower: Any, interaction_step: int | HFn = 16, h_fn: HFn | None = None,
-                 ability_obs: bool | None = None, refresh_on_loss: bool = False, lean: bool = True) -> None:
+                 ability_obs: bool | None = None, refresh_on_loss: bool = False, lean: bool = True,
+                 features: str = "paper") -> None:
         if not (hasattr(upper, "predict") or callable(upper)):
             raise ValueError(f"upper must have predict() or be a callable allocator, got {type(upper).__name__}")
         if not (hasattr(lower, "predict") or callable(lower)):
@@ -124,6 +130,7 @@ class HierarchicalPolicy:
         self.ability_obs = bool(ability_obs)
         self.refresh_on_loss = bool(refresh_on_loss)
         self.lean = bool(lean)
+        self.features = check_features(features)
         self._upper_fwd = lean_upper(upper) if self.lean and self.upper_is_model else None
         self._lower_fwd = lean_lower(lower) if self.lean and hasattr(lower, "predict") else None
         self.decision_seconds = 0.0
@@ -193,12 +200,22 @@ class HierarchicalPolicy:
         last_act = np.full(len(w), -1, dtype=np.int64)
         pursuer = np.zeros(engine.n_worlds, dtype=np.int64)
         n_all = engine.n_worlds if len(w) == engine.n_worlds and np.array_equal(w, b_all) else -1
+        extended = self.features == "extended"
+        if extended:                                # the rule's view: this round's choices, then previous tasks
+            ctx = ThreatContext(engine)
+            held = self.allocation
+            prev = held.copy() if held is not None and held.shape == (engine.n_worlds, n_i) else np.full(
+                (engine.n_worlds, n_i), -1, dtype=np.int64)
+            seen = prev.copy()
         for i in range(n_i):                                 # sequential decisions, batched over worlds
             rows = np.nonzero(decide[:, i])[0]
             if rows.size == 0:
                 continue
             pursuer[:] = i
-            feats, mask = alloc_features(engine, pursuer, x, q, qbar=1.0 - miss)
+            if extended:
+                feats, mask = extended_features(engine, pursuer, x, seen, prev, q, qbar=1.0 - miss, ctx=ctx)
+            else:
+                feats, mask = alloc_features(engine, pursuer, x, q, qbar=1.0 - miss)
             if rows.size == n_all:                         # every world decides: no gather
                 cand, msk = feats, mask
             else:
@@ -208,6 +225,8 @@ class HierarchicalPolicy:
             wr = b_all if rows.size == n_all else w[rows]
             x[wr, i, act] = True
             miss[wr, act] *= 1.0 - q[wr, i, act]              # in pursuer order, as np.prod in eq. 42
+            if extended:
+                seen[wr, i] = act
             if self.h_fn is not None:
                 if rows.size == n_all:                     # every world's last decision is this one
                     last_cand, last_mask, last_act = cand, msk, act

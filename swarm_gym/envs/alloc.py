@@ -19,16 +19,18 @@ from gymnasium import spaces
 
 from swarm_gym import rewards as R
 from swarm_gym.engine import SwarmEngine
-from swarm_gym.observe import ALLOC_FEATURE_DIM, alloc_features, capture_matrix
+from swarm_gym.observe import alloc_features, capture_matrix
+from swarm_gym.observe_ext import ThreatContext, check_features, extended_features, feature_dim
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
 OBS_BOUND = 10.0
 
 
-def alloc_spaces(config: ScenarioConfig) -> tuple[spaces.Dict, spaces.Discrete]:
+def alloc_spaces(config: ScenarioConfig, features: str = "paper") -> tuple[spaces.Dict, spaces.Discrete]:
+    """The allocation envs' spaces: candidate rows of the named set (:mod:`swarm_gym.observe_ext`)."""
     obs = spaces.Dict({
-        "candidates": spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(config.n_evaders, ALLOC_FEATURE_DIM),
+        "candidates": spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(config.n_evaders, feature_dim(features)),
                                  dtype=np.float32),
         "action_mask": spaces.MultiBinary(config.n_evaders),
     })
@@ -116,13 +118,17 @@ class AllocationRound:
     """The allocation round of world 0 of an engine (eqs. 2-4, 44-45): :class:`BatchedRounds` for
     one world, with Python scalars."""
 
-    def __init__(self, engine: SwarmEngine) -> None:
+    def __init__(self, engine: SwarmEngine, features: str = "paper", prev: np.ndarray | None = None) -> None:
         self.engine = engine
+        self.features = check_features(features)
+        self.prev = np.full((1, engine.n_pursuers), -1, dtype=np.int64) if prev is None else (
+            np.asarray(prev, dtype=np.int64).reshape(1, engine.n_pursuers))
         self._rounds = BatchedRounds(engine)
         self.start()
 
     def start(self) -> None:
         self._rounds.start(np.zeros(1, dtype=np.int64))
+        self._ctx = ThreatContext(self.engine) if self.features == "extended" else None
 
     @property
     def q(self) -> np.ndarray:
@@ -156,7 +162,14 @@ class AllocationRound:
         return int(self._rounds.pursuer[0])
 
     def observation(self) -> dict[str, np.ndarray]:
-        feats, mask = alloc_features(self.engine, np.array([self.pursuer]), self.allocation, self.q)
+        pursuer = np.array([self.pursuer])
+        if self._ctx is not None:
+            chosen = self.vector()[None]
+            seen = np.where(self.allocation.any(axis=2), chosen, self.prev)
+            feats, mask = extended_features(self.engine, pursuer, self.allocation, seen, self.prev, self.q,
+                                            ctx=self._ctx)
+        else:
+            feats, mask = alloc_features(self.engine, pursuer, self.allocation, self.q)
         return {"candidates": feats[0], "action_mask": mask[0]}
 
     def mask(self) -> np.ndarray:
@@ -183,11 +196,12 @@ class AllocationEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
-    def _init_allocation(self, config: ScenarioConfig, render_mode: str | None) -> None:
+    def _init_allocation(self, config: ScenarioConfig, render_mode: str | None, features: str = "paper") -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
-        self.observation_space, self.action_space = alloc_spaces(config)
+        self.features = check_features(features)
+        self.observation_space, self.action_space = alloc_spaces(config, self.features)
         self.round: AllocationRound | None = None
 
     def _seed_world(self, seed: int | None) -> None:
@@ -229,22 +243,27 @@ class SwarmAllocEnv(AllocationEnv):
         apart, every q_ij is small and eq. 43 is nearly additive, so rounds drawn only there teach
         little about the mid-game allocations that the options wrapper asks for.
     :param render_mode: ``"rgb_array"`` or ``"human"``.
+    :param features: candidate rows, ``"paper"`` (eqs. 2-3) or ``"extended"`` (ours,
+        :mod:`swarm_gym.observe_ext`; the previous tasks are those of the greedy pursuit that
+        advanced the world, none at t = 0).
     :param overrides: ScenarioConfig fields.
     """
 
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", random_start: int = 0,
-                 render_mode: str | None = None, **overrides: Any) -> None:
+                 render_mode: str | None = None, features: str = "paper", **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.random_start = check_int("random_start", random_start, minimum=0)
-        self._init_allocation(self.config, render_mode)
+        self._init_allocation(self.config, render_mode, features)
         self.engine = SwarmEngine(self.config, 1)
+        self._prev: np.ndarray | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         self._seed_world(seed)
         self.engine.reset()
+        self._prev = None
         if self.random_start:
             self._advance(int(self.np_random.integers(0, self.random_start + 1)))
-        self.round = AllocationRound(self.engine)
+        self.round = AllocationRound(self.engine, self.features, self._prev)
         return self.round.observation(), self._info()
 
     def _advance(self, steps: int) -> None:
@@ -255,10 +274,13 @@ class SwarmAllocEnv(AllocationEnv):
         policy = GreedyPursuit()
         for _ in range(steps):
             saved = self.engine.state_dict()
-            self.engine.step(policy(self.engine))
+            vel = policy(self.engine)
+            saved_prev, self._prev = self._prev, policy.allocation.copy()
+            self.engine.step(vel)
             if self.engine.outcome[0] != 0:
                 for key, value in saved.items():
                     setattr(self.engine, key, value)
+                self._prev = saved_prev
                 break
 
     def _info(self) -> dict[str, Any]:
