@@ -310,9 +310,9 @@ def _step_worlds(p_pos, p_vel, e_pos, e_vel, o_pos, o_vel, o_schedule, p_active,
         e_win = n_arr > half
         none_left = not any_active
         timeout = tn >= max_steps
-        decided = live and (p_win or e_win or none_left)
+        decided = live and (p_win or e_win or none_left or timeout)     # rule 5 decides at T_l
         terminated[b] = decided
-        truncated[b] = live and timeout and not decided
+        truncated[b] = False
         if not live:
             n_outcome[b] = outcome[b]
         elif e_win:

@@ -10,7 +10,8 @@ Order of one step: evaders pick their APF direction (eq. 38) from the current po
 agents and obstacles move (eq. 13_1) and are clipped to the arena (eq. 0; obstacles reflect);
 captures are resolved (rules 1-3, as a maximum matching); evaders reach the target; contacts
 that start this step are counted as collisions (once per contact); the outcome is decided
-(rules 4-5).
+(rules 4-5). Rule 5 decides every game still open at the time limit T_l (``max_steps``): the step
+that reaches it is terminal, not a truncation, so no step of the engine is ever truncated.
 """
 
 from __future__ import annotations
@@ -74,8 +75,12 @@ class StepEvents:
         (with other pursuers and with obstacles; a contact counts once, when it starts).
     :ivar new_collisions: (B,) int, contacts started this step: pursuer pairs (a pair counts
         once) plus pursuer-obstacle pairs; ``collisions`` is their running sum.
-    :ivar terminated: (B,) bool, outcome decided before the time limit.
-    :ivar truncated: (B,) bool, time limit reached without an earlier decision.
+    :ivar terminated: (B,) bool, the outcome was decided this step: by rule 4 (a majority
+        captured or arrived, or no evader left) or, at the step that reaches the time limit T_l, by
+        rule 5 (pursuers win when at most half the evaders arrived).
+    :ivar truncated: (B,) bool, always False: rule 5 decides the game at T_l, so an episode never
+        ends without an outcome (kept for the Gymnasium ``(terminated, truncated)`` pair the envs
+        pass on).
     :ivar outcome: (B,) int, 1 pursuers win, -1 evaders win, 0 ongoing.
     """
 
@@ -441,8 +446,8 @@ class SwarmEngine:
         e_win = n_arr > half
         none_left = ~self.e_active.any(axis=1)
         timeout = self.t >= c.max_steps
-        decided = live & (p_win | e_win | none_left)
-        truncated = live & timeout & ~decided
+        decided = live & (p_win | e_win | none_left | timeout)          # rule 5 decides at T_l
+        truncated = np.zeros_like(decided)
         outcome = np.where(e_win, EVADERS_WIN,
                            np.where(p_win | ((none_left | timeout) & (n_arr <= half)), PURSUERS_WIN, ONGOING))
         self.outcome = np.where(live, outcome, self.outcome)

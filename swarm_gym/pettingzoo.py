@@ -3,7 +3,8 @@
 Agents are ``pursuer_0 .. pursuer_{I-1}``; each observes its own row of eq. 7 (16 values, or 18
 with ``ability_obs``) and acts with a (2,) Box action in [-1, 1] (eq. 8). A pursuer that captures
 an evader freezes (rule 3): it is terminated and leaves ``agents`` for good. When the outcome is
-decided every remaining pursuer is terminated; at the time limit they are truncated.
+decided every remaining pursuer is terminated, at the time limit T_l too (rule 5 decides the
+game there); no agent is ever truncated.
 """
 
 from __future__ import annotations
@@ -67,8 +68,8 @@ class SwarmPathParallelEnv(ParallelEnv):
         r, events, _ = self.core.step(joint[None])
         obs = self.core.observe()[0]
         eng = self.core.engine
-        episode_over = bool(events.terminated[0])
-        time_up = bool(events.truncated[0])
+        episode_over = bool(events.terminated[0])           # rules 4-5, the step reaching T_l included
+        time_up = bool(events.truncated[0])                 # never, as the engine decides at T_l
         live = self.agents
         observations = {a: obs[self._index[a]] for a in live}
         rewards = {a: float(r[0, self._index[a]]) for a in live}

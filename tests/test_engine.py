@@ -408,7 +408,7 @@ def test_timeout_with_at_most_half_arrived_is_a_pursuer_win(n_arrived: int) -> N
         if step < 6:
             assert ev.outcome[0] == ONGOING and not ev.truncated[0] and not ev.terminated[0]
     assert eng.e_arrived[0].sum() == n_arrived
-    assert ev.outcome[0] == PURSUERS_WIN and ev.truncated[0] and not ev.terminated[0]
+    assert ev.outcome[0] == PURSUERS_WIN and ev.terminated[0] and not ev.truncated[0]     # rule 5 decides at T_l
 
 
 def test_equal_halves_captured_and_arrived_is_a_pursuer_win() -> None:

@@ -66,9 +66,10 @@ def run_lockstep(cfg: ScenarioConfig, n_steps: int, seed: int, seen: dict[str, i
         seen["captures"] += int(ev.new_captures.sum())
         seen["arrivals"] += int(ev.new_arrivals.sum())
         seen["collisions"] += int(ev.pursuer_collisions.sum())
-        seen["pursuer_wins"] += int(((ev.outcome == 1) & (ev.terminated | ev.truncated)).sum())
+        seen["pursuer_wins"] += int(((ev.outcome == 1) & ev.terminated).sum())
         seen["evader_wins"] += int(((ev.outcome == -1) & ev.terminated).sum())
-        seen["truncations"] += int(ev.truncated.sum())
+        seen["time_limits"] += int((ev.terminated & (engines["reference"].t >= cfg.max_steps)).sum())
+        assert not ev.truncated.any()                  # rule 5 decides at T_l: a terminal step
         done = np.flatnonzero(engines["reference"].outcome != 0)
         if done.size and step % 3 == 0:        # finished worlds sit idle for a step or two first
             for eng in engines.values():
@@ -77,7 +78,7 @@ def run_lockstep(cfg: ScenarioConfig, n_steps: int, seed: int, seen: dict[str, i
 
 @pytest.mark.parametrize("scenario, n_steps", [("V10", 350), ("V35", 220)])
 def test_fast_paths_follow_the_reference(scenario: str, n_steps: int) -> None:
-    seen = dict.fromkeys(("captures", "arrivals", "collisions", "pursuer_wins", "evader_wins", "truncations"), 0)
+    seen = dict.fromkeys(("captures", "arrivals", "collisions", "pursuer_wins", "evader_wins", "time_limits"), 0)
     # fast evaders: arrivals and evader wins; fast pursuers on a short horizon: captures, time-outs
     run_lockstep(preset(scenario, n_obstacles=8, max_steps=200, evader_vmax_range=(0.9, 1.3)), n_steps, 11, seen)
     run_lockstep(preset(scenario, n_obstacles=8, max_steps=80, pursuer_vmax_range=(1.0, 1.5)), n_steps, 12, seen)

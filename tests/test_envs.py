@@ -100,7 +100,7 @@ def test_vecenv_auto_reset_semantics():
         obs, _, dones, infos = vec.step(np.zeros((3, 10, 2), dtype=np.float32))
     assert dones.all()
     for info in infos:
-        assert info["TimeLimit.truncated"] is True or info["outcome"] != 0
+        assert info["TimeLimit.truncated"] is False and info["outcome"] != 0    # T_l is terminal (rule 5)
         assert info["terminal_observation"].shape == (10, 16)
     assert (vec.engine.t == 0).all()                       # the worlds were reset
     assert vec.env_method("get_interaction_step") == [16, 16, 16]

@@ -10,6 +10,10 @@ decision's static reward (eq. 4, including the global part), r_path the team pat
 over the pursuers and r_capt the captures during the option. ``info["option_steps"]`` says how
 many lower steps the decision ran (fewer than H when the episode ended), for SMDP discounting.
 
+Episode end: the decision whose option reaches the end of the game (rules 4-5) is terminal; a game
+still open at the time limit T_l is decided there by rule 5, so that decision is terminal too
+(``terminated=True``, ``truncated=False``, ``info["outcome"]`` the rule-5 outcome).
+
 H is read from the env at the start of every option; ``set_interaction_step(H)`` changes it and
 is reachable through ``VecEnv.env_method`` (unlike ``set_attr``, which stops at the outermost
 wrapper).

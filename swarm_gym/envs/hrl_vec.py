@@ -7,7 +7,8 @@ the policy acts on all of them in one call and the other worlds are paused
 (:meth:`SwarmEngine.step` with ``worlds=``). H is per world (``env_method("set_interaction_step",
 h, indices=...)``). The lower-step hook receives batched transitions. With B = 1 it follows
 SwarmHRL-v0 step for step: same seed, same actions, equal observations, rewards and infos
-(``tests/test_hrl_vec.py``).
+(``tests/test_hrl_vec.py``). As there, the decision whose option reaches T_l is terminal (rule 5
+decides the game): ``done`` with ``info["TimeLimit.truncated"] = False``.
 """
 
 from __future__ import annotations

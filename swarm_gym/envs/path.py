@@ -5,6 +5,10 @@ All pursuers act at once: observation (I, 16) (eq. 7 per pursuer), action (I, 2)
 ``info["agent_rewards"]``. The allocation comes from a pluggable allocator (default: greedy on
 eq. 43), refreshed every H steps.
 
+Episode end: when rules 4-5 decide the game, at the time limit T_l at the latest. Rule 5 decides
+a game still open at T_l, so that step is terminal too (``terminated=True``, ``truncated=False``;
+the VecEnv's ``info["TimeLimit.truncated"]`` is False): replay buffers do not bootstrap through it.
+
 :class:`SwarmPathVecEnv` is the natively batched SB3 ``VecEnv`` of the same env: one engine call
 steps every world.
 """

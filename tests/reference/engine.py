@@ -3,10 +3,10 @@
 :class:`ReferenceEngine` is :class:`swarm_gym.engine.SwarmEngine` with the original numpy
 ``step`` (and the functions it calls) restored verbatim; reset, seeding and the state arrays are the
 engine's own. The world-v2 rules were added to it in their plainest form: captures completed to a
-maximum matching by the engine's :func:`~swarm_gym.engine.augment_matching` in every world, and
-collisions counted once per contact. ``bench/engine.py`` times it beside the current step ("before" vs "after") and
-``tests/test_engine_speedpath.py`` checks that every current backend follows the same
-trajectories.
+maximum matching by the engine's :func:`~swarm_gym.engine.augment_matching` in every world,
+collisions counted once per contact, and the step that reaches T_l terminal (rule 5 decides it).
+``bench/engine.py`` times it beside the current step ("before" vs "after") and
+``tests/test_engine_speedpath.py`` checks that every current backend follows the same trajectories.
 """
 
 from __future__ import annotations
@@ -150,8 +150,8 @@ class ReferenceEngine(SwarmEngine):
         e_win = n_arr > half
         none_left = ~self.e_active.any(axis=1)
         timeout = self.t >= c.max_steps
-        decided = live & (p_win | e_win | none_left)
-        truncated = live & timeout & ~decided
+        decided = live & (p_win | e_win | none_left | timeout)
+        truncated = np.zeros_like(decided)
         outcome = np.where(e_win, EVADERS_WIN,
                            np.where(p_win | ((none_left | timeout) & (n_arr <= half)), PURSUERS_WIN, ONGOING))
         self.outcome = np.where(live, outcome, self.outcome)
