@@ -19,7 +19,7 @@ Rows:
   the lean inference of :mod:`agents.inference` (what :class:`HierarchicalPolicy` uses for SB3
   models): decision time does not depend on the weights, so this row is measured even when no
   trained model is at hand.
-- ``uq_hrl_untrained_fixed_h``: the same with H fixed at 16 (no ensemble call).
+- ``uq_hrl_untrained_fixed_h``: the same with H fixed at H_FIXED = 16 (no ensemble call).
 - ``uq_hrl_untrained_sb3``: the same networks as ``uq_hrl_untrained`` through SB3's ``predict``
   (``HierarchicalPolicy(lean=False)``, which re-sets training mode, re-checks and converts the
   observation on every call): the share of Ti. that is SB3's wrapper and torch's per-call overhead.
@@ -47,7 +47,7 @@ from agents.evaluation.scripted import SCRIPTED
 from agents.hrl.episode import SwarmPolicy
 from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 from bench._common import environment_lines, markdown_table, set_threads, write_result
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, H_FIXED
 from swarm_gym.scenario import ScenarioConfig, preset
 
 SIZES = ("V10", "V15", "V20", "V25", "V30", "V35")
@@ -110,9 +110,9 @@ def untrained_uq_hrl_sb3(config: ScenarioConfig) -> HierarchicalPolicy:
 
 
 def untrained_uq_hrl_fixed_h(config: ScenarioConfig) -> HierarchicalPolicy:
-    """:func:`untrained_uq_hrl` with H fixed at 16 (no ensemble call per round)."""
+    """:func:`untrained_uq_hrl` with H fixed at H_FIXED (no ensemble call per round)."""
     upper, lower = _untrained_models(ensemble=False)
-    return HierarchicalPolicy(upper, lower, interaction_step=16)
+    return HierarchicalPolicy(upper, lower, interaction_step=H_FIXED)
 
 
 POLICIES: dict[str, PolicyFactory] = {name: (lambda _cfg, f=f: f()) for name, f in SCRIPTED.items()}

@@ -25,6 +25,7 @@ import numpy as np
 from agents.evaluation.stats import Z95, paired_difference
 from agents.hrl.branch import cross_train_from, pretrain_only
 from agents.hrl.itm import make_config
+from swarm_gym.constants import H_FIXED
 from swarm_gym.io import atomic_write_text
 
 
@@ -59,7 +60,7 @@ def wins(run_dir: Path, scenario: str, n_instances: int) -> np.ndarray:
 
 def pretrained_wins(pre: Path, scenario: str, n_instances: int, refresh_on_loss: bool = False,
                     lower_from: Path | None = None) -> np.ndarray:
-    """The seed's pre-trained pair before cross-training (H = 16), cached in ``pre``; re-allocating
+    """The seed's pre-trained pair before cross-training (H = H_FIXED, 16), cached in ``pre``; re-allocating
     on a lost target if ``refresh_on_loss``; the lower layer from ``lower_from``'s pre-training if
     given (``bench.seed_swap``)."""
     from agents.evaluation.evaluate import hierarchical_from_paths
@@ -67,7 +68,7 @@ def pretrained_wins(pre: Path, scenario: str, n_instances: int, refresh_on_loss:
     lower = pre if lower_from is None else lower_from
     tag = ("_h16r" if refresh_on_loss else "") + ("" if lower == pre else f"_lower-{lower.name}")
     return cached_wins(pre / f"wins{tag}_{scenario}_{n_instances}.json", lambda: hierarchical_from_paths(
-        pre / "upper_pretrain" / "model.zip", lower / "lower_pretrain" / "model.zip", 16,
+        pre / "upper_pretrain" / "model.zip", lower / "lower_pretrain" / "model.zip", H_FIXED,
         refresh_on_loss=refresh_on_loss), scenario, n_instances)
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_gym.constants import H_FIXED
 from swarm_gym.io import atomic_write_text
 
 
@@ -61,7 +62,7 @@ def main() -> None:
                               "straight-line pursuit": StraightLinePursuit(), "lead pursuit": LeadPursuit(),
                               "interception (eq. 7)": InterceptPursuit.for_scenario(resolve(args.scenario)),
                               "expert motion (engine)": None}
-    lines = [f"# Layer swap on {args.scenario}, {args.instances} fixed instances, H = 16", "",
+    lines = [f"# Layer swap on {args.scenario}, {args.instances} fixed instances, H = {H_FIXED}", "",
              f"`python -m bench.layer_swap --run RUN --scenario {args.scenario} --instances {args.instances}`", "",
              "| upper | lower | W.R. % | W.R. %, re-allocating on a lost target | collisions |",
              "|---|---|---|---|---|"]
@@ -69,7 +70,7 @@ def main() -> None:
         for ln, lower in lowers.items():
             res = []
             for refresh in (False, True):
-                hp = HierarchicalPolicy(upper, lower if lower is not None else StraightLinePursuit(), 16,
+                hp = HierarchicalPolicy(upper, lower if lower is not None else StraightLinePursuit(), H_FIXED,
                                         refresh_on_loss=refresh)
                 res.append(evaluate(ExpertMotion(hp) if lower is None else hp, args.scenario, args.instances))
             lines.append(f"| {un} | {ln} | {res[0].win_rate:.1f} | {res[1].win_rate:.1f} | "

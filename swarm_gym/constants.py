@@ -17,3 +17,20 @@ UPPER_EVAL_SEED = 1_000_000
 #: base seed of the held-out games on which the upper pre-training may choose its network
 #: (``agents.hrl.selection``), apart from the evaluation's and the tuning's
 SELECT_SEED = 30_000
+
+# The interaction step H between two allocations (paper eq. 21, H = floor(-omega_3 V-hat + H_base)
+# clipped to [H_min, H_max]). One definition each; agents.upper.truncation, agents.hrl.config,
+# the option discount of agents.upper.buffers and every fixed-H fallback read them from here.
+#: eq. 21's H_base, the H of a pair with no uncertainty: the value of the trained runs
+#: (``ITMConfig.truncation``), also the option length that the upper layer's semi-MDP discount
+#: counts as one decision (``OptionDictReplayBuffer.h_ref``)
+H_BASE: float = 19.0
+#: eq. 21's H_min, the floor of the adaptive H (the shortest of the paper's fixed-H ablation, Fig. 7)
+H_MIN: int = 13
+#: eq. 21's H_max, the ceiling of the adaptive H (the longest of the paper's fixed-H ablation)
+H_MAX: int = 19
+#: the fixed H where nothing sets it: the scenario's ``interaction_step`` (SwarmPath-v0's allocator
+#: refresh, so the lower layer's pre-training; SwarmHRL-v0's H until the ensemble first sets one),
+#: a HierarchicalPolicy without ``h_fn``, a trained upper layer without an ensemble, and the
+#: held-out games that choose phase 1's network; the middle of the paper's ablation (13, 16, 19)
+H_FIXED: int = 16

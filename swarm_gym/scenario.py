@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from swarm_gym.constants import H_FIXED
+
 PRESET_SIZES = (10, 15, 20, 25, 30, 35)
 
 
@@ -91,7 +93,8 @@ class ScenarioConfig:
         rho_c (ours: eq. 9 pays for chasing, so the lower layer's updates pull an interception
         policy back towards chasing; docs/experiments.md, "A lower reward that pays for
         interception"). False: eq. 9 as the paper.
-    :param interaction_step: default interaction step H between two allocations.
+    :param interaction_step: default interaction step H between two allocations
+        (:data:`~swarm_gym.constants.H_FIXED`).
     """
 
     n_pursuers: int = 10
@@ -126,7 +129,7 @@ class ScenarioConfig:
     w1: float = 0.5
     w2: float = 0.5
     route_reward: bool = False
-    interaction_step: int = 16
+    interaction_step: int = H_FIXED
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:

@@ -45,6 +45,6 @@ SwarmHRL-v0:
   ensemble_gradient_steps: 1
   ensemble_batch_size: 120
   ensemble_kwargs: {n_members: 5, hidden_sizes: [128, 128], learning_rate: !!float 1e-3}
-  truncation_kwargs: {omega3: 1.0, h_base: 16.0, h_min: 13, h_max: 19, omega4: 1.0, n_base: 4.0, n_max: 4,
+  truncation_kwargs: {omega3: 1.0, h_base: 19.0, h_min: 13, h_max: 19, omega4: 1.0, n_base: 4.0, n_max: 4,
                       omega5: 1.0, w_base: 1.0, w_min: 0.1}
   policy_kwargs: {net_arch: [64, 64], pooling: meanmax}

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
+from agents.upper.truncation import TruncationConfig
+from swarm_gym.constants import H_BASE, H_MAX, H_MIN
 from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int, check_number
 
@@ -140,7 +142,8 @@ class ITMConfig:
         **copy.deepcopy({k: PRETRAIN_DEFAULTS[k] for k in SHARED_UPPER_HYPERPARAMETERS}),
         buffer_size=50_000, learning_starts=120, gradient_steps=1, exploration_initial_eps=0.2,
         imve_starts=20, ensemble_gradient_steps=0, anchor_coef=5.0))
-    truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=19.0, omega3=4.0, h_min=13, h_max=19))
+    truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=H_BASE, omega3=4.0, h_min=H_MIN,
+                                                                    h_max=H_MAX))
     ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
 
     def __post_init__(self) -> None:
@@ -161,6 +164,12 @@ class ITMConfig:
             raise ValueError("ITMConfig.lower_cross_actor must be true when pretrain_lower is false: a lower layer "
                              "that was never pre-trained has no actors to keep (the ITM/LL ablation sets both)")
         resolve(self.scenario, **self.overrides)
+
+    def truncation_rule(self) -> TruncationConfig:
+        """The constants of eqs. 21, 23 and 28 this run's upper layer uses: ``truncation`` over
+        :class:`~agents.upper.truncation.TruncationConfig`'s defaults (H_base = ``.h_base`` also
+        sets the option discount's ``h_ref``, H_min = ``.h_min`` the bound on decisions per episode)."""
+        return TruncationConfig(**self.truncation)
 
     def to_json(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self), default=list))

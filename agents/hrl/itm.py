@@ -59,6 +59,7 @@ from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buff
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
+from swarm_gym.constants import H_FIXED
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.scenario import resolve
@@ -235,7 +236,7 @@ class ITMRun:
         cfg = self.config
         sc = resolve(cfg.scenario, **cfg.overrides)
         return cross_buffer_sizes(cfg.e_c, cfg.n_worlds, sc.max_steps, sc.n_pursuers,
-                                  int(cfg.truncation.get("h_min", 1)), upper_cap=upper_cap)
+                                  cfg.truncation_rule().h_min, upper_cap=upper_cap)
 
     def _build_lower(self, cross: Path, resume: bool) -> None:
         cfg = self.config
@@ -281,7 +282,7 @@ class ITMRun:
 
             kwargs["replay_buffer_class"] = OptionDictReplayBuffer
             kwargs["replay_buffer_kwargs"] = dict(gamma=float(kwargs.get("gamma", 0.95)),
-                                                  h_ref=float(cfg.truncation.get("h_base", 16.0)))
+                                                  h_ref=float(cfg.truncation_rule().h_base))
         if resume and (cross / "upper.zip").exists():
             self.upper = load_layer(cross / "upper.zip", "upper", env=self.env,
                                     **{k: kwargs[k] for k in ("train_freq",) if k in kwargs})
@@ -317,7 +318,7 @@ class ITMRun:
         target = self.cross_target
         self.cross_cb = cross_cb = CrossTrainingCallback(self, target)
         sc = resolve(cfg.scenario, **cfg.overrides)
-        per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, int(cfg.truncation.get("h_min", 1)))
+        per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, cfg.truncation_rule().h_min)
         saved = self.state.get("resume_sha256") if resume else None
         if saved:                             # an early stop's checkpoint: continue exactly (agents/hrl/resume.py)
             arrays, rest = resume_state.read(cross, saved)
@@ -385,7 +386,7 @@ class ITMRun:
         plots.write_csv(self.out / "h_history.csv", ["upper_timestep", "H", "V_hat"], cb.h_history)
         plots.write_csv(self.out / "cross_curve.csv", ["episode", "upper_timestep", "return", "win", "captures",
                                                        "arrivals"], self.curve)
-        plots.save_h_over_time(self.out / "h_over_time.png", cb.h_history, self.config.fixed_h or 16,
+        plots.save_h_over_time(self.out / "h_over_time.png", cb.h_history, self.config.fixed_h or H_FIXED,
                                self.config.scenario)
         plots.save_cross_curve(self.out / "cross_curve.png", self.curve, self.config.scenario)
 

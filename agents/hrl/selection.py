@@ -6,8 +6,9 @@ for winning: at V15 the three seeds' final eq. 4 returns rank their win rates in
 network under training every ``every`` rounds on held-out games (base seed
 :data:`~swarm_gym.constants.SELECT_SEED`, disjoint from the evaluation's and the tuning's), with
 the lower layer's interception teacher below it (the pre-trained lower layer does not exist yet:
-the two pre-trainings run at once), H = 16 and re-allocation on a lost target, and keeps the
-network that won most. Measured: docs/experiments.md ("Choosing phase 1's network by its wins").
+the two pre-trainings run at once), the fixed H of :data:`~swarm_gym.constants.H_FIXED` (16) and
+re-allocation on a lost target, and keeps the network that won most. Measured:
+docs/experiments.md ("Choosing phase 1's network by its wins").
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from swarm_gym.constants import SELECT_SEED
+from swarm_gym.constants import H_FIXED, SELECT_SEED
 from swarm_gym.scenario import ScenarioConfig
 from swarm_gym.validation import check_int
 
@@ -32,7 +33,7 @@ def held_out_win_rate(model: Any, config: ScenarioConfig, n_instances: int, seed
     from agents.lower.teachers import InterceptPursuit
     from swarm_gym.engine import SwarmEngine
 
-    policy = HierarchicalPolicy(model, InterceptPursuit.for_scenario(config), 16, refresh_on_loss=True)
+    policy = HierarchicalPolicy(model, InterceptPursuit.for_scenario(config), H_FIXED, refresh_on_loss=True)
     engine = SwarmEngine(config, n_worlds=n_instances)
     engine.seed([seed + k for k in range(n_instances)])
     return float(100.0 * np.mean(run_episode(policy, engine).outcome == 1))

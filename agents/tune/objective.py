@@ -19,7 +19,7 @@ from agents.hrl.config_file import config_from_settings
 from agents.hrl.itm import ITMRun
 from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
 from agents.tune.space import KNOBS, Knob, settings_from_params, suggest_params
-from swarm_gym.constants import TUNE_SEED
+from swarm_gym.constants import H_FIXED, TUNE_SEED
 from swarm_gym.scenario import resolve
 
 #: what the library's own errors say of a non-finite number (e.g. "non-finite loss inf in IMVEDQN.train",
@@ -52,7 +52,7 @@ def check_finite(run: ITMRun) -> None:
 def policy_of(run: ITMRun) -> HierarchicalPolicy:
     """The run's two layers in memory as UQ-HRL (H from the ensemble unless H is fixed)."""
     if run.config.fixed_h or getattr(run.upper, "upper_model", None) is None:
-        return HierarchicalPolicy(run.upper, run.lower, interaction_step=int(run.config.fixed_h or 16))
+        return HierarchicalPolicy(run.upper, run.lower, interaction_step=int(run.config.fixed_h or H_FIXED))
     return HierarchicalPolicy(run.upper, run.lower, h_fn=ensemble_h_fn(run.upper))
 
 

@@ -18,18 +18,21 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from swarm_gym.constants import H_BASE
+
 
 class OptionDictReplayBuffer(DictReplayBuffer):
     """DictReplayBuffer that also returns per-transition ``discounts`` = gamma^(k / h_ref).
 
     :param gamma: discount of one option of ``h_ref`` lower steps.
-    :param h_ref: option length that is discounted by exactly gamma.
+    :param h_ref: option length that is discounted by exactly gamma (default eq. 21's H_base,
+        :data:`~swarm_gym.constants.H_BASE`, as an ITM run sets it).
     Other parameters as :class:`~stable_baselines3.common.buffers.DictReplayBuffer`.
     """
 
     def __init__(self, buffer_size: int, observation_space: spaces.Dict, action_space: spaces.Space,
                  device: Any = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True, gamma: float = 0.95, h_ref: float = 16.0) -> None:
+                 handle_timeout_termination: bool = True, gamma: float = 0.95, h_ref: float = H_BASE) -> None:
         super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
                          optimize_memory_usage=optimize_memory_usage,
                          handle_timeout_termination=handle_timeout_termination)

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch as th
 
+from swarm_gym.constants import H_BASE, H_MAX, H_MIN
+
 Array = np.ndarray | th.Tensor
 
 
@@ -40,11 +42,12 @@ def _check_bounds(name_lo: str, lo: float, name_hi: str, hi: float) -> None:
         raise ValueError(f"{name_lo}={lo} must not exceed {name_hi}={hi}")
 
 
-def interaction_step(v_hat: Array, omega3: float = 1.0, h_base: float = 16.0, h_min: int = 13,
-                     h_max: int = 19) -> Array:
+def interaction_step(v_hat: Array, omega3: float = 1.0, h_base: float = H_BASE, h_min: int = H_MIN,
+                     h_max: int = H_MAX) -> Array:
     """Eq. 21: the interaction step H(s, a) = floor(-omega_3 V-hat(s, a) + H_base) in [H_min, H_max].
 
-    Defaults: H in [13, 19] around 16, the fixed values of the paper's ablation (Fig. 7).
+    Defaults: H_base, H_min and H_max of :mod:`swarm_gym.constants` (19 in [13, 19], the trained
+    runs' values; the bounds are the paper's fixed-H ablation, Fig. 7).
 
     :param v_hat: (n,) uncertainty per sample (V-hat >= 0; inf gives H_min).
     :return: (n,) int H.
@@ -88,9 +91,9 @@ class TruncationConfig:
     """The constants of eqs. 21, 23 and 28 in one place (what IMVEDQN and the callback share)."""
 
     omega3: float = 1.0
-    h_base: float = 16.0
-    h_min: int = 13
-    h_max: int = 19
+    h_base: float = H_BASE
+    h_min: int = H_MIN
+    h_max: int = H_MAX
     omega4: float = 1.0
     n_base: float = 4.0
     n_max: int = 4
