@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from agents.evaluation.evaluate import ComparisonTable, build_policies, compare
+from agents.evaluation.evaluate import ComparisonTable, compare
 from agents.evaluation.scripted import DEFAULT_SCRIPTED, SCRIPTED
-from swarm_gym.constants import EVAL_SEED
+from agents.evaluation.trained import build_policies, describe_play
+from agents.hrl.policy import HierarchicalPolicy
+from swarm_gym.constants import EVAL_SEED, H_FIXED
 
 
 def split_names(text: str) -> list[str]:
@@ -25,11 +27,16 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
     p.add_argument("--policies", default=",".join(DEFAULT_SCRIPTED),
                    help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
-    p.add_argument("--upper", default=None, help="upper-layer model (.zip)")
-    p.add_argument("--lower", default=None, help="lower-layer model (.zip)")
+    p.add_argument("--upper", default=None,
+                   help="upper-layer model: an SB3 .zip (a run's upper.zip plays as its run's config.json says) "
+                        "or a bundle folder (swarm-hrl export)")
+    p.add_argument("--lower", default=None, help="lower-layer model: an SB3 .zip or a bundle folder")
     p.add_argument("--interaction-step", type=int, default=None,
-                   help="fixed H for uq_hrl (default: H from the upper model's ensemble, as cross-training set "
-                        "it, or 16 for a model without one)")
+                   help="fixed H for uq_hrl (default: as the run played it: its fixed H, else H from the upper "
+                        f"model's ensemble by eq. 21, else {H_FIXED})")
+    p.add_argument("--refresh-on-loss", action=argparse.BooleanOptionalAction, default=None,
+                   help="uq_hrl re-allocates when an allocated evader leaves play (default: as the run was "
+                        "cross-trained, its end_on_loss; off for a model without a run)")
     p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
     p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
     p.set_defaults(func=run_cli)
@@ -40,9 +47,13 @@ def run_cli(args: argparse.Namespace) -> ComparisonTable:
     import torch as th
 
     th.set_num_threads(1)
-    policies = build_policies(split_names(args.policies), args.upper, args.lower, args.interaction_step)
+    policies = build_policies(split_names(args.policies), args.upper, args.lower, args.interaction_step,
+                              args.refresh_on_loss)
     table = compare(policies, args.scenario, args.n_instances, args.seed, batched=not args.per_episode,
                     out=args.out)
     print(f"torch threads: {th.get_num_threads()}")
+    for name, policy in policies.items():
+        if isinstance(policy, HierarchicalPolicy):
+            print(f"{name}: {describe_play(policy)}")
     print(table.markdown())
     return table

@@ -139,15 +139,11 @@ def run_demo_episode(out: Path, policy: Any = None, label: str = "greedy allocat
 
 def uq_hrl_policy(itm_dir: Path) -> Any:
     """The trained UQ-HRL of an ITM folder (or of a bundle folder, ``swarm-hrl export``): both
-    layers, H from the ensemble when it has one (:func:`agents.reproduce.tasks.trained_hrl`)."""
-    if (itm_dir / "manifest.json").is_file():
-        from agents.hrl.commander import bundle_policy
-        from agents.inference.bundle import read_bundle
+    layers, played as the run played them (:func:`agents.evaluation.trained.trained_policy`: H from
+    the ensemble when it has one, re-allocation on a lost target if it was cross-trained so)."""
+    from agents.evaluation.trained import trained_policy
 
-        return bundle_policy(read_bundle(itm_dir))
-    from agents.reproduce.tasks import trained_hrl
-
-    return trained_hrl(itm_dir)
+    return trained_policy(itm_dir)
 
 
 def uq_hrl_name(itm_dir: Path) -> str:

@@ -1,5 +1,6 @@
 """``swarm-hrl render [RUN_DIR] --scenario V10 --seed S --out episode.mp4``: one episode of a trained
-run (or of greedy pursuit without RUN_DIR) as an MP4 or a GIF, with its Fig. 6-style PNG beside it."""
+run or of its bundle (``swarm-hrl export``), played as the run played it, or of greedy pursuit
+without RUN_DIR, as an MP4 or a GIF, with its Fig. 6-style PNG beside it."""
 
 from __future__ import annotations
 
@@ -24,8 +25,9 @@ def _cli(args: argparse.Namespace) -> int:
     if args.run_dir is not None:
         run = Path(args.run_dir)
         missing = [f for f in RUN_FILES if not (run / f).is_file()]
-        if missing:
-            raise ValueError(f"RUN_DIR {str(run)!r} is not a run folder of swarm-hrl train (no {', '.join(missing)})")
+        if missing and not (run / "manifest.json").is_file():              # a bundle holds both layers too
+            raise ValueError(f"RUN_DIR {str(run)!r} is not a run folder of swarm-hrl train (no "
+                             f"{', '.join(missing)}) or a bundle of swarm-hrl export")
         policy, label = uq_hrl_policy(run), "UQ-HRL"
     else:
         policy, label = None, "greedy pursuit"
@@ -44,7 +46,8 @@ def _cli(args: argparse.Namespace) -> int:
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("render", help="one episode as MP4 or GIF (and a Fig. 6-style PNG)")
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
-                   help="folder of a finished swarm-hrl train run (default: greedy pursuit, no model)")
+                   help="folder of a finished swarm-hrl train run, or its bundle (swarm-hrl export); default: "
+                        "greedy pursuit, no model")
     p.add_argument("--scenario", default=DEMO_SCENARIO, help=f"scenario (default {DEMO_SCENARIO})")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help=f"instance seed (default {DEMO_SEED})")
     p.add_argument("--out", default="episode.mp4", help="episode.mp4 or episode.gif (default episode.mp4)")

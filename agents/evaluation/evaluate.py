@@ -38,24 +38,29 @@ import csv
 import io
 import os
 import time
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.stats import Z95, mean_sem, wilson_interval
 from agents.evaluation.table import markdown_table
+
+# the trained models' loading lives in agents.evaluation.trained; its names stay importable from here
+from agents.evaluation.trained import (  # noqa: F401
+    PlaySettings,
+    build_policies,
+    describe_play,
+    hierarchical_from_paths,
+    load_model,
+    play_settings,
+    trained_policy,
+)
 from agents.hrl.episode import SwarmPolicy, run_episode
-from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text
-from swarm_gym.policies import (
-    greedy_allocation,
-)
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
@@ -251,64 +256,3 @@ def compare(policies: dict[str, SwarmPolicy], scenario: str | ScenarioConfig = "
     if out is not None:
         table.write(out)
     return table
-
-
-# --------------------------------------------------------------------------------------------
-# models and the command line
-def load_model(path: str | os.PathLike[str], kind: str) -> Any:
-    """Load a trained layer: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG) from an SB3 ``.zip``, or
-    that layer's numpy forward from a bundle folder (``swarm-hrl export``).
-
-    Neither runs code from the file: the zip goes through :func:`agents.hrl.model_files.load_layer`
-    (every pickled entry rebuilt from its readable fields, or refused), the bundle through
-    :func:`agents.inference.bundle.read_bundle` (JSON and safetensors, sha256-checked).
-    """
-    if kind not in ("upper", "lower"):
-        raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
-    if not Path(path).exists():
-        raise ValueError(f"{kind} model file {str(path)!r} does not exist")
-    if Path(path).is_dir():
-        from agents.inference.bundle import read_bundle
-
-        return read_bundle(path).forward(kind)
-    from agents.hrl.model_files import load_layer
-
-    return load_layer(path, kind)
-
-
-def hierarchical_from_paths(upper: str | os.PathLike[str] | None, lower: str | os.PathLike[str] | None,
-                            interaction_step: int | None = None, refresh_on_loss: bool = False
-                            ) -> HierarchicalPolicy:
-    """UQ-HRL from saved models; a missing layer falls back to its scripted stand-in (greedy
-    allocation on eq. 43 above, straight-line pursuit below).
-
-    :param interaction_step: a fixed H; None (default): H from the upper model's ensemble (eq. 21)
-        when it has one, as it was cross-trained, else 16.
-    :param refresh_on_loss: also re-allocate when an allocated evader leaves play (as a run
-        cross-trained with ``ITMConfig.end_on_loss`` was trained, and as the scripted policies do)."""
-    from agents.hrl.policy import ensemble_h_fn
-    from swarm_gym.policies import StraightLinePursuit
-
-    up = load_model(upper, "upper") if upper else greedy_allocation
-    lo = load_model(lower, "lower") if lower else StraightLinePursuit()
-    if interaction_step is None and getattr(up, "upper_model", None) is not None:
-        return HierarchicalPolicy(up, lo, h_fn=ensemble_h_fn(up), refresh_on_loss=refresh_on_loss)
-    return HierarchicalPolicy(up, lo, interaction_step=16 if interaction_step is None else interaction_step,
-                              refresh_on_loss=refresh_on_loss)
-
-
-def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
-                   interaction_step: int | None = None) -> dict[str, SwarmPolicy]:
-    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
-    added whenever a path is given; a layer without a path falls back to its scripted stand-in)."""
-    out: dict[str, SwarmPolicy] = {}
-    for n in names:
-        if n == "uq_hrl":
-            if not (upper or lower):
-                raise ValueError("policy 'uq_hrl' needs a trained model: give --upper and/or --lower")
-            out[n] = hierarchical_from_paths(upper, lower, interaction_step)
-        else:
-            out[n] = scripted_policy(n)
-    if (upper or lower) and "uq_hrl" not in out:
-        out["uq_hrl"] = hierarchical_from_paths(upper, lower, interaction_step)
-    return out

@@ -5,8 +5,9 @@ returns each pursuer's velocity command and the allocation in force, as the trai
 :class:`~agents.hrl.policy.HierarchicalPolicy` would in the simulator: the positions and velocities
 are written into a one-world :class:`~swarm_gym.engine.SwarmEngine` of the bundle's scenario, whose
 observation builders (eqs. 3, 7) feed the bundle's numpy forwards; H comes from the ensemble's
-V-hat through eq. 21 (or is fixed), and the commander keeps the allocation schedule between calls
-(one call per control step). Nothing here imports SB3 or torch: a robot needs numpy, safetensors
+V-hat through eq. 21 (or is fixed), the allocation is refreshed when a target leaves play if the
+run was cross-trained so, and the commander keeps the allocation schedule between calls (one call
+per control step). Nothing here imports SB3 or torch: a robot needs numpy, safetensors
 and this package.
 """
 
@@ -17,10 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl.policy import HierarchicalPolicy
+from agents.hrl.policy import HFn, HierarchicalPolicy
 from agents.inference.bundle import Bundle, read_bundle
+from swarm_gym.constants import H_FIXED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.scenario import resolve
+from swarm_gym.validation import check_int
 
 
 def truncated_h(v_hat: np.ndarray, omega3: float, h_base: float, h_min: int, h_max: int, **_: Any) -> np.ndarray:
@@ -32,20 +35,52 @@ def truncated_h(v_hat: np.ndarray, omega3: float, h_base: float, h_min: int, h_m
     return np.clip(np.floor(-omega3 * v + h_base), h_min, h_max).astype(np.int64)
 
 
-def bundle_policy(bundle: Bundle) -> HierarchicalPolicy:
-    """The bundle's two layers as a :class:`HierarchicalPolicy` (numpy forwards; H by eq. 21 from the
-    ensemble's V-hat, or fixed), for evaluation on the engine like the trained models."""
+def bundle_settings(bundle: Bundle) -> tuple[int | None, bool]:
+    """How the bundle's run played its layers: (fixed H, or None for H from the ensemble by eq. 21;
+    re-allocate when an allocated evader leaves play).
+
+    Read from the bundle's ``config.json``: ``h_from_ensemble`` and ``interaction_step``, and
+    ``refresh_on_loss`` (the run's ``end_on_loss``; for a bundle written before that key, the
+    ``end_on_loss`` of its ``itm_config``, else off). ValueError naming the key when one is not of
+    its type.
+    """
     cfg = bundle.config
-    h_fn = None
+    where = f"{bundle.path}/config.json"
+    itm = cfg.get("itm_config") or {}
+    refresh = cfg.get("refresh_on_loss", itm.get("end_on_loss", False) if isinstance(itm, dict) else False)
+    if not isinstance(refresh, bool):
+        raise ValueError(f"{where}: refresh_on_loss must be true or false, got {refresh!r}")
+    if not isinstance(cfg.get("h_from_ensemble", False), bool):
+        raise ValueError(f"{where}: h_from_ensemble must be true or false, got {cfg['h_from_ensemble']!r}")
     if cfg.get("h_from_ensemble"):
-        vhat, trunc = bundle.forward("ensemble"), dict(cfg["truncation"])
+        return None, refresh
+    return check_int(f"{where}: interaction_step", cfg.get("interaction_step", H_FIXED)), refresh
 
-        def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
-            return truncated_h(vhat(obs["candidates"], obs["action_mask"], action), **trunc)
 
+def bundle_h_fn(bundle: Bundle) -> HFn:
+    """H by eq. 21 from the bundle's ensemble: V-hat (eq. 20) of the round's last decision through
+    :func:`truncated_h` with the run's truncation constants (as
+    :func:`~agents.hrl.policy.ensemble_h_fn` does for the SB3 model)."""
+    if "ensemble" not in bundle.forwards:
+        raise ValueError(f"{bundle.path}: h_from_ensemble is set but the bundle has no ensemble network")
+    vhat, trunc = bundle.forward("ensemble"), dict(bundle.config["truncation"])
+
+    def h_fn(obs: dict[str, np.ndarray], action: np.ndarray) -> np.ndarray:
+        return truncated_h(vhat(obs["candidates"], obs["action_mask"], action), **trunc)
+
+    return h_fn
+
+
+def bundle_policy(bundle: Bundle) -> HierarchicalPolicy:
+    """The bundle's two layers as a :class:`HierarchicalPolicy` (numpy forwards), played as the run
+    played them (:func:`bundle_settings`: H by eq. 21 from the ensemble's V-hat, or fixed;
+    re-allocation on a lost target if the run was cross-trained so)."""
+    fixed_h, refresh = bundle_settings(bundle)
     return HierarchicalPolicy(bundle.forward("upper"), bundle.forward("lower"),
-                              interaction_step=int(cfg.get("interaction_step", 16)), h_fn=h_fn,
-                              ability_obs=bool(cfg.get("ability_obs", False)), lean=False)
+                              interaction_step=H_FIXED if fixed_h is None else fixed_h,
+                              h_fn=bundle_h_fn(bundle) if fixed_h is None else None,
+                              ability_obs=bool(bundle.config.get("ability_obs", False)), refresh_on_loss=refresh,
+                              lean=False)
 
 
 class SwarmCommander:
@@ -114,4 +149,4 @@ class SwarmCommander:
         return vel[0], alloc[0]
 
 
-__all__ = ["SwarmCommander", "bundle_policy", "truncated_h"]
+__all__ = ["SwarmCommander", "bundle_h_fn", "bundle_policy", "bundle_settings", "truncated_h"]

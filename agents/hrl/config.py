@@ -52,6 +52,14 @@ class ITMConfig:
         games over the interception teacher and keep the one that won most (ours; 0: the last
         network, as Algorithm 1; :mod:`agents.hrl.selection`, docs/experiments.md).
     :param upper_select_instances: held-out games per measurement.
+    :param features: the upper layer's candidate rows in every phase: ``"paper"`` (eqs. 2-3) or
+        ``"extended"`` (ours: the threat-weighted stimulus, crowding, the previous task, the clock
+        and the score, :mod:`swarm_gym.observe_ext`).
+    :param upper_pretrain: phase 1's objective: ``"eq4"`` (Algorithm 1: double DQN on eq. 4's
+        static reward) or ``"imitation"`` (ours: DAgger of the sequential threshold rule,
+        :mod:`agents.hrl.imitation`; needs the extended rows). Measured: docs/experiments.md.
+    :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
+        iterations, games per iteration and gradient steps per iteration.
     :param lower_warm_start: ``"intercept"`` (default, ours) behaviour-clones route interception
         (:class:`~agents.lower.teachers.InterceptPursuit`, the expert system's motion rules from
         eq. 7) before the lower pre-training and anchors the actors to it (see
@@ -119,6 +127,11 @@ class ITMConfig:
     upper_random_start: int = 150
     upper_select_every: int = 0
     upper_select_instances: int = 100
+    features: str = "paper"
+    upper_pretrain: str = "eq4"
+    imitation_iterations: int = 3
+    imitation_games: int = 64
+    imitation_updates: int = 2000
     lower_warm_start: str | None = "intercept"
     lower_warm_start_steps: int | None = None
     lower_warm_start_updates: int | None = None
@@ -151,6 +164,15 @@ class ITMConfig:
             check_int(f"ITMConfig.{name}", getattr(self, name))
         check_int("ITMConfig.upper_select_every", self.upper_select_every, minimum=0)
         check_int("ITMConfig.upper_select_instances", self.upper_select_instances)
+        for name in ("imitation_iterations", "imitation_games", "imitation_updates"):
+            check_int(f"ITMConfig.{name}", getattr(self, name), minimum=0 if name == "imitation_iterations" else 1)
+        if self.features not in ("paper", "extended"):
+            raise ValueError(f"ITMConfig.features must be 'paper' or 'extended', got {self.features!r}")
+        if self.upper_pretrain not in ("eq4", "imitation"):
+            raise ValueError(f"ITMConfig.upper_pretrain must be 'eq4' or 'imitation', got {self.upper_pretrain!r}")
+        if self.upper_pretrain == "imitation" and self.features != "extended":
+            raise ValueError("ITMConfig.upper_pretrain='imitation' needs features='extended': the threshold rule "
+                             "reads the extended candidate rows")
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)
         for name in ("lower_batch_size", "lower_warm_start_steps", "lower_warm_start_updates"):

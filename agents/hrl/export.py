@@ -4,7 +4,8 @@ The bundle holds both layers' inference networks (the Q-network of the upper lay
 actors of the lower layer), the ensemble's V-hat network when H comes from it (eq. 20-21), and
 the configuration that :class:`~agents.hrl.commander.SwarmCommander` needs to act as the trained
 :class:`~agents.hrl.policy.HierarchicalPolicy` does: the scenario, the fixed H or the truncation
-constants of eq. 21, and whether the actors read the ability features. Each network also goes out
+constants of eq. 21, whether the upper layer re-allocates when a target leaves play (the run's
+``end_on_loss``), and whether the actors read the ability features. Each network also goes out
 as ONNX (``torch.onnx.export``), for runtimes other than this package; onnxruntime reproduces the
 torch module to float32 rounding (``tests/test_bundle.py``).
 """
@@ -24,6 +25,7 @@ import numpy as np
 from agents.hrl.model_files import load_layer
 from agents.inference import ActorForward, EnsembleVHat, QNetForward, lean_lower
 from agents.inference.bundle import read_bundle, write_bundle
+from swarm_gym.constants import H_FIXED
 
 ONNX_OPSET = 17
 
@@ -129,7 +131,8 @@ def export_run(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], onn
     with_ensemble = not fixed_h and getattr(upper, "upper_model", None) is not None
     nets = bundle_networks(upper, lower, with_ensemble)
     config = {"scenario": itm.get("scenario", "V10"), "overrides": itm.get("overrides", {}),
-              "interaction_step": int(fixed_h or 16), "h_from_ensemble": with_ensemble,
+              "interaction_step": int(fixed_h or H_FIXED), "h_from_ensemble": with_ensemble,
+              "refresh_on_loss": bool(itm.get("end_on_loss", False)),
               "truncation": dataclasses.asdict(upper.truncation), "ability_obs": nets["lower"][1]["obs_dim"] == 18,
               "itm_config": itm}
     extra = onnx_networks(upper, lower, with_ensemble) if onnx else {}

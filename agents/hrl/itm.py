@@ -226,8 +226,8 @@ class ITMRun:
         env: VecEnv = VecMonitor(SwarmHRLVecEnv(            # episode returns unscaled
             cfg.n_worlds, cfg.scenario, lower_policy=self.lower_trainer, lower_step_callback=self.lower_trainer,
             path_weight=cfg.round_path_weight, outcome_reward=cfg.outcome_reward, allo_weight=cfg.round_allo_weight,
-            arrival_penalty=cfg.arrival_penalty, end_on_loss=cfg.end_on_loss, seed=self.seed + 2,
-            instance_seeds=pool, **cfg.overrides))
+            arrival_penalty=cfg.arrival_penalty, end_on_loss=cfg.end_on_loss, features=cfg.features,
+            seed=self.seed + 2, instance_seeds=pool, **cfg.overrides))
         if cfg.upper_reward_scale != 1.0:
             env = ScaledReward(env, cfg.upper_reward_scale)
         return env

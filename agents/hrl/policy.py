@@ -43,7 +43,7 @@ from agents.inference import lean_lower, lean_upper
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.hrl import target_lost
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation
-from swarm_gym.observe_ext import ThreatContext, check_features, extended_features
+from swarm_gym.observe_ext import EXTENDED_FEATURE_DIM, ThreatContext, check_features, extended_features
 from swarm_gym.policies import action_to_velocity
 from swarm_gym.validation import check_int
 
@@ -77,6 +77,19 @@ def _check_h(h: Any, n: int, where: str) -> np.ndarray:
     return arr.astype(np.int64)
 
 
+def upper_features(upper: Any) -> str:
+    """The candidate-row set an upper layer reads, from the width of its rows: its observation
+    space's (an SB3 model or policy) or its forward's (a bundle's ``QNetForward``); ``"paper"``
+    for a callable allocator or an object that says nothing."""
+    space = getattr(upper, "observation_space", None)
+    width = None
+    try:
+        width = int(space["candidates"].shape[-1])                # type: ignore[index]
+    except (TypeError, KeyError, AttributeError, IndexError):
+        width = getattr(upper, "n_features", None)
+    return "extended" if width == EXTENDED_FEATURE_DIM else "paper"
+
+
 def _positive_int(name: str, value: Any) -> int:
     return check_int(name, value)
 
@@ -105,12 +118,13 @@ class HierarchicalPolicy:
     :param features: the upper layer's candidate rows: ``"paper"`` (eqs. 2-3,
         :func:`swarm_gym.observe.alloc_features`) or ``"extended"`` (ours, with the threat-weighted
         stimulus, crowding, the previous task, the clock and the score:
-        :mod:`swarm_gym.observe_ext`); the previous tasks are the allocation in force.
+        :mod:`swarm_gym.observe_ext`); the previous tasks are the allocation in force. ``None``
+        (default) reads it from the width of the upper model's rows (paper for a callable).
     """
 
     def __init__(self, upper: Any, lower: Any, interaction_step: int | HFn = 16, h_fn: HFn | None = None,
                  ability_obs: bool | None = None, refresh_on_loss: bool = False, lean: bool = True,
-                 features: str = "paper") -> None:
+                 features: str | None = None) -> None:
         if not (hasattr(upper, "predict") or callable(upper)):
             raise ValueError(f"upper must have predict() or be a callable allocator, got {type(upper).__name__}")
         if not (hasattr(lower, "predict") or callable(lower)):
@@ -130,7 +144,7 @@ class HierarchicalPolicy:
         self.ability_obs = bool(ability_obs)
         self.refresh_on_loss = bool(refresh_on_loss)
         self.lean = bool(lean)
-        self.features = check_features(features)
+        self.features = check_features(upper_features(upper) if features is None else features)
         self._upper_fwd = lean_upper(upper) if self.lean and self.upper_is_model else None
         self._lower_fwd = lean_lower(lower) if self.lean and hasattr(lower, "predict") else None
         self.decision_seconds = 0.0

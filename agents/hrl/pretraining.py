@@ -39,7 +39,8 @@ if TYPE_CHECKING:
 
 def phase_upper(run: ITMRun) -> None:
     """Phase 1: the upper layer on ``SwarmAlloc-v0`` for E_pu episodes (lines 1-5), with the
-    held-out selection of ``upper_select_every`` when it is set."""
+    held-out selection of ``upper_select_every`` when it is set; or, with ``upper_pretrain =
+    "imitation"``, DAgger of the threshold rule (:func:`agents.hrl.imitation.imitate_upper`)."""
     from agents.hrl.selection import WinRateSelection
     from agents.upper.pretrain import pretrain_upper
 
@@ -47,6 +48,13 @@ def phase_upper(run: ITMRun) -> None:
     if not cfg.pretrain_upper:
         return
     scenario = resolve(cfg.scenario, **cfg.overrides)
+    if cfg.upper_pretrain == "imitation":
+        from agents.hrl.imitation import imitate_upper
+
+        imitate_upper(scenario, seed=run.seed, iterations=cfg.imitation_iterations, games=cfg.imitation_games,
+                      updates=cfg.imitation_updates, out_dir=run.out / "upper_pretrain", verbose=run.verbose,
+                      hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})})
+        return
     selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
                  if cfg.upper_select_every else None)
     pretrain_upper(scenario, episodes=cfg.e_pu, n_instances=cfg.n_instances,

@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
-from agents.evaluation.evaluate import evaluate, hierarchical_from_paths
+from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
+from agents.evaluation.trained import trained_policy
 from agents.hrl.branch import cross_train_from, pretrain_only
 from agents.hrl.config import ITMConfig, make_config
 from agents.hrl.itm import train_itm
@@ -116,13 +117,11 @@ def e2e_job(job_dir: str, scenario: str, env_steps: int, seed: int, overrides: d
 
 
 def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
-    """The trained two-layer policy of an ITM folder: H from the ensemble when the run had one and
-    did not fix H, else the fixed H (16 without one); re-allocating when a target leaves play if
-    the run was cross-trained so (``end_on_loss``)."""
-    run_dir = Path(run_dir)
-    config = json.loads((run_dir / "config.json").read_text())
-    return hierarchical_from_paths(run_dir / "upper.zip", run_dir / "lower.zip", config.get("fixed_h"),
-                                   refresh_on_loss=bool(config.get("end_on_loss", False)))
+    """The trained two-layer policy of an ITM folder (or a bundle), played as the run played it
+    (:func:`agents.evaluation.trained.trained_policy`): H from the ensemble when the run had one and
+    did not fix H, else the fixed H (:data:`~swarm_gym.constants.H_FIXED` without one);
+    re-allocating when a target leaves play if the run was cross-trained so (``end_on_loss``)."""
+    return trained_policy(run_dir)
 
 
 def make_policy(spec: dict[str, Any]) -> Any:

@@ -77,6 +77,8 @@ class SwarmHRLEnv(AllocationEnv):
         its arrivals, and an episode's sum no longer grows with its length.
     :param end_on_loss: an option also ends after the step in which an allocated evader left play,
         so the upper layer re-allocates (the evaluation's ``refresh_on_loss``; ours).
+    :param features: the upper layer's candidate rows, ``"paper"`` (eqs. 2-3) or ``"extended"``
+        (ours, :mod:`swarm_gym.observe_ext`; the previous tasks are the last round's allocation).
     :param overrides: ScenarioConfig fields.
     """
 
@@ -86,14 +88,14 @@ class SwarmHRLEnv(AllocationEnv):
                  interaction_step: int | None = None, lower_step_callback: LowerHook | None = None,
                  ability_obs: bool = False, render_mode: str | None = None, path_weight: float = 1.0,
                  outcome_reward: float = 0.0, allo_weight: float = 1.0, arrival_penalty: float = 0.0,
-                 end_on_loss: bool = False, **overrides: Any) -> None:
+                 end_on_loss: bool = False, features: str = "paper", **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
         self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
         self.arrival_penalty = check_number("arrival_penalty", arrival_penalty, minimum=0)
         self.end_on_loss = bool(end_on_loss)
-        self._init_allocation(self.config, render_mode)
+        self._init_allocation(self.config, render_mode, features)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
 
@@ -124,7 +126,7 @@ class SwarmHRLEnv(AllocationEnv):
         self._seed_world(seed)
         self._alloc[:] = -1
         self.core.reset()
-        self.round = AllocationRound(self.engine)
+        self.round = AllocationRound(self.engine, self.features)
         self._done = False
         return self.round.observation(), self._info()
 
@@ -190,6 +192,7 @@ class SwarmHRLEnv(AllocationEnv):
         h = self.core.interaction_step
         self._alloc[0] = self.round.vector()
         self.core.allocation[0] = self._alloc[0]
+        self.round.prev = self._alloc.copy()                   # the next round's previous tasks
         path_sum, captures, arrivals, steps, terminated, truncated = self.run_option(h)
         reward = float(R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path_sum, captures)
                        - self.arrival_penalty * arrivals)

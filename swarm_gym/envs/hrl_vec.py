@@ -25,6 +25,7 @@ from swarm_gym.envs.batched import BatchedVecEnv, check_like
 from swarm_gym.envs.hrl import call_lower_policy, target_lost
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.observe import alloc_features
+from swarm_gym.observe_ext import ThreatContext, check_features, extended_features
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int, check_number
 
@@ -45,6 +46,8 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         ``worlds`` (their indices).
     :param ability_obs, path_weight, outcome_reward, allo_weight, arrival_penalty, end_on_loss: as
         SwarmHRL-v0's.
+    :param features: the upper layer's candidate rows, ``"paper"`` (eqs. 2-3) or ``"extended"``
+        (ours, :mod:`swarm_gym.observe_ext`; the previous tasks are the last round's allocation).
     :param seed: world b is seeded with ``seed + b`` at the first reset (DummyVecEnv's convention).
     :param instance_seeds: a pool of instances that every world reset draws from (see
         :class:`~swarm_gym.envs.batched.BatchedVecEnv`); None: fresh random worlds.
@@ -56,8 +59,9 @@ class SwarmHRLVecEnv(BatchedVecEnv):
                  ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
                  seed: int | None = None, instance_seeds: Sequence[int] | None = None,
                  allo_weight: float = 1.0, arrival_penalty: float = 0.0, end_on_loss: bool = False,
-                 **overrides: Any) -> None:
+                 features: str = "paper", **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
+        self.features = check_features(features)
         self.path_weight = check_number("path_weight", path_weight, minimum=0)
         self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
         self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
@@ -72,7 +76,8 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         # the allocation is set per option; no refresh in between (H is tracked per world here)
         core = LowerCore(self.config, check_int("n_envs", n_envs), allocator=lambda engine: core.allocation,
                          interaction_step=2**62, ability_obs=ability_obs)
-        super().__init__(core, *alloc_spaces(self.config), seed=seed, instance_seeds=instance_seeds)
+        super().__init__(core, *alloc_spaces(self.config, self.features), seed=seed, instance_seeds=instance_seeds)
+        self.prev = np.full((n_envs, self.config.n_pursuers), -1, dtype=np.int64)    # last round's tasks
         h = self.config.interaction_step if interaction_step is None else interaction_step
         self.h = np.full(n_envs, check_int("interaction_step H", h), dtype=np.int64)
         self.rounds = BatchedRounds(self.core.engine)
@@ -105,6 +110,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         arrays, rest = super().get_state()
         arrays.update({f"rounds.{k}": getattr(self.rounds, k).copy() for k in self.ROUND_ARRAYS})
         arrays["h"] = self.h.copy()
+        arrays["prev"] = self.prev.copy()
         return arrays, rest
 
     def set_state(self, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> None:
@@ -114,17 +120,28 @@ class SwarmHRLVecEnv(BatchedVecEnv):
             setattr(self.rounds, k, np.array(arrays[f"rounds.{k}"]))
         check_like("h", arrays["h"], self.h)
         self.h = np.array(arrays["h"])
+        if "prev" in arrays:                    # states written before the extended rows have none
+            check_like("prev", arrays["prev"], self.prev)
+            self.prev = np.array(arrays["prev"])
         self._actions = None
 
     # --- reset and step -----------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
-        feats, mask = alloc_features(self.engine, self.rounds.pursuer, self.rounds.allocation, self.rounds.q)
+        rnd = self.rounds
+        if self.features == "extended":
+            # decisions take no time: every world's engine is at its round's starting state
+            seen = np.where(rnd.allocation.any(axis=2), rnd.vectors(np.arange(self.num_envs)), self.prev)
+            feats, mask = extended_features(self.engine, rnd.pursuer, rnd.allocation, seen, self.prev, rnd.q,
+                                            ctx=ThreatContext(self.engine))
+        else:
+            feats, mask = alloc_features(self.engine, rnd.pursuer, rnd.allocation, rnd.q)
         return {"candidates": feats, "action_mask": mask}
 
     def _reset_worlds(self, worlds: np.ndarray) -> None:
         self._draw_instances(worlds)
         self.core.reset(worlds)
         self.core.allocation[worlds] = -1
+        self.prev[worlds] = -1
         self.rounds.start(worlds)
 
     def reset(self) -> VecEnvObs:
@@ -214,6 +231,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         if last.any():
             opt = np.flatnonzero(last)
             self.core.allocation[opt] = rnd.vectors(opt)
+            self.prev[opt] = self.core.allocation[opt]
             path, captures, arrivals, steps, terminated, truncated = self.run_options(last)
             total = R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path, captures)
             reward = np.where(last, total - self.arrival_penalty * arrivals, reward)

@@ -1,0 +1,180 @@
+"""Trained models for evaluation, played as the run that trained them played them.
+
+``swarm-hrl eval``, the reproduction (:func:`agents.reproduce.tasks.trained_hrl`), the demo and
+``swarm-hrl render`` build a trained UQ-HRL here, through one code path: the layers are loaded
+without running code from the files (SB3 zips through :func:`agents.hrl.model_files.load_layer`,
+bundles through :func:`agents.inference.bundle.read_bundle`), and the settings that decide how
+the run played them are read from the run: H (fixed, or from the ensemble by eq. 21) and whether
+the upper layer re-allocates when an allocated evader leaves play (``ITMConfig.end_on_loss``).
+A trained method is evaluated as it was trained.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agents.evaluation.scripted import scripted_policy
+from agents.hrl.episode import SwarmPolicy
+from agents.hrl.policy import HierarchicalPolicy
+from swarm_gym.constants import H_FIXED
+from swarm_gym.policies import greedy_allocation
+from swarm_gym.validation import check_int
+
+
+def load_model(path: str | os.PathLike[str], kind: str) -> Any:
+    """Load a trained layer: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG) from an SB3 ``.zip``, or
+    that layer's numpy forward from a bundle folder (``swarm-hrl export``).
+
+    Neither runs code from the file: the zip goes through :func:`agents.hrl.model_files.load_layer`
+    (every pickled entry rebuilt from its readable fields, or refused), the bundle through
+    :func:`agents.inference.bundle.read_bundle` (JSON and safetensors, sha256-checked).
+    """
+    if kind not in ("upper", "lower"):
+        raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
+    if not Path(path).exists():
+        raise ValueError(f"{kind} model file {str(path)!r} does not exist")
+    if Path(path).is_dir():
+        from agents.inference.bundle import read_bundle
+
+        return read_bundle(path).forward(kind)
+    from agents.hrl.model_files import load_layer
+
+    return load_layer(path, kind)
+
+
+@dataclass(frozen=True)
+class PlaySettings:
+    """How a trained run played its upper layer, so that an evaluation plays it the same way.
+
+    :ivar fixed_h: the run's fixed H (the fixed-H ablation); None: H from the model's ensemble by
+        eq. 21 when it has one (else :data:`~swarm_gym.constants.H_FIXED`).
+    :ivar refresh_on_loss: re-allocate a world as soon as an allocated evader leaves play (the
+        run's ``ITMConfig.end_on_loss``; its options ended so in cross-training).
+    :ivar source: the file the settings were read from; None: no run beside the model (defaults).
+    """
+
+    fixed_h: int | None = None
+    refresh_on_loss: bool = False
+    source: str | None = None
+
+
+def play_settings(upper: str | os.PathLike[str]) -> PlaySettings:
+    """The :class:`PlaySettings` of the run that trained ``upper``.
+
+    - a bundle folder (``swarm-hrl export``): its ``config.json``
+      (:func:`agents.hrl.commander.bundle_settings`);
+    - the ``upper.zip`` of an ITM run folder: the run's ``config.json`` beside it (``fixed_h``,
+      ``end_on_loss``), as the reproduction and the demo play a run;
+    - any other file (a pre-trained ``model.zip``, a checkpoint): the defaults (H from the
+      ensemble when the model has one, the paper's fixed rounds of H steps).
+
+    ValueError naming the file and the key when the run's config is not readable or a key is not
+    of its type.
+    """
+    path = Path(upper)
+    if path.is_dir():
+        from agents.hrl.commander import bundle_settings
+        from agents.inference.bundle import read_bundle
+
+        fixed_h, refresh = bundle_settings(read_bundle(path))
+        return PlaySettings(fixed_h, refresh, str(path / "config.json"))
+    run_config = path.parent / "config.json"
+    if path.name != "upper.zip" or not run_config.is_file():
+        return PlaySettings()
+    try:
+        cfg = json.loads(run_config.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{run_config}: not a readable run config ({exc})") from None
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{run_config}: a run config must be a JSON object")
+    fixed_h = cfg.get("fixed_h")
+    if fixed_h is not None:
+        fixed_h = check_int(f"{run_config}: fixed_h", fixed_h)
+    refresh = cfg.get("end_on_loss", False)
+    if not isinstance(refresh, bool):
+        raise ValueError(f"{run_config}: end_on_loss must be true or false, got {refresh!r}")
+    return PlaySettings(fixed_h, refresh, str(run_config))
+
+
+def _ensemble_h(upper: str | os.PathLike[str], model: Any) -> Any:
+    """H by eq. 21 from the upper layer's ensemble: a bundle's (numpy) or an IMVEDQN's; None
+    without one."""
+    if Path(upper).is_dir():
+        from agents.hrl.commander import bundle_h_fn
+        from agents.inference.bundle import read_bundle
+
+        return bundle_h_fn(read_bundle(upper))
+    if getattr(model, "upper_model", None) is None:
+        return None
+    from agents.hrl.policy import ensemble_h_fn
+
+    return ensemble_h_fn(model)
+
+
+def hierarchical_from_paths(upper: str | os.PathLike[str] | None, lower: str | os.PathLike[str] | None,
+                            interaction_step: int | None = None, refresh_on_loss: bool | None = None
+                            ) -> HierarchicalPolicy:
+    """UQ-HRL from saved models, played as the run that trained them played them
+    (:func:`play_settings`); a missing layer falls back to its scripted stand-in (greedy allocation
+    on eq. 43 above, straight-line pursuit below).
+
+    :param upper: an SB3 ``.zip`` or a bundle folder. :param lower: likewise.
+    :param interaction_step: a fixed H; None (default): the run's fixed H, else H from the upper
+        layer's ensemble (eq. 21) when it has one, as it was cross-trained, else
+        :data:`~swarm_gym.constants.H_FIXED`.
+    :param refresh_on_loss: also re-allocate when an allocated evader leaves play; None (default):
+        as the run was cross-trained (its ``end_on_loss``), off without a run.
+    """
+    from swarm_gym.policies import StraightLinePursuit
+
+    settings = play_settings(upper) if upper else PlaySettings()
+    up = load_model(upper, "upper") if upper else greedy_allocation
+    lo = load_model(lower, "lower") if lower else StraightLinePursuit()
+    refresh = settings.refresh_on_loss if refresh_on_loss is None else bool(refresh_on_loss)
+    h = settings.fixed_h if interaction_step is None else interaction_step
+    h_fn = _ensemble_h(upper, up) if upper and h is None else None
+    if h_fn is not None:
+        return HierarchicalPolicy(up, lo, h_fn=h_fn, refresh_on_loss=refresh)
+    return HierarchicalPolicy(up, lo, interaction_step=H_FIXED if h is None else h, refresh_on_loss=refresh)
+
+
+def trained_policy(folder: str | os.PathLike[str]) -> HierarchicalPolicy:
+    """Both trained layers of an ITM run folder (``upper.zip``, ``lower.zip``, ``config.json``) or of
+    a bundle folder (``swarm-hrl export``), played as the run played them: one code path for
+    ``swarm-hrl eval``, the reproduction, the demo and ``swarm-hrl render``."""
+    folder = Path(folder)
+    if folder.is_dir() and (folder / "manifest.json").is_file():       # a bundle holds both layers
+        return hierarchical_from_paths(folder, folder)
+    return hierarchical_from_paths(folder / "upper.zip", folder / "lower.zip")
+
+
+def describe_play(policy: HierarchicalPolicy) -> str:
+    """How a :class:`HierarchicalPolicy` plays, in words (what ``swarm-hrl eval`` prints)."""
+    h = "H from the ensemble (eq. 21)" if policy.h_fn is not None else f"fixed H = {policy.interaction_step}"
+    loss = "re-allocating when a target leaves play" if policy.refresh_on_loss else "rounds of H steps"
+    return f"{h}, {loss}"
+
+
+def build_policies(names: Iterable[str], upper: str | None = None, lower: str | None = None,
+                   interaction_step: int | None = None, refresh_on_loss: bool | None = None
+                   ) -> dict[str, SwarmPolicy]:
+    """Policies by name: the scripted ones of :data:`SCRIPTED`, and ``uq_hrl`` (from the model paths,
+    added whenever a path is given; a layer without a path falls back to its scripted stand-in),
+    played as its run played it unless ``interaction_step`` / ``refresh_on_loss`` say otherwise
+    (:func:`hierarchical_from_paths`)."""
+    out: dict[str, SwarmPolicy] = {}
+    for n in names:
+        if n == "uq_hrl":
+            if not (upper or lower):
+                raise ValueError("policy 'uq_hrl' needs a trained model: give --upper and/or --lower")
+            out[n] = hierarchical_from_paths(upper, lower, interaction_step, refresh_on_loss)
+        else:
+            out[n] = scripted_policy(n)
+    if (upper or lower) and "uq_hrl" not in out:
+        out["uq_hrl"] = hierarchical_from_paths(upper, lower, interaction_step, refresh_on_loss)
+    return out
