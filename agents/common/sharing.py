@@ -12,7 +12,7 @@ import numpy as np
 #: (pursuer i has level ``i % n_ability_levels``); ``"all"``: one for every pursuer
 SHARE_MODES = ("per_agent", "level", "all")
 #: the actor heads of :class:`agents.lower.policies.MultiAgentActor` (see :mod:`agents.lower.heads`)
-ACTION_HEADS = ("tanh", "polar", "residual")
+ACTION_HEADS = ("tanh", "polar", "residual", "intercept")
 
 
 def n_actor_groups(share_actor: str, n_agents: int, n_ability_levels: int) -> int:

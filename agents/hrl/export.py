@@ -46,23 +46,15 @@ def _onnx_bytes(module: Any, args: tuple[Any, ...], names: list[str], dynamic: d
     return buf.getvalue()
 
 
-def onnx_networks(upper: Any, lower: Any, with_ensemble: bool) -> dict[str, bytes]:
-    """ONNX graphs of the networks: ``upper.onnx`` (candidates, action_mask) -> Q (n, J) with -inf on
-    masked rows; ``lower.onnx`` (obs (n, N, D), groups (N,) int64) -> actions (n, N, 2);
-    ``ensemble.onnx`` (candidates, action_mask, actions (n,) int64) -> V-hat (n,)."""
+def lower_onnx(lower: Any) -> bytes:
+    """The ONNX graph of a MADDPG model's actors, (obs (n, N, D), groups (N,) int64) -> actions
+    (n, N, 2) in [-1, 1] (eq. 8), every action head included: the ``"intercept"`` head's teacher
+    (eq. 7 geometry, float64 inside) is part of the graph, its parameters constants in it."""
     import torch as th
     from torch import nn
 
-    q_net, actor = upper.policy.q_net, lower.policy.actor
     pol = lower.policy
-
-    class QNet(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.q_net = q_net
-
-        def forward(self, candidates: th.Tensor, action_mask: th.Tensor) -> th.Tensor:
-            return self.q_net({"candidates": candidates, "action_mask": action_mask})
+    actor = pol.actor
 
     class Actor(nn.Module):
         def __init__(self) -> None:
@@ -72,15 +64,35 @@ def onnx_networks(upper: Any, lower: Any, with_ensemble: bool) -> dict[str, byte
         def forward(self, obs: th.Tensor, groups: th.Tensor) -> th.Tensor:
             return self.actor(obs, groups)
 
+    n = pol.n_agents
+    groups = th.as_tensor(pol.groups_for(n))
+    return _onnx_bytes(Actor(), (th.zeros(2, n, pol.obs_dim), groups), ["obs", "groups"],
+                       {"obs": {0: "n", 1: "N"}, "groups": {0: "N"}, "output": {0: "n", 1: "N"}})
+
+
+def onnx_networks(upper: Any, lower: Any, with_ensemble: bool) -> dict[str, bytes]:
+    """ONNX graphs of the networks: ``upper.onnx`` (candidates, action_mask) -> Q (n, J) with -inf on
+    masked rows; ``lower.onnx`` (obs (n, N, D), groups (N,) int64) -> actions (n, N, 2);
+    ``ensemble.onnx`` (candidates, action_mask, actions (n,) int64) -> V-hat (n,)."""
+    import torch as th
+    from torch import nn
+
+    q_net = upper.policy.q_net
+
+    class QNet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.q_net = q_net
+
+        def forward(self, candidates: th.Tensor, action_mask: th.Tensor) -> th.Tensor:
+            return self.q_net({"candidates": candidates, "action_mask": action_mask})
+
     n_j, f = 5, q_net.encoder[0].in_features
     cand, mask = th.zeros(2, n_j, f), th.ones(2, n_j)
     out = {"upper.onnx": _onnx_bytes(QNet(), (cand, mask), ["candidates", "action_mask"],
                                      {"candidates": {0: "n", 1: "J"}, "action_mask": {0: "n", 1: "J"},
-                                      "output": {0: "n", 1: "J"}})}
-    n = pol.n_agents
-    groups = th.as_tensor(pol.groups_for(n))
-    out["lower.onnx"] = _onnx_bytes(Actor(), (th.zeros(2, n, pol.obs_dim), groups), ["obs", "groups"],
-                                    {"obs": {0: "n", 1: "N"}, "groups": {0: "N"}, "output": {0: "n", 1: "N"}})
+                                      "output": {0: "n", 1: "J"}}),
+           "lower.onnx": lower_onnx(lower)}
     if with_ensemble:
         model = upper.upper_model
 
@@ -141,4 +153,4 @@ def export_run(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], onn
     return path
 
 
-__all__ = ["export_run", "onnx_networks"]
+__all__ = ["export_run", "lower_onnx", "onnx_networks"]

@@ -19,6 +19,51 @@ from agents.inference.params import (
     param_arrays,
     spec_activation,
 )
+from swarm_gym.observe import POS_SCALE
+from swarm_gym.policies import heading_action, lead_point
+from swarm_gym.rewards import route_intercept, unit
+
+#: the interception teacher's parameters (``agents.lower.teachers.InterceptPursuit.FIELDS``), which
+#: the ``"intercept"`` head's spec carries as plain floats
+TEACHER_FIELDS = ("target_x", "target_y", "half_x", "half_y", "on_route", "chase_range", "avoid_gain",
+                  "zone_obstacle", "zone_neighbour")
+
+
+def _repulsion(rel: np.ndarray, radius: float) -> np.ndarray:
+    d2 = np.sum(rel * rel, axis=-1, keepdims=True)
+    near = (d2 < radius * radius) & (d2 > 1e-12)
+    return np.where(near, -rel / np.maximum(d2, 1e-12), 0.0)
+
+
+def intercept_teacher(obs: np.ndarray, p: Mapping[str, float]) -> np.ndarray:
+    """The interception teacher's action (``agents.lower.teachers.InterceptPursuit``, whose
+    arithmetic this repeats step for step: this package may not import the lower layer) from eq. 7
+    observations (..., N, D >= 12), float64 inside, float32 (..., N, 2) out (eq. 8)."""
+    o = np.asarray(obs, dtype=np.float64)
+    pos = o[..., 0:2] * np.array([p["half_x"], p["half_y"]])
+    rel = o[..., 2:4] * POS_SCALE
+    foot, along, lateral, route_len = route_intercept(pos, pos + rel, np.array([p["target_x"], p["target_y"]]))
+    dist = np.sqrt(np.sum(rel * rel, axis=-1))
+    icpt = (along > 0.0) & (along < route_len) & (dist > p["chase_range"]) & (lateral > p["on_route"])
+    heading = unit(np.where(icpt[..., None], foot - pos, lead_point(rel, o[..., 10:12])))
+    if p["avoid_gain"] > 0.0:
+        rep = _repulsion(o[..., 6:8] * POS_SCALE, 2.0 * p["zone_obstacle"])
+        rep = rep + _repulsion(o[..., 4:6] * POS_SCALE, 2.0 * p["zone_neighbour"])
+        heading = unit(heading + p["avoid_gain"] * rep)
+    return heading_action(heading, np.any(o[..., 2:4] != 0.0, axis=-1))
+
+
+def teacher_spec(value: Any) -> dict[str, float]:
+    """The ``teacher`` entry of an intercept head's spec, checked (ValueError naming the field)."""
+    if not isinstance(value, Mapping) or set(value) != set(TEACHER_FIELDS):
+        raise ValueError(f"spec['teacher'] must map exactly {', '.join(TEACHER_FIELDS)} to numbers, got {value!r}")
+    out: dict[str, float] = {}
+    for name in TEACHER_FIELDS:
+        v = value[name]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(f"spec['teacher'][{name!r}] must be a finite number, got {v!r}")
+        out[name] = float(v)
+    return out
 
 
 class ActorForward:
@@ -30,8 +75,11 @@ class ActorForward:
     :param params: ``layers.<k>.weight`` (G, in, out), ``layers.<k>.bias`` (G, out) (and an
         optional ``groups`` buffer, ignored: the groups follow from the spec), float32.
     :param spec: ``{"kind": "maddpg_actor", "activation": "relu" | "tanh", "action_head":
-        "tanh" | "polar", "share_actor": "per_agent" | "level" | "all", "n_ability_levels": L,
-        "n_agents": I of the training swarm}``.
+        "tanh" | "polar" | "residual" | "intercept", "share_actor": "per_agent" | "level" | "all",
+        "n_ability_levels": L, "n_agents": I of the training swarm}``, with ``"residual_scale":
+        [speed, heading]`` for the residual and intercept heads and ``"teacher": {field: float}``
+        (:data:`TEACHER_FIELDS`) for the intercept head (eq. 8 actions around the interception
+        teacher's, :func:`intercept_teacher`).
     """
 
     KIND = "maddpg_actor"
@@ -43,6 +91,7 @@ class ActorForward:
             raise ValueError(f"spec['action_head'] must be one of {ACTION_HEADS}, got {self.action_head!r}")
         rs = spec.get("residual_scale", (1.0, 0.5))
         self.residual_scale = (float(rs[0]), float(rs[1]))
+        self.teacher = teacher_spec(spec.get("teacher")) if self.action_head == "intercept" else None
         self.share_actor = str(spec.get("share_actor", "level"))
         if self.share_actor not in SHARE_MODES:
             raise ValueError(f"spec['share_actor'] must be one of {SHARE_MODES}, got {self.share_actor!r}")
@@ -76,12 +125,14 @@ class ActorForward:
         if expected is not None and self.n_groups != expected:
             raise ValueError(f"share_actor={self.share_actor!r} needs {expected} weight sets, got {self.n_groups}")
         out = self.layers[-1][0].shape[2]
-        want = {"polar": 3, "residual": 2}.get(self.action_head)
+        want = {"polar": 3, "residual": 2, "intercept": 2}.get(self.action_head)
         if want is not None and out != want:
             raise ValueError(f"action_head={self.action_head!r} needs {want} outputs, got {out}")
         self.obs_dim = int(self.layers[0][0].shape[1])
         if self.action_head == "residual" and self.obs_dim < 4:
             raise ValueError(f"action_head='residual' reads the target columns 2-3 of eq. 7, obs_dim is {self.obs_dim}")
+        if self.action_head == "intercept" and self.obs_dim < 12:
+            raise ValueError(f"action_head='intercept' reads eq. 7's columns 0-11, obs_dim is {self.obs_dim}")
         self.act_dim = 2 if self.action_head == "polar" else int(out)
         self._groups: dict[int, np.ndarray] = {}
         self._row_groups: dict[tuple[int, int], np.ndarray] = {}
@@ -98,17 +149,22 @@ class ActorForward:
         act = activation_name(actor)
         if params is None or act is None:
             raise ValueError("ActorForward needs a CPU MultiAgentActor with a ReLU or Tanh activation")
-        return cls(params, {"kind": cls.KIND, "activation": act, "action_head": actor.action_head,
-                            "residual_scale": list(getattr(actor, "residual_scale", (1.0, 0.5))),
-                            "share_actor": share_actor, "n_ability_levels": n_ability_levels, "n_agents": n_agents})
+        spec = {"kind": cls.KIND, "activation": act, "action_head": actor.action_head,
+                "residual_scale": list(getattr(actor, "residual_scale", (1.0, 0.5))),
+                "share_actor": share_actor, "n_ability_levels": n_ability_levels, "n_agents": n_agents}
+        if actor.action_head == "intercept":
+            spec["teacher"] = dict(actor.teacher)
+        return cls(params, spec)
 
     def spec(self) -> dict[str, Any]:
         """The JSON-able description that, with :attr:`params`, rebuilds this forward."""
         out = {"kind": self.KIND, "activation": self.activation, "action_head": self.action_head,
                "share_actor": self.share_actor, "n_ability_levels": self.n_ability_levels, "obs_dim": self.obs_dim,
                "act_dim": self.act_dim}
-        if self.action_head == "residual":
+        if self.action_head in ("residual", "intercept"):
             out["residual_scale"] = list(self.residual_scale)
+        if self.teacher is not None:
+            out["teacher"] = dict(self.teacher)
         if self.n_agents is not None:
             out["n_agents"] = self.n_agents
         return out
@@ -182,6 +238,8 @@ class ActorForward:
             out = np.stack([np.tanh(h[..., 0]), np.arctan2(h[..., 2], h[..., 1]) / np.float32(math.pi)], axis=-1)
         elif self.action_head == "residual":
             out = self._residual(x, np.tanh(h))
+        elif self.action_head == "intercept":
+            out = self._intercept(x, np.tanh(h))
         else:
             out = np.tanh(h)
         out = out.astype(np.float32, copy=False)
@@ -198,6 +256,20 @@ class ActorForward:
         a1 = np.remainder(psi + np.float32(heading) * c[..., 1] + np.float32(1.0), np.float32(2.0)) - np.float32(1.0)
         out = np.stack([a0, a1], axis=-1)
         out[~has] = (-1.0, 0.0)
+        return out
+
+    def _intercept(self, obs: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The ``"intercept"`` head: the interception teacher's action plus the bounded correction
+        ``c`` (as :func:`agents.lower.heads.intercept_action`, float32)."""
+        assert self.teacher is not None
+        base = intercept_teacher(obs, self.teacher)
+        speed, heading = self._rs32
+        a0 = np.clip(base[..., 0] - speed * c[..., 0], np.float32(-1.0), np.float32(1.0))
+        a1 = base[..., 1] + heading * c[..., 1]
+        wrap = np.abs(a1) > 1.0
+        a1[wrap] = np.remainder(a1[wrap] + np.float32(1.0), np.float32(2.0)) - np.float32(1.0)
+        out = np.stack([a0, a1], axis=-1)
+        out[~(obs[..., 2:4] != 0.0).any(axis=-1)] = (-1.0, 0.0)
         return out
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,

@@ -80,8 +80,8 @@ class MADDPG(OffPolicyAlgorithm):
         gamma 0.99; a scale like 0.05 brings Q to the order of 10, which the critics fit with
         Adam at lr 1e-3. The greedy actions (eq. 15) do not depend on a positive scale.
     :param correction_penalty: weight of ``mean(c^2)`` added to the actor loss for the
-        ``"residual"`` action head (c the bounded correction to straight-line pursuit; ours): a
-        correction must earn its keep in Q. 0: none.
+        ``"residual"`` and ``"intercept"`` action heads (c the bounded correction to straight-line
+        pursuit or to the interception teacher; ours): a correction must earn its keep in Q. 0: none.
     :param retain_memory: keep freed memory in the process (glibc's malloc thresholds, see
         :func:`agents.common.memory.retain_freed_memory`; process-wide, once: at construction,
         or for a loaded model at its first :meth:`train` call, never in ``load()``): each update allocates
@@ -324,7 +324,7 @@ class MADDPG(OffPolicyAlgorithm):
             dev = ((feat(own, data.observations) - feat(anchor, data.observations)) ** 2).sum(-1)
             scale = self.anchor_weight / q_own.detach().abs().mean().clamp(min=1e-6)
             actor_loss = masked_agent_mean(-scale * q_own + dev, mask)
-        if self.correction_penalty > 0 and self.actor.action_head == "residual":
+        if self.correction_penalty > 0 and self.actor.action_head in ("residual", "intercept"):
             penalty = (th.tanh(raw) ** 2).sum(-1)
             actor_loss = actor_loss + self.correction_penalty * masked_agent_mean(penalty, mask)
         return actor_loss

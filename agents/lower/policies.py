@@ -37,12 +37,14 @@ from torch import nn
 from agents.common.sharing import ACTION_HEADS, SHARE_MODES, actor_groups, n_actor_groups
 from agents.lower.heads import (
     CRITIC_FEATURES,
+    intercept_action,
     polar_action,
     polar_features,
     relative_polar_features,
     residual_action,
 )
 from agents.lower.nn import TRAIN_DTYPES, ScalarHead, StackedLinear, activate, resolve_train_dtype
+from agents.lower.teachers import InterceptPursuit
 from swarm_gym.validation import check_int
 
 
@@ -56,21 +58,25 @@ class MultiAgentActor(nn.Module):
     :param groups: (I,) group of each agent of the training swarm.
     :param activation_fn: hidden activation.
     :param action_head: ``"tanh"`` (every column squashed by tanh), ``"polar"`` (see
-        :func:`polar_action`; act_dim must be 2) or ``"residual"`` (see :func:`residual_action`;
-        act_dim must be 2, the last layer starts at zero so the initial actor is straight-line pursuit).
-    :param residual_scale: (speed_scale, heading_scale) of the residual head.
+        :func:`polar_action`; act_dim must be 2), ``"residual"`` (see :func:`residual_action`;
+        act_dim must be 2, the last layer starts at zero so the initial actor is straight-line pursuit)
+        or ``"intercept"`` (see :func:`intercept_action`: the same around the interception teacher,
+        which is then the initial actor).
+    :param residual_scale: (speed_scale, heading_scale) of the residual and intercept heads.
+    :param teacher: the interception teacher's parameters (plain floats) of the intercept head.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, net_arch: list[int], n_groups: int, groups: np.ndarray,
                  activation_fn: type[nn.Module] = nn.ReLU, action_head: str = "tanh",
-                 residual_scale: tuple[float, float] = (1.0, 0.5)) -> None:
+                 residual_scale: tuple[float, float] = (1.0, 0.5), teacher: dict[str, float] | None = None) -> None:
         super().__init__()
         self.action_head = action_head
         self.residual_scale = (float(residual_scale[0]), float(residual_scale[1]))
+        self.teacher = None if teacher is None else {k: float(v) for k, v in teacher.items()}
         sizes = [obs_dim, *net_arch, act_dim + (1 if action_head == "polar" else 0)]
         self.layers = nn.ModuleList(StackedLinear(n_groups, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
-        if action_head == "residual":
-            with th.no_grad():  # zero correction: the initial actor is straight-line pursuit
+        if action_head in ("residual", "intercept"):
+            with th.no_grad():  # zero correction: the initial actor is straight-line pursuit or the teacher
                 self.layers[-1].weight.zero_()
                 self.layers[-1].bias.zero_()
         self.activation = activation_fn()
@@ -99,6 +105,9 @@ class MultiAgentActor(nn.Module):
             return polar_action(x)
         if self.action_head == "residual":
             return residual_action(obs, th.tanh(x), *self.residual_scale)
+        if self.action_head == "intercept":
+            assert self.teacher is not None
+            return intercept_action(obs, th.tanh(x), self.teacher, *self.residual_scale)
         return th.tanh(x)
 
     def forward(self, obs: th.Tensor, groups: th.Tensor | None = None, dtype: th.dtype | None = None) -> th.Tensor:
@@ -216,13 +225,19 @@ class MADDPGPolicy(BasePolicy):
     :param action_head: ``"tanh"``, ``"polar"`` (for eq. 8's (|v|, psi) actions: the actor outputs
         a direction vector and the critics see (a0, cos psi, sin psi); see :func:`polar_action`) or
         ``"residual"`` (ours: straight-line pursuit plus a bounded learned correction that starts at
-        zero, see :func:`residual_action`; critics as for ``"polar"``).
-    :param residual_scale: (speed_scale, heading_scale) of the residual head: a positive speed
-        correction lowers a0 by up to ``speed_scale`` (1: down to half speed, 2: to a stop; a
-        negative one stays at full speed) and the heading turns by up to ``heading_scale * pi``.
+        zero, see :func:`residual_action`; critics as for ``"polar"``) or ``"intercept"`` (ours: the
+        route-interception teacher's action plus the same bounded correction, starting at zero, so
+        that the actor starts as the teacher; see :func:`intercept_action`; needs obs_dim >= 12).
+    :param residual_scale: (speed_scale, heading_scale) of the residual and intercept heads: a
+        positive speed correction lowers a0 by up to ``speed_scale`` (1: down to half speed, 2: to
+        a stop; a negative one stays at full speed) and the heading turns by up to
+        ``heading_scale * pi``.
+    :param teacher: the intercept head's :class:`~agents.lower.teachers.InterceptPursuit`
+        parameters, a dict of plain floats (:meth:`InterceptPursuit.params`, e.g. of
+        ``InterceptPursuit.for_scenario(config)``); None: the teacher's defaults. Only for that head.
     :param critic_features: the critics' action features, ``"raw"``, ``"polar"`` or ``"relative"``
         (headings relative to the bearing of the allocated target, :func:`relative_polar_features`);
-        None (default): ``"polar"`` for the polar and residual heads, ``"raw"`` otherwise.
+        None (default): ``"raw"`` for the tanh head, ``"polar"`` otherwise.
     :param train_dtype: matmul dtype of MADDPG's update (critics, and the actors inside the update),
         ``"auto"`` (default), ``"float32"`` or ``"bfloat16"`` (see :func:`resolve_train_dtype`);
         acting is always float32.
@@ -246,6 +261,7 @@ class MADDPGPolicy(BasePolicy):
         n_ability_levels: int = 5,
         action_head: str = "tanh",
         residual_scale: tuple[float, float] = (1.0, 0.5),
+        teacher: dict[str, float] | None = None,
         train_dtype: str = "auto",
         critic_features: str | None = None,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -263,11 +279,17 @@ class MADDPGPolicy(BasePolicy):
         check_int("n_ability_levels", n_ability_levels)
         if action_head not in ACTION_HEADS:
             raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
-        if action_head in ("polar", "residual") and action_space.shape[1] != 2:
+        if action_head in ("polar", "residual", "intercept") and action_space.shape[1] != 2:
             raise ValueError(f"action_head={action_head!r} needs (n_agents, 2) actions, got {action_space.shape}")
         if action_head == "residual" and observation_space.shape[1] < 4:
             raise ValueError(f"action_head='residual' needs the target columns 2-3 of eq. 7 in the observation, "
                              f"got {observation_space.shape}")
+        if action_head == "intercept" and observation_space.shape[1] < InterceptPursuit.min_obs_dim:
+            raise ValueError(f"action_head='intercept' needs eq. 7's columns 0-11 in the observation, "
+                             f"got {observation_space.shape}")
+        if teacher is not None and action_head != "intercept":
+            raise ValueError(f"teacher is read only by action_head='intercept', got action_head={action_head!r}")
+        teacher_params = InterceptPursuit.from_params(teacher or {}).params() if action_head == "intercept" else None
         if train_dtype not in TRAIN_DTYPES:
             raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
         if critic_features not in (None, *CRITIC_FEATURES):
@@ -292,6 +314,7 @@ class MADDPGPolicy(BasePolicy):
         self.n_ability_levels = n_ability_levels
         self.action_head = action_head
         self.residual_scale = rs
+        self.teacher = teacher_params
         self.train_dtype = train_dtype
         self.critic_features = critic_features
         self.n_agents, self.obs_dim = (int(x) for x in observation_space.shape)
@@ -310,10 +333,10 @@ class MADDPGPolicy(BasePolicy):
     def _make_actor(self) -> MultiAgentActor:
         return MultiAgentActor(self.obs_dim, self.act_dim, self._actor_arch, self._n_groups(),
                                self.groups_for(self.n_agents), self.activation_fn, self.action_head,
-                               self.residual_scale).to(self.device)
+                               self.residual_scale, self.teacher).to(self.device)
 
     def _make_critic(self) -> CentralCritic:
-        features = self.critic_features or ("polar" if self.action_head in ("polar", "residual") else "raw")
+        features = self.critic_features or ("raw" if self.action_head == "tanh" else "polar")
         return CentralCritic(self.n_agents, self.obs_dim, self.act_dim, self._critic_arch, self.activation_fn,
                              features, resolve_train_dtype(self.train_dtype, self.device)).to(self.device)
 
@@ -343,7 +366,7 @@ class MADDPGPolicy(BasePolicy):
         data = super()._get_constructor_parameters()
         data.update(dict(net_arch=self.net_arch, activation_fn=self.activation_fn, share_actor=self.share_actor,
                          n_ability_levels=self.n_ability_levels, action_head=self.action_head,
-                         residual_scale=self.residual_scale, train_dtype=self.train_dtype,
+                         residual_scale=self.residual_scale, teacher=self.teacher, train_dtype=self.train_dtype,
                          critic_features=self.critic_features,
                          optimizer_class=self.optimizer_class,
                          optimizer_kwargs=self.optimizer_kwargs, lr_schedule=self._dummy_schedule))

@@ -14,6 +14,8 @@ docs/experiments.md ("Learning: where the gap to the expert system is").
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from swarm_gym.observe import POS_SCALE
@@ -57,6 +59,9 @@ class InterceptPursuit(StraightLinePursuit):
     """
 
     min_obs_dim = 12
+    #: the constructor's parameters, in its order (a model stores them as plain floats)
+    FIELDS = ("target_x", "target_y", "half_x", "half_y", "on_route", "chase_range", "avoid_gain", "zone_obstacle",
+              "zone_neighbour")
 
     def __init__(self, target_x: float = -18.0, target_y: float = 0.0, half_x: float = 20.0, half_y: float = 10.0,
                  on_route: float = 0.3, chase_range: float = 3.0, avoid_gain: float = 0.3,
@@ -84,6 +89,24 @@ class InterceptPursuit(StraightLinePursuit):
                     zone_obstacle=c.agent_radius + c.obstacle_radius + c.d_thr,  # type: ignore[attr-defined]
                     zone_neighbour=2.0 * c.agent_radius + c.d_thr)               # type: ignore[attr-defined]
         return cls(**{**base, **kwargs})
+
+    @classmethod
+    def from_params(cls, params: object) -> InterceptPursuit:
+        """The teacher of a mapping of :attr:`FIELDS` (missing ones take the defaults; ValueError
+        naming an unknown field or a value that is not a number)."""
+        if not isinstance(params, dict):
+            raise ValueError(f"teacher must be a dict of {', '.join(cls.FIELDS)}, got {type(params).__name__}")
+        unknown = sorted(set(params) - set(cls.FIELDS))
+        if unknown:
+            raise ValueError(f"teacher has unknown field {unknown[0]!r}; its fields are {', '.join(cls.FIELDS)}")
+        for name, v in params.items():
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise ValueError(f"teacher[{name!r}] must be a number, got {v!r}")
+        return cls(**params)
+
+    def params(self) -> dict[str, float]:
+        """The teacher's parameters as plain floats (:attr:`FIELDS`), for policy kwargs and specs."""
+        return {name: float(getattr(self, name)) for name in self.FIELDS}
 
     def aim(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(unit headings (..., I, 2) before the overlay, INTERCEPT mask (..., I)) from eq. 7."""
