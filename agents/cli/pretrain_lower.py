@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.common.cli import signature_defaults
-from agents.common.sharing import SHARE_MODES
+from agents.common.sharing import ACTION_HEADS, SHARE_MODES
 from agents.evaluation.lower import compare_with_pursuit
 from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PAPER_MODEL_KWARGS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
 
@@ -68,20 +68,23 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--share-actor", default=d["share_actor"], choices=list(SHARE_MODES))
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
     p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
-    p.add_argument("--action-head", default=d["action_head"], choices=["residual", "tanh", "polar"],
-                   help="actor output: residual (pursuit + learned bounded correction, default), tanh on "
-                        "(a0, a1) (the paper), or polar (speed, direction vector)")
+    p.add_argument("--action-head", default=d["action_head"], choices=list(ACTION_HEADS),
+                   help="actor output: residual (pursuit + learned bounded correction, default), intercept "
+                        "(the route-interception teacher + learned bounded correction, starting at the teacher), "
+                        "tanh on (a0, a1) (the paper), or polar (speed, direction vector)")
     p.add_argument("--paper", action="store_true",
                    help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
                         "gamma 0.99, std 0.3 noise")
     p.add_argument("--batch-size", type=int, default=1256)
     p.add_argument("--learning-rate", type=float, default=1e-3)
-    p.add_argument("--warm-start", default="lead", choices=["lead", "pursuit", "intercept", "none"],
-                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours, default), straight-line "
-                        "pursuit or route interception first; none: the paper's random start")
-    p.add_argument("--anchor", default="auto", choices=["auto", "lead", "pursuit", "intercept", "none"],
+    p.add_argument("--warm-start", default=d["warm_start"], choices=["auto", "lead", "pursuit", "intercept", "none"],
+                   help="fill the buffer with (and behaviour-clone) lead pursuit (ours), straight-line pursuit or "
+                        "route interception first; none: the paper's random start; auto (default): interception "
+                        "rollouts without cloning for the intercept head (it is the teacher already), lead otherwise")
+    p.add_argument("--anchor", default=d["anchor"], choices=["auto", "lead", "pursuit", "intercept", "none"],
                    help="regularise the actors towards a scripted policy (ours, TD3+BC style); auto (default): "
-                        "the lead or interception teacher after its warm start, none otherwise")
+                        "the lead or interception teacher after its warm start, the interception teacher for the "
+                        "intercept head, none otherwise")
     for name, kind, text in MODEL_OPTIONS:                  # default None: the model's default, quoted
         p.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
                        help=text.format(m[name], pursuit=PURSUIT_MODEL_DEFAULTS.get(name)))

@@ -49,7 +49,8 @@ LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, n
 #: MADDPG pulls the interception clone back towards chasing (r_int pays for nearness to the evader,
 #: not for stepping onto its route): at alpha 20 the V10 win rate above the pre-trained allocation
 #: fell from the clone's 58.0% to 45.5%, at alpha 5 it kept 57.0% with fewer collisions (7.9
-#: against 10.2; docs/experiments.md).
+#: against 10.2; docs/experiments.md). The ``"intercept"`` head takes them too: it is that teacher
+#: plus a correction, and the same anchor pulls the correction back towards zero.
 INTERCEPT_MODEL_DEFAULTS: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, "anchor_weight": 5.0}
 #: The defaults with ``warm_start="pursuit"`` (or None): the residual head starts as pursuit and a
 #: penalty of 0.3 keeps its correction small (measured: docs/experiments.md).
@@ -59,6 +60,9 @@ RESIDUAL_SCALE = (1.0, 0.25)
 #: the residual head's bounds under the ``"intercept"`` teacher: heading turns up to pi, since a
 #: pursuer that steps onto its evader's route may head at right angles to the evader
 INTERCEPT_RESIDUAL_SCALE = (1.0, 1.0)
+#: the bounds of the ``"intercept"`` head's correction (:func:`~agents.lower.heads.intercept_action`):
+#: speed down to half, headings turned by at most pi/4 around the interception teacher's
+INTERCEPT_HEAD_SCALE = RESIDUAL_SCALE
 #: the warm starts and anchors :func:`pretrain_lower` knows
 TEACHERS = ("pursuit", "lead", "intercept")
 #: teacher rollouts (vector steps) and least-squares updates of the warm start, per teacher: the
@@ -115,7 +119,8 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
     buffer (so the critics first learn the teacher's values), and fit the actors to the teacher's
     actions by least squares on the rows of active pursuers. Returns the final fit loss. A
     ``"residual"`` actor is pursuit already when the teacher is straight-line pursuit: only the
-    rollouts are stored (loss 0).
+    rollouts are stored (loss 0), and so is an ``"intercept"`` actor under the interception
+    teacher it is built around.
     """
     rng = np.random.default_rng(seed)
     act_fn = as_policy(teacher)
@@ -137,8 +142,8 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         obs = new_obs
     model._last_obs = obs  # the run goes on from here (learn(reset_num_timesteps=False))
     model._last_original_obs = obs
-    if model.actor.action_head == "residual" and type(teacher) is StraightLinePursuit:
-        # the residual actor starts as straight-line pursuit: only the critics' data is needed
+    if already_the_teacher(model.actor, teacher):
+        # the actor starts as the teacher: only the critics' data is needed
         model.actor_target.load_state_dict(model.actor.state_dict())
         return 0.0
     x = th.as_tensor(np.concatenate(xs), dtype=th.float32, device=model.device)
@@ -160,6 +165,15 @@ def behaviour_clone(model: MADDPG, teacher: Any, env: Any, steps: int = 600, fit
         opt.step()
     model.actor_target.load_state_dict(actor.state_dict())
     return float(loss.item())
+
+
+def already_the_teacher(actor: Any, teacher: Any) -> bool:
+    """Whether a fresh actor acts as ``teacher`` already: a ``"residual"`` head under straight-line
+    pursuit, an ``"intercept"`` head under the interception teacher of its own parameters."""
+    if actor.action_head == "residual":
+        return type(teacher) is StraightLinePursuit
+    return (actor.action_head == "intercept" and isinstance(teacher, InterceptPursuit)
+            and teacher.params() == actor.teacher)
 
 
 def teacher_policy(name: str, config: Any) -> StraightLinePursuit:
@@ -197,7 +211,7 @@ def pretrain_lower(
     progress_bar: bool = False,
     verbose: int = 0,
     checkpoint_freq: int = 0,
-    warm_start: str | None = "lead",
+    warm_start: str | None = "auto",
     warm_start_steps: int | None = None,
     warm_start_updates: int | None = None,
     anchor: str | None = "auto",
@@ -218,8 +232,11 @@ def pretrain_lower(
     :param ability_obs: (I, 18) observations with rho_c and v_max.
     :param net_arch: hidden sizes of actors and critics (default [64, 64]).
     :param action_head: ``"residual"`` (default, ours: straight-line pursuit plus a learned bounded
-        correction, see :func:`~agents.lower.heads.residual_action`), ``"tanh"`` (the paper's
-        plain actor) or ``"polar"`` (see :class:`~agents.lower.policies.MADDPGPolicy`).
+        correction, see :func:`~agents.lower.heads.residual_action`), ``"intercept"`` (ours: the
+        interception teacher of the scenario, :meth:`InterceptPursuit.for_scenario`, plus a learned
+        correction bounded by :data:`INTERCEPT_HEAD_SCALE` that starts at zero, see
+        :func:`~agents.lower.heads.intercept_action`), ``"tanh"`` (the paper's plain actor) or
+        ``"polar"`` (see :class:`~agents.lower.policies.MADDPGPolicy`).
     :param model_kwargs: extra :class:`MADDPG` arguments, plus ``n_steps`` (n-step returns of the
         replay buffer); unset keys take the values of :data:`LOWER_MODEL_DEFAULTS` (lead warm
         start) or :data:`PURSUIT_MODEL_DEFAULTS` (otherwise); pass :data:`PAPER_MODEL_KWARGS` for
@@ -227,16 +244,22 @@ def pretrain_lower(
     :param progress_bar: show SB3's progress bar.
     :param verbose: SB3 verbosity.
     :param checkpoint_freq: save a checkpoint every this many env steps (0: none).
-    :param warm_start: ``"lead"`` (default): roll :class:`~swarm_gym.policies.LeadPursuit` with
+    :param warm_start: ``"lead"``: roll :class:`~swarm_gym.policies.LeadPursuit` with
         noise into the replay buffer and behaviour-clone it (:func:`behaviour_clone`, ours);
         ``"pursuit"``: the same with straight-line pursuit (the residual head is pursuit already,
-        so only the rollouts are kept); None: the paper's start from random actions.
+        so only the rollouts are kept); ``"intercept"``: the same with the interception teacher
+        (an ``"intercept"`` head is that teacher already: rollouts only); None: the paper's start
+        from random actions; ``"auto"`` (default): ``"intercept"`` for the intercept head,
+        ``"lead"`` otherwise. The intercept head takes only ``"intercept"`` or None: a clone of
+        another teacher would spend its bounded correction on imitation.
     :param warm_start_steps: vector steps of teacher rollouts for the warm start (None: the
         teacher's entry of :data:`WARM_START_BUDGET`).
     :param warm_start_updates: least-squares updates of the behaviour cloning (None: likewise).
-    :param anchor: ``"pursuit"`` or ``"lead"``: regularise the actors towards that scripted policy
-        (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): ``"lead"`` after the lead
-        warm start, None otherwise; None: eq. 15 alone.
+    :param anchor: ``"pursuit"``, ``"lead"`` or ``"intercept"``: regularise the actors towards that
+        scripted policy (``MADDPG(anchor_policy=...)``, ours); ``"auto"`` (default): the lead or
+        interception teacher after its warm start, and the interception teacher always for the
+        intercept head (the anchor's deviation is then the size of the correction in the critics'
+        action features); None: eq. 15 alone.
     :param tensorboard_log: TensorBoard folder (default ``out_dir/tb``).
     :param overrides: ScenarioConfig overrides, e.g. ``max_steps=100``.
     :return: the trained model.
@@ -249,11 +272,18 @@ def pretrain_lower(
     horizon = env.venv.config.max_steps  # type: ignore[attr-defined]
     total = episodes * n_envs * horizon
     for name, value in (("warm_start", warm_start), ("anchor", anchor)):
-        if value is not None and value not in TEACHERS and not (name == "anchor" and value == "auto"):
+        if value is not None and value not in TEACHERS and value != "auto":
             raise ValueError(f"{name} must be None or one of {', '.join(map(repr, TEACHERS))}, got {value!r}")
+    policy_kwargs = dict((model_kwargs or {}).get("policy_kwargs", {}))
+    head = policy_kwargs.setdefault("action_head", action_head)
+    if warm_start == "auto":
+        warm_start = "intercept" if head == "intercept" else "lead"
+    if head == "intercept" and warm_start not in (None, "intercept"):
+        raise ValueError(f"warm_start must be None or 'intercept' with action_head='intercept' (it is the "
+                         f"interception teacher already), got {warm_start!r}")
     config = resolve(scenario, **overrides)
-    defaults = {"lead": LOWER_MODEL_DEFAULTS, "intercept": INTERCEPT_MODEL_DEFAULTS}.get(warm_start or "",
-                                                                                        PURSUIT_MODEL_DEFAULTS)
+    defaults = {"lead": LOWER_MODEL_DEFAULTS, "intercept": INTERCEPT_MODEL_DEFAULTS}.get(
+        "intercept" if head == "intercept" else warm_start or "", PURSUIT_MODEL_DEFAULTS)
     kwargs: dict[str, Any] = {**defaults, **(model_kwargs or {})}
     n_steps = kwargs.pop("n_steps", 1)
     if n_steps != 1:  # n-step returns of the replay buffer, discounted with the model's gamma
@@ -261,16 +291,18 @@ def pretrain_lower(
         rb_kwargs.setdefault("n_steps", n_steps)
         rb_kwargs.setdefault("gamma", kwargs.get("gamma", 0.99))
         kwargs["replay_buffer_kwargs"] = rb_kwargs
-    policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
+    kwargs.pop("policy_kwargs", None)
     policy_kwargs.setdefault("share_actor", share_actor)
-    policy_kwargs.setdefault("action_head", action_head)
-    if policy_kwargs["action_head"] == "residual":
+    if head == "residual":
         policy_kwargs.setdefault("residual_scale", INTERCEPT_RESIDUAL_SCALE if warm_start == "intercept"
                                  else RESIDUAL_SCALE)
+    if head == "intercept":
+        policy_kwargs.setdefault("residual_scale", INTERCEPT_HEAD_SCALE)
+        policy_kwargs.setdefault("teacher", InterceptPursuit.for_scenario(config).params())
     if net_arch is not None:
         policy_kwargs["net_arch"] = net_arch
     if anchor == "auto":
-        anchor = warm_start if warm_start in ("lead", "intercept") else None
+        anchor = "intercept" if head == "intercept" else warm_start if warm_start in ("lead", "intercept") else None
     if anchor is not None:
         kwargs["anchor_policy"] = teacher_policy(anchor, config)
     model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, tensorboard_log=str(tensorboard_log or out / "tb"),
@@ -297,6 +329,7 @@ def pretrain_lower(
     save_learning_curve(curve.rows, out)
     meta = dict(scenario=scenario, episodes=episodes, n_envs=n_envs, seed=seed, share_actor=share_actor,
                 ability_obs=ability_obs, net_arch=net_arch, total_timesteps=total, overrides=overrides,
+                action_head=head, warm_start=warm_start, anchor=anchor,
                 model_kwargs={k: v for k, v in kwargs.items() if isinstance(v, int | float | str | bool)})
     atomic_write_text(out / "config.json", json.dumps(meta, indent=2))
     return model
