@@ -121,16 +121,16 @@ def test_the_correction_is_bounded_around_the_teacher() -> None:
 @pytest.mark.parametrize("share", ["level", "per_agent", "all"])
 def test_a_fresh_policy_is_the_teacher_on_every_forward(share: str, tmp_path) -> None:
     m = model(share_actor=share)
-    obs = world_obs(30)
-    ref = teacher()(obs)
-    np.testing.assert_array_equal(torch_actions(m, obs), ref)
-    same_actions(m.predict(obs, deterministic=True)[0], ref, atol=1e-6)   # SB3 rescales [-1, 1] to the box
     fwd = lean_lower(m)
     assert isinstance(fwd, ActorForward)
-    for compiled in (True, False):                            # the numba kernel and the numpy path
-        fwd.compiled = compiled
-        np.testing.assert_array_equal(fwd(obs), ref)
-    same_actions(onnx_actions(m, obs, tmp_path), ref, atol=1e-6)
+    for obs in (world_obs(30), random_obs(200)):
+        ref = teacher()(obs)
+        np.testing.assert_array_equal(torch_actions(m, obs), ref)
+        same_actions(m.predict(obs, deterministic=True)[0], ref, atol=1e-6)   # SB3 rescales [-1, 1] to the box
+        for compiled in (True, False):                        # the numba kernel and the numpy path
+            fwd.compiled = compiled
+            np.testing.assert_array_equal(fwd(obs), ref)
+        same_actions(onnx_actions(m, obs, tmp_path), ref, atol=1e-6)
 
 
 def test_torch_numpy_and_onnx_agree_with_a_correction(tmp_path) -> None:

@@ -138,6 +138,7 @@ class ActorForward:
         self._row_groups: dict[tuple[int, int], np.ndarray] = {}
         self._act_code = ACT_CODE[self.activation]
         self._rs32 = (np.float32(self.residual_scale[0]), np.float32(self.residual_scale[1]))
+        self._teacher64 = np.array([self.teacher[k] for k in TEACHER_FIELDS]) if self.teacher else np.zeros(0)
         self._ws = tuple(np.ascontiguousarray(w) for w, _ in self.layers)
         self._bs = tuple(np.ascontiguousarray(b) for _, b in self.layers)
         self.compiled = compiled_kernels() is not None
@@ -198,9 +199,12 @@ class ActorForward:
             h = np.empty((n * n_slots, self._ws[-1].shape[2]), np.float32)
             flat = np.ascontiguousarray(x).reshape(n * n_slots, -1)
             KERNELS["stacked"](flat, self._rows_groups(n, n_slots), self._ws, self._bs, self._act_code, h)
-            if self.action_head == "residual":                  # the head in the same compiled pass
+            if self.action_head in ("residual", "intercept"):   # the head in the same compiled pass
                 out = np.empty((n * n_slots, 2), np.float32)
-                KERNELS["residual"](flat, h, self._rs32[0], self._rs32[1], out)
+                if self.teacher is None:
+                    KERNELS["residual"](flat, h, self._rs32[0], self._rs32[1], out)
+                else:
+                    KERNELS["intercept"](flat, h, self._teacher64, POS_SCALE, self._rs32[0], self._rs32[1], out)
                 out = out.reshape(n, n_slots, 2)
                 return out[0] if single else out
             return self._head(x, h.reshape(n, n_slots, -1), single)

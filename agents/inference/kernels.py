@@ -129,7 +129,65 @@ def compiled_kernels() -> dict[str, Any] | None:
                 out[r, 0] = min(max(a0, -one), one)
                 out[r, 1] = np.remainder(psi + heading * np.tanh(x[r, 1]) + one, two) - one
 
-        KERNELS.update(qnet=qnet, stacked=stacked, residual=residual)
+        @njit(cache=True)
+        def unit2(x, y):  # pragma: no cover - compiled
+            n = math.sqrt(x * x + y * y)
+            if n > 1e-12:
+                return x / n, y / n
+            return 0.0, 0.0
+
+        @njit(cache=True)
+        def repulsion(x, y, radius):  # pragma: no cover - compiled
+            d2 = x * x + y * y
+            if d2 < radius * radius and d2 > 1e-12:
+                return -x / d2, -y / d2
+            return 0.0, 0.0
+
+        @njit(cache=True)
+        def intercept(obs, x, p, pos_scale, speed, heading, out):  # pragma: no cover - compiled
+            """The intercept head (as :func:`agents.lower.heads.intercept_action`): the interception
+            teacher in float64, operation for operation as the numpy teacher, then the float32
+            correction. ``p``: the teacher's parameters in ``TEACHER_FIELDS`` order."""
+            one, two = np.float32(1.0), np.float32(2.0)
+            for r in range(x.shape[0]):
+                if obs[r, 2] == 0.0 and obs[r, 3] == 0.0:
+                    out[r, 0], out[r, 1] = -one, np.float32(0.0)
+                    continue
+                px, py = np.float64(obs[r, 0]) * p[2], np.float64(obs[r, 1]) * p[3]
+                rx, ry = np.float64(obs[r, 2]) * pos_scale, np.float64(obs[r, 3]) * pos_scale
+                ex, ey = px + rx, py + ry
+                tx, ty = p[0] - ex, p[1] - ey
+                route_len = math.sqrt(tx * tx + ty * ty)
+                ux, uy = unit2(tx, ty)
+                along = (px - ex) * ux + (py - ey) * uy
+                fx, fy = ex + ux * along, ey + uy * along
+                lateral = math.sqrt((px - fx) * (px - fx) + (py - fy) * (py - fy))
+                dist = math.sqrt(rx * rx + ry * ry)
+                if along > 0.0 and along < route_len and dist > p[5] and lateral > p[4]:
+                    ax, ay = fx - px, fy - py
+                else:                                        # lead_point: 0.8 s per m per m/s, at most 3 s
+                    vx, vy = np.float64(obs[r, 10]), np.float64(obs[r, 11])
+                    t = min(0.8 * dist / max(math.sqrt(vx * vx + vy * vy), 1e-9), 3.0)
+                    ax, ay = rx + vx * t, ry + vy * t
+                hx, hy = unit2(ax, ay)
+                if p[6] > 0.0:
+                    ox, oy = repulsion(np.float64(obs[r, 6]) * pos_scale, np.float64(obs[r, 7]) * pos_scale,
+                                       2.0 * p[7])
+                    nx, ny = repulsion(np.float64(obs[r, 4]) * pos_scale, np.float64(obs[r, 5]) * pos_scale,
+                                       2.0 * p[8])
+                    hx, hy = unit2(hx + p[6] * (ox + nx), hy + p[6] * (oy + ny))
+                if hx == 0.0 and hy == 0.0:
+                    t0, t1 = -one, np.float32(0.0)
+                else:
+                    t0, t1 = one, np.float32(math.atan2(hy, hx) / math.pi)
+                a0 = t0 - speed * np.tanh(x[r, 0])
+                out[r, 0] = min(max(a0, -one), one)
+                a1 = t1 + heading * np.tanh(x[r, 1])
+                if abs(a1) > one:
+                    a1 = np.remainder(a1 + one, two) - one
+                out[r, 1] = a1
+
+        KERNELS.update(qnet=qnet, stacked=stacked, residual=residual, intercept=intercept)
     return KERNELS if KERNELS.get("qnet") is not None else None
 
 
