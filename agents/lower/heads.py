@@ -8,9 +8,30 @@ from collections.abc import Mapping
 
 import torch as th
 
+from agents.common.sharing import ACTION_HEADS
+from agents.lower.teachers import InterceptPursuit
 from swarm_gym.observe import POS_SCALE
 
 CRITIC_FEATURES = ("raw", "polar", "relative")
+
+
+def check_head(action_head: str, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
+               teacher: dict[str, float] | None) -> dict[str, float] | None:
+    """Check an actor head against the (I, D) observation and (I, A) action shapes; return the
+    intercept head's teacher parameters as plain floats (None for the other heads). ValueError,
+    one line naming the field, otherwise."""
+    if action_head not in ACTION_HEADS:
+        raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
+    if action_head != "tanh" and act_shape[1] != 2:
+        raise ValueError(f"action_head={action_head!r} needs (n_agents, 2) actions, got {act_shape}")
+    if action_head == "residual" and obs_shape[1] < 4:
+        raise ValueError(f"action_head='residual' needs the target columns 2-3 of eq. 7 in the observation, "
+                         f"got {obs_shape}")
+    if action_head == "intercept" and obs_shape[1] < InterceptPursuit.min_obs_dim:
+        raise ValueError(f"action_head='intercept' needs eq. 7's columns 0-11 in the observation, got {obs_shape}")
+    if teacher is not None and action_head != "intercept":
+        raise ValueError(f"teacher is read only by action_head='intercept', got action_head={action_head!r}")
+    return InterceptPursuit.from_params(teacher or {}).params() if action_head == "intercept" else None
 
 
 def polar_action(x: th.Tensor) -> th.Tensor:

@@ -34,9 +34,10 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from agents.common.sharing import ACTION_HEADS, SHARE_MODES, actor_groups, n_actor_groups
+from agents.common.sharing import SHARE_MODES, actor_groups, n_actor_groups
 from agents.lower.heads import (
     CRITIC_FEATURES,
+    check_head,
     intercept_action,
     polar_action,
     polar_features,
@@ -44,7 +45,6 @@ from agents.lower.heads import (
     residual_action,
 )
 from agents.lower.nn import TRAIN_DTYPES, ScalarHead, StackedLinear, activate, resolve_train_dtype
-from agents.lower.teachers import InterceptPursuit
 from swarm_gym.validation import check_int
 
 
@@ -277,19 +277,7 @@ class MADDPGPolicy(BasePolicy):
         if share_actor not in SHARE_MODES:
             raise ValueError(f"share_actor must be one of {SHARE_MODES}, got {share_actor!r}")
         check_int("n_ability_levels", n_ability_levels)
-        if action_head not in ACTION_HEADS:
-            raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {action_head!r}")
-        if action_head in ("polar", "residual", "intercept") and action_space.shape[1] != 2:
-            raise ValueError(f"action_head={action_head!r} needs (n_agents, 2) actions, got {action_space.shape}")
-        if action_head == "residual" and observation_space.shape[1] < 4:
-            raise ValueError(f"action_head='residual' needs the target columns 2-3 of eq. 7 in the observation, "
-                             f"got {observation_space.shape}")
-        if action_head == "intercept" and observation_space.shape[1] < InterceptPursuit.min_obs_dim:
-            raise ValueError(f"action_head='intercept' needs eq. 7's columns 0-11 in the observation, "
-                             f"got {observation_space.shape}")
-        if teacher is not None and action_head != "intercept":
-            raise ValueError(f"teacher is read only by action_head='intercept', got action_head={action_head!r}")
-        teacher_params = InterceptPursuit.from_params(teacher or {}).params() if action_head == "intercept" else None
+        teacher_params = check_head(action_head, observation_space.shape, action_space.shape, teacher)
         if train_dtype not in TRAIN_DTYPES:
             raise ValueError(f"train_dtype must be one of {TRAIN_DTYPES}, got {train_dtype!r}")
         if critic_features not in (None, *CRITIC_FEATURES):
