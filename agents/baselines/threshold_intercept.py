@@ -14,13 +14,14 @@ import numpy as np
 
 from agents.baselines.common import check_positive
 from agents.lower.teachers import InterceptPursuit
+from swarm_gym.constants import H_MIN
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe import lower_observation
 from swarm_gym.policies import ReallocatingPolicy, action_to_velocity, check_horizon
 from swarm_gym.threat import COMM_RANGE, FIDELITY, THETA0, sequential_threshold
 
-#: re-allocation period of the reference (the ensemble's floor h_min)
-THRESHOLD_HORIZON = 13
+#: re-allocation period of the reference (the paper preset's floor h_min of eq. 21)
+THRESHOLD_HORIZON = H_MIN
 
 
 class ThresholdIntercept(ReallocatingPolicy):

@@ -35,6 +35,7 @@ from agents.upper import IMVEDQN
 from agents.upper.anchor import large_margin_loss
 from agents.upper.policies import ACTION_MASK, CANDIDATES
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
+from swarm_gym.constants import H_MIN
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
 from swarm_gym.observe_ext import EXTENDED_FEATURES
@@ -137,7 +138,7 @@ def fit(q_net: th.nn.Module, optimizer: th.optim.Optimizer, demos: Demonstration
 
 def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, seed: int = 0, iterations: int = 5,
                   games: int = 64, updates: int = 2000, batch_size: int = 256, margin: float = 1.0,
-                  learning_rate: float = 1e-3, beta: float = 0.5, horizon: int = 13,
+                  learning_rate: float = 1e-3, beta: float = 0.5, horizon: int = H_MIN,
                   out_dir: str | Path | None = None, verbose: int = 0,
                   hyperparams: dict[str, Any] | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
     """DAgger of the threshold rule into an IMVEDQN on extended rows (module docstring).
@@ -147,7 +148,7 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     :param games: games per iteration (one batched engine).
     :param updates: gradient steps after each iteration, on all decisions recorded so far.
     :param beta: the rule's share of the play decays as ``beta ** k`` at iteration k.
-    :param horizon: H of the games (the ensemble's floor h_min).
+    :param horizon: H of the games (ITM passes its floor h_min of eq. 21, the cadence it plays at most).
     :param out_dir: where ``model.zip`` and ``imitation.csv`` go (None: nothing is written).
     :return: the model and one row of statistics per iteration.
     """

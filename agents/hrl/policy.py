@@ -40,6 +40,7 @@ import numpy as np
 
 from agents.hrl.episode import EpisodeStats, run_episode
 from agents.inference import lean_lower, lean_upper
+from swarm_gym.constants import H_FIXED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.hrl import target_lost
 from swarm_gym.observe import alloc_features, capture_matrix, lower_observation
@@ -122,7 +123,7 @@ class HierarchicalPolicy:
         (default) reads it from the width of the upper model's rows (paper for a callable).
     """
 
-    def __init__(self, upper: Any, lower: Any, interaction_step: int | HFn = 16, h_fn: HFn | None = None,
+    def __init__(self, upper: Any, lower: Any, interaction_step: int | HFn = H_FIXED, h_fn: HFn | None = None,
                  ability_obs: bool | None = None, refresh_on_loss: bool = False, lean: bool = True,
                  features: str | None = None) -> None:
         if not (hasattr(upper, "predict") or callable(upper)):
@@ -132,7 +133,7 @@ class HierarchicalPolicy:
         if callable(interaction_step):
             if h_fn is not None:
                 raise ValueError("give H either as a callable interaction_step or as h_fn, not both")
-            h_fn, interaction_step = interaction_step, 16
+            h_fn, interaction_step = interaction_step, H_FIXED
         self.interaction_step = _positive_int("interaction_step", interaction_step)
         self.h_fn = h_fn
         self.upper = upper

@@ -52,8 +52,10 @@ def check_finite(run: ITMRun) -> None:
 def policy_of(run: ITMRun) -> HierarchicalPolicy:
     """The run's two layers in memory as UQ-HRL (H from the ensemble unless H is fixed)."""
     if run.config.fixed_h or getattr(run.upper, "upper_model", None) is None:
-        return HierarchicalPolicy(run.upper, run.lower, interaction_step=int(run.config.fixed_h or H_FIXED))
-    return HierarchicalPolicy(run.upper, run.lower, h_fn=ensemble_h_fn(run.upper))
+        return HierarchicalPolicy(run.upper, run.lower, interaction_step=int(run.config.fixed_h or H_FIXED),
+                                  refresh_on_loss=run.config.end_on_loss)
+    return HierarchicalPolicy(run.upper, run.lower, h_fn=ensemble_h_fn(run.upper),
+                              refresh_on_loss=run.config.end_on_loss)
 
 
 @dataclass
