@@ -60,6 +60,10 @@ class ITMConfig:
         :mod:`agents.hrl.imitation`; needs the extended rows). Measured: docs/experiments.md.
     :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
         iterations, games per iteration and gradient steps per iteration.
+    :param lower_action_head: the lower actors' head (:func:`agents.lower.pretrain.pretrain_lower`):
+        ``"residual"`` (straight-line pursuit plus a bounded correction) or ``"intercept"`` (ours:
+        the interception teacher plus a bounded correction that starts at zero; its warm start
+        keeps the teacher's rollouts only), or ``"tanh"`` / ``"polar"``.
     :param lower_warm_start: ``"intercept"`` (default, ours) behaviour-clones route interception
         (:class:`~agents.lower.teachers.InterceptPursuit`, the expert system's motion rules from
         eq. 7) before the lower pre-training and anchors the actors to it (see
@@ -132,6 +136,7 @@ class ITMConfig:
     imitation_iterations: int = 3
     imitation_games: int = 64
     imitation_updates: int = 2000
+    lower_action_head: str = "residual"
     lower_warm_start: str | None = "intercept"
     lower_warm_start_steps: int | None = None
     lower_warm_start_updates: int | None = None
@@ -166,6 +171,9 @@ class ITMConfig:
         check_int("ITMConfig.upper_select_instances", self.upper_select_instances)
         for name in ("imitation_iterations", "imitation_games", "imitation_updates"):
             check_int(f"ITMConfig.{name}", getattr(self, name), minimum=0 if name == "imitation_iterations" else 1)
+        if self.lower_action_head not in ("residual", "intercept", "tanh", "polar"):
+            raise ValueError(f"ITMConfig.lower_action_head must be residual, intercept, tanh or polar, "
+                             f"got {self.lower_action_head!r}")
         if self.features not in ("paper", "extended"):
             raise ValueError(f"ITMConfig.features must be 'paper' or 'extended', got {self.features!r}")
         if self.upper_pretrain not in ("eq4", "imitation"):

@@ -74,9 +74,11 @@ def phase_lower(run: ITMRun) -> None:
     cfg = run.config
     if not cfg.pretrain_lower:
         return
+    # the intercept head is the interception teacher already: its warm start is that teacher's or none
+    warm = cfg.lower_warm_start if cfg.lower_action_head != "intercept" or cfg.lower_warm_start is None else "intercept"
     pretrain_lower(cfg.scenario, episodes=cfg.e_pl, n_envs=cfg.lower_envs,
                    seed=run.seed, out_dir=run.out / "lower_pretrain", progress_bar=run.progress_bar,
-                   warm_start=cfg.lower_warm_start, verbose=run.verbose,
+                   action_head=cfg.lower_action_head, warm_start=warm, verbose=run.verbose,
                    warm_start_steps=cfg.lower_warm_start_steps, warm_start_updates=cfg.lower_warm_start_updates,
                    tensorboard_log=run.tb / "lower_pretrain", **cfg.overrides)
 

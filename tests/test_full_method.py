@@ -1,0 +1,49 @@
+"""The full method end to end on a tiny budget: phase 1 imitates the threshold rule on the extended
+rows, the lower actors start at the interception teacher, cross-training runs on the extended rows
+with H from the ensemble in [4, 8], and the trained pair plays as it was trained."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.evaluation.trained import trained_policy
+from agents.hrl.episode import run_episode
+from agents.hrl.itm import train_itm
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.observe_ext import EXTENDED_FEATURE_DIM
+from swarm_gym.scenario import preset
+from tests.test_itm import TINY
+
+FULL = dict(TINY, features="extended", upper_pretrain="imitation", lower_action_head="intercept",
+            imitation_iterations=1, imitation_games=2, imitation_updates=20,
+            truncation=dict(h_base=8.0, h_min=4, h_max=8, omega3=2.0))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full") / "run"
+    return train_itm("V10", "quick", seed=0, out=out, **FULL), out
+
+
+def test_full_method_trains_every_phase_on_the_extended_rows(full_run) -> None:
+    run, out = full_run
+    assert run.state["phase"] == "done"
+    assert run.upper.observation_space["candidates"].shape[-1] == EXTENDED_FEATURE_DIM
+    assert run.lower.policy.action_head == "intercept"
+    rows = (out / "upper_pretrain" / "imitation.csv").read_text().splitlines()
+    assert rows[0].startswith("iteration") and len(rows) == 3
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["features"] == "extended" and saved["upper_pretrain"] == "imitation"
+
+
+def test_full_method_plays_as_trained(full_run) -> None:
+    _, out = full_run
+    policy = trained_policy(out)
+    assert policy.features == "extended" and policy.h_fn is not None and policy.refresh_on_loss
+    eng = SwarmEngine(preset("V10", max_steps=40), n_worlds=3, seed=4)
+    run_episode(policy, eng)
+    assert np.all(eng.outcome != 0)
+    assert np.all((policy.horizon >= 4) & (policy.horizon <= 8))
