@@ -108,6 +108,26 @@ class TruncationConfig:
         if not 0.0 <= self.w_min <= 1.0:
             raise ValueError(f"w_min must lie in [0, 1], got {self.w_min}")
 
+    @classmethod
+    def spanning(cls, v_lo: float, v_hi: float, h_min: int, h_max: int, n_max: int = 4,
+                 w_min: float = 0.1) -> TruncationConfig:
+        """The constants that put eqs. 21, 23 and 28 on a measured scale of V-hat (ours): over
+        ``[v_lo, v_hi]`` (e.g. V-hat's 5th and 95th percentiles in cross-training) H falls from
+        ``h_max`` to ``h_min``, N from ``n_max`` to 1 and w-hat from 1 to ``w_min``, linearly, as
+        the paper's forms are; outside it they stay at their bounds. Constants set without the
+        scale leave all three pinned at a bound (w-hat at w_min: IMVE inert; docs/experiments.md).
+        """
+        if not (np.isfinite(v_lo) and np.isfinite(v_hi) and 0.0 <= v_lo < v_hi):
+            raise ValueError(f"the V-hat scale must satisfy 0 <= v_lo < v_hi, got {v_lo!r}, {v_hi!r}")
+        span = v_hi - v_lo
+        omega3 = (h_max - h_min) / span
+        omega4 = (n_max - 1) / span
+        omega5 = (1.0 - w_min) / span
+        # floor(): the top value holds from v_lo; + 1 - 1e-9 keeps H = h_max (N = n_max) at v_lo exactly
+        return cls(omega3=omega3, h_base=h_max + omega3 * v_lo + 1.0 - 1e-9, h_min=h_min, h_max=h_max,
+                   omega4=omega4, n_base=n_max + omega4 * v_lo + 1.0 - 1e-9, n_max=n_max,
+                   omega5=omega5, w_base=1.0 + omega5 * v_lo, w_min=w_min)
+
     def h(self, v_hat: Array) -> Array:
         return interaction_step(v_hat, self.omega3, self.h_base, self.h_min, self.h_max)
 
