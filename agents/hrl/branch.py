@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 #: the same pre-trained layers for a seed
 PRETRAIN_FIELDS = ("scenario", "e_pu", "e_pl", "lower_envs", "upper_random_start", "upper_select_every",
                    "upper_select_instances", "lower_warm_start", "lower_warm_start_steps",
-                   "lower_warm_start_updates", "n_instances", "overrides")
+                   "lower_warm_start_updates", "n_instances", "overrides", "features", "upper_pretrain",
+                   "imitation_iterations", "imitation_games", "imitation_updates", "lower_action_head")
 #: what a branch leaves behind of the pre-trained folder: cross-training's own files
 _NOT_COPIED = ("cross", "tb", "wins_*", "upper.zip", "lower.zip", "cross_curve.*", "h_history.csv", "h_over_time.png")
 
@@ -69,7 +70,9 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
         raise ValueError(f"{pretrained} has not finished pre-training (state.json phase must be 'cross' or 'done')")
     theirs = json.loads((pretrained / "config.json").read_text())
     ours = pretraining(config)
-    differ = sorted(k for k in PRETRAIN_FIELDS if theirs.get(k) != ours[k])
+    # a folder written before a field existed has that field's default
+    defaults = ITMConfig().to_json()
+    differ = sorted(k for k in PRETRAIN_FIELDS if theirs.get(k, defaults[k]) != ours[k])
     differ += [k for k in ("pretrain_upper", "pretrain_lower") if getattr(config, k) and not theirs.get(k, True)]
     if differ:
         raise ValueError(f"{pretrained} was pre-trained with other settings: {', '.join(differ)}")

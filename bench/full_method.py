@@ -1,0 +1,134 @@
+"""The full method against its pre-trained layers, its variants and the scripted references, paired
+by (seed, instance) on the held-out instances.
+
+    python -m bench.full_method --scenario V10 --seeds 0 1 2 --runs runs/full_V10_s{seed}
+
+``--runs`` names each seed's finished ITM run folder (``{seed}`` is replaced). For each seed the
+report plays, on ``--instances`` instances from ``--eval-seed`` (the held-out 20000):
+
+- the run as it was trained (:func:`agents.evaluation.trained.trained_policy`);
+- its pre-trained layers before cross-training, at the run's floor h_min of eq. 21, re-allocating
+  on a lost target;
+- with ``--variants``, cross-trainings from the same pre-trained layers (:func:`agents.hrl.branch.cross_train_from`):
+  ``noIMVE`` (HRL/IMVE), ``H13`` (fixed H = 13), or any ``NAME:FIELD=VALUE,...`` of ITMConfig
+  overrides (values are JSON);
+
+and the scripted rows of :mod:`bench.imitation` (cached under ``--root``). Every evaluation is
+cached in its run folder, so an interrupted measurement resumes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench._common import learning_parser, markdown_table, set_threads
+from bench.imitation import HELD_OUT_SEED, PAPER_BASELINES, REFERENCE, cached_wins, paired
+from swarm_gym.io import atomic_write_text
+
+#: the variants by name: ITMConfig overrides of the full run's configuration
+VARIANTS: dict[str, dict[str, Any]] = {"noIMVE": {"use_imve": False}, "H13": {"fixed_h": 13}}
+
+
+def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
+    """``NAME`` of :data:`VARIANTS` or ``NAME:FIELD=VALUE,...`` (values JSON, else strings)."""
+    name, _, spec = text.partition(":")
+    if not spec:
+        if name not in VARIANTS:
+            raise ValueError(f"unknown variant {name!r}; give NAME:FIELD=VALUE,... or one of {', '.join(VARIANTS)}")
+        return name, VARIANTS[name]
+    out: dict[str, Any] = {}
+    for item in spec.split(","):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise ValueError(f"variant {name!r}: {item!r} is not FIELD=VALUE")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return name, out
+
+
+def pretrained_policy(run: Path) -> Any:
+    """The run's pre-trained layers, at its h_min, re-allocating on a lost target."""
+    from agents.hrl.config import ITMConfig
+    from agents.hrl.model_files import load_layer
+    from agents.hrl.policy import HierarchicalPolicy
+
+    cfg = ITMConfig(**json.loads((run / "config.json").read_text()))
+    return HierarchicalPolicy(load_layer(run / "upper_pretrain" / "model.zip", "upper"),
+                              load_layer(run / "lower_pretrain" / "model.zip", "lower"),
+                              interaction_step=cfg.truncation_rule().h_min, refresh_on_loss=True)
+
+
+def variant_run(run: Path, name: str, overrides: dict[str, Any], seed: int) -> Path:
+    """Cross-train the variant from ``run``'s pre-trained layers (or resume it); its folder."""
+    from agents.hrl.branch import cross_train_from
+    from agents.hrl.config import ITMConfig
+
+    data = {**json.loads((run / "config.json").read_text()), **overrides}
+    out = run.with_name(f"{run.name}_{name}")
+    cross_train_from(run, out, ITMConfig(**data), seed)
+    return out
+
+
+def main() -> None:
+    p = learning_parser(__doc__)
+    p.set_defaults(instances=1000, root="runs/imitation")
+    p.add_argument("--runs", required=True, help="each seed's ITM run folder, with {seed}")
+    p.add_argument("--eval-seed", type=int, default=HELD_OUT_SEED)
+    p.add_argument("--variants", nargs="*", default=[], help="noIMVE, H13 or NAME:FIELD=VALUE,...")
+    p.add_argument("--tag", default="full", help="the report's name")
+    args = p.parse_args()
+    set_threads(1)
+    from agents.evaluation.scripted import scripted_policy
+    from agents.evaluation.trained import trained_policy
+
+    sc, n, es = args.scenario, args.instances, args.eval_seed
+    variants = [parse_variant(v) for v in args.variants]
+    scripted = {name: cached_wins(Path(args.root) / f"scripted_{sc}_{es}_{n}" / f"{name}.json",
+                                  lambda name=name: scripted_policy(name), sc, n, es)
+                for name in (*PAPER_BASELINES, REFERENCE)}
+    rows: dict[str, list[np.ndarray]] = {"full method": [], "pre-trained layers": []}
+    rows.update({name: [] for name, _ in variants})
+    for s in args.seeds:
+        run = Path(args.runs.format(seed=s))
+        if json.loads((run / "state.json").read_text()).get("phase") != "done":
+            raise SystemExit(f"{run} has not finished training (state.json phase is not 'done')")
+        rows["full method"].append(cached_wins(run / f"wins_{sc}_{es}_{n}.json", lambda run=run: trained_policy(run),
+                                               sc, n, es))
+        rows["pre-trained layers"].append(cached_wins(run / f"wins_pre_{sc}_{es}_{n}.json",
+                                                      lambda run=run: pretrained_policy(run), sc, n, es))
+        for name, overrides in variants:
+            out = variant_run(run, name, overrides, s)
+            rows[name].append(cached_wins(out / f"wins_{sc}_{es}_{n}.json", lambda out=out: trained_policy(out),
+                                          sc, n, es))
+        print(f"seed {s}: " + ", ".join(f"{k} {100 * v[-1].mean():.1f}%" for k, v in rows.items()), flush=True)
+    full = np.stack(rows["full method"])
+    best = max(PAPER_BASELINES, key=lambda k: scripted[k].mean())
+    table = []
+    for name, wins in rows.items():
+        w = np.stack(wins)
+        diff = "" if name == "full method" else "{:+.1f} [{:+.1f}, {:+.1f}]".format(*paired(full, w))
+        table.append([name, " / ".join(f"{100 * x.mean():.1f}" for x in w), f"{100 * w.mean():.1f}", diff])
+    for name, w in scripted.items():
+        table.append([name, "", f"{100 * w.mean():.1f}", "{:+.1f} [{:+.1f}, {:+.1f}]".format(*paired(full, w))])
+    text = "\n".join([
+        f"# The full method on {sc}", "",
+        f"`python -m bench.full_method --scenario {sc} --seeds {' '.join(map(str, args.seeds))} --runs {args.runs} "
+        f"--instances {n} --eval-seed {es}" + (f" --variants {' '.join(args.variants)}" if args.variants else "") + "`",
+        "", f"{n} instances from seed {es}; the strongest of the paper's baselines here: {best}; lowest seed of the "
+        f"full method {100 * full.mean(axis=1).min():.1f}%.", "",
+        markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "full method minus it, paired [95% CI]"], table),
+        ""])
+    out = Path(args.out) / f"{args.tag}_{sc}.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
