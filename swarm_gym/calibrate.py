@@ -55,6 +55,9 @@ POLICIES: dict[str, Callable[[], Callable[[SwarmEngine], np.ndarray]]] = {
 #: group of the package entry points that add scripted policies to the calibration (each names a
 #: dict name -> factory of engine policies; ``agents.baselines`` registers the paper's baselines)
 ENTRY_POINT_GROUP = "swarm_gym.scripted_policies"
+#: group of the entry points whose policies the table shows beside the others but the bands do not
+#: count (``agents.baselines`` registers ``threshold-intercept``, a reference above the paper's)
+REFERENCE_GROUP = "swarm_gym.reference_policies"
 #: the floor: pursuers that never move (not a contender for "strongest")
 FLOOR = "stand-still"
 #: design bands of the strongest scripted policy's win rate, by obstacle count; the floor's ceiling
@@ -75,12 +78,19 @@ def scripted_policies() -> dict[str, Callable[[], Callable[[SwarmEngine], np.nda
     register under the entry-point group :data:`ENTRY_POINT_GROUP` (loaded once; a plugin that
     fails to import raises, so that no policy is dropped without a word)."""
     out = dict(POLICIES)
-    for ep in sorted(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-        for name, factory in ep.load().items():
-            if name in out:
-                raise ValueError(f"scripted policy {name!r} of entry point {ep.value!r} is already registered")
-            out[name] = factory
+    for group in (ENTRY_POINT_GROUP, REFERENCE_GROUP):
+        for ep in sorted(importlib.metadata.entry_points(group=group), key=lambda e: e.name):
+            for name, factory in ep.load().items():
+                if name in out:
+                    raise ValueError(f"scripted policy {name!r} of entry point {ep.value!r} is already registered")
+                out[name] = factory
     return out
+
+
+@functools.cache
+def reference_policies() -> frozenset[str]:
+    """The policies of :data:`REFERENCE_GROUP`: in the table, never the band's "strongest"."""
+    return frozenset(name for ep in importlib.metadata.entry_points(group=REFERENCE_GROUP) for name in ep.load())
 
 
 @dataclass
@@ -190,10 +200,12 @@ def check_policies(policies: Sequence[str] | None) -> tuple[str, ...]:
 
 
 def strongest(rows: Sequence[CalibrationRow]) -> dict[str, CalibrationRow]:
-    """Per scenario, the row of the strongest scripted policy (highest win rate, floor excluded)."""
+    """Per scenario, the row of the strongest scripted policy (highest win rate; the floor and the
+    references of :func:`reference_policies` excluded)."""
     best: dict[str, CalibrationRow] = {}
     for r in rows:
-        if r.policy != FLOOR and (r.scenario not in best or r.win_rate > best[r.scenario].win_rate):
+        if r.policy != FLOOR and r.policy not in reference_policies() and (
+                r.scenario not in best or r.win_rate > best[r.scenario].win_rate):
             best[r.scenario] = r
     return best
 
@@ -222,7 +234,7 @@ def strongest_rate(cfg: ScenarioConfig, n: int, seed: int,
     """(win rate on n instances, on the first FIT_SUBSET of them, policy) of the strongest policy."""
     best = (-1.0, -1.0, "")
     for pol in check_policies(policies):
-        if pol == FLOOR:
+        if pol == FLOOR or pol in reference_policies():
             continue
         won = run_instances(cfg, scripted_policies()[pol](), n, seed)["outcome"] == PURSUERS_WIN
         rate = (float(won.mean()), float(won[:FIT_SUBSET].mean()), pol)

@@ -85,6 +85,10 @@ def test_band_violations_are_reported():
     bad = band_violations([row("stand-still", 0.2), row("greedy-lead", 0.5), row("greedy-pursuit", 0.82)])
     assert len(bad) == 2 and "stand-still" in bad[0] and "greedy-pursuit" in bad[1] and "82%" in bad[1]
     assert not band_violations([row("greedy-lead", 0.84, k=8)])          # 8 obstacles: 55-85%
+    # a reference above the band is shown, but the band is held against the others
+    assert "threshold-intercept" in calibrate.reference_policies()
+    ref = [row("stand-still", 0.05), row("greedy-lead", 0.7), row("threshold-intercept", 0.97)]
+    assert not band_violations(ref) and calibrate.strongest(ref)["V20"].policy == "greedy-lead"
 
 
 def test_paper_family_and_fitted_presets():
