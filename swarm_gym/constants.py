@@ -21,14 +21,21 @@ SELECT_SEED = 30_000
 # The interaction step H between two allocations (paper eq. 21, H = floor(-omega_3 V-hat + H_base)
 # clipped to [H_min, H_max]). One definition each; agents.upper.truncation, agents.hrl.config,
 # the option discount of agents.upper.buffers and every fixed-H fallback read them from here.
-#: eq. 21's H_base, the H of a pair with no uncertainty: the value of the trained runs
-#: (``ITMConfig.truncation``), also the option length that the upper layer's semi-MDP discount
+#: eq. 21's H_base, the H of a pair with no uncertainty, in the paper's method as first built here
+#: (the ``paper`` ablation of ``agents.hrl.config``), also the option length that the upper layer's semi-MDP discount
 #: counts as one decision (``OptionDictReplayBuffer.h_ref``)
 H_BASE: float = 19.0
-#: eq. 21's H_min, the floor of the adaptive H (the shortest of the paper's fixed-H ablation, Fig. 7)
+#: eq. 21's H_min there, the floor of the adaptive H (the shortest of the paper's fixed-H ablation, Fig. 7)
 H_MIN: int = 13
 #: eq. 21's H_max, the ceiling of the adaptive H (the longest of the paper's fixed-H ablation)
 H_MAX: int = 19
+#: the full method's range of eq. 21 (ours): the threshold rule re-allocated every H steps wins 89-90%
+#: of the selection games at H = 2-8 and 82% at 13-19 (``bench.cadence``, docs/experiments.md)
+METHOD_H_MIN: int = 4
+METHOD_H_MAX: int = 8
+#: the scale of the ensemble's V-hat (eq. 20) over which the full method's eqs. 21, 23 and 28 span
+#: their ranges (``TruncationConfig.spanning``): the paper preset's cross-training saw 1.3-2.5
+V_HAT_SCALE: tuple[float, float] = (1.3, 2.5)
 #: the fixed H where nothing sets it: the scenario's ``interaction_step`` (SwarmPath-v0's allocator
 #: refresh, so the lower layer's pre-training; SwarmHRL-v0's H until the ensemble first sets one),
 #: a HierarchicalPolicy without ``h_fn``, a trained upper layer without an ensemble, and the

@@ -36,7 +36,9 @@ def _session(bundle, name):
     return ort.InferenceSession(str(bundle / name), providers=["CPUExecutionProvider"])
 
 
-def _upper_inputs(rng, n=1000, n_j=7, f=19):
+def _upper_inputs(rng, upper, n=1000, n_j=7):
+    """Random candidate rows of the upper model's width (the run's row set)."""
+    f = upper.observation_space["candidates"].shape[-1]
     cand = rng.normal(size=(n, n_j, f)).astype(np.float32)
     mask = (rng.uniform(size=(n, n_j)) > 0.3).astype(np.float32)
     mask[:, 0] = 1.0
@@ -55,7 +57,7 @@ def test_bundle_holds_every_network_and_its_config(itm_bundle):
 def test_onnx_and_torch_agree_on_1000_random_observations(itm_bundle, layers):
     upper, lower = layers
     rng = np.random.default_rng(0)
-    cand, mask = _upper_inputs(rng)
+    cand, mask = _upper_inputs(rng, upper)
     got = _session(itm_bundle, "upper.onnx").run(None, {"candidates": cand, "action_mask": mask})[0]
     with th.no_grad():
         ref = upper.policy.q_net({"candidates": th.as_tensor(cand), "action_mask": th.as_tensor(mask)}).numpy()
@@ -82,7 +84,7 @@ def test_onnx_and_torch_agree_on_1000_random_observations(itm_bundle, layers):
 def test_bundle_forwards_equal_the_modules(itm_bundle, layers):
     upper, lower = layers
     b = read_bundle(itm_bundle)
-    cand, mask = _upper_inputs(np.random.default_rng(1), n=200)
+    cand, mask = _upper_inputs(np.random.default_rng(1), upper, n=200)
     with th.no_grad():
         ref = upper.policy.q_net({"candidates": th.as_tensor(cand), "action_mask": th.as_tensor(mask)}).numpy()
     np.testing.assert_allclose(b.forward("upper").q_values(cand, mask), ref, rtol=0, atol=1e-5)
@@ -105,7 +107,7 @@ def _record_episode(policy, scenario, seed):
     frames = []
     while eng.outcome[0] == ONGOING:
         state = {k: getattr(eng, k)[0].copy() for k in ("p_pos", "e_pos", "o_pos", "p_vel", "e_vel", "o_vel",
-                                                         "p_active", "e_active")}
+                                                         "p_active", "e_active", "e_captured", "e_arrived")}
         vel, alloc = policy.step(eng)
         frames.append((state, vel[0].copy(), alloc[0].copy(), policy.horizon[0]))
         eng.step(vel)
@@ -120,7 +122,7 @@ def test_commander_reproduces_the_library_policy_on_a_recorded_episode(itm_run, 
     assert len(frames) > 10
     for t, (s, vel, alloc, h) in enumerate(frames):
         v2, a2 = commander.act(s["p_pos"], s["e_pos"], s["o_pos"], s["p_vel"], s["e_vel"], s["o_vel"],
-                               s["p_active"], s["e_active"])
+                               s["p_active"], s["e_active"], s["e_captured"], s["e_arrived"])
         np.testing.assert_array_equal(a2, alloc, err_msg=f"allocation at step {t}")
         np.testing.assert_allclose(v2, vel, rtol=0, atol=1e-6, err_msg=f"velocities at step {t}")
         assert commander.policy.horizon[0] == h
@@ -184,7 +186,8 @@ def _empty(b):
 
 
 def _random(b):
-    (b / "upper.safetensors").write_bytes(np.random.default_rng(0).bytes(4940))
+    p = b / "upper.safetensors"
+    p.write_bytes(np.random.default_rng(0).bytes(p.stat().st_size))
 
 
 def _flip_byte(b):

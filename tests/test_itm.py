@@ -17,7 +17,8 @@ TINY = dict(lower_warm_start_steps=20, lower_warm_start_updates=20,
             n_worlds=1, overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
-            ensemble=dict(n_members=3, hidden_sizes=(16, 16)))
+            ensemble=dict(n_members=3, hidden_sizes=(16, 16)),
+            imitation_iterations=1, imitation_games=2, imitation_updates=20)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,8 @@ def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
         assert a.keys() == b.keys() and all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a), kind
         assert saved.num_timesteps == live.num_timesteps
         if kind == "upper":
-            obs = {"candidates": rng.normal(size=(5, 10, 19)).astype(np.float32), "action_mask": np.ones((5, 10))}
+            width = saved.observation_space["candidates"].shape[-1]
+            obs = {"candidates": rng.normal(size=(5, 10, width)).astype(np.float32), "action_mask": np.ones((5, 10))}
             ea, eb = saved.upper_model.state_dict(), live.upper_model.state_dict()
             assert all(np.array_equal(ea[k].numpy(), eb[k].numpy()) for k in ea)
         else:

@@ -66,11 +66,12 @@ def test_bad_input() -> None:
 
 def test_spanning_puts_h_n_and_w_on_the_measured_scale() -> None:
     t = TruncationConfig.spanning(1.3, 2.5, h_min=4, h_max=8)
-    v = np.linspace(1.3, 2.5, 25)
+    v = np.linspace(1.3, 2.5, 25)[1:]                  # H and N take h_max and n_max just above v_lo
     h, n, w = np.asarray(t.h(v)), np.asarray(t.n(v)), np.asarray(t.w(v))
-    assert h[0] == 8 and h[-1] == 4 and set(h.tolist()) == {4, 5, 6, 7, 8} and np.all(np.diff(h) <= 0)
-    assert n[0] == 4 and n[-1] == 1 and set(n.tolist()) == {1, 2, 3, 4}
-    assert np.isclose(w[0], 1.0) and np.isclose(w[-1], 0.1) and np.all(np.diff(w) < 0)
+    assert h[-1] == 4 and set(h.tolist()) == {4, 5, 6, 7} and np.all(np.diff(h) <= 0)
+    assert n[-1] == 1 and set(n.tolist()) == {1, 2, 3} and np.all(np.diff(n) <= 0)
+    assert t.h(np.array([1.0]))[0] == 8 and t.n(np.array([1.0]))[0] == 4
+    assert np.isclose(t.w(np.array([1.3]))[0], 1.0) and np.isclose(w[-1], 0.1) and np.all(np.diff(w) < 0)
     assert t.h(np.array([0.0]))[0] == 8 and t.w(np.array([9.0]))[0] == 0.1     # bounds outside the scale
     with pytest.raises(ValueError, match="v_lo < v_hi"):
         TruncationConfig.spanning(2.0, 1.0, h_min=4, h_max=8)

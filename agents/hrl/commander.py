@@ -107,6 +107,9 @@ class SwarmCommander:
         self.engine.p_active[:] = True
         self.engine.e_active[:] = True
         self.engine.outcome[:] = 0
+        self.engine.t[:] = 0
+        self.engine.e_captured[:] = False
+        self.engine.e_arrived[:] = False
         self.policy.reset(self.engine)
 
     def _set(self, name: str, value: Any, shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
@@ -119,7 +122,8 @@ class SwarmCommander:
 
     def act(self, pursuer_positions: Any, evader_positions: Any, obstacle_positions: Any,
             pursuer_velocities: Any = None, evader_velocities: Any = None, obstacle_velocities: Any = None,
-            pursuer_active: Any = None, evader_active: Any = None) -> tuple[np.ndarray, np.ndarray]:
+            pursuer_active: Any = None, evader_active: Any = None, evader_captured: Any = None,
+            evader_arrived: Any = None, step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One control step's commands.
 
         :param pursuer_positions: (I, 2) metres, the arena frame of the scenario.
@@ -127,6 +131,11 @@ class SwarmCommander:
         :param pursuer_velocities: (I, 2) m/s (default zero); likewise for evaders and obstacles.
         :param pursuer_active: (I,) bool, pursuers still in play (default all); likewise for evaders
             (an evader captured or arrived is inactive).
+        :param evader_captured, evader_arrived: (J,) bool, the evaders captured and those that
+            reached the target so far (default none): the score that the extended candidate rows
+            show the upper layer (``swarm_gym.observe_ext``).
+        :param step: control steps since the engagement began, the clock of the extended rows
+            (default: the calls of :meth:`act` since :meth:`reset`).
         :return: (velocity commands (I, 2) m/s, allocation (I,) int, the evader each pursuer
             pursues, -1 for none).
         """
@@ -144,8 +153,14 @@ class SwarmCommander:
                                else obstacle_velocities, (n_k, 2))
         e.p_active[0] = True if pursuer_active is None else self._set("pursuer_active", pursuer_active, (n_i,), bool)
         e.e_active[0] = True if evader_active is None else self._set("evader_active", evader_active, (n_j,), bool)
+        e.e_captured[0] = False if evader_captured is None else self._set("evader_captured", evader_captured,
+                                                                          (n_j,), bool)
+        e.e_arrived[0] = False if evader_arrived is None else self._set("evader_arrived", evader_arrived, (n_j,), bool)
+        if step is not None:
+            e.t[0] = check_int("step", step, minimum=0)
         e.outcome[0] = 0
         vel, alloc = self.policy.step(e)
+        e.t[0] += 1
         return vel[0], alloc[0]
 
 

@@ -11,7 +11,7 @@ from typing import Any
 
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from agents.upper.truncation import TruncationConfig
-from swarm_gym.constants import H_BASE, H_MAX, H_MIN
+from swarm_gym.constants import H_BASE, H_MAX, H_MIN, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
 from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int, check_number
 
@@ -20,6 +20,16 @@ from swarm_gym.validation import check_int, check_number
 #: is cross-training's own)
 SHARED_UPPER_HYPERPARAMETERS = ("learning_rate", "gamma", "tau", "batch_size", "exploration_final_eps",
                                 "exploration_fraction", "policy_kwargs")
+
+
+#: the full method's eqs. 21, 23 and 28: H in [4, 8], N in [1, 4] and w-hat in [0.1, 1] spanning the
+#: V-hat scale (``TruncationConfig.spanning``; Learning v2, docs/experiments.md)
+METHOD_TRUNCATION: dict[str, Any] = {k: round(v, 3) if isinstance(v, float) else v for k, v in dataclasses.asdict(
+    TruncationConfig.spanning(*V_HAT_SCALE, h_min=METHOD_H_MIN, h_max=METHOD_H_MAX)).items()}
+#: the paper's method as this project first built it: the paper's rows, phase 1 on eq. 4, the
+#: residual pursuit head, H = floor(19 - 4 V-hat) in [13, 19] (Tables II and III at ``9a9622c``)
+PAPER_METHOD: dict[str, Any] = dict(features="paper", upper_pretrain="eq4", lower_action_head="residual",
+                                    truncation=dict(h_base=H_BASE, omega3=4.0, h_min=H_MIN, h_max=H_MAX))
 
 
 @dataclass(frozen=True)
@@ -131,12 +141,12 @@ class ITMConfig:
     upper_random_start: int = 150
     upper_select_every: int = 0
     upper_select_instances: int = 100
-    features: str = "paper"
-    upper_pretrain: str = "eq4"
+    features: str = "extended"
+    upper_pretrain: str = "imitation"
     imitation_iterations: int = 3
     imitation_games: int = 64
     imitation_updates: int = 2000
-    lower_action_head: str = "residual"
+    lower_action_head: str = "intercept"
     lower_warm_start: str | None = "intercept"
     lower_warm_start_steps: int | None = None
     lower_warm_start_updates: int | None = None
@@ -160,8 +170,7 @@ class ITMConfig:
         **copy.deepcopy({k: PRETRAIN_DEFAULTS[k] for k in SHARED_UPPER_HYPERPARAMETERS}),
         buffer_size=50_000, learning_starts=120, gradient_steps=1, exploration_initial_eps=0.2,
         imve_starts=20, ensemble_gradient_steps=0, anchor_coef=5.0))
-    truncation: dict[str, Any] = field(default_factory=lambda: dict(h_base=H_BASE, omega3=4.0, h_min=H_MIN,
-                                                                    h_max=H_MAX))
+    truncation: dict[str, Any] = field(default_factory=lambda: dict(METHOD_TRUNCATION))
     ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
 
     def __post_init__(self) -> None:
@@ -209,10 +218,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
     "paper": dict(e_pu=300, e_pl=20, e_c=60),
     # fits the demo's time on a 2-core machine
-    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2),
+    "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, imitation_iterations=2, imitation_games=32,
+                  imitation_updates=1000),
 }
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
+    # UQ-HRL with the paper's candidate rows and its eq. 4 pre-training (Reproduction's faithful row)
+    "paper": PAPER_METHOD,
     "ITM/UL": dict(pretrain_upper=False),
     # a lower layer that was never pre-trained has no policy to keep: its actors cross-train
     "ITM/LL": dict(pretrain_lower=False, lower_cross_actor=True),

@@ -149,7 +149,7 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     :param updates: gradient steps after each iteration, on all decisions recorded so far.
     :param beta: the rule's share of the play decays as ``beta ** k`` at iteration k.
     :param horizon: H of the games (ITM passes its floor h_min of eq. 21, the cadence it plays at most).
-    :param out_dir: where ``model.zip`` and ``imitation.csv`` go (None: nothing is written).
+    :param out_dir: where :func:`write_outputs` writes (None: nothing is written).
     :return: the model and one row of statistics per iteration.
     """
     for name, v in (("iterations", iterations), ("games", games), ("updates", updates), ("batch_size", batch_size),
@@ -184,9 +184,17 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
             print("imitation " + " ".join(f"{key}={val:.4g}" for key, val in row.items()), flush=True)
     model.q_net_target.load_state_dict(q_net.state_dict())
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
-        lines = [",".join(stats[0])] + [",".join(f"{v:.6g}" for v in r.values()) for r in stats]
-        (out / "imitation.csv").write_text("\n".join(lines) + "\n")
+        write_outputs(Path(out_dir), model, stats)
     return model, stats
+
+
+def write_outputs(out: Path, model: IMVEDQN, stats: list[dict[str, float]]) -> None:
+    """``model.zip``, ``imitation.csv`` (one row per iteration) and its learning curve (the games'
+    win rate per DAgger iteration, the counterpart of Fig. 4a), each written atomically."""
+    from agents.common import plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "model.zip", lambda tmp: model.save(tmp))
+    plots.write_csv(out / "imitation.csv", list(stats[0]), [list(r.values()) for r in stats])
+    plots.save_learning_curve(out / "learning_curve.png", [100.0 * r["win_rate"] for r in stats], 1,
+                              "W.R. % of the iteration's games", "Upper pre-training: DAgger of the threshold rule")

@@ -123,9 +123,8 @@ class TruncationConfig:
         omega3 = (h_max - h_min) / span
         omega4 = (n_max - 1) / span
         omega5 = (1.0 - w_min) / span
-        # floor(): the top value holds from v_lo; + 1 - 1e-9 keeps H = h_max (N = n_max) at v_lo exactly
-        return cls(omega3=omega3, h_base=h_max + omega3 * v_lo + 1.0 - 1e-9, h_min=h_min, h_max=h_max,
-                   omega4=omega4, n_base=n_max + omega4 * v_lo + 1.0 - 1e-9, n_max=n_max,
+        return cls(omega3=omega3, h_base=h_max + omega3 * v_lo, h_min=h_min, h_max=h_max,
+                   omega4=omega4, n_base=n_max + omega4 * v_lo, n_max=n_max,
                    omega5=omega5, w_base=1.0 + omega5 * v_lo, w_min=w_min)
 
     def h(self, v_hat: Array) -> Array:
