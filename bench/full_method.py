@@ -13,6 +13,9 @@ report plays, on ``--instances`` instances from ``--eval-seed`` (the held-out 20
   ``noIMVE`` (HRL/IMVE), ``H13`` (fixed H = 13), or any ``NAME:FIELD=VALUE,...`` of ITMConfig
   overrides (values are JSON);
 
+- with ``--play-h H``, the trained run played at a fixed H (its own models, re-allocating on a lost
+  target as trained): what the ensemble's H is worth at play time;
+
 and the scripted rows of :mod:`bench.imitation` (cached under ``--root``). Every evaluation is
 cached in its run folder, so an interrupted measurement resumes.
 """
@@ -81,11 +84,12 @@ def main() -> None:
     p.add_argument("--runs", required=True, help="each seed's ITM run folder, with {seed}")
     p.add_argument("--eval-seed", type=int, default=HELD_OUT_SEED)
     p.add_argument("--variants", nargs="*", default=[], help="noIMVE, H13 or NAME:FIELD=VALUE,...")
+    p.add_argument("--play-h", type=int, nargs="*", default=[], help="also play each run at these fixed H")
     p.add_argument("--tag", default="full", help="the report's name")
     args = p.parse_args()
     set_threads(1)
     from agents.evaluation.scripted import scripted_policy
-    from agents.evaluation.trained import trained_policy
+    from agents.evaluation.trained import hierarchical_from_paths, trained_policy
 
     sc, n, es = args.scenario, args.instances, args.eval_seed
     variants = [parse_variant(v) for v in args.variants]
@@ -94,6 +98,7 @@ def main() -> None:
                 for name in (*PAPER_BASELINES, REFERENCE)}
     rows: dict[str, list[np.ndarray]] = {"full method": [], "pre-trained layers": []}
     rows.update({name: [] for name, _ in variants})
+    rows.update({f"full method played at H = {h}": [] for h in args.play_h})
     for s in args.seeds:
         run = Path(args.runs.format(seed=s))
         if json.loads((run / "state.json").read_text()).get("phase") != "done":
@@ -102,6 +107,10 @@ def main() -> None:
                                                sc, n, es))
         rows["pre-trained layers"].append(cached_wins(run / f"wins_pre_{sc}_{es}_{n}.json",
                                                       lambda run=run: pretrained_policy(run), sc, n, es))
+        for h in args.play_h:
+            rows[f"full method played at H = {h}"].append(cached_wins(
+                run / f"wins_h{h}_{sc}_{es}_{n}.json",
+                lambda run=run, h=h: hierarchical_from_paths(run / "upper.zip", run / "lower.zip", h), sc, n, es))
         for name, overrides in variants:
             out = variant_run(run, name, overrides, s)
             rows[name].append(cached_wins(out / f"wins_{sc}_{es}_{n}.json", lambda out=out: trained_policy(out),
@@ -119,7 +128,8 @@ def main() -> None:
     text = "\n".join([
         f"# The full method on {sc}", "",
         f"`python -m bench.full_method --scenario {sc} --seeds {' '.join(map(str, args.seeds))} --runs {args.runs} "
-        f"--instances {n} --eval-seed {es}" + (f" --variants {' '.join(args.variants)}" if args.variants else "") + "`",
+        f"--instances {n} --eval-seed {es}" + (f" --variants {' '.join(args.variants)}" if args.variants else "")
+        + (f" --play-h {' '.join(map(str, args.play_h))}" if args.play_h else "") + "`",
         "", f"{n} instances from seed {es}; the strongest of the paper's baselines here: {best}; lowest seed of the "
         f"full method {100 * full.mean(axis=1).min():.1f}%.", "",
         markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "full method minus it, paired [95% CI]"], table),
