@@ -19,7 +19,7 @@ from tests.test_itm import TINY
 
 FULL = dict(TINY, features="extended", upper_pretrain="imitation", lower_action_head="intercept",
             imitation_iterations=1, imitation_games=2, imitation_updates=20,
-            truncation=dict(h_base=8.0, h_min=4, h_max=8, omega3=2.0))
+            truncation=dict(h_base=8.0, h_min=4, h_max=8, omega3=2.0), cross_guard_instances=6)
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +37,21 @@ def test_full_method_trains_every_phase_on_the_extended_rows(full_run) -> None:
     assert rows[0].startswith("iteration") and len(rows) == 3
     saved = json.loads((out / "config.json").read_text())
     assert saved["features"] == "extended" and saved["upper_pretrain"] == "imitation"
+
+
+def test_the_guard_keeps_the_q_network_that_wins_more_selection_games(full_run) -> None:
+    from agents.hrl.model_files import load_layer
+
+    run, out = full_run
+    guard = json.loads((out / "cross_guard.json").read_text())
+    assert guard == run.state["cross_guard"] and guard["n_instances"] == 6 and guard["seed"] == 30000
+    assert guard["kept"] == ("pre" if guard["pre"] > guard["cross"] else "cross")
+    final = load_layer(out / "upper.zip", "upper").policy.q_net.state_dict()
+    phase1 = load_layer(out / "upper_pretrain" / "model.zip", "upper").policy.q_net.state_dict()
+    same = all(np.array_equal(final[k].numpy(), phase1[k].numpy()) for k in final)
+    assert same == (guard["kept"] == "pre")
+    live = run.upper.policy.q_net.state_dict()
+    assert all(np.array_equal(final[k].numpy(), live[k].numpy()) for k in final)
 
 
 def test_full_method_plays_as_trained(full_run) -> None:

@@ -11,6 +11,7 @@ import pytest
 import torch as th
 
 from agents.common.errors import UnsafeModelError
+from agents.hrl.config import PAPER_METHOD
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
@@ -135,11 +136,11 @@ FAST = {**TINY, "ablation": "ITM/UL&LL", "lower_batch_size": 32}
 
 def test_three_worlds_stopped_mid_episode_resume_exactly(tmp_path):
     """Episodes long enough to end at different times: at the stop two worlds are far into theirs."""
-    # eq. 22, fixed-length options, a cross-trained lower actor: episode lengths (and so where the
-    # stop falls) as when the test was written
+    # eq. 22, fixed-length options, a cross-trained lower actor, the paper's method (rows, residual
+    # pursuit head, H in [13, 19]): episode lengths (and so where the stop falls) as when the test was written
     eq22 = dict(round_path_weight=1.0, round_allo_weight=1.0, arrival_penalty=0.0, outcome_reward=0.0,
                 end_on_loss=False, option_discount="decision", lower_cross_actor=True)
-    cfg = {**FAST, **eq22, "e_c": 6, "n_worlds": 3, "overrides": {"max_steps": 150},
+    cfg = {**FAST, **PAPER_METHOD, **eq22, "e_c": 6, "n_worlds": 3, "overrides": {"max_steps": 150},
            "upper_kwargs": {**TINY["upper_kwargs"], "train_freq": 3}}
     whole, first, saved, parts = _stop_and_resume(tmp_path, 4, **cfg)
     assert (first.env.unwrapped.engine.t > 100).sum() == 2 and saved["window_left"] > 0

@@ -46,8 +46,8 @@ def test_itm_chooses_phase_one_network_when_asked(tmp_path):
     from tests.test_itm import TINY
 
     th.set_num_threads(1)
-    cfg = make_config("quick", **{**TINY, "upper_select_every": 10, "upper_select_instances": 10,
-                                  "parallel_pretrain": False})
+    cfg = make_config("quick", "paper", **{**TINY, "upper_select_every": 10, "upper_select_instances": 10,
+                                           "parallel_pretrain": False})      # the selection of eq. 4's phase 1
     ITMRun(cfg, tmp_path, seed=0).run(until_episodes=0)
     with open(tmp_path / "upper_pretrain" / "selection.csv") as fh:
         rows = list(csv.DictReader(fh))

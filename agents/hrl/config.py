@@ -70,6 +70,9 @@ class ITMConfig:
         :mod:`agents.hrl.imitation`; needs the extended rows). Measured: docs/experiments.md.
     :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
         iterations, games per iteration and gradient steps per iteration.
+    :param cross_guard_instances: held-out selection games (seed 30000) on which the final
+        cross-trained Q-network must win at least as many as phase 1's, else phase 1's is kept
+        (:func:`agents.hrl.selection.guard_final_upper`, ours); 0: off.
     :param lower_action_head: the lower actors' head (:func:`agents.lower.pretrain.pretrain_lower`):
         ``"residual"`` (straight-line pursuit plus a bounded correction) or ``"intercept"`` (ours:
         the interception teacher plus a bounded correction that starts at zero; its warm start
@@ -147,6 +150,7 @@ class ITMConfig:
     imitation_games: int = 64
     imitation_updates: int = 2000
     lower_action_head: str = "intercept"
+    cross_guard_instances: int = 300
     lower_warm_start: str | None = "intercept"
     lower_warm_start_steps: int | None = None
     lower_warm_start_updates: int | None = None
@@ -178,6 +182,7 @@ class ITMConfig:
             check_int(f"ITMConfig.{name}", getattr(self, name))
         check_int("ITMConfig.upper_select_every", self.upper_select_every, minimum=0)
         check_int("ITMConfig.upper_select_instances", self.upper_select_instances)
+        check_int("ITMConfig.cross_guard_instances", self.cross_guard_instances, minimum=0)
         for name in ("imitation_iterations", "imitation_games", "imitation_updates"):
             check_int(f"ITMConfig.{name}", getattr(self, name), minimum=0 if name == "imitation_iterations" else 1)
         if self.lower_action_head not in ("residual", "intercept", "tanh", "polar"):
@@ -187,6 +192,9 @@ class ITMConfig:
             raise ValueError(f"ITMConfig.features must be 'paper' or 'extended', got {self.features!r}")
         if self.upper_pretrain not in ("eq4", "imitation"):
             raise ValueError(f"ITMConfig.upper_pretrain must be 'eq4' or 'imitation', got {self.upper_pretrain!r}")
+        if self.upper_pretrain == "imitation" and self.upper_select_every:
+            raise ValueError("ITMConfig.upper_select_every chooses among eq. 4's phase-1 networks; it does not apply "
+                             "to upper_pretrain='imitation' (set it to 0, or upper_pretrain='eq4')")
         if self.upper_pretrain == "imitation" and self.features != "extended":
             raise ValueError("ITMConfig.upper_pretrain='imitation' needs features='extended': the threshold rule "
                              "reads the extended candidate rows")

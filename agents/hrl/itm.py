@@ -346,6 +346,12 @@ class ITMRun:
         if self.state["cross_episodes"] >= cfg.e_c:
             atomic_write(self.out / "upper.zip", lambda tmp: self.upper.save(tmp))
             atomic_write(self.out / "lower.zip", lambda tmp: self.lower.save(tmp))
+            if cfg.cross_guard_instances and (self.out / "upper_pretrain" / "model.zip").exists():
+                from agents.hrl.selection import guard_final_upper
+
+                self.state["cross_guard"] = guard_final_upper(self.out, cfg.cross_guard_instances)
+                if self.state["cross_guard"]["kept"] == "pre":
+                    self.upper.policy.load_state_dict(load_layer(self.out / "upper.zip", "upper").policy.state_dict())
 
     # ---- checkpoints and artefacts ---------------------------------------------------------
     def checkpoint(self, exact: bool = False) -> None:

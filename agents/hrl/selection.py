@@ -93,3 +93,64 @@ class WinRateSelection(BaseCallback):
         chosen = self.chosen[0]
         plots.write_csv(Path(path), ["round", "held_out_win_rate", "chosen"],
                         [(r, w, int(r == chosen)) for r, w in self.history])
+
+
+#: what :func:`guard_final_upper` writes into the run folder
+GUARD_FILE = "cross_guard.json"
+
+
+def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_SEED) -> dict[str, Any]:
+    """Keep cross-training's upper Q-network only where it wins at least as many held-out games as the
+    pre-trained one (ours; a validation check on the selection games, never on the evaluation's).
+
+    Cross-training moves a seed's W.R. by -13 to +8 points from the same imitated allocation
+    (docs/experiments.md, "Learning v2"). The run's final pair (``upper.zip``, ``lower.zip``, H from
+    the ensemble, re-allocating as it was cross-trained) plays ``n_instances`` games from ``seed``
+    twice: with the cross-trained Q-network and with phase 1's (``upper_pretrain/model.zip``), the
+    ensemble and the lower layer the same. If phase 1's wins more, its weights replace the Q-network's
+    in ``upper.zip`` (online and target; atomically). The measurement goes to :data:`GUARD_FILE`.
+
+    :return: ``{"cross": W.R. %, "pre": W.R. %, "kept": "cross" | "pre", "n_instances", "seed"}``.
+    """
+    import json
+
+    from agents.hrl.episode import run_episode
+    from agents.hrl.model_files import load_layer
+    from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+    from swarm_gym.engine import SwarmEngine
+    from swarm_gym.io import atomic_write, atomic_write_text
+    from swarm_gym.scenario import resolve
+
+    run_dir = Path(run_dir)
+    check_int("n_instances", n_instances)
+    cfg = json.loads((run_dir / "config.json").read_text())
+    scenario = resolve(cfg["scenario"], **cfg.get("overrides", {}))
+
+    def win_rate(policy: Any) -> float:
+        engine = SwarmEngine(scenario, n_worlds=n_instances)
+        engine.seed([seed + k for k in range(n_instances)])
+        return float(100.0 * np.mean(run_episode(policy, engine).outcome == 1))
+
+    model, lower = load_layer(run_dir / "upper.zip", "upper"), load_layer(run_dir / "lower.zip", "lower")
+    refresh = bool(cfg.get("end_on_loss", False))
+    fixed = cfg.get("fixed_h")
+
+    def play(m: Any) -> HierarchicalPolicy:            # as the run is evaluated (agents.evaluation.trained)
+        if fixed is not None or getattr(m, "upper_model", None) is None:
+            return HierarchicalPolicy(m, lower, interaction_step=int(fixed or H_FIXED), refresh_on_loss=refresh)
+        return HierarchicalPolicy(m, lower, h_fn=ensemble_h_fn(m), refresh_on_loss=refresh)
+
+    cross = win_rate(play(model))
+    cross_state = copy.deepcopy(model.policy.q_net.state_dict())
+    phase1 = load_layer(run_dir / "upper_pretrain" / "model.zip", "upper")
+    model.policy.q_net.load_state_dict(phase1.policy.q_net.state_dict())
+    pre = win_rate(play(model))
+    kept = "pre" if pre > cross else "cross"
+    if kept == "pre":
+        model.policy.q_net_target.load_state_dict(model.policy.q_net.state_dict())
+        atomic_write(run_dir / "upper.zip", lambda tmp: model.save(tmp))
+    else:
+        model.policy.q_net.load_state_dict(cross_state)
+    record = {"cross": cross, "pre": pre, "kept": kept, "n_instances": n_instances, "seed": seed}
+    atomic_write_text(run_dir / GUARD_FILE, json.dumps(record, indent=2))
+    return record
