@@ -74,6 +74,9 @@ def variant_run(run: Path, name: str, overrides: dict[str, Any], seed: int) -> P
 
     data = {**json.loads((run / "config.json").read_text()), **overrides}
     out = run.with_name(f"{run.name}_{name}")
+    state = out / "state.json"
+    if state.exists() and json.loads(state.read_text()).get("phase") == "done":
+        return out                                  # finished (perhaps by an earlier version of the code)
     cross_train_from(run, out, ITMConfig(**data), seed)
     return out
 
