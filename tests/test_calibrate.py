@@ -180,10 +180,11 @@ def test_calibrate_module_cli(tmp_path, capsys):
 def test_baselines_join_the_calibration_through_the_entry_point():
     """The paper's baselines (agents.baselines) register under swarm_gym's entry-point group, so
     the calibration's "strongest scripted policy" includes them without swarm_gym importing agents."""
-    from agents.baselines import BASELINES
+    from agents.baselines import BASELINES, REFERENCES
 
     known = calibrate.scripted_policies()
-    assert set(calibrate.POLICIES) | set(BASELINES) == set(known)
+    assert set(calibrate.POLICIES) | set(BASELINES) | set(REFERENCES) == set(known)
+    assert calibrate.reference_policies() == set(REFERENCES)
     assert all(known[name] is factory for name, factory in BASELINES.items())
     with pytest.raises(ValueError, match="unknown policy"):
         calibrate.check_policies(["expert"])

@@ -140,7 +140,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
                   games: int = 64, updates: int = 2000, batch_size: int = 256, margin: float = 1.0,
                   learning_rate: float = 1e-3, beta: float = 0.5, horizon: int = H_MIN,
                   out_dir: str | Path | None = None, verbose: int = 0,
-                  hyperparams: dict[str, Any] | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
+                  hyperparams: dict[str, Any] | None = None,
+                  tensorboard_log: str | Path | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
     """DAgger of the threshold rule into an IMVEDQN on extended rows (module docstring).
 
     :param lower: the lower layer the games are played with (default: the interception teacher).
@@ -150,6 +151,7 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     :param beta: the rule's share of the play decays as ``beta ** k`` at iteration k.
     :param horizon: H of the games (ITM passes its floor h_min of eq. 21, the cadence it plays at most).
     :param out_dir: where :func:`write_outputs` writes (None: nothing is written).
+    :param tensorboard_log: TensorBoard folder of the iterations' ``imitation/*`` scalars (None: none).
     :return: the model and one row of statistics per iteration.
     """
     for name, v in (("iterations", iterations), ("games", games), ("updates", updates), ("batch_size", batch_size),
@@ -172,6 +174,11 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     optimizer = th.optim.Adam(q_net.parameters(), lr=learning_rate)
     rng = np.random.default_rng(seed)
     demos, stats = Demonstrations(), []
+    logger = None
+    if tensorboard_log is not None:
+        from stable_baselines3.common.logger import configure
+
+        logger = configure(str(tensorboard_log), ["tensorboard"])
     for k in range(iterations + 1):
         seeds = [IMITATION_SEED + 1000 * seed + games * k + g for g in range(games)]
         upper = DAggerUpper(q_net, beta ** k if k else 1.0, demos, rng)
@@ -180,6 +187,10 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
         row = dict(iteration=k, beta=upper.beta, decisions=len(demos), win_rate=float(np.mean(outcome > 0)),
                    agreement=upper.agree[0] / max(upper.agree[1], 1), loss=loss)
         stats.append(row)
+        if logger is not None:
+            for key in ("win_rate", "agreement", "loss", "decisions", "beta"):
+                logger.record(f"imitation/{key}", row[key])
+            logger.dump(step=k)
         if verbose:
             print("imitation " + " ".join(f"{key}={val:.4g}" for key, val in row.items()), flush=True)
     model.q_net_target.load_state_dict(q_net.state_dict())

@@ -54,7 +54,8 @@ def phase_upper(run: ITMRun) -> None:
         imitate_upper(scenario, seed=run.seed, iterations=cfg.imitation_iterations, games=cfg.imitation_games,
                       updates=cfg.imitation_updates, horizon=cfg.truncation_rule().h_min,
                       out_dir=run.out / "upper_pretrain", verbose=run.verbose,
-                      hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})})
+                      hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
+                      tensorboard_log=run.tb / "upper_pretrain")
         return
     selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
                  if cfg.upper_select_every else None)
