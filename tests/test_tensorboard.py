@@ -16,7 +16,8 @@ TINY = dict(lower_warm_start_steps=20, lower_warm_start_updates=20,
             lower_batch_size=32, n_worlds=1, overrides=dict(max_steps=40),
             upper_kwargs=dict(learning_starts=20, batch_size=16, buffer_size=5000, imve_starts=2,
                               ensemble_gradient_steps=0, policy_kwargs=dict(net_arch=[16])),
-            ensemble=dict(n_members=3, hidden_sizes=(16, 16)))
+            ensemble=dict(n_members=3, hidden_sizes=(16, 16)),
+            imitation_iterations=1, imitation_games=2, imitation_updates=20, cross_guard_instances=0)
 
 
 def documented_tags() -> dict[str, set[str]]:

@@ -37,6 +37,10 @@ itm:
   upper_kwargs: {learning_starts: 20, batch_size: 16, buffer_size: 5000, imve_starts: 2,
                  ensemble_gradient_steps: 0, policy_kwargs: {net_arch: [16]}}
   ensemble: {n_members: 3, hidden_sizes: [16, 16]}
+  imitation_iterations: 1
+  imitation_games: 2
+  imitation_updates: 20
+  cross_guard_instances: 0
 """
 
 

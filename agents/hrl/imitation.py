@@ -29,6 +29,7 @@ import numpy as np
 import torch as th
 
 import swarm_gym  # noqa: F401  (registers the envs)
+from agents.common.interrupt import Interrupted, stop_requested
 from agents.hrl.episode import run_episode
 from agents.hrl.policy import HierarchicalPolicy
 from agents.upper import IMVEDQN
@@ -180,6 +181,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
 
         logger = configure(str(tensorboard_log), ["tensorboard"])
     for k in range(iterations + 1):
+        if stop_requested():                     # Ctrl-C: stop between iterations, write nothing
+            raise Interrupted("the upper layer's imitation (phase 1)")
         seeds = [IMITATION_SEED + 1000 * seed + games * k + g for g in range(games)]
         upper = DAggerUpper(q_net, beta ** k if k else 1.0, demos, rng)
         outcome = play(upper, lower, cfg, seeds, horizon)

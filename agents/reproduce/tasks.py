@@ -34,6 +34,8 @@ from swarm_gym.scenario import preset
 #: round of a 40-step episode (Fig. 8; the ensemble sees the replay buffer before SB3 stores the step)
 QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_random_start=10, lower_warm_start=None,
                                  n_instances=4, checkpoint_every=1, overrides={"max_steps": 40},
+                                 imitation_iterations=1, imitation_games=4, imitation_updates=50,
+                                 cross_guard_instances=20,
                                  upper_kwargs={**ITMConfig().upper_kwargs, "learning_starts": 10, "batch_size": 16})
 #: checkpoints of the end-to-end baseline per run in a reproduction (it resumes from the last)
 E2E_CHECKPOINTS = 5
