@@ -64,7 +64,9 @@ def test_calibration_bands(n_obstacles):
     60 in band as well as the 100, so this subset can only leave a band if the world changed.
     The full table is checked by the slow test below.
     """
-    rows = calibration_table(("V10", "V20", "V35"), 60, n_obstacles=n_obstacles)
+    # the bands' policies (the references beside them are not held to a band)
+    banded = [p for p in calibrate.scripted_policies() if p not in calibrate.reference_policies()]
+    rows = calibration_table(("V10", "V20", "V35"), 60, n_obstacles=n_obstacles, policies=banded)
     assert not band_violations(rows), band_violations(rows)
     best = calibrate.strongest(rows)
     lo, hi = calibrate.BANDS[n_obstacles]
