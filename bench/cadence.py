@@ -14,8 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from bench._common import markdown_table, set_threads
-from swarm_gym.io import atomic_write_text
+from bench._common import markdown_table, set_threads, write_atomic
 
 SELECTION_SEED = 30000
 
@@ -51,9 +50,7 @@ def main() -> None:
         f"{args.instances} instances from seed {args.seed}; the rule over the interception teacher, "
         "re-allocated every H steps and on a lost target.", "",
         markdown_table(["H", "W.R. %", "95% (Wilson)", "captures"], rows), ""])
-    out = Path(args.out) / f"cadence_{args.scenario}.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, text)
+    write_atomic(Path(args.out) / f"cadence_{args.scenario}.md", text)
     print(text)
 
 

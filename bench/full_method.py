@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from bench._common import learning_parser, markdown_table, set_threads
-from bench.imitation import HELD_OUT_SEED, PAPER_BASELINES, REFERENCE, cached_wins, paired
-from swarm_gym.io import atomic_write_text
+from agents.evaluation.stats import paired_win_difference as paired
+from bench._common import learning_parser, markdown_table, set_threads, write_atomic
+from bench.imitation import HELD_OUT_SEED, PAPER_BASELINES, REFERENCE
+from bench.itm_batched import cached_wins
 
 #: the variants by name: ITMConfig overrides of the full run's configuration
 VARIANTS: dict[str, dict[str, Any]] = {"noIMVE": {"use_imve": False}, "H13": {"fixed_h": 13}}
@@ -137,9 +138,7 @@ def main() -> None:
         f"full method {100 * full.mean(axis=1).min():.1f}%.", "",
         markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "full method minus it, paired [95% CI]"], table),
         ""])
-    out = Path(args.out) / f"{args.tag}_{sc}.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, text)
+    write_atomic(Path(args.out) / f"{args.tag}_{sc}.md", text)
     print(text)
 
 

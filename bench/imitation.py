@@ -14,32 +14,20 @@ under ``--root``, so an interrupted measurement resumes.
 
 from __future__ import annotations
 
-import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench._common import learning_parser, markdown_table, set_threads
+from agents.evaluation.stats import paired_win_difference as paired
+from bench._common import learning_parser, markdown_table, set_threads, write_atomic
+from bench.itm_batched import cached_wins
 from swarm_gym.constants import EVAL_SEED
-from swarm_gym.io import atomic_write_text
 
 HELD_OUT_SEED = 20000
 #: the paper's baselines (the yardstick is the strongest of them) and our reference
 PAPER_BASELINES = ("expert_system", "game_theory", "heuristic")
 REFERENCE = "threshold_intercept"
-
-
-def cached_wins(cache: Path, policy: Callable[[], Any], scenario: str, n: int, seed: int) -> np.ndarray:
-    """(n,) 1 where ``policy()`` won instance k of the set from ``seed``, evaluated once and cached."""
-    from agents.evaluation.evaluate import evaluate
-
-    if not cache.exists():
-        won = evaluate(policy(), scenario, n, seed=seed).outcome == 1
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(cache, json.dumps(won.astype(int).tolist()))
-    return np.array(json.loads(cache.read_text()), dtype=float)
 
 
 def learned_policy(model_path: Path, scenario: str, lower_path: str | None) -> Any:
@@ -52,12 +40,6 @@ def learned_policy(model_path: Path, scenario: str, lower_path: str | None) -> A
     lower = load_layer(lower_path, "lower") if lower_path else InterceptPursuit.for_scenario(resolve(scenario))
     return HierarchicalPolicy(load_layer(model_path, "upper"), lower, interaction_step=13, refresh_on_loss=True,
                               features="extended")
-
-
-def paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    from agents.evaluation.stats import paired_win_difference
-
-    return paired_win_difference(a, b)
 
 
 def main() -> None:
@@ -107,9 +89,7 @@ def main() -> None:
         "", f"{n} instances from seed {es}; the strongest of the paper's baselines here: {best}.", "",
         markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "imitated minus it, paired [95% CI]"], rows),
         ""])
-    out = Path(args.out) / f"imitation_{sc}_from_{train_sc}_{args.tag}.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, text)
+    write_atomic(Path(args.out) / f"imitation_{sc}_from_{train_sc}_{args.tag}.md", text)
     print(text)
 
 

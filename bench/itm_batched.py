@@ -25,7 +25,7 @@ import numpy as np
 from agents.evaluation.stats import Z95, paired_difference
 from agents.hrl.branch import cross_train_from, pretrain_only
 from agents.hrl.itm import make_config
-from swarm_gym.constants import H_FIXED
+from swarm_gym.constants import EVAL_SEED, H_FIXED
 from swarm_gym.io import atomic_write_text
 
 
@@ -40,12 +40,15 @@ def cross_trained(root: Path, pre: Path, seed: int, n_worlds: int, scenario: str
     return cross_train_from(pre, root / f"cross_B{n_worlds}_s{seed}", config, seed).out
 
 
-def cached_wins(cache: Path, policy: Callable[[], Any], scenario: str, n_instances: int) -> np.ndarray:
-    """(n,) 1 where ``policy()`` won instance k, evaluated once and cached in ``cache``."""
+def cached_wins(cache: Path, policy: Callable[[], Any], scenario: str, n_instances: int,
+                seed: int = EVAL_SEED) -> np.ndarray:
+    """(n,) 1 where ``policy()`` won instance k of the set from ``seed``, evaluated once and cached in
+    ``cache`` (its folder made if needed)."""
     from agents.evaluation.evaluate import evaluate
 
     if not cache.exists():
-        won = evaluate(policy(), scenario, n_instances).outcome == 1
+        won = evaluate(policy(), scenario, n_instances, seed=seed).outcome == 1
+        cache.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(cache, json.dumps(won.astype(int).tolist()))
     return np.array(json.loads(cache.read_text()), dtype=float)
 
