@@ -9,9 +9,11 @@ import json
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from agents.common.sharing import ACTION_HEADS
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from agents.upper.truncation import TruncationConfig
 from swarm_gym.constants import H_BASE, H_MAX, H_MIN, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
+from swarm_gym.observe_ext import FEATURE_SETS
 from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int, check_number
 
@@ -185,11 +187,11 @@ class ITMConfig:
         check_int("ITMConfig.cross_guard_instances", self.cross_guard_instances, minimum=0)
         for name in ("imitation_iterations", "imitation_games", "imitation_updates"):
             check_int(f"ITMConfig.{name}", getattr(self, name), minimum=0 if name == "imitation_iterations" else 1)
-        if self.lower_action_head not in ("residual", "intercept", "tanh", "polar"):
-            raise ValueError(f"ITMConfig.lower_action_head must be residual, intercept, tanh or polar, "
+        if self.lower_action_head not in ACTION_HEADS:
+            raise ValueError(f"ITMConfig.lower_action_head must be one of {', '.join(ACTION_HEADS)}, "
                              f"got {self.lower_action_head!r}")
-        if self.features not in ("paper", "extended"):
-            raise ValueError(f"ITMConfig.features must be 'paper' or 'extended', got {self.features!r}")
+        if self.features not in FEATURE_SETS:
+            raise ValueError(f"ITMConfig.features must be one of {', '.join(FEATURE_SETS)}, got {self.features!r}")
         if self.upper_pretrain not in ("eq4", "imitation"):
             raise ValueError(f"ITMConfig.upper_pretrain must be 'eq4' or 'imitation', got {self.upper_pretrain!r}")
         if self.upper_pretrain == "imitation" and self.upper_select_every:

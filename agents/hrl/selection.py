@@ -28,12 +28,18 @@ from swarm_gym.validation import check_int
 def held_out_win_rate(model: Any, config: ScenarioConfig, n_instances: int, seed: int = SELECT_SEED) -> float:
     """W.R. % of ``model``'s greedy allocation over the interception teacher on the held-out games
     (game k seeded ``seed + k``, all played at once, as ``agents.evaluation`` plays them)."""
-    from agents.hrl.episode import run_episode
     from agents.hrl.policy import HierarchicalPolicy
     from agents.lower.teachers import InterceptPursuit
-    from swarm_gym.engine import SwarmEngine
 
     policy = HierarchicalPolicy(model, InterceptPursuit.for_scenario(config), H_FIXED, refresh_on_loss=True)
+    return games_win_rate(policy, config, n_instances, seed)
+
+
+def games_win_rate(policy: Any, config: ScenarioConfig, n_instances: int, seed: int = SELECT_SEED) -> float:
+    """W.R. % of a swarm policy on games ``seed + k``, k < ``n_instances``, all played at once."""
+    from agents.hrl.episode import run_episode
+    from swarm_gym.engine import SwarmEngine
+
     engine = SwarmEngine(config, n_worlds=n_instances)
     engine.seed([seed + k for k in range(n_instances)])
     return float(100.0 * np.mean(run_episode(policy, engine).outcome == 1))
@@ -114,10 +120,8 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
     """
     import json
 
-    from agents.hrl.episode import run_episode
     from agents.hrl.model_files import load_layer
     from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
-    from swarm_gym.engine import SwarmEngine
     from swarm_gym.io import atomic_write, atomic_write_text
     from swarm_gym.scenario import resolve
 
@@ -125,11 +129,6 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
     check_int("n_instances", n_instances)
     cfg = json.loads((run_dir / "config.json").read_text())
     scenario = resolve(cfg["scenario"], **cfg.get("overrides", {}))
-
-    def win_rate(policy: Any) -> float:
-        engine = SwarmEngine(scenario, n_worlds=n_instances)
-        engine.seed([seed + k for k in range(n_instances)])
-        return float(100.0 * np.mean(run_episode(policy, engine).outcome == 1))
 
     model, lower = load_layer(run_dir / "upper.zip", "upper"), load_layer(run_dir / "lower.zip", "lower")
     refresh = bool(cfg.get("end_on_loss", False))
@@ -140,11 +139,11 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
             return HierarchicalPolicy(m, lower, interaction_step=int(fixed or H_FIXED), refresh_on_loss=refresh)
         return HierarchicalPolicy(m, lower, h_fn=ensemble_h_fn(m), refresh_on_loss=refresh)
 
-    cross = win_rate(play(model))
+    cross = games_win_rate(play(model), scenario, n_instances, seed)
     cross_state = copy.deepcopy(model.policy.q_net.state_dict())
     phase1 = load_layer(run_dir / "upper_pretrain" / "model.zip", "upper")
     model.policy.q_net.load_state_dict(phase1.policy.q_net.state_dict())
-    pre = win_rate(play(model))
+    pre = games_win_rate(play(model), scenario, n_instances, seed)
     kept = "pre" if pre > cross else "cross"
     if kept == "pre":
         model.policy.q_net_target.load_state_dict(model.policy.q_net.state_dict())
