@@ -53,11 +53,12 @@ def feature_dim(features: str) -> int:
 
 class ThreatContext:
     """What the extended rows of one allocation round share across its decisions: the stimuli,
-    links, time-to-target and score of the round's starting state (computed once per round)."""
+    links, time-to-target and score of the round's starting state (computed once per round; ``q``:
+    the round's eq. 41 capture probabilities, when the caller has them)."""
 
-    def __init__(self, engine: SwarmEngine, comm_range: float = COMM_RANGE) -> None:
+    def __init__(self, engine: SwarmEngine, comm_range: float = COMM_RANGE, q: np.ndarray | None = None) -> None:
         c = engine.config
-        self.s = stimulus(engine)                                                     # (B, I, J)
+        self.s = stimulus(engine, q)                                                  # (B, I, J)
         self.link = adjacency(engine, comm_range)                                     # (B, I, I)
         to_target = np.sqrt(np.sum((engine.target - engine.e_pos) ** 2, axis=-1))
         left = np.maximum(c.max_steps - engine.t, 1)[:, None] * c.dt
@@ -108,6 +109,6 @@ def extended_features(engine: SwarmEngine, pursuer: np.ndarray, allocation: np.n
     :param ctx: the round's :class:`ThreatContext` (computed here when not given).
     """
     feats, mask = alloc_features(engine, pursuer, allocation, q, qbar=qbar)
-    ctx = ThreatContext(engine) if ctx is None else ctx
+    ctx = ThreatContext(engine, q=q) if ctx is None else ctx
     extra = extra_rows(ctx, engine, np.asarray(pursuer, dtype=np.int64), seen, prev)
     return np.concatenate([feats, extra.astype(np.float32)], axis=-1), mask

@@ -50,10 +50,14 @@ def urgency(engine: SwarmEngine) -> np.ndarray:
     return engine.e_vmax[None, :] / np.maximum(to_target / engine.e_vmax[None, :], 1.0)
 
 
-def stimulus(engine: SwarmEngine) -> np.ndarray:
+def stimulus(engine: SwarmEngine, q: np.ndarray | None = None) -> np.ndarray:
     """Each pursuer's stimulus from each evader, (B, I, J): eq. 41's capture probability times the
-    evader's :func:`urgency`; zero for inactive pairs."""
-    q = capture_probability(engine.capture_radius[None, :, None], pairwise_distance(engine.p_pos, engine.e_pos))
+    evader's :func:`urgency`; zero for inactive pairs.
+
+    :param q: eq. 41's (B, I, J) capture probabilities of this state, when the caller has them.
+    """
+    if q is None:
+        q = capture_probability(engine.capture_radius[None, :, None], pairwise_distance(engine.p_pos, engine.e_pos))
     s = q * urgency(engine)[:, None, :]
     return np.where(engine.p_active[:, :, None] & engine.e_active[:, None, :], s, 0.0)
 
@@ -78,12 +82,11 @@ def response(s: np.ndarray, crowd: np.ndarray, theta0: float = THETA0) -> np.nda
     return s * s / (s * s + theta * theta)
 
 
-def threshold_score(resp: np.ndarray, prev: np.ndarray, fidelity: float = FIDELITY) -> np.ndarray:
-    """The rule's choice as a score per evader, (B, J): the response, times ``1 + fidelity`` on the
-    pursuer's previous task (``prev`` (B,), -1: none), so that its argmax keeps that task unless
-    another's response is more than ``1 + fidelity`` times larger (task fidelity)."""
-    keep = prev[:, None] == np.arange(resp.shape[1])[None, :]
-    return np.where(keep, (1.0 + fidelity) * resp, resp)
+def threshold_score(resp: np.ndarray, previous: np.ndarray, fidelity: float = FIDELITY) -> np.ndarray:
+    """The rule's choice as a score per evader, (..., J): the response, times ``1 + fidelity`` on the
+    pursuer's previous task (``previous`` (..., J), nonzero there), so that its argmax keeps that task
+    unless another's response is more than ``1 + fidelity`` times larger (task fidelity)."""
+    return np.where(previous > 0, (1.0 + fidelity) * resp, resp)
 
 
 def sequential_threshold(engine: SwarmEngine, prev: np.ndarray, theta0: float = THETA0, fidelity: float = FIDELITY,
@@ -106,6 +109,7 @@ def sequential_threshold(engine: SwarmEngine, prev: np.ndarray, theta0: float = 
         raise ValueError(f"prev must have shape {(engine.n_worlds, engine.n_pursuers)}, got {tasks.shape}")
     for i in range(engine.n_pursuers):
         resp = response(s[:, i], crowding(s[:, i], s, link[:, i], tasks), theta0)
-        best = np.argmax(threshold_score(resp, prev[:, i], fidelity), axis=1)
+        previous = prev[:, i, None] == np.arange(engine.n_evaders)[None, :]
+        best = np.argmax(threshold_score(resp, previous, fidelity), axis=1)
         tasks[:, i] = np.where(np.any(s[:, i] > 0.0, axis=1), best, -1)
     return tasks

@@ -41,7 +41,7 @@ from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
 from swarm_gym.observe_ext import EXTENDED_FEATURES
 from swarm_gym.scenario import ScenarioConfig, resolve
-from swarm_gym.threat import FIDELITY
+from swarm_gym.threat import FIDELITY, threshold_score
 from swarm_gym.validation import check_int
 
 RESP, PREV = EXTENDED_FEATURES.index("resp_ij"), EXTENDED_FEATURES.index("prev_ij")
@@ -59,7 +59,7 @@ def rule_actions(candidates: np.ndarray, mask: np.ndarray, fidelity: float = FID
     c = np.asarray(candidates)
     if c.ndim != 3 or c.shape[-1] != len(EXTENDED_FEATURES):
         raise ValueError(f"candidates must be extended rows (n, J, {len(EXTENDED_FEATURES)}), got {c.shape}")
-    score = c[..., RESP] * (1.0 + fidelity * c[..., PREV])
+    score = threshold_score(c[..., RESP], c[..., PREV], fidelity)
     return np.argmax(np.where(np.asarray(mask) > 0, score, -np.inf), axis=1)
 
 

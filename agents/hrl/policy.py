@@ -217,7 +217,7 @@ class HierarchicalPolicy:
         n_all = engine.n_worlds if len(w) == engine.n_worlds and np.array_equal(w, b_all) else -1
         extended = self.features == "extended"
         if extended:                                # the rule's view: this round's choices, then previous tasks
-            ctx = ThreatContext(engine)
+            ctx = ThreatContext(engine, q=q)
             held = self.allocation
             prev = held.copy() if held is not None and held.shape == (engine.n_worlds, n_i) else np.full(
                 (engine.n_worlds, n_i), -1, dtype=np.int64)

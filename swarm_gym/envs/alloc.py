@@ -128,7 +128,7 @@ class AllocationRound:
 
     def start(self) -> None:
         self._rounds.start(np.zeros(1, dtype=np.int64))
-        self._ctx = ThreatContext(self.engine) if self.features == "extended" else None
+        self._ctx = ThreatContext(self.engine, q=self.q) if self.features == "extended" else None
 
     @property
     def q(self) -> np.ndarray:

@@ -132,7 +132,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
             # decisions take no time: every world's engine is at its round's starting state
             seen = np.where(rnd.allocation.any(axis=2), rnd.vectors(np.arange(self.num_envs)), self.prev)
             feats, mask = extended_features(self.engine, rnd.pursuer, rnd.allocation, seen, self.prev, rnd.q,
-                                            ctx=ThreatContext(self.engine))
+                                            ctx=ThreatContext(self.engine, q=rnd.q))
         else:
             feats, mask = alloc_features(self.engine, rnd.pursuer, rnd.allocation, rnd.q)
         return {"candidates": feats, "action_mask": mask}
