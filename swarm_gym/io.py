@@ -1,5 +1,7 @@
-"""Atomic file writes: every artefact is written to a temporary file in the target folder, then
-renamed over the target (``os.replace``), so an interrupted run never leaves a half-written file."""
+"""Atomic file writes: every artefact is written to a temporary file in the target folder, flushed
+to disk, then renamed over the target (``os.replace``), so an interrupted run (or a power cut) never
+leaves a half-written file. The file gets the mode a plain ``open`` would give it (0666 less the
+umask), not ``mkstemp``'s 0600, so shared result and job folders stay readable."""
 
 from __future__ import annotations
 
@@ -7,6 +9,15 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+
+
+def _read_umask() -> int:
+    mask = os.umask(0o022)                   # read once, at import, before any thread writes
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _read_umask()
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -> Path:
@@ -21,6 +32,9 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[str], object]) -
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        with open(tmp, "rb") as fh:          # the bytes reach the disk before the name does
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
