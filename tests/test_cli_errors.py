@@ -23,6 +23,17 @@ CASES = [
     ("train", ["--set", "e_c=-1"], "ITMConfig.e_c must be a positive integer, got -1"),
     ("train", ["--set", "nosuch=1"], "--set nosuch: not an ITMConfig field"),
     ("train", ["--set", "e_c"], "--set expects KEY=VALUE, got 'e_c'"),
+    # --set goes through the config file's checks (one validation path), before anything runs
+    ("train", ["--set", "upper_kwargs.gamma=5"], "upper_kwargs.gamma must be a finite number in [0.0, 1.0], got 5"),
+    ("train", ["--set", "lower_noise=-1"], "lower_noise must be a finite number in [0.0, inf], got -1"),
+    ("train", ["--set", "lower_learning_rate=NaN"], "lower_learning_rate must be a finite number"),
+    ("train", ["--set", "ensemble.n_members=0"], "ensemble.n_members must be a finite number in [1, inf], got 0"),
+    ("train", ["--set", "truncation.h_min=50"], "h_min=50 must not exceed h_max"),
+    ("train", ["--set", "n_instances=0"], "n_instances must be a finite number in [1, inf], got 0"),
+    ("train", ["--set", "upper_kwargs.nosuch=1"], "upper_kwargs: unknown key(s) ['nosuch']"),
+    ("train", ["--set", "ensemble.hidden_sizes=[64,0]"], "ensemble.hidden_sizes must be a list of 1 to 16 integers"),
+    ("train", ["--config", "{bomb}"], "bomb.yml: more than 10000 values once its aliases are expanded"),
+    ("tune", ["--set", "upper_kwargs.gamma=5"], "upper_kwargs.gamma must be a finite number in [0.0, 1.0], got 5"),
     ("train", ["--preset", "huge"], "argument --preset: invalid choice: 'huge'"),
     ("train", ["--config", "missing.yml"], "config file 'missing.yml' does not exist"),
     ("train", ["--config", "{bad}"], "bad.yml: unknown key(s) ['e_cc']"),
@@ -49,8 +60,12 @@ CASES = [
 def _expand(args: list[str], tmp_path: Path) -> list[str]:
     (tmp_path / "bad.yml").write_text("itm:\n  e_cc: 3\n")
     (tmp_path / "tagged.yml").write_text("itm: !!python/object/apply:os.system ['echo planted']\n")
-    files = {"{bad}": str(tmp_path / "bad.yml"), "{tagged}": str(tmp_path / "tagged.yml"),
-             "{missing}": str(tmp_path / "no_run")}
+    # a 1.5 kB alias bomb: 4 levels of 60 aliases, 60^4 values once expanded
+    bomb = [f"a0: &a0 [{', '.join(['1'] * 60)}]"] + [
+        f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 60)}]" for i in range(1, 4)]
+    (tmp_path / "bomb.yml").write_text("\n".join(bomb) + "\nitm:\n  ensemble:\n    hidden_sizes: *a3\n")
+    files = {"{bomb}": str(tmp_path / "bomb.yml"), "{bad}": str(tmp_path / "bad.yml"),
+             "{tagged}": str(tmp_path / "tagged.yml"), "{missing}": str(tmp_path / "no_run")}
     return [files.get(a, a) for a in args]
 
 
@@ -73,7 +88,8 @@ def test_the_installed_command_prints_one_line_and_exits_2(tmp_path):
     res = subprocess.run([sys.executable, "-m", "agents.cli", "train", "--set", "e_c=-1"], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 2
-    assert res.stderr.splitlines() == ["swarm-hrl train: error: ITMConfig.e_c must be a positive integer, got -1"]
+    assert res.stderr.splitlines() == [
+        "swarm-hrl train: error: --set: ITMConfig.e_c must be a positive integer, got -1"]
 
 
 def test_debug_shows_the_traceback(capsys):

@@ -10,7 +10,7 @@ from pathlib import Path
 from agents.common.cli import signature_defaults
 from agents.common.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
 from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
-from agents.hrl.config_file import read_config_file
+from agents.hrl.config_file import checked_config, read_config_file
 from agents.hrl.itm import train_itm
 from agents.hrl.pretraining import finished_upper_seconds
 
@@ -24,6 +24,7 @@ def run_settings(args: argparse.Namespace) -> dict[str, object]:
         settings.update(read_config_file(args.config))
     settings.update({k: getattr(args, k) for k in ("scenario", "preset", "ablation") if getattr(args, k) is not None})
     settings.update(parse_overrides(args.set))
+    checked_config(settings, "--set" if args.set else "train")     # one validation path for every source
     return settings
 
 

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.hrl.config import ABLATIONS, PRESETS, make_config, parse_overrides
-from agents.hrl.config_file import read_config_file
+from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
+from agents.hrl.config_file import checked_config, read_config_file
 from swarm_gym.constants import TUNE_SEED
 from swarm_gym.validation import check_int
 
@@ -20,8 +20,8 @@ def base_settings(args: argparse.Namespace) -> dict[str, Any]:
         settings.update(read_config_file(args.config))
     settings.update({k: getattr(args, k) for k in ("scenario", "preset", "ablation") if getattr(args, k) is not None})
     settings.update(parse_overrides(args.set))
-    preset, ablation = settings.pop("preset"), settings.pop("ablation")
-    return {"preset": preset, "ablation": ablation, **make_config(preset, ablation, **settings).to_json()}
+    config = checked_config(settings, "--set" if args.set else "tune")
+    return {"preset": settings["preset"], "ablation": settings["ablation"], **config.to_json()}
 
 
 def _cli(args: argparse.Namespace) -> int:

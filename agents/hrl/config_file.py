@@ -42,6 +42,53 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
 }
 UNIT_INTERVAL = {"gamma", "tau", "exploration_final_eps", "exploration_initial_eps", "exploration_fraction"}
 CHOICES = {"lower_warm_start": (None, "lead", "pursuit", "intercept"), "option_discount": ("option", "decision")}
+#: a config is a few dozen values: more is a mistake or a YAML alias bomb, refused before anything expands it
+MAX_VALUES, MAX_DEPTH, MAX_TEXT = 10_000, 8, 10_000
+#: nested keys that are layer widths
+WIDTHS = ("hidden_sizes", "net_arch")
+MAX_LAYERS, MAX_WIDTH = 16, 4096
+
+
+def _check_size(where: str, data: Any) -> None:
+    """Plain YAML values only (mappings with text keys, lists, text, numbers, booleans, null), at
+    most :data:`MAX_VALUES` of them counted with every alias expanded, nested at most :data:`MAX_DEPTH`."""
+    stack, seen = [(data, 0)], 0
+    while stack:
+        node, depth = stack.pop()
+        seen += 1
+        if seen > MAX_VALUES:
+            raise ConfigError(f"{where}: more than {MAX_VALUES} values once its aliases are expanded; a config holds "
+                              f"a few dozen")
+        if depth > MAX_DEPTH:
+            raise ConfigError(f"{where}: nested deeper than {MAX_DEPTH} levels")
+        if isinstance(node, dict):
+            bad = [k for k in node if not isinstance(k, str)]
+            if bad:
+                raise ConfigError(f"{where}: keys must be text, got {bad[0]!r}")
+            stack.extend((v, depth + 1) for v in node.values())
+        elif isinstance(node, list | tuple):
+            stack.extend((v, depth + 1) for v in node)
+        elif isinstance(node, str):
+            if len(node) > MAX_TEXT:
+                raise ConfigError(f"{where}: a text value of {len(node)} characters")
+        elif not isinstance(node, bool | int | float) and node is not None:
+            raise ConfigError(f"{where}: {type(node).__name__} is not a plain YAML value")
+
+
+def _check_values(where: str, value: Any) -> None:
+    """Every number inside a dict field finite; layer widths a short list of positive integers."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if k in WIDTHS and not (isinstance(v, list | tuple) and 0 < len(v) <= MAX_LAYERS and all(
+                    isinstance(h, int) and not isinstance(h, bool) and 1 <= h <= MAX_WIDTH for h in v)):
+                raise ConfigError(f"{where}.{k} must be a list of 1 to {MAX_LAYERS} integers in [1, {MAX_WIDTH}], "
+                                  f"got {v!r}")
+            _check_values(f"{where}.{k}", v)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            _check_values(f"{where}[{i}]", v)
+    elif isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
 
 
 def _type_ok(value: Any, annotation: str) -> bool:
@@ -103,20 +150,21 @@ def _check_nested(name: str, field_name: str, value: dict[str, Any]) -> None:
             "self", "input_dim", "output_dim", "device", "activation_fn"}
         _check_keys(where, value, params)
         for k, v in value.items():
-            _check_range(f"{where}.{k}", v, 0.0, None)
+            _check_range(f"{where}.{k}", v, 1 if k == "n_members" else 0.0, None)
 
 
 def config_fields(data: Any, name: str = "config") -> tuple[str, str, dict[str, Any]]:
     """(preset, ablation, ITMConfig fields) of a parsed mapping, each field checked (ConfigError naming it)."""
+    _check_size(name, data)
     if isinstance(data, dict) and len(data) == 1 and next(iter(data)) in (ZOO_KEY, CONFIG_KEY):
         data = next(iter(data.values()))
     if not isinstance(data, dict):
         raise ConfigError(f"{name}: must be a mapping of ITMConfig fields, got {type(data).__name__}")
     data = dict(data)
     preset, ablation = data.pop("preset", "quick"), data.pop("ablation", "none")
-    if preset not in PRESETS:
+    if not isinstance(preset, str) or preset not in PRESETS:
         raise ConfigError(f"{name}: preset must be one of {sorted(PRESETS)}, got {preset!r}")
-    if ablation not in ABLATIONS:
+    if not isinstance(ablation, str) or ablation not in ABLATIONS:
         raise ConfigError(f"{name}: ablation must be one of {sorted(ABLATIONS)}, got {ablation!r}")
     fields = {f.name: f for f in dataclasses.fields(ITMConfig)}
     _check_keys(name, data, set(fields) | {"preset", "ablation"})
@@ -131,6 +179,7 @@ def config_fields(data: Any, name: str = "config") -> tuple[str, str, dict[str, 
         elif isinstance(value, int | float):
             _check_range(f"{name}: {key}", value, None, None)
         if isinstance(value, dict):
+            _check_values(f"{name}: {key}", value)
             _check_nested(name, key, value)
     try:
         make_config(preset, ablation, **data)
@@ -185,6 +234,21 @@ def config_from_settings(settings: dict[str, Any], where: str = CONFIG_KEY) -> I
     return config_from_mapping(settings, where)
 
 
+def checked_config(settings: dict[str, Any], where: str = "--set") -> ITMConfig:
+    """The ITMConfig of merged settings (a config file's, the command's options, ``--set`` with its
+    ``FIELD.KEY`` entries), every field of the result checked as a config file's are: one
+    validation path, whatever set the value. ConfigError naming the field."""
+    data = dict(settings)
+    _check_size(where, data)
+    preset, ablation = data.pop("preset", "quick"), data.pop("ablation", "none")
+    try:
+        config = make_config(preset, ablation, **data)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: {str(exc).splitlines()[0]}") from None
+    config_fields({"preset": preset, "ablation": ablation, **config.to_json()}, where)
+    return config
+
+
 def config_yaml(settings: dict[str, Any], header: str = "") -> str:
     """``settings`` as the text of a config file under ``itm:`` (``header`` lines become comments)."""
     import yaml
@@ -194,5 +258,6 @@ def config_yaml(settings: dict[str, Any], header: str = "") -> str:
     return comments + yaml.safe_dump({CONFIG_KEY: settings}, sort_keys=False, default_flow_style=None)
 
 
-__all__ = ["CONFIG_KEY", "ZOO_KEY", "check_settings", "config_fields", "config_from_mapping", "config_from_settings",
+__all__ = ["CONFIG_KEY", "ZOO_KEY", "check_settings", "checked_config", "config_fields", "config_from_mapping",
+           "config_from_settings",
            "config_yaml", "load_config", "read_config_file"]
