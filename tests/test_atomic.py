@@ -10,6 +10,7 @@ import pytest
 import torch as th
 
 from agents.hrl.config import ITMConfig
+from agents.hrl.generations import checkpoint_dir
 from agents.hrl.itm import ITMRun
 from agents.hrl.model_files import load_layer
 from agents.inference.bundle import read_bundle
@@ -43,13 +44,13 @@ def test_enospc_during_a_checkpoint_keeps_the_previous_one(itm_run, tmp_path, mo
 
     run_dir = tmp_path / "itm"
     shutil.copytree(itm_run, run_dir)
-    before = {p.name: p.read_bytes() for p in (run_dir / "cross").iterdir()}
+    before = {p.name: p.read_bytes() for p in checkpoint_dir(run_dir).iterdir()}
     state_before = (run_dir / "state.json").read_text()
     config = ITMConfig(**{k: v for k, v in json.loads((run_dir / "config.json").read_text()).items()})
     run = ITMRun(config, run_dir)
     run.state = json.loads(state_before)
-    run.upper = load_layer(run_dir / "cross" / "upper.zip", "upper")
-    run.lower = load_layer(run_dir / "cross" / "lower.zip", "lower")
+    run.upper = load_layer(checkpoint_dir(run_dir) / "upper.zip", "upper")
+    run.lower = load_layer(checkpoint_dir(run_dir) / "lower.zip", "lower")
     run.ens_cb = EnsembleCallback()
     run.upper.num_timesteps += 100                     # the new checkpoint would differ
     _full_disk_after(monkeypatch, save_util.th, n_ok)
@@ -59,10 +60,10 @@ def test_enospc_during_a_checkpoint_keeps_the_previous_one(itm_run, tmp_path, mo
     monkeypatch.undo()
     assert _temporaries(run_dir) == []                                   # no temporary file left
     assert (run_dir / "state.json").read_text() == state_before         # the state still names the old one
-    after = {p.name: p.read_bytes() for p in (run_dir / "cross").iterdir()}
+    after = {p.name: p.read_bytes() for p in checkpoint_dir(run_dir).iterdir()}
     assert after["upper.zip"] == before["upper.zip"]                     # the zip that failed is the old one
     for kind in ("upper", "lower"):                                      # and every zip loads
-        load_layer(run_dir / "cross" / f"{kind}.zip", kind)
+        load_layer(checkpoint_dir(run_dir) / f"{kind}.zip", kind)
 
 
 def test_enospc_while_writing_a_bundle_keeps_the_old_bundle(itm_bundle, tmp_path, monkeypatch):
@@ -118,3 +119,15 @@ def test_lower_pretraining_checkpoints_are_whole_files(tmp_path):
     assert len(zips) >= 2 and _temporaries(tmp_path) == []
     steps = [load_layer(z, "lower").num_timesteps for z in zips]
     assert all(s > 0 for s in steps)
+
+
+def test_atomic_files_get_the_mode_of_a_plain_open(tmp_path):
+    """Not mkstemp's 0600: result tables and job folders are shared (0666 less the umask)."""
+    import os
+
+    from swarm_gym.io import _UMASK, atomic_write_text
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    atomic_write_text(tmp_path / "table.md", "| a |\n")
+    assert os.stat(tmp_path / "table.md").st_mode & 0o777 == os.stat(plain).st_mode & 0o777 == 0o666 & ~_UMASK

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from agents.cli.main import main
+from agents.hrl.generations import checkpoint_dir
 from agents.hrl.model_files import load_layer
 from tests.test_itm import TINY
 
@@ -35,7 +36,7 @@ def test_train_handler_takes_the_config_file_and_set_on_top(tmp_path, capsys):
     saved = json.loads((out / "config.json").read_text())
     assert saved["e_c"] == 3 and saved["e_pu"] == TINY["e_pu"]            # --set over the file over the preset
     assert state["phase"] == "cross" and state["cross_episodes"] == 1
-    assert load_layer(out / "cross" / "upper.zip", "upper").num_timesteps == state["upper_timesteps"]
+    assert load_layer(checkpoint_dir(out) / "upper.zip", "upper").num_timesteps == state["upper_timesteps"]
 
 
 @pytest.mark.slow

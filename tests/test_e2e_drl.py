@@ -10,10 +10,10 @@ import pytest
 import torch as th
 
 from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
+from agents.common.errors import CorruptModelError
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
 from agents.hrl.config import make_config
-from agents.hrl.model_files import UnsafeModelError
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.observe import POS_SCALE, all_evaders_observation, lower_observation
@@ -141,9 +141,9 @@ def test_checkpoints_change_nothing_and_a_stopped_run_resumes(tmp_path) -> None:
     assert data["rows"] and len(rows) > len(data["rows"])               # the stopped part's episodes kept
     assert [int(r.split(",")[1]) for r in rows[:len(data["rows"])]] == [r[0] for r in data["rows"]]
     assert json.loads((out / "config.json").read_text())["wall_seconds"] > data["seconds"]
-    # a replay buffer that is not the checkpoint's is never unpickled
-    (out / "checkpoint" / "buffer.pkl").write_bytes(b"not the buffer")
-    with pytest.raises(UnsafeModelError, match="not the one this run wrote"):
+    # a replay buffer that is not the checkpoint's is refused (it is arrays: nothing in it could run)
+    (out / "checkpoint" / "buffer.npz").write_bytes(b"not the buffer")
+    with pytest.raises(CorruptModelError, match="not the one this run wrote"):
         train_e2e(out_dir=out, resume=True, **kw)
 
 

@@ -14,7 +14,9 @@ import pytest
 import torch as th
 import yaml
 
+from agents.common.buffer_files import load_buffer
 from agents.common.interrupt import INTERRUPTED_EXIT, request_stop, stop_on_signal, stop_requested
+from agents.hrl.generations import checkpoint_dir
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
 
@@ -117,7 +119,7 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):
     assert state["phase"] == "cross" and 1 <= k < E_C and state["resume_sha256"]   # an exact-resume checkpoint
     assert sorted(p.name for p in out.rglob(".*")) == []                       # no temporary files
     for kind in ("upper", "lower"):                                            # the checkpoint loads
-        assert load_layer(out / "cross" / f"{kind}.zip", kind).num_timesteps > 0
+        assert load_layer(checkpoint_dir(out) / f"{kind}.zip", kind).num_timesteps > 0
 
     done = subprocess.run(_train("--config", cfg, "--out", out, "--resume"), capture_output=True, text=True,
                           env=ENV, timeout=600)
@@ -134,7 +136,7 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):
     for kind in ("upper", "lower"):                 # our own runs' files, read as the resume reads them
         models = [load_layer(p / f"{kind}.zip", kind) for p in (out, ref_out)]
         for model, p in zip(models, (out, ref_out), strict=True):
-            model.load_replay_buffer(p / "cross" / f"{kind}_buffer.pkl")
+            load_buffer(model.replay_buffer, checkpoint_dir(p) / f"{kind}_buffer.npz")
         a, b = _buffers(models[0]), _buffers(models[1])
         assert a.keys() == b.keys() and int(a["pos"][0]) > 0
         for key in a:
@@ -163,8 +165,8 @@ def test_a_signal_during_the_save_does_not_interrupt_it(itm_run, tmp_path, monke
     shutil.copytree(itm_run, run_dir)
     run = ITMRun(ITMConfig(**json.loads((run_dir / "config.json").read_text())), run_dir)
     run.state = json.loads((run_dir / "state.json").read_text())
-    run.upper = load_layer(run_dir / "cross" / "upper.zip", "upper")
-    run.lower = load_layer(run_dir / "cross" / "lower.zip", "lower")
+    run.upper = load_layer(checkpoint_dir(run_dir) / "upper.zip", "upper")
+    run.lower = load_layer(checkpoint_dir(run_dir) / "lower.zip", "lower")
     run.ens_cb = EnsembleCallback()
     run.upper.num_timesteps += 7
     real, calls = th.save, {"n": 0}
@@ -182,5 +184,5 @@ def test_a_signal_during_the_save_does_not_interrupt_it(itm_run, tmp_path, monke
         assert stop_requested()
     monkeypatch.undo()
     assert sorted(p.name for p in run_dir.rglob(".*")) == []
-    assert load_layer(run_dir / "cross" / "upper.zip", "upper").num_timesteps == run.upper.num_timesteps
+    assert load_layer(checkpoint_dir(run_dir) / "upper.zip", "upper").num_timesteps == run.upper.num_timesteps
     assert json.loads((run_dir / "state.json").read_text())["upper_timesteps"] == run.upper.num_timesteps

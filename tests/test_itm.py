@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from agents.hrl.config import ABLATIONS, make_config
+from agents.hrl.generations import checkpoint_dir
 from agents.hrl.itm import ITMRun, train_itm
 from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
@@ -31,9 +32,12 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
     assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2
     for name in ("config.json", "state.json", "upper.zip", "lower.zip", "h_history.csv", "h_over_time.png",
                  "cross_curve.csv", "cross_curve.png", "upper_pretrain/model.zip", "upper_pretrain/learning_curve.png",
-                 "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png", "cross/upper_buffer.pkl",
-                 "cross/lower_buffer.pkl", "cross/callback.json"):
+                 "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png"):
         assert (out / name).is_file(), name
+    gen = checkpoint_dir(out)           # the last checkpoint: one folder, the only one left
+    assert sorted(p.name for p in (out / "cross").iterdir()) == [gen.name]
+    for name in ("upper.zip", "lower.zip", "upper_buffer.npz", "lower_buffer.npz", "callback.json"):
+        assert (gen / name).is_file(), name
     # "pretrain": the wall time of the two pre-trainings run at once (ITMConfig.parallel_pretrain)
     assert set(run.state["wall_seconds"]) == {"pretrain", "upper", "lower", "cross"}
     curve = (out / "cross_curve.csv").read_text().strip().splitlines()

@@ -12,6 +12,7 @@ import torch as th
 
 from agents.common.errors import UnsafeModelError
 from agents.hrl.config import PAPER_METHOD
+from agents.hrl.generations import checkpoint_dir
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
@@ -77,9 +78,11 @@ def _params(model) -> dict[str, th.Tensor]:
     return out
 
 
-def _assert_same_runs(whole, parts, folders, e_c: int) -> None:
-    """The resumed run ``parts`` ended as the run ``whole`` that never stopped."""
-    drop = ("wall_seconds", "buffer_sha256")                             # times, and pickles' bytes
+def _assert_same_runs(whole, parts, folders, e_c: int, killed: bool = False) -> None:
+    """The resumed run ``parts`` ended as the run ``whole`` that never stopped. ``killed``: a process
+    died after its last checkpoint, so the TensorBoard points it wrote after that are written again
+    on resume (the same steps and values, twice): compare each tag's distinct points."""
+    drop = ("wall_seconds", "buffer_sha256", "cross_generation")   # times, files' bytes, checkpoints written
     assert {k: v for k, v in parts.state.items() if k not in drop} == \
         {k: v for k, v in whole.state.items() if k not in drop}
     assert parts.state["phase"] == "done" and parts.state["cross_episodes"] == e_c
@@ -100,6 +103,8 @@ def _assert_same_runs(whole, parts, folders, e_c: int) -> None:
         scalars = [tensorboard_scalars(p / "tb" / sub) for p in folders]
         for tb in scalars:
             tb.update({tag: [s for s, _ in pts] for tag, pts in tb.items() if tag.startswith("time/")})
+            if killed:
+                tb.update({tag: sorted(set(pts)) for tag, pts in tb.items()})
         assert scalars[0] and scalars[0] == scalars[1], sub
 
 
@@ -112,7 +117,7 @@ def _stop_and_resume(tmp_path, until: int, **cfg):
     first = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", until_episodes=until, **cfg)
     assert first.state["cross_episodes"] == until and first.state["phase"] == "cross"
     assert first.state["resume_sha256"]                                     # a checkpoint to resume exactly
-    saved = json.loads((tmp_path / "parts" / "cross" / "resume.json").read_text())
+    saved = json.loads((checkpoint_dir(tmp_path / "parts") / "resume.json").read_text())
     parts = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", resume=True, **cfg)
     return whole, first, saved, parts
 

@@ -13,7 +13,7 @@ import pytest
 import torch as th
 
 from agents.common.errors import BundleError, CorruptModelError, ModelFileError, UnsafeModelError
-from agents.hrl.model_files import load_layer, load_own_replay_buffer, read_zip_data
+from agents.hrl.model_files import load_layer, load_run_buffer, read_zip_data
 from agents.inference.bundle import MANIFEST, read_bundle, sha256
 
 
@@ -193,25 +193,38 @@ def test_payloads_in_a_bundle_never_run(itm_bundle, tmp_path):
 
 
 # ---- replay buffers ------------------------------------------------------------------------
-def test_replay_buffer_is_read_only_as_the_run_wrote_it(itm_run, tmp_path):
+def test_replay_buffer_is_plain_arrays_and_a_planted_pickle_runs_nothing(itm_run, tmp_path):
+    """A checkpoint's buffer is an ``.npz`` read with ``allow_pickle=False`` into the model's own
+    buffer: a pickled payload, even under the recorded sha256, is refused and runs nothing."""
+    import numpy as np
+
+    from agents.common.errors import CorruptModelError
+    from agents.hrl.generations import checkpoint_dir
     from agents.hrl.model_files import file_sha256
 
     sentinel = tmp_path / "ran"
     model = load_layer(itm_run / "upper.zip", "upper")
     run = tmp_path / "run"
     (run / "cross").mkdir(parents=True)
-    buf = run / "cross" / "upper_buffer.pkl"
-    shutil.copy(itm_run / "cross" / "upper_buffer.pkl", buf)
-    load_own_replay_buffer(model, buf, run, file_sha256(buf))        # the run's own file loads
+    buf = run / "cross" / "upper_buffer.npz"
+    shutil.copy(checkpoint_dir(itm_run) / "upper_buffer.npz", buf)
+    load_run_buffer(model, buf, run, file_sha256(buf))               # the run's own file loads
     assert model.replay_buffer.size() > 0
-    good = file_sha256(buf)
-    buf.write_bytes(pickle.dumps(Payload(sentinel)))                 # swapped after the checkpoint
-    with pytest.raises(UnsafeModelError, match="not the one this run wrote"):
-        load_own_replay_buffer(model, buf, run, good)
-    outside = tmp_path / "elsewhere.pkl"
-    outside.write_bytes(pickle.dumps(Payload(sentinel)))
-    with pytest.raises(UnsafeModelError, match="outside the run folder"):
-        load_own_replay_buffer(model, outside, run, file_sha256(outside))
+    with np.load(buf, allow_pickle=False) as data:                    # arrays and numbers, nothing else
+        assert all(data[name].dtype != object for name in data.files)
+    buf.write_bytes(pickle.dumps(Payload(sentinel)))                 # a payload, its sha256 "recorded"
+    with pytest.raises(CorruptModelError, match="not a replay buffer"):
+        load_run_buffer(model, buf, run, file_sha256(buf))
+    np.savez(buf, pos=np.asarray(0), observations=np.array([Payload(sentinel)], dtype=object))
+    with pytest.raises(CorruptModelError, match="not a replay buffer"):  # an object array is never unpickled
+        load_run_buffer(model, buf, run, file_sha256(buf))
+    np.savez(buf, pos=np.asarray(0))                                 # arrays that do not fit
+    with pytest.raises(CorruptModelError, match="missing"):
+        load_run_buffer(model, buf, run, file_sha256(buf))
+    outside = tmp_path / "elsewhere.npz"
+    shutil.copy(checkpoint_dir(itm_run) / "upper_buffer.npz", outside)
+    with pytest.raises(CorruptModelError, match="outside the run folder"):
+        load_run_buffer(model, outside, run, file_sha256(outside))
     assert not sentinel.exists()
 
 

@@ -30,8 +30,9 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecMonitor
 
+from agents.common.buffer_files import save_buffer
 from agents.hrl.config import ITMConfig
-from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
+from agents.hrl.model_files import file_sha256, load_layer, load_run_buffer
 from agents.inference import lean_lower
 from agents.lower import MADDPG
 from agents.lower.pretrain import (
@@ -113,6 +114,7 @@ class NearestTargetTeacher:
 
 #: the folder of :func:`train_e2e`'s checkpoint inside ``out_dir``
 CHECKPOINT = "checkpoint"
+BUFFER_FILE = "buffer.npz"
 
 
 class _Checkpoints(BaseCallback):
@@ -143,9 +145,9 @@ def save_checkpoint(model: MADDPG, out_dir: Path, rows: list[Any], meta: dict[st
     ck = out_dir / CHECKPOINT
     ck.mkdir(parents=True, exist_ok=True)
     atomic_write(ck / "model.zip", lambda tmp: model.save(tmp))
-    atomic_write(ck / "buffer.pkl", lambda tmp: model.save_replay_buffer(tmp))
+    save_buffer(model.replay_buffer, ck / BUFFER_FILE)
     data = dict(num_timesteps=int(model.num_timesteps), rows=[list(r) for r in rows], meta=meta, seconds=seconds,
-                buffer_sha256=file_sha256(ck / "buffer.pkl"))
+                buffer_sha256=file_sha256(ck / BUFFER_FILE))
     return atomic_write_text(ck / "checkpoint.json", json.dumps(data))
 
 
@@ -208,7 +210,7 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         raise ValueError(f"env_steps {env_steps} leave nothing after the {warm_start!r} warm start's "
                          f"{warm_steps * n_envs} world steps")
     # the run stores at most ``total`` transitions: a buffer of that size samples as MADDPG's 10^6 does,
-    # and a checkpoint pickles no unused rows
+    # and a checkpoint writes no unused rows
     kwargs.setdefault("buffer_size", total + n_envs)
     meta = json.loads(json.dumps(dict(scenario=scenario, env_steps=env_steps, seed=seed, n_envs=n_envs, n_slots=n_slots,
                                       net_arch=net_arch, model_kwargs=kwargs, policy_kwargs=policy_kwargs,
@@ -223,7 +225,7 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         if differ:
             raise ValueError(f"train_e2e resume: {ck} was trained with other settings: {', '.join(differ)}")
         model = load_layer(ck / "model.zip", "lower", env=env)
-        load_own_replay_buffer(model, ck / "buffer.pkl", out_dir, data["buffer_sha256"])
+        load_run_buffer(model, ck / BUFFER_FILE, out_dir, data.get("buffer_sha256"))
         model.num_timesteps = int(data["num_timesteps"])
         curve.rows = [tuple(r) for r in data["rows"]]
         before = float(data.get("seconds", 0.0))
@@ -283,10 +285,12 @@ class EndToEndPolicy:
 
     @classmethod
     def load(cls, path: str | Path, interaction_step: int | None = None) -> EndToEndPolicy:
-        """From a ``model.zip`` of :func:`train_e2e` (an SB3 zip: for trusted files only)."""
-        if not Path(path).exists():
-            raise ValueError(f"end-to-end model file {str(path)!r} does not exist")
-        return cls(MADDPG.load(path, device="cpu"), interaction_step)
+        """From a ``model.zip`` of :func:`train_e2e`, through the safe loader
+        (:func:`~agents.hrl.model_files.load_layer`: nothing in the file runs).
+
+        :raises ModelFileError: a missing, damaged or unsafe file (one line).
+        """
+        return cls(load_layer(path, "lower"), interaction_step)
 
     def reset(self, engine: SwarmEngine) -> None:
         self._ref.reset()

@@ -84,7 +84,8 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     shutil.copytree(pretrained, tmp, ignore=shutil.ignore_patterns(*skip))
     state.update(phase="cross", cross_episodes=0,
                  wall_seconds={k: v for k, v in state.get("wall_seconds", {}).items() if k != "cross"})
-    for key in ("buffer_sha256", "resume_sha256", "lower_steps", "upper_timesteps"):
+    for key in ("buffer_sha256", "resume_sha256", "lower_steps", "lower_updates", "upper_timesteps",
+                "cross_generation", "cross_guard"):
         state.pop(key, None)
     atomic_write_text(tmp / "state.json", json.dumps(state, indent=2))
     atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))

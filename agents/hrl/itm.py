@@ -44,8 +44,9 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
+from agents.common.buffer_files import save_buffer
 from agents.common.interrupt import Interrupted, stop_requested
-from agents.hrl import pretraining
+from agents.hrl import generations, pretraining
 from agents.hrl import resume as resume_state
 from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
 from agents.hrl.cross import (
@@ -55,7 +56,7 @@ from agents.hrl.cross import (
     cross_buffer_sizes,
     decisions_per_episode,
 )
-from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
+from agents.hrl.model_files import file_sha256, load_layer, load_run_buffer
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
@@ -261,10 +262,11 @@ class ITMRun:
         self.lower_trainer = LowerCrossTrainer(self.lower, cfg.lower_train_freq, cfg.lower_gradient_steps,
                                                cfg.lower_noise, buffer_size=self._buffer_sizes()[0],
                                                seed=self.seed + 3)
-        if resume and (cross / "lower_buffer.pkl").exists():
-            load_own_replay_buffer(self.lower, cross / "lower_buffer.pkl", self.out,
-                                   self.state.get("buffer_sha256", {}).get("lower_buffer.pkl"))
+        if resume:
+            load_run_buffer(self.lower, cross / "lower_buffer.npz", self.out,
+                            self.state.get("buffer_sha256", {}).get("lower_buffer.npz"))
             self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
+            self.lower_trainer.updates = int(self.state.get("lower_updates", 0))
         self.lower.set_logger(configure(str(self.tb / "lower_cross"), ["tensorboard"]))
 
     def _build_upper(self, cross: Path, resume: bool) -> None:
@@ -286,8 +288,8 @@ class ITMRun:
         if resume and (cross / "upper.zip").exists():
             self.upper = load_layer(cross / "upper.zip", "upper", env=self.env,
                                     **{k: kwargs[k] for k in ("train_freq",) if k in kwargs})
-            load_own_replay_buffer(self.upper, cross / "upper_buffer.pkl", self.out,
-                                   self.state.get("buffer_sha256", {}).get("upper_buffer.pkl"))
+            load_run_buffer(self.upper, cross / "upper_buffer.npz", self.out,
+                            self.state.get("buffer_sha256", {}).get("upper_buffer.npz"))
         else:
             self.upper = IMVEDQN("SwarmQPolicy", self.env, use_ensemble=use_ensemble, seed=self.seed,
                                  truncation_kwargs=cfg.truncation, ensemble_kwargs=cfg.ensemble,
@@ -302,8 +304,9 @@ class ITMRun:
 
     def phase_cross(self) -> None:
         cfg = self.config
-        cross = self.out / "cross"
-        resume = self.state["cross_episodes"] > 0 or bool(self.state.get("resume_sha256"))
+        found = generations.current_generation(self.out, self.state)
+        resume = found is not None
+        cross = found if found is not None else self.out / "cross"
         self._build_lower(cross, resume)
         self.env = self._make_env()
         self._build_upper(cross, resume)
@@ -357,32 +360,36 @@ class ITMRun:
     def checkpoint(self, exact: bool = False) -> None:
         """Models, replay buffers, callback state and counters; with ``exact`` (between two steps,
         after an early stop) also what an exact resume needs (:mod:`agents.hrl.resume`)."""
-        cross = self.out / "cross"
         assert self.upper is not None and self.lower is not None and self.ens_cb is not None
-        atomic_write(cross / "upper.zip", lambda tmp: self.upper.save(tmp))
-        atomic_write(cross / "upper_buffer.pkl", lambda tmp: self.upper.save_replay_buffer(tmp))
-        atomic_write(cross / "lower.zip", lambda tmp: self.lower.save(tmp))
-        atomic_write(cross / "lower_buffer.pkl", lambda tmp: self.lower.save_replay_buffer(tmp))
-        cb = self.ens_cb
-        atomic_write_text(cross / "callback.json", json.dumps({
-            "rounds": cb.rounds, "episodes": cb.episodes, "h_history": cb.h_history,
-            "last_h": {str(k): v for k, v in cb.last_h.items()}, "wins": list(cb.wins), "curve": self.curve}))
-        self.state["buffer_sha256"] = {n: file_sha256(cross / n) for n in ("upper_buffer.pkl", "lower_buffer.pkl")}
-        self.state["resume_sha256"] = (resume_state.write(cross, *resume_state.capture(self, self.cross_cb))
-                                       if exact and self.cross_cb is not None else None)
+        cb, cross_cb = self.ens_cb, self.cross_cb
+        written: dict[str, Any] = {}
+
+        def write(folder: Path) -> None:
+            self.upper.save(folder / "upper.zip")
+            save_buffer(self.upper.replay_buffer, folder / "upper_buffer.npz")
+            self.lower.save(folder / "lower.zip")
+            save_buffer(self.lower.replay_buffer, folder / "lower_buffer.npz")
+            atomic_write_text(folder / "callback.json", json.dumps({**cb.counters(), "curve": self.curve}))
+            written["buffers"] = {n: file_sha256(folder / n) for n in ("upper_buffer.npz", "lower_buffer.npz")}
+            written["resume"] = (resume_state.write(folder, *resume_state.capture(self, cross_cb))
+                                 if exact and cross_cb is not None else None)
+
+        n = int(self.state.get(generations.STATE_KEY) or 0) + 1
+        folder = generations.write_generation(self.out / "cross", n, write)
+        self.state[generations.STATE_KEY] = n
+        self.state["buffer_sha256"] = written["buffers"]
+        self.state["resume_sha256"] = written["resume"]
         self.state["lower_steps"] = self.lower_trainer.steps if self.lower_trainer else 0
+        self.state["lower_updates"] = self.lower_trainer.updates if self.lower_trainer else 0
         self.state["upper_timesteps"] = int(self.upper.num_timesteps)
-        self.save_state()
+        self.save_state()                     # the switch: state.json now names the new folder
+        generations.prune(self.out / "cross", folder.name)
         if self.verbose:
             print(f"checkpoint: {self.state['cross_episodes']} cross-training episodes")
 
     def _load_callback_state(self, cross: Path) -> None:
         data = json.loads((cross / "callback.json").read_text())
-        cb = self.ens_cb
-        cb.rounds, cb.episodes = int(data["rounds"]), int(data["episodes"])
-        cb.h_history = [tuple(x) for x in data["h_history"]]
-        cb.last_h = {int(k): int(v) for k, v in data["last_h"].items()}
-        cb.wins.extend(data["wins"])
+        self.ens_cb.load_counters(data)
         self.curve = [tuple(x) for x in data["curve"]]
 
     def write_artifacts(self) -> None:

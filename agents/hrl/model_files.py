@@ -279,7 +279,7 @@ __all__ = ["ALLOWED_CLASSES", "BUNDLE_HINT", "load_layer", "load_sb3_zip", "read
 
 
 # --------------------------------------------------------------------------------------------
-# replay buffers: pickles, read only back into the run that wrote them
+# replay buffers: plain arrays, read back into the run that wrote them
 def file_sha256(path: str | os.PathLike[str]) -> str:
     import hashlib
 
@@ -290,20 +290,28 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
-def load_own_replay_buffer(model: Any, path: str | os.PathLike[str], run_dir: str | os.PathLike[str],
-                           expected_sha256: str | None) -> None:
-    """``model.load_replay_buffer(path)`` (SB3's pickle) only for a buffer this run wrote.
+def load_run_buffer(model: Any, path: str | os.PathLike[str], run_dir: str | os.PathLike[str],
+                    expected_sha256: str | None) -> None:
+    """Fill ``model.replay_buffer`` from the ``.npz`` a checkpoint of this run wrote
+    (:func:`agents.common.buffer_files.load_buffer`: arrays only, ``allow_pickle=False``).
 
-    A replay buffer is a pickle, so it is never read from anywhere a user points: only while a run
-    resumes, from inside its own folder, and only when the file's sha256 is the one the run recorded
-    in its ``state.json`` when it wrote the checkpoint.
+    The file cannot carry code; the checks here are for a run folder that was damaged or mixed up:
+    the file must lie inside ``run_dir`` and have the sha256 the run recorded when it wrote it.
 
-    :raises UnsafeModelError: the file lies outside ``run_dir`` or differs from what the run wrote.
+    :raises CorruptModelError: outside the run folder, another file than the one written, or
+        arrays that do not fit the model's buffer.
     """
+    from agents.common.buffer_files import load_buffer
+
     path, run_dir = Path(path).resolve(), Path(run_dir).resolve()
     if run_dir not in path.parents:
-        raise UnsafeModelError(f"replay buffer {path} is outside the run folder {run_dir}; it is not read")
+        raise CorruptModelError(f"replay buffer {path} is outside the run folder {run_dir}; it is not read")
+    if not path.is_file():
+        raise CorruptModelError(f"replay buffer {path} is missing: the run folder is damaged; start a new run")
     if expected_sha256 is None or file_sha256(path) != expected_sha256:
-        raise UnsafeModelError(f"replay buffer {path} is not the one this run wrote (its sha256 is not the one in "
-                               f"state.json); it is not read: start a new run")
-    model.load_replay_buffer(path)
+        raise CorruptModelError(f"replay buffer {path} is not the one this run wrote (its sha256 is not the one "
+                                f"recorded); start a new run")
+    try:
+        load_buffer(model.replay_buffer, path)
+    except ValueError as exc:
+        raise CorruptModelError(str(exc)) from None

@@ -16,8 +16,8 @@ rest of the run depends on:
 - the decision budget of the first ``learn`` call, so that the exploration schedule
   (``exploration_fraction`` of it) goes on unchanged.
 
-They are written beside the checkpoint as ``cross/resume.npz`` (arrays, read with
-``allow_pickle=False``) and ``cross/resume.json`` (the rest), atomically, and read back only into
+They are written into the checkpoint's folder (:mod:`agents.hrl.generations`) as ``resume.npz``
+(arrays, read with ``allow_pickle=False``) and ``resume.json`` (the rest), and read back only into
 the run that wrote them (their sha256 are in ``state.json``). A resumed run then gives the replay
 buffers, models, counters and TensorBoard steps of the run that was never stopped
 (``tests/test_resume_exact.py``). Checkpoints written in the middle of a step (every

@@ -69,6 +69,18 @@ class EnsembleCallback(BaseCallback):
         self.last_h: dict[int, int] = {}                        # env index -> H last written
         self._closing: list[int] = []                           # envs whose next decision closes a round
 
+    def counters(self) -> dict[str, Any]:
+        """What a checkpoint keeps of this callback (JSON): rounds, episodes, H history, H per env, wins."""
+        return {"rounds": self.rounds, "episodes": self.episodes, "h_history": self.h_history,
+                "last_h": {str(k): v for k, v in self.last_h.items()}, "wins": list(self.wins)}
+
+    def load_counters(self, data: dict[str, Any]) -> None:
+        """Continue from :meth:`counters` of a checkpoint."""
+        self.rounds, self.episodes = int(data["rounds"]), int(data["episodes"])
+        self.h_history = [tuple(x) for x in data["h_history"]]
+        self.last_h = {int(k): int(v) for k, v in data["last_h"].items()}
+        self.wins.extend(data["wins"])
+
     # ----------------------------------------------------------------------------------------
     def _on_training_start(self) -> None:
         if self.fixed_h is not None:
