@@ -241,3 +241,19 @@ def test_eval_with_a_planted_zip_is_a_one_line_error_and_runs_nothing(itm_run, t
     assert exc.value.code == 2 and not sentinel.exists()
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "error:" in err and "'exploit'" in err and "swarm-hrl export" in err
+
+
+def test_the_end_to_end_baseline_loads_through_the_safe_loader(itm_run, tmp_path):
+    """``reproduce`` plays the end-to-end baseline from a job folder's ``model.zip``
+    (``EndToEndPolicy.load``), which called SB3's own load: a payload planted there ran."""
+    from agents.baselines.e2e_drl import EndToEndPolicy
+
+    sentinel = tmp_path / "ran"
+    data = _data(itm_run / "lower.zip")
+    data["exploit"] = {":type:": "<class 'builtins.object'>", ":serialized:": _b64(sentinel)}
+    _rewrite_zip(itm_run / "lower.zip", tmp_path / "model.zip", {"data": json.dumps(data).encode()})
+    with pytest.raises(UnsafeModelError, match="'exploit'"):
+        EndToEndPolicy.load(tmp_path / "model.zip")
+    assert not sentinel.exists()
+    with pytest.raises(ModelFileError, match="does not exist"):
+        EndToEndPolicy.load(tmp_path / "missing.zip")
