@@ -58,7 +58,7 @@ ALLOWED = {
                           "agents.hrl", "agents.baselines"},
     "agents.reproduce": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference",
                          "agents.hrl", "agents.baselines", "agents.evaluation"},
-    "agents.zoo": {"swarm_gym", "agents.common", "agents.upper", "agents.lower"},
+    "agents.zoo": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl"},
     "agents.tune": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
                     "agents.evaluation"},
     "agents.cli": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",

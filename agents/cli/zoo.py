@@ -19,7 +19,9 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                               description="Runs rl-zoo3's own script with --algo imvedqn and --algo maddpg "
                               "registered; everything after SCRIPT is rl-zoo3's arguments, e.g. swarm-hrl zoo train "
                               "--algo imvedqn --env SwarmAlloc-v0 --gym-packages swarm_gym --conf-file "
-                              "zoo_configs/imvedqn.yml. 'optimize' is 'train -optimize'.")
+                              "zoo_configs/imvedqn.yml. 'optimize' is 'train -optimize'. Nothing in a run folder, "
+                              "a conf file or an argument runs as code (agents/zoo/safety.py): run files are plain "
+                              "YAML, strings are literals, conf files are .yml, models load through the safe loader.")
     p.add_argument("script", choices=["train", "enjoy", "optimize"])
     p.add_argument("zoo_args", nargs=argparse.REMAINDER, metavar="ARGS", help="rl-zoo3's arguments")
     p.set_defaults(func=_cli)

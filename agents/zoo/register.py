@@ -10,6 +10,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
+from agents.zoo.safety import guarded
 from agents.zoo.samplers import (
     convert_imvedqn_params,
     convert_maddpg_params,
@@ -47,9 +48,11 @@ def run(argv: Sequence[str]) -> int:
     """``train|enjoy|optimize ARGS``: register, then run rl-zoo3's script with ``ARGS`` as its argv.
 
     ``optimize ARGS`` is ``train -optimize ARGS``. rl-zoo3 parses ``sys.argv`` itself, so it is set
-    for the call and restored after.
+    for the call and restored after. The call runs under :func:`agents.zoo.safety.guarded`: no run
+    file, conf file or argument runs as code, and models load only through the safe loader.
 
-    :raises ValueError: no script or an unknown one.
+    :raises ValueError: no script or an unknown one; a file or argument that rl-zoo3 would have run
+        as code (``ConfigError``, ``UnsafeModelError``).
     """
     argv = list(argv)
     if not argv or argv[0] not in (*SCRIPTS, "optimize"):
@@ -66,7 +69,8 @@ def run(argv: Sequence[str]) -> int:
     saved = sys.argv
     sys.argv = [f"rl_zoo3 {script}", *rest]
     try:
-        entry()
+        with guarded(ALGOS):
+            entry()
     finally:
         sys.argv = saved
     return 0
