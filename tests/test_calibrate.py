@@ -55,7 +55,7 @@ def test_instances_are_fixed_by_seed():
         run_instances(cfg, stand_still, 0)
 
 
-@pytest.mark.parametrize("n_obstacles", [4, 8])
+@pytest.mark.parametrize("n_obstacles", [4, pytest.param(8, marks=pytest.mark.slow)])
 def test_calibration_bands(n_obstacles):
     """The bands on the first 60 of the 100 fixed instances, at V10, V20 and V35: the strongest
     scripted policy wins 60-80% (4 obstacles) or 55-85% (8), stand-still at most 10%.

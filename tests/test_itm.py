@@ -67,9 +67,18 @@ def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
                                       live.predict(obs, deterministic=True)[0])
 
 
-def test_resume_continues_counters_and_buffers(tmp_path):
-    out = tmp_path / "run"
-    first = train_itm("V10", "quick", seed=1, out=out, until_episodes=1, **TINY)
+def _branched(itm_run, out, **changes):
+    """(the config, ``out``): a cross-training of ``changes`` from the suite's tiny pre-training
+    (:func:`agents.hrl.branch.branch`), for tests about cross-training alone."""
+    from agents.hrl.branch import branch
+
+    config = make_config("quick", **{**TINY, **changes})
+    return config, branch(itm_run, out, config)
+
+
+def test_resume_continues_counters_and_buffers(tmp_path, itm_run):
+    config, out = _branched(itm_run, tmp_path / "run")
+    first = ITMRun(config, out, seed=1).run(resume=True, until_episodes=1)
     assert first.state["phase"] == "cross" and first.state["cross_episodes"] == 1
     steps_1 = first.upper.num_timesteps
     upper_buf_1, lower_buf_1 = first.upper.replay_buffer.size(), first.lower.replay_buffer.size()
@@ -89,9 +98,9 @@ def test_resume_continues_counters_and_buffers(tmp_path):
     assert steps == sorted(steps) and max(steps) > steps_1 >= min(steps)   # TensorBoard steps continue
 
 
-def test_resume_with_another_configuration_is_refused(tmp_path):
-    out = tmp_path / "run"
-    train_itm("V10", "quick", seed=2, out=out, until_episodes=1, **TINY)
+def test_resume_with_another_configuration_is_refused(tmp_path, itm_run):
+    config, out = _branched(itm_run, tmp_path / "run")
+    ITMRun(config, out, seed=2).run(resume=True, until_episodes=1)
     with pytest.raises(ValueError, match="configuration differs"):
         train_itm("V10", "quick", seed=2, out=out, resume=True, **{**TINY, "e_c": 3})
 
@@ -209,10 +218,11 @@ def test_demo_evaluates_the_trained_run_against_scripted_policies(tiny_run, caps
     assert len(csv_rows) == 2 + len(DEFAULT_SCRIPTED) and csv_rows[0].startswith("policy")
 
 
-def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path):
+def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path, itm_run):
     import torch as th
 
-    run = train_itm("V10", "quick", seed=4, out=tmp_path / "frozen", **{**TINY, "cross_train_upper": False})
+    config, out = _branched(itm_run, tmp_path / "frozen", cross_train_upper=False)
+    run = ITMRun(config, out, seed=4).run(resume=True)
     from agents.upper import IMVEDQN
 
     pre = IMVEDQN.load(tmp_path / "frozen" / "upper_pretrain" / "model.zip", device="cpu").policy.state_dict()
@@ -272,14 +282,14 @@ def test_the_demo_row_names_what_is_off(tmp_path):
         assert uq_hrl_name(tmp_path) == want
 
 
-def test_lower_cross_actor_false_trains_the_critics_only(tmp_path):
+def test_lower_cross_actor_false_trains_the_critics_only(tmp_path, itm_run):
     """ITMConfig(lower_cross_actor=False): cross-training leaves the lower actors as pre-trained."""
     import torch as th
 
-    from agents.hrl.itm import train_itm
     from agents.hrl.model_files import load_layer
 
-    run = train_itm("V10", "quick", out=tmp_path, **{**TINY, "lower_cross_actor": False, "lower_batch_size": 32})
+    config, tmp_path = _branched(itm_run, tmp_path / "run", lower_cross_actor=False, lower_batch_size=32)
+    run = ITMRun(config, tmp_path, seed=0).run(resume=True)
     pre = load_layer(tmp_path / "lower_pretrain" / "model.zip", "lower")
     assert run.lower_trainer.updates > 0
     for name, p in run.lower.actor.state_dict().items():
@@ -287,7 +297,7 @@ def test_lower_cross_actor_false_trains_the_critics_only(tmp_path):
     assert any(not th.equal(p, pre.critic.state_dict()[k]) for k, p in run.lower.critic.state_dict().items())
 
 
-def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, monkeypatch):
+def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, monkeypatch, itm_run):
     """The upper budget is a bound on decisions per episode; re-allocations on a lost target can
     exceed it. A run whose bound runs out first goes on from its exact checkpoint to E_c episodes
     and writes its final models (the V20 reproduction's runs stopped at 57-59 of 60)."""
@@ -295,7 +305,8 @@ def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, m
 
     real = itm.decisions_per_episode
     monkeypatch.setattr(itm, "decisions_per_episode", lambda t, i, h: max(1, real(t, i, h) // 6))
-    run = train_itm("V10", "quick", seed=0, out=tmp_path / "short", **{**TINY, "e_c": 3})
+    config, _ = _branched(itm_run, tmp_path / "short", e_c=3)
+    run = ITMRun(config, tmp_path / "short", seed=0).run(resume=True)
     assert run.state["phase"] == "done" and run.state["cross_episodes"] == 3
     assert (tmp_path / "short" / "upper.zip").is_file() and (tmp_path / "short" / "lower.zip").is_file()
     curve = (tmp_path / "short" / "cross_curve.csv").read_text().strip().splitlines()
