@@ -13,8 +13,8 @@ import torch as th
 from agents.hrl.branch import branch, pretrain_only, shares_pretraining
 from agents.hrl.config import make_config
 from agents.hrl.itm import ITMRun
-from agents.reproduce.tasks import QUICK_ITM
 from agents.upper.imve_dqn import IMVEDQN
+from tests.test_itm import TINY
 
 th.set_num_threads(1)
 
@@ -25,9 +25,9 @@ def weights(path: Path) -> list[np.ndarray]:
 
 
 def test_a_branched_run_is_the_run_trained_from_scratch(tmp_path: Path) -> None:
-    config = make_config("quick", "noIMVE", scenario="V10", **QUICK_ITM)
+    config = make_config("quick", "noIMVE", scenario="V10", **{**TINY, "cross_guard_instances": 4})
     ITMRun(config, tmp_path / "scratch", seed=3).run()
-    pre = pretrain_only(make_config("quick", "none", scenario="V10", **QUICK_ITM), tmp_path / "pre", seed=3)
+    pre = pretrain_only(make_config("quick", "none", scenario="V10", **TINY), tmp_path / "pre", seed=3)
     run_dir = branch(pre, tmp_path / "branched", config)
     assert json.loads((run_dir / "config.json").read_text()) == config.to_json()
     assert not (run_dir / "cross").exists()
@@ -39,16 +39,19 @@ def test_a_branched_run_is_the_run_trained_from_scratch(tmp_path: Path) -> None:
             == json.loads((tmp_path / "scratch" / "state.json").read_text())["cross_episodes"] == config.e_c)
 
 
-def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path) -> None:
-    pre = pretrain_only(make_config("quick", "none", scenario="V10", **QUICK_ITM), tmp_path / "pre", seed=0)
-    other = make_config("quick", "none", scenario="V10", **{**QUICK_ITM, "e_pu": 5})
+def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path, itm_run: Path) -> None:
+    import shutil
+
+    pre = tmp_path / "pre"                                  # the suite's tiny run, finished
+    shutil.copytree(itm_run, pre)
+    other = make_config("quick", "none", scenario="V10", **{**TINY, "e_pu": 5})
     with pytest.raises(ValueError, match="e_pu"):
         branch(pre, tmp_path / "b1", other)
     with pytest.raises(ValueError, match="has not finished pre-training"):
         branch(tmp_path / "nothing", tmp_path / "b2", other)
     assert not (tmp_path / "b1").exists() and not (tmp_path / "b2").exists()
     # ITM/UL keeps the pre-trained lower layer and leaves the upper one behind
-    ul = make_config("quick", "ITM/UL", scenario="V10", **QUICK_ITM)
+    ul = make_config("quick", "ITM/UL", scenario="V10", **TINY)
     (pre / "wins_V10_4.json").write_text("[1, 1, 1, 1]")     # a cached evaluation of the pre-trained pair
     out = branch(pre, tmp_path / "ul", ul)
     assert (out / "lower_pretrain").is_dir() and not (out / "upper_pretrain").exists()
@@ -57,7 +60,7 @@ def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path
     no_upper = pretrain_only(ul, tmp_path / "no_upper", seed=0)
     assert (no_upper / "lower_pretrain").is_dir() and not (no_upper / "upper_pretrain").exists()
     with pytest.raises(ValueError, match="pretrain_upper"):
-        branch(no_upper, tmp_path / "b3", make_config("quick", "none", scenario="V10", **QUICK_ITM))
+        branch(no_upper, tmp_path / "b3", make_config("quick", "none", scenario="V10", **TINY))
     assert (branch(no_upper, tmp_path / "ul2", ul) / "lower_pretrain").is_dir()
 
 

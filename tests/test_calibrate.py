@@ -199,7 +199,7 @@ def test_a_partial_refit_keeps_the_other_presets(tmp_path):
     from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
 
     path = tmp_path / "fitted.py"
-    fits = calibrate.fit_presets([10], [4], n=60, progress=lambda line: None, path=path)
+    fits = calibrate.fit_presets([10], [4], n=20, progress=lambda line: None, path=path)
     ns = runpy.run_path(str(path))
     assert set(ns["CAPTURE_RADIUS_SCALE"]) == set(CAPTURE_RADIUS_SCALE)
     assert ns["CAPTURE_RADIUS_SCALE"][(10, 4)] == fits[(10, 4)]["scale"]

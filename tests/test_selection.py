@@ -3,6 +3,7 @@
 import csv
 
 import numpy as np
+import pytest
 import torch as th
 
 from agents.evaluation.evaluate import evaluate
@@ -14,6 +15,7 @@ from swarm_gym.constants import EVAL_SEED, SELECT_SEED, TUNE_SEED
 from swarm_gym.scenario import resolve
 
 
+@pytest.mark.slow          # eq. 4's phase-1 selection (the paper's method); the ITM's use of it is tested below
 def test_selection_puts_back_the_network_that_won_most(tmp_path):
     th.set_num_threads(1)
     cfg = resolve("V10")

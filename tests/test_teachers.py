@@ -72,7 +72,7 @@ def test_the_teacher_heads_as_the_expert_system_does_without_neighbours_or_obsta
 
 def test_a_model_anchored_to_the_teacher_loads_it_back_without_unpickling(tmp_path) -> None:
     model = pretrain_lower("V10", episodes=1, n_envs=2, seed=0, out_dir=tmp_path, warm_start="intercept",
-                           warm_start_steps=20, max_steps=20)
+                           warm_start_steps=20, warm_start_updates=20, max_steps=20)
     assert isinstance(model.anchor_policy, InterceptPursuit)
     loaded = load_layer(tmp_path / "model.zip", "lower")
     assert vars(loaded.anchor_policy) == vars(model.anchor_policy)

@@ -195,6 +195,7 @@ def test_the_budget_lock_excludes_a_second_worker(tmp_path, backend):
 
 
 # ---- workers ---------------------------------------------------------------------------------
+@pytest.mark.slow       # the default suite runs two workers on PostgreSQL (.ci/run) and the SQLite budget lock
 def test_two_workers_on_one_sqlite_file_respect_n_trials_in_total(tmp_path, tiny_yaml):
     outs = workers(tmp_path, None, "sq", n_trials=3)
     storage = f"sqlite:///{tmp_path / 'tune' / 'sq.db'}"
