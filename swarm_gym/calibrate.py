@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_gym.constants import EVAL_SEED as CALIBRATION_SEED
+from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
@@ -125,7 +126,7 @@ def run_instances(config: ScenarioConfig, policy: Callable[[SwarmEngine], np.nda
         their state across the steps of this call).
     :return: per-instance arrays ``outcome``, ``captures``, ``arrivals``, ``collisions``, ``steps``.
     """
-    n_instances = check_int("n_instances", n_instances)
+    n_instances = check_int("n_instances", n_instances, maximum=MAX_INSTANCES)
     engine = SwarmEngine(config, n_worlds=n_instances)
     engine.seed([seed + k for k in range(n_instances)])
     engine.reset()
@@ -394,7 +395,8 @@ def write_table(rows: Sequence[CalibrationRow], path: str | os.PathLike) -> None
 
 # --------------------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    parser.add_argument("--n-instances", type=int, default=100, help="fixed instances per scenario")
+    parser.add_argument("--n-instances", type=int, default=100,
+                        help=f"fixed instances per scenario (at most {MAX_INSTANCES})")
     parser.add_argument("--obstacles", type=int, nargs="+", default=list(PRESET_OBSTACLES),
                         help="moving obstacles per world (one table each)")
     parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES),
@@ -416,8 +418,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def run_from_args(args: argparse.Namespace) -> int:
-    if args.n_instances < 1:
-        raise ValueError(f"--n-instances must be >= 1, got {args.n_instances}")
+    check_int("--n-instances", args.n_instances, maximum=MAX_INSTANCES)
     bad_k = [k for k in args.obstacles if k < 0]
     if bad_k:
         raise ValueError(f"--obstacles must be >= 0, got {bad_k}")

@@ -41,3 +41,10 @@ V_HAT_SCALE: tuple[float, float] = (1.3, 2.5)
 #: a HierarchicalPolicy without ``h_fn``, a trained upper layer without an ensemble, and the
 #: held-out games that choose phase 1's network; the middle of the paper's ablation (13, 16, 19)
 H_FIXED: int = 16
+
+#: the most instances (games, worlds) one count may ask for: the instance counts of the command line
+#: (eval, demo, calibrate, the pre-trainings' evaluations, tune) and ITMConfig's. An instance set is
+#: played as one batched engine and its seeds are listed, so memory grows with the count; every set
+#: in this project has at most 1000 instances, and a count past this bound (a typo) is an error at
+#: once rather than a process that grows until the machine runs out of memory
+MAX_INSTANCES = 100_000

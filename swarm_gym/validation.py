@@ -8,14 +8,17 @@ from typing import Any
 import numpy as np
 
 
-def check_int(name: str, value: Any, minimum: int = 1) -> int:
-    """``value`` as an int, if it is an integer (not a bool) of at least ``minimum``.
+def check_int(name: str, value: Any, minimum: int = 1, maximum: int | None = None) -> int:
+    """``value`` as an int, if it is an integer (not a bool) of at least ``minimum`` (and at most
+    ``maximum`` when one is given).
 
-    :raises ValueError: naming ``name`` otherwise.
+    :raises ValueError: naming ``name`` (and the bound it broke) otherwise.
     """
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         what = {1: "a positive integer", 0: "a non-negative integer"}.get(minimum, f"an integer >= {minimum}")
         raise ValueError(f"{name} must be {what}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name} must be at most {maximum}, got {value!r}")
     return int(value)
 
 

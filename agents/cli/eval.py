@@ -9,7 +9,8 @@ from agents.evaluation.evaluate import ComparisonTable, compare
 from agents.evaluation.scripted import DEFAULT_SCRIPTED, SCRIPTED
 from agents.evaluation.trained import build_policies, describe_play
 from agents.hrl.policy import HierarchicalPolicy
-from swarm_gym.constants import EVAL_SEED, H_FIXED
+from swarm_gym.constants import EVAL_SEED, H_FIXED, MAX_INSTANCES
+from swarm_gym.validation import check_int
 
 
 def split_names(text: str) -> list[str]:
@@ -23,7 +24,7 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``eval`` subcommand to an ``argparse`` subparsers object (``swarm-hrl eval ...``)."""
     p = subparsers.add_parser("eval", help="evaluate policies on a fixed instance set (Re., Ti., W.R.)")
     p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
-    p.add_argument("--n-instances", type=int, default=100)
+    p.add_argument("--n-instances", type=int, default=100, help=f"instances (default 100, at most {MAX_INSTANCES})")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
     p.add_argument("--policies", default=",".join(DEFAULT_SCRIPTED),
                    help=f"comma-separated: {', '.join(SCRIPTED)}, uq_hrl")
@@ -47,6 +48,7 @@ def run_cli(args: argparse.Namespace) -> ComparisonTable:
     import torch as th
 
     th.set_num_threads(1)
+    check_int("n_instances", args.n_instances, maximum=MAX_INSTANCES)      # before any model loads
     policies = build_policies(split_names(args.policies), args.upper, args.lower, args.interaction_step,
                               args.refresh_on_loss)
     table = compare(policies, args.scenario, args.n_instances, args.seed, batched=not args.per_episode,

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from agents.common.cli import OneLineParser, run_parsed
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
@@ -170,7 +170,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from swarm_gym.scenario import resolve
     from swarm_gym.validation import check_int
 
-    check_int("--n-instances", args.n_instances, minimum=0)
+    check_int("--n-instances", args.n_instances, minimum=0, maximum=MAX_INSTANCES)
     resolve(args.scenario)
 
     start = time.perf_counter()
@@ -230,7 +230,8 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     demo.add_argument("--scenario", default=DEMO_SCENARIO, help="scenario (default V10)")
     demo.add_argument("--preset", default="quick", help="ITM budget preset (default quick)")
     demo.add_argument("--train-seed", type=int, default=0, help="seed of the training run")
-    demo.add_argument("--n-instances", type=int, default=100, help="evaluation instances (default 100)")
+    demo.add_argument("--n-instances", type=int, default=100,
+                      help=f"evaluation instances (default 100, at most {MAX_INSTANCES}; 0: none)")
     demo.add_argument("--no-train", dest="train", action="store_false",
                       help="evaluate the models already in OUT/itm, a run or a bundle (or only the scripted policies)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -9,9 +9,13 @@ from agents.common.cli import signature_defaults
 from agents.evaluation.upper import allocation_table, evaluate_allocation
 from agents.upper import pretrain as pretrain_module
 from agents.upper.pretrain import pretrain_upper
+from swarm_gym.constants import MAX_INSTANCES
+from swarm_gym.validation import check_int
 
 
 def _cli(args: argparse.Namespace) -> None:
+    check_int("--instances", args.instances, minimum=0, maximum=MAX_INSTANCES)
+    check_int("--eval-instances", args.eval_instances, minimum=0, maximum=MAX_INSTANCES)
     hp: dict[str, Any] = {}
     if args.gradient_steps is not None:
         hp["gradient_steps"] = args.gradient_steps
@@ -33,14 +37,16 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=d["episodes"],
                    help=f"E_pu, allocation rounds (default {d['episodes']})")
     p.add_argument("--instances", type=int, default=d["n_instances"],
-                   help=f"random training instances (default {d['n_instances']})")
+                   help=f"size of the pool of random training instances (default {d['n_instances']}, at most "
+                        f"{MAX_INSTANCES}; 0: no pool, a fresh random instance every episode)")
     p.add_argument("--seed", type=int, default=d["seed"])
     p.add_argument("--out", default=d["out_dir"], help=f"output directory (default {d['out_dir']})")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard folder (default OUT/tb)")
     p.add_argument("--ensemble", action="store_true", help="also train the ensemble and use IMVE")
     p.add_argument("--gradient-steps", type=int, default=None, help="gradient steps per env step")
     p.add_argument("--eval-instances", type=int, default=100,
-                   help="fixed instances of the allocation-quality table (0: skip)")
+                   help=f"fixed instances of the allocation-quality table (default 100, at most {MAX_INSTANCES}; "
+                        "0: skip)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

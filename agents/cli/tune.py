@@ -8,7 +8,7 @@ from typing import Any
 
 from agents.hrl.config import ABLATIONS, PRESETS, make_config, parse_overrides
 from agents.hrl.config_file import read_config_file
-from swarm_gym.constants import TUNE_SEED
+from swarm_gym.constants import MAX_INSTANCES, TUNE_SEED
 from swarm_gym.validation import check_int
 
 
@@ -40,7 +40,8 @@ def _cli(args: argparse.Namespace) -> int:
             raise ValueError(f"--knobs {args.knobs!r}: choose from {', '.join(KNOB_NAMES)}")
         knobs = tuple(k for k in KNOBS if k.name in names)
     for name in ("n_trials", "stages", "n_instances"):
-        check_int(f"--{name.replace('_', '-')}", getattr(args, name))
+        check_int(f"--{name.replace('_', '-')}", getattr(args, name),
+                  maximum=MAX_INSTANCES if name == "n_instances" else None)
     if args.storage is not None and "://" not in args.storage:
         raise ValueError(f"--storage must be a database URL (sqlite:///FILE, postgresql://...), got {args.storage!r}")
     base = base_settings(args)
@@ -84,7 +85,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--knobs", default=None, help="comma-separated subset of the knobs to tune (default all)")
     p.add_argument("--stages", type=int, default=3,
                    help="win-rate reports per trial, spread over cross-training (pruning points; default 3)")
-    p.add_argument("--n-instances", type=int, default=20, help="tuning instances (default 20)")
+    p.add_argument("--n-instances", type=int, default=20,
+                   help=f"tuning instances (default 20, at most {MAX_INSTANCES})")
     p.add_argument("--eval-seed", type=int, default=TUNE_SEED,
                    help=f"base seed of the tuning instances (default {TUNE_SEED}, apart from eval's)")
     p.add_argument("--seed", type=int, default=0, help="training seed of every trial")

@@ -58,7 +58,7 @@ from agents.evaluation.trained import (  # noqa: F401
     trained_policy,
 )
 from agents.hrl.episode import SwarmPolicy, run_episode
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.scenario import ScenarioConfig, resolve
@@ -142,7 +142,8 @@ class EvalResult:
 
 def instance_seeds(n_instances: int, seed: int = EVAL_SEED) -> list[int]:
     """The seeds of a fixed instance set: ``[seed + k for k in range(n_instances)]``."""
-    n_instances, seed = check_int("n_instances", n_instances), check_int("seed", seed, minimum=0)
+    n_instances = check_int("n_instances", n_instances, maximum=MAX_INSTANCES)
+    seed = check_int("seed", seed, minimum=0)
     return [seed + k for k in range(n_instances)]
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from agents.evaluation.stats import paired_difference
 from agents.evaluation.table import markdown_table
 from agents.lower.pretrain import as_policy, make_vec_env
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 from swarm_gym.policies import LeadPursuit, StraightLinePursuit
 from swarm_gym.validation import check_int
 
@@ -27,7 +27,7 @@ def evaluate_lower(policy: Any, scenario: str = "V10", n_instances: int = 100, s
         ``per_instance`` also ``instance_path_reward`` and ``instance_collisions`` arrays (n,) for
         paired comparisons on the same instances.
     """
-    check_int("n_instances", n_instances)
+    check_int("n_instances", n_instances, maximum=MAX_INSTANCES)
     act = as_policy(policy)
     env = make_vec_env(scenario, n_instances, seed, ability_obs, **overrides)
     obs = env.reset()

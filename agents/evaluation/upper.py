@@ -11,10 +11,11 @@ import numpy as np
 from agents.evaluation.table import markdown_table
 from agents.upper.solvers import solve_exact, solve_greedy, solve_random
 from swarm_gym import rewards as R
-from swarm_gym.constants import UPPER_EVAL_SEED
+from swarm_gym.constants import MAX_INSTANCES, UPPER_EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe import alloc_features, capture_matrix
 from swarm_gym.scenario import ScenarioConfig, resolve
+from swarm_gym.validation import check_int
 
 
 def instance_engine(scenario: str | ScenarioConfig, seeds: list[int] | np.ndarray) -> SwarmEngine:
@@ -52,6 +53,7 @@ def evaluate_allocation(model: Any, scenario: str | ScenarioConfig = "V10", n_in
         ``optimal`` (fraction of instances within 1e-9 of the optimum), ``gap_closed`` (mean E minus
         random's, over the exact optimum's minus random's: how much of the room above random is used).
     """
+    check_int("n_instances", n_instances, maximum=MAX_INSTANCES)
     seeds = seed + np.arange(n_instances)
     eng = instance_engine(scenario, seeds)
     q = capture_matrix(eng)

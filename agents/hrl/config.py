@@ -12,7 +12,7 @@ from typing import Any
 from agents.common.sharing import ACTION_HEADS
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from agents.upper.truncation import TruncationConfig
-from swarm_gym.constants import H_BASE, H_MAX, H_MIN, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
+from swarm_gym.constants import H_BASE, H_MAX, H_MIN, MAX_INSTANCES, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
 from swarm_gym.observe_ext import FEATURE_SETS
 from swarm_gym.scenario import resolve
 from swarm_gym.validation import check_int, check_number
@@ -183,8 +183,9 @@ class ITMConfig:
         for name in ("e_pu", "e_pl", "e_c", "lower_envs", "n_worlds", "lower_train_freq", "checkpoint_every"):
             check_int(f"ITMConfig.{name}", getattr(self, name))
         check_int("ITMConfig.upper_select_every", self.upper_select_every, minimum=0)
-        check_int("ITMConfig.upper_select_instances", self.upper_select_instances)
-        check_int("ITMConfig.cross_guard_instances", self.cross_guard_instances, minimum=0)
+        check_int("ITMConfig.n_instances", self.n_instances, maximum=MAX_INSTANCES)
+        check_int("ITMConfig.upper_select_instances", self.upper_select_instances, maximum=MAX_INSTANCES)
+        check_int("ITMConfig.cross_guard_instances", self.cross_guard_instances, minimum=0, maximum=MAX_INSTANCES)
         for name in ("imitation_iterations", "imitation_games", "imitation_updates"):
             check_int(f"ITMConfig.{name}", getattr(self, name), minimum=0 if name == "imitation_iterations" else 1)
         if self.lower_action_head not in ACTION_HEADS:

@@ -27,6 +27,7 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.common.interrupt import StopOnRequest
 from agents.upper import IMVEDQN
+from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.io import atomic_write
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
@@ -97,7 +98,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :return: the trained model.
     """
     check_int("episodes", episodes)
-    check_int("n_instances", n_instances, minimum=0)
+    check_int("n_instances", n_instances, minimum=0, maximum=MAX_INSTANCES)
     cfg = resolve(scenario)
     th.set_num_threads(1)
     env: gym.Env = gym.make("SwarmAlloc-v0", scenario=cfg, **(env_kwargs or {}))
