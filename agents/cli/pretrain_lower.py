@@ -10,6 +10,11 @@ from agents.common.cli import signature_defaults
 from agents.common.sharing import ACTION_HEADS, SHARE_MODES
 from agents.evaluation.lower import compare_with_pursuit
 from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PAPER_MODEL_KWARGS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
+from swarm_gym.constants import MAX_INSTANCES
+from swarm_gym.validation import check_int
+
+#: the widest hidden layer ``--net-arch`` takes (a typo's extra digits would allocate gigabytes)
+MAX_WIDTH = 4096
 
 #: MADDPG arguments the subcommand exposes: (name, type, help with its default from LOWER_MODEL_DEFAULTS)
 MODEL_OPTIONS: tuple[tuple[str, type, str], ...] = (
@@ -35,7 +40,18 @@ def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     return kw
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """The options that the model would take silently (a zero batch trains on nothing) or fail on
+    with a traceback deep in torch (a zero or negative layer width), before anything is written."""
+    if args.net_arch is not None and not all(1 <= n <= MAX_WIDTH for n in args.net_arch):
+        raise ValueError(f"--net-arch takes hidden-layer sizes from 1 to {MAX_WIDTH}, got "
+                         f"{' '.join(map(str, args.net_arch))}")
+    check_int("--batch-size", args.batch_size)
+    check_int("--eval-instances", args.eval_instances, minimum=0, maximum=MAX_INSTANCES)
+
+
 def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
+    check_args(args)
     if args.paper:
         args.action_head = "tanh"
         args.warm_start = "none"
@@ -67,7 +83,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=d["out_dir"], help=f"output folder (default {d['out_dir']})")
     p.add_argument("--share-actor", default=d["share_actor"], choices=list(SHARE_MODES))
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
-    p.add_argument("--net-arch", type=int, nargs="+", default=None, help="hidden sizes (default 64 64)")
+    p.add_argument("--net-arch", type=int, nargs="+", default=None,
+                   help=f"hidden sizes, each 1 to {MAX_WIDTH} (default 64 64)")
     p.add_argument("--action-head", default=d["action_head"], choices=list(ACTION_HEADS),
                    help="actor output: residual (pursuit + learned bounded correction, default), intercept "
                         "(the route-interception teacher + learned bounded correction, starting at the teacher), "
@@ -75,7 +92,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--paper", action="store_true",
                    help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
                         "gamma 0.99, std 0.3 noise")
-    p.add_argument("--batch-size", type=int, default=1256)
+    p.add_argument("--batch-size", type=int, default=1256, help="minibatch of each gradient step (default 1256)")
     p.add_argument("--learning-rate", type=float, default=1e-3)
     p.add_argument("--warm-start", default=d["warm_start"], choices=["auto", "lead", "pursuit", "intercept", "none"],
                    help="fill the buffer with (and behaviour-clone) lead pursuit (ours), straight-line pursuit or "
@@ -91,7 +108,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--actor-warmup-updates", type=int, default=0, help="critic updates before actor updates")
     p.add_argument("--checkpoint-freq", type=int, default=0, help="env steps between checkpoints (0: none)")
     p.add_argument("--eval-instances", type=int, default=100,
-                   help="compare with straight-line pursuit on this many fixed instances (0: skip)")
+                   help=f"compare with straight-line pursuit on this many fixed instances (default 100, at most "
+                        f"{MAX_INSTANCES}; 0: skip)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard folder (default OUT/tb)")
     p.add_argument("--progress-bar", action="store_true")
     p.add_argument("--verbose", type=int, default=1)

@@ -149,6 +149,7 @@ class MADDPG(OffPolicyAlgorithm):
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
         check_int("policy_delay", policy_delay)
+        check_int("batch_size", batch_size)               # 0: every update a mean over nothing, loss 0
         check_int("actor_warmup_updates", actor_warmup_updates, minimum=0)
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm!r}")

@@ -296,6 +296,8 @@ class MADDPGPolicy(BasePolicy):
             actor_arch, critic_arch = list(net_arch["pi"]), list(net_arch["qf"])
         else:
             actor_arch, critic_arch = list(net_arch), list(net_arch)
+        for size in (*actor_arch, *critic_arch):          # a width of 0 trains nothing, a negative one fails in torch
+            check_int("net_arch: a hidden-layer size", size)
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.share_actor = share_actor
