@@ -13,6 +13,7 @@ from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
 from agents.hrl.config_file import read_config_file
 from agents.hrl.itm import train_itm
 from agents.hrl.pretraining import finished_upper_seconds
+from swarm_gym.validation import check_int
 
 
 def run_settings(args: argparse.Namespace) -> dict[str, object]:
@@ -27,7 +28,19 @@ def run_settings(args: argparse.Namespace) -> dict[str, object]:
     return settings
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """``--until-episodes`` is a count (0: pre-train only); ``--resume`` needs a run to resume,
+    where the library's ``resume=True`` would start one."""
+    if args.until_episodes is not None:
+        check_int("--until-episodes", args.until_episodes, minimum=0)
+    if args.resume and not (Path(args.out) / "state.json").is_file():
+        where = "does not exist" if not Path(args.out).exists() else "holds no state.json"
+        raise ValueError(f"--resume: there is no run to resume in {args.out} (the folder {where}); "
+                         "leave out --resume to start one there")
+
+
 def _cli(args: argparse.Namespace) -> int:
+    check_args(args)
     settings = run_settings(args)
     with stop_on_signal():                           # Ctrl-C: finish the episode, checkpoint, exit 130
         run = train_itm(seed=args.seed, out=args.out, resume=args.resume, progress_bar=not args.no_progress,
@@ -63,9 +76,11 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS), help=f"(default {d['ablation']})")
     p.add_argument("--seed", type=int, default=d["seed"])
     p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (an error where --out holds no run)")
     p.add_argument("--until-episodes", type=int, default=None,
-                   help="stop cross-training after this many episodes in all (--resume later continues exactly)")
+                   help="stop cross-training after this many episodes in all, 0: after the pre-training (--resume "
+                        "later continues exactly)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR",
