@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from agents.common.cli import OneLineParser, run_parsed
+from agents.common.json_files import read_json_object
 from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
@@ -149,8 +149,8 @@ def uq_hrl_policy(itm_dir: Path) -> Any:
 def uq_hrl_name(itm_dir: Path) -> str:
     """The table name of an ITM folder's trained policy: ``UQ-HRL`` for the full method (upper
     cross-trained, IMVE on, H from the ensemble), else ``UQ-HRL [...]`` naming what is off."""
-    try:
-        config = json.loads((itm_dir / "config.json").read_text())
+    try:                                    # a damaged one: the policy's loader names it (uq_hrl_policy)
+        config = read_json_object(itm_dir / "config.json", "run config")
     except (OSError, ValueError):
         return "UQ-HRL"
     off = []

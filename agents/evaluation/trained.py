@@ -11,13 +11,13 @@ A trained method is evaluated as it was trained.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from agents.common.json_files import read_json_object
 from agents.evaluation.scripted import scripted_policy
 from agents.hrl.episode import SwarmPolicy
 from agents.hrl.policy import HierarchicalPolicy
@@ -86,12 +86,7 @@ def play_settings(upper: str | os.PathLike[str]) -> PlaySettings:
     run_config = path.parent / "config.json"
     if path.name != "upper.zip" or not run_config.is_file():
         return PlaySettings()
-    try:
-        cfg = json.loads(run_config.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{run_config}: not a readable run config ({exc})") from None
-    if not isinstance(cfg, dict):
-        raise ValueError(f"{run_config}: a run config must be a JSON object")
+    cfg = read_json_object(run_config, "run config")
     fixed_h = cfg.get("fixed_h")
     if fixed_h is not None:
         fixed_h = check_int(f"{run_config}: fixed_h", fixed_h)

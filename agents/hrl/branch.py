@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from agents.common.json_files import read_json_object
 from agents.hrl.config import ITMConfig
 from swarm_gym.io import atomic_write_text
 
@@ -65,10 +66,10 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig) -> Path:
     if out.exists():
         return out
     state_path = pretrained / "state.json"
-    state = json.loads(state_path.read_text()) if state_path.exists() else {}
+    state = read_json_object(state_path, "run state") if state_path.exists() else {}
     if state.get("phase") not in ("cross", "done"):
         raise ValueError(f"{pretrained} has not finished pre-training (state.json phase must be 'cross' or 'done')")
-    theirs = json.loads((pretrained / "config.json").read_text())
+    theirs = read_json_object(pretrained / "config.json", "run config")
     ours = pretraining(config)
     # a folder written before a field existed has that field's default
     defaults = ITMConfig().to_json()

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import os
 import warnings
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.common.json_files import read_json_object
 from agents.hrl.model_files import load_layer
 from agents.inference import ActorForward, EnsembleVHat, QNetForward, lean_lower
 from agents.inference.bundle import read_bundle, write_bundle
@@ -133,18 +133,21 @@ def export_run(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], onn
     :param onnx: also write one ONNX graph per network.
     :return: the bundle's path (a folder).
     """
+    from agents.evaluation.trained import play_settings
+
     run = Path(run_dir)
     for name in ("upper.zip", "lower.zip", "config.json"):
         if not (run / name).is_file():
             raise ValueError(f"{run} is not a finished ITM run: {name} is missing (run swarm-hrl train first)")
-    itm = json.loads((run / "config.json").read_text())
+    itm = read_json_object(run / "config.json", "run config")
+    play = play_settings(run / "upper.zip")              # fixed_h and end_on_loss, checked
     upper, lower = load_layer(run / "upper.zip", "upper"), load_layer(run / "lower.zip", "lower")
-    fixed_h = itm.get("fixed_h")
+    fixed_h = play.fixed_h
     with_ensemble = not fixed_h and getattr(upper, "upper_model", None) is not None
     nets = bundle_networks(upper, lower, with_ensemble)
     config = {"scenario": itm.get("scenario", "V10"), "overrides": itm.get("overrides", {}),
               "interaction_step": int(fixed_h or H_FIXED), "h_from_ensemble": with_ensemble,
-              "refresh_on_loss": bool(itm.get("end_on_loss", False)),
+              "refresh_on_loss": play.refresh_on_loss,
               "truncation": dataclasses.asdict(upper.truncation), "ability_obs": nets["lower"][1]["obs_dim"] == 18,
               "itm_config": itm}
     extra = onnx_networks(upper, lower, with_ensemble) if onnx else {}

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.common.errors import CorruptModelError
+from agents.common.json_files import read_json_object
 from swarm_gym.io import atomic_write_text
 
 RESULT = "result.json"
@@ -62,9 +64,18 @@ def result_path(root: str | os.PathLike[str], key: str) -> Path:
 
 
 def load_result(root: str | os.PathLike[str], key: str) -> dict[str, Any] | None:
-    """The result of a finished job, None if it has not finished."""
+    """The result of a finished job, None if it has not finished.
+
+    :raises CorruptModelError: naming the file, when it is not a JSON object (damaged: remove it
+        and the job runs again).
+    """
     path = result_path(root, key)
-    return json.loads(path.read_text()) if path.exists() else None
+    if not path.exists():
+        return None
+    try:
+        return read_json_object(path, "job result")
+    except CorruptModelError as exc:
+        raise CorruptModelError(f"{exc}; remove it to run the job again") from None
 
 
 def _identity(pid: int) -> str | None:
