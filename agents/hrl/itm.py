@@ -56,6 +56,7 @@ from agents.hrl.cross import (
     decisions_per_episode,
 )
 from agents.hrl.model_files import file_sha256, load_layer, load_own_replay_buffer
+from agents.hrl.run_state import check_state, read_json_object
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
@@ -104,10 +105,11 @@ class ITMRun:
     def load_state(self) -> bool:
         if not self.state_path.exists():
             return False
-        self.state = json.loads(self.state_path.read_text())
-        saved = json.loads((self.out / "config.json").read_text())
+        state = read_json_object(self.state_path, "run state")
+        saved = read_json_object(self.out / "config.json", "run config")
         if saved != self.config.to_json():
             raise ValueError(f"--resume: the configuration differs from the one in {self.out / 'config.json'}")
+        self.state = check_state(state, self.state_path, self.config.e_c)
         return True
 
     # ---- phases ----------------------------------------------------------------------------
