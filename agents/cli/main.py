@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -27,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from agents.common.cli import OneLineParser, run_parsed
-from swarm_gym.constants import EVAL_SEED
+from agents.common.json_files import read_json_object
+from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
@@ -149,8 +149,8 @@ def uq_hrl_policy(itm_dir: Path) -> Any:
 def uq_hrl_name(itm_dir: Path) -> str:
     """The table name of an ITM folder's trained policy: ``UQ-HRL`` for the full method (upper
     cross-trained, IMVE on, H from the ensemble), else ``UQ-HRL [...]`` naming what is off."""
-    try:
-        config = json.loads((itm_dir / "config.json").read_text())
+    try:                                    # a damaged one: the policy's loader names it (uq_hrl_policy)
+        config = read_json_object(itm_dir / "config.json", "run config")
     except (OSError, ValueError):
         return "UQ-HRL"
     off = []
@@ -170,7 +170,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from swarm_gym.scenario import resolve
     from swarm_gym.validation import check_int
 
-    check_int("--n-instances", args.n_instances, minimum=0)
+    check_int("--n-instances", args.n_instances, minimum=0, maximum=MAX_INSTANCES)
     resolve(args.scenario)
 
     start = time.perf_counter()
@@ -230,7 +230,8 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     demo.add_argument("--scenario", default=DEMO_SCENARIO, help="scenario (default V10)")
     demo.add_argument("--preset", default="quick", help="ITM budget preset (default quick)")
     demo.add_argument("--train-seed", type=int, default=0, help="seed of the training run")
-    demo.add_argument("--n-instances", type=int, default=100, help="evaluation instances (default 100)")
+    demo.add_argument("--n-instances", type=int, default=100,
+                      help=f"evaluation instances (default 100, at most {MAX_INSTANCES}; 0: none)")
     demo.add_argument("--no-train", dest="train", action="store_false",
                       help="evaluate the models already in OUT/itm, a run or a bundle (or only the scripted policies)")
     demo.add_argument("--no-progress", action="store_true", help="no progress bars")
