@@ -23,6 +23,7 @@ import numpy as np
 
 from agents.common.json_files import read_json_object
 from agents.hrl.model_files import load_layer
+from agents.hrl.play import play_settings
 from agents.inference import ActorForward, EnsembleVHat, QNetForward, lean_lower
 from agents.inference.bundle import read_bundle, write_bundle
 from swarm_gym.constants import H_FIXED
@@ -133,8 +134,6 @@ def export_run(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], onn
     :param onnx: also write one ONNX graph per network.
     :return: the bundle's path (a folder).
     """
-    from agents.evaluation.trained import play_settings
-
     run = Path(run_dir)
     for name in ("upper.zip", "lower.zip", "config.json"):
         if not (run / name).is_file():

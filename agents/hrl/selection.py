@@ -120,21 +120,23 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
     """
     import json
 
+    from agents.common.json_files import read_json_object
     from agents.hrl.model_files import load_layer
+    from agents.hrl.play import play_settings
     from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
     from swarm_gym.io import atomic_write, atomic_write_text
     from swarm_gym.scenario import resolve
 
     run_dir = Path(run_dir)
     check_int("n_instances", n_instances)
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg = read_json_object(run_dir / "config.json", "run config")
     scenario = resolve(cfg["scenario"], **cfg.get("overrides", {}))
 
     model, lower = load_layer(run_dir / "upper.zip", "upper"), load_layer(run_dir / "lower.zip", "lower")
-    refresh = bool(cfg.get("end_on_loss", False))
-    fixed = cfg.get("fixed_h")
+    settings = play_settings(run_dir / "upper.zip")   # as every evaluation plays the run
+    refresh, fixed = settings.refresh_on_loss, settings.fixed_h
 
-    def play(m: Any) -> HierarchicalPolicy:            # as the run is evaluated (agents.evaluation.trained)
+    def play(m: Any) -> HierarchicalPolicy:
         if fixed is not None or getattr(m, "upper_model", None) is None:
             return HierarchicalPolicy(m, lower, interaction_step=int(fixed or H_FIXED), refresh_on_loss=refresh)
         return HierarchicalPolicy(m, lower, h_fn=ensemble_h_fn(m), refresh_on_loss=refresh)
