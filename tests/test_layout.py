@@ -1,4 +1,4 @@
-"""The package layout: the deprecated ``agents.imve_dqn`` / ``agents.maddpg`` names still resolve."""
+"""The package layout: which package may import which, and no alias packages."""
 
 from __future__ import annotations
 
@@ -9,38 +9,13 @@ from pathlib import Path
 import pytest
 
 
-@pytest.mark.parametrize("old, new", [
-    ("agents.imve_dqn.imve_dqn", "agents.upper.imve_dqn"),
-    ("agents.imve_dqn.policies", "agents.upper.policies"),
-    ("agents.imve_dqn.buffers", "agents.upper.buffers"),
-    ("agents.maddpg.maddpg", "agents.lower.maddpg"),
-    ("agents.maddpg.policies", "agents.lower.policies"),
-    ("agents.maddpg.buffers", "agents.lower.buffers"),
-    ("agents.maddpg.pretrain", "agents.lower.pretrain"),
-])
-def test_old_module_names_are_the_new_modules(old, new):
-    assert importlib.import_module(old) is importlib.import_module(new)
-
-
-def test_old_package_names_export_the_algorithms():
-    from agents.imve_dqn import IMVEDQN, SwarmQPolicy
-    from agents.lower import MADDPG as NEW_MADDPG
-    from agents.maddpg import MADDPG, MADDPGPolicy
-    from agents.upper import IMVEDQN as NEW_IMVEDQN
-
-    assert MADDPG is NEW_MADDPG and IMVEDQN is NEW_IMVEDQN
-    assert MADDPGPolicy.__module__ == "agents.lower.policies" and SwarmQPolicy.__module__ == "agents.upper.policies"
-
-
-def test_class_named_under_an_old_module_path_resolves():
-    """SB3 zips name the policy class by module path; one saved before the move names the old one,
-    which resolves (as pickle's ``find_class`` would, by import and attribute) to the same class. The
-    safe loader maps the old paths itself (``tests/test_safe_load.py``)."""
-    import importlib
-
-    from agents.lower.policies import MADDPGPolicy
-
-    assert importlib.import_module("agents.maddpg.policies").MADDPGPolicy is MADDPGPolicy
+def test_the_removed_alias_packages_stay_removed():
+    """``agents.imve_dqn`` and ``agents.maddpg`` were aliases of ``agents.upper`` / ``agents.lower``
+    for a layout no release had; a zip that names a class under them still loads through the safe
+    loader's own map (``tests/test_safe_load.py::test_a_zip_saved_under_the_old_module_paths_loads``)."""
+    for old in ("agents.imve_dqn", "agents.maddpg"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(old)
 
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +47,6 @@ def _package(module: str) -> str | None:
     for n in (2, 1):
         if ".".join(parts[:n]) in ALLOWED:
             return ".".join(parts[:n])
-    if ".".join(parts[:2]) in ("agents.imve_dqn", "agents.maddpg"):
-        return "deprecated alias"
     return "tests/bench" if parts[0] in ("tests", "bench") else None
 
 

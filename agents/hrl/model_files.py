@@ -36,7 +36,7 @@ import numpy as np
 from agents.common.errors import CorruptModelError, ModelFileError, UnsafeModelError
 
 #: classes a zip may name as its policy or replay buffer: (module, name); the old module paths
-#: of the layers (``agents.imve_dqn``, ``agents.maddpg``) are the same classes
+#: of the layers (``agents.imve_dqn``, ``agents.maddpg``, packages since removed) are the same classes
 ALLOWED_CLASSES: dict[str, set[tuple[str, str]]] = {
     "policy_class": {("agents.upper.policies", "SwarmQPolicy"), ("agents.upper.policies", "MultiInputPolicy"),
                      ("agents.lower.policies", "MADDPGPolicy")},
