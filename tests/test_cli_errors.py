@@ -29,7 +29,7 @@ CASES = [
     ("train", ["--set", "lower_learning_rate=NaN"], "lower_learning_rate must be a finite number"),
     ("train", ["--set", "ensemble.n_members=0"], "ensemble.n_members must be a finite number in [1, inf], got 0"),
     ("train", ["--set", "truncation.h_min=50"], "h_min=50 must not exceed h_max"),
-    ("train", ["--set", "n_instances=0"], "n_instances must be a finite number in [1, inf], got 0"),
+    ("train", ["--set", "n_instances=0"], "n_instances must be a positive integer, got 0"),
     ("train", ["--set", "upper_kwargs.nosuch=1"], "upper_kwargs: unknown key(s) ['nosuch']"),
     ("train", ["--set", "ensemble.hidden_sizes=[64,0]"], "ensemble.hidden_sizes must be a list of 1 to 16 integers"),
     ("train", ["--config", "{bomb}"], "bomb.yml: more than 10000 values once its aliases are expanded"),
