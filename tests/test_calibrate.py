@@ -134,7 +134,7 @@ def test_fit_bisects_into_the_band(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("n_obstacles", [4, 8])
 def test_full_calibration_table(n_obstacles):
-    """The README's table: 100 instances, V10..V35, calibrated family: every band holds."""
+    """The table of docs/calibration.md: 100 instances, V10..V35, calibrated family: every band holds."""
     rows = calibration_table(n_instances=100, n_obstacles=n_obstacles)
     assert not band_violations(rows), band_violations(rows)
 

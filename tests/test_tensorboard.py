@@ -1,4 +1,4 @@
-"""TensorBoard: a tiny ITM run logs every tag of the README's TensorBoard table, in its folder."""
+"""TensorBoard: a tiny ITM run logs every tag of the TensorBoard table of docs/usage.md, in its folder."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ TINY = dict(lower_warm_start_steps=20, lower_warm_start_updates=20,
 
 
 def documented_tags() -> dict[str, set[str]]:
-    """folder -> tags, from the table of the README's "TensorBoard" section."""
-    text = (ROOT / "README.md").read_text()
+    """folder -> tags, from the table of the "TensorBoard" section of docs/usage.md."""
+    text = (ROOT / "docs" / "usage.md").read_text()
     section = text.split("## TensorBoard", 1)[1].split("\n## ", 1)[0]
     out: dict[str, set[str]] = {}
     for folder, tag in re.findall(r"^\| `([a-z_]+)` \| `([A-Za-z_/]+)` \|", section, flags=re.M):
@@ -30,7 +30,7 @@ def documented_tags() -> dict[str, set[str]]:
     return out
 
 
-def test_the_readme_documents_every_phase():
+def test_the_docs_document_every_phase():
     assert set(documented_tags()) == {"upper_pretrain", "lower_pretrain", "cross", "lower_cross"}
 
 
