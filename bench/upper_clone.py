@@ -1,13 +1,13 @@
 """Can the upper Q-network learn the expert system's allocation rules? DQfD on demonstrations.
 
-A measured dead end (docs/experiments.md, "Cloning the expert system's allocation"); kept so that
+A measured dead end (docs/notebook/2026-12-20-clone-expert-allocation.md); kept so that
 the measurement can be rerun:
 
     python -m bench.upper_clone --root runs/abl --scenario V10 --seeds 0 1 2 --updates 8000
 
 The upper pre-training of Algorithm 1 (lines 1-5) maximises the static reward of eq. 4, which
-ranks the seeds' allocations in reverse of how often they win (docs/experiments.md, "Where the
-seed spread comes from"). The expert system's allocation rules
+ranks the seeds' allocations in reverse of how often they win
+(docs/notebook/2026-12-20-seed-swap.md). The expert system's allocation rules
 (:func:`agents.baselines.expert.rule_based_allocation`) win more over the same lower layers. This
 module teaches them to phase 1's Q-network (DQfD, Hester et al., 2018, as its pre-training does): on rounds of
 SwarmAlloc-v0 allocated by the rules, the loss is eq. 5's double-DQN TD loss on the demonstrated

@@ -30,7 +30,8 @@ H_MIN: int = 13
 #: eq. 21's H_max, the ceiling of the adaptive H (the longest of the paper's fixed-H ablation)
 H_MAX: int = 19
 #: the full method's range of eq. 21 (ours): the threshold rule re-allocated every H steps wins 89-90%
-#: of the selection games at H = 2-8 and 82% at 13-19 (``bench.cadence``, docs/experiments.md)
+#: of the selection games at H = 2-8 and 82% at 13-19 (``bench.cadence``,
+#: docs/notebook/2026-12-21-cadence.md)
 METHOD_H_MIN: int = 4
 METHOD_H_MAX: int = 8
 #: the scale of the ensemble's V-hat (eq. 20) over which the full method's eqs. 21, 23 and 28 span

@@ -2,8 +2,8 @@
 
 The paper's rows (:func:`swarm_gym.observe.alloc_features`, eqs. 2-3) show pursuer i, evader j
 and the allocation so far. A sequential pass of the heuristic's response-threshold rule over
-those decisions wins far more than any policy learned on them (docs/experiments.md, "What
-allocation needs"), and the rule reads what the rows lack. The extended rows append, per
+those decisions wins far more than any policy learned on them (docs/notebook/2026-12-21-threshold-intercept.md,
+docs/notebook/2026-12-21-extended-rows.md), and the rule reads what the rows lack. The extended rows append, per
 candidate evader j of pursuer i, still one row per candidate with no dependence on (I, J):
 
 ========================  ====================================================================

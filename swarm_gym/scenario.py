@@ -91,8 +91,7 @@ class ScenarioConfig:
         straight route to the target (the foot point) while it is ahead of the evader on that
         route, and to the evader otherwise; the capture bonus still needs the evader within
         rho_c (ours: eq. 9 pays for chasing, so the lower layer's updates pull an interception
-        policy back towards chasing; docs/experiments.md, "A lower reward that pays for
-        interception"). False: eq. 9 as the paper.
+        policy back towards chasing; docs/notebook/2026-12-20-route-reward.md). False: eq. 9 as the paper.
     :param interaction_step: default interaction step H between two allocations
         (:data:`~swarm_gym.constants.H_FIXED`).
     """

@@ -3,7 +3,7 @@
 The pure maths behind the heuristic baseline's task rule (paper Sec. V-B 3, after Xia et al.
 [xia2023dynamic]), shared by the scripted allocators of :mod:`agents.baselines` and by the
 upper layer's extended candidate rows (:mod:`swarm_gym.observe_ext`), so that a Q-network scoring
-those rows can represent the rule (docs/experiments.md, "What allocation needs").
+those rows can represent the rule (docs/notebook/2026-12-21-extended-rows.md).
 
 - :func:`stimulus`: eq. 41's capture probability times the evader's urgency;
 - :func:`adjacency`: the pursuers' links (a bump of their distance within a communication range);

@@ -1,6 +1,6 @@
 """Evaluation of the lower layer alone: any lower policy on fixed instances under the greedy
 allocator, and the learned policy against straight-line pursuit and its teacher, paired by instance
-(the pre-training table of docs/experiments.md)."""
+(the pre-training table of docs/notebook/2026-12-13-lower-pretraining.md)."""
 
 from __future__ import annotations
 
@@ -84,11 +84,12 @@ def comparison_table(results: dict[str, dict[str, float]], n_instances: int, sce
 def compare_with_pursuit(model: Any, scenario: str = "V10", n_instances: int = 100, seed: int = EVAL_SEED,
                          ability_obs: bool = False, return_results: bool = False,
                          **overrides: Any) -> str | tuple[str, dict[str, Any]]:
-    """The table of docs/experiments.md: the learned lower policy against straight-line pursuit (and the lead-pursuit
-    teacher of the default warm start) on fixed instances, followed by the paired differences
-    (learned minus pursuit, and learned minus the teacher, same instances) of the path reward
-    (eq. 13, sum per episode; higher is better) and of the collisions per episode (lower is better),
-    each as mean +- standard error with its z = mean / se.
+    """The table of docs/notebook/2026-12-13-lower-pretraining.md: the learned lower policy against
+    straight-line pursuit (and the lead-pursuit teacher of the default warm start) on fixed
+    instances, followed by the paired differences (learned minus pursuit, and learned minus the
+    teacher, same instances) of the path reward (eq. 13, sum per episode; higher is better) and of
+    the collisions per episode (lower is better), each as mean +- standard error with its
+    z = mean / se.
 
     :param return_results: also return the :func:`evaluate_lower` results and the differences
         against pursuit (``"differences"``) and against the teacher (``"differences_teacher"``).

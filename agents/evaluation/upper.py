@@ -1,6 +1,6 @@
 """Evaluation of the upper layer alone: the learned allocation's eq. 43 against the exact optimum,
 sequential greedy and random allocation on fixed instances (the pre-training table of
-docs/experiments.md)."""
+docs/notebook/2026-12-13-upper-pretraining.md)."""
 
 from __future__ import annotations
 

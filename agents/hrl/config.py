@@ -25,7 +25,7 @@ SHARED_UPPER_HYPERPARAMETERS = ("learning_rate", "gamma", "tau", "batch_size", "
 
 
 #: the full method's eqs. 21, 23 and 28: H in [4, 8], N in [1, 4] and w-hat in [0.1, 1] spanning the
-#: V-hat scale (``TruncationConfig.spanning``; Learning v2, docs/experiments.md)
+#: V-hat scale (``TruncationConfig.spanning``; docs/notebook/2026-12-21-full-method-v10.md)
 METHOD_TRUNCATION: dict[str, Any] = {k: round(v, 3) if isinstance(v, float) else v for k, v in dataclasses.asdict(
     TruncationConfig.spanning(*V_HAT_SCALE, h_min=METHOD_H_MIN, h_max=METHOD_H_MAX)).items()}
 #: the paper's method as this project first built it: the paper's rows, phase 1 on eq. 4, the
@@ -47,9 +47,10 @@ class ITMConfig:
         (:class:`~swarm_gym.envs.hrl_vec.SwarmHRLVecEnv`); E_c counts the episodes of all of them.
         The upper layer updates once per batched decision step (every ``n_worlds`` decisions), the
         lower layer once per ``lower_train_freq`` lower steps of any world. 1: one world, as
-        Algorithm 1 is written. Default 8, by measurement (docs/experiments.md, "Batched
-        cross-training"): on the paper preset, 3 seeds x 100 instances, the same final win rate as
-        one world (paired difference 0.0 [-2.8, +2.8] points) in 2.6x less cross-training time.
+        Algorithm 1 is written. Default 8, by measurement
+        (docs/notebook/2026-12-16-batched-cross-training.md): on the paper preset, 3 seeds x 100
+        instances, the same final win rate as one world (paired difference 0.0 [-2.8, +2.8]
+        points) in 2.6x less cross-training time.
     :param parallel_pretrain: run phases 1 and 2 at once, the upper pre-training in a second
         process (they share nothing; the layers are the same as in turn). Default on: on a 2-core
         machine the two take the time of the longer one (docs/performance.md, "Training time").
@@ -59,17 +60,20 @@ class ITMConfig:
     :param use_imve: add the IMVE loss (eqs. 26-27) in cross-training.
     :param upper_random_start: SwarmAlloc-v0's ``random_start`` in the upper pre-training: rounds
         start after up to this many steps of greedy pursuit (ours; at t = 0 eq. 43 is nearly additive
-        and a model pre-trained only there allocates badly mid-game; docs/experiments.md).
+        and a model pre-trained only there allocates badly mid-game;
+        docs/notebook/2026-12-13-defaults-measured.md).
     :param upper_select_every: every this many phase-1 episodes, play the upper network on held-out
         games over the interception teacher and keep the one that won most (ours; 0: the last
-        network, as Algorithm 1; :mod:`agents.hrl.selection`, docs/experiments.md).
+        network, as Algorithm 1; :mod:`agents.hrl.selection`,
+        docs/notebook/2026-12-20-phase1-selection.md).
     :param upper_select_instances: held-out games per measurement.
     :param features: the upper layer's candidate rows in every phase: ``"paper"`` (eqs. 2-3) or
         ``"extended"`` (ours: the threat-weighted stimulus, crowding, the previous task, the clock
         and the score, :mod:`swarm_gym.observe_ext`).
     :param upper_pretrain: phase 1's objective: ``"eq4"`` (Algorithm 1: double DQN on eq. 4's
         static reward) or ``"imitation"`` (ours: DAgger of the sequential threshold rule,
-        :mod:`agents.hrl.imitation`; needs the extended rows). Measured: docs/experiments.md.
+        :mod:`agents.hrl.imitation`; needs the extended rows). Measured:
+        docs/notebook/2026-12-21-threshold-rule.md.
     :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
         iterations, games per iteration and gradient steps per iteration.
     :param cross_guard_instances: held-out selection games (seed 30000) on which the final
@@ -84,7 +88,8 @@ class ITMConfig:
         eq. 7) before the lower pre-training and anchors the actors to it (see
         :func:`~agents.lower.pretrain.pretrain_lower`); ``"lead"`` clones lead pursuit,
         ``"pursuit"`` straight-line pursuit; None starts from random actors as the paper does
-        (measured: docs/experiments.md).
+        (measured: docs/notebook/2026-12-13-lower-pretraining.md,
+        docs/notebook/2026-12-20-interception-teacher.md).
     :param lower_warm_start_steps: teacher rollout steps of the warm start (None: the teacher's
         entry of :data:`~agents.lower.pretrain.WARM_START_BUDGET`).
     :param lower_warm_start_updates: its behaviour-cloning updates (None: likewise).
@@ -95,17 +100,17 @@ class ITMConfig:
         pre-trained model's).
     :param lower_cross_actor: train the lower actors in cross-training (default False: the critics
         only; the actors stay the pre-trained ones, which the cross-training of eq. 13 pulled away
-        from interception: docs/experiments.md).
+        from interception: docs/notebook/2026-12-20-frozen-lower-actors.md).
     :param lower_batch_size: the lower layer's batch size in cross-training (None: the pre-trained
         model's; its updates start once the cross-training buffer holds one batch).
     :param cross_train_upper: update the upper Q-network in cross-training (both presets; the
         anchor, ``upper_kwargs["anchor_coef"]``, keeps it near the pre-trained allocation, which
-        unanchored cross-training scrambled: docs/experiments.md).
+        unanchored cross-training scrambled: docs/notebook/2026-12-20-cross-training-anchor.md).
     :param upper_reward_scale: factor on the upper layer's rewards in cross-training (ours). Eq. 22
         puts hundreds of pursuer-steps of path reward into one decision's reward, three orders of
         magnitude above the allocation rewards the upper model was pre-trained on; scaling keeps
         the pre-trained Q-values meaningful (the greedy action is unchanged by a constant factor).
-        Default 1 (the paper's); 1e-3 did not help (docs/experiments.md).
+        Default 1 (the paper's); 1e-3 did not help (docs/notebook/2026-12-13-defaults-measured.md).
     :param round_path_weight: factor on eq. 22's ``sum r_path`` term in cross-training
         (:class:`~swarm_gym.envs.hrl.SwarmHRLEnv`'s ``path_weight``; default 0, the paper's 1).
     :param outcome_reward: +/- this at the end of a cross-training episode won / lost by the

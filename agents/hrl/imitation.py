@@ -1,12 +1,12 @@
 """An upper pre-training that aims at winning: DAgger on the threshold rule (ours).
 
 Algorithm 1's upper pre-training maximises the static reward of eq. 4, which ranks allocations in
-reverse of how often they win (docs/experiments.md, "Where the seed spread comes from"). This
+reverse of how often they win (docs/notebook/2026-12-20-seed-swap.md). This
 module teaches the size-free Q-network the strongest allocation rule instead: the heuristic's
 response threshold as one sequential pass (:class:`~agents.baselines.threshold_intercept.ThresholdIntercept`),
 read off the extended candidate rows (:mod:`swarm_gym.observe_ext`), where it is one score per
 row (:func:`rule_actions`). So the Q-network can represent it, which the paper's rows could not
-(docs/experiments.md, "Cloning the expert system's allocation").
+(docs/notebook/2026-12-20-clone-expert-allocation.md).
 
 DAgger (Ross et al., 2011): iteration 0 plays the rule; iteration k plays the learner's greedy
 choice with probability ``1 - beta^k`` per decision and the rule's otherwise, always records the

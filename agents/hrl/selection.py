@@ -2,13 +2,13 @@
 
 Phase 1 (Algorithm 1, lines 1-5) optimises the static reward of eq. 4, and eq. 4 is a poor proxy
 for winning: at V15 the three seeds' final eq. 4 returns rank their win rates in reverse
-(docs/experiments.md, "Where the seed spread comes from"). :class:`WinRateSelection` plays the
+(docs/notebook/2026-12-20-seed-swap.md). :class:`WinRateSelection` plays the
 network under training every ``every`` rounds on held-out games (base seed
 :data:`~swarm_gym.constants.SELECT_SEED`, disjoint from the evaluation's and the tuning's), with
 the lower layer's interception teacher below it (the pre-trained lower layer does not exist yet:
 the two pre-trainings run at once), the fixed H of :data:`~swarm_gym.constants.H_FIXED` (16) and
 re-allocation on a lost target, and keeps the network that won most. Measured:
-docs/experiments.md ("Choosing phase 1's network by its wins").
+docs/notebook/2026-12-20-phase1-selection.md.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
     pre-trained one (ours; a validation check on the selection games, never on the evaluation's).
 
     Cross-training moves a seed's W.R. by -13 to +8 points from the same imitated allocation
-    (docs/experiments.md, "Learning v2"). The run's final pair (``upper.zip``, ``lower.zip``, H from
+    (docs/notebook/2026-12-21-full-method-v10.md). The run's final pair (``upper.zip``, ``lower.zip``, H from
     the ensemble, re-allocating as it was cross-trained) plays ``n_instances`` games from ``seed``
     twice: with the cross-trained Q-network and with phase 1's (``upper_pretrain/model.zip``), the
     ensemble and the lower layer the same. If phase 1's wins more, its weights replace the Q-network's

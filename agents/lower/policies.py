@@ -13,7 +13,8 @@ Actors (``pi_beta^i(z^i)``, eq. 15) see only their own observation row and can b
 - ``share_actor="all"``: one actor for every pursuer; pair it with ``ability_obs=True``
   observations (I, 18) so rho_c and v_max are visible to it.
 
-Default ``"level"``: as good as per-agent actors in our measurement (docs/experiments.md), size-free,
+Default ``"level"``: as good as per-agent actors in our measurement
+(docs/notebook/2026-12-13-defaults-measured.md), size-free,
 5 actors instead of I, and rho_c and v_max stay implicit in the actor a pursuer uses, so the
 observation stays eq. 7's (I, 16).
 

@@ -40,7 +40,8 @@ LowerPolicy = Callable[[np.ndarray], np.ndarray]
 #: actor loss anchored to that teacher (TD3+BC style, alpha 20), 8-step returns at
 #: gamma 0.9, critic targets scaled by 0.05 (eq. 13 rewards of about -5 per pursuer-step give Q
 #: of about -500 otherwise) and exploration std 0.15 decaying to 0.05.
-#: Measured against pursuit and the teacher, with the other settings tried: docs/experiments.md.
+#: Measured against pursuit and the teacher, with the other settings tried:
+#: docs/notebook/2026-12-13-lower-pretraining.md, docs/notebook/2026-12-13-defaults-measured.md.
 #: The paper's setting is ``action_head="tanh", warm_start=None, anchor=None,
 #: model_kwargs=PAPER_MODEL_KWARGS``.
 LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
@@ -49,11 +50,11 @@ LOWER_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, n
 #: MADDPG pulls the interception clone back towards chasing (r_int pays for nearness to the evader,
 #: not for stepping onto its route): at alpha 20 the V10 win rate above the pre-trained allocation
 #: fell from the clone's 58.0% to 45.5%, at alpha 5 it kept 57.0% with fewer collisions (7.9
-#: against 10.2; docs/experiments.md). The ``"intercept"`` head takes them too: it is that teacher
-#: plus a correction, and the same anchor pulls the correction back towards zero.
+#: against 10.2; docs/notebook/2026-12-20-alpha5-lower-nstep.md). The ``"intercept"`` head takes
+#: them too: it is that teacher plus a correction, and the same anchor pulls the correction back towards zero.
 INTERCEPT_MODEL_DEFAULTS: dict[str, Any] = {**LOWER_MODEL_DEFAULTS, "anchor_weight": 5.0}
 #: The defaults with ``warm_start="pursuit"`` (or None): the residual head starts as pursuit and a
-#: penalty of 0.3 keeps its correction small (measured: docs/experiments.md).
+#: penalty of 0.3 keeps its correction small (measured: docs/notebook/2026-12-13-defaults-measured.md).
 PURSUIT_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.15, noise_std_final=0.05,
                                               correction_penalty=0.3)
 RESIDUAL_SCALE = (1.0, 0.25)
@@ -67,7 +68,8 @@ INTERCEPT_HEAD_SCALE = RESIDUAL_SCALE
 TEACHERS = ("pursuit", "lead", "intercept")
 #: teacher rollouts (vector steps) and least-squares updates of the warm start, per teacher: the
 #: interception teacher switches between two motion rules and repels from neighbours, and 600
-#: rollouts with 1500 updates left the clone 17 W.R. points below it (docs/experiments.md)
+#: rollouts with 1500 updates left the clone 17 W.R. points below it
+#: (docs/notebook/2026-12-20-interception-teacher.md)
 WARM_START_BUDGET = {"pursuit": (600, 1500), "lead": (600, 1500), "intercept": (3000, 6000)}
 PAPER_MODEL_KWARGS: dict[str, Any] = dict(reward_scale=1.0, noise_std=0.3, noise_std_final=0.05,
                                           correction_penalty=0.0, n_steps=1, gamma=0.99)

@@ -9,7 +9,7 @@ positions (4-5, 6-7). The scenario's constants (the defended target, the arena, 
 are parameters of the teacher, as they are constants of the world the actor trains in.
 
 Ours, not the paper's: why an interception teacher, and what it gains over lead pursuit, is in
-docs/experiments.md ("Learning: where the gap to the expert system is").
+docs/notebook/2026-12-20-layer-swap.md and docs/notebook/2026-12-20-interception-teacher.md.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ large-margin loss of DQfD (Hester et al., 2018) towards the pre-trained network'
     ``L_anchor = E_s [ max_a (Q(s, a) + m 1[a != a_ref(s)]) - Q(s, a_ref(s)) ]``,
 
 zero once the reference action leads every other by the margin ``m``; the TD targets may
-overrule it where they disagree by more. Measured: docs/experiments.md.
+overrule it where they disagree by more. Measured: docs/notebook/2026-12-20-cross-training-anchor.md.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class IMVEDQN(DQN):
     :param imve_form: ``"added"`` (default, ours): the TD loss of eq. 5 on the real transition
         plus ``imve_coef`` times eq. 26; ``"paper"``: eq. 26 replaces eq. 5 once IMVE runs (its
         n = 0 term is the real pair, with the model's N-step target), the paper's "the loss
-        function in (5) is improved as follows". Measured: docs/experiments.md.
+        function in (5) is improved as follows". Measured: docs/notebook/2026-12-20-imve-loss-form.md.
     :param ensemble_gradient_steps: ensemble NLL steps per ``train`` call (0: trained elsewhere,
         e.g. by a callback calling :meth:`train_ensemble`).
     :param ensemble_batch_size: replay transitions per ensemble step.
@@ -282,7 +282,7 @@ class IMVEDQN(DQN):
                 "weights": th.stack(weights), "valid": valid, "horizon": horizon}
 
     def imagined_discount(self) -> float:
-        """The discount of one imagined decision (defect 3 of the learning issue): gamma, or, when
+        """The discount of one imagined decision (IMVE under semi-MDP discounting): gamma, or, when
         the replay buffer is the semi-MDP one of ``option_discount="option"`` (1 inside a round,
         gamma^(k / h_ref) after an option of k steps), the geometric mean of its stored discounts
         (:meth:`~agents.upper.buffers.OptionDictReplayBuffer.decision_discount`): the one

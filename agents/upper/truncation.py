@@ -115,7 +115,8 @@ class TruncationConfig:
         ``[v_lo, v_hi]`` (e.g. V-hat's 5th and 95th percentiles in cross-training) H falls from
         ``h_max`` to ``h_min``, N from ``n_max`` to 1 and w-hat from 1 to ``w_min``, linearly, as
         the paper's forms are; outside it they stay at their bounds. Constants set without the
-        scale leave all three pinned at a bound (w-hat at w_min: IMVE inert; docs/experiments.md).
+        scale leave all three pinned at a bound (w-hat at w_min: IMVE inert;
+        docs/notebook/2026-12-21-full-method-v10.md).
         """
         if not (np.isfinite(v_lo) and np.isfinite(v_hi) and 0.0 <= v_lo < v_hi):
             raise ValueError(f"the V-hat scale must satisfy 0 <= v_lo < v_hi, got {v_lo!r}, {v_hi!r}")

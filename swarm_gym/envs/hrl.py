@@ -65,13 +65,13 @@ class SwarmHRLEnv(AllocationEnv):
     :param render_mode: ``"rgb_array"`` or ``"human"``.
     :param path_weight: factor on the ``sum r_path`` term of eq. 22 (1: the paper's). Ours, for
         the upper layer's cross-training: that term dwarfs the others and rewards an early loss
-        (docs/experiments.md, "the eq. 22 incentives").
+        (docs/notebook/2026-12-13-eq22-incentives.md).
     :param outcome_reward: paid at the episode's last decision, ``+outcome_reward`` when the
         pursuers win and ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has
         no outcome term; ours).
     :param allo_weight: factor on eq. 22's ``H r_allo`` term and on the r_allo of a round's
         earlier decisions (1: the paper's). Ours: positive per-round terms pay for a longer
-        episode (docs/experiments.md, "the eq. 22 incentives").
+        episode (docs/notebook/2026-12-13-eq22-incentives.md).
     :param arrival_penalty: subtracted per evader that reaches the target during an option (0:
         the paper's). Ours: with ``path_weight = allo_weight = 0`` a round earns its captures minus
         its arrivals, and an episode's sum no longer grows with its length.
