@@ -1,4 +1,5 @@
-"""The learning issue's ablations, each against the full method, paired by (seed, instance).
+"""The ablations of the integration training method, each against the full method, paired by
+(seed, instance).
 
 Every ablation of :data:`agents.hrl.config.ABLATIONS` (HRL/IMVE, fixed H = 13/16/19, ITM/UL,
 ITM/LL, ITM/UL&LL) cross-trains on the defaults of the paper preset, from the same pre-trained

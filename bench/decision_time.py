@@ -4,7 +4,7 @@ Ti. is the paper's definition: the wall seconds of all pursuers' target-allocati
 path-planning decisions in one episode (building their observations and calling the policies),
 the simulator excluded (:mod:`agents.evaluation.evaluate`). Each instance runs alone (B = 1, as the paper
 measures it); the table gives the mean over the instances, the mean episode length, Ti. scaled to
-a full 300-step episode (the issue's targets are per 300-step episode), and the paper's UQ-HRL
+a full 300-step episode (the decision-time targets are per 300-step episode), and the paper's UQ-HRL
 figure beside it with the ratio paper / ours. The paper's figures come from a desktop i7, ours from
 this machine in this run, so the ratio is the comparison, not the absolute numbers.
 
@@ -56,7 +56,7 @@ PAPER_TI = {
     4: {"V10": 0.87, "V15": 1.22, "V20": 1.87, "V25": 2.41, "V30": 3.05, "V35": 4.20},
     8: {"V25": 2.88, "V30": 3.61, "V35": 4.93},
 }
-#: the issue's targets for Ti. per 300-step episode on this machine (s)
+#: the decision-time targets for Ti. per 300-step episode on this machine (s)
 TARGETS = {"V10": 0.09, "V35": 0.5}
 FULL_EPISODE = 300
 

@@ -41,7 +41,7 @@ from swarm_gym.engine import SwarmEngine, resolve_backend
 from swarm_gym.scenario import ScenarioConfig, preset
 from tests.reference.engine import ReferenceEngine
 
-# the performance issue's reference figures (another day, another load): the numba prototype at
+# the engine's reference figures (another day, another load): the numba prototype at
 # V10 B=256, and the peers it was measured beside; the peers measured in this run rescale it
 NUMBA_REFERENCE_B256_V10 = 480_000.0
 QUOTED_MPE_V10, QUOTED_VMAS_V10_B256 = 90.0, 2_000.0
@@ -90,7 +90,7 @@ POLICIES: dict[str, Callable[[SwarmEngine], np.ndarray]] = {"chase": chase_polic
 
 def make_engine(impl: str, cfg: ScenarioConfig, batch: int, seed: int) -> SwarmEngine:
     """``reference``: the step as first written; ``numba-parallel``: the compiled step with the
-    worlds spread over numba's threads (the "numba reference" of the performance issue); else a
+    worlds spread over numba's threads (the engine's "numba reference"); else a
     :class:`SwarmEngine` backend."""
     if impl == "reference":
         return ReferenceEngine(cfg, n_worlds=batch, seed=seed)
@@ -195,7 +195,7 @@ def run(args: argparse.Namespace) -> str:
     lines += [f"- pursuer policy: {args.policy}; obstacles: {args.obstacles}; timing: median of {args.repeats} "
               f"batches of >= {args.min_time} s each, taken round-robin over all rows",
               f"- engine implementations: {', '.join(impls)} (`reference`: the step as first written; "
-              "`numba-parallel`: the compiled step spread over numba's threads, the issue's numba reference)"]
+              "`numba-parallel`: the compiled step spread over numba's threads, the engine's numba reference)"]
     lines += [f"- {k}: {v}" for k, v in peers.items()]
     print("\n".join(lines), flush=True)
 
@@ -275,7 +275,7 @@ def run(args: argparse.Namespace) -> str:
             "(all-pairs work is k = 2).", "",
             markdown_table(["implementation", "B"] + names + ["k"], growth)]
 
-    # --- targets of the performance issue (V10)
+    # --- the engine's speed targets (V10)
     best = "numba" if "numba" in impls else impls[0]
     ours1 = by.get(("V10", 1, f"ours ({best})"))
     ours256 = by.get(("V10", 256, f"ours ({best})"))
@@ -298,7 +298,7 @@ def run(args: argparse.Namespace) -> str:
             targets.append([f"V10 B=256: ours ({best}) vs numba reference (numba-parallel, {numba_threads()} "
                             "threads, this run)", ">= 0.5x", fmt_ratio(r), "met" if r >= 0.5 else "NOT met"])
         r = (1e6 / ours256) / NUMBA_REFERENCE_B256_V10
-        targets.append([f"V10 B=256: ours ({best}) vs the issue's numba figure "
+        targets.append([f"V10 B=256: ours ({best}) vs the numba prototype's figure "
                         f"({NUMBA_REFERENCE_B256_V10:,.0f}/s, measured under another load), as is", ">= 0.5x",
                         f"{r:.2f}x", "met" if r >= 0.5 else "NOT met"])
         for peer, here, quoted in (("MPE B=1", mpe.get("V10"), QUOTED_MPE_V10),
@@ -306,7 +306,7 @@ def run(args: argparse.Namespace) -> str:
             if here:
                 scaled = NUMBA_REFERENCE_B256_V10 * here / quoted
                 r = (1e6 / ours256) / scaled
-                targets.append([f"V10 B=256: ours ({best}) vs the issue's numba figure rescaled by {peer} "
+                targets.append([f"V10 B=256: ours ({best}) vs the numba prototype's figure rescaled by {peer} "
                                 f"({quoted:,.0f}/s quoted, {fmt_rate(here)}/s here: {fmt_rate(scaled)}/s)",
                                 ">= 0.5x", f"{r:.2f}x", "met" if r >= 0.5 else "NOT met"])
         ref = by.get(("V10", 256, "ours (reference)"))

@@ -44,7 +44,7 @@ from bench.engine import case_mpe, case_vmas, peer_status
 from swarm_gym.envs import SwarmHRLVecEnv, SwarmPathVecEnv
 from swarm_gym.policies import LeadPursuit
 
-MPE_TARGET, VMAS_TARGET = 100.0, 100.0          # Performance v2's targets at V10 (B = 1 vs MPE, 256 vs VMAS)
+MPE_TARGET, VMAS_TARGET = 100.0, 100.0          # the env step's targets at V10 (B = 1 vs MPE, 256 vs VMAS)
 HRL_TARGET, HRL_BATCHES = 20.0, (64, 256)       # SwarmHRLVecEnv(64) vs SwarmHRL-v0, upper decisions/s
 
 

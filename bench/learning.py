@@ -1,4 +1,4 @@
-"""Does cross-training improve the layers? The learning issue's measurement, paired by instance.
+"""Does cross-training improve the layers? Its gain over the pre-trained layers, paired by instance.
 
 For each seed the paper preset's pre-training (phases 1-2) runs once under ``--root``; each
 variant (a name and ``--set`` overrides of the ITM configuration) cross-trains from a copy of those

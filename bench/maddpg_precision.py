@@ -1,4 +1,5 @@
-"""Does the bfloat16 MADDPG update learn as well as the float32 one? (#6: "without a measured loss in learning")
+"""Does the bfloat16 MADDPG update learn as well as the float32 one? (its condition: "without a
+measured loss in learning")
 
 For every training seed, pre-trains the lower layer twice with :func:`agents.lower.pretrain.pretrain_lower`
 (its defaults; the same seeds, worlds and budget), once with ``train_dtype="float32"`` and once with

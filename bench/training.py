@@ -11,7 +11,7 @@ pre-training, lower pre-training, cross-training) and the environment steps each
   decisions (``state["upper_timesteps"]``).
 
 Steps/s are per phase wall second, so they include the gradient updates (the cost of training,
-not of the simulator alone). The issue's target: the whole quick preset on V10 within 15 minutes
+not of the simulator alone). The target of the training benchmark: the whole quick preset on V10 within 15 minutes
 (900 s) on this machine.
 
 Usage: ``python -m bench.training`` (several minutes; writes ``results/bench/training.md``);

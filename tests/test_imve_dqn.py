@@ -235,7 +235,7 @@ def test_buffer_discounts_are_used() -> None:
 
 @pytest.mark.parametrize("form", ["added", "paper"])
 def test_imve_form_sets_what_the_gradient_step_minimises(form: str) -> None:
-    """Defect 8: ``"added"`` steps on eq. 5 + eq. 26, ``"paper"`` on eq. 26 alone (it replaces eq. 5)."""
+    """The IMVE loss's forms: ``"added"`` steps on eq. 5 + eq. 26, ``"paper"`` on eq. 26 alone (it replaces eq. 5)."""
     model = IMVEDQN("SwarmQPolicy", gym.make("SwarmAlloc-v0"), use_ensemble=True, ensemble_kwargs=ENS,
                     imve_starts=0, imve_form=form, **SMALL)
     model.learn(total_timesteps=60)

@@ -177,8 +177,8 @@ def test_option_buffer_discounts_are_gamma_to_option_fraction():
 
 
 def test_imve_discounts_imagined_decisions_as_the_td_target_does():
-    """Defect 3: under option discounting IMVE's imagined steps use the buffer's per-decision
-    discount, not gamma per decision."""
+    """IMVE's imagined discount: under option discounting IMVE's imagined steps use the buffer's
+    per-decision discount, not gamma per decision."""
     import gymnasium as gym
 
     import swarm_gym  # noqa: F401

@@ -133,9 +133,9 @@ def test_batched_cross_training_reaches_e_c_with_more_worlds_than_episodes(tmp_p
 
 
 def test_linked_rows_give_the_n_step_sums_of_each_world_alone() -> None:
-    """Defect 6: rows of interleaved worlds (add_rows with worlds) sample the same n-step returns
-    as one buffer per world filled in order by add() (the contiguous n-step sampler), through
-    episode ends, frozen agents and a wrapped ring."""
+    """The lower layer's n-step returns in batched cross-training: rows of interleaved worlds
+    (add_rows with worlds) sample the same n-step returns as one buffer per world filled in order by
+    add() (the contiguous n-step sampler), through episode ends, frozen agents and a wrapped ring."""
     from gymnasium import spaces
 
     from agents.lower.buffers import MultiAgentReplayBuffer

@@ -66,8 +66,8 @@ class LowerCrossTrainer:
     W worlds that stepped together; each is one lower step, so the updates per stored transition
     are the same at any number of worlds. The buffer keeps the model's n-step returns (its
     pre-training's: 8 steps at gamma 0.9 by default), each world's rows linked to its next ones
-    (:meth:`~agents.lower.buffers.MultiAgentReplayBuffer.add_rows`; defect 6 of the learning issue:
-    cross-training used to swap in one-step returns).
+    (:meth:`~agents.lower.buffers.MultiAgentReplayBuffer.add_rows`; cross-training once swapped in
+    one-step returns).
 
     :param model: the MADDPG model.
     :param train_freq: lower steps between updates.
