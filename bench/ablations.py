@@ -29,7 +29,7 @@ from bench.itm_batched import cached_wins, paired, pretrained_wins
 from bench.learning import pretrained, scripted_wins
 from swarm_gym.io import atomic_write_text
 
-#: the ablations in the order they run, with the README's names
+#: the ablations in the order they run, with the names of docs/results.md
 ORDER = ("none", "noIMVE", "H13", "H16", "H19", "ITM/UL", "ITM/LL", "ITM/UL&LL")
 LABELS = {"pre": "pre-trained layers, H = 16", "none": "full method (UQ-HRL)", "noIMVE": "HRL/IMVE",
           "H13": "H = 13", "H16": "H = 16", "H19": "H = 19",

@@ -1,7 +1,7 @@
 """Which physical knob can hold the strongest scripted policy in band at every swarm size?
 
-Not a timing: the measurement behind the calibration's choice of ``capture_radius_scale`` (README,
-"Calibration"). Each candidate knob of the paper-constant family is swept at V10, V20 and V35
+Not a timing: the measurement behind the calibration's choice of ``capture_radius_scale``
+(docs/calibration.md). Each candidate knob of the paper-constant family is swept at V10, V20 and V35
 (4 obstacles) on the 100 fixed evaluation instances, and the strongest scripted policy's win rate
 is printed with its captured and arrived fractions. A usable knob moves that rate through the
 60-80% band at every size, monotonically.

@@ -11,7 +11,7 @@ the strongest scripted policy wins inside the band (:data:`BANDS`); where the fl
 then wins more than 10% by time-outs, the time limit ``max_steps`` (T_l) is raised along
 :data:`MAX_STEPS_LADDER` and the radius refitted. The fitted values go into
 :mod:`swarm_gym._fitted`, the presets' table. A preset already in band at the paper's radii
-(scale 1) keeps them. Why these knobs: the README's "The world and its calibration".
+(scale 1) keeps them. Why these knobs: docs/calibration.md.
 
 Fixed instances: instance k of a set with base seed s is the world drawn by
 ``numpy.random.default_rng(s + k)``, the world an env gives after ``reset(seed=s + k)``; instance k

@@ -117,7 +117,7 @@ def neighbour_avoidance_reward(distance: ArrayLike, agent_radius: float, d_thr: 
     r_avo,2 = (d - (2 rho_u + d_thr)) / (2 rho_u + d_thr) - r_c; else 0.
 
     The paper's zone starts at d > 2 rho_u, which leaves a collision unpenalised; we extend it
-    down to d = 0 (see the README's "Differences from the paper")."""
+    down to d = 0 (see docs/differences.md)."""
     distance = np.asarray(distance, dtype=np.float64)
     zone = 2.0 * agent_radius + d_thr
     return np.where(distance < zone, (distance - zone) / zone - r_c, 0.0)

@@ -67,8 +67,8 @@ class ScenarioConfig:
         0.6-1.0 m).
     :param capture_radius_scale: the calibration knob: every rho_c is ``capture_radius_range``'s
         level times this factor (1 = the paper's radii). The calibrated presets set it per size
-        (``swarm_gym._fitted.CAPTURE_RADIUS_SCALE``; why this knob: the README's "The world and its
-        calibration").
+        (``swarm_gym._fitted.CAPTURE_RADIUS_SCALE``; why this knob:
+        docs/calibration.md).
     :param pursuer_vmax_range: pursuers' v_max spread evenly over the levels.
     :param evader_vmax_range: evaders' v_max spread evenly over the levels.
     :param n_ability_levels: number of ability levels; agent i has level ``i % n_ability_levels``.
@@ -279,8 +279,7 @@ def preset(name: str, **overrides: object) -> ScenarioConfig:
 
     The calibrated family differs from the paper's constants in ``capture_radius_scale`` and, where
     the floor needs it, the time limit ``max_steps``, fitted per size and obstacle count so that
-    the strongest scripted policy wins inside the design bands (README, "The world and its
-    calibration"). Keyword
+    the strongest scripted policy wins inside the design bands (docs/calibration.md). Keyword
     overrides replace fields, e.g. ``preset("V10", n_obstacles=8, max_steps=100)``; an
     ``n_obstacles`` override takes the values fitted for that obstacle count, an explicit
     ``capture_radius_scale`` or ``max_steps`` wins over the table.

@@ -1,6 +1,6 @@
 # IMVEDQN hyperparameters in rl-baselines3-zoo's format (hyperparams/<algo>.yml keyed by env id).
 # Table I of the paper: Adam, learning rate 1e-4, gamma 0.95, refresh factor zeta (tau) 1e-2 every step,
-# batch size 120. The rest is ours (see the README's "Differences from the paper").
+# batch size 120. The rest is ours (see docs/differences.md).
 # Keyword arguments are YAML mappings, not Python strings: rl-zoo3 passes a mapping through as it is
 # (it would eval() a string), so nothing in this file runs as code.
 

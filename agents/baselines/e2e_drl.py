@@ -15,8 +15,8 @@ target (no layer allocates one), so the comparison with UQ-HRL is on the same re
 shared per ability level (``share_actor="level"``), so the model plays larger swarms; there it
 sees the ``n_slots`` nearest evaders (n_slots = the training swarm's J). No warm start, anchor or
 residual head (the paper's plain tanh actor); the critic targets are scaled by 0.05 as in the
-lower pre-training (rewards of about -5 per pursuer-step). Results: the README's Reproduction
-section (a docstring carries no numbers).
+lower pre-training (rewards of about -5 per pursuer-step). Results: docs/reproduction.md
+and docs/results.md (a docstring carries no numbers).
 """
 
 from __future__ import annotations

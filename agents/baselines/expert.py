@@ -2,7 +2,7 @@
 machine of motion rules, after Hou et al.'s hierarchical FSM / event-condition-action framework
 [hou2023hierarchical].
 
-Results: see the README's baseline table (a docstring carries no numbers).
+Results: see the calibration tables of docs/calibration.md (a docstring carries no numbers).
 """
 
 from __future__ import annotations

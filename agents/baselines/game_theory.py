@@ -1,7 +1,7 @@
 """Game-theory baseline (paper Sec. V-B 2): allocation as a Nash equilibrium of the pursuers' coalition
 game, pursuit at the Apollonius interception points, after [liu2022distributed].
 
-Results: see the README's baseline table (a docstring carries no numbers).
+Results: see the calibration tables of docs/calibration.md (a docstring carries no numbers).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Heuristic baseline (paper Sec. V-B 3): a bio-inspired mobile adaptive network with distributed
 task allocation, encirclement and flocking, after Xia et al. [xia2023dynamic].
 
-Results: see the README's baseline table (a docstring carries no numbers).
+Results: see the calibration tables of docs/calibration.md (a docstring carries no numbers).
 """
 
 from __future__ import annotations

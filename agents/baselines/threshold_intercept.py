@@ -1,7 +1,7 @@
 """``threshold_intercept`` (ours): the heuristic's threshold allocation as one sequential pass over
 the interception teacher. A scripted reference stronger than the paper's baselines, shown beside
-them; the calibration's bands are held against the paper's baselines, not against it (README,
-"Differences from the paper").
+them; the calibration's bands are held against the paper's baselines, not against it
+(docs/differences.md).
 
 Why it exists: it shows what the paper's sequential per-pursuer MDP can represent with this
 project's own parts, and it is the rule that the upper layer imitates

@@ -85,7 +85,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR",
-                   help="TensorBoard root: one folder per phase (default OUT/tb; README 'TensorBoard')")
+                   help="TensorBoard root: one folder per phase (default OUT/tb; docs/usage.md, 'TensorBoard')")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_cli)

@@ -4,7 +4,7 @@ SB3's ``save_replay_buffer`` pickles the whole buffer object, and unpickling it 
 file asks for. Here a buffer is written as one ``.npz`` of its arrays and plain numbers, and read
 back with ``allow_pickle=False`` *into the buffer that the model already built* from its own
 settings: a file can only fill in arrays of the shapes and dtypes that buffer has, never choose a
-class or a callable (README "Guarantees").
+class or a callable (docs/guarantees.md).
 
 What is written: every attribute of the buffer that is a numpy array, a dict of numpy arrays (the
 observations of a :class:`~stable_baselines3.common.buffers.DictReplayBuffer`) or a plain number

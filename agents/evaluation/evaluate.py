@@ -12,7 +12,7 @@ Metrics, defined once here:
 - **Re./step** (Re. per pursuer-step) of an instance: Re. divided by the pursuer-steps that earned
   a reward (the pursuers active at the start of each step, summed over the episode): the mean
   eq. 13 reward of one pursuer in one step, on the same scale for every swarm size. The paper's
-  Re. is on neither scale exactly (README, "Re.").
+  Re. is on neither scale exactly (docs/results.md, "Re.").
 - **Ti.** (decision time) of an episode: the wall seconds of all pursuers' allocation and
   path-planning decisions (building their observations and calling the two layers), the
   simulator excluded. All instances run as one batched engine by default (``batched=True``), so

@@ -6,7 +6,7 @@ or a ``kill -9`` between two of them can no longer resume. So each checkpoint is
 into a new folder ``cross/.gen-NNNNNN.tmp``, flushed to disk, renamed to ``cross/gen-NNNNNN``, and
 only then named by ``state.json`` (itself replaced by one rename). The folder of the previous
 checkpoint is removed after that. At any moment ``state.json`` names a complete folder; whatever a
-killed checkpoint left beside it is removed by the next one (README "Guarantees").
+killed checkpoint left beside it is removed by the next one (docs/guarantees.md).
 """
 
 from __future__ import annotations

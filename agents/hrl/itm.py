@@ -336,7 +336,7 @@ class ITMRun:
         # the run: a world ends an episode within about `per_episode` decisions, so ceil(left / B)
         # episodes of every world suffice. Re-allocations on a lost target (end_on_loss) add rounds
         # beyond it; a run whose bound ran out first goes on from its exact checkpoint with a fresh
-        # bound for the episodes left (ITMRun.run; README, "Differences from the paper")
+        # bound for the episodes left (ITMRun.run; docs/differences.md)
         left = cfg.e_c - self.state["cross_episodes"]
         if not saved or budget <= 0:
             budget = per_episode * cfg.n_worlds * -(-left // cfg.n_worlds)

@@ -1,4 +1,4 @@
-"""The exact resume of a stopped cross-training (README "Guarantees").
+"""The exact resume of a stopped cross-training (docs/guarantees.md).
 
 A cross-training that stops early (Ctrl-C, ``until_episodes``) stops at the end of an environment
 step: the step is finished as SB3 would finish it (:meth:`CrossTrainingCallback.finish_step`), and

@@ -40,7 +40,7 @@ def path_rewards(engine: SwarmEngine, allocation: np.ndarray, active_before: np.
     r_int (eq. 9) uses the distance to the allocated evader (to its route, while ahead of it, with
     ``ScenarioConfig.route_reward``: :func:`swarm_gym.rewards.route_distance`); it is 0 where there is none and where
     the allocated evader had left play (captured or arrived) before the step, since the observation
-    no longer shows it (ours: zeroed until the next allocation; README, "Differences from the paper").
+    no longer shows it (ours: zeroed until the next allocation; docs/differences.md).
     The step in which the target leaves play still pays its r_int, capture bonus included. r_avo
     (eqs. 10-12) uses the distances to the nearest obstacle and nearest active neighbour.
 
