@@ -11,7 +11,6 @@ import pytest
 
 from agents.evaluation.trained import trained_policy
 from agents.hrl.episode import run_episode
-from agents.hrl.itm import train_itm
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe_ext import EXTENDED_FEATURE_DIM
 from swarm_gym.scenario import preset
@@ -23,9 +22,14 @@ FULL = dict(TINY, features="extended", upper_pretrain="imitation", lower_action_
 
 
 @pytest.fixture(scope="module")
-def full_run(tmp_path_factory):
+def full_run(tmp_path_factory, itm_run):
+    """The full method's cross-training (H in [4, 8], the guard) from the suite's tiny pre-training,
+    which is the full method's already (the defaults: extended rows, imitation, intercept head)."""
+    from agents.hrl.branch import cross_train_from
+    from agents.hrl.config import make_config
+
     out = tmp_path_factory.mktemp("full") / "run"
-    return train_itm("V10", "quick", seed=0, out=out, **FULL), out
+    return cross_train_from(itm_run, out, make_config("quick", **FULL), seed=0), out
 
 
 def test_full_method_trains_every_phase_on_the_extended_rows(full_run) -> None:
