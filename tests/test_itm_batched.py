@@ -108,8 +108,9 @@ def test_parallel_pretraining_gives_the_sequential_layers(tmp_path) -> None:
 
     from agents.upper import IMVEDQN
 
-    cfg = dict(e_pu=4, e_pl=1, lower_envs=2, lower_warm_start="pursuit", overrides={"max_steps": 40},
-               imitation_iterations=1, imitation_games=4, imitation_updates=50)
+    from tests.test_itm import TINY
+
+    cfg = TINY
     runs = {flag: train_itm("V10", preset="quick", out=tmp_path / str(flag), until_episodes=0,
                             parallel_pretrain=flag, **cfg) for flag in (True, False)}
     assert runs[True].state["phase"] == runs[False].state["phase"] == "cross"
