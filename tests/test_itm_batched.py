@@ -107,7 +107,6 @@ def test_parallel_pretraining_gives_the_sequential_layers(tmp_path) -> None:
     import torch as th
 
     from agents.upper import IMVEDQN
-
     from tests.test_itm import TINY
 
     cfg = TINY
