@@ -20,7 +20,7 @@ venv: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check swarm_gym agents tests bench
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" --durations=15
 
 test-all: $(STAMP)
 	$(PY) -m pytest -q
