@@ -118,7 +118,8 @@ def file_table(root: Path, spec: str) -> str:
 
 
 def pooled_wr(root: Path, rel: str, row: str) -> str | None:
-    """The "W.R. % pooled" of ``row`` in the held-out file ``rel``; None where the file is not there."""
+    """The "W.R. % pooled" of ``row`` in the held-out file ``rel``; None where the file is not there
+    or does not measure that row (a report without the variant, e.g. no ``noIMVE`` run yet)."""
     if not (root / rel).is_file():
         return None
     text = _read(root, rel)
@@ -135,7 +136,7 @@ def pooled_wr(root: Path, rel: str, row: str) -> str | None:
                 if not row_cells[col]:
                     raise TableError(f"{rel}: row '{row}' has no pooled W.R.")
                 return row_cells[col]
-    raise TableError(f"{rel}: no row '{row}' in a table with a 'W.R. % pooled' column")
+    return None
 
 
 def heldout(root: Path, doc: Path) -> str:
