@@ -55,9 +55,13 @@ def test_instances_are_fixed_by_seed():
         run_instances(cfg, stand_still, 0)
 
 
+#: two of Table II's sizes (every size, V35 included: the slow full table below)
+SIZES = ("V10", "V20")
+
+
 @pytest.mark.parametrize("n_obstacles", [4, pytest.param(8, marks=pytest.mark.slow)])
 def test_calibration_bands(n_obstacles):
-    """The bands on the first 60 of the 100 fixed instances, at V10, V20 and V35: the strongest
+    """The bands on the first 60 of the 100 fixed instances, at V10 and V20: the strongest
     scripted policy wins 60-80% (4 obstacles) or 55-85% (8), stand-still at most 10%.
 
     The instance set is fixed, so the rates are deterministic; the fit (``--fit``) keeps the first
@@ -66,11 +70,11 @@ def test_calibration_bands(n_obstacles):
     """
     # the bands' policies (the references beside them are not held to a band)
     banded = [p for p in calibrate.scripted_policies() if p not in calibrate.reference_policies()]
-    rows = calibration_table(("V10", "V20", "V35"), 60, n_obstacles=n_obstacles, policies=banded)
+    rows = calibration_table(SIZES, 60, n_obstacles=n_obstacles, policies=banded)
     assert not band_violations(rows), band_violations(rows)
     best = calibrate.strongest(rows)
     lo, hi = calibrate.BANDS[n_obstacles]
-    assert set(best) == {s + ("" if n_obstacles == 4 else "-O8") for s in ("V10", "V20", "V35")}
+    assert set(best) == {s + ("" if n_obstacles == 4 else "-O8") for s in SIZES}
     assert all(lo <= r.win_rate <= hi and r.policy != "stand-still" for r in best.values())
     for r in rows:
         assert r.n_instances == 60 and r.ci_low <= r.win_rate <= r.ci_high

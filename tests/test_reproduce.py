@@ -171,6 +171,7 @@ def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) ->
     assert all(r["n_seeds"] == "3" for r in lines if r["label"] == "a")
 
 
+@pytest.mark.slow     # the jobs, their pool, Ray and the tables' aggregation are tested one by one above
 def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     """The default suite's end-to-end check; the slow set runs every experiment with three seeds."""
     before_run = status("table2", quick=True, seeds=[0], out=tmp_path)

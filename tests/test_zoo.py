@@ -76,6 +76,7 @@ def test_zoo_train_maddpg_on_swarm_path_through_swarm_hrl_zoo(tmp_path):
     assert loaded.num_timesteps >= 300 and loaded.batch_size == 64
 
 
+@pytest.mark.slow     # rl-zoo3's Optuna mode; the samplers and converters are tested above, our tuning in test_tune
 def test_zoo_optimize_two_trials_with_a_pruner(tmp_path):
     storage = f"sqlite:///{tmp_path / 'zoo.db'}"
     res = zoo(tmp_path, "optimize", "--algo", "imvedqn", "--env", "SwarmAlloc-v0",
