@@ -14,6 +14,7 @@ from agents.common.errors import CorruptModelError
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
 from agents.hrl.config import make_config
+from agents.hrl.generations import latest_generation
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.observe import POS_SCALE, all_evaders_observation, lower_observation
@@ -125,24 +126,29 @@ def test_checkpoints_change_nothing_and_a_stopped_run_resumes(tmp_path) -> None:
     saved = train_e2e(out_dir=tmp_path / "saved", checkpoint_every=120, **kw)
     for a, b in zip(_actor_weights(plain), _actor_weights(saved), strict=True):
         np.testing.assert_array_equal(a, b)                     # saving checkpoints does not move the run
-    ck = tmp_path / "saved" / "checkpoint" / "checkpoint.json"
-    assert json.loads(ck.read_text())["num_timesteps"] == 480
+    ck = latest_generation(tmp_path / "saved" / "checkpoint")
+    assert json.loads((ck / "checkpoint.json").read_text())["num_timesteps"] == 480
+    assert [p.name for p in ck.parent.iterdir()] == [ck.name]       # one whole folder per checkpoint, the last
 
     out = tmp_path / "stopped"
     stopped = train_e2e(out_dir=out, checkpoint_every=120, until_steps=240, **kw)
     assert stopped.num_timesteps == 240 and not (out / "model.zip").exists()    # not written as finished
-    data = json.loads((out / "checkpoint" / "checkpoint.json").read_text())
+    data = json.loads((latest_generation(out / "checkpoint") / "checkpoint.json").read_text())
     assert data["num_timesteps"] == 240 and data["seconds"] > 0
     with pytest.raises(ValueError, match="other settings: seed"):
         train_e2e(out_dir=out, resume=True, **{**kw, "seed": 2})
+    torn = out / "checkpoint" / ".gen-000099.tmp"          # a checkpoint killed before its rename
+    torn.mkdir()
+    (torn / "model.zip").write_bytes(b"half a model")
     resumed = train_e2e(out_dir=out, resume=True, **kw)
     assert resumed.num_timesteps == 480 and (out / "model.zip").exists()
+    assert not torn.exists()                                # resumed from the whole one, the torn one removed
     rows = (out / "learning_curve.csv").read_text().splitlines()[1:]
     assert data["rows"] and len(rows) > len(data["rows"])               # the stopped part's episodes kept
     assert [int(r.split(",")[1]) for r in rows[:len(data["rows"])]] == [r[0] for r in data["rows"]]
     assert json.loads((out / "config.json").read_text())["wall_seconds"] > data["seconds"]
     # a replay buffer that is not the checkpoint's is refused (it is arrays: nothing in it could run)
-    (out / "checkpoint" / "buffer.npz").write_bytes(b"not the buffer")
+    (latest_generation(out / "checkpoint") / "buffer.npz").write_bytes(b"not the buffer")
     with pytest.raises(CorruptModelError, match="not the one this run wrote"):
         train_e2e(out_dir=out, resume=True, **kw)
 

@@ -31,6 +31,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecMonitor
 
 from agents.common.buffer_files import save_buffer
+from agents.common.json_files import read_json_object
+from agents.hrl import generations
 from agents.hrl.config import ITMConfig
 from agents.hrl.model_files import file_sha256, load_layer, load_run_buffer
 from agents.inference import lean_lower
@@ -139,16 +141,24 @@ class _Checkpoints(BaseCallback):
 
 
 def save_checkpoint(model: MADDPG, out_dir: Path, rows: list[Any], meta: dict[str, Any], seconds: float) -> Path:
-    """``out_dir/checkpoint/``: the model, its replay buffer and ``checkpoint.json`` (the world
-    steps so far, the learning curve, the settings, the buffer's sha256), written atomically, the
-    json last. A crash checkpoint: it lies inside a step, before SB3 stores that step's transition."""
+    """``out_dir/checkpoint/gen-N/``: the model, its replay buffer and ``checkpoint.json`` (the world
+    steps so far, the learning curve, the settings, the buffer's sha256), written whole into a new
+    folder that one rename makes current (:func:`~agents.hrl.generations.write_generation`), so a
+    kill between two files leaves the previous checkpoint. A crash checkpoint: it lies inside a
+    step, before SB3 stores that step's transition."""
     ck = out_dir / CHECKPOINT
-    ck.mkdir(parents=True, exist_ok=True)
-    atomic_write(ck / "model.zip", lambda tmp: model.save(tmp))
-    save_buffer(model.replay_buffer, ck / BUFFER_FILE)
-    data = dict(num_timesteps=int(model.num_timesteps), rows=[list(r) for r in rows], meta=meta, seconds=seconds,
-                buffer_sha256=file_sha256(ck / BUFFER_FILE))
-    return atomic_write_text(ck / "checkpoint.json", json.dumps(data))
+
+    def write(folder: Path) -> None:
+        model.save(folder / "model.zip")
+        save_buffer(model.replay_buffer, folder / BUFFER_FILE)
+        data = dict(num_timesteps=int(model.num_timesteps), rows=[list(r) for r in rows], meta=meta, seconds=seconds,
+                    buffer_sha256=file_sha256(folder / BUFFER_FILE))
+        (folder / "checkpoint.json").write_text(json.dumps(data), encoding="utf-8")
+
+    folder = generations.write_generation(ck, generations.generation_number(generations.latest_generation(ck)) + 1,
+                                          write)
+    generations.prune(ck, folder.name)
+    return folder / "checkpoint.json"
 
 
 def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, out_dir: str | Path | None = None,
@@ -218,9 +228,10 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
                                  default=str))
     curve = EpisodeCurveCallback()
     before = 0.0                                 # seconds of earlier sittings
-    ck = Path(out_dir) / CHECKPOINT if out_dir is not None else None
-    if resume and ck is not None and (ck / "checkpoint.json").exists():
-        data = json.loads((ck / "checkpoint.json").read_text())
+    latest = generations.latest_generation(Path(out_dir) / CHECKPOINT) if out_dir is not None else None
+    if resume and latest is not None:
+        ck = latest
+        data = read_json_object(ck / "checkpoint.json", "end-to-end checkpoint")
         differ = sorted(k for k in meta if data["meta"].get(k) != meta[k])
         if differ:
             raise ValueError(f"train_e2e resume: {ck} was trained with other settings: {', '.join(differ)}")
@@ -229,6 +240,7 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
         model.num_timesteps = int(data["num_timesteps"])
         curve.rows = [tuple(r) for r in data["rows"]]
         before = float(data.get("seconds", 0.0))
+        generations.prune(ck.parent, ck.name)     # what a checkpoint killed before its rename left
     else:
         model = MADDPG("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, verbose=verbose, **kwargs)
         if warm_start is not None:
@@ -238,7 +250,7 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     done = int(model.num_timesteps)
     if done < total:      # the same learn() call as an uninterrupted run, its schedule over ``total`` steps
         saver = (_Checkpoints(Path(out_dir), checkpoint_every, curve, meta, until_steps,
-                              lambda: before + time.perf_counter() - t0) if ck is not None else None)
+                              lambda: before + time.perf_counter() - t0) if out_dir is not None else None)
         model.learn(total - done, callback=CallbackList([curve, *([saver] if saver else [])]),
                     reset_num_timesteps=done == 0 and warm_start is None)
     if out_dir is not None and model.num_timesteps >= total:

@@ -62,6 +62,23 @@ def write_generation(cross: Path, n: int, write: Callable[[Path], None]) -> Path
     return final
 
 
+def latest_generation(folder: Path) -> Path | None:
+    """The newest complete checkpoint folder in ``folder`` (renamed, so whole); None when there is none.
+
+    For checkpoints that no other file names (the end-to-end baseline's): a folder exists under
+    its final name only once :func:`write_generation` has flushed it."""
+    if not folder.is_dir():
+        return None
+    found = sorted(p for p in folder.iterdir()
+                   if p.is_dir() and p.name.startswith(PREFIX) and p.name[len(PREFIX):].isdigit())
+    return found[-1] if found else None
+
+
+def generation_number(path: Path | None) -> int:
+    """The number of a checkpoint folder's name; 0 for None."""
+    return 0 if path is None else int(path.name[len(PREFIX):])
+
+
 def prune(cross: Path, keep: str) -> None:
     """Remove every checkpoint folder in ``cross`` but ``keep`` (older ones, and a killed one's leftovers)."""
     for item in cross.iterdir():
@@ -94,10 +111,10 @@ def current_generation(run_dir: str | os.PathLike[str], state: dict[str, Any]) -
 
 def checkpoint_dir(run_dir: str | os.PathLike[str]) -> Path:
     """The run's current cross-training checkpoint folder, from its ``state.json``."""
-    import json
+    from agents.common.json_files import read_json_object
 
     run_dir = Path(run_dir)
-    path = current_generation(run_dir, json.loads((run_dir / "state.json").read_text()))
+    path = current_generation(run_dir, read_json_object(run_dir / "state.json", "run state"))
     if path is None:
         raise CorruptModelError(f"{run_dir}: no cross-training checkpoint yet")
     return path

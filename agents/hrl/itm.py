@@ -371,7 +371,8 @@ class ITMRun:
             save_buffer(self.upper.replay_buffer, folder / "upper_buffer.npz")
             self.lower.save(folder / "lower.zip")
             save_buffer(self.lower.replay_buffer, folder / "lower_buffer.npz")
-            atomic_write_text(folder / "callback.json", json.dumps({**cb.counters(), "curve": self.curve}))
+            # plain writes: the folder is flushed and renamed whole (generations.write_generation)
+            (folder / "callback.json").write_text(json.dumps({**cb.counters(), "curve": self.curve}), encoding="utf-8")
             written["buffers"] = {n: file_sha256(folder / n) for n in ("upper_buffer.npz", "lower_buffer.npz")}
             written["resume"] = (resume_state.write(folder, *resume_state.capture(self, cross_cb))
                                  if exact and cross_cb is not None else None)

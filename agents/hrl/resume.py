@@ -40,7 +40,6 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 from agents.common.errors import UnsafeModelError
 from agents.hrl.model_files import file_sha256
 from swarm_gym.envs.batched import generator_from_state
-from swarm_gym.io import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from agents.hrl.cross import CrossTrainingCallback
@@ -165,14 +164,11 @@ def _logger_state(logger: Any) -> list[list[Any]]:
 
 # ---- files -------------------------------------------------------------------------------------
 def write(cross: Path, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> dict[str, str]:
-    """Write ``resume.npz`` and ``resume.json`` atomically; their sha256 by name."""
-
-    def save_npz(tmp: str) -> None:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-
-    atomic_write(cross / FILES[0], save_npz)
-    atomic_write_text(cross / FILES[1], json.dumps(rest))
+    """Write ``resume.npz`` and ``resume.json`` into ``cross``, a checkpoint folder that
+    :func:`~agents.hrl.generations.write_generation` flushes and renames whole; their sha256 by name."""
+    with open(cross / FILES[0], "wb") as fh:
+        np.savez(fh, **arrays)
+    (cross / FILES[1]).write_text(json.dumps(rest), encoding="utf-8")
     return {name: file_sha256(cross / name) for name in FILES}
 
 

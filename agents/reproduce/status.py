@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.hrl.generations import latest_generation
 from agents.reproduce.common import Context
 from agents.reproduce.jobs import Job, describe_holder, load_result, lock_holder
 
@@ -27,15 +28,15 @@ class _Stop(Exception):
 def job_progress(job_dir: Path) -> str:
     """How far a job's own checkpoints got: an ITM run's phase (and cross-training episodes), the
     end-to-end baseline's world steps, its warm start included; "" when it has none."""
-    state, ck = job_dir / "run" / "state.json", job_dir / "checkpoint" / "checkpoint.json"
+    state, latest = job_dir / "run" / "state.json", latest_generation(job_dir / "checkpoint")
     try:
         if state.exists():
             s = json.loads(state.read_text())
             crossing = s.get("phase") in ("cross", "done")
             episodes = f", {s.get('cross_episodes', 0)} cross-training episodes" if crossing else ""
             return f"phase {s.get('phase')}{episodes}"
-        if ck.exists():
-            c = json.loads(ck.read_text())
+        if latest is not None:
+            c = json.loads((latest / "checkpoint.json").read_text())
             meta = c.get("meta", {})
             steps = int(c["num_timesteps"]) + int(meta.get("warm_start_steps") or 0) * int(meta.get("n_envs") or 0)
             return f"checkpoint at {steps} of {meta.get('env_steps')} world steps"
