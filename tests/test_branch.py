@@ -53,9 +53,11 @@ def test_branch_refuses_another_pretraining_and_an_unfinished_one(tmp_path: Path
     # ITM/UL keeps the pre-trained lower layer and leaves the upper one behind
     ul = make_config("quick", "ITM/UL", scenario="V10", **TINY)
     (pre / "wins_V10_4.json").write_text("[1, 1, 1, 1]")     # a cached evaluation of the pre-trained pair
+    (pre / "cross_guard.json").write_text('{"kept": "cross"}')   # the full run's guard decision
     out = branch(pre, tmp_path / "ul", ul)
     assert (out / "lower_pretrain").is_dir() and not (out / "upper_pretrain").exists()
     assert not (out / "wins_V10_4.json").exists()          # the branch's own evaluation is cached under that name
+    assert not (out / "cross_guard.json").exists()         # and its own guard decides its own upper layer
     # a folder that skipped the upper pre-training cannot give one: ITM/UL branches from it, the full method does not
     no_upper = pretrain_only(ul, tmp_path / "no_upper", seed=0)
     assert (no_upper / "lower_pretrain").is_dir() and not (no_upper / "upper_pretrain").exists()

@@ -28,7 +28,8 @@ PRETRAIN_FIELDS = ("scenario", "e_pu", "e_pl", "lower_envs", "upper_random_start
                    "lower_warm_start_updates", "n_instances", "overrides", "features", "upper_pretrain",
                    "imitation_iterations", "imitation_games", "imitation_updates", "lower_action_head")
 #: what a branch leaves behind of the pre-trained folder: cross-training's own files
-_NOT_COPIED = ("cross", "tb", "wins_*", "upper.zip", "lower.zip", "cross_curve.*", "h_history.csv", "h_over_time.png")
+_NOT_COPIED = ("cross", "tb", "wins_*", "upper.zip", "lower.zip", "cross_curve.*", "h_history.csv", "h_over_time.png",
+               "cross_guard.json")
 
 
 def pretraining(config: ITMConfig) -> dict[str, Any]:
