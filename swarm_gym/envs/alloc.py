@@ -235,9 +235,45 @@ class AllocationEnv(gym.Env):
 
 
 class SwarmAllocEnv(AllocationEnv):
-    """Upper-layer target allocation on random instances.
+    """Upper-layer target allocation on random instances (``gym.make("SwarmAlloc-v0")``).
 
-    :param scenario: preset name or ScenarioConfig.
+    ## Description
+    I pursuers defend a target point against J faster evaders among moving obstacles (Sec. II).
+    This env is the upper layer's MDP of Sec. IV-A: one allocation round, in which the active
+    pursuers are allocated in index order, one evader each. The world does not move during the
+    round; :class:`~swarm_gym.envs.hrl.SwarmHRLEnv` joins rounds and the lower layer's motion.
+
+    ## Action Space
+    ``Discrete(J)``: the evader for the current pursuer. Masked actions (evaders out of play) and
+    out-of-range ones raise ``ValueError``; :meth:`action_masks` gives the mask (sb3-contrib).
+
+    ## Observation Space
+    ``Dict(candidates=Box(-10, 10, (J, F), float32), action_mask=MultiBinary(J))``: one row per
+    candidate evader j for the pursuer being allocated. ``features="paper"``: F = 19, eqs. 2-3
+    (:data:`swarm_gym.observe.ALLOC_FEATURES`); ``features="extended"``: F = 28, those plus the
+    stimulus, crowding, response, previous task, time to the target, clock and score
+    (:data:`swarm_gym.observe_ext.EXTENDED_FEATURES`). Rows of evaders out of play are zeros. The
+    shape of a row does not depend on (I, J), so one Q-network serves every swarm size.
+
+    ## Rewards
+    ``w1 * r_allo,1`` (eq. 44) at every decision, plus ``(1 - w1) * r_allo,2`` (eq. 45) at the
+    round's last one, so that the round's return is eq. 4's static reward.
+
+    ## Starting State
+    A random instance (:meth:`~swarm_gym.engine.SwarmEngine.reset`): pursuers in a band near the
+    target, evaders in a band across the arena, obstacles on their schedules. With
+    ``random_start`` > 0 the world is first advanced a random number of steps under greedy pursuit.
+
+    ## Episode End
+    The round ends (``terminated=True``) when every active pursuer is allocated; ``truncated`` is
+    always False.
+
+    ## Info
+    ``effectiveness`` (eq. 43 of the allocation so far), ``allocation (I, J) bool``, ``pursuer``
+    (the next one to allocate) and, after a step, ``r_allo_local`` (eq. 44).
+
+    ## Arguments
+    :param scenario: preset name (``"V10"`` .. ``"V35"``, ``"-O8"``, ``"-paper"``) or ScenarioConfig.
     :param random_start: before each round, advance the world by a uniformly random number of
         steps in [0, random_start] under greedy pursuit (ours). At t = 0 the two sides stand ~30 m
         apart, every q_ij is small and eq. 43 is nearly additive, so rounds drawn only there teach
@@ -247,6 +283,10 @@ class SwarmAllocEnv(AllocationEnv):
         :mod:`swarm_gym.observe_ext`; the previous tasks are those of the greedy pursuit that
         advanced the world, none at t = 0).
     :param overrides: ScenarioConfig fields.
+
+    ## Version History
+    * v0: the first version; ``features="extended"`` added beside the paper's rows
+      (docs/notebook/2026-12-21-extended-rows.md).
     """
 
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", random_start: int = 0,

@@ -52,8 +52,41 @@ def call_lower_policy(policy: Any, obs: np.ndarray) -> np.ndarray:
 
 
 class SwarmHRLEnv(AllocationEnv):
-    """Upper-layer allocation with an embedded lower policy run for H steps per round.
+    """Upper-layer allocation with an embedded lower policy run for H steps per round
+    (``gym.make("SwarmHRL-v0")``).
 
+    ## Description
+    The options wrapper of Sec. IV-C: the agent is the upper layer. Each step allocates the
+    current active pursuer, as in SwarmAlloc-v0; once the round is complete the embedded lower
+    policy plans paths for H lower steps (the option), then a new round starts from the state
+    reached. H is read at the start of every option (``set_interaction_step``, eq. 21's hook).
+
+    ## Action Space
+    ``Discrete(J)``, as SwarmAlloc-v0 (masked or out-of-range actions raise ``ValueError``).
+
+    ## Observation Space
+    SwarmAlloc-v0's: ``Dict(candidates=Box(-10, 10, (J, F), float32), action_mask=MultiBinary(J))``,
+    F = 19 (``features="paper"``) or 28 (``"extended"``).
+
+    ## Rewards
+    An earlier decision of a round: ``w1 * r_allo,1`` (eq. 44). The round's last decision: eq. 22,
+    ``H r_allo + path_weight * sum r_path + r_capt``, plus ``+-outcome_reward`` on the episode's
+    last decision; the weights below default to the paper's eq. 22.
+
+    ## Starting State
+    A random instance; the first round starts at t = 0.
+
+    ## Episode End
+    The decision whose option reaches the end of the game (rules 4-5) is terminal, the one whose
+    option reaches T_l included (rule 5 decides the game there); ``truncated`` is always False.
+    That decision's ``info`` has ``outcome`` and ``is_success``.
+
+    ## Info
+    ``effectiveness``, ``allocation``, ``pursuer``, ``decisions_left``, ``option_steps`` (lower
+    steps run by this decision, for SMDP discounting) and, on a round's last decision,
+    ``round_path_reward``, ``round_captures``, ``round_r_allo`` (docs/interfaces.md).
+
+    ## Arguments
     :param scenario: preset name or ScenarioConfig.
     :param lower_policy: callable ``obs (I, 16) -> action (I, 2)`` or an SB3 model; default
         straight-line pursuit of the allocated evader.
@@ -80,6 +113,10 @@ class SwarmHRLEnv(AllocationEnv):
     :param features: the upper layer's candidate rows, ``"paper"`` (eqs. 2-3) or ``"extended"``
         (ours, :mod:`swarm_gym.observe_ext`; the previous tasks are the last round's allocation).
     :param overrides: ScenarioConfig fields.
+
+    ## Version History
+    * v0: the first version; ``outcome_reward``, ``allo_weight``, ``arrival_penalty``,
+      ``end_on_loss`` and ``features="extended"`` added, each off by default (the paper's eq. 22 and rows).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}

@@ -61,14 +61,52 @@ def step_infos(core: LowerCore, agent_rewards: np.ndarray, events: Any, dones: n
 
 
 class SwarmPathEnv(gym.Env):
-    """Lower-layer path planning for all pursuers of one world.
+    """Lower-layer path planning for all pursuers of one world (``gym.make("SwarmPath-v0")``).
 
+    ## Description
+    The lower layer's Dec-POMDP of Sec. IV-B: every pursuer moves toward the evader that an
+    allocator gave it, avoiding the others and the moving obstacles. The allocation is refreshed
+    every H steps (default: greedy on eq. 43); the env steps all I pursuers at once.
+
+    ## Action Space
+    ``Box(-1, 1, (I, 2), float32)``: per pursuer, ``a[:, 0]`` gives the speed
+    ``(a0 + 1) / 2 * v_max`` and ``a[:, 1]`` the heading ``pi * a1`` (eq. 8). Values outside
+    [-1, 1] are clipped; NaN, inf or a wrong shape raise ``ValueError``.
+
+    ## Observation Space
+    ``Box(-10, 10, (I, 16), float32)``: eq. 7 per pursuer, ``(p_i, p_j, p_i^n, p_k, v_i, v_j,
+    v_i^n, v_k)`` (own position scaled to [-1, 1], the allocated evader, nearest neighbour and
+    nearest obstacle relative to it, / 10 m; velocities in m/s). ``ability_obs=True``: (I, 18), rho_c
+    and v_max appended. Missing entities and frozen pursuers give zeros.
+
+    ## Rewards
+    The team reward, the sum of eq. 13 over the pursuers active at the start of the step; the
+    per-pursuer values are ``info["agent_rewards"]`` (I,).
+
+    ## Starting State
+    A random instance (:meth:`~swarm_gym.engine.SwarmEngine.reset`), allocated by the allocator.
+
+    ## Episode End
+    ``terminated=True`` at the step that decides the game: rule 4 (more than half of the evaders
+    captured or arrived, or none left), or at the time limit T_l rule 5 (the pursuers win when at
+    most half arrived). ``truncated`` is always False: no game ends undecided, so replay buffers
+    never bootstrap through the last step.
+
+    ## Info
+    ``agent_rewards``, ``agent_active``, ``allocation``, ``captures``, ``arrivals``,
+    ``collisions``, ``step_captures``, ``step_collisions``, ``outcome`` and, at the end,
+    ``is_success`` (docs/interfaces.md).
+
+    ## Arguments
     :param scenario: preset name (``"V10"``, ``"V20-O8"``...) or a ScenarioConfig.
     :param allocator: ``engine -> (B, I) int``; default greedy on eq. 43.
     :param interaction_step: H, steps between two allocations (default: the scenario's).
     :param ability_obs: append rho_c and v_max to each row (observation (I, 18)).
     :param render_mode: ``"rgb_array"`` or ``"human"``.
     :param overrides: ScenarioConfig fields, e.g. ``n_obstacles=8, max_steps=100``.
+
+    ## Version History
+    * v0: the first version (the step that reaches T_l is terminal, not truncated).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
