@@ -26,6 +26,10 @@ changed layer layout, a mismatch on the probe) they return :class:`TorchActorFor
 :class:`TorchQForward`, which call the module's ``forward`` directly under
 ``torch.inference_mode`` -- still without SB3's wrapper, and correct for any later change of the
 networks. Either way the result equals SB3's deterministic ``predict`` to float tolerance.
+
+Why a numpy path beside torch and the bundle's ONNX graphs: per call at B = 1 it is 1.1-12x faster
+than onnxruntime and 2.3-55x faster than the torch modules, and it needs numpy and safetensors
+alone (``bench/inference_paths.py``; docs/performance.md, "Three inference paths").
 """
 
 from __future__ import annotations
