@@ -1,7 +1,7 @@
 """Engine throughput beside its peers: env-steps/s and agent-steps/s, ratios measured in one run.
 
 Our :class:`swarm_gym.engine.SwarmEngine` (every available step backend, plus the step as first
-written, ``tests/reference/engine.py``, as "before") against PettingZoo MPE ``simple_tag``
+written, ``bench/reference/engine.py``, as "before") against PettingZoo MPE ``simple_tag``
 (package ``mpe2``) and VMAS ``simple_tag`` on CPU, at matching sizes: N pursuers vs N evaders
 (MPE/VMAS: N adversaries vs N good agents) and 4 obstacles (landmarks), for V10, V20 and V35 at
 B = 1, 64 and 256 worlds. MPE has no batching: it is timed at B = 1 only (B worlds stepped one
@@ -37,9 +37,9 @@ from bench._common import (
     time_interleaved,
     write_result,
 )
+from bench.reference.engine import ReferenceEngine
 from swarm_gym.engine import SwarmEngine, resolve_backend
 from swarm_gym.scenario import ScenarioConfig, preset
-from tests.reference.engine import ReferenceEngine
 
 # the engine's reference figures (another day, another load): the numba prototype at
 # V10 B=256, and the peers it was measured beside; the peers measured in this run rescale it

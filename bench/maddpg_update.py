@@ -34,8 +34,8 @@ from agents.common.memory import retain_freed_memory
 from agents.lower import MADDPG
 from agents.lower.nn import native_bf16_matmul
 from bench._common import environment_lines, markdown_table, set_threads, time_interleaved, write_result
+from bench.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 from swarm_gym.envs.path import SwarmPathVecEnv
-from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 
 
 def measure(n_agents: int, batch: int, hidden: list[int], repeats: int) -> dict[str, float]:

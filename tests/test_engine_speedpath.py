@@ -1,6 +1,6 @@
 """The engine's fast step paths follow the reference step exactly.
 
-The reference is the step as first written (``tests/reference/engine.py``); the current numpy
+The reference is the step as first written (``bench/reference/engine.py``); the current numpy
 step and, where numba is installed, the compiled step must give bit-identical state arrays and
 StepEvents on long V10 and V35 runs with 8 obstacles in which captures (rules 1-3), arrivals,
 collisions, outcomes (rules 4-5), obstacle interval changes and resets all happen.
@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.reference.engine import ReferenceEngine
 from swarm_gym.engine import BACKEND_ENV, StepEvents, SwarmEngine
 from swarm_gym.scenario import ScenarioConfig, preset
 from tests.backends import engine_backends
-from tests.reference.engine import ReferenceEngine
 
 STATE = ("p_pos", "p_vel", "e_pos", "e_vel", "o_pos", "o_vel", "p_active", "e_active", "e_captured",
          "e_arrived", "captured_by", "t", "outcome", "collisions", "pp_contact", "po_contact")

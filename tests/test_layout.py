@@ -61,6 +61,13 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
+def test_benchmarks_never_import_the_tests():
+    """Tests import benchmarks (and ``bench.reference``), never the other way: no circle between them."""
+    bad = [f"{path.relative_to(ROOT)} imports {module}" for path in sorted((ROOT / "bench").rglob("*.py"))
+           for module in _imports(path) if module == "tests" or module.startswith("tests.")]
+    assert not bad, "\n".join(bad)
+
+
 @pytest.mark.parametrize("package", sorted(ALLOWED))
 def test_imports_point_one_way(package):
     folder = ROOT.joinpath(*package.split("."))

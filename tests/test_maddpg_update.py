@@ -9,8 +9,8 @@ from stable_baselines3.common.logger import Logger
 
 from agents.lower import MADDPG
 from agents.lower.nn import clip_grad_norm_per_group, native_bf16_matmul, resolve_train_dtype
+from bench.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 from swarm_gym.envs.path import SwarmPathVecEnv
-from tests.reference.maddpg_loop import LoopMADDPG, check_same_update, fill_buffer
 
 
 def _model(train_dtype: str = "float32", n: int = 4, batch: int = 64, max_grad_norm: float = 1.0) -> MADDPG:
