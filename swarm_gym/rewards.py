@@ -6,6 +6,8 @@ same code serves one world and a batch of worlds. Equation numbers are the paper
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 ArrayLike = np.ndarray | float
@@ -137,3 +139,50 @@ def total_reward(h: ArrayLike, r_allo: ArrayLike, path_reward_sum: ArrayLike, n_
     """Eq. 22: r_total = H * r_allo + sum_{1..H} r_path + r_capt (r_capt = captures in the H steps)."""
     return (np.asarray(h, dtype=np.float64) * np.asarray(r_allo) + np.asarray(path_reward_sum)
             + np.asarray(n_captured, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class OptionRewards:
+    """The weights of the options wrapper's rewards (SwarmHRL-v0 and SwarmHRLVecEnv): eq. 22 with
+    the paper's weights by default, and our terms beside it, each checked once here.
+
+    :param path_weight: factor on eq. 22's ``sum r_path`` (1: the paper's). Ours, for the upper
+        layer's cross-training: that term dwarfs the others and rewards an early loss
+        (docs/notebook/2026-12-13-eq22-incentives.md).
+    :param outcome_reward: ``+outcome_reward`` at the episode's last decision when the pursuers win,
+        ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has no outcome term).
+    :param allo_weight: factor on eq. 22's ``H r_allo`` and on the r_allo of a round's earlier
+        decisions (1: the paper's). Ours: positive per-round terms pay for a longer episode.
+    :param arrival_penalty: subtracted per evader that reaches the target during an option (0: the
+        paper's).
+    """
+
+    path_weight: float = 1.0
+    outcome_reward: float = 0.0
+    allo_weight: float = 1.0
+    arrival_penalty: float = 0.0
+
+    def __post_init__(self) -> None:
+        from swarm_gym.validation import check_number
+
+        for name in ("path_weight", "outcome_reward", "allo_weight", "arrival_penalty"):
+            object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0))
+
+    def decision(self, r_allo: ArrayLike) -> np.ndarray:
+        """A round's earlier decision: its static reward (eq. 44's ``w1 r_allo,1``), weighted."""
+        return self.allo_weight * np.asarray(r_allo)
+
+    def option(self, h: ArrayLike, r_allo: ArrayLike, path_sum: ArrayLike, captures: ArrayLike,
+               arrivals: ArrayLike) -> np.ndarray:
+        """A round's last decision, whose option ran ``h`` lower steps: eq. 22, weighted, less the
+        arrivals' penalty."""
+        return (total_reward(h, self.allo_weight * np.asarray(r_allo), self.path_weight * np.asarray(path_sum),
+                             captures) - self.arrival_penalty * np.asarray(arrivals))
+
+    def tail(self, path_sum: ArrayLike, captures: ArrayLike, arrivals: ArrayLike) -> np.ndarray:
+        """The lower steps run after the last pursuer froze (no round to allocate): eq. 22 without r_allo."""
+        return self.path_weight * np.asarray(path_sum) + captures - self.arrival_penalty * np.asarray(arrivals)
+
+    def outcome(self, won: ArrayLike) -> np.ndarray:
+        """The outcome term at the episode's last decision."""
+        return np.where(won, self.outcome_reward, -self.outcome_reward)

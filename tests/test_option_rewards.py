@@ -69,3 +69,21 @@ def test_options_end_when_an_allocated_evader_leaves_play() -> None:
             assert target_lost(env.engine, env.core.allocation)[0]
             early += 1
     assert early > 0
+
+
+def test_both_envs_take_their_reward_weights_and_checks_from_one_dataclass() -> None:
+    import dataclasses
+    import inspect
+
+    from swarm_gym.rewards import OptionRewards
+
+    fields = {f.name: f.default for f in dataclasses.fields(OptionRewards)}
+    for cls in (SwarmHRLEnv, SwarmHRLVecEnv):
+        params = inspect.signature(cls.__init__).parameters
+        assert {name: params[name].default for name in fields} == fields        # one default per weight
+    assert SwarmHRLEnv("V10", outcome_reward=5.0).rewards == OptionRewards(outcome_reward=5.0)
+    for cls in (SwarmHRLEnv, lambda **kw: SwarmHRLVecEnv(2, **kw)):
+        with pytest.raises(ValueError, match="arrival_penalty"):
+            cls(arrival_penalty=-1.0)
+        with pytest.raises(ValueError, match="path_weight"):
+            cls(path_weight=float("nan"))

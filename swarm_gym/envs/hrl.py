@@ -30,7 +30,6 @@ from swarm_gym import rewards as R
 from swarm_gym.envs.alloc import AllocationEnv, AllocationRound, validate_discrete_action
 from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.scenario import ScenarioConfig, resolve
-from swarm_gym.validation import check_number
 
 LowerPolicy = Callable[[np.ndarray], np.ndarray]
 LowerHook = Callable[[dict[str, Any]], None]
@@ -96,18 +95,9 @@ class SwarmHRLEnv(AllocationEnv):
         cross-training the lower layer (Algorithm 1 lines 15-17).
     :param ability_obs: lower observations with rho_c and v_max appended.
     :param render_mode: ``"rgb_array"`` or ``"human"``.
-    :param path_weight: factor on the ``sum r_path`` term of eq. 22 (1: the paper's). Ours, for
-        the upper layer's cross-training: that term dwarfs the others and rewards an early loss
-        (docs/notebook/2026-12-13-eq22-incentives.md).
-    :param outcome_reward: paid at the episode's last decision, ``+outcome_reward`` when the
-        pursuers win and ``-outcome_reward`` when the evaders do (0: the paper's eq. 22, which has
-        no outcome term; ours).
-    :param allo_weight: factor on eq. 22's ``H r_allo`` term and on the r_allo of a round's
-        earlier decisions (1: the paper's). Ours: positive per-round terms pay for a longer
-        episode (docs/notebook/2026-12-13-eq22-incentives.md).
-    :param arrival_penalty: subtracted per evader that reaches the target during an option (0:
-        the paper's). Ours: with ``path_weight = allo_weight = 0`` a round earns its captures minus
-        its arrivals, and an episode's sum no longer grows with its length.
+    :param path_weight, outcome_reward, allo_weight, arrival_penalty: the reward's weights,
+        :class:`~swarm_gym.rewards.OptionRewards` (defaults: the paper's eq. 22; the others are ours,
+        with their reasons there).
     :param end_on_loss: an option also ends after the step in which an allocated evader left play,
         so the upper layer re-allocates (the evaluation's ``refresh_on_loss``; ours).
     :param features: the upper layer's candidate rows, ``"paper"`` (eqs. 2-3) or ``"extended"``
@@ -123,14 +113,14 @@ class SwarmHRLEnv(AllocationEnv):
 
     def __init__(self, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
                  interaction_step: int | None = None, lower_step_callback: LowerHook | None = None,
-                 ability_obs: bool = False, render_mode: str | None = None, path_weight: float = 1.0,
-                 outcome_reward: float = 0.0, allo_weight: float = 1.0, arrival_penalty: float = 0.0,
-                 end_on_loss: bool = False, features: str = "paper", **overrides: Any) -> None:
+                 ability_obs: bool = False, render_mode: str | None = None,
+                 path_weight: float = R.OptionRewards.path_weight,
+                 outcome_reward: float = R.OptionRewards.outcome_reward,
+                 allo_weight: float = R.OptionRewards.allo_weight,
+                 arrival_penalty: float = R.OptionRewards.arrival_penalty, end_on_loss: bool = False,
+                 features: str = "paper", **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
-        self.path_weight = check_number("path_weight", path_weight, minimum=0)
-        self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
-        self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
-        self.arrival_penalty = check_number("arrival_penalty", arrival_penalty, minimum=0)
+        self.rewards = R.OptionRewards(path_weight, outcome_reward, allo_weight, arrival_penalty)
         self.end_on_loss = bool(end_on_loss)
         self._init_allocation(self.config, render_mode, features)
         if lower_policy is None:
@@ -224,22 +214,21 @@ class SwarmHRLEnv(AllocationEnv):
         if not last:
             info = self._info()
             info.update(option_steps=0, r_allo_local=r_local)
-            return self.round.observation(), float(self.allo_weight * r_allo), False, False, info
+            return self.round.observation(), float(self.rewards.decision(r_allo)), False, False, info
         # the round is complete: run the option (eq. 22)
         h = self.core.interaction_step
         self._alloc[0] = self.round.vector()
         self.core.allocation[0] = self._alloc[0]
         self.round.prev = self._alloc.copy()                   # the next round's previous tasks
         path_sum, captures, arrivals, steps, terminated, truncated = self.run_option(h)
-        reward = float(R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path_sum, captures)
-                       - self.arrival_penalty * arrivals)
+        reward = float(self.rewards.option(steps, r_allo, path_sum, captures, arrivals))
         option_info = {"option_steps": steps, "round_path_reward": path_sum, "round_captures": captures,
                        "round_r_allo": r_allo, "r_allo_local": r_local}
         # rounds with no pursuer left to allocate: the lower world runs on until the end
         self.round.start()
         while not (terminated or truncated) and self.round.done:
             extra = self.run_option(h)
-            reward += self.path_weight * extra[0] + extra[1] - self.arrival_penalty * extra[2]
+            reward += float(self.rewards.tail(extra[0], extra[1], extra[2]))
             option_info["option_steps"] += extra[3]
             terminated, truncated = extra[4], extra[5]
             self.round.start()
@@ -248,8 +237,7 @@ class SwarmHRLEnv(AllocationEnv):
         info.update(option_info)
         if self._done:
             info["is_success"] = bool(self.engine.outcome[0] == 1)
-            if self.outcome_reward:
-                reward += self.outcome_reward if info["is_success"] else -self.outcome_reward
+            reward += float(self.rewards.outcome(info["is_success"]))
         return self.round.observation(), reward, terminated, truncated, info
 
     def _render_allocation(self) -> np.ndarray | None:

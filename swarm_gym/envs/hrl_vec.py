@@ -27,7 +27,7 @@ from swarm_gym.envs.lower import LowerCore, validate_box_action
 from swarm_gym.observe import alloc_features
 from swarm_gym.observe_ext import ThreatContext, check_features, extended_features
 from swarm_gym.scenario import ScenarioConfig, resolve
-from swarm_gym.validation import check_int, check_number
+from swarm_gym.validation import check_int
 
 BatchHook = Callable[[dict[str, Any]], None]
 
@@ -56,16 +56,14 @@ class SwarmHRLVecEnv(BatchedVecEnv):
 
     def __init__(self, n_envs: int = 8, scenario: str | ScenarioConfig | None = "V10", lower_policy: Any = None,
                  interaction_step: int | None = None, lower_step_callback: BatchHook | None = None,
-                 ability_obs: bool = False, path_weight: float = 1.0, outcome_reward: float = 0.0,
-                 seed: int | None = None, instance_seeds: Sequence[int] | None = None,
-                 allo_weight: float = 1.0, arrival_penalty: float = 0.0, end_on_loss: bool = False,
+                 ability_obs: bool = False, path_weight: float = R.OptionRewards.path_weight,
+                 outcome_reward: float = R.OptionRewards.outcome_reward, seed: int | None = None,
+                 instance_seeds: Sequence[int] | None = None, allo_weight: float = R.OptionRewards.allo_weight,
+                 arrival_penalty: float = R.OptionRewards.arrival_penalty, end_on_loss: bool = False,
                  features: str = "paper", **overrides: Any) -> None:
         self.config = resolve(scenario, **overrides)
         self.features = check_features(features)
-        self.path_weight = check_number("path_weight", path_weight, minimum=0)
-        self.outcome_reward = check_number("outcome_reward", outcome_reward, minimum=0)
-        self.allo_weight = check_number("allo_weight", allo_weight, minimum=0)
-        self.arrival_penalty = check_number("arrival_penalty", arrival_penalty, minimum=0)
+        self.rewards = R.OptionRewards(path_weight, outcome_reward, allo_weight, arrival_penalty)
         self.end_on_loss = bool(end_on_loss)
         if lower_policy is None:
             from swarm_gym.policies import StraightLinePursuit
@@ -225,7 +223,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         a, self._actions = self._actions, None
         rnd, b_all = self.rounds, self.num_envs
         r_local, r_allo, last = rnd.assign(a, np.ones(b_all, dtype=bool))
-        reward = self.allo_weight * r_allo
+        reward = self.rewards.decision(r_allo)
         info_extra: dict[int, dict[str, Any]] = {}
         terminated, truncated = np.zeros(b_all, dtype=bool), np.zeros(b_all, dtype=bool)
         if last.any():
@@ -233,15 +231,13 @@ class SwarmHRLVecEnv(BatchedVecEnv):
             self.core.allocation[opt] = rnd.vectors(opt)
             self.prev[opt] = self.core.allocation[opt]
             path, captures, arrivals, steps, terminated, truncated = self.run_options(last)
-            total = R.total_reward(steps, self.allo_weight * r_allo, self.path_weight * path, captures)
-            reward = np.where(last, total - self.arrival_penalty * arrivals, reward)
+            reward = np.where(last, self.rewards.option(steps, r_allo, path, captures, arrivals), reward)
             rnd.start(opt)
             # rounds with no pursuer left to allocate: the lower world runs on until the end
             extra = last & ~(terminated | truncated) & (rnd.n == 0)
             while extra.any():
                 e_path, e_capt, e_arr, e_steps, e_term, e_trunc = self.run_options(extra)
-                reward = np.where(extra, reward + (self.path_weight * e_path + e_capt - self.arrival_penalty * e_arr),
-                                  reward)
+                reward = np.where(extra, reward + self.rewards.tail(e_path, e_capt, e_arr), reward)
                 steps = steps + e_steps
                 terminated, truncated = np.where(extra, e_term, terminated), np.where(extra, e_trunc, truncated)
                 rnd.start(np.flatnonzero(extra))
@@ -259,8 +255,7 @@ class SwarmHRLVecEnv(BatchedVecEnv):
         finished = np.flatnonzero(dones)
         if finished.size:
             won = self.engine.outcome[finished] == 1
-            if self.outcome_reward:
-                reward[finished] += np.where(won, self.outcome_reward, -self.outcome_reward)
+            reward[finished] += self.rewards.outcome(won)
             for k, b in enumerate(finished.tolist()):
                 infos[b]["is_success"] = bool(won[k])
                 infos[b]["terminal_observation"] = {key: value[b].copy() for key, value in obs.items()}
