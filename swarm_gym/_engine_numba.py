@@ -5,7 +5,7 @@ with the same floating-point expressions, as the numpy path of ``engine.py``: AP
 (eq. 38), first-order moves (eq. 13_1) clipped to the arena (eq. 0), obstacle moves with
 reflection, captures (rules 1-3: matched in rounds, each evader claims its nearest free
 pursuer, each pursuer keeps its nearest claimant, then completed to a maximum matching by the
-engine's own :func:`~swarm_gym.engine.augment_matching`, compiled), arrivals, contact onsets as
+engine's own :func:`~swarm_gym.geometry.augment_matching`, compiled), arrivals, contact onsets as
 collisions and the outcome (rules 4-5). Distances are compared as ``sqrt(dx * dx + dy * dy)``
 and the repulsion sum of eq. 38 is accumulated in repulsor order, so both paths give bit-identical trajectories
 (``tests/test_engine_speedpath.py`` checks it).
@@ -22,7 +22,7 @@ import types
 import numpy as np
 from numba import njit, prange
 
-from swarm_gym.engine import augment_matching
+from swarm_gym.geometry import augment_matching
 
 _augment = njit(cache=True, nogil=True)(augment_matching)
 

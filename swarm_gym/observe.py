@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.rewards import capture_probability, joint_capture_probability
 
 POS_SCALE = 10.0

@@ -26,7 +26,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.observe import nearest_index
 from swarm_gym.rewards import capture_probability
 

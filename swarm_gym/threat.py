@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.rewards import capture_probability
 
 #: the heuristic's base response threshold, task fidelity and link range (m)

@@ -517,7 +517,7 @@ def test_augment_matching_reaches_maximum_cardinality() -> None:
     maximum (checked by brute force over permutations on small graphs)."""
     import itertools
 
-    from swarm_gym.engine import augment_matching
+    from swarm_gym.geometry import augment_matching
 
     rng = np.random.default_rng(0)
     for _ in range(200):

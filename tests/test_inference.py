@@ -23,8 +23,9 @@ from agents.inference import (
 from agents.lower.policies import MADDPGPolicy
 from agents.upper.policies import SwarmQPolicy
 from swarm_gym import observe
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.alloc import alloc_spaces
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.rewards import capture_probability, joint_capture_probability
 from swarm_gym.scenario import preset
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from agents.baselines.common import check_positive, repulsion, unit
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.policies import ReallocatingPolicy, _checked_allocation, lead_point
 
 #: motion states of the finite-state machine

@@ -17,7 +17,8 @@ from agents.baselines.common import (
     max_weight_assignment,
     unit,
 )
-from swarm_gym.engine import SwarmEngine, pairwise_distance
+from swarm_gym.engine import SwarmEngine
+from swarm_gym.geometry import pairwise_distance
 from swarm_gym.policies import ReallocatingPolicy, _checked_allocation, _head_at
 from swarm_gym.rewards import capture_probability
 

@@ -3,7 +3,7 @@
 :class:`ReferenceEngine` is :class:`swarm_gym.engine.SwarmEngine` with the original numpy
 ``step`` (and the functions it calls) restored verbatim; reset, seeding and the state arrays are the
 engine's own. The world-v2 rules were added to it in their plainest form: captures completed to a
-maximum matching by the engine's :func:`~swarm_gym.engine.augment_matching` in every world,
+maximum matching by the engine's :func:`~swarm_gym.geometry.augment_matching` in every world,
 collisions counted once per contact, and the step that reaches T_l terminal (rule 5 decides it).
 ``bench/engine.py`` times it beside the current step ("before" vs "after") and
 ``tests/test_engine_speedpath.py`` checks that every current backend follows the same trajectories.
@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_gym.engine import EVADERS_WIN, ONGOING, PURSUERS_WIN, StepEvents, SwarmEngine, augment_matching
+from swarm_gym.engine import EVADERS_WIN, ONGOING, PURSUERS_WIN, StepEvents, SwarmEngine
+from swarm_gym.geometry import augment_matching
 from swarm_gym.scenario import ScenarioConfig
 
 
