@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.common.extras import require
 from agents.common.json_files import read_json_object
 from agents.hrl.model_files import load_layer
 from agents.hrl.play import play_settings
@@ -133,8 +134,14 @@ def export_run(run_dir: str | os.PathLike[str], out: str | os.PathLike[str], onn
 
     :param onnx: also write one ONNX graph per network.
     :return: the bundle's path (a folder).
+    :raises MissingPackageError: safetensors, or onnx with ``onnx``, is not installed (the ``deploy``
+        extra); checked before anything is read or written.
     """
     run = Path(run_dir)
+    if onnx:                                           # before anything is loaded or written
+        require("a bundle with ONNX graphs", "safetensors", "onnx", extra="deploy")
+    else:
+        require("a bundle", "safetensors", extra="deploy")
     for name in ("upper.zip", "lower.zip", "config.json"):
         if not (run / name).is_file():
             raise ValueError(f"{run} is not a finished ITM run: {name} is missing (run swarm-hrl train first)")

@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.common.buffer_files import save_buffer
+from agents.common.extras import require_tensorboard
 from agents.common.interrupt import Interrupted, stop_requested
 from agents.hrl import generations, pretraining
 from agents.hrl import resume as resume_state
@@ -118,6 +119,7 @@ class ITMRun:
         """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
         episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues
         exactly (:mod:`agents.hrl.resume`)."""
+        require_tensorboard()                   # before the folder: a missing writer leaves nothing behind
         self.until = until_episodes
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.load_state():

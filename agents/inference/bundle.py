@@ -40,6 +40,7 @@ from agents.common.errors import (
     BundleMetadataError,
     BundleMissingError,
 )
+from agents.common.extras import require
 from agents.inference.actor import ActorForward
 from agents.inference.ensemble import EnsembleVHat
 from agents.inference.qnet import QNetForward
@@ -55,10 +56,9 @@ _FILE_NAME = re.compile(r"^[a-z][a-z0-9_]*\.(json|safetensors|onnx)$")
 
 
 def _safetensors() -> Any:
-    try:
-        from safetensors import numpy as st_numpy
-    except ImportError as exc:  # pragma: no cover - the deploy extra is installed with the tests
-        raise ImportError("bundles need safetensors: pip install 'swarm-hrl[deploy]'") from exc
+    require("a bundle", "safetensors.numpy", extra="deploy")
+    from safetensors import numpy as st_numpy
+
     return st_numpy
 
 
