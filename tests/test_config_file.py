@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from agents.common.errors import ConfigError
-from agents.hrl.config_file import load_config
+from agents.hrl.config_file import find_config, load_config, packaged_configs, read_config_file
 
 
 def _write(tmp_path, text):
@@ -67,4 +69,51 @@ def test_train_cli_reads_the_config_and_reports_errors_in_one_line(tmp_path, cap
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "error: run.yml: ITMConfig.e_c must be a positive integer, got -1" in err[-1]
+    assert not (tmp_path / "run").exists()
+
+
+# ---- the packaged configs, found by file name --------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_packaged_configs_are_the_files_of_zoo_configs():
+    import zoo_configs
+
+    assert zoo_configs.names() == sorted(p.name for p in (ROOT / "zoo_configs").glob("*.yml"))
+    assert {"imvedqn.yml", "itm.yml", "maddpg.yml"} <= set(packaged_configs())
+    with pytest.raises(KeyError):
+        zoo_configs.path("__init__.py")
+
+
+@pytest.mark.parametrize("name", ["itm.yml", "zoo_configs/itm.yml"])
+def test_a_packaged_config_is_found_by_its_file_name_outside_a_checkout(tmp_path, monkeypatch, name):
+    import zoo_configs
+
+    monkeypatch.chdir(tmp_path)                                      # no such file here
+    assert find_config(name) == zoo_configs.FOLDER / "itm.yml"
+    assert read_config_file(name) == read_config_file(ROOT / "zoo_configs" / "itm.yml")
+
+
+def test_a_real_path_wins_over_a_packaged_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "itm.yml").write_text("itm:\n  e_c: 3\n")
+    assert find_config("itm.yml") == Path("itm.yml")
+    assert read_config_file("itm.yml")["e_c"] == 3                   # the packaged file says 6
+    (tmp_path / "zoo_configs").mkdir()
+    (tmp_path / "zoo_configs" / "itm.yml").write_text("itm:\n  e_c: 5\n")
+    assert read_config_file("zoo_configs/itm.yml")["e_c"] == 5
+
+
+@pytest.mark.parametrize("value", ["nosuch.yml", "runs/itm.yml"])
+def test_an_unknown_name_is_one_line_listing_the_packaged_names(tmp_path, monkeypatch, capsys, value):
+    """A path in another folder is not looked up by its name: ``runs/itm.yml`` is the user's file."""
+    from agents.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--config", value, "--out", str(tmp_path / "run")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"swarm-hrl train: error: config file {value!r} does not exist, and no packaged config has "
+                   "that name (packaged: imvedqn.yml, itm.yml, maddpg.yml)"]
     assert not (tmp_path / "run").exists()

@@ -15,14 +15,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("swarm_gym", "agents")
+PACKAGES = ("swarm_gym", "agents", "zoo_configs")
 
 
 def package_files() -> set[str]:
-    """The files of the packages as the wheel must hold them: git's tracked files where there is a
-    checkout, else every non-cache file under the package folders."""
+    """The files of the packages as an install must hold them: git's files (tracked, or new and not
+    ignored) where there is a checkout, else every non-cache file under the package folders."""
     try:
-        out = subprocess.run(["git", "ls-files", *PACKAGES], cwd=ROOT, capture_output=True, text=True, check=True)
+        out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", *PACKAGES], cwd=ROOT,
+                             capture_output=True, text=True, check=True)
         files = set(out.stdout.split())
     except (OSError, subprocess.CalledProcessError):
         files = {str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).rglob("*")
@@ -132,3 +133,11 @@ def test_a_missing_package_is_one_line_naming_its_extra():
                                                   "no_such_package_of_swarm_hrl "):
         require("the thing", "no_such_package_of_swarm_hrl")
     require("the thing", "json", "csv", extra="deploy")                 # installed: nothing happens
+
+
+def test_the_packaged_configs_ship_with_the_package():
+    cfg = setup_cfg()
+    assert "zoo_configs" in cfg["options.packages.find"]["include"].split()
+    assert cfg["options.package_data"]["zoo_configs"].split() == ["*.yml"]
+    assert {f for f in package_files() if f.startswith("zoo_configs/")} == {
+        "zoo_configs/__init__.py", "zoo_configs/imvedqn.yml", "zoo_configs/itm.yml", "zoo_configs/maddpg.yml"}

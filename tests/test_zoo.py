@@ -94,12 +94,27 @@ def test_zoo_optimize_two_trials_with_a_pruner(tmp_path):
 
 
 def test_zoo_train_imvedqn_with_the_ensemble_on_swarm_hrl(tmp_path):
-    """The SwarmHRL-v0 section: ensemble and truncation keywords are YAML mappings that reach IMVEDQN."""
+    """The SwarmHRL-v0 section: ensemble and truncation keywords are YAML mappings that reach IMVEDQN.
+    The conf file is named by its file name alone: the packaged one (the command runs in tmp_path)."""
     res = zoo(tmp_path, "train", "--algo", "imvedqn", "--env", "SwarmHRL-v0",
-              "--conf-file", str(ROOT / "zoo_configs" / "imvedqn.yml"), "-n", "40", "--eval-freq", "-1")
+              "--conf-file", "imvedqn.yml", "-n", "40", "--eval-freq", "-1")
     assert res.returncode == 0, res.stderr[-3000:]
+    assert f"Loading hyperparameters from: {ROOT / 'zoo_configs' / 'imvedqn.yml'}" in res.stdout
     from agents.upper import IMVEDQN
 
     model = IMVEDQN.load(tmp_path / "logs" / "imvedqn" / "SwarmHRL-v0_1" / "SwarmHRL-v0.zip", device="cpu")
     assert model.use_ensemble and model.ensemble_kwargs["n_members"] == 5
     assert model.truncation.h_min == 13 and model.truncation.h_max == 19
+
+
+def test_an_unknown_conf_file_name_is_one_line_listing_the_packaged_names(tmp_path, monkeypatch, capsys):
+    from agents import cli
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["zoo", "train", "--algo", "imvedqn", "--env", "SwarmAlloc-v0", "--gym-packages", "swarm_gym",
+                  "-f", str(tmp_path / "logs"), "--conf-file", "imvdqn.yml", "-n", "40"])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "swarm-hrl zoo: error: --conf-file 'imvdqn.yml' does not exist, and no packaged config has that name "
+        "(packaged: imvedqn.yml, itm.yml, maddpg.yml)"]

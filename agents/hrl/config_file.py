@@ -12,8 +12,11 @@ or under the single key ``itm`` (what ``swarm-hrl tune`` writes, ``zoo_configs/i
       scenario: V10
       e_c: 6                 # any ITMConfig field
       truncation: {omega3: 4.0, h_base: 19.0, h_min: 13, h_max: 19}
- Unknown keys, wrong types and values out of
-range are :class:`~agents.common.errors.ConfigError` naming the field, e.g. ``config.yml:
+
+A file name with no file at that path names a config installed with the package
+(:func:`find_config`): ``swarm-hrl train --config itm.yml`` reads ``zoo_configs/itm.yml`` wherever
+it runs. Unknown keys, wrong types and values out of range are
+:class:`~agents.common.errors.ConfigError` naming the field, e.g. ``config.yml:
 upper_kwargs.gamma must be a finite number in [0, 1], got 2``.
 """
 
@@ -194,12 +197,41 @@ def config_from_mapping(data: Any, name: str = "config") -> ITMConfig:
     return make_config(preset, ablation, **fields)
 
 
+def packaged_configs() -> list[str]:
+    """The file names of the configs installed with the package (``zoo_configs``); none where the
+    ``zoo_configs`` package cannot be imported (an editable install made before it existed)."""
+    try:
+        import zoo_configs
+    except ImportError:
+        return []
+    return zoo_configs.names()
+
+
+def find_config(value: str | os.PathLike[str], option: str = "config file") -> Path:
+    """The config file that ``value`` names: the file at that path where there is one, else the
+    packaged config of that file name (``itm.yml``, or ``zoo_configs/itm.yml`` as in a checkout),
+    so that the commands find the packaged files outside a checkout.
+
+    :param option: how the message names the value (``--config``, ``--conf-file``).
+    :raises ConfigError: no file at ``value`` and no packaged config of that name; the message
+        lists the packaged names.
+    """
+    path = Path(value)
+    if path.is_file():
+        return path
+    packaged = packaged_configs()
+    if path.name in packaged and path.parent in (Path("."), Path("zoo_configs")):
+        import zoo_configs
+
+        return zoo_configs.path(path.name)
+    raise ConfigError(f"{option} {str(value)!r} does not exist, and no packaged config has that name (packaged: "
+                      f"{', '.join(packaged) or 'none'})")
+
+
 def _parse_yaml(path: str | os.PathLike[str]) -> Any:
     import yaml
 
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} does not exist")
+    path = find_config(path)
     try:
         return yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
@@ -260,4 +292,4 @@ def config_yaml(settings: dict[str, Any], header: str = "") -> str:
 
 __all__ = ["CONFIG_KEY", "ZOO_KEY", "check_settings", "checked_config", "config_fields", "config_from_mapping",
            "config_from_settings",
-           "config_yaml", "load_config", "read_config_file"]
+           "config_yaml", "find_config", "load_config", "packaged_configs", "read_config_file"]

@@ -2,9 +2,10 @@
 table, with Optuna samplers for its ``-optimize`` mode.
 
 ``python -m agents.zoo train --algo imvedqn --env SwarmAlloc-v0 --gym-packages swarm_gym
---conf-file zoo_configs/imvedqn.yml`` is rl-zoo3's own ``train`` (likewise ``enjoy``), run after
+--conf-file imvedqn.yml`` is rl-zoo3's own ``train`` (likewise ``enjoy``), run after
 :func:`register`, under :func:`agents.zoo.safety.guarded` (nothing in a run folder, a conf file or
-an argument runs as code). Importing this package needs ``rl_zoo3`` (the ``zoo`` extra).
+an argument runs as code; a conf file's name with no file there names a packaged config,
+``zoo_configs/``). Importing this package needs ``rl_zoo3`` (the ``zoo`` extra).
 """
 
 from agents.zoo.register import ALGOS, CONVERTERS, SAMPLERS, register, run

@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 
 from agents.common.errors import ConfigError, UnsafeModelError
+from agents.hrl.config_file import find_config
 from agents.hrl.model_files import load_sb3_zip
 
 #: packages whose classes a zoo config may name (wrappers, callbacks, policies)
@@ -106,10 +107,13 @@ def _checked_wrapper_class(original: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _yaml_conf_only(original: Callable[..., Any]) -> Callable[..., Any]:
+    """rl-zoo3's read of its conf file, for YAML files only; a file name that is no path there names
+    a packaged config (``--conf-file imvedqn.yml``, :func:`~agents.hrl.config_file.find_config`)."""
     def read_hyperparameters(self: Any) -> Any:
         if not str(self.config).endswith((".yml", ".yaml")):
             raise ConfigError(f"--conf-file {self.config!r}: swarm-hrl zoo reads only YAML conf files (.yml, .yaml); "
                               "rl-zoo3 would run a .py file or import a module")
+        self.config = str(find_config(self.config, "--conf-file"))
         return original(self)
     return read_hyperparameters
 
