@@ -11,7 +11,7 @@ export PYTHONUNBUFFERED := 1
 # pip's default index serves a multi-GB CUDA build on Linux); empty: pip's default index
 export TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 
-.PHONY: venv test test-all demo bench bench-training lint calibrate clean
+.PHONY: venv test test-install test-all demo bench bench-training lint calibrate clean
 
 $(STAMP): setup.cfg pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,7 +24,11 @@ venv: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check swarm_gym agents tests bench zoo_configs
-	$(PY) -m pytest -q -m "not slow" --durations=15
+	$(PY) -m pytest -q -m "not slow and not install" --durations=15
+
+# a non-editable install into a fresh virtual environment, used from outside the checkout (minutes)
+test-install: $(STAMP)
+	$(PY) -m pytest -q -m install tests/test_install.py --durations=10
 
 test-all: $(STAMP)
 	$(PY) -m pytest -q
