@@ -25,6 +25,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
+from torch.nn import functional as F
 
 CANDIDATES = "candidates"
 ACTION_MASK = "action_mask"
@@ -42,10 +43,10 @@ def _mlp(sizes: list[int], activation_fn: type[nn.Module], last_activation: bool
 def masked_pool(h: th.Tensor, mask: th.Tensor) -> th.Tensor:
     """Masked mean and max over candidate rows: h (B, J, d), mask (B, J) bool -> (B, 2d).
     A world without valid rows gets zeros."""
-    m = mask.unsqueeze(-1).to(h.dtype)
-    count = m.sum(1).clamp(min=1.0)
-    mean = (h * m).sum(1) / count
-    mx = th.where(mask.unsqueeze(-1), h, th.full_like(h, -th.inf)).max(1).values
+    m = mask.unsqueeze(-1)
+    count = m.sum(1).clamp(min=1).to(h.dtype)
+    mean = (h * m.to(h.dtype)).sum(1) / count
+    mx = h.masked_fill(~m, -th.inf).max(1).values
     mx = th.where(th.isfinite(mx), mx, th.zeros_like(mx))
     return th.cat([mean, mx], dim=-1)
 
@@ -87,15 +88,24 @@ class SwarmQNetwork(BasePolicy):
         self.scorer = _mlp([d + ctx, d, 1], activation_fn, last_activation=False)
 
     def q_values(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
-        """(Q (B, J) with -inf on invalid candidates, valid mask (B, J) bool)."""
+        """(Q (B, J) with -inf on invalid candidates, valid mask (B, J) bool).
+
+        The scorer's first layer runs in two parts, ``W [h_k, c] = W_h h_k + W_c c``: the context
+        term once per world (B, d), broadcast over its J rows, instead of copying c to every row
+        and multiplying the (B, J, 3d) concatenation by W. Same weights, the same Q up to float
+        rounding (tests/reference/concat_qnet.py), a third of that layer's work
+        (docs/performance.md, "Torch threads")."""
         x = obs[CANDIDATES].float()
         mask = obs[ACTION_MASK] > 0.5
         h = self.encoder(x)
         if self.pooling == "meanmax":
-            c = masked_pool(h, mask).unsqueeze(1).expand(-1, h.shape[1], -1)
-            h = th.cat([h, c], dim=-1)
-        q = self.scorer(h).squeeze(-1)
-        return th.where(mask, q, th.full_like(q, -th.inf)), mask
+            first, d = self.scorer[0], h.shape[-1]
+            ctx = F.linear(masked_pool(h, mask), first.weight[:, d:])                  # (B, d)
+            z = F.linear(h, first.weight[:, :d], first.bias) + ctx.unsqueeze(1)       # (B, J, d)
+            q = self.scorer[1:](z).squeeze(-1)
+        else:
+            q = self.scorer(h).squeeze(-1)
+        return q.masked_fill(~mask, -th.inf), mask
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
         return self.q_values(obs)[0]
