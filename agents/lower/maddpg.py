@@ -23,6 +23,7 @@ from torch.nn import functional as F
 
 from agents.common.memory import retain_freed_memory
 from agents.common.numerics import check_finite
+from agents.common.threads import check_threads, torch_threads
 from agents.lower.buffers import MultiAgentReplayBuffer, MultiAgentReplayBufferSamples
 from agents.lower.nn import clip_grad_norm_per_group, masked_agent_mean, polyak_update
 from agents.lower.policies import CentralCritic, MADDPGPolicy, MlpPolicy, MultiAgentActor
@@ -87,6 +88,8 @@ class MADDPG(OffPolicyAlgorithm):
         or for a loaded model at its first :meth:`train` call, never in ``load()``): each update allocates
         dozens of megabyte-sized activations, which otherwise fault their pages in again on every
         update (docs/performance.md). False leaves the allocator as it is.
+    :param n_threads: torch's threads while :meth:`learn` runs, the caller's count restored after it
+        (default 1, as the command line; None: leave torch alone). Why: :mod:`agents.common.threads`.
     :param replay_buffer_class: replay buffer class (default :class:`MultiAgentReplayBuffer`).
     :param replay_buffer_kwargs: keyword arguments of the replay buffer.
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``share_actor``, ...).
@@ -105,6 +108,7 @@ class MADDPG(OffPolicyAlgorithm):
     critic: CentralCritic
     critic_target: CentralCritic
     replay_buffer: MultiAgentReplayBuffer
+    n_threads: int | None = 1       # models saved before n_threads existed
 
     def __init__(
         self,
@@ -130,6 +134,7 @@ class MADDPG(OffPolicyAlgorithm):
         reward_scale: float = 1.0,
         correction_penalty: float = 0.0,
         retain_memory: bool = True,
+        n_threads: int | None = 1,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -194,6 +199,7 @@ class MADDPG(OffPolicyAlgorithm):
         self.reward_scale = float(reward_scale)
         self.correction_penalty = check_number("correction_penalty", correction_penalty, minimum=0)
         self.retain_memory = bool(retain_memory)
+        self.n_threads = check_threads(n_threads)
         self._n_critic_updates = 0
         if _init_setup_model:
             if self.retain_memory:  # before the replay buffer is allocated; load() skips this
@@ -398,9 +404,10 @@ class MADDPG(OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfMADDPG:
-        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
-                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
-                             progress_bar=progress_bar)
+        with torch_threads(self.n_threads):
+            return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                                 tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
+                                 progress_bar=progress_bar)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "actor", "critic", "actor_target", "critic_target",

@@ -31,6 +31,7 @@ from stable_baselines3.dqn import DQN
 from torch.nn import functional as F
 
 from agents.common.numerics import check_finite
+from agents.common.threads import check_threads, torch_threads
 from agents.upper.anchor import large_margin_loss
 from agents.upper.ensemble import ProbabilisticEnsemble
 from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy, masked_random_actions
@@ -73,6 +74,8 @@ class IMVEDQN(DQN):
         allocation (:func:`~agents.upper.anchor.large_margin_loss`; 0: none). The reference is set
         with :meth:`set_anchor` (ITM: the pre-trained upper layer) and is not saved with the model.
     :param anchor_margin: its margin m.
+    :param n_threads: torch's threads while :meth:`learn` runs, the caller's count restored after it
+        (default 1, as the command line; None: leave torch alone). Why: :mod:`agents.common.threads`.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -81,6 +84,7 @@ class IMVEDQN(DQN):
     }
     policy: SwarmQPolicy
     upper_model: UpperModel | None
+    n_threads: int | None = 1       # models saved before n_threads existed
 
     def __init__(
         self,
@@ -114,6 +118,7 @@ class IMVEDQN(DQN):
         imve_starts: int = 500,
         anchor_coef: float = 0.0,
         anchor_margin: float = 0.5,
+        n_threads: int | None = 1,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -130,6 +135,7 @@ class IMVEDQN(DQN):
             raise ValueError(f"anchor_coef and anchor_margin must be >= 0, got {anchor_coef!r}, {anchor_margin!r}")
         if imve_coef < 0 or ensemble_gradient_steps < 0 or imve_starts < 0:
             raise ValueError("imve_coef, ensemble_gradient_steps and imve_starts must be >= 0")
+        self.n_threads = check_threads(n_threads)
         self.loss = loss
         self.use_ensemble = bool(use_ensemble)
         self.ensemble_kwargs = dict(ensemble_kwargs or {})
@@ -374,9 +380,10 @@ class IMVEDQN(DQN):
     def learn(self: SelfIMVEDQN, total_timesteps: int, callback: MaybeCallback = None, log_interval: int = 4,
               tb_log_name: str = "IMVEDQN", reset_num_timesteps: bool = True, progress_bar: bool = False,
               ) -> SelfIMVEDQN:
-        return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
-                             tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
-                             progress_bar=progress_bar)
+        with torch_threads(self.n_threads):
+            return super().learn(total_timesteps=total_timesteps, callback=callback, log_interval=log_interval,
+                                 tb_log_name=tb_log_name, reset_num_timesteps=reset_num_timesteps,
+                                 progress_bar=progress_bar)
 
     def set_anchor(self, reference: th.nn.Module | None) -> None:
         """Anchor the allocation to ``reference``'s greedy actions (a frozen copy is kept; None: off)."""
