@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(PY) -m bench.envs
 	$(PY) -m bench.decision_time
 	$(PY) -m bench.maddpg_update
+	$(PY) -m bench.threads
 	$(PY) -m bench.training --quick
 	$(PY) -m bench.timings
 
