@@ -50,18 +50,18 @@ def _one_line_error(capsys, command: str, argv: list[str]) -> str:
 # 1. instance counts have an upper bound, checked before any work
 @pytest.fixture
 def no_work(monkeypatch):
-    """Every command's work replaced by a :func:`_stand_in`."""
-    import agents.cli.eval as eval_cli
-    import agents.cli.pretrain_lower as lower_cli
-    import agents.cli.pretrain_upper as upper_cli
+    """Every command's work replaced by a :func:`_stand_in` (in the modules that define it: the
+    subcommands import it when they run)."""
     import agents.evaluation.evaluate as evaluate
+    import agents.evaluation.trained as trained
+    import agents.lower.pretrain as lower
     import agents.tune as tune
+    import agents.upper.pretrain as upper
     import swarm_gym.calibrate as calibrate
     from agents.hrl.itm import ITMRun
 
-    for module, name in ((eval_cli, "compare"), (eval_cli, "build_policies"), (evaluate, "compare"),
-                         (calibrate, "calibration_table"), (lower_cli, "pretrain_lower"),
-                         (upper_cli, "pretrain_upper"), (tune, "Objective"), (ITMRun, "run")):
+    for module, name in ((evaluate, "compare"), (trained, "build_policies"), (calibrate, "calibration_table"),
+                         (lower, "pretrain_lower"), (upper, "pretrain_upper"), (tune, "Objective"), (ITMRun, "run")):
         monkeypatch.setattr(module, name, _stand_in(getattr(module, name)))
 
 

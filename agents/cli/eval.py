@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from agents.evaluation.evaluate import ComparisonTable, compare
-from agents.evaluation.scripted import DEFAULT_SCRIPTED, SCRIPTED
-from agents.evaluation.trained import build_policies, describe_play
-from agents.hrl.policy import HierarchicalPolicy
+from agents.common.cli import defer_arguments
 from swarm_gym.constants import EVAL_SEED, H_FIXED, MAX_INSTANCES
 from swarm_gym.validation import check_int
+
+if TYPE_CHECKING:
+    from agents.evaluation.evaluate import ComparisonTable
 
 
 def split_names(text: str) -> list[str]:
@@ -23,6 +23,14 @@ def split_names(text: str) -> list[str]:
 def add_cli(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``eval`` subcommand to an ``argparse`` subparsers object (``swarm-hrl eval ...``)."""
     p = subparsers.add_parser("eval", help="evaluate policies on a fixed instance set (Re., Ti., W.R.)")
+    defer_arguments(p, _arguments)
+    p.set_defaults(func=run_cli)
+    return p
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    from agents.evaluation.scripted import DEFAULT_SCRIPTED, SCRIPTED
+
     p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
     p.add_argument("--n-instances", type=int, default=100, help=f"instances (default 100, at most {MAX_INSTANCES})")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
@@ -40,12 +48,14 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
                         "cross-trained, its end_on_loss; off for a model without a run)")
     p.add_argument("--per-episode", action="store_true", help="B = 1 per instance (the paper's Ti.)")
     p.add_argument("--out", default=None, help="write <out>.md and <out>.csv")
-    p.set_defaults(func=run_cli)
-    return p
 
 
 def run_cli(args: argparse.Namespace) -> ComparisonTable:
     import torch as th
+
+    from agents.evaluation.evaluate import compare
+    from agents.evaluation.trained import build_policies, describe_play
+    from agents.hrl.policy import HierarchicalPolicy
 
     th.set_num_threads(1)
     check_int("n_instances", args.n_instances, maximum=MAX_INSTANCES)      # before any model loads

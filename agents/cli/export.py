@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from agents.hrl.export import export_run
-
 
 def _cli(args: argparse.Namespace) -> int:
+    from agents.hrl.export import export_run
+
     path = export_run(args.run_dir, args.out, onnx=not args.no_onnx)
     print(f"wrote bundle {path}: " + ", ".join(sorted(p.name for p in path.iterdir())))
     return 0

@@ -11,6 +11,11 @@ The other subcommands live beside their code: :data:`SUBCOMMANDS` names, for eac
 whose ``add_cli(subparsers)`` adds it. Registration is explicit and fails loudly: a module that
 cannot be imported, has no ``add_cli``, or does not add the subcommands registered to it raises.
 Subcommands set ``func`` with ``set_defaults``; an integer it returns is the exit status.
+
+The subcommand modules import their libraries (torch, SB3, matplotlib, Optuna) inside their
+functions, and add the options that need them with :func:`agents.common.cli.defer_arguments`, so
+that ``swarm-hrl --version`` and ``swarm-hrl --help`` import none of them
+(``tests/test_cli_fast.py``).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.common.cli import OneLineParser, run_parsed
+from agents.common.cli import OneLineParser, SubcommandParser, run_parsed
 from agents.common.json_files import read_json_object
 from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
 
@@ -223,7 +228,7 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of an error instead of its one-line message")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=SubcommandParser)
     demo = sub.add_parser("demo", help="quick ITM on V10, evaluation against the scripted policies, results table, "
                           "episode GIF and Fig. 6-style PNG")
     demo.add_argument("--out", default="results/demo", help="output folder (default results/demo)")
@@ -245,6 +250,8 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)              # --version and --help end here, before torch is imported
     try:
         import torch
 
@@ -252,8 +259,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError:                     # the scripted commands need no torch
         pass
     np.set_printoptions(precision=4, suppress=True)
-    parser = build_parser()
-    args = parser.parse_args(argv)
     return run_parsed(parser, args, debug=args.debug)
 
 

@@ -6,10 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.common.cli import signature_defaults
+from agents.common.cli import defer_arguments, signature_defaults
 from agents.common.sharing import ACTION_HEADS, SHARE_MODES
-from agents.evaluation.lower import compare_with_pursuit
-from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PAPER_MODEL_KWARGS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
 from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.validation import check_int
 
@@ -30,6 +28,8 @@ MODEL_OPTIONS: tuple[tuple[str, type, str], ...] = (
 
 
 def _cli_model_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    from agents.lower.pretrain import PAPER_MODEL_KWARGS
+
     kw: dict[str, Any] = dict(PAPER_MODEL_KWARGS) if args.paper else {}
     kw.update(batch_size=args.batch_size, learning_rate=args.learning_rate,
               actor_warmup_updates=args.actor_warmup_updates)
@@ -51,6 +51,9 @@ def check_args(args: argparse.Namespace) -> None:
 
 
 def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
+    from agents.evaluation.lower import compare_with_pursuit
+    from agents.lower.pretrain import pretrain_lower
+
     check_args(args)
     if args.paper:
         args.action_head = "tanh"
@@ -73,15 +76,27 @@ def _cmd_pretrain_lower(args: argparse.Namespace) -> int:
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     """Add ``pretrain-lower`` to the ``swarm-hrl`` command line."""
     p = subparsers.add_parser("pretrain-lower", help="pre-train the lower layer (MADDPG) on SwarmPath-v0",
-                              description=pretrain_lower.__doc__.splitlines()[0] if pretrain_lower.__doc__ else None)
+                              description="Algorithm 1, lines 6-11: pre-train the lower layer (MADDPG) on "
+                              "SwarmPath-v0 for E_pl episodes, then compare it with straight-line pursuit on fixed "
+                              "instances.")
+    defer_arguments(p, _arguments)
+    p.set_defaults(func=_cmd_pretrain_lower)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
+
     d, m = signature_defaults(pretrain_lower), LOWER_MODEL_DEFAULTS
     p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
     p.add_argument("--episodes", type=int, default=d["episodes"],
                    help=f"E_pl: episodes of every batched world (default {d['episodes']})")
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help=f"batched worlds (default {d['n_envs']})")
-    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--seed", type=int, default=d["seed"],
+                   help=f"seed of the model and its worlds (default {d['seed']})")
     p.add_argument("--out", default=d["out_dir"], help=f"output folder (default {d['out_dir']})")
-    p.add_argument("--share-actor", default=d["share_actor"], choices=list(SHARE_MODES))
+    p.add_argument("--share-actor", default=d["share_actor"], choices=list(SHARE_MODES),
+                   help=f"actor weights: one set per pursuer, per ability level or for all (default "
+                        f"{d['share_actor']})")
     p.add_argument("--ability-obs", action="store_true", help="(I, 18) observations with rho_c and v_max")
     p.add_argument("--net-arch", type=int, nargs="+", default=None,
                    help=f"hidden sizes, each 1 to {MAX_WIDTH} (default 64 64)")
@@ -93,7 +108,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="the paper's lower layer: tanh head, no warm start or anchor, unscaled 1-step rewards at "
                         "gamma 0.99, std 0.3 noise")
     p.add_argument("--batch-size", type=int, default=1256, help="minibatch of each gradient step (default 1256)")
-    p.add_argument("--learning-rate", type=float, default=1e-3)
+    p.add_argument("--learning-rate", type=float, default=1e-3, help="learning rate of the MADDPG model (default 1e-3)")
     p.add_argument("--warm-start", default=d["warm_start"], choices=["auto", "lead", "pursuit", "intercept", "none"],
                    help="fill the buffer with (and behaviour-clone) lead pursuit (ours), straight-line pursuit or "
                         "route interception first; none: the paper's random start; auto (default): interception "
@@ -111,6 +126,5 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help=f"compare with straight-line pursuit on this many fixed instances (default 100, at most "
                         f"{MAX_INSTANCES}; 0: skip)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR", help="TensorBoard folder (default OUT/tb)")
-    p.add_argument("--progress-bar", action="store_true")
-    p.add_argument("--verbose", type=int, default=1)
-    p.set_defaults(func=_cmd_pretrain_lower)
+    p.add_argument("--progress-bar", action="store_true", help="show a progress bar")
+    p.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (default 1)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from agents.common.cli import signature_defaults
+from agents.common.cli import defer_arguments, signature_defaults
 
 
 def _cli(args: argparse.Namespace) -> int:
@@ -23,13 +23,18 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("reproduce", help="one of the paper's tables or figures: train, evaluate, write "
+                              "CSV/Markdown/PNG under OUT/EXPERIMENT")
+    defer_arguments(p, _arguments)
+    p.set_defaults(func=_cli)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
     from agents.hrl.config import PRESETS
     from agents.reproduce import EXPERIMENTS, reproduce
 
     d = signature_defaults(reproduce)
-    p = subparsers.add_parser("reproduce", help="one of the paper's tables or figures: train, evaluate, write "
-                              "CSV/Markdown/PNG under OUT/EXPERIMENT")
-    p.add_argument("experiment", choices=list(EXPERIMENTS))
+    p.add_argument("experiment", choices=list(EXPERIMENTS), help="the table or figure to reproduce")
     p.add_argument("--quick", action="store_true", help="tiny budgets (seconds per job), for a first look")
     p.add_argument("--seeds", type=int, nargs="+", default=list(d["seeds"]), help="training seeds (default 0 1 2)")
     p.add_argument("--workers", type=int, default=d["workers"], help="local worker processes (default 1)")
@@ -42,4 +47,3 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
     p.add_argument("--status", action="store_true",
                    help="list the experiment's jobs (done, running, partial, to run) without running any")
-    p.set_defaults(func=_cli)

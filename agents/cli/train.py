@@ -7,18 +7,17 @@ import json
 import sys
 from pathlib import Path
 
-from agents.common.cli import signature_defaults
-from agents.common.interrupt import INTERRUPTED_EXIT, stop_on_signal, stop_requested
-from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
-from agents.hrl.config_file import checked_config, read_config_file
-from agents.hrl.itm import train_itm
-from agents.hrl.pretraining import finished_upper_seconds
+from agents.common.cli import EXIT_INTERRUPTED, defer_arguments, signature_defaults
 from swarm_gym.validation import check_int
 
 
 def run_settings(args: argparse.Namespace) -> dict[str, object]:
     """Scenario, preset, ablation and ITMConfig fields of a ``train`` command: the signature's
     defaults, then the ``--config`` file, then the explicit options and ``--set``."""
+    from agents.hrl.config import parse_overrides
+    from agents.hrl.config_file import checked_config, read_config_file
+    from agents.hrl.itm import train_itm
+
     d = signature_defaults(train_itm)
     settings: dict[str, object] = {"scenario": d["scenario"], "preset": d["preset"], "ablation": d["ablation"]}
     if args.config:
@@ -41,6 +40,10 @@ def check_args(args: argparse.Namespace) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
+    from agents.common.interrupt import stop_on_signal, stop_requested
+    from agents.hrl.itm import train_itm
+    from agents.hrl.pretraining import finished_upper_seconds
+
     check_args(args)
     settings = run_settings(args)
     with stop_on_signal():                           # Ctrl-C: finish the episode, checkpoint, exit 130
@@ -59,7 +62,7 @@ def _cli(args: argparse.Namespace) -> int:
                  if phase == "cross" else
                  f"{args.out} stopped in the pre-training of {layers}, which --resume runs again")
         print(f"interrupted: {where}; continue with --resume", file=sys.stderr)
-        return INTERRUPTED_EXIT
+        return EXIT_INTERRUPTED
     return 0
 
 
@@ -67,7 +70,15 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("train", help="integration training method (Algorithm 1): pre-train, then cross-train",
                               epilog=f"Ctrl-C (SIGINT) or SIGTERM: cross-training finishes its current episode and "
                               "writes its checkpoint, a pre-training phase stops at once (and runs again on resume); "
-                              f"the command exits with status {INTERRUPTED_EXIT} and --resume continues the run.")
+                              f"the command exits with status {EXIT_INTERRUPTED} and --resume continues the run.")
+    defer_arguments(p, _arguments)
+    p.set_defaults(func=_cli)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    from agents.hrl.config import ABLATIONS, PRESETS
+    from agents.hrl.itm import train_itm
+
     d = signature_defaults(train_itm)
     p.add_argument("--config", default=None, metavar="FILE",
                    help="YAML settings (an 'itm:' mapping of preset, ablation and ITMConfig fields, e.g. the best "
@@ -75,7 +86,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default=None, help=f"scenario preset (default {d['scenario']})")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help=f"(default {d['preset']})")
     p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS), help=f"(default {d['ablation']})")
-    p.add_argument("--seed", type=int, default=d["seed"])
+    p.add_argument("--seed", type=int, default=d["seed"], help=f"training seed (default {d['seed']})")
     p.add_argument("--out", default=d["out"], help=f"output folder (default {d['out']})")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (an error where --out holds no run)")
@@ -86,6 +97,5 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR",
                    help="TensorBoard root: one folder per phase (default OUT/tb; docs/usage.md, 'TensorBoard')")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--verbose", type=int, default=0)
-    p.set_defaults(func=_cli)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars or progress lines")
+    p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity, and the run's own messages (default 0)")

@@ -6,8 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from agents.hrl.config import ABLATIONS, PRESETS, parse_overrides
-from agents.hrl.config_file import checked_config, read_config_file
+from agents.common.cli import defer_arguments
 from swarm_gym.constants import MAX_INSTANCES, TUNE_SEED
 from swarm_gym.validation import check_int
 
@@ -15,6 +14,9 @@ from swarm_gym.validation import check_int
 def base_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The study's fixed settings: preset (or ``--config``), ablation, scenario and ``--set``, as
     complete ITMConfig fields."""
+    from agents.hrl.config import parse_overrides
+    from agents.hrl.config_file import checked_config, read_config_file
+
     settings: dict[str, Any] = {"preset": "quick", "ablation": "none", "scenario": "V10"}
     if args.config:
         settings.update(read_config_file(args.config))
@@ -71,6 +73,13 @@ def _cli(args: argparse.Namespace) -> int:
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("tune", help="Optuna study over UQ-HRL's knobs (omega_1..5, H, N, ensemble, rates, "
                               "cross-training reward); objective: win rate on fixed instances")
+    defer_arguments(p, _arguments)
+    p.set_defaults(func=_cli)
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    from agents.hrl.config import ABLATIONS, PRESETS
+
     p.add_argument("--study-name", default="uq-hrl", help="study to create or resume (default uq-hrl)")
     p.add_argument("--storage", default=None, metavar="URL",
                    help="Optuna storage: sqlite:///FILE (default OUT/STUDY.db) or postgresql://... for many workers")
@@ -79,7 +88,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default=None, metavar="FILE", help="fixed settings from a YAML config file")
     p.add_argument("--scenario", default=None, help="scenario (default V10)")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="budgets of each trial (default quick)")
-    p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS))
+    p.add_argument("--ablation", default=None, choices=sorted(ABLATIONS), help="ablation of every trial (default none)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="fix an ITMConfig field for every trial, e.g. --set e_c=12 (repeatable)")
     p.add_argument("--knobs", default=None, help="comma-separated subset of the knobs to tune (default all)")
@@ -90,9 +99,10 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--eval-seed", type=int, default=TUNE_SEED,
                    help=f"base seed of the tuning instances (default {TUNE_SEED}, apart from eval's)")
     p.add_argument("--seed", type=int, default=0, help="training seed of every trial")
-    p.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
-    p.add_argument("--sampler-seed", type=int, default=None)
-    p.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    p.add_argument("--sampler", default="tpe", choices=["tpe", "random"],
+                   help="Optuna sampler: tpe (default) or random")
+    p.add_argument("--sampler-seed", type=int, default=None, help="seed of the sampler (default: unseeded)")
+    p.add_argument("--pruner", default="median", choices=["median", "halving", "none"],
+                   help="stop poor trials early: median (default), halving (successive halving) or none")
     p.add_argument("--out", default="runs/tune", help="folder of the trials' runs and best.yml (default runs/tune)")
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=_cli)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -22,6 +22,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
                               "zoo_configs/imvedqn.yml. 'optimize' is 'train -optimize'. Nothing in a run folder, "
                               "a conf file or an argument runs as code (agents/zoo/safety.py): run files are plain "
                               "YAML, strings are literals, conf files are .yml, models load through the safe loader.")
-    p.add_argument("script", choices=["train", "enjoy", "optimize"])
+    p.add_argument("script", choices=["train", "enjoy", "optimize"],
+                   help="rl-zoo3's script: train, enjoy (play a trained agent) or optimize (its Optuna search)")
     p.add_argument("zoo_args", nargs=argparse.REMAINDER, metavar="ARGS", help="rl-zoo3's arguments")
     p.set_defaults(func=_cli)

@@ -1,11 +1,13 @@
-"""What every subcommand shares: how it runs (bad input is a one-line error, exit status 2) and
-where its defaults come from (the signature of the function it calls)."""
+"""What every subcommand shares: how it runs (bad input is a one-line error, exit status 2),
+where its defaults come from (the signature of the function it calls), and when its options are
+added (:func:`defer_arguments`: when it is used, so that ``swarm-hrl --help`` and ``--version``
+import none of the libraries the subcommands need)."""
 
 from __future__ import annotations
 
 import argparse
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 #: exit status of bad input (argparse's), and of an interrupted command (128 + SIGINT)
@@ -21,6 +23,54 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
+class SubcommandParser(OneLineParser):
+    """The parser of one subcommand (``prog`` is ``swarm-hrl COMMAND``).
+
+    Its options may wait until it is used (:func:`defer_arguments`): they are added when it parses
+    or formats its help, so that building the whole command line imports only what the
+    subcommands' names and one-line help need. An argument it does not know is its own error,
+    ``swarm-hrl COMMAND: error: unrecognized arguments: ... (see swarm-hrl COMMAND --help)``, not the
+    top-level parser's (argparse hands a subcommand's leftovers up to it)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._deferred: list[Callable[[argparse.ArgumentParser], None]] = []
+
+    def defer(self, build: Callable[[argparse.ArgumentParser], None]) -> None:
+        """Call ``build(self)`` when the parser is first used."""
+        self._deferred.append(build)
+
+    def complete(self) -> None:
+        """Add the deferred options now (a caller that walks ``_actions`` calls it first)."""
+        while self._deferred:
+            self._deferred.pop(0)(self)
+
+    def parse_known_args(self, args: Sequence[str] | None = None,
+                         namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
+        self.complete()
+        namespace, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace, extras
+
+    def format_usage(self) -> str:
+        self.complete()
+        return super().format_usage()
+
+    def format_help(self) -> str:
+        self.complete()
+        return super().format_help()
+
+
+def defer_arguments(parser: argparse.ArgumentParser, build: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Add the options of ``build(parser)`` when ``parser`` is used if it is a
+    :class:`SubcommandParser` (``swarm-hrl``'s own), else now (any other ``argparse`` parser)."""
+    if isinstance(parser, SubcommandParser):
+        parser.defer(build)
+    else:
+        build(parser)
 
 
 def one_line(text: str) -> str:
