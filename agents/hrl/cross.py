@@ -11,6 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+from tqdm.auto import tqdm
 
 from agents.common.interrupt import stop_requested
 from agents.lower import MADDPG
@@ -124,7 +125,9 @@ class LowerCrossTrainer:
 
 class CrossTrainingCallback(BaseCallback):
     """Stops after E_c episodes in all (over every world), records the learning curve, checkpoints
-    every K episodes.
+    every K episodes, and shows them: a bar over the episodes up to the target (with the run's
+    ``progress_bar``; SB3's own bar counts upper decisions against an upper bound on them, and the
+    run ends before it is reached) and the run's ``on_episode`` hook.
 
     An early stop (Ctrl-C, a run's ``until_episodes``) ends the run after the episode that reached
     it, with the step finished as SB3 would finish it (:meth:`finish_step`), so that ``--resume``
@@ -134,6 +137,9 @@ class CrossTrainingCallback(BaseCallback):
         super().__init__()
         self.run = run
         self.target = target_episodes
+        #: the episodes counted of the target (a resumed run starts at its count)
+        self.bar = tqdm(total=target_episodes, initial=min(run.state["cross_episodes"], target_episodes),
+                        desc="cross-training", unit="episode", disable=not run.progress_bar)
         self._ep_return: np.ndarray | None = None
         #: steps left in the upper model's ``train_freq`` window when an early stop ended the run
         self.window_left = 0
@@ -203,6 +209,9 @@ class CrossTrainingCallback(BaseCallback):
         run, upper = self.run, self.run.upper
         assert upper is not None and self._ep_return is not None
         run.state["cross_episodes"] += 1
+        self.bar.update(1)
+        if run.on_episode is not None:
+            run.on_episode(run.state["cross_episodes"])
         ret = float(self._ep_return[b])
         run.curve.append((run.state["cross_episodes"], upper.num_timesteps, ret, success, captures, arrivals))
         upper.logger.record("hrl/episode_return", ret)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +95,8 @@ class ITMRun:
         self.cross_cb: CrossTrainingCallback | None = None
         self.until: int | None = None
         self._last_pass_steps: int | None = None      # upper steps when the last cross-training pass ended
+        #: called with the cross-training episodes in all after each one (a caller's progress display)
+        self.on_episode: Callable[[int], None] | None = None
 
     # ---- state -----------------------------------------------------------------------------
     @property
@@ -343,8 +346,8 @@ class ITMRun:
         if target - self.state["cross_episodes"] > 0:
             if cross_cb.step_unfinished:      # never: its pending episodes reach E_c, and count_pending stops there
                 raise RuntimeError(f"{cross}: the checkpoint's step was not finished; it cannot go on training")
-            self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), progress_bar=self.progress_bar,
-                             reset_num_timesteps=not resume)
+            self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), reset_num_timesteps=not resume)
+        cross_cb.bar.close()                  # the episodes' bar (SB3's would count decisions against the bound)
         # stopped early (Ctrl-C, until_episodes) at the end of a step: a checkpoint to resume exactly from
         self.checkpoint(exact=self.state["cross_episodes"] < cfg.e_c and self.upper._last_obs is not None)
         self.write_artifacts()
