@@ -20,6 +20,7 @@ apart from the evaluation's (10000, 20000) and the selection's (30000).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -142,7 +143,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
                   learning_rate: float = 1e-3, beta: float = 0.5, horizon: int = H_MIN,
                   out_dir: str | Path | None = None, verbose: int = 0,
                   hyperparams: dict[str, Any] | None = None,
-                  tensorboard_log: str | Path | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
+                  tensorboard_log: str | Path | None = None,
+                  progress: Callable[[int], None] | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
     """DAgger of the threshold rule into an IMVEDQN on extended rows (module docstring).
 
     :param lower: the lower layer the games are played with (default: the interception teacher).
@@ -153,6 +155,7 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     :param horizon: H of the games (ITM passes its floor h_min of eq. 21, the cadence it plays at most).
     :param out_dir: where :func:`write_outputs` writes (None: nothing is written).
     :param tensorboard_log: TensorBoard folder of the iterations' ``imitation/*`` scalars (None: none).
+    :param progress: called with the iterations done (of ``iterations + 1``) after each one.
     :return: the model and one row of statistics per iteration.
     """
     for name, v in (("iterations", iterations), ("games", games), ("updates", updates), ("batch_size", batch_size),
@@ -196,6 +199,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
             logger.dump(step=k)
         if verbose:
             print("imitation " + " ".join(f"{key}={val:.4g}" for key, val in row.items()), flush=True)
+        if progress is not None:
+            progress(k + 1)
     model.q_net_target.load_state_dict(q_net.state_dict())
     if out_dir is not None:
         write_outputs(Path(out_dir), model, stats)

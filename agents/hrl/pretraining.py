@@ -3,13 +3,16 @@
 in two processes.
 
 ``python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB`` is the second process of
-:func:`pretrain_in_parallel`. Its last act is ``upper_pretrain/done.json`` (its seconds and the
+:func:`pretrain_in_parallel`. It reports its episodes in ``upper_pretrain/progress.json``
+(:class:`~agents.common.progress.ProgressFile`), which the parent prints a line of at each tenth
+when the run shows progress. Its last act is ``upper_pretrain/done.json`` (its seconds and the
 model's sha256): a resumed parallel pre-training whose upper phase had finished keeps that layer
 and reruns only the lower phase (:func:`finished_upper_seconds`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 import sys
@@ -17,7 +20,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.common.interrupt import (
     INTERRUPTED_EXIT,
@@ -28,6 +33,7 @@ from agents.common.interrupt import (
     stop_when_orphaned,
     wait_for_child,
 )
+from agents.common.progress import ProgressFile, ProgressLines
 from agents.hrl.config import ITMConfig
 from agents.hrl.model_files import file_sha256
 from swarm_gym.io import atomic_write_text
@@ -37,10 +43,31 @@ if TYPE_CHECKING:
     from agents.hrl.itm import ITMRun
 
 
-def phase_upper(run: ITMRun) -> None:
+#: written by the upper pre-training's process as it goes (its episodes, or its DAgger iterations)
+UPPER_PROGRESS = "upper_pretrain/progress.json"
+
+
+class ReportEpisodes(BaseCallback):
+    """Report an SB3 run's finished episodes to a :class:`ProgressFile`."""
+
+    def __init__(self, progress: ProgressFile) -> None:
+        super().__init__()
+        self.progress = progress
+        self.episodes = 0
+
+    def _on_step(self) -> bool:
+        self.episodes += int(np.sum(self.locals["dones"]))
+        self.progress.update(self.episodes)
+        return True
+
+
+def phase_upper(run: ITMRun, progress: str | Path | None = None) -> None:
     """Phase 1: the upper layer on ``SwarmAlloc-v0`` for E_pu episodes (lines 1-5), with the
     held-out selection of ``upper_select_every`` when it is set; or, with ``upper_pretrain =
-    "imitation"``, DAgger of the threshold rule (:func:`agents.hrl.imitation.imitate_upper`)."""
+    "imitation"``, DAgger of the threshold rule (:func:`agents.hrl.imitation.imitate_upper`).
+
+    :param progress: the :class:`~agents.common.progress.ProgressFile` to report its episodes
+        (DAgger: its iterations) in (None: none)."""
     from agents.hrl.selection import WinRateSelection
     from agents.upper.pretrain import pretrain_upper
 
@@ -51,19 +78,23 @@ def phase_upper(run: ITMRun) -> None:
     if cfg.upper_pretrain == "imitation":
         from agents.hrl.imitation import imitate_upper
 
+        report = ProgressFile(progress, cfg.imitation_iterations + 1, "iterations") if progress else None
         imitate_upper(scenario, seed=run.seed, iterations=cfg.imitation_iterations, games=cfg.imitation_games,
                       updates=cfg.imitation_updates, horizon=cfg.truncation_rule().h_min,
                       out_dir=run.out / "upper_pretrain", verbose=run.verbose,
                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
-                      tensorboard_log=run.tb / "upper_pretrain")
+                      tensorboard_log=run.tb / "upper_pretrain", progress=report.update if report else None)
         return
     selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
                  if cfg.upper_select_every else None)
+    callbacks: list[BaseCallback] = [selection] if selection else []
+    if progress:
+        callbacks.append(ReportEpisodes(ProgressFile(progress, cfg.e_pu, "episodes")))
     pretrain_upper(scenario, episodes=cfg.e_pu, n_instances=cfg.n_instances,
                    seed=run.seed, out_dir=run.out / "upper_pretrain", verbose=run.verbose,
                    hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
                    env_kwargs={"random_start": cfg.upper_random_start}, tensorboard_log=run.tb / "upper_pretrain",
-                   progress_bar=run.progress_bar, callbacks=[selection] if selection else None)
+                   progress_bar=run.progress_bar, callbacks=callbacks or None)
     if selection is not None:
         selection.write_csv(run.out / "upper_pretrain" / "selection.csv")
 
@@ -127,8 +158,9 @@ def pretrain_in_parallel(run: ITMRun, upper_done: float | None = None) -> None:
            str(run.verbose), str(run.tb)]
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
         try:
-            run._timed("lower", run.phase_lower)
-            out, err = wait_for_child(upper)
+            with child_progress(run):
+                run._timed("lower", run.phase_lower)
+                out, err = wait_for_child(upper)
         except BaseException:               # Ctrl-C (Interrupted) or a failure here: stop the child too
             stop_child(upper)
             raise
@@ -140,6 +172,14 @@ def pretrain_in_parallel(run: ITMRun, upper_done: float | None = None) -> None:
     run.state["wall_seconds"]["upper"] = run.state["wall_seconds"].get("upper", 0.0) + seconds
 
 
+def child_progress(run: ITMRun) -> contextlib.AbstractContextManager[object]:
+    """While the upper pre-training runs in its second process: a line at each tenth of its
+    episodes (with the run's ``progress_bar``), read from the file it writes."""
+    if not run.progress_bar:
+        return contextlib.nullcontext()
+    return ProgressLines(run.out / UPPER_PROGRESS, "upper pre-training (second process)")
+
+
 def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | None = None) -> float:
     """The second process of :func:`pretrain_in_parallel`: phase 1 with the run's saved
     configuration and TensorBoard root; its seconds."""
@@ -148,7 +188,8 @@ def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | No
     th.set_num_threads(1)
     config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
     t0 = time.perf_counter()
-    phase_upper(ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log))
+    phase_upper(ITMRun(config, out, seed=seed, verbose=verbose, tensorboard_log=tensorboard_log),
+                progress=Path(out) / UPPER_PROGRESS)
     seconds = time.perf_counter() - t0
     mark_upper_done(Path(out), seconds)
     return seconds
