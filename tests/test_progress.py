@@ -106,3 +106,20 @@ def test_a_parallel_pretraining_shows_the_upper_progress(tmp_path, capsys):
     total, unit = _upper_total(config.to_json())
     assert lines[0] == f"upper pre-training (second process): 0% (0/{total} {unit})"
     assert lines[-1] == f"upper pre-training (second process): 100% ({total}/{total} {unit})"
+
+
+def test_a_tuning_trial_moves_with_its_episodes_and_shows_its_win_rates(tmp_path, capsys):
+    """``swarm-hrl tune``'s second bar: the trial over its E_c episodes, its win rate after each
+    evaluation (the study's bar moves once a trial). No pre-training (ITM/UL&LL) keeps it short."""
+    pytest.importorskip("optuna")
+    from agents import cli
+    from tests.test_tune import TINY_YAML
+
+    (tmp_path / "tiny.yml").write_text(TINY_YAML)
+    assert cli.main(["tune", "--config", str(tmp_path / "tiny.yml"), "--ablation", "ITM/UL&LL", "--n-trials", "1",
+                     "--stages", "2", "--n-instances", "2", "--sampler", "random", "--out", str(tmp_path)]) == 0
+    states = [s.strip() for s in re.split(r"[\r\n]", capsys.readouterr().err) if s.strip().startswith("trial 0:")]
+    counts = [re.search(r"\| (\d)/2 \[", s).group(1) for s in states]
+    assert counts[0] == "0" and "pre-training" in states[0]
+    assert counts[-1] == "2" and re.search(r"W\.R\. \d\.\d{3}", states[-1]), states
+    assert any(c == "1" and "W.R." in s for c, s in zip(counts, states, strict=True))    # the first stage's

@@ -26,6 +26,30 @@ def base_settings(args: argparse.Namespace) -> dict[str, Any]:
     return {"preset": settings["preset"], "ablation": settings["ablation"], **config.to_json()}
 
 
+class TrialBar:
+    """``swarm-hrl tune``'s second bar: the trial under way over its cross-training episodes, with
+    what it does (pre-training, cross-training) or its last win rate (``Objective.progress``)."""
+
+    def __init__(self, disable: bool = False) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=1, desc="trial", unit="episode", position=1, leave=False, disable=disable)
+        self.number: int | None = None
+
+    def __call__(self, number: int, episodes: int, total: int, rate: float | None) -> None:
+        if number != self.number:
+            self.number = number
+            self.bar.reset(total=total)
+            self.bar.set_description(f"trial {number}", refresh=False)
+        what = ("pre-training" if episodes == 0 else "cross-training") if rate is None else f"W.R. {rate:.3f}"
+        self.bar.set_postfix_str(what, refresh=False)
+        self.bar.n = episodes
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def _cli(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
@@ -50,8 +74,10 @@ def _cli(args: argparse.Namespace) -> int:
     out = Path(args.out) / args.study_name
     out.mkdir(parents=True, exist_ok=True)
     storage = args.storage or default_storage(Path(args.out), args.study_name)
+    trial_bar = TrialBar(disable=args.no_progress)
     objective = Objective(base, out / "trials", n_instances=args.n_instances,
-                          eval_seed=args.eval_seed, stages=args.stages, seed=args.seed, knobs=knobs)
+                          eval_seed=args.eval_seed, stages=args.stages, seed=args.seed, knobs=knobs,
+                          progress=trial_bar)
     bar = tqdm(total=args.n_trials, desc=f"study {args.study_name}", unit="trial", disable=args.no_progress)
 
     def progress(done: int, total: int) -> None:
@@ -61,6 +87,7 @@ def _cli(args: argparse.Namespace) -> int:
         result = run_worker(objective, storage, args.study_name, args.n_trials, args.sampler, args.pruner,
                             args.sampler_seed, out / "best.yml", progress)
     finally:
+        trial_bar.close()
         bar.close()
     print(f"this worker ran {result.ran} trial(s); the study holds {len(result.study.trials)}")
     if result.best_file is not None:

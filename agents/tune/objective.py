@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,9 @@ class Objective:
     :param base: the study's fixed ``itm:`` settings (complete dicts, see
         :func:`~agents.tune.space.settings_from_params`).
     :param out: folder of the trials' runs (``trial_<number>/``).
+    :param progress: called as ``progress(trial number, episodes, E_c, win rate)`` when a trial
+        starts (0 episodes), after each of its cross-training episodes and after each of its
+        evaluations (the win rate of the last one, None before the first).
     """
 
     base: dict[str, Any]
@@ -77,6 +81,7 @@ class Objective:
     knobs: tuple[Knob, ...] = KNOBS
     worker: str = ""
     history: list[tuple[int, float]] = field(default_factory=list)
+    progress: Callable[[int, int, int, float | None], None] | None = None
 
     def config(self, params: dict[str, Any]) -> ITMConfig:
         return config_from_settings(settings_from_params(params, self.base))
@@ -100,10 +105,19 @@ class Objective:
             raise optuna.TrialPruned(str(exc)) from exc
         out = self.out / f"trial_{trial.number}"
         rate = 0.0
+        shown: dict[str, float | None] = {"rate": None}
+
+        def show(episodes: int) -> None:
+            if self.progress is not None:
+                self.progress(trial.number, episodes, config.e_c, shown["rate"])
+
+        show(0)
         for k, episodes in enumerate(report_points(config.e_c, self.stages)):
             try:
+                run = ITMRun(config, out, seed=self.seed)
+                run.on_episode = show
                 with np.errstate(all="ignore"):
-                    run = ITMRun(config, out, seed=self.seed).run(resume=k > 0, until_episodes=episodes)
+                    run.run(resume=k > 0, until_episodes=episodes)
                 check_finite(run)
                 rate = self.win_rate(run)
             except (Diverged, FloatingPointError) as exc:
@@ -113,6 +127,8 @@ class Objective:
                     raise self._diverged(trial, exc) from exc
                 raise
             trial.report(rate, episodes)
+            shown["rate"] = rate
+            show(episodes)
             if trial.should_prune():
                 trial.set_user_attr("pruned_because", f"win rate {rate:.3f} after {episodes} episodes")
                 raise optuna.TrialPruned()
