@@ -31,7 +31,7 @@ def test_train_handler_takes_the_config_file_and_set_on_top(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["train", "--config", str(cfg), "--out", str(out), "--until-episodes", "1", "--set", "e_c=3",
                  "--seed", "1", "--no-progress"]) == 0
-    assert '"cross_episodes": 1' in capsys.readouterr().out              # the handler prints the state
+    assert "at 1 of 3 cross-training episodes" in capsys.readouterr().out      # the handler's summary
     state = json.loads((out / "state.json").read_text())
     saved = json.loads((out / "config.json").read_text())
     assert saved["e_c"] == 3 and saved["e_pu"] == TINY["e_pu"]            # --set over the file over the preset

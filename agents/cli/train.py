@@ -1,13 +1,15 @@
-"""``swarm-hrl train``: the integration training method (Algorithm 1), budgeted and resumable."""
+"""``swarm-hrl train``: the integration training method (Algorithm 1), budgeted and resumable; it
+ends with a summary (:mod:`agents.cli.run_summary`)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from agents.cli.run_summary import SUMMARY_INSTANCES, summary
 from agents.common.cli import EXIT_INTERRUPTED, defer_arguments, signature_defaults
+from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.validation import check_int
 
 
@@ -33,6 +35,7 @@ def check_args(args: argparse.Namespace) -> None:
     where the library's ``resume=True`` would start one."""
     if args.until_episodes is not None:
         check_int("--until-episodes", args.until_episodes, minimum=0)
+    check_int("--eval-instances", args.eval_instances, minimum=0, maximum=MAX_INSTANCES)
     if args.resume and not (Path(args.out) / "state.json").is_file():
         where = "does not exist" if not Path(args.out).exists() else "holds no state.json"
         raise ValueError(f"--resume: there is no run to resume in {args.out} (the folder {where}); "
@@ -51,7 +54,7 @@ def _cli(args: argparse.Namespace) -> int:
                         verbose=args.verbose, until_episodes=args.until_episodes,
                         tensorboard_log=args.tensorboard_log, **settings)
         interrupted = stop_requested()
-    print(json.dumps(run.state, indent=2))
+    print("\n".join(summary(run, args.eval_instances)))
     if interrupted and run.state["phase"] != "done":
         cfg, phase = run.config, run.state["phase"]
         both = phase == "upper" and cfg.parallel_pretrain and cfg.pretrain_upper and cfg.pretrain_lower
@@ -97,5 +100,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
                    help="override an ITMConfig field of the preset, e.g. --set outcome_reward=20 (repeatable)")
     p.add_argument("--tensorboard-log", default=None, metavar="DIR",
                    help="TensorBoard root: one folder per phase (default OUT/tb; docs/usage.md, 'TensorBoard')")
+    p.add_argument("--eval-instances", type=int, default=SUMMARY_INSTANCES,
+                   help=f"the closing summary's W.R. of a finished run on this many fixed instances (default "
+                        f"{SUMMARY_INSTANCES}, at most {MAX_INSTANCES}; 0: skip it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars or progress lines")
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity, and the run's own messages (default 0)")
