@@ -42,7 +42,7 @@ from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
-from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset
+from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset, scenario_argument
 from swarm_gym.stats import wilson_interval
 from swarm_gym.validation import check_int
 
@@ -403,7 +403,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="preset families: calibrated (the defaults) and paper (the paper's radii everywhere)")
     parser.add_argument("--density-scaled", action="store_true",
                         help="arena width and start bands scaled with sqrt(N / 10)")
-    parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="preset names")
+    parser.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), type=scenario_argument,
+                        help="preset names (any case), e.g. V10 V20")
     parser.add_argument("--policies", nargs="+", default=None,
                         help=f"scripted policies (default: all; built in: {', '.join(POLICIES)}, plus the "
                              f"entry points of {ENTRY_POINT_GROUP}, e.g. the paper's baselines)")

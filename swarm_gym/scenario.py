@@ -254,6 +254,29 @@ def parse_preset(name: str) -> tuple[int, int, str]:
     return int(base[1:]), k, family
 
 
+def scenario_name(name: str) -> str:
+    """The canonical spelling of a preset name: a preset may be written in any case, with ``_`` for
+    ``-`` and with the default ``-O4`` (``"v20_o8"`` -> ``"V20-O8"``, ``"v10-o4"`` -> ``"V10"``,
+    ``"v20-paper"`` -> ``"V20-paper"``); every command and :class:`~agents.hrl.config.ITMConfig`
+    carry it on in this spelling, so that a run, its files and its resume name one scenario.
+
+    :raises ValueError: naming the preset list when ``name`` is not a preset.
+    """
+    n, k, family = parse_preset(name)
+    return f"V{n}" + ("" if k == 4 else f"-O{k}") + ("-paper" if family == "paper" else "")
+
+
+def scenario_argument(text: str) -> str:
+    """``argparse``'s ``type=`` of a ``--scenario`` option: :func:`scenario_name`, its error the
+    option's one-line usage error."""
+    import argparse
+
+    try:
+        return scenario_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def calibrated_values(n: int, n_obstacles: int) -> dict[str, object]:
     """The fitted fields (``capture_radius_scale``, ``max_steps``) of the calibrated preset with
     ``n`` agents per side.
@@ -289,8 +312,7 @@ def preset(name: str, **overrides: object) -> ScenarioConfig:
     fitted: dict[str, object] = {}
     if family == "calibrated" and isinstance(k_eff, int) and not isinstance(k_eff, bool):
         fitted = calibrated_values(n, k_eff)
-    label = f"V{n}" + ("" if k == 4 else f"-O{k}") + ("-paper" if family == "paper" else "")
-    cfg = ScenarioConfig(n_pursuers=n, n_evaders=n, n_obstacles=k, name=label, **fitted)
+    cfg = ScenarioConfig(n_pursuers=n, n_evaders=n, n_obstacles=k, name=scenario_name(name), **fitted)
     return cfg.replace(**overrides) if overrides else cfg
 
 

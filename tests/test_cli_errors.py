@@ -93,8 +93,8 @@ def test_the_installed_command_prints_one_line_and_exits_2(tmp_path):
 
 
 def test_debug_shows_the_traceback(capsys):
-    with pytest.raises(ValueError, match="unknown scenario 'V11'"):
-        cli.main(["--debug", "eval", "--scenario", "V11"])
+    with pytest.raises(ValueError, match="n_instances must be a positive integer, got 0"):
+        cli.main(["--debug", "eval", "--n-instances", "0"])
 
 
 def test_version(capsys):

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from agents.common.cli import defer_arguments
 from swarm_gym.constants import EVAL_SEED, H_FIXED, MAX_INSTANCES
+from swarm_gym.scenario import scenario_argument
 from swarm_gym.validation import check_int
 
 if TYPE_CHECKING:
@@ -31,7 +32,8 @@ def add_cli(subparsers: Any) -> argparse.ArgumentParser:
 def _arguments(p: argparse.ArgumentParser) -> None:
     from agents.evaluation.scripted import DEFAULT_SCRIPTED, SCRIPTED
 
-    p.add_argument("--scenario", default="V10", help="preset name, e.g. V10, V20-O8")
+    p.add_argument("--scenario", default="V10", type=scenario_argument,
+                   help="preset name in any case, e.g. V10, v20-o8 (default V10)")
     p.add_argument("--n-instances", type=int, default=100, help=f"instances (default 100, at most {MAX_INSTANCES})")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="base seed: instance k is seed + k")
     p.add_argument("--policies", default=",".join(DEFAULT_SCRIPTED),

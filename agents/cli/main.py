@@ -33,6 +33,7 @@ import numpy as np
 from agents.common.cli import OneLineParser, SubcommandParser, run_parsed
 from agents.common.json_files import read_json_object
 from swarm_gym.constants import EVAL_SEED, MAX_INSTANCES
+from swarm_gym.scenario import scenario_argument
 
 #: subcommand -> the module whose ``add_cli(subparsers)`` adds it
 SUBCOMMANDS: dict[str, str] = {
@@ -232,7 +233,7 @@ def build_parser(registry: Mapping[str, str] = SUBCOMMANDS) -> argparse.Argument
     demo = sub.add_parser("demo", help="quick ITM on V10, evaluation against the scripted policies, results table, "
                           "episode GIF and Fig. 6-style PNG")
     demo.add_argument("--out", default="results/demo", help="output folder (default results/demo)")
-    demo.add_argument("--scenario", default=DEMO_SCENARIO, help="scenario (default V10)")
+    demo.add_argument("--scenario", default=DEMO_SCENARIO, type=scenario_argument, help="scenario (default V10)")
     demo.add_argument("--preset", default="quick", help="ITM budget preset (default quick)")
     demo.add_argument("--train-seed", type=int, default=0, help="seed of the training run")
     demo.add_argument("--n-instances", type=int, default=100,

@@ -9,6 +9,7 @@ from typing import Any
 from agents.common.cli import defer_arguments, signature_defaults
 from agents.common.sharing import ACTION_HEADS, SHARE_MODES
 from swarm_gym.constants import MAX_INSTANCES
+from swarm_gym.scenario import scenario_argument
 from swarm_gym.validation import check_int
 
 #: the widest hidden layer ``--net-arch`` takes (a typo's extra digits would allocate gigabytes)
@@ -87,7 +88,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     from agents.lower.pretrain import LOWER_MODEL_DEFAULTS, PURSUIT_MODEL_DEFAULTS, pretrain_lower
 
     d, m = signature_defaults(pretrain_lower), LOWER_MODEL_DEFAULTS
-    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--scenario", default=d["scenario"], type=scenario_argument,
+                   help=f"scenario preset (default {d['scenario']})")
     p.add_argument("--episodes", type=int, default=d["episodes"],
                    help=f"E_pl: episodes of every batched world (default {d['episodes']})")
     p.add_argument("--n-envs", type=int, default=d["n_envs"], help=f"batched worlds (default {d['n_envs']})")

@@ -7,6 +7,7 @@ from typing import Any
 
 from agents.common.cli import defer_arguments, signature_defaults
 from swarm_gym.constants import MAX_INSTANCES
+from swarm_gym.scenario import scenario_argument
 from swarm_gym.validation import check_int
 
 #: ``--help``'s description: plain text (the module docstring of agents.upper.pretrain is reST)
@@ -48,7 +49,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     from agents.upper.pretrain import pretrain_upper
 
     d = signature_defaults(pretrain_upper)
-    p.add_argument("--scenario", default=d["scenario"], help=f"scenario preset (default {d['scenario']})")
+    p.add_argument("--scenario", default=d["scenario"], type=scenario_argument,
+                   help=f"scenario preset (default {d['scenario']})")
     p.add_argument("--episodes", type=int, default=d["episodes"],
                    help=f"E_pu, allocation rounds (default {d['episodes']})")
     p.add_argument("--instances", type=int, default=d["n_instances"],

@@ -8,6 +8,7 @@ import argparse
 from pathlib import Path
 
 from agents.cli.main import DEMO_SCENARIO, DEMO_SEED, episode_title, film_episode, uq_hrl_policy
+from swarm_gym.scenario import scenario_argument
 
 #: the files of a run folder that render needs
 RUN_FILES = ("upper.zip", "lower.zip", "config.json")
@@ -48,7 +49,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("run_dir", nargs="?", default=None, metavar="RUN_DIR",
                    help="folder of a finished swarm-hrl train run, or its bundle (swarm-hrl export); default: "
                         "greedy pursuit, no model")
-    p.add_argument("--scenario", default=DEMO_SCENARIO, help=f"scenario (default {DEMO_SCENARIO})")
+    p.add_argument("--scenario", default=DEMO_SCENARIO, type=scenario_argument,
+                   help=f"scenario (default {DEMO_SCENARIO})")
     p.add_argument("--seed", type=int, default=DEMO_SEED, help=f"instance seed (default {DEMO_SEED})")
     p.add_argument("--out", default="episode.mp4", help="episode.mp4 or episode.gif (default episode.mp4)")
     p.add_argument("--fps", type=float, default=12.0, help="frames per second of the video (default 12)")

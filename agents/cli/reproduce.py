@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from agents.common.cli import defer_arguments, signature_defaults
+from swarm_gym.scenario import scenario_argument
 
 
 def _cli(args: argparse.Namespace) -> int:
@@ -43,7 +44,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
     p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); finished jobs are skipped")
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
-    p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE",
+    p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE", type=scenario_argument,
                    help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
     p.add_argument("--status", action="store_true",
                    help="list the experiment's jobs (done, running, partial, to run) without running any")

@@ -14,7 +14,7 @@ from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from agents.upper.truncation import TruncationConfig
 from swarm_gym.constants import H_BASE, H_MAX, H_MIN, MAX_INSTANCES, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
 from swarm_gym.observe_ext import FEATURE_SETS
-from swarm_gym.scenario import resolve
+from swarm_gym.scenario import resolve, scenario_name
 from swarm_gym.validation import check_int, check_number
 
 #: the upper layer's hyperparameters that cross-training takes from the pre-training's
@@ -218,6 +218,8 @@ class ITMConfig:
         if not self.pretrain_lower and not self.lower_cross_actor:
             raise ValueError("ITMConfig.lower_cross_actor must be true when pretrain_lower is false: a lower layer "
                              "that was never pre-trained has no actors to keep (the ITM/LL ablation sets both)")
+        if isinstance(self.scenario, str):            # any case, one spelling in config.json (scenario_name)
+            object.__setattr__(self, "scenario", scenario_name(self.scenario))
         resolve(self.scenario, **self.overrides)
 
     def truncation_rule(self) -> TruncationConfig:

@@ -22,6 +22,7 @@ from agents.reproduce import curves, figures, tables
 from agents.reproduce.common import Context
 from agents.reproduce.status import StatusContext, status_lines
 from agents.reproduce.tasks import Budget
+from swarm_gym.scenario import scenario_name
 
 #: experiment name -> its function
 EXPERIMENTS: dict[str, Callable[[Context], list[Path]]] = {
@@ -75,7 +76,7 @@ def _context(cls: type[Context], experiment: str, quick: bool, seeds: Sequence[i
         target.mkdir(parents=True, exist_ok=True)
     return cls(experiment, target, Path(jobs_root) if jobs_root is not None else Path(out) / "jobs",
                Budget.make(quick, preset), seeds, workers, ray_address,
-               None if sizes is None else [str(s) for s in sizes])
+               None if sizes is None else [scenario_name(str(s)) for s in sizes])
 
 
 __all__ = ["EXPERIMENTS", "reproduce", "status"]
