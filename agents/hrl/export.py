@@ -48,9 +48,22 @@ def _onnx_bytes(module: Any, args: tuple[Any, ...], names: list[str], dynamic: d
 
 
 def lower_onnx(lower: Any) -> bytes:
-    """The ONNX graph of a MADDPG model's actors, (obs (n, N, D), groups (N,) int64) -> actions
-    (n, N, 2) in [-1, 1] (eq. 8), every action head included: the ``"intercept"`` head's teacher
-    (eq. 7 geometry, float64 inside) is part of the graph, its parameters constants in it."""
+    """The ONNX graph of a MADDPG model's actors, (obs, groups) -> actions (n, N, 2) in [-1, 1]
+    (eq. 8), every action head included: the ``"intercept"`` head's teacher (eq. 7 geometry,
+    float64 inside) is part of the graph, its parameters constants in it.
+
+    Inputs, for ``n`` swarms of ``N`` pursuers (both dynamic):
+
+    - ``obs``, float32 (n, N, D): each pursuer's observation (eq. 7; D = 16, or 18 with the
+      ability features, the bundle's ``ability_obs``).
+    - ``groups``, int64 (N,): which of the actors' weight sets drives each pursuer slot, the same
+      for every swarm of the batch. It follows from the lower network's ``share_actor`` and
+      ``n_ability_levels`` in the bundle's ``spec.json``: ``"level"`` (one actor per ability level)
+      ``groups[i] = i % n_ability_levels``, pursuer i's ability level
+      (:meth:`~swarm_gym.scenario.ScenarioConfig.pursuer_levels`); ``"all"`` (one actor) all 0;
+      ``"per_agent"`` ``groups[i] = i``, for the trained swarm size only. A value outside
+      ``[0, number of weight sets)`` is an error of the runtime.
+      :func:`agents.common.sharing.actor_groups` computes it."""
     import torch as th
     from torch import nn
 
@@ -73,8 +86,9 @@ def lower_onnx(lower: Any) -> bytes:
 
 def onnx_networks(upper: Any, lower: Any, with_ensemble: bool) -> dict[str, bytes]:
     """ONNX graphs of the networks: ``upper.onnx`` (candidates, action_mask) -> Q (n, J) with -inf on
-    masked rows; ``lower.onnx`` (obs (n, N, D), groups (N,) int64) -> actions (n, N, 2);
-    ``ensemble.onnx`` (candidates, action_mask, actions (n,) int64) -> V-hat (n,)."""
+    masked rows; ``lower.onnx`` (obs (n, N, D) float32, groups (N,) int64: each pursuer's actor
+    weight set, :func:`lower_onnx`) -> actions (n, N, 2); ``ensemble.onnx`` (candidates,
+    action_mask, actions (n,) int64) -> V-hat (n,)."""
     import torch as th
     from torch import nn
 
