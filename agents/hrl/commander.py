@@ -120,13 +120,29 @@ class SwarmCommander:
             raise ValueError(f"{name} contains NaN or inf")
         return arr
 
+    def _position(self, name: str, value: Any, n: int) -> np.ndarray:
+        """(n, 2) positions inside the arena of eq. 0, x in [-D1/2, D1/2] and y in [-D2/2, D2/2]
+        (the engine keeps every agent there: a position outside is a frame or unit error, not a
+        state the layers were trained on)."""
+        arr = self._set(name, value, (n, 2))
+        hx, hy = self.scenario.half_extent
+        out = np.flatnonzero((np.abs(arr[:, 0]) > hx) | (np.abs(arr[:, 1]) > hy))
+        if out.size:
+            i = int(out[0])
+            raise ValueError(f"{name}[{i}] = ({arr[i, 0]:g}, {arr[i, 1]:g}) is outside the arena of scenario "
+                             f"{self.scenario.name}: x in [{-hx:g}, {hx:g}], y in [{-hy:g}, {hy:g}] metres "
+                             f"({out.size} of {n} outside)")
+        return arr
+
     def act(self, pursuer_positions: Any, evader_positions: Any, obstacle_positions: Any,
             pursuer_velocities: Any = None, evader_velocities: Any = None, obstacle_velocities: Any = None,
             pursuer_active: Any = None, evader_active: Any = None, evader_captured: Any = None,
             evader_arrived: Any = None, step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One control step's commands.
 
-        :param pursuer_positions: (I, 2) metres, the arena frame of the scenario.
+        :param pursuer_positions: (I, 2) metres, the arena frame of the scenario: x in
+            [-D1/2, D1/2], y in [-D2/2, D2/2] (``scenario.half_extent``); a position outside is a
+            ValueError naming the field and the bounds.
         :param evader_positions: (J, 2). :param obstacle_positions: (K, 2).
         :param pursuer_velocities: (I, 2) m/s (default zero); likewise for evaders and obstacles.
         :param pursuer_active: (I,) bool, pursuers still in play (default all); likewise for evaders
@@ -141,9 +157,9 @@ class SwarmCommander:
         """
         e, c = self.engine, self.scenario
         n_i, n_j, n_k = c.n_pursuers, c.n_evaders, c.n_obstacles
-        e.p_pos[0] = self._set("pursuer_positions", pursuer_positions, (n_i, 2))
-        e.e_pos[0] = self._set("evader_positions", evader_positions, (n_j, 2))
-        e.o_pos[0] = self._set("obstacle_positions", obstacle_positions, (n_k, 2))
+        e.p_pos[0] = self._position("pursuer_positions", pursuer_positions, n_i)
+        e.e_pos[0] = self._position("evader_positions", evader_positions, n_j)
+        e.o_pos[0] = self._position("obstacle_positions", obstacle_positions, n_k)
         zeros = np.zeros
         e.p_vel[0] = self._set("pursuer_velocities", zeros((n_i, 2)) if pursuer_velocities is None
                                else pursuer_velocities, (n_i, 2))
