@@ -280,8 +280,16 @@ def test_a_sound_state_resumes_and_unknown_keys_are_kept(resumable, capsys):
     run, argv = resumable
     path = run / "state.json"
     path.write_text(json.dumps({**json.loads(path.read_text()), "cross_generation": 3, "future_field": [1]}))
+    from agents.hrl.config import ITMConfig
+    from agents.hrl.itm import ITMRun
+
     assert cli.main(["train", *argv]) == 0
-    state = json.loads(capsys.readouterr().out)
+    out = capsys.readouterr().out
+    assert out.startswith(f"trained {run} (V10, seed 0): 2 of 2 cross-training episodes")
+    assert "W.R.: not measured (upper model file" in out            # the copy holds no models
+    resumed = ITMRun(ITMConfig(**json.loads((run / "config.json").read_text())), run)
+    assert resumed.load_state()
+    state = resumed.state
     assert state["phase"] == "done" and state["cross_generation"] == 3 and state["future_field"] == [1]
 
 

@@ -26,7 +26,7 @@ def _last_bar(text: str, desc: str) -> str:
 
 def test_the_cross_training_bar_ends_at_100_percent(tmp_path, itm_run, capsys):
     """The bar counts the episodes up to the target (SB3's counted upper decisions against an upper
-    bound on them, and stood at about 70 % when the run ended): a budgeted run's bar ends at its
+    bound on them, and stood short of its end when the run ended): a budgeted run's bar ends at its
     budget, the resumed run's starts from its count and ends at E_c."""
     config = make_config("quick", **TINY)
     out = branch(itm_run, tmp_path / "run", config)

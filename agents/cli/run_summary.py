@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from agents.common.cli import one_line
 from swarm_gym.constants import EVAL_SEED
 
 if TYPE_CHECKING:
@@ -78,6 +79,9 @@ def summary(run: ITMRun, eval_instances: int = SUMMARY_INSTANCES) -> list[str]:
         lines.append(f"stopped {out} in its pre-training; the same command with --resume runs it again")
     lines.append(f"  wall time: {wall_time_text(state['wall_seconds'])}")
     if state["phase"] == "done" and eval_instances > 0:
-        lines.append("  " + win_rate_line(out, scenario, eval_instances))
+        try:
+            lines.append("  " + win_rate_line(out, scenario, eval_instances))
+        except (ValueError, OSError) as exc:       # the run is trained all the same: say why, exit 0
+            lines.append(f"  W.R.: not measured ({one_line(str(exc))})")
     lines.append(f"  run state: {run.state_path}")
     return lines
