@@ -39,8 +39,8 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="tiny budgets (seconds per job), for a first look")
     p.add_argument("--seeds", type=int, nargs="+", default=list(d["seeds"]), help="training seeds (default 0 1 2)")
     p.add_argument("--workers", type=int, default=d["workers"], help="local worker processes (default 1)")
-    p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the jobs on this Ray cluster (pip install "
-                   "'swarm-hrl[ray]')")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the jobs on this Ray cluster (the 'ray' "
+                   "extra)")
     p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
     p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); finished jobs are skipped")
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")

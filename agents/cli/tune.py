@@ -53,10 +53,10 @@ class TrialBar:
 def _cli(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
-    try:
-        from agents.tune import KNOB_NAMES, KNOBS, Objective, default_storage, run_worker
-    except ImportError as exc:
-        raise ValueError(f"needs Optuna (pip install 'swarm-hrl[tune]'): {exc}") from exc
+    from agents.common.extras import require
+
+    require("swarm-hrl tune", "optuna", "yaml", extra="tune")
+    from agents.tune import KNOB_NAMES, KNOBS, Objective, default_storage, run_worker
 
     knobs = KNOBS
     if args.knobs:

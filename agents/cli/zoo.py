@@ -7,10 +7,11 @@ import argparse
 
 
 def _cli(args: argparse.Namespace) -> int:
-    try:
-        from agents.zoo import run
-    except ImportError as exc:
-        raise ValueError(f"needs rl-zoo3 (pip install 'swarm-hrl[zoo]'): {exc}") from exc
+    from agents.common.extras import require
+
+    require("swarm-hrl zoo", "rl_zoo3", "yaml", extra="zoo")
+    from agents.zoo import run
+
     return run([args.script, *args.zoo_args])
 
 

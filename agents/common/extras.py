@@ -22,7 +22,8 @@ def install_hint(extra: str) -> str:
 
 
 #: module -> the distribution that brings it, where the names differ
-DISTRIBUTIONS = {"torch.utils.tensorboard": "tensorboard", "safetensors.numpy": "safetensors"}
+DISTRIBUTIONS = {"torch.utils.tensorboard": "tensorboard", "safetensors.numpy": "safetensors", "rl_zoo3": "rl-zoo3",
+                 "yaml": "pyyaml"}
 
 
 def require(needed_for: str, *modules: str, extra: str | None = None) -> None:

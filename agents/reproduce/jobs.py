@@ -268,10 +268,11 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
     if log is not None:
         log(f"jobs: {len(jobs)} in all, {len(jobs) - len(todo)} done, {len(todo)} to run")
     if ray_address is not None:
-        try:
-            import ray
-        except ImportError as err:
-            raise ValueError("--ray needs Ray: pip install 'swarm-hrl[ray]'") from err
+        from agents.common.extras import require
+
+        require("--ray", "ray", extra="ray")
+        import ray
+
         if not ray.is_initialized():
             ray.init(address=ray_address)
         remote = ray.remote(num_cpus=1)(_ray_execute)
