@@ -244,7 +244,7 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
                  tmp_path / "x", seed=0)
     run.lower_trainer = None
     env = run._make_env().unwrapped
-    assert (env.path_weight, env.outcome_reward) == (0.5, 5.0)
+    assert (env.rewards.path_weight, env.rewards.outcome_reward) == (0.5, 5.0)
 
 
 def test_cross_training_shares_the_pretraining_hyperparameters():
