@@ -150,6 +150,9 @@ def scenario_config(name: str, n_obstacles: int = 4, density_scaled: bool = Fals
     """The preset ``name`` (``"V20"``) with ``n_obstacles`` obstacles from ``family``."""
     if family not in FAMILIES:
         raise ValueError(f"family must be one of {FAMILIES}, got {family!r}")
+    if "-" in name:              # "V10-O8" would become "V10-O8-O8": the suffixes come from the arguments
+        raise ValueError(f"scenarios: give a size such as {name.split('-')[0]!r}, not {name!r}: the obstacle count "
+                         f"comes from --obstacles and the family from --family")
     label = name + ("-O8" if n_obstacles == 8 else "") + ("-paper" if family == "paper" else "")
     return preset(label, n_obstacles=n_obstacles, density_scaled=density_scaled, **overrides)
 

@@ -212,3 +212,13 @@ def test_a_partial_refit_keeps_the_other_presets(tmp_path):
     assert all(ns["MAX_STEPS"][key] == MAX_STEPS[key] for key in others)
     assert set(ns["FIT"]["strongest"]) == set(CAPTURE_RADIUS_SCALE)
 
+
+
+def test_a_scenario_with_a_suffix_is_refused_by_name_not_doubled():
+    """``--scenarios V10-O8`` asked for the preset ``V10-O8-O8``: sizes only, the suffixes from the options."""
+    from swarm_gym.calibrate import scenario_config
+
+    assert scenario_config("V10", 8).name == "V10-O8"
+    for bad in ("V10-O8", "V20-paper"):
+        with pytest.raises(ValueError, match=f"give a size such as 'V.0', not '{bad}'"):
+            scenario_config(bad, 8)
