@@ -10,8 +10,10 @@ report plays, on ``--instances`` instances from ``--eval-seed`` (the held-out 20
 - its pre-trained layers before cross-training, at the run's floor h_min of eq. 21, re-allocating
   on a lost target;
 - with ``--variants``, cross-trainings from the same pre-trained layers (:func:`agents.hrl.branch.cross_train_from`):
-  ``noIMVE`` (HRL/IMVE), ``H13`` (fixed H = 13), or any ``NAME:FIELD=VALUE,...`` of ITMConfig
-  overrides (values are JSON);
+  ``noIMVE`` (HRL/IMVE), ``H13`` (fixed H = 13), ``paper`` (the paper's candidate rows under the same
+  imitation and cross-training: it keeps the seed's lower pre-training and runs phase 1 of its own),
+  or any ``NAME:FIELD=VALUE,...`` of ITMConfig overrides (values are JSON). A variant with a phase 1
+  of its own also reports its pre-trained layers; ``--pretrained-only`` stops such variants there;
 
 - with ``--play-h H``, the trained run played at a fixed H (its own models, re-allocating on a lost
   target as trained): what the ensemble's H is worth at play time;
@@ -34,7 +36,8 @@ from bench.imitation import HELD_OUT_SEED, PAPER_BASELINES, REFERENCE
 from bench.itm_batched import cached_wins
 
 #: the variants by name: ITMConfig overrides of the full run's configuration
-VARIANTS: dict[str, dict[str, Any]] = {"noIMVE": {"use_imve": False}, "H13": {"fixed_h": 13}}
+VARIANTS: dict[str, dict[str, Any]] = {"noIMVE": {"use_imve": False}, "H13": {"fixed_h": 13},
+                                       "paper": {"features": "paper"}}
 
 
 def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
@@ -68,18 +71,24 @@ def pretrained_policy(run: Path) -> Any:
                               interaction_step=cfg.truncation_rule().h_min, refresh_on_loss=True)
 
 
-def variant_run(run: Path, name: str, overrides: dict[str, Any], seed: int) -> Path:
-    """Cross-train the variant from ``run``'s pre-trained layers (or resume it); its folder."""
-    from agents.hrl.branch import cross_train_from
+def variant_run(run: Path, name: str, overrides: dict[str, Any], seed: int,
+                pretrained_only: bool = False) -> tuple[Path, str]:
+    """Train the variant from ``run``'s pre-trained layers (or resume it): its folder, and what it
+    kept of them (:func:`agents.hrl.branch.keeps`). With ``pretrained_only`` a variant that keeps
+    the lower layer alone stops after its own phase 1."""
+    from agents.hrl.branch import cross_train_from, keeps
     from agents.hrl.config import ITMConfig
 
-    data = {**json.loads((run / "config.json").read_text()), **overrides}
+    reference = ITMConfig(**json.loads((run / "config.json").read_text()))
+    config = ITMConfig(**{**reference.to_json(), **overrides})
+    keep = keeps(config, reference)
     out = run.with_name(f"{run.name}_{name}")
     state = out / "state.json"
-    if state.exists() and json.loads(state.read_text()).get("phase") == "done":
-        return out                                  # finished (perhaps by an earlier version of the code)
-    cross_train_from(run, out, ITMConfig(**data), seed)
-    return out
+    phase = json.loads(state.read_text()).get("phase") if state.exists() else None
+    if phase == "done" or (pretrained_only and phase == "cross"):
+        return out, keep                            # finished (perhaps by an earlier version of the code)
+    cross_train_from(run, out, config, seed, keep, until_episodes=0 if pretrained_only and keep == "lower" else None)
+    return out, keep
 
 
 def main() -> None:
@@ -89,6 +98,8 @@ def main() -> None:
     p.add_argument("--eval-seed", type=int, default=HELD_OUT_SEED)
     p.add_argument("--variants", nargs="*", default=[], help="noIMVE, H13 or NAME:FIELD=VALUE,...")
     p.add_argument("--play-h", type=int, nargs="*", default=[], help="also play each run at these fixed H")
+    p.add_argument("--pretrained-only", action="store_true",
+                   help="a variant with a phase 1 of its own stops there (its pre-trained layers only)")
     p.add_argument("--tag", default="full", help="the report's name")
     args = p.parse_args()
     set_threads(1)
@@ -101,6 +112,7 @@ def main() -> None:
                                   lambda name=name: scripted_policy(name), sc, n, es)
                 for name in (*PAPER_BASELINES, REFERENCE)}
     rows: dict[str, list[np.ndarray]] = {"full method": [], "pre-trained layers": []}
+    rows.update({f"{name}, pre-trained layers": [] for name, _ in variants})
     rows.update({name: [] for name, _ in variants})
     rows.update({f"full method played at H = {h}": [] for h in args.play_h})
     for s in args.seeds:
@@ -116,14 +128,18 @@ def main() -> None:
                 run / f"wins_h{h}_{sc}_{es}_{n}.json",
                 lambda run=run, h=h: hierarchical_from_paths(run / "upper.zip", run / "lower.zip", h), sc, n, es))
         for name, overrides in variants:
-            out = variant_run(run, name, overrides, s)
-            rows[name].append(cached_wins(out / f"wins_{sc}_{es}_{n}.json", lambda out=out: trained_policy(out),
-                                          sc, n, es))
+            out, keep = variant_run(run, name, overrides, s, args.pretrained_only)
+            if keep == "lower":
+                rows[f"{name}, pre-trained layers"].append(cached_wins(
+                    out / f"wins_pre_{sc}_{es}_{n}.json", lambda out=out: pretrained_policy(out), sc, n, es))
+            if not (args.pretrained_only and keep == "lower"):
+                rows[name].append(cached_wins(out / f"wins_{sc}_{es}_{n}.json", lambda out=out: trained_policy(out),
+                                              sc, n, es))
         print(f"seed {s}: " + ", ".join(f"{k} {100 * v[-1].mean():.1f}%" for k, v in rows.items()), flush=True)
     full = np.stack(rows["full method"])
     best = max(PAPER_BASELINES, key=lambda k: scripted[k].mean())
     table = []
-    for name, wins in rows.items():
+    for name, wins in ((k, v) for k, v in rows.items() if v):
         w = np.stack(wins)
         diff = "" if name == "full method" else "{:+.1f} [{:+.1f}, {:+.1f}]".format(*paired(full, w))
         table.append([name, " / ".join(f"{100 * x.mean():.1f}" for x in w), f"{100 * w.mean():.1f}", diff])
@@ -133,7 +149,8 @@ def main() -> None:
         f"# The full method on {sc}", "",
         f"`python -m bench.full_method --scenario {sc} --seeds {' '.join(map(str, args.seeds))} --runs {args.runs} "
         f"--instances {n} --eval-seed {es}" + (f" --variants {' '.join(args.variants)}" if args.variants else "")
-        + (f" --play-h {' '.join(map(str, args.play_h))}" if args.play_h else "") + "`",
+        + (f" --play-h {' '.join(map(str, args.play_h))}" if args.play_h else "")
+        + (" --pretrained-only" if args.pretrained_only else "") + "`",
         "", f"{n} instances from seed {es}; the strongest of the paper's baselines here: {best}; lowest seed of the "
         f"full method {100 * full.mean(axis=1).min():.1f}%.", "",
         markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "full method minus it, paired [95% CI]"], table),

@@ -14,6 +14,7 @@ from agents.hrl.branch import branch, pretrain_only, shares_pretraining
 from agents.hrl.config import make_config
 from agents.hrl.itm import ITMRun
 from agents.upper.imve_dqn import IMVEDQN
+from swarm_gym.observe import ALLOC_FEATURES
 from tests.test_itm import TINY
 
 th.set_num_threads(1)
@@ -73,3 +74,35 @@ def test_which_ablations_share_the_full_methods_pretraining() -> None:
     assert share == {"noIMVE": True, "H13": True, "ITM/UL": True, "ITM/LL": True, "ITM/UL&LL": False}
     assert not shares_pretraining(make_config("paper", scenario="V10"), ref)        # another scenario
     assert not shares_pretraining(make_config("paper", scenario="V15", e_pl=3), ref)
+
+
+def test_a_variant_of_phase_1_keeps_the_lower_layer_alone(tmp_path: Path, itm_run: Path) -> None:
+    from agents.hrl.branch import keeps
+    from agents.hrl.config import ITMConfig
+    from agents.hrl.model_files import file_sha256
+
+    reference = ITMConfig(**json.loads((itm_run / "config.json").read_text()))
+    paper = ITMConfig(**{**reference.to_json(), "features": "paper"})
+    assert keeps(paper, reference) == "lower"
+    assert keeps(ITMConfig(**{**reference.to_json(), "use_imve": False}), reference) == "both"
+    with pytest.raises(ValueError, match="e_pl"):
+        keeps(ITMConfig(**{**reference.to_json(), "e_pl": 3}), reference)
+    with pytest.raises(ValueError, match="features"):             # both layers: phase 1 differs
+        branch(itm_run, tmp_path / "b", paper)
+    out = branch(itm_run, tmp_path / "paper", paper, keep="lower")
+    assert not (out / "upper_pretrain").exists() and json.loads((out / "state.json").read_text())["phase"] == "upper"
+    lower = file_sha256(itm_run / "lower_pretrain" / "model.zip")
+    ITMRun(paper, out, seed=0).run(resume=True, until_episodes=0)     # phase 1 alone
+    state = json.loads((out / "state.json").read_text())
+    assert state["phase"] == "cross" and state["cross_episodes"] == 0
+    assert file_sha256(out / "lower_pretrain" / "model.zip") == lower    # phase 2 did not run again
+    kept = json.loads((itm_run / "state.json").read_text())["wall_seconds"]["lower"]
+    assert state["wall_seconds"]["lower"] == kept and state["wall_seconds"]["upper"] > 0
+    model = IMVEDQN.load(out / "upper_pretrain" / "model.zip", device="cpu")
+    assert model.observation_space["candidates"].shape[-1] == len(ALLOC_FEATURES) < reference_width(itm_run)
+    with pytest.raises(ValueError, match="e_pl"):
+        branch(itm_run, tmp_path / "other", ITMConfig(**{**paper.to_json(), "e_pl": 3}), keep="lower")
+
+
+def reference_width(run: Path) -> int:
+    return IMVEDQN.load(run / "upper_pretrain" / "model.zip", device="cpu").observation_space["candidates"].shape[-1]

@@ -61,8 +61,8 @@ def test_single_world_wrapper_takes_the_extended_rows() -> None:
 def test_itm_config_checks_the_rows_and_the_objective() -> None:
     cfg = make_config("quick", features="extended", upper_pretrain="imitation")
     assert cfg.features == "extended" and cfg.upper_pretrain == "imitation"
-    with pytest.raises(ValueError, match="features='extended'"):
-        make_config("quick", upper_pretrain="imitation", features="paper")
+    paper = make_config("quick", upper_pretrain="imitation", features="paper")    # the rule reads the play's rows
+    assert paper.features == "paper"
     with pytest.raises(ValueError, match="ITMConfig.features"):
         make_config("quick", features="wide")
     with pytest.raises(ValueError, match="ITMConfig.upper_pretrain"):

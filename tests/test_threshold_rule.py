@@ -19,6 +19,7 @@ from agents.hrl.model_files import load_layer
 from agents.hrl.policy import HierarchicalPolicy
 from agents.lower.teachers import InterceptPursuit
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.observe import ALLOC_FEATURES
 from swarm_gym.observe_ext import EXTENDED_FEATURE_DIM, EXTENDED_FEATURES, extended_features
 from swarm_gym.scenario import preset
 from swarm_gym.threat import adjacency, crowding, response, sequential_threshold, stimulus
@@ -154,3 +155,18 @@ def test_imitation_learns_the_rule_and_saves_a_loadable_model(tmp_path) -> None:
     st = run_episode(a, eng)
     assert st is not None and np.all(eng.outcome != 0)
     assert (tmp_path / "imitation.csv").read_text().startswith("iteration,beta")
+
+
+def test_imitation_on_the_papers_rows_learns_from_the_same_rule(tmp_path) -> None:
+    th.set_num_threads(1)
+    ext, ext_stats = imitate_upper("V10", seed=0, iterations=0, games=3, updates=5)
+    paper, stats = imitate_upper("V10", seed=0, iterations=1, games=3, updates=50, out_dir=tmp_path,
+                                 features="paper")
+    assert stats[0]["win_rate"] == ext_stats[0]["win_rate"]          # iteration 0: the rule plays, on extended rows
+    assert paper.observation_space["candidates"].shape[-1] == len(ALLOC_FEATURES)
+    loaded = load_layer(tmp_path / "model.zip", "upper")
+    a = HierarchicalPolicy(loaded, InterceptPursuit.for_scenario(CFG), 13, refresh_on_loss=True)
+    assert a.features == "paper"
+    eng = engine(2)
+    run_episode(a, eng)
+    assert np.all(eng.outcome != 0)

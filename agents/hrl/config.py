@@ -72,7 +72,7 @@ class ITMConfig:
         and the score, :mod:`swarm_gym.observe_ext`).
     :param upper_pretrain: phase 1's objective: ``"eq4"`` (Algorithm 1: double DQN on eq. 4's
         static reward) or ``"imitation"`` (ours: DAgger of the sequential threshold rule,
-        :mod:`agents.hrl.imitation`; needs the extended rows). Measured:
+        :mod:`agents.hrl.imitation`; the rule reads the extended rows, the learner its own). Measured:
         docs/notebook/2026-12-21-threshold-rule.md.
     :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
         iterations, games per iteration and gradient steps per iteration.
@@ -203,9 +203,6 @@ class ITMConfig:
         if self.upper_pretrain == "imitation" and self.upper_select_every:
             raise ValueError("ITMConfig.upper_select_every chooses among eq. 4's phase-1 networks; it does not apply "
                              "to upper_pretrain='imitation' (set it to 0, or upper_pretrain='eq4')")
-        if self.upper_pretrain == "imitation" and self.features != "extended":
-            raise ValueError("ITMConfig.upper_pretrain='imitation' needs features='extended': the threshold rule "
-                             "reads the extended candidate rows")
         if self.fixed_h is not None:
             check_int("ITMConfig.fixed_h", self.fixed_h)
         for name in ("lower_batch_size", "lower_warm_start_steps", "lower_warm_start_updates"):

@@ -12,6 +12,11 @@ DAgger (Ross et al., 2011): iteration 0 plays the rule; iteration k plays the le
 choice with probability ``1 - beta^k`` per decision and the rule's otherwise, always records the
 rule's choice on the state the play reached, and refits on everything recorded so far with
 DQfD's large-margin loss (Hester et al., 2018; :func:`agents.upper.anchor.large_margin_loss`).
+The learner may see only the paper's rows (``features="paper"``): the rule still reads the
+extended rows of the play, whose first columns are the paper's (:data:`swarm_gym.observe_ext.EXTENDED_FEATURES`),
+and the learner is fitted and played on those columns alone. That measures what the paper's rows
+reach under the same teacher (docs/notebook/2026-12-21-paper-rows.md).
+
 Games are full episodes of the hierarchy (:class:`~agents.hrl.policy.HierarchicalPolicy`) over a
 lower layer (the interception teacher by default), re-allocated every H steps and on a lost
 target, batched over worlds. Training instances come from seed :data:`IMITATION_SEED` upwards,
@@ -40,7 +45,7 @@ from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from swarm_gym.constants import H_MIN
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.io import atomic_write
-from swarm_gym.observe_ext import EXTENDED_FEATURES
+from swarm_gym.observe_ext import EXTENDED_FEATURES, feature_dim
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.threat import FIDELITY, threshold_score
 from swarm_gym.validation import check_int
@@ -74,7 +79,7 @@ class RowRule:
 
 @dataclass
 class Demonstrations:
-    """Recorded decisions: extended rows (N, J, F), masks (N, J) and the rule's choices (N,)."""
+    """Recorded decisions: the learner's rows (N, J, F), masks (N, J) and the rule's choices (N,)."""
 
     candidates: list[np.ndarray] = field(default_factory=list)
     mask: list[np.ndarray] = field(default_factory=list)
@@ -89,17 +94,20 @@ class Demonstrations:
 
 class DAggerUpper:
     """An upper layer that records the rule's choice on every state it is asked about and plays the
-    learner's greedy choice with probability ``1 - beta``, the rule's otherwise."""
+    learner's greedy choice with probability ``1 - beta``, the rule's otherwise. The learner sees the
+    first ``width`` columns of the extended rows (all of them by default; the paper's: its rows)."""
 
-    def __init__(self, q_net: th.nn.Module, beta: float, demos: Demonstrations, rng: np.random.Generator) -> None:
-        self.q_net, self.beta, self.demos, self.rng = q_net, float(beta), demos, rng
+    def __init__(self, q_net: th.nn.Module, beta: float, demos: Demonstrations, rng: np.random.Generator,
+                 width: int = len(EXTENDED_FEATURES)) -> None:
+        self.q_net, self.beta, self.demos, self.rng, self.width = q_net, float(beta), demos, rng, int(width)
         self.agree = [0, 0]
 
     def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, None]:
         cand, mask = np.asarray(observation[CANDIDATES]), np.asarray(observation[ACTION_MASK])
         rule = rule_actions(cand, mask)
-        self.demos.candidates.append(cand.astype(np.float32))
+        cand = np.array(cand[..., :self.width], dtype=np.float32)        # a copy: the play reuses its arrays
+        self.demos.candidates.append(cand)
         self.demos.mask.append(mask.astype(np.int8))
         self.demos.actions.append(rule)
         if self.beta >= 1.0:
@@ -144,8 +152,9 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
                   out_dir: str | Path | None = None, verbose: int = 0,
                   hyperparams: dict[str, Any] | None = None,
                   tensorboard_log: str | Path | None = None,
-                  progress: Callable[[int], None] | None = None) -> tuple[IMVEDQN, list[dict[str, float]]]:
-    """DAgger of the threshold rule into an IMVEDQN on extended rows (module docstring).
+                  progress: Callable[[int], None] | None = None,
+                  features: str = "extended") -> tuple[IMVEDQN, list[dict[str, float]]]:
+    """DAgger of the threshold rule into an IMVEDQN (module docstring).
 
     :param lower: the lower layer the games are played with (default: the interception teacher).
     :param iterations: DAgger iterations after the rule's own games (iteration 0).
@@ -156,6 +165,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
     :param out_dir: where :func:`write_outputs` writes (None: nothing is written).
     :param tensorboard_log: TensorBoard folder of the iterations' ``imitation/*`` scalars (None: none).
     :param progress: called with the iterations done (of ``iterations + 1``) after each one.
+    :param features: the learner's candidate rows, ``"extended"`` or ``"paper"`` (the rule reads
+        the extended rows either way).
     :return: the model and one row of statistics per iteration.
     """
     for name, v in (("iterations", iterations), ("games", games), ("updates", updates), ("batch_size", batch_size),
@@ -172,7 +183,8 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
         from agents.lower.teachers import InterceptPursuit
 
         lower = InterceptPursuit.for_scenario(cfg)
-    env = gym.make("SwarmAlloc-v0", scenario=cfg, features="extended")
+    width = feature_dim(features)
+    env = gym.make("SwarmAlloc-v0", scenario=cfg, features=features)
     model = IMVEDQN("SwarmQPolicy", env, seed=seed, **{**PRETRAIN_DEFAULTS, **(hyperparams or {})})
     q_net = model.policy.q_net
     optimizer = th.optim.Adam(q_net.parameters(), lr=learning_rate)
@@ -187,7 +199,7 @@ def imitate_upper(scenario: str | ScenarioConfig = "V10", lower: Any = None, see
         if stop_requested():                     # Ctrl-C: stop between iterations, write nothing
             raise Interrupted("the upper layer's imitation (phase 1)")
         seeds = [IMITATION_SEED + 1000 * seed + games * k + g for g in range(games)]
-        upper = DAggerUpper(q_net, beta ** k if k else 1.0, demos, rng)
+        upper = DAggerUpper(q_net, beta ** k if k else 1.0, demos, rng, width)
         outcome = play(upper, lower, cfg, seeds, horizon)
         loss = fit(q_net, optimizer, demos, updates, batch_size, margin, rng)
         row = dict(iteration=k, beta=upper.beta, decisions=len(demos), win_rate=float(np.mean(outcome > 0)),

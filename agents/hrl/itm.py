@@ -177,8 +177,10 @@ class ITMRun:
     def _pretrain(self, resumed: bool) -> None:
         """Phases 1 and 2 (in turn, or at once with ``parallel_pretrain``); a phase that a resumed
         run finds unfinished starts again from scratch, without the files of its interrupted try
-        (a finished upper phase of a parallel pre-training is kept: ``upper_pretrain/done.json``)."""
-        both = self.config.pretrain_upper and self.config.pretrain_lower
+        (a finished upper phase of a parallel pre-training is kept: ``upper_pretrain/done.json``). A
+        lower phase that a branch kept (``lower_pretrain/kept.json``) is not run again."""
+        lower_kept = pretraining.kept_lower(self.out)          # a branch that runs phase 1 alone
+        both = self.config.pretrain_upper and self.config.pretrain_lower and not lower_kept
         if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
             kept = pretraining.finished_upper_seconds(self.out) if resumed else None
             self._clear_unfinished(resumed, *(() if kept is not None else ("upper_pretrain",)), "lower_pretrain")
@@ -188,7 +190,7 @@ class ITMRun:
         if self.state["phase"] == "upper":
             self._clear_unfinished(resumed, "upper_pretrain")
             self._timed("upper", self.phase_upper)
-            self.state["phase"] = "lower"
+            self.state["phase"] = "cross" if lower_kept else "lower"
             self.save_state()
         if self.state["phase"] == "lower" and not stop_requested():
             self._clear_unfinished(resumed, "lower_pretrain")

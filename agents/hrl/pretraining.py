@@ -83,7 +83,8 @@ def phase_upper(run: ITMRun, progress: str | Path | None = None) -> None:
                       updates=cfg.imitation_updates, horizon=cfg.truncation_rule().h_min,
                       out_dir=run.out / "upper_pretrain", verbose=run.verbose,
                       hyperparams={"policy_kwargs": cfg.upper_kwargs.get("policy_kwargs", {})},
-                      tensorboard_log=run.tb / "upper_pretrain", progress=report.update if report else None)
+                      tensorboard_log=run.tb / "upper_pretrain", progress=report.update if report else None,
+                      features=cfg.features)
         return
     selection = (WinRateSelection(scenario, cfg.upper_select_every, cfg.upper_select_instances)
                  if cfg.upper_select_every else None)
@@ -138,6 +139,29 @@ def finished_upper_seconds(out: Path) -> float | None:
     except (ValueError, KeyError, TypeError):
         return None
     return seconds if record.get("model_sha256") == file_sha256(model) else None
+
+
+#: written by a branch that keeps a finished lower pre-training (:func:`agents.hrl.branch.branch`, ``keep="lower"``)
+LOWER_KEPT = "lower_pretrain/kept.json"
+
+
+def mark_lower_kept(out: Path, seconds: float) -> None:
+    """Record in ``out`` that its lower pre-training was kept from another run: its seconds there
+    and its model's sha256."""
+    record = {"seconds": seconds, "model_sha256": file_sha256(out / "lower_pretrain" / "model.zip")}
+    atomic_write_text(out / LOWER_KEPT, json.dumps(record, indent=2))
+
+
+def kept_lower(out: Path) -> bool:
+    """Whether ``out`` holds a kept lower pre-training (:func:`mark_lower_kept`) whose model is the
+    one recorded: its phase 1 then runs alone, and phase 2 not at all."""
+    kept, model = out / LOWER_KEPT, out / "lower_pretrain" / "model.zip"
+    if not (kept.is_file() and model.is_file()):
+        return False
+    try:
+        return json.loads(kept.read_text()).get("model_sha256") == file_sha256(model)
+    except (ValueError, AttributeError):
+        return False
 
 
 def pretrain_in_parallel(run: ITMRun, upper_done: float | None = None) -> None:
