@@ -135,7 +135,7 @@ def main() -> None:
             if not (args.pretrained_only and keep == "lower"):
                 rows[name].append(cached_wins(out / f"wins_{sc}_{es}_{n}.json", lambda out=out: trained_policy(out),
                                               sc, n, es))
-        print(f"seed {s}: " + ", ".join(f"{k} {100 * v[-1].mean():.1f}%" for k, v in rows.items()), flush=True)
+        print(f"seed {s}: " + ", ".join(f"{k} {100 * v[-1].mean():.1f}%" for k, v in rows.items() if v), flush=True)
     full = np.stack(rows["full method"])
     best = max(PAPER_BASELINES, key=lambda k: scripted[k].mean())
     table = []

@@ -95,6 +95,7 @@ def test_a_variant_of_phase_1_keeps_the_lower_layer_alone(tmp_path: Path, itm_ru
     ITMRun(paper, out, seed=0).run(resume=True, until_episodes=0)     # phase 1 alone
     state = json.loads((out / "state.json").read_text())
     assert state["phase"] == "cross" and state["cross_episodes"] == 0
+    assert not (out / "cross").exists()                                # nor did cross-training start
     assert file_sha256(out / "lower_pretrain" / "model.zip") == lower    # phase 2 did not run again
     kept = json.loads((itm_run / "state.json").read_text())["wall_seconds"]["lower"]
     assert state["wall_seconds"]["lower"] == kept and state["wall_seconds"]["upper"] > 0

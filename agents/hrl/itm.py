@@ -121,7 +121,8 @@ class ITMRun:
     def run(self, resume: bool = False, until_episodes: int | None = None) -> ITMRun:
         """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
         episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues
-        exactly (:mod:`agents.hrl.resume`)."""
+        exactly (:mod:`agents.hrl.resume`); with ``until_episodes = 0`` cross-training does not
+        start, so a resumed run is the run that was never stopped."""
         require_tensorboard()                   # before the folder: a missing writer leaves nothing behind
         self.until = until_episodes
         self.out.mkdir(parents=True, exist_ok=True)
@@ -139,7 +140,7 @@ class ITMRun:
         except Interrupted:                     # Ctrl-C in a pre-training: it wrote nothing, --resume reruns it
             self.save_state()
             return self
-        if self.state["phase"] == "cross" and not stop_requested():
+        if self.state["phase"] == "cross" and not stop_requested() and self.cross_target > 0:
             self._timed("cross", self.phase_cross)
             while self._bound_ran_out():
                 self._close_env()
