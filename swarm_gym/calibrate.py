@@ -10,7 +10,8 @@ table.md`` / ``table.csv`` writes the table too. All instances of a preset step 
 the strongest scripted policy wins inside the band (:data:`BANDS`); where the floor (stand-still)
 then wins more than 10% by time-outs, the time limit ``max_steps`` (T_l) is raised along
 :data:`MAX_STEPS_LADDER` and the radius refitted. The fitted values go into
-:mod:`swarm_gym._fitted`, the presets' table. A preset already in band at the paper's radii
+the presets' table, ``swarm_gym/fitted_presets.json``
+(data, read by :mod:`swarm_gym.fitted`). A preset already in band at the paper's radii
 (scale 1) keeps them. Why these knobs: docs/calibration.md.
 
 Fixed instances: instance k of a set with base seed s is the world drawn by
@@ -25,7 +26,6 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
-import importlib
 import importlib.metadata
 import io
 import os
@@ -33,13 +33,21 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
 from swarm_gym.constants import EVAL_SEED as CALIBRATION_SEED
 from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.engine import ONGOING, PURSUERS_WIN, SwarmEngine
+from swarm_gym.fitted import (
+    FITTED_PATH,
+    FitSettings,
+    FittedPreset,
+    FittedPresets,
+    Strongest,
+    fitted_presets,
+    write_fitted,
+)
 from swarm_gym.io import atomic_write_text
 from swarm_gym.policies import GreedyLead, GreedyPursuit, nearest_chase, stand_still
 from swarm_gym.scenario import FAMILIES, PRESET_OBSTACLES, PRESET_SIZES, ScenarioConfig, preset, scenario_argument
@@ -70,7 +78,6 @@ FIT_SUBSET = 60
 FIT_RANGE = (0.2, 1.0)
 #: the second knob: time limits tried, shortest first, until the floor is in band as well
 MAX_STEPS_LADDER = (300, 350, 400, 450, 500, 600)
-FITTED_MODULE = Path(__file__).with_name("_fitted.py")
 
 
 @functools.cache
@@ -299,39 +306,28 @@ def fit_preset(cfg: ScenarioConfig, n: int = 100, seed: int = CALIBRATION_SEED,
     raise RuntimeError(f"{cfg.name}: stand-still wins more than {FLOOR_MAX:.0%} at every time limit tried")
 
 
-def fitted_source(fits: dict[tuple[int, int], dict[str, object]], n: int, seed: int) -> str:
-    """The text of :mod:`swarm_gym._fitted` for the given fits."""
-    lines = ['"""Fitted calibration values of the presets (written by ``python -m swarm_gym.calibrate --fit``).',
-             "", "Do not edit by hand: rerun the fit. ``CAPTURE_RADIUS_SCALE[(n, k)]`` and ``MAX_STEPS[(n, k)]`` are",
-             "the calibrated ``ScenarioConfig.capture_radius_scale`` and ``max_steps`` of the preset with n pursuers,",
-             "n evaders and k obstacles; ``FIT`` records how they were fitted and the strongest scripted policy's",
-             "win rate (on the n instances and on their first ``subset``) at those values.",
-             '"""', "", "CAPTURE_RADIUS_SCALE: dict[tuple[int, int], float] = {"]
-    lines += [f"    ({k[0]}, {k[1]}): {v['scale']!r}," for k, v in sorted(fits.items())]
-    lines += ["}", "MAX_STEPS: dict[tuple[int, int], int] = {"]
-    lines += [f"    ({k[0]}, {k[1]}): {v.get('max_steps', 300)!r}," for k, v in sorted(fits.items())]
-    lines += ["}", "FIT: dict[str, object] = {",
-              f"    \"seed\": {seed}, \"n_instances\": {n}, \"subset\": {FIT_SUBSET}, \"target\": {FIT_TARGET},",
-              f"    \"bands\": {BANDS!r}, \"floor_max\": {FLOOR_MAX!r},", "    \"strongest\": {"]
-    lines += [f"        ({k[0]}, {k[1]}): ({v['policy']!r}, {v['win_rate']!r}, {v['subset_win_rate']!r}),"
-              for k, v in sorted(fits.items())]
-    lines += ["    },", "}", ""]
-    return "\n".join(lines)
+def table_of_fits(fits: dict[tuple[int, int], dict[str, object]], n: int, seed: int) -> FittedPresets:
+    """The presets' table of the given fits (:func:`fit_preset`'s form; ``max_steps`` 300 where a
+    fit has none), fitted on ``n`` instances from ``seed``."""
+    settings = FitSettings(seed=seed, n_instances=n, subset=FIT_SUBSET, target=FIT_TARGET, bands=dict(BANDS),
+                           floor_max=FLOOR_MAX)
+    return FittedPresets(fit=settings, presets={
+        key: FittedPreset(capture_radius_scale=float(v["scale"]), max_steps=int(v.get("max_steps", 300)),
+                          strongest=Strongest(policy=str(v["policy"]), win_rate=float(v["win_rate"]),
+                                              subset_win_rate=float(v["subset_win_rate"])))
+        for key, v in sorted(fits.items())})
 
 
 def fitted_table() -> dict[tuple[int, int], dict[str, object]]:
-    """The presets' table as :mod:`swarm_gym._fitted` holds it now, in :func:`fit_preset`'s form."""
-    from swarm_gym import _fitted
-
-    strongest = _fitted.FIT.get("strongest", {})
-    return {key: {"scale": scale, "max_steps": _fitted.MAX_STEPS.get(key, 300), "policy": strongest[key][0],
-                  "win_rate": strongest[key][1], "subset_win_rate": strongest[key][2]}
-            for key, scale in _fitted.CAPTURE_RADIUS_SCALE.items() if key in strongest}
+    """The presets' table as ``swarm_gym/fitted_presets.json`` holds it now, in :func:`fit_preset`'s form."""
+    return {key: {"scale": p.capture_radius_scale, "max_steps": p.max_steps, "policy": p.strongest.policy,
+                  "win_rate": p.strongest.win_rate, "subset_win_rate": p.strongest.subset_win_rate}
+            for key, p in fitted_presets().presets.items()}
 
 
 def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = PRESET_OBSTACLES, n: int = 100,
                 seed: int = CALIBRATION_SEED, write: bool = True, progress: Callable[[str], None] = print,
-                path: str | os.PathLike = FITTED_MODULE) -> dict[tuple[int, int], dict[str, object]]:
+                path: str | os.PathLike = FITTED_PATH) -> dict[tuple[int, int], dict[str, object]]:
     """Fit the given presets and (``write``) rewrite the table at ``path`` atomically: the presets
     fitted replace their rows, the others keep theirs (a partial refit loses nothing)."""
     fits = {}
@@ -343,7 +339,7 @@ def fit_presets(sizes: Sequence[int] = PRESET_SIZES, obstacles: Sequence[int] = 
                      f"-> {fit['policy']} {fit['win_rate']:.0%} (first {FIT_SUBSET}: {fit['subset_win_rate']:.0%}), "
                      f"stand-still {fit['floor_win_rate']:.0%}")
     if write:
-        atomic_write_text(path, fitted_source({**fitted_table(), **fits}, n, seed))
+        write_fitted(table_of_fits({**fitted_table(), **fits}, n, seed), path)
     return fits
 
 
@@ -417,7 +413,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--check", action="store_true",
                         help="exit 1 when the calibrated family leaves the design bands")
     parser.add_argument("--fit", action="store_true",
-                        help="first refit capture_radius_scale per preset and rewrite swarm_gym/_fitted.py")
+                        help=f"first refit capture_radius_scale per preset and rewrite swarm_gym/{FITTED_PATH.name}")
     return parser
 
 
@@ -430,9 +426,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         sizes = sorted({preset(s).n_pursuers for s in args.scenarios})
         start = time.perf_counter()
         fit_presets(sizes, [k for k in args.obstacles if k in PRESET_OBSTACLES], args.n_instances, args.seed)
-        print(f"fitted in {time.perf_counter() - start:.1f} s; wrote {FITTED_MODULE.name}")
-        from swarm_gym import _fitted
-        importlib.reload(_fitted)
+        print(f"fitted in {time.perf_counter() - start:.1f} s; wrote {FITTED_PATH.name}")
     start = time.perf_counter()
     arena = "density-scaled arena" if args.density_scaled else "the paper's arena (40 x 20 m)"
     all_rows, bad = [], []

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from swarm_gym.constants import H_FIXED
+from swarm_gym.fitted import fitted_presets
 
 PRESET_SIZES = (10, 15, 20, 25, 30, 35)
 
@@ -67,7 +68,7 @@ class ScenarioConfig:
         0.6-1.0 m).
     :param capture_radius_scale: the calibration knob: every rho_c is ``capture_radius_range``'s
         level times this factor (1 = the paper's radii). The calibrated presets set it per size
-        (``swarm_gym._fitted.CAPTURE_RADIUS_SCALE``; why this knob:
+        (``swarm_gym/fitted_presets.json``, read by :mod:`swarm_gym.fitted`; why this knob:
         docs/calibration.md).
     :param pursuer_vmax_range: pursuers' v_max spread evenly over the levels.
     :param evader_vmax_range: evaders' v_max spread evenly over the levels.
@@ -281,18 +282,14 @@ def calibrated_values(n: int, n_obstacles: int) -> dict[str, object]:
     """The fitted fields (``capture_radius_scale``, ``max_steps``) of the calibrated preset with
     ``n`` agents per side.
 
-    Fitted for 4 and 8 obstacles (``python -m swarm_gym.calibrate --fit``); other obstacle counts
-    (an override such as ``n_obstacles=0``) take the 4-obstacle values.
+    Fitted for 4 and 8 obstacles (``python -m swarm_gym.calibrate --fit``, which writes
+    ``swarm_gym/fitted_presets.json``); other obstacle counts (an override such as
+    ``n_obstacles=0``) take the 4-obstacle values.
     """
-    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
-
-    key = (n, n_obstacles if n_obstacles in PRESET_OBSTACLES else 4)
-    out: dict[str, object] = {}
-    if key in CAPTURE_RADIUS_SCALE:
-        out["capture_radius_scale"] = float(CAPTURE_RADIUS_SCALE[key])
-    if key in MAX_STEPS:
-        out["max_steps"] = int(MAX_STEPS[key])
-    return out
+    fitted = fitted_presets().presets.get((n, n_obstacles if n_obstacles in PRESET_OBSTACLES else 4))
+    if fitted is None:
+        return {}
+    return {"capture_radius_scale": fitted.capture_radius_scale, "max_steps": fitted.max_steps}
 
 
 def preset(name: str, **overrides: object) -> ScenarioConfig:

@@ -18,6 +18,7 @@ from swarm_gym.calibrate import (
     wilson_interval,
 )
 from swarm_gym.engine import SwarmEngine
+from swarm_gym.fitted import fitted_presets, read_fitted, write_fitted
 from swarm_gym.policies import nearest_chase, stand_still
 from swarm_gym.scenario import preset
 
@@ -99,19 +100,21 @@ def test_band_violations_are_reported():
 
 def test_paper_family_and_fitted_presets():
     """The calibrated presets use the fitted knob; the paper family keeps the paper's radii."""
-    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
+    presets = fitted_presets().presets
+    scales = {key: p.capture_radius_scale for key, p in presets.items()}
+    max_steps = {key: p.max_steps for key, p in presets.items()}
 
-    for (n, k), scale in CAPTURE_RADIUS_SCALE.items():
+    for (n, k), scale in scales.items():
         name = f"V{n}" + ("" if k == 4 else "-O8")
         assert preset(name).capture_radius_scale == scale
         assert preset(f"V{n}", n_obstacles=k).capture_radius_scale == scale     # an override finds it too
         paper = preset(name + "-paper")
         assert paper.capture_radius_scale == 1.0 and paper.name == name + "-paper"
         np.testing.assert_allclose(preset(name).capture_radii, paper.capture_radii * scale)
-    assert len(CAPTURE_RADIUS_SCALE) == 12
+    assert len(scales) == 12
     lo, hi = calibrate.FIT_RANGE
-    assert all(lo <= s <= hi for s in CAPTURE_RADIUS_SCALE.values())
-    for (n, k), steps in MAX_STEPS.items():         # the second knob: a longer time limit where needed
+    assert all(lo <= s <= hi for s in scales.values())
+    for (n, k), steps in max_steps.items():         # the second knob: a longer time limit where needed
         assert preset(f"V{n}", n_obstacles=k).max_steps == steps >= 300
         assert preset(f"V{n}-paper", n_obstacles=k).max_steps == 300
     assert preset("V20", capture_radius_scale=0.9).capture_radius_scale == 0.9          # explicit wins
@@ -119,20 +122,18 @@ def test_paper_family_and_fitted_presets():
 
 def test_fit_bisects_into_the_band(tmp_path):
     """The fit on a small instance set: a scale whose strongest-policy rate is in band on the set
-    and on its first 60; the written module reads back the same values."""
-    import runpy
-
+    and on its first 60; the written table reads back the same values."""
     cfg = scenario_config("V20", 4, family="paper")
     fit = calibrate.fit_scale(cfg, n=60, policies=("stand-still", "greedy-lead"), iterations=8)
     assert 0.2 <= fit["scale"] < 1.0 and 0.60 <= fit["win_rate"] <= 0.80 and fit["policy"] == "greedy-lead"
     again = calibrate.strongest_rate(cfg.replace(capture_radius_scale=fit["scale"]), 60, CALIBRATION_SEED,
                                      ("greedy-lead",))
     assert again[0] == fit["win_rate"]
-    path = tmp_path / "fitted.py"
-    path.write_text(calibrate.fitted_source({(20, 4): fit}, 60, CALIBRATION_SEED))
-    ns = runpy.run_path(str(path))
-    assert ns["CAPTURE_RADIUS_SCALE"] == {(20, 4): fit["scale"]} and ns["FIT"]["n_instances"] == 60
-    assert ns["MAX_STEPS"] == {(20, 4): 300}
+    path = write_fitted(calibrate.table_of_fits({(20, 4): fit}, 60, CALIBRATION_SEED), tmp_path / "fitted.json")
+    table = read_fitted(path)
+    assert set(table.presets) == {(20, 4)} and table.fit.n_instances == 60 and table.fit.subset == 60
+    assert table.presets[(20, 4)].capture_radius_scale == fit["scale"] and table.presets[(20, 4)].max_steps == 300
+    assert table.presets[(20, 4)].strongest.win_rate == fit["win_rate"] == again[0]
 
 
 @pytest.mark.slow
@@ -198,19 +199,15 @@ def test_baselines_join_the_calibration_through_the_entry_point():
 
 def test_a_partial_refit_keeps_the_other_presets(tmp_path):
     """--fit --scenarios V10 replaces V10's rows and keeps every other preset's."""
-    import runpy
-
-    from swarm_gym._fitted import CAPTURE_RADIUS_SCALE, MAX_STEPS
-
-    path = tmp_path / "fitted.py"
+    before = fitted_presets()
+    path = tmp_path / "fitted.json"
     fits = calibrate.fit_presets([10], [4], n=20, progress=lambda line: None, path=path)
-    ns = runpy.run_path(str(path))
-    assert set(ns["CAPTURE_RADIUS_SCALE"]) == set(CAPTURE_RADIUS_SCALE)
-    assert ns["CAPTURE_RADIUS_SCALE"][(10, 4)] == fits[(10, 4)]["scale"]
-    others = [key for key in CAPTURE_RADIUS_SCALE if key != (10, 4)]
-    assert all(ns["CAPTURE_RADIUS_SCALE"][key] == CAPTURE_RADIUS_SCALE[key] for key in others)
-    assert all(ns["MAX_STEPS"][key] == MAX_STEPS[key] for key in others)
-    assert set(ns["FIT"]["strongest"]) == set(CAPTURE_RADIUS_SCALE)
+    after = read_fitted(path)
+    assert set(after.presets) == set(before.presets)
+    assert after.presets[(10, 4)].capture_radius_scale == fits[(10, 4)]["scale"]
+    assert after.presets[(10, 4)].strongest.policy == fits[(10, 4)]["policy"]
+    assert all(after.presets[key] == before.presets[key] for key in before.presets if key != (10, 4))
+    assert fitted_presets() == before and after.fit.n_instances == 20         # the package's table is untouched
 
 
 

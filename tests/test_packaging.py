@@ -26,7 +26,7 @@ def package_files() -> set[str]:
     except (OSError, subprocess.CalledProcessError):
         files = {str(p.relative_to(ROOT)) for pkg in PACKAGES for p in (ROOT / pkg).rglob("*")
                  if p.is_file() and "__pycache__" not in p.parts}
-    assert any(f.endswith("_fitted.py") for f in files)
+    assert "swarm_gym/fitted_presets.json" in files
     return files
 
 
@@ -101,3 +101,15 @@ def test_the_packaged_configs_ship_with_the_package():
     assert cfg["options.package_data"]["zoo_configs"].split() == ["*.yml"]
     assert {f for f in package_files() if f.startswith("zoo_configs/")} == {
         "zoo_configs/__init__.py", "zoo_configs/imvedqn.yml", "zoo_configs/itm.yml", "zoo_configs/maddpg.yml"}
+
+
+def test_the_fitted_presets_ship_with_the_package():
+    """The presets' table is data, not code: setup.cfg installs it, and it is the only data file of
+    swarm_gym (an install that lacked it would have presets without their fitted values)."""
+    from swarm_gym.fitted import FITTED_PATH
+
+    cfg = setup_cfg()
+    assert cfg["options.package_data"]["swarm_gym"].split() == [FITTED_PATH.name]
+    data = {f for f in package_files() if f.startswith("swarm_gym/") and not f.endswith(".py")}
+    assert data == {f"swarm_gym/{FITTED_PATH.name}"}
+    assert not [f for f in package_files() if f.endswith("_fitted.py")]          # the generated module is gone
