@@ -136,6 +136,27 @@ def test_fit_bisects_into_the_band(tmp_path):
     assert table.presets[(20, 4)].strongest.win_rate == fit["win_rate"] == again[0]
 
 
+def test_the_bisection_is_a_pure_search_over_a_score():
+    """bisect_scale and choose_scale on a made-up monotone score: no game is played."""
+    band = calibrate.fit_band(4)
+    assert band == calibrate.BANDS[4] == calibrate.fit_band(0)            # unbanded counts take 4's band
+    calls = []
+
+    def score(scale):                                                    # win rate 0.9 * scale
+        calls.append(scale)
+        return (round(0.9 * scale, 2), round(0.9 * scale, 2), "p")
+
+    tried = calibrate.bisect_scale(score, band)
+    assert list(tried) == calls and calls[:3] == [1.0, 0.6, 0.8]         # scale 1 first, then bisection
+    best = calibrate.choose_scale(tried, band)
+    assert calibrate.in_band(tried[best], band) and abs(tried[best][0] - calibrate.FIT_TARGET) <= 0.03
+    assert calibrate.bisect_scale(lambda s: (0.7, 0.7, "p"), band) == {1.0: (0.7, 0.7, "p")}
+    # the subset out of band disqualifies a scale; no scale in band: None
+    assert calibrate.choose_scale({1.0: (0.7, 0.5, "p"), 0.6: (0.65, 0.62, "p")}, band) == 0.6
+    assert calibrate.choose_scale(calibrate.bisect_scale(lambda s: (0.95, 0.95, "p"), band, iterations=4),
+                                  band) is None
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("n_obstacles", [4, 8])
 def test_full_calibration_table(n_obstacles):

@@ -57,7 +57,7 @@ def no_work(monkeypatch):
     import agents.lower.pretrain as lower
     import agents.tune as tune
     import agents.upper.pretrain as upper
-    import swarm_gym.calibrate as calibrate
+    import swarm_gym.calibrate.runner as calibrate
     from agents.hrl.itm import ITMRun
 
     for module, name in ((evaluate, "compare"), (trained, "build_policies"), (calibrate, "calibration_table"),
