@@ -1,7 +1,7 @@
 """The ablations of the integration training method, each against the full method, paired by
 (seed, instance).
 
-Every ablation of :data:`agents.hrl.config.ABLATIONS` (HRL/IMVE, fixed H = 13/16/19, ITM/UL,
+Every ablation of :data:`agents.itm.config.ABLATIONS` (HRL/IMVE, fixed H = 13/16/19, ITM/UL,
 ITM/LL, ITM/UL&LL) cross-trains on the defaults of the paper preset, from the same pre-trained
 layers as the full method (``bench.learning``'s pre-training of each seed). An ablation without a
 pre-training starts that layer fresh: its copy of the pre-trained folder leaves the layer out, as
@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl.branch import cross_train_from
+from agents.itm.branch import cross_train_from
 from bench._common import learning_parser
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 from bench.learning import pretrained, scripted_wins
@@ -42,16 +42,16 @@ def slug(ablation: str) -> str:
 
 def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The ablation's cross-training from a copy of the seed's pre-trained folder, less the layers
-    whose pre-training it skips (:func:`agents.hrl.branch.branch`)."""
-    from agents.hrl.itm import make_config
+    whose pre-training it skips (:func:`agents.itm.branch.branch`)."""
+    from agents.itm.run import make_config
 
     return cross_train_from(pre, root / f"{slug(ablation)}_{scenario}_s{seed}",
                             make_config("paper", ablation, scenario=scenario, **settings), seed).out
 
 
 def main() -> None:
-    from agents.hrl.config import parse_overrides
-    from agents.hrl.itm import make_config
+    from agents.itm.config import parse_overrides
+    from agents.itm.run import make_config
     from agents.reproduce.tasks import trained_hrl
 
     p = learning_parser(__doc__)

@@ -2,7 +2,7 @@
 
     python -m bench.cadence --scenario V10 --instances 500 --h 1 2 4 8 13 19
 
-The sequential threshold rule read off the extended rows (:class:`agents.hrl.imitation.RowRule`,
+The sequential threshold rule read off the extended rows (:class:`agents.itm.imitation.RowRule`,
 what the imitated upper layer plays) over the interception teacher, re-allocated every H steps and
 on a lost target, on the selection instances (seed 30000: the range of H is chosen here, the claims
 are made on the held-out 20000). Its task fidelity is the commitment margin that keeps a small H
@@ -29,8 +29,8 @@ def main() -> None:
     args = p.parse_args()
     set_threads(1)
     from agents.evaluation.evaluate import evaluate
-    from agents.hrl.imitation import RowRule
     from agents.hrl.policy import HierarchicalPolicy
+    from agents.itm.imitation import RowRule
     from agents.lower.teachers import InterceptPursuit
     from swarm_gym.scenario import resolve
 

@@ -72,7 +72,7 @@ def _untrained_models(ensemble: bool) -> tuple[Any, Any]:
     import torch as th
     from gymnasium import spaces
 
-    from agents.hrl.config import ITMConfig
+    from agents.itm.config import ITMConfig
     from agents.lower.policies import MADDPGPolicy
     from agents.upper import IMVEDQN
     from agents.upper.policies import SwarmQPolicy

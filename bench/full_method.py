@@ -9,7 +9,7 @@ report plays, on ``--instances`` instances from ``--eval-seed`` (the held-out 20
 - the run as it was trained (:func:`agents.evaluation.trained.trained_policy`);
 - its pre-trained layers before cross-training, at the run's floor h_min of eq. 21, re-allocating
   on a lost target;
-- with ``--variants``, cross-trainings from the same pre-trained layers (:func:`agents.hrl.branch.cross_train_from`):
+- with ``--variants``, cross-trainings from the same pre-trained layers (:func:`agents.itm.branch.cross_train_from`):
   ``noIMVE`` (HRL/IMVE), ``H13`` (fixed H = 13), ``paper`` (the paper's candidate rows under the same
   imitation and cross-training: it keeps the seed's lower pre-training and runs phase 1 of its own),
   or any ``NAME:FIELD=VALUE,...`` of ITMConfig overrides (values are JSON). A variant with a phase 1
@@ -61,9 +61,9 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
 
 def pretrained_policy(run: Path) -> Any:
     """The run's pre-trained layers, at its h_min, re-allocating on a lost target."""
-    from agents.hrl.config import ITMConfig
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
     from agents.hrl.policy import HierarchicalPolicy
+    from agents.itm.config import ITMConfig
 
     cfg = ITMConfig(**json.loads((run / "config.json").read_text()))
     return HierarchicalPolicy(load_layer(run / "upper_pretrain" / "model.zip", "upper"),
@@ -74,10 +74,10 @@ def pretrained_policy(run: Path) -> Any:
 def variant_run(run: Path, name: str, overrides: dict[str, Any], seed: int,
                 pretrained_only: bool = False) -> tuple[Path, str]:
     """Train the variant from ``run``'s pre-trained layers (or resume it): its folder, and what it
-    kept of them (:func:`agents.hrl.branch.keeps`). With ``pretrained_only`` a variant that keeps
+    kept of them (:func:`agents.itm.branch.keeps`). With ``pretrained_only`` a variant that keeps
     the lower layer alone stops after its own phase 1."""
-    from agents.hrl.branch import cross_train_from, keeps
-    from agents.hrl.config import ITMConfig
+    from agents.itm.branch import cross_train_from, keeps
+    from agents.itm.config import ITMConfig
 
     reference = ITMConfig(**json.loads((run / "config.json").read_text()))
     config = ITMConfig(**{**reference.to_json(), **overrides})

@@ -1,9 +1,9 @@
-"""The upper layer imitating the threshold rule (DAgger, :mod:`agents.hrl.imitation`) against the
+"""The upper layer imitating the threshold rule (DAgger, :mod:`agents.itm.imitation`) against the
 scripted references, paired by (seed, instance) on the held-out instances.
 
     python -m bench.imitation --scenario V10 --seeds 0 1 2 --instances 1000
 
-Each seed's upper layer is trained by :func:`agents.hrl.imitation.imitate_upper` on the training
+Each seed's upper layer is trained by :func:`agents.itm.imitation.imitate_upper` on the training
 scenario (``--train-scenario``, default the evaluation's) and played with extended rows over a
 lower layer (the interception teacher, or ``--lower`` a MADDPG zip), every 13 steps and on a lost
 target, on ``--instances`` instances from ``--eval-seed`` (the held-out 20000). The report gives
@@ -31,8 +31,8 @@ REFERENCE = "threshold_intercept"
 
 
 def learned_policy(model_path: Path, scenario: str, lower_path: str | None) -> Any:
-    """The imitated upper layer over the teacher or a MADDPG, as :func:`agents.hrl.imitation.play` plays it."""
-    from agents.hrl.model_files import load_layer
+    """The imitated upper layer over the teacher or a MADDPG, as :func:`agents.itm.imitation.play` plays it."""
+    from agents.deploy.model_files import load_layer
     from agents.hrl.policy import HierarchicalPolicy
     from agents.lower.teachers import InterceptPursuit
     from swarm_gym.scenario import resolve
@@ -55,7 +55,7 @@ def main() -> None:
     args = p.parse_args()
     set_threads(1)
     from agents.evaluation.scripted import scripted_policy
-    from agents.hrl.imitation import imitate_upper
+    from agents.itm.imitation import imitate_upper
 
     sc, n, es = args.scenario, args.instances, args.eval_seed
     train_sc = args.train_scenario or sc

@@ -1,7 +1,7 @@
 """The three inference paths of the same networks, per decision of one world (B = 1).
 
 The trained layers run through (a) the numpy forwards of :mod:`agents.inference` (what
-:class:`~agents.hrl.policy.HierarchicalPolicy` and :class:`~agents.hrl.commander.SwarmCommander`
+:class:`~agents.hrl.policy.HierarchicalPolicy` and :class:`~agents.deploy.commander.SwarmCommander`
 use), (b) the torch modules' own ``forward`` under ``torch.inference_mode`` (their fallback) and
 (c) onnxruntime on the bundle's ONNX graphs. For each network and swarm size it prints the
 seconds per call and each path's time over the numpy path's, interleaved so that a change of
@@ -53,10 +53,10 @@ def main() -> None:
     import onnxruntime as ort
     import torch as th
 
-    from agents.hrl.export import export_run
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.bundle import read_bundle
+    from agents.deploy.export import export_run
+    from agents.deploy.model_files import load_layer
     from agents.inference import TorchActorForward, TorchQForward
-    from agents.inference.bundle import read_bundle
 
     run = Path(args.run)
     upper, lower = load_layer(run / "upper.zip", "upper"), load_layer(run / "lower.zip", "lower")

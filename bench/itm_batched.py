@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation.stats import Z95, paired_difference
-from agents.hrl.branch import cross_train_from, pretrain_only
-from agents.hrl.itm import make_config
+from agents.itm.branch import cross_train_from, pretrain_only
+from agents.itm.run import make_config
 from swarm_gym.constants import EVAL_SEED, H_FIXED
 from swarm_gym.io import atomic_write_text
 

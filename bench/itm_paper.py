@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from agents.hrl.itm import train_itm
+from agents.itm.run import train_itm
 
 
 def peak_rss_mib(who: int) -> float:

@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from agents.hrl.branch import PRETRAIN_FIELDS as BRANCH_FIELDS
-from agents.hrl.branch import cross_train_from, pretrain_only
+from agents.itm.branch import PRETRAIN_FIELDS as BRANCH_FIELDS
+from agents.itm.branch import cross_train_from, pretrain_only
 from bench._common import learning_parser, write_atomic
 from bench.itm_batched import cached_wins, paired, pretrained_wins
 
-#: ITMConfig fields that shape the pre-training (:data:`agents.hrl.branch.PRETRAIN_FIELDS`, and the
+#: ITMConfig fields that shape the pre-training (:data:`agents.itm.branch.PRETRAIN_FIELDS`, and the
 #: switches of a skipped phase); a variant that sets one gets its own pre-trained layers
 PRETRAIN_FIELDS = (*(f for f in BRANCH_FIELDS if f != "scenario"), "pretrain_upper", "pretrain_lower")
 
@@ -48,8 +48,8 @@ def pretrain_tag(settings: dict[str, Any]) -> tuple[str, dict[str, Any]]:
 
 def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
     """The seed's pre-trained layers (phases 1-2 done) for the variant's pre-training fields
-    (:func:`agents.hrl.branch.pretrain_only`)."""
-    from agents.hrl.itm import make_config
+    (:func:`agents.itm.branch.pretrain_only`)."""
+    from agents.itm.run import make_config
 
     tag, pre_settings = pretrain_tag(settings)
     return pretrain_only(make_config("paper", scenario=scenario, **pre_settings),
@@ -57,8 +57,8 @@ def pretrained(root: Path, seed: int, scenario: str, settings: dict[str, Any]) -
 
 
 def cross_trained(root: Path, pre: Path, variant: str, seed: int, scenario: str, settings: dict[str, Any]) -> Path:
-    """The variant's cross-training from a copy of the pre-trained folder (:func:`agents.hrl.branch.branch`)."""
-    from agents.hrl.itm import make_config
+    """The variant's cross-training from a copy of the pre-trained folder (:func:`agents.itm.branch.branch`)."""
+    from agents.itm.run import make_config
 
     return cross_train_from(pre, root / f"{variant}_{scenario}_s{seed}",
                             make_config("paper", scenario=scenario, **settings), seed).out
@@ -73,7 +73,7 @@ def scripted_wins(root: Path, scenario: str, n_instances: int) -> dict[str, np.n
 
 
 def main() -> None:
-    from agents.hrl.config import parse_overrides
+    from agents.itm.config import parse_overrides
     from agents.reproduce.tasks import trained_hrl
 
     p = learning_parser(__doc__)
@@ -84,7 +84,7 @@ def main() -> None:
     settings = parse_overrides(args.set)
     root, n, sc = Path(args.root), args.instances, args.scenario
     root.mkdir(parents=True, exist_ok=True)
-    from agents.hrl.itm import make_config
+    from agents.itm.run import make_config
 
     # the pre-trained layers re-allocate on a lost target as the variant's cross-training does
     refresh = make_config("paper", scenario=args.scenario, **settings).end_on_loss

@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
               f"seed {args.seed}, "
               f"{time.perf_counter() - t0:.0f} s (torch threads 1)")
     else:
-        from agents.hrl.model_files import load_layer
+        from agents.deploy.model_files import load_layer
 
         model = load_layer(args.model, "lower")           # never unpickles the file
     text, res = compare_with_pursuit(model, args.scenario, args.instances, return_results=True)

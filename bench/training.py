@@ -1,6 +1,6 @@
 """Wall time of the quick ITM preset (Algorithm 1) per phase, and env steps/s during training.
 
-Runs :func:`agents.hrl.itm.train_itm` (``scenario="V10"``, ``preset="quick"``, seed 0) in a temporary
+Runs :func:`agents.itm.run.train_itm` (``scenario="V10"``, ``preset="quick"``, seed 0) in a temporary
 folder and reads what the run records: ``run.state["wall_seconds"]`` per phase (upper
 pre-training, lower pre-training, cross-training) and the environment steps each phase took:
 
@@ -61,7 +61,7 @@ def measure(scenario: str = "V10", preset: str = "quick", seed: int = 0, quick: 
     :param quick: the tiny smoke-test budget (:data:`QUICK_OVERRIDES`) instead of the preset's.
     :param out: run folder (default: a temporary folder, removed afterwards).
     """
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
 
     overrides = dict(QUICK_OVERRIDES) if quick else {}
     with tempfile.TemporaryDirectory(prefix="itm_bench_") as tmp:

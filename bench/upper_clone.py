@@ -179,7 +179,7 @@ def clone_pretrained(path: str | Path, scenario: str | ScenarioConfig = "V10", s
 
     The demonstrations are drawn from instance seeds of their own (``seed``), not the pre-training's pool.
     """
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
     from swarm_gym.io import atomic_write, atomic_write_text
 
     path = Path(path)

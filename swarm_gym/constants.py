@@ -15,14 +15,14 @@ TUNE_SEED = 20_000
 #: base seed of the held-out allocation instances of the upper layer's pre-training evaluation
 UPPER_EVAL_SEED = 1_000_000
 #: base seed of the held-out games on which the upper pre-training may choose its network
-#: (``agents.hrl.selection``), apart from the evaluation's and the tuning's
+#: (``agents.itm.selection``), apart from the evaluation's and the tuning's
 SELECT_SEED = 30_000
 
 # The interaction step H between two allocations (paper eq. 21, H = floor(-omega_3 V-hat + H_base)
-# clipped to [H_min, H_max]). One definition each; agents.upper.truncation, agents.hrl.config,
+# clipped to [H_min, H_max]). One definition each; agents.upper.truncation, agents.itm.config,
 # the option discount of agents.upper.buffers and every fixed-H fallback read them from here.
 #: eq. 21's H_base, the H of a pair with no uncertainty, in the paper's method as first built here
-#: (the ``paper`` ablation of ``agents.hrl.config``), also the option length that the upper layer's semi-MDP discount
+#: (the ``paper`` ablation of ``agents.itm.config``), also the option length that the upper layer's semi-MDP discount
 #: counts as one decision (``OptionDictReplayBuffer.h_ref``)
 H_BASE: float = 19.0
 #: eq. 21's H_min there, the floor of the adaptive H (the shortest of the paper's fixed-H ablation, Fig. 7)

@@ -258,7 +258,7 @@ def parse_preset(name: str) -> tuple[int, int, str]:
 def scenario_name(name: str) -> str:
     """The canonical spelling of a preset name: a preset may be written in any case, with ``_`` for
     ``-`` and with the default ``-O4`` (``"v20_o8"`` -> ``"V20-O8"``, ``"v10-o4"`` -> ``"V10"``,
-    ``"v20-paper"`` -> ``"V20-paper"``); every command and :class:`~agents.hrl.config.ITMConfig`
+    ``"v20-paper"`` -> ``"V20-paper"``); every command and :class:`~agents.itm.config.ITMConfig`
     carry it on in this spelling, so that a run, its files and its resume name one scenario.
 
     :raises ValueError: naming the preset list when ``name`` is not a preset.

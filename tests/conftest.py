@@ -10,7 +10,7 @@ torch.set_num_threads(1)
 def itm_trained(tmp_path_factory):
     """One finished tiny ITM run (V10, every phase): (the run in memory, its folder), shared by the
     tests that read its files."""
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
     from tests.test_itm import TINY
 
     out = tmp_path_factory.mktemp("itm_run") / "itm"
@@ -26,6 +26,6 @@ def itm_run(itm_trained):
 @pytest.fixture(scope="session")
 def itm_bundle(itm_run, tmp_path_factory):
     """The bundle of :func:`itm_run` (``swarm-hrl export``)."""
-    from agents.hrl.export import export_run
+    from agents.deploy.export import export_run
 
     return export_run(itm_run, tmp_path_factory.mktemp("bundle") / "bundle")

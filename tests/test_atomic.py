@@ -9,11 +9,11 @@ import shutil
 import pytest
 import torch as th
 
-from agents.hrl.config import ITMConfig
-from agents.hrl.generations import checkpoint_dir
-from agents.hrl.itm import ITMRun
-from agents.hrl.model_files import load_layer
-from agents.inference.bundle import read_bundle
+from agents.deploy.bundle import read_bundle
+from agents.deploy.model_files import load_layer
+from agents.itm.config import ITMConfig
+from agents.itm.generations import checkpoint_dir
+from agents.itm.run import ITMRun
 from agents.upper.callbacks import EnsembleCallback
 
 
@@ -69,7 +69,7 @@ def test_enospc_during_a_checkpoint_keeps_the_previous_one(itm_run, tmp_path, mo
 def test_enospc_while_writing_a_bundle_keeps_the_old_bundle(itm_bundle, tmp_path, monkeypatch):
     import builtins
 
-    from agents.inference import bundle as bundle_mod
+    from agents.deploy import bundle as bundle_mod
 
     b = tmp_path / "bundle"
     shutil.copytree(itm_bundle, b)

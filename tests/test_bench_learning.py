@@ -1,6 +1,6 @@
 """bench.learning names a variant's pre-trained layers by the settings that shape the pre-training."""
 
-from agents.hrl.config import parse_overrides
+from agents.itm.config import parse_overrides
 from bench.learning import pretrain_tag
 
 

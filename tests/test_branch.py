@@ -1,4 +1,4 @@
-"""agents/hrl/branch.py: runs that differ only in cross-training share one pre-training, and a run
+"""agents/itm/branch.py: runs that differ only in cross-training share one pre-training, and a run
 branched from it is the run trained from scratch."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch as th
 
-from agents.hrl.branch import branch, pretrain_only, shares_pretraining
-from agents.hrl.config import make_config
-from agents.hrl.itm import ITMRun
+from agents.itm.branch import branch, pretrain_only, shares_pretraining
+from agents.itm.config import make_config
+from agents.itm.run import ITMRun
 from agents.upper.imve_dqn import IMVEDQN
 from swarm_gym.observe import ALLOC_FEATURES
 from tests.test_itm import TINY
@@ -77,9 +77,9 @@ def test_which_ablations_share_the_full_methods_pretraining() -> None:
 
 
 def test_a_variant_of_phase_1_keeps_the_lower_layer_alone(tmp_path: Path, itm_run: Path) -> None:
-    from agents.hrl.branch import keeps
-    from agents.hrl.config import ITMConfig
-    from agents.hrl.model_files import file_sha256
+    from agents.deploy.model_files import file_sha256
+    from agents.itm.branch import keeps
+    from agents.itm.config import ITMConfig
 
     reference = ITMConfig(**json.loads((itm_run / "config.json").read_text()))
     paper = ITMConfig(**{**reference.to_json(), "features": "paper"})

@@ -18,9 +18,9 @@ from agents.common.errors import (
     BundleMetadataError,
     BundleMissingError,
 )
-from agents.hrl.commander import SwarmCommander, truncated_h
-from agents.hrl.model_files import load_layer
-from agents.inference.bundle import MANIFEST, read_bundle, sha256
+from agents.deploy.bundle import MANIFEST, read_bundle, sha256
+from agents.deploy.commander import SwarmCommander, truncated_h
+from agents.deploy.model_files import load_layer
 from agents.upper.truncation import TruncationConfig
 from swarm_gym.engine import ONGOING, SwarmEngine
 
@@ -145,7 +145,7 @@ def test_commander_imports_and_acts_without_sb3_or_torch(itm_bundle):
         "for m in ('torch', 'stable_baselines3', 'sb3_contrib'):\n"
         "    sys.modules[m] = None\n"                     # any import of them raises ImportError
         "import numpy as np\n"
-        "from agents.hrl.commander import SwarmCommander\n"
+        "from agents.deploy.commander import SwarmCommander\n"
         f"c = SwarmCommander.load({str(itm_bundle)!r})\n"
         "s = c.scenario\n"
         "rng = np.random.default_rng(0)\n"
@@ -293,7 +293,7 @@ def test_demo_no_train_evaluates_a_bundle(itm_bundle, tmp_path, capsys):
 def test_export_of_a_fixed_h_run_has_no_ensemble(itm_run, tmp_path):
     import shutil
 
-    from agents.hrl.export import export_run
+    from agents.deploy.export import export_run
 
     run = tmp_path / "h16"
     shutil.copytree(itm_run, run)

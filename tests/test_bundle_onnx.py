@@ -10,7 +10,7 @@ import pytest
 import torch as th
 
 from agents.common.sharing import actor_groups
-from agents.hrl.model_files import load_layer
+from agents.deploy.model_files import load_layer
 
 ort = pytest.importorskip("onnxruntime")        # the deploy extra (installed by make venv with the tests)
 

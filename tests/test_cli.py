@@ -92,7 +92,7 @@ def test_bad_input_is_a_one_line_error(capsys):
     ("pretrain-lower", "agents.lower.pretrain:pretrain_lower",
      {"scenario": "scenario", "episodes": "episodes", "n_envs": "n_envs", "seed": "seed", "out": "out_dir",
       "share_actor": "share_actor", "action_head": "action_head"}),
-    ("train", "agents.hrl.itm:train_itm",
+    ("train", "agents.itm.run:train_itm",
      {"scenario": "scenario", "preset": "preset", "ablation": "ablation", "seed": "seed", "out": "out"}),
 ])
 def test_subcommand_defaults_are_the_functions(command, fn, pairs):

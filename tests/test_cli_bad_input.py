@@ -58,7 +58,7 @@ def no_work(monkeypatch):
     import agents.tune as tune
     import agents.upper.pretrain as upper
     import swarm_gym.calibrate.runner as calibrate
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
     for module, name in ((evaluate, "compare"), (trained, "build_policies"), (calibrate, "calibration_table"),
                          (lower, "pretrain_lower"), (upper, "pretrain_upper"), (tune, "Objective"), (ITMRun, "run")):
@@ -89,7 +89,7 @@ def test_instance_counts_are_bounded(tmp_path, monkeypatch, capsys, no_work, com
 
 def test_the_library_bounds_instance_sets_too():
     from agents.evaluation.evaluate import instance_seeds
-    from agents.hrl.config import make_config
+    from agents.itm.config import make_config
 
     assert len(instance_seeds(MAX_INSTANCES)) == MAX_INSTANCES
     with pytest.raises(ValueError, match=f"n_instances must be at most {MAX_INSTANCES}, got {MAX_INSTANCES + 1}"):
@@ -280,8 +280,8 @@ def test_a_sound_state_resumes_and_unknown_keys_are_kept(resumable, capsys):
     run, argv = resumable
     path = run / "state.json"
     path.write_text(json.dumps({**json.loads(path.read_text()), "cross_generation": 3, "future_field": [1]}))
-    from agents.hrl.config import ITMConfig
-    from agents.hrl.itm import ITMRun
+    from agents.itm.config import ITMConfig
+    from agents.itm.run import ITMRun
 
     assert cli.main(["train", *argv]) == 0
     out = capsys.readouterr().out
@@ -294,7 +294,7 @@ def test_a_sound_state_resumes_and_unknown_keys_are_kept(resumable, capsys):
 
 
 def test_check_state_accepts_every_phase_a_run_writes(itm_run):
-    from agents.hrl.run_state import check_state
+    from agents.itm.run_state import check_state
 
     state = json.loads((itm_run / "state.json").read_text())
     fresh = {"phase": "upper", "cross_episodes": 0, "seed": 0, "wall_seconds": {}}
@@ -333,8 +333,8 @@ def test_a_damaged_job_result_names_its_file(tmp_path, text):
 
 
 def test_branching_from_a_damaged_pretraining_names_the_file(itm_run, tmp_path):
-    from agents.hrl.branch import branch
-    from agents.hrl.config import ITMConfig
+    from agents.itm.branch import branch
+    from agents.itm.config import ITMConfig
 
     pre = tmp_path / "pre"
     pre.mkdir()

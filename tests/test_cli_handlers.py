@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from agents.cli.main import main
-from agents.hrl.generations import checkpoint_dir
-from agents.hrl.model_files import load_layer
+from agents.deploy.model_files import load_layer
+from agents.itm.generations import checkpoint_dir
 from tests.test_itm import TINY
 
 
@@ -41,8 +41,8 @@ def test_train_handler_takes_the_config_file_and_set_on_top(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_demo_resumes_an_interrupted_run(tmp_path, capsys, monkeypatch):
-    from agents.hrl import config
-    from agents.hrl.itm import train_itm
+    from agents.itm import config
+    from agents.itm.run import train_itm
 
     monkeypatch.setitem(config.PRESETS, "tiny", {**TINY, "e_c": 2})     # a preset small enough for a test
     out = tmp_path / "demo"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.hrl.commander import SwarmCommander
+from agents.deploy.commander import SwarmCommander
 
 
 def test_commander_rejects_positions_outside_the_arena_naming_the_field_and_bounds(itm_bundle):

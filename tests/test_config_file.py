@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from agents.common.errors import ConfigError
-from agents.hrl.config_file import find_config, load_config, packaged_configs, read_config_file
+from agents.itm.config_file import find_config, load_config, packaged_configs, read_config_file
 
 
 def _write(tmp_path, text):
@@ -32,7 +32,7 @@ def test_python_tags_never_construct_objects(tmp_path):
     with pytest.raises(ConfigError, match=r"line 1.*python/object"):
         load_config(_write(tmp_path, text))
     with pytest.raises(ConfigError, match="not safe YAML"):
-        load_config(_write(tmp_path, "e_c: !!python/object:agents.hrl.config.ITMConfig {}\n"))
+        load_config(_write(tmp_path, "e_c: !!python/object:agents.itm.config.ITMConfig {}\n"))
     assert not sentinel.exists()
 
 

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.cli.train import run_settings
-from agents.hrl.config import DICT_FIELDS, ITMConfig
-from agents.hrl.config_file import checked_config, read_config_file
+from agents.itm.config import DICT_FIELDS, ITMConfig
+from agents.itm.config_file import checked_config, read_config_file
 
 FIELDS = sorted(f.name for f in dataclasses.fields(ITMConfig))
 SUBKEYS = ["gamma", "learning_rate", "n_members", "hidden_sizes", "h_min", "h_max", "w_min", "policy_kwargs",

@@ -38,8 +38,8 @@ def test_seeded_imvedqn_learn_is_reproducible():
 
 @pytest.mark.slow
 def test_seeded_tiny_itm_is_reproducible(itm_trained, tmp_path):
-    from agents.hrl.itm import train_itm
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
+    from agents.itm.run import train_itm
     from tests.test_itm import TINY
 
     first, out = itm_trained

@@ -13,8 +13,8 @@ from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
 from agents.common.errors import CorruptModelError
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
-from agents.hrl.config import make_config
-from agents.hrl.generations import latest_generation
+from agents.itm.config import make_config
+from agents.itm.generations import latest_generation
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuit import SwarmPursuitVecEnv
 from swarm_gym.observe import POS_SCALE, all_evaders_observation, lower_observation

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.hrl.config import make_config
-from agents.hrl.imitation import rule_actions
+from agents.itm.config import make_config
+from agents.itm.imitation import rule_actions
 from swarm_gym.envs.hrl import SwarmHRLEnv
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from swarm_gym.observe_ext import EXTENDED_FEATURE_DIM, EXTENDED_FEATURES

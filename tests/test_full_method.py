@@ -25,8 +25,8 @@ FULL = dict(TINY, features="extended", upper_pretrain="imitation", lower_action_
 def full_run(tmp_path_factory, itm_run):
     """The full method's cross-training (H in [4, 8], the guard) from the suite's tiny pre-training,
     which is the full method's already (the defaults: extended rows, imitation, intercept head)."""
-    from agents.hrl.branch import cross_train_from
-    from agents.hrl.config import make_config
+    from agents.itm.branch import cross_train_from
+    from agents.itm.config import make_config
 
     out = tmp_path_factory.mktemp("full") / "run"
     return cross_train_from(itm_run, out, make_config("quick", **FULL), seed=0), out
@@ -44,7 +44,7 @@ def test_full_method_trains_every_phase_on_the_extended_rows(full_run) -> None:
 
 
 def test_the_guard_keeps_the_q_network_that_wins_more_selection_games(full_run) -> None:
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
 
     run, out = full_run
     guard = json.loads((out / "cross_guard.json").read_text())

@@ -15,8 +15,8 @@ import numpy as np
 import yaml
 from gymnasium import spaces
 
-from agents.hrl.config import ITMConfig, make_config
 from agents.hrl.policy import HierarchicalPolicy
+from agents.itm.config import ITMConfig, make_config
 from agents.upper.buffers import OptionDictReplayBuffer
 from agents.upper.truncation import TruncationConfig, interaction_step
 from swarm_gym.constants import H_BASE, H_FIXED, H_MAX, H_MIN, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE

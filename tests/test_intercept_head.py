@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch as th
 
-from agents.hrl.export import lower_onnx
-from agents.hrl.model_files import load_layer, read_zip_data
+from agents.deploy.bundle import build_forward
+from agents.deploy.export import lower_onnx
+from agents.deploy.model_files import load_layer, read_zip_data
 from agents.inference import ActorForward, lean_lower
 from agents.inference.actor import TEACHER_FIELDS
-from agents.inference.bundle import build_forward
 from agents.lower.heads import intercept_action, intercept_teacher
 from agents.lower.maddpg import MADDPG
 from agents.lower.teachers import InterceptPursuit

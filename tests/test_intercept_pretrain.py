@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch as th
 
-from agents.hrl.model_files import load_layer
+from agents.deploy.model_files import load_layer
 from agents.inference import lean_lower
 from agents.lower.pretrain import behaviour_clone, pretrain_lower
 from agents.lower.teachers import InterceptPursuit

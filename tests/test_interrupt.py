@@ -16,7 +16,7 @@ import yaml
 
 from agents.common.buffer_files import load_buffer
 from agents.common.interrupt import INTERRUPTED_EXIT, request_stop, stop_on_signal, stop_requested
-from agents.hrl.generations import checkpoint_dir
+from agents.itm.generations import checkpoint_dir
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
 
@@ -97,8 +97,8 @@ def test_a_child_stops_when_its_parent_is_killed_outright(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("n_worlds", [1, 3])
 def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):
-    from agents.hrl.itm import train_itm
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
+    from agents.itm.run import train_itm
     from tests.test_resume_exact import _buffers, _params
 
     fields = _fields(n_worlds=n_worlds)
@@ -156,9 +156,9 @@ def test_a_signal_during_the_save_does_not_interrupt_it(itm_run, tmp_path, monke
     import stable_baselines3.common.save_util as save_util
     import torch as th
 
-    from agents.hrl.config import ITMConfig
-    from agents.hrl.itm import ITMRun
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
+    from agents.itm.config import ITMConfig
+    from agents.itm.run import ITMRun
     from agents.upper.callbacks import EnsembleCallback
 
     run_dir = tmp_path / "itm"

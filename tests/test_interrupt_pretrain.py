@@ -127,7 +127,7 @@ def test_resume_keeps_a_finished_upper_pretraining(tmp_path):
 def test_a_changed_upper_model_is_not_kept(tmp_path):
     """``done.json`` names its model by sha256: a model that differs from it (or no record) is not
     a finished phase 1, so a resumed run retrains it."""
-    from agents.hrl.pretraining import finished_upper_seconds, mark_upper_done
+    from agents.itm.pretraining import finished_upper_seconds, mark_upper_done
 
     (tmp_path / "upper_pretrain").mkdir()
     model = tmp_path / "upper_pretrain" / "model.zip"

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from agents.hrl.config import ABLATIONS, make_config
-from agents.hrl.generations import checkpoint_dir
-from agents.hrl.itm import ITMRun, train_itm
+from agents.itm.config import ABLATIONS, make_config
+from agents.itm.generations import checkpoint_dir
+from agents.itm.run import ITMRun, train_itm
 from agents.upper.buffers import OptionDictReplayBuffer
 from tests.test_tb_helpers import tensorboard_scalars
 
@@ -47,7 +47,7 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
 
 
 def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
 
     run, out = tiny_run
     rng = np.random.default_rng(0)
@@ -69,8 +69,8 @@ def test_final_models_reload_equal_to_the_models_in_memory(tiny_run):
 
 def _branched(itm_run, out, **changes):
     """(the config, ``out``): a cross-training of ``changes`` from the suite's tiny pre-training
-    (:func:`agents.hrl.branch.branch`), for tests about cross-training alone."""
-    from agents.hrl.branch import branch
+    (:func:`agents.itm.branch.branch`), for tests about cross-training alone."""
+    from agents.itm.branch import branch
 
     config = make_config("quick", **{**TINY, **changes})
     return config, branch(itm_run, out, config)
@@ -232,7 +232,7 @@ def test_frozen_upper_in_cross_training_keeps_its_weights(tmp_path, itm_run):
 
 
 def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
-    from agents.hrl.config import parse_overrides
+    from agents.itm.config import parse_overrides
 
     got = parse_overrides(["outcome_reward=20", "round_path_weight=0.01", "cross_train_upper=false",
                            "lower_warm_start=pursuit"])
@@ -250,7 +250,7 @@ def test_cli_set_overrides_parse_and_reach_the_cross_training_env(tmp_path):
 def test_cross_training_shares_the_pretraining_hyperparameters():
     """One definition: the upper layer's learning rate, gamma, batch, exploration and net come from
     the pre-training's defaults, and each config gets its own copy."""
-    from agents.hrl.config import SHARED_UPPER_HYPERPARAMETERS, ITMConfig
+    from agents.itm.config import SHARED_UPPER_HYPERPARAMETERS, ITMConfig
     from agents.upper.pretrain import PRETRAIN_DEFAULTS
 
     a, b = ITMConfig(), ITMConfig()
@@ -261,7 +261,7 @@ def test_cross_training_shares_the_pretraining_hyperparameters():
 
 
 def test_dotted_overrides_change_one_key_of_a_dict_field():
-    from agents.hrl.config import parse_overrides
+    from agents.itm.config import parse_overrides
 
     c = make_config("paper", **parse_overrides(["upper_kwargs.imve_form=paper", "truncation.h_min=10"]))
     default = make_config("paper")
@@ -286,7 +286,7 @@ def test_lower_cross_actor_false_trains_the_critics_only(tmp_path, itm_run):
     """ITMConfig(lower_cross_actor=False): cross-training leaves the lower actors as pre-trained."""
     import torch as th
 
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
 
     config, tmp_path = _branched(itm_run, tmp_path / "run", lower_cross_actor=False, lower_batch_size=32)
     run = ITMRun(config, tmp_path, seed=0).run(resume=True)
@@ -301,7 +301,7 @@ def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, m
     """The upper budget is a bound on decisions per episode; re-allocations on a lost target can
     exceed it. A run whose bound runs out first goes on from its exact checkpoint to E_c episodes
     and writes its final models (the V20 reproduction's runs stopped at 57-59 of 60)."""
-    import agents.hrl.itm as itm
+    import agents.itm.run as itm
 
     real = itm.decisions_per_episode
     monkeypatch.setattr(itm, "decisions_per_episode", lambda t, i, h: max(1, real(t, i, h) // 6))

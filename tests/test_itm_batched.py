@@ -10,8 +10,8 @@ import pytest
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from agents.hrl.cross import LowerCrossTrainer
-from agents.hrl.itm import train_itm
+from agents.itm.cross import LowerCrossTrainer
+from agents.itm.run import train_itm
 from agents.lower import MADDPG
 from agents.upper.pretrain import InstancePool
 from swarm_gym.envs import SwarmHRLEnv

@@ -10,10 +10,10 @@ import re
 import pytest
 
 from agents.common.progress import ProgressFile, ProgressLines, read_progress
-from agents.hrl.branch import branch
-from agents.hrl.config import make_config
-from agents.hrl.itm import ITMRun
-from agents.hrl.pretraining import UPPER_PROGRESS, phase_upper
+from agents.itm.branch import branch
+from agents.itm.config import make_config
+from agents.itm.pretraining import UPPER_PROGRESS, phase_upper
+from agents.itm.run import ITMRun
 from tests.test_itm import TINY
 
 

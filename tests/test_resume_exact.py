@@ -1,6 +1,6 @@
 """An early-stopped cross-training resumes exactly: the resumed run's replay buffers, models,
 counters, curves and TensorBoard steps are those of the run that was never stopped
-(agents/hrl/resume.py); the worlds' state between two steps round-trips."""
+(agents/itm/resume.py); the worlds' state between two steps round-trips."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 import torch as th
 
 from agents.common.errors import UnsafeModelError
-from agents.hrl.config import PAPER_METHOD
-from agents.hrl.generations import checkpoint_dir
+from agents.itm.config import PAPER_METHOD
+from agents.itm.generations import checkpoint_dir
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
@@ -111,7 +111,7 @@ def _assert_same_runs(whole, parts, folders, e_c: int, killed: bool = False) -> 
 def _stop_and_resume(tmp_path, until: int, **cfg):
     """(the uninterrupted run, the run stopped at ``until`` episodes, what its resume.json holds,
     the resumed run)."""
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
 
     whole = train_itm("V10", "quick", seed=5, out=tmp_path / "whole", **cfg)
     first = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", until_episodes=until, **cfg)
@@ -163,7 +163,7 @@ def test_a_stop_whose_step_ends_the_run_resumes_to_its_end(tmp_path):
 
 
 def test_resume_state_of_another_checkpoint_is_not_read(tmp_path):
-    from agents.hrl import resume
+    from agents.itm import resume
 
     sha = resume.write(tmp_path, {"x": np.arange(3)}, {"y": 1})
     arrays, rest = resume.read(tmp_path, sha)

@@ -13,8 +13,8 @@ import pytest
 import torch as th
 
 from agents.common.errors import BundleError, CorruptModelError, ModelFileError, UnsafeModelError
-from agents.hrl.model_files import load_layer, load_run_buffer, read_zip_data
-from agents.inference.bundle import MANIFEST, read_bundle, sha256
+from agents.deploy.bundle import MANIFEST, read_bundle, sha256
+from agents.deploy.model_files import load_layer, load_run_buffer, read_zip_data
 
 
 class Payload:
@@ -199,8 +199,8 @@ def test_replay_buffer_is_plain_arrays_and_a_planted_pickle_runs_nothing(itm_run
     import numpy as np
 
     from agents.common.errors import CorruptModelError
-    from agents.hrl.generations import checkpoint_dir
-    from agents.hrl.model_files import file_sha256
+    from agents.deploy.model_files import file_sha256
+    from agents.itm.generations import checkpoint_dir
 
     sentinel = tmp_path / "ran"
     model = load_layer(itm_run / "upper.zip", "upper")

@@ -10,7 +10,7 @@ import argparse
 import pytest
 
 from agents import cli
-from agents.hrl.config import ITMConfig, make_config
+from agents.itm.config import ITMConfig, make_config
 from swarm_gym.scenario import preset, resolve, scenario_name
 
 SPELLINGS = [("v10", "V10"), ("V10-O4", "V10"), ("v20_o8", "V20-O8"), ("v15-PAPER", "V15-paper"),

@@ -1,4 +1,4 @@
-"""The upper pre-training may keep the network that wins most on held-out games (agents.hrl.selection)."""
+"""The upper pre-training may keep the network that wins most on held-out games (agents.itm.selection)."""
 
 import csv
 
@@ -8,7 +8,7 @@ import torch as th
 
 from agents.evaluation.evaluate import evaluate
 from agents.hrl.policy import HierarchicalPolicy
-from agents.hrl.selection import WinRateSelection, held_out_win_rate
+from agents.itm.selection import WinRateSelection, held_out_win_rate
 from agents.lower.teachers import InterceptPursuit
 from agents.upper.pretrain import pretrain_upper
 from swarm_gym.constants import EVAL_SEED, SELECT_SEED, TUNE_SEED
@@ -44,7 +44,7 @@ def test_held_out_games_are_apart_from_the_evaluation_and_tuning_sets():
 
 
 def test_itm_chooses_phase_one_network_when_asked(tmp_path):
-    from agents.hrl.itm import ITMRun, make_config
+    from agents.itm.run import ITMRun, make_config
     from tests.test_itm import TINY
 
     th.set_num_threads(1)

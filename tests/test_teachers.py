@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agents.baselines.expert import CHASE, INTERCEPT, ExpertSystem, rule_based_allocation
-from agents.hrl.model_files import load_layer
+from agents.deploy.model_files import load_layer
 from agents.lower.pretrain import pretrain_lower, teacher_policy
 from agents.lower.teachers import InterceptPursuit
 from swarm_gym.engine import SwarmEngine

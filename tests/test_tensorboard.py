@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.hrl.itm import train_itm
+from agents.itm.run import train_itm
 from tests.test_tb_helpers import tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parents[1]

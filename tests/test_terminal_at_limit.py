@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from agents.hrl.cross import LowerCrossTrainer
+from agents.itm.cross import LowerCrossTrainer
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.buffers import OptionDictReplayBuffer
@@ -120,7 +120,7 @@ def _trainer() -> LowerCrossTrainer:
 
 @pytest.mark.parametrize("batched", [False, True], ids=["SwarmHRL-v0", "SwarmHRLVecEnv"])
 def test_cross_trainer_stores_done_without_timeout_at_the_time_limit(batched: bool) -> None:
-    """The lower layer's cross-training buffer (agents/hrl/cross.py), fed by either options wrapper."""
+    """The lower layer's cross-training buffer (agents/itm/cross.py), fed by either options wrapper."""
     trainer = _trainer()
     kwargs = dict(lower_policy=trainer, lower_step_callback=trainer, max_steps=20, interaction_step=8)
     env = (SwarmHRLVecEnv(1, "V10", seed=0, **kwargs) if batched

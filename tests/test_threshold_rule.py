@@ -1,6 +1,6 @@
 """The sequential threshold rule (swarm_gym/threat.py), the threshold_intercept reference built on it,
 the extended candidate rows that carry it (swarm_gym/observe_ext.py), and its imitation by the upper
-Q-network (agents/hrl/imitation.py)."""
+Q-network (agents/itm/imitation.py)."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ from gymnasium.utils.env_checker import check_env
 
 import swarm_gym  # noqa: F401
 from agents.baselines import BASELINES, REFERENCES, ThresholdIntercept
+from agents.deploy.model_files import load_layer
 from agents.evaluation.scripted import SCRIPTED, scripted_policy
 from agents.hrl.episode import run_episode
-from agents.hrl.imitation import RowRule, imitate_upper, rule_actions
-from agents.hrl.model_files import load_layer
 from agents.hrl.policy import HierarchicalPolicy
+from agents.itm.imitation import RowRule, imitate_upper, rule_actions
 from agents.lower.teachers import InterceptPursuit
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.observe import ALLOC_FEATURES

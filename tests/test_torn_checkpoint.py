@@ -1,4 +1,4 @@
-"""A cross-training checkpoint killed at any of its writes loses nothing (agents/hrl/generations.py).
+"""A cross-training checkpoint killed at any of its writes loses nothing (agents/itm/generations.py).
 
 The run is stopped early (an exact checkpoint), resumed in a child process that is killed with
 ``os._exit`` just before one of the writes of its next checkpoint (every file opened for writing,
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pytest
 
-from agents.hrl.generations import checkpoint_dir
+from agents.itm.generations import checkpoint_dir
 from tests.test_resume_exact import FAST, _assert_same_runs
 
 #: one stop after 1 episode, no periodic checkpoint after it (a kill after one of those would resume
-#: from a checkpoint inside a step, which continues with fresh draws: agents/hrl/resume.py)
+#: from a checkpoint inside a step, which continues with fresh draws: agents/itm/resume.py)
 CFG = {**FAST, "e_c": 3, "n_worlds": 2, "checkpoint_every": 100}
 SEED, UNTIL = 5, 1
 
@@ -33,7 +33,7 @@ CHILD = r"""
 import builtins, io, json, os, shutil, sys
 import torch
 torch.set_num_threads(1)
-from agents.hrl.itm import ITMRun, train_itm
+from agents.itm.run import ITMRun, train_itm
 
 out, kill_at, cfg = sys.argv[1], int(sys.argv[2]), json.loads(sys.argv[3])
 writes, inside = [], [False]
@@ -83,7 +83,7 @@ def _child(out: Path, kill_at: int) -> subprocess.CompletedProcess:
 def stopped(tmp_path_factory):
     """(the uninterrupted run and its folder, a pristine copy of the stopped run's folder, the
     writes of the checkpoint that the resume makes)."""
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
 
     root = tmp_path_factory.mktemp("torn")
     whole = train_itm("V10", "quick", seed=SEED, out=root / "whole", **CFG)
@@ -96,7 +96,7 @@ def stopped(tmp_path_factory):
 
 
 def _kill_and_resume(stopped, kill_at: int, tmp_path) -> None:
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
 
     whole, root, writes = stopped
     out = tmp_path / "run"

@@ -9,8 +9,8 @@ import yaml
 
 from agents.cli.main import main
 from agents.cli.run_summary import seconds_text, wall_time_text
-from agents.hrl.branch import branch
-from agents.hrl.config import make_config
+from agents.itm.branch import branch
+from agents.itm.config import make_config
 from tests.test_itm import TINY
 
 

@@ -15,7 +15,7 @@ import pytest
 optuna = pytest.importorskip("optuna")
 
 from agents.cli.tune import base_settings  # noqa: E402
-from agents.hrl.config_file import config_from_settings, read_config_file  # noqa: E402
+from agents.itm.config_file import config_from_settings, read_config_file  # noqa: E402
 from agents.tune import KNOBS, Objective, report_points, settings_from_params  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -258,7 +258,7 @@ def test_two_workers_on_postgresql_share_one_study(tmp_path, tiny_yaml):
 
 
 def test_the_example_config_file_is_the_quick_preset():
-    from agents.hrl.config import make_config
+    from agents.itm.config import make_config
 
     assert config_from_settings(read_config_file(ROOT / "zoo_configs" / "itm.yml")).to_json() \
         == make_config("quick").to_json()

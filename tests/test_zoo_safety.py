@@ -203,7 +203,7 @@ def test_train_continues_a_trained_agent_through_the_safe_loader(zoo_run, tmp_pa
     continued model keeps the trained Q-network (rl-zoo3 restarts the step count)."""
     import torch as th
 
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
 
     model = zoo_run / "imvedqn" / f"{ENV_ID}_1" / f"{ENV_ID}.zip"
     out = tmp_path / "out"

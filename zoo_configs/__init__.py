@@ -7,7 +7,7 @@
 
 The YAML files in this folder are the only copies: a checkout reads them here, an install from
 its site-packages. The commands find them by file name where no such path exists
-(:func:`agents.hrl.config_file.find_config`); this package only lists them and imports nothing.
+(:func:`agents.itm.config_file.find_config`); this package only lists them and imports nothing.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 # An ITM run (Algorithm 1) as a config file: swarm-hrl train --config zoo_configs/itm.yml
 # One top-level key, `itm:`, holding a preset, an ablation and any ITMConfig field
-# (agents/hrl/config.py documents each); the fields override the preset. This file is the quick
+# (agents/itm/config.py documents each); the fields override the preset. This file is the quick
 # preset written out: the demo's budgets on V10. swarm-hrl tune writes its best trial in this form.
 itm:
   preset: quick

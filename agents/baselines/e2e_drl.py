@@ -32,10 +32,10 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from agents.common.buffer_files import save_buffer
 from agents.common.json_files import read_json_object
-from agents.hrl import generations
-from agents.hrl.config import ITMConfig
-from agents.hrl.model_files import file_sha256, load_layer, load_run_buffer
+from agents.deploy.model_files import file_sha256, load_layer, load_run_buffer
 from agents.inference import lean_lower
+from agents.itm import generations
+from agents.itm.config import ITMConfig
 from agents.lower import MADDPG
 from agents.lower.pretrain import (
     WARM_START_BUDGET,
@@ -143,7 +143,7 @@ class _Checkpoints(BaseCallback):
 def save_checkpoint(model: MADDPG, out_dir: Path, rows: list[Any], meta: dict[str, Any], seconds: float) -> Path:
     """``out_dir/checkpoint/gen-N/``: the model, its replay buffer and ``checkpoint.json`` (the world
     steps so far, the learning curve, the settings, the buffer's sha256), written whole into a new
-    folder that one rename makes current (:func:`~agents.hrl.generations.write_generation`), so a
+    folder that one rename makes current (:func:`~agents.itm.generations.write_generation`), so a
     kill between two files leaves the previous checkpoint. A crash checkpoint: it lies inside a
     step, before SB3 stores that step's transition."""
     ck = out_dir / CHECKPOINT
@@ -298,7 +298,7 @@ class EndToEndPolicy:
     @classmethod
     def load(cls, path: str | Path, interaction_step: int | None = None) -> EndToEndPolicy:
         """From a ``model.zip`` of :func:`train_e2e`, through the safe loader
-        (:func:`~agents.hrl.model_files.load_layer`: nothing in the file runs).
+        (:func:`~agents.deploy.model_files.load_layer`: nothing in the file runs).
 
         :raises ModelFileError: a missing, damaged or unsafe file (one line).
         """

@@ -5,7 +5,7 @@ them; the calibration's bands are held against the paper's baselines, not agains
 
 Why it exists: it shows what the paper's sequential per-pursuer MDP can represent with this
 project's own parts, and it is the rule that the upper layer imitates
-(:mod:`agents.hrl.imitation`). Measured: docs/notebook/2026-12-21-threshold-intercept.md.
+(:mod:`agents.itm.imitation`). Measured: docs/notebook/2026-12-21-threshold-intercept.md.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ import argparse
 
 
 def _cli(args: argparse.Namespace) -> int:
-    from agents.hrl.export import export_run
+    from agents.deploy.export import export_run
 
     path = export_run(args.run_dir, args.out, onnx=not args.no_onnx)
     print(f"wrote bundle {path}: " + ", ".join(sorted(p.name for p in path.iterdir())))

@@ -172,7 +172,7 @@ def uq_hrl_name(itm_dir: Path) -> str:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agents.evaluation.evaluate import compare
     from agents.evaluation.scripted import DEFAULT_SCRIPTED, scripted_policy
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
     from swarm_gym.scenario import resolve
     from swarm_gym.validation import check_int
 

@@ -31,7 +31,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from agents.hrl.config import PRESETS
+    from agents.itm.config import PRESETS
     from agents.reproduce import EXPERIMENTS, reproduce
 
     d = signature_defaults(reproduce)

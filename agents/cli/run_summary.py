@@ -10,7 +10,7 @@ from agents.common.cli import one_line
 from swarm_gym.constants import EVAL_SEED
 
 if TYPE_CHECKING:
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
 #: the instances of the closing W.R. (``swarm-hrl train --eval-instances``; a few seconds on V10)
 SUMMARY_INSTANCES = 20

@@ -16,9 +16,9 @@ from swarm_gym.validation import check_int
 def run_settings(args: argparse.Namespace) -> dict[str, object]:
     """Scenario, preset, ablation and ITMConfig fields of a ``train`` command: the signature's
     defaults, then the ``--config`` file, then the explicit options and ``--set``."""
-    from agents.hrl.config import parse_overrides
-    from agents.hrl.config_file import checked_config, read_config_file
-    from agents.hrl.itm import train_itm
+    from agents.itm.config import parse_overrides
+    from agents.itm.config_file import checked_config, read_config_file
+    from agents.itm.run import train_itm
 
     d = signature_defaults(train_itm)
     settings: dict[str, object] = {"scenario": d["scenario"], "preset": d["preset"], "ablation": d["ablation"]}
@@ -44,8 +44,8 @@ def check_args(args: argparse.Namespace) -> None:
 
 def _cli(args: argparse.Namespace) -> int:
     from agents.common.interrupt import stop_on_signal, stop_requested
-    from agents.hrl.itm import train_itm
-    from agents.hrl.pretraining import finished_upper_seconds
+    from agents.itm.pretraining import finished_upper_seconds
+    from agents.itm.run import train_itm
 
     check_args(args)
     settings = run_settings(args)
@@ -79,8 +79,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from agents.hrl.config import ABLATIONS, PRESETS
-    from agents.hrl.itm import train_itm
+    from agents.itm.config import ABLATIONS, PRESETS
+    from agents.itm.run import train_itm
 
     d = signature_defaults(train_itm)
     p.add_argument("--config", default=None, metavar="FILE",

@@ -14,8 +14,8 @@ from swarm_gym.validation import check_int
 def base_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The study's fixed settings: preset (or ``--config``), ablation, scenario and ``--set``, as
     complete ITMConfig fields."""
-    from agents.hrl.config import parse_overrides
-    from agents.hrl.config_file import checked_config, read_config_file
+    from agents.itm.config import parse_overrides
+    from agents.itm.config_file import checked_config, read_config_file
 
     settings: dict[str, Any] = {"preset": "quick", "ablation": "none", "scenario": "V10"}
     if args.config:
@@ -105,7 +105,7 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from agents.hrl.config import ABLATIONS, PRESETS
+    from agents.itm.config import ABLATIONS, PRESETS
 
     p.add_argument("--study-name", default="uq-hrl", help="study to create or resume (default uq-hrl)")
     p.add_argument("--storage", default=None, metavar="URL",

@@ -2,8 +2,8 @@
 
 ``swarm-hrl eval``, the reproduction (:func:`agents.reproduce.tasks.trained_hrl`), the demo and
 ``swarm-hrl render`` build a trained UQ-HRL here, through one code path: the layers are loaded
-without running code from the files (SB3 zips through :func:`agents.hrl.model_files.load_layer`,
-bundles through :func:`agents.inference.bundle.read_bundle`), and the settings that decide how
+without running code from the files (SB3 zips through :func:`agents.deploy.model_files.load_layer`,
+bundles through :func:`agents.deploy.bundle.read_bundle`), and the settings that decide how
 the run played them are read from the run: H (fixed, or from the ensemble by eq. 21) and whether
 the upper layer re-allocates when an allocated evader leaves play (``ITMConfig.end_on_loss``).
 A trained method is evaluated as it was trained.
@@ -16,9 +16,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from agents.deploy.play import PlaySettings, play_settings
 from agents.evaluation.scripted import scripted_policy
 from agents.hrl.episode import SwarmPolicy
-from agents.hrl.play import PlaySettings, play_settings
 from agents.hrl.policy import HierarchicalPolicy
 from swarm_gym.constants import H_FIXED
 from swarm_gym.policies import greedy_allocation
@@ -28,19 +28,19 @@ def load_model(path: str | os.PathLike[str], kind: str) -> Any:
     """Load a trained layer: ``kind="upper"`` (IMVEDQN) or ``"lower"`` (MADDPG) from an SB3 ``.zip``, or
     that layer's numpy forward from a bundle folder (``swarm-hrl export``).
 
-    Neither runs code from the file: the zip goes through :func:`agents.hrl.model_files.load_layer`
+    Neither runs code from the file: the zip goes through :func:`agents.deploy.model_files.load_layer`
     (every pickled entry rebuilt from its readable fields, or refused), the bundle through
-    :func:`agents.inference.bundle.read_bundle` (JSON and safetensors, sha256-checked).
+    :func:`agents.deploy.bundle.read_bundle` (JSON and safetensors, sha256-checked).
     """
     if kind not in ("upper", "lower"):
         raise ValueError(f"kind must be 'upper' or 'lower', got {kind!r}")
     if not Path(path).exists():
         raise ValueError(f"{kind} model file {str(path)!r} does not exist")
     if Path(path).is_dir():
-        from agents.inference.bundle import read_bundle
+        from agents.deploy.bundle import read_bundle
 
         return read_bundle(path).forward(kind)
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
 
     return load_layer(path, kind)
 
@@ -51,8 +51,8 @@ def _ensemble_h(upper: str | os.PathLike[str], model: Any) -> Any:
     """H by eq. 21 from the upper layer's ensemble: a bundle's (numpy) or an IMVEDQN's; None
     without one."""
     if Path(upper).is_dir():
-        from agents.hrl.commander import bundle_h_fn
-        from agents.inference.bundle import read_bundle
+        from agents.deploy.bundle import read_bundle
+        from agents.deploy.commander import bundle_h_fn
 
         return bundle_h_fn(read_bundle(upper))
     if getattr(model, "upper_model", None) is None:

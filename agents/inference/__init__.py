@@ -13,7 +13,7 @@ of the paper (Ti., Sec. V-B) is dominated by it. This package runs the same forw
 
 Both are built from a plain mapping ``name -> array`` (the module's ``state_dict`` names) and a
 JSON-able ``spec`` (:meth:`QNetForward.spec`, :meth:`ActorForward.spec`): the pieces of the
-pickle-free deployment bundle (:mod:`agents.inference.bundle`: safetensors for the arrays, JSON
+pickle-free deployment bundle (:mod:`agents.deploy.bundle`: safetensors for the arrays, JSON
 for the spec, ``swarm-hrl export`` writes it). Built from a live
 module (:meth:`QNetForward.from_module`, :meth:`ActorForward.from_module`) the arrays are views
 of the module's CPU parameters (no copy), so in-place updates (optimizer steps, ``load_state_dict``,

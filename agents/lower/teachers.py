@@ -48,7 +48,7 @@ class InterceptPursuit(StraightLinePursuit):
     eq. 7 gives. Needs ``D >= 12``.
 
     Parameters are plain floats so that a model that stores the teacher as its anchor loads
-    without unpickling (:mod:`agents.hrl.model_files`); :meth:`for_scenario` fills them in.
+    without unpickling (:mod:`agents.deploy.model_files`); :meth:`for_scenario` fills them in.
 
     :param target_x, target_y: the defended target (m).
     :param half_x, half_y: the arena's half extent (m), the scale of eq. 7's own position.

@@ -44,7 +44,7 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     :param ray_address: run the jobs on this Ray cluster instead.
     :param out: results folder; the experiment writes ``out/EXPERIMENT/``.
     :param jobs_root: job folders (default ``out/jobs``).
-    :param preset: ITM budget preset of a full run (:data:`agents.hrl.config.PRESETS`).
+    :param preset: ITM budget preset of a full run (:data:`agents.itm.config.PRESETS`).
     :param sizes: only these of the experiment's sizes (its training sizes; table3's test sizes), e.g.
         to run a full table one size per sitting; None: all of them.
     """

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.baselines.e2e_drl import itm_env_steps
-from agents.hrl.branch import shares_pretraining
+from agents.itm.branch import shares_pretraining
 from agents.reproduce.jobs import Job, load_result, run_jobs
 from agents.reproduce.report import write_manifest
 from agents.reproduce.tasks import SCRIPTED_PLAYERS, Budget
@@ -110,7 +110,7 @@ class Context:
         """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple.
 
         Each (scenario, seed) is pre-trained once, by a job of its own, for every ablation that
-        pre-trains as the full method does (:func:`agents.hrl.branch.shares_pretraining`); those
+        pre-trains as the full method does (:func:`agents.itm.branch.shares_pretraining`); those
         cross-train from a copy of its layers as soon as it is done. The end-to-end baselines and
         the ablations that pre-train otherwise are independent jobs. List order is the priority:
         the ITM jobs seed by seed, then the end-to-end baselines."""

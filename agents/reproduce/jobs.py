@@ -6,7 +6,7 @@ Its folder is ``root/<key>/``; the function may write anything there (it gets ``
 the runner writes the returned dict to ``root/<key>/result.json`` atomically when the call
 returns. The presence of ``result.json`` means done: a rerun skips the job and reads the file,
 so an interrupted reproduction resumes where it stopped (a training job resumes its own
-checkpoints, see :func:`agents.hrl.itm.train_itm`).
+checkpoints, see :func:`agents.itm.run.train_itm`).
 
 A running job holds ``root/<key>/lock`` (created with ``O_EXCL``; it names the host and pid), so
 that two reproductions sharing a job root never run, or resume, the same job at once: the second

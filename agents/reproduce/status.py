@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.hrl.generations import latest_generation
+from agents.itm.generations import latest_generation
 from agents.reproduce.common import Context
 from agents.reproduce.jobs import Job, describe_holder, load_result, lock_holder
 

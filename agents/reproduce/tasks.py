@@ -21,10 +21,10 @@ from agents.baselines.e2e_drl import EndToEndPolicy, itm_env_steps, train_e2e
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.trained import trained_policy
-from agents.hrl.branch import cross_train_from, pretrain_only
-from agents.hrl.config import ITMConfig, make_config
-from agents.hrl.itm import train_itm
 from agents.hrl.policy import HierarchicalPolicy
+from agents.itm.branch import cross_train_from, pretrain_only
+from agents.itm.config import ITMConfig, make_config
+from agents.itm.run import train_itm
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.scenario import preset
@@ -48,7 +48,7 @@ class Budget:
     """What one reproduction trains and evaluates on.
 
     :param quick: the tiny ``--quick`` budgets (a test's), else the ITM preset's.
-    :param itm_preset: ITM budget preset (:data:`agents.hrl.config.PRESETS`) of a full run.
+    :param itm_preset: ITM budget preset (:data:`agents.itm.config.PRESETS`) of a full run.
     :param n_instances: evaluation instances per scenario (instance k is seed ``EVAL_SEED + k``).
     :param max_steps: episode length of the evaluation (None: the scenario's).
     """
@@ -85,7 +85,7 @@ class Budget:
 # job functions
 def pretrain_job(job_dir: str, scenario: str, preset_name: str, seed: int, fields: dict[str, Any]) -> dict[str, Any]:
     """Pre-train (or resume pre-training) both layers of the full method in ``job_dir/run``, for the
-    runs that branch from it (:mod:`agents.hrl.branch`)."""
+    runs that branch from it (:mod:`agents.itm.branch`)."""
     config = make_config(preset_name, "none", scenario=scenario, **fields)
     run = pretrain_only(config, Path(job_dir) / "run", seed)
     return {"run": str(run), "state": json.loads((run / "state.json").read_text())}

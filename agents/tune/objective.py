@@ -15,10 +15,10 @@ import optuna
 import torch as th
 
 from agents.evaluation.evaluate import evaluate
-from agents.hrl.config import ITMConfig
-from agents.hrl.config_file import config_from_settings
-from agents.hrl.itm import ITMRun
 from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
+from agents.itm.config import ITMConfig
+from agents.itm.config_file import config_from_settings
+from agents.itm.run import ITMRun
 from agents.tune.space import KNOBS, Knob, settings_from_params, suggest_params
 from swarm_gym.constants import H_FIXED, TUNE_SEED
 from swarm_gym.scenario import resolve

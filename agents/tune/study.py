@@ -25,7 +25,7 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
-from agents.hrl.config_file import config_yaml
+from agents.itm.config_file import config_yaml
 from agents.tune.objective import Objective
 from agents.tune.space import settings_from_params
 from swarm_gym.io import atomic_write_text

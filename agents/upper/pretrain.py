@@ -94,7 +94,7 @@ def pretrain_upper(scenario: str | ScenarioConfig = "V10", episodes: int = 300, 
     :param tensorboard_log: TensorBoard folder (default ``out_dir/tb``; None without ``out_dir``: none).
     :param progress_bar: show SB3's progress bar.
     :param callbacks: more SB3 callbacks of the run, called before the model is saved (ITM's
-        choice of the network by its wins: :class:`agents.hrl.selection.WinRateSelection`).
+        choice of the network by its wins: :class:`agents.itm.selection.WinRateSelection`).
     :return: the trained model.
     """
     check_int("episodes", episodes)

@@ -24,8 +24,8 @@ from typing import Any
 import yaml
 
 from agents.common.errors import ConfigError, UnsafeModelError
-from agents.hrl.config_file import find_config
-from agents.hrl.model_files import load_sb3_zip
+from agents.deploy.model_files import load_sb3_zip
+from agents.itm.config_file import find_config
 
 #: packages whose classes a zoo config may name (wrappers, callbacks, policies)
 ALLOWED_PACKAGES = ("gymnasium", "stable_baselines3", "sb3_contrib", "rl_zoo3", "swarm_gym", "agents")
@@ -108,7 +108,7 @@ def _checked_wrapper_class(original: Callable[..., Any]) -> Callable[..., Any]:
 
 def _yaml_conf_only(original: Callable[..., Any]) -> Callable[..., Any]:
     """rl-zoo3's read of its conf file, for YAML files only; a file name that is no path there names
-    a packaged config (``--conf-file imvedqn.yml``, :func:`~agents.hrl.config_file.find_config`)."""
+    a packaged config (``--conf-file imvedqn.yml``, :func:`~agents.itm.config_file.find_config`)."""
     def read_hyperparameters(self: Any) -> Any:
         if not str(self.config).endswith((".yml", ".yaml")):
             raise ConfigError(f"--conf-file {self.config!r}: swarm-hrl zoo reads only YAML conf files (.yml, .yaml); "
@@ -135,7 +135,7 @@ def _no_vec_normalize(load_path: str, venv: Any = None) -> Any:
 
 class SafeAlgo:
     """An ``ALGOS`` entry of rl-zoo3's scripts: called, it builds the algorithm; its ``load`` goes
-    through :func:`~agents.hrl.model_files.load_sb3_zip` for the launcher's own algorithms and is
+    through :func:`~agents.deploy.model_files.load_sb3_zip` for the launcher's own algorithms and is
     refused for every other (SB3's ``load`` would unpickle the file)."""
 
     def __init__(self, name: str, cls: type, safe: bool) -> None:

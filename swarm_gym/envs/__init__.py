@@ -4,7 +4,7 @@ layer's worlds without an allocation, for the end-to-end baseline).
 
 The modules built on SB3's ``VecEnv`` (``path``, ``hrl_vec``, ``pursuit``) are imported on first use
 of their names, so that the numpy-only parts (the allocation round, the lower core and its rewards)
-import without SB3, as :class:`agents.hrl.commander.SwarmCommander` on a robot does.
+import without SB3, as :class:`agents.deploy.commander.SwarmCommander` on a robot does.
 """
 
 from __future__ import annotations

@@ -89,7 +89,7 @@ class BatchedVecEnv(VecEnv):
             self.engine.rngs[b] = np.random.default_rng(self.instance_seeds[int(self._pool_rng.integers(
                 len(self.instance_seeds)))])
 
-    # --- the worlds' state between two steps, for an exact resume (agents.hrl.resume) ---------
+    # --- the worlds' state between two steps, for an exact resume (agents.itm.resume) ---------
     def get_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """(arrays, JSON-able rest): everything the worlds' next steps depend on, between two steps:
         the engine's arrays, the lower core's allocation schedule and every generator's state."""

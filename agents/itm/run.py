@@ -2,7 +2,7 @@
 
 Three phases, each checkpointed so that an interrupted run resumes where it stopped:
 
-Phases 1 and 2 are in :mod:`agents.hrl.pretraining`:
+Phases 1 and 2 are in :mod:`agents.itm.pretraining`:
 
 1. pre-train the upper layer (:class:`~agents.upper.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
    episodes (lines 1-5, :func:`agents.upper.pretrain.pretrain_upper`);
@@ -20,7 +20,7 @@ the IMVE loss (the paper's HRL/IMVE).
 
 Artefacts under ``out``: ``state.json`` (phase, counters), ``upper_pretrain/``, ``lower_pretrain/``,
 ``cross/`` (models, replay buffers, callback state; after an early stop ``resume.npz`` and
-``resume.json``, the rest of what an exact resume needs, :mod:`agents.hrl.resume`), ``upper.zip``
+``resume.json``, the rest of what an exact resume needs, :mod:`agents.itm.resume`), ``upper.zip``
 and ``lower.zip`` (final models),
 ``h_history.csv`` + ``h_over_time.png`` (the paper's Fig. 8), ``cross_curve.csv/png`` (Fig. 5-style
 learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``, ``cross/``,
@@ -48,18 +48,18 @@ from agents.common import plots
 from agents.common.buffer_files import save_buffer
 from agents.common.extras import require_tensorboard
 from agents.common.interrupt import Interrupted, stop_requested
-from agents.hrl import generations, pretraining
-from agents.hrl import resume as resume_state
-from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
-from agents.hrl.cross import (
+from agents.deploy.model_files import file_sha256, load_layer, load_run_buffer
+from agents.itm import generations, pretraining
+from agents.itm import resume as resume_state
+from agents.itm.config import ABLATIONS, PRESETS, ITMConfig, make_config, parse_overrides
+from agents.itm.cross import (
     CrossTrainingCallback,
     LowerCrossTrainer,
     ScaledReward,
     cross_buffer_sizes,
     decisions_per_episode,
 )
-from agents.hrl.model_files import file_sha256, load_layer, load_run_buffer
-from agents.hrl.run_state import check_state, read_json_object
+from agents.itm.run_state import check_state, read_json_object
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
@@ -121,7 +121,7 @@ class ITMRun:
     def run(self, resume: bool = False, until_episodes: int | None = None) -> ITMRun:
         """Run the phases not yet done; with ``until_episodes`` stop cross-training after that many
         episodes in all (a budgeted run), leaving a checkpoint that ``resume=True`` continues
-        exactly (:mod:`agents.hrl.resume`); with ``until_episodes = 0`` cross-training does not
+        exactly (:mod:`agents.itm.resume`); with ``until_episodes = 0`` cross-training does not
         start, so a resumed run is the run that was never stopped."""
         require_tensorboard()                   # before the folder: a missing writer leaves nothing behind
         self.until = until_episodes
@@ -217,15 +217,15 @@ class ITMRun:
         self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
 
     def pretrain_in_parallel(self, upper_done: float | None = None) -> None:
-        """Phases 1 and 2 at once (:func:`agents.hrl.pretraining.pretrain_in_parallel`)."""
+        """Phases 1 and 2 at once (:func:`agents.itm.pretraining.pretrain_in_parallel`)."""
         pretraining.pretrain_in_parallel(self, upper_done)
 
     def phase_upper(self) -> None:
-        """Phase 1 (:func:`agents.hrl.pretraining.phase_upper`)."""
+        """Phase 1 (:func:`agents.itm.pretraining.phase_upper`)."""
         pretraining.phase_upper(self)
 
     def phase_lower(self) -> None:
-        """Phase 2 (:func:`agents.hrl.pretraining.phase_lower`)."""
+        """Phase 2 (:func:`agents.itm.pretraining.phase_lower`)."""
         pretraining.phase_lower(self)
 
     # ---- cross-training --------------------------------------------------------------------
@@ -333,7 +333,7 @@ class ITMRun:
         sc = resolve(cfg.scenario, **cfg.overrides)
         per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, cfg.truncation_rule().h_min)
         saved = self.state.get("resume_sha256") if resume else None
-        if saved:                             # an early stop's checkpoint: continue exactly (agents/hrl/resume.py)
+        if saved:                             # an early stop's checkpoint: continue exactly (agents/itm/resume.py)
             arrays, rest = resume_state.read(cross, saved)
             resume_state.restore(self, cross_cb, arrays, rest)
             cross_cb.count_pending()
@@ -360,7 +360,7 @@ class ITMRun:
             atomic_write(self.out / "upper.zip", lambda tmp: self.upper.save(tmp))
             atomic_write(self.out / "lower.zip", lambda tmp: self.lower.save(tmp))
             if cfg.cross_guard_instances and (self.out / "upper_pretrain" / "model.zip").exists():
-                from agents.hrl.selection import guard_final_upper
+                from agents.itm.selection import guard_final_upper
 
                 self.state["cross_guard"] = guard_final_upper(self.out, cfg.cross_guard_instances)
                 if self.state["cross_guard"]["kept"] == "pre":
@@ -369,7 +369,7 @@ class ITMRun:
     # ---- checkpoints and artefacts ---------------------------------------------------------
     def checkpoint(self, exact: bool = False) -> None:
         """Models, replay buffers, callback state and counters; with ``exact`` (between two steps,
-        after an early stop) also what an exact resume needs (:mod:`agents.hrl.resume`)."""
+        after an early stop) also what an exact resume needs (:mod:`agents.itm.resume`)."""
         assert self.upper is not None and self.lower is not None and self.ens_cb is not None
         cb, cross_cb = self.ens_cb, self.cross_cb
         written: dict[str, Any] = {}

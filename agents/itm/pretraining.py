@@ -1,8 +1,8 @@
 """Phases 1 and 2 of the integration training method (Algorithm 1, lines 1-11) for an
-:class:`~agents.hrl.itm.ITMRun`: the upper pre-training, the lower pre-training, and both at once
+:class:`~agents.itm.run.ITMRun`: the upper pre-training, the lower pre-training, and both at once
 in two processes.
 
-``python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB`` is the second process of
+``python -m agents.itm.pretraining --upper-phase OUT SEED VERBOSE TB`` is the second process of
 :func:`pretrain_in_parallel`. It reports its episodes in ``upper_pretrain/progress.json``
 (:class:`~agents.common.progress.ProgressFile`), which the parent prints a line of at each tenth
 when the run shows progress. Its last act is ``upper_pretrain/done.json`` (its seconds and the
@@ -34,13 +34,13 @@ from agents.common.interrupt import (
     wait_for_child,
 )
 from agents.common.progress import ProgressFile, ProgressLines
-from agents.hrl.config import ITMConfig
-from agents.hrl.model_files import file_sha256
+from agents.deploy.model_files import file_sha256
+from agents.itm.config import ITMConfig
 from swarm_gym.io import atomic_write_text
 from swarm_gym.scenario import resolve
 
 if TYPE_CHECKING:
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
 
 #: written by the upper pre-training's process as it goes (its episodes, or its DAgger iterations)
@@ -64,11 +64,11 @@ class ReportEpisodes(BaseCallback):
 def phase_upper(run: ITMRun, progress: str | Path | None = None) -> None:
     """Phase 1: the upper layer on ``SwarmAlloc-v0`` for E_pu episodes (lines 1-5), with the
     held-out selection of ``upper_select_every`` when it is set; or, with ``upper_pretrain =
-    "imitation"``, DAgger of the threshold rule (:func:`agents.hrl.imitation.imitate_upper`).
+    "imitation"``, DAgger of the threshold rule (:func:`agents.itm.imitation.imitate_upper`).
 
     :param progress: the :class:`~agents.common.progress.ProgressFile` to report its episodes
         (DAgger: its iterations) in (None: none)."""
-    from agents.hrl.selection import WinRateSelection
+    from agents.itm.selection import WinRateSelection
     from agents.upper.pretrain import pretrain_upper
 
     cfg = run.config
@@ -76,7 +76,7 @@ def phase_upper(run: ITMRun, progress: str | Path | None = None) -> None:
         return
     scenario = resolve(cfg.scenario, **cfg.overrides)
     if cfg.upper_pretrain == "imitation":
-        from agents.hrl.imitation import imitate_upper
+        from agents.itm.imitation import imitate_upper
 
         report = ProgressFile(progress, cfg.imitation_iterations + 1, "iterations") if progress else None
         imitate_upper(scenario, seed=run.seed, iterations=cfg.imitation_iterations, games=cfg.imitation_games,
@@ -141,7 +141,7 @@ def finished_upper_seconds(out: Path) -> float | None:
     return seconds if record.get("model_sha256") == file_sha256(model) else None
 
 
-#: written by a branch that keeps a finished lower pre-training (:func:`agents.hrl.branch.branch`, ``keep="lower"``)
+#: written by a branch that keeps a finished lower pre-training (:func:`agents.itm.branch.branch`, ``keep="lower"``)
 LOWER_KEPT = "lower_pretrain/kept.json"
 
 
@@ -178,7 +178,7 @@ def pretrain_in_parallel(run: ITMRun, upper_done: float | None = None) -> None:
         run.state["wall_seconds"]["upper"] = run.state["wall_seconds"].get("upper", 0.0) + upper_done
         return
     # a fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__ module)
-    cmd = [sys.executable, "-m", "agents.hrl.pretraining", "--upper-phase", str(run.out), str(run.seed),
+    cmd = [sys.executable, "-m", "agents.itm.pretraining", "--upper-phase", str(run.out), str(run.seed),
            str(run.verbose), str(run.tb)]
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as upper:
         try:
@@ -207,7 +207,7 @@ def child_progress(run: ITMRun) -> contextlib.AbstractContextManager[object]:
 def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | None = None) -> float:
     """The second process of :func:`pretrain_in_parallel`: phase 1 with the run's saved
     configuration and TensorBoard root; its seconds."""
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
     th.set_num_threads(1)
     config = ITMConfig(**json.loads((Path(out) / "config.json").read_text()))
@@ -221,8 +221,8 @@ def upper_phase_job(out: str, seed: int, verbose: int, tensorboard_log: str | No
 
 if __name__ == "__main__":
     if len(sys.argv) != 6 or sys.argv[1] != "--upper-phase":
-        sys.exit("usage: python -m agents.hrl.pretraining --upper-phase OUT SEED VERBOSE TB "
-                 "(agents.hrl.pretraining.pretrain_in_parallel runs it)")
+        sys.exit("usage: python -m agents.itm.pretraining --upper-phase OUT SEED VERBOSE TB "
+                 "(agents.itm.pretraining.pretrain_in_parallel runs it)")
     with stop_on_signal():                      # SIGINT (from the parent or the terminal): stop, write nothing
         stop_when_orphaned()                    # ... and so if the parent is killed outright
         try:

@@ -9,7 +9,7 @@ policies of :mod:`swarm_gym.policies`; schedules, last observations and episode 
 for SB3 to recompute or start empty) and hands SB3 every one of them through ``custom_objects``,
 so that ``json_to_data`` never reaches its cloudpickle branch. An entry it cannot rebuild is
 refused with :class:`~agents.common.errors.UnsafeModelError`, which points to the bundle
-(``swarm-hrl export``, :mod:`agents.inference.bundle`). The ``.pth`` entries are read by SB3
+(``swarm-hrl export``, :mod:`agents.deploy.bundle`). The ``.pth`` entries are read by SB3
 with ``torch.load(weights_only=True)`` (tensors only).
 
 What is lost: the pickled schedule objects (rebuilt from the plain numbers beside them),

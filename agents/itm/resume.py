@@ -7,7 +7,7 @@ rest of the run depends on:
 
 - the generators: numpy's global one (SB3's exploration and replay sampling), torch's, Python's,
   the upper model's action space's, the lower layer's exploration noise
-  (:class:`~agents.hrl.cross.LowerCrossTrainer`), every world's and the instance pool's;
+  (:class:`~agents.itm.cross.LowerCrossTrainer`), every world's and the instance pool's;
 - the worlds as they are between two steps, mid-episode included (``SwarmHRLVecEnv.get_state``),
   with the episode counters of ``VecMonitor`` and of the callbacks, the model's last observation
   and episode-info deques, where the step lies in the upper model's ``train_freq`` window, the
@@ -16,7 +16,7 @@ rest of the run depends on:
 - the decision budget of the first ``learn`` call, so that the exploration schedule
   (``exploration_fraction`` of it) goes on unchanged.
 
-They are written into the checkpoint's folder (:mod:`agents.hrl.generations`) as ``resume.npz``
+They are written into the checkpoint's folder (:mod:`agents.itm.generations`) as ``resume.npz``
 (arrays, read with ``allow_pickle=False``) and ``resume.json`` (the rest), and read back only into
 the run that wrote them (their sha256 are in ``state.json``). A resumed run then gives the replay
 buffers, models, counters and TensorBoard steps of the run that was never stopped
@@ -38,12 +38,12 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 from agents.common.errors import UnsafeModelError
-from agents.hrl.model_files import file_sha256
+from agents.deploy.model_files import file_sha256
 from swarm_gym.envs.batched import generator_from_state
 
 if TYPE_CHECKING:
-    from agents.hrl.cross import CrossTrainingCallback
-    from agents.hrl.itm import ITMRun
+    from agents.itm.cross import CrossTrainingCallback
+    from agents.itm.run import ITMRun
 
 FILES = ("resume.npz", "resume.json")
 
@@ -165,7 +165,7 @@ def _logger_state(logger: Any) -> list[list[Any]]:
 # ---- files -------------------------------------------------------------------------------------
 def write(cross: Path, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> dict[str, str]:
     """Write ``resume.npz`` and ``resume.json`` into ``cross``, a checkpoint folder that
-    :func:`~agents.hrl.generations.write_generation` flushes and renames whole; their sha256 by name."""
+    :func:`~agents.itm.generations.write_generation` flushes and renames whole; their sha256 by name."""
     with open(cross / FILES[0], "wb") as fh:
         np.savez(fh, **arrays)
     (cross / FILES[1]).write_text(json.dumps(rest), encoding="utf-8")

@@ -18,7 +18,7 @@ from agents.lower import MADDPG
 from agents.lower.buffers import MultiAgentReplayBuffer
 
 if TYPE_CHECKING:
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
 
 def decisions_per_episode(max_steps: int, n_pursuers: int, h_min: int) -> int:
@@ -131,7 +131,7 @@ class CrossTrainingCallback(BaseCallback):
 
     An early stop (Ctrl-C, a run's ``until_episodes``) ends the run after the episode that reached
     it, with the step finished as SB3 would finish it (:meth:`finish_step`), so that ``--resume``
-    continues exactly (:mod:`agents.hrl.resume`)."""
+    continues exactly (:mod:`agents.itm.resume`)."""
 
     def __init__(self, run: ITMRun, target_episodes: int) -> None:
         super().__init__()

@@ -32,7 +32,7 @@ def play_settings(upper: str | os.PathLike[str]) -> PlaySettings:
     """The :class:`PlaySettings` of the run that trained ``upper``.
 
     - a bundle folder (``swarm-hrl export``): its ``config.json``
-      (:func:`agents.hrl.commander.bundle_settings`);
+      (:func:`agents.deploy.commander.bundle_settings`);
     - the ``upper.zip`` of an ITM run folder: the run's ``config.json`` beside it (``fixed_h``,
       ``end_on_loss``), as the reproduction and the demo play a run;
     - any other file (a pre-trained ``model.zip``, a checkpoint): the defaults (H from the
@@ -43,8 +43,8 @@ def play_settings(upper: str | os.PathLike[str]) -> PlaySettings:
     """
     path = Path(upper)
     if path.is_dir():
-        from agents.hrl.commander import bundle_settings
-        from agents.inference.bundle import read_bundle
+        from agents.deploy.bundle import read_bundle
+        from agents.deploy.commander import bundle_settings
 
         fixed_h, refresh = bundle_settings(read_bundle(path))
         return PlaySettings(fixed_h, refresh, str(path / "config.json"))

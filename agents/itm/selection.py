@@ -121,8 +121,8 @@ def guard_final_upper(run_dir: str | Path, n_instances: int, seed: int = SELECT_
     import json
 
     from agents.common.json_files import read_json_object
-    from agents.hrl.model_files import load_layer
-    from agents.hrl.play import play_settings
+    from agents.deploy.model_files import load_layer
+    from agents.deploy.play import play_settings
     from agents.hrl.policy import HierarchicalPolicy, ensemble_h_fn
     from swarm_gym.io import atomic_write, atomic_write_text
     from swarm_gym.scenario import resolve

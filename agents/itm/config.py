@@ -64,7 +64,7 @@ class ITMConfig:
         docs/notebook/2026-12-13-defaults-measured.md).
     :param upper_select_every: every this many phase-1 episodes, play the upper network on held-out
         games over the interception teacher and keep the one that won most (ours; 0: the last
-        network, as Algorithm 1; :mod:`agents.hrl.selection`,
+        network, as Algorithm 1; :mod:`agents.itm.selection`,
         docs/notebook/2026-12-20-phase1-selection.md).
     :param upper_select_instances: held-out games per measurement.
     :param features: the upper layer's candidate rows in every phase: ``"paper"`` (eqs. 2-3) or
@@ -72,13 +72,13 @@ class ITMConfig:
         and the score, :mod:`swarm_gym.observe_ext`).
     :param upper_pretrain: phase 1's objective: ``"eq4"`` (Algorithm 1: double DQN on eq. 4's
         static reward) or ``"imitation"`` (ours: DAgger of the sequential threshold rule,
-        :mod:`agents.hrl.imitation`; the rule reads the extended rows, the learner its own). Measured:
+        :mod:`agents.itm.imitation`; the rule reads the extended rows, the learner its own). Measured:
         docs/notebook/2026-12-21-threshold-rule.md.
     :param imitation_iterations, imitation_games, imitation_updates: the imitation's DAgger
         iterations, games per iteration and gradient steps per iteration.
     :param cross_guard_instances: held-out selection games (seed 30000) on which the final
         cross-trained Q-network must win at least as many as phase 1's, else phase 1's is kept
-        (:func:`agents.hrl.selection.guard_final_upper`, ours); 0: off.
+        (:func:`agents.itm.selection.guard_final_upper`, ours); 0: off.
     :param lower_action_head: the lower actors' head (:func:`agents.lower.pretrain.pretrain_lower`):
         ``"residual"`` (straight-line pursuit plus a bounded correction) or ``"intercept"`` (ours:
         the interception teacher plus a bounded correction that starts at zero; its warm start

@@ -1,7 +1,7 @@
 """ITM configurations from YAML files (``swarm-hrl train --config FILE``), validated field by field.
 
 The file is read with ``yaml.safe_load`` only (a ``!!python/...`` tag is an error, never an
-object), and must be a mapping of :class:`~agents.hrl.config.ITMConfig` fields, either at the top
+object), and must be a mapping of :class:`~agents.itm.config.ITMConfig` fields, either at the top
 or under the single key ``itm`` (what ``swarm-hrl tune`` writes, ``zoo_configs/itm.yml``) or
 ``SwarmHRL-v0`` (the rl-baselines3-zoo layout), with two optional keys of its own: ``preset`` and
 ``ablation``::
@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.common.errors import ConfigError
-from agents.hrl.config import ABLATIONS, PRESETS, ITMConfig, make_config
+from agents.itm.config import ABLATIONS, PRESETS, ITMConfig, make_config
 
 ZOO_KEY = "SwarmHRL-v0"
 CONFIG_KEY = "itm"

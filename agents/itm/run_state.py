@@ -1,5 +1,5 @@
 """The checks on an ITM run's ``state.json`` before a resume trusts it (:meth:`ITMRun.load_state
-<agents.hrl.itm.ITMRun.load_state>`).
+<agents.itm.run.ITMRun.load_state>`).
 
 A resume acts on the state's phase and counters: a phase it does not know ran nothing and exited 0,
 a ``cross_episodes`` past E_c marked the run done, a negative one cross-trained again with
@@ -32,7 +32,7 @@ def check_state(state: Any, path: str | Path, e_c: int) -> dict[str, Any]:
     """``state`` (the parsed ``state.json`` of a run of ``e_c`` cross-training episodes) if a resume
     can act on it.
 
-    Required: ``phase`` (one of :data:`agents.hrl.itm.PHASES`), ``cross_episodes`` (0 to E_c; 0
+    Required: ``phase`` (one of :data:`agents.itm.run.PHASES`), ``cross_episodes`` (0 to E_c; 0
     before cross-training, E_c when done) and ``wall_seconds`` (seconds >= 0 by phase). Checked when
     present: ``seed`` (an integer), ``upper_timesteps`` and ``lower_steps`` (integers >= 0),
     ``cross_generation`` (an integer >= 1), ``buffer_sha256`` (file name -> sha256), ``resume_sha256``
@@ -40,7 +40,7 @@ def check_state(state: Any, path: str | Path, e_c: int) -> dict[str, Any]:
 
     :raises CorruptModelError: one line naming ``path`` and the first field that is wrong.
     """
-    from agents.hrl.itm import PHASES
+    from agents.itm.run import PHASES
 
     def bad(field: str, need: str) -> CorruptModelError:
         got = state.get(field) if isinstance(state, dict) else state

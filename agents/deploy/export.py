@@ -1,8 +1,8 @@
-"""``swarm-hrl export``: an ITM run folder as a deployment bundle (:mod:`agents.inference.bundle`).
+"""``swarm-hrl export``: an ITM run folder as a deployment bundle (:mod:`agents.deploy.bundle`).
 
 The bundle holds both layers' inference networks (the Q-network of the upper layer, the MADDPG
 actors of the lower layer), the ensemble's V-hat network when H comes from it (eq. 20-21), and
-the configuration that :class:`~agents.hrl.commander.SwarmCommander` needs to act as the trained
+the configuration that :class:`~agents.deploy.commander.SwarmCommander` needs to act as the trained
 :class:`~agents.hrl.policy.HierarchicalPolicy` does: the scenario, the fixed H or the truncation
 constants of eq. 21, whether the upper layer re-allocates when a target leaves play (the run's
 ``end_on_loss``), and whether the actors read the ability features. Each network also goes out
@@ -23,10 +23,10 @@ import numpy as np
 
 from agents.common.extras import require
 from agents.common.json_files import read_json_object
-from agents.hrl.model_files import load_layer
-from agents.hrl.play import play_settings
+from agents.deploy.bundle import read_bundle, write_bundle
+from agents.deploy.model_files import load_layer
+from agents.deploy.play import play_settings
 from agents.inference import ActorForward, EnsembleVHat, QNetForward, lean_lower
-from agents.inference.bundle import read_bundle, write_bundle
 from swarm_gym.constants import H_FIXED
 
 ONNX_OPSET = 17

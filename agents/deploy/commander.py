@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from agents.deploy.bundle import Bundle, read_bundle
 from agents.hrl.policy import HFn, HierarchicalPolicy
-from agents.inference.bundle import Bundle, read_bundle
 from swarm_gym.constants import H_FIXED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.scenario import resolve
@@ -86,7 +86,7 @@ def bundle_policy(bundle: Bundle) -> HierarchicalPolicy:
 class SwarmCommander:
     """Both layers of a bundle, acting on one swarm's measured state.
 
-    :param bundle: a loaded bundle (:func:`agents.inference.bundle.read_bundle`).
+    :param bundle: a loaded bundle (:func:`agents.deploy.bundle.read_bundle`).
     """
 
     def __init__(self, bundle: Bundle) -> None:

@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.common.json_files import read_json_object
-from agents.hrl.config import ITMConfig
+from agents.itm.config import ITMConfig
 from swarm_gym.io import atomic_write_text
 
 if TYPE_CHECKING:
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
 #: ITMConfig fields that shape phase 2, the lower pre-training
 LOWER_PRETRAIN_FIELDS = ("scenario", "e_pl", "lower_envs", "lower_warm_start", "lower_warm_start_steps",
@@ -59,7 +59,7 @@ def shares_pretraining(config: ITMConfig, reference: ITMConfig) -> bool:
 def pretrain_only(config: ITMConfig, out: str | Path, seed: int) -> Path:
     """Run (or resume) the pre-training phases of ``config`` (1 and 2, less a phase it skips) in
     ``out``; cross-training is left to branches."""
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
     ITMRun(config, out, seed=seed).run(resume=True, until_episodes=0)
     return Path(out)
@@ -113,7 +113,7 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig, keep: str
     atomic_write_text(tmp / "state.json", json.dumps(state, indent=2))
     atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))
     if keep == "lower":
-        from agents.hrl.pretraining import mark_lower_kept
+        from agents.itm.pretraining import mark_lower_kept
 
         mark_lower_kept(tmp, float(state["wall_seconds"].get("lower", 0.0)))
     tmp.rename(out)
@@ -140,7 +140,7 @@ def cross_train_from(pretrained: str | Path, out: str | Path, config: ITMConfig,
     """:func:`branch` ``out`` from ``pretrained`` (kept if it exists) and run or resume what is
     left of it (with ``until_episodes = 0``: its own phase 1 at most); a finished run is returned
     as it is."""
-    from agents.hrl.itm import ITMRun
+    from agents.itm.run import ITMRun
 
     return ITMRun(config, branch(pretrained, out, config, keep), seed=seed).run(resume=True,
                                                                                until_episodes=until_episodes)
