@@ -49,7 +49,7 @@ def main() -> None:
     run = train_itm(args.scenario, preset="paper", seed=args.seed, out=run_dir, n_worlds=args.worlds,
                     parallel_pretrain=not args.sequential)
     total = time.perf_counter() - t0
-    wall = run.state["wall_seconds"]
+    wall = run.state.wall_seconds
     rss_self, rss_child = peak_rss_mib(resource.RUSAGE_SELF), peak_rss_mib(resource.RUSAGE_CHILDREN)
     row = (f"| {commit()} | {args.scenario} | {args.seed} | {args.worlds} | "
            f"{'in turn' if args.sequential else 'at once'} | {wall.get('upper', 0):.0f} | {wall.get('lower', 0):.0f} | "

@@ -1,7 +1,7 @@
 """Wall time of the quick ITM preset (Algorithm 1) per phase, and env steps/s during training.
 
 Runs :func:`agents.itm.run.train_itm` (``scenario="V10"``, ``preset="quick"``, seed 0) in a temporary
-folder and reads what the run records: ``run.state["wall_seconds"]`` per phase (upper
+folder and reads what the run records: ``run.state.wall_seconds`` per phase (upper
 pre-training, lower pre-training, cross-training) and the environment steps each phase took:
 
 - upper pre-training: SwarmAlloc-v0 steps (one allocation decision each), ``E_pu * I``;
@@ -69,7 +69,7 @@ def measure(scenario: str = "V10", preset: str = "quick", seed: int = 0, quick: 
         start = time.perf_counter()
         run = train_itm(scenario=scenario, preset=preset, out=folder, seed=seed, **overrides)
         total = time.perf_counter() - start
-        state = dict(run.state)
+        state = run.state.to_json()
         config = json.loads((folder / "config.json").read_text())
         steps = _steps(folder, state, scenario, config)
     wall = {k: float(v) for k, v in state["wall_seconds"].items()}

@@ -48,7 +48,7 @@ def test_enospc_during_a_checkpoint_keeps_the_previous_one(itm_run, tmp_path, mo
     state_before = (run_dir / "state.json").read_text()
     config = ITMConfig(**{k: v for k, v in json.loads((run_dir / "config.json").read_text()).items()})
     run = ITMRun(config, run_dir)
-    run.state = json.loads(state_before)
+    assert run.load_state()
     run.upper = load_layer(checkpoint_dir(run_dir) / "upper.zip", "upper")
     run.lower = load_layer(checkpoint_dir(run_dir) / "lower.zip", "lower")
     run.ens_cb = EnsembleCallback()

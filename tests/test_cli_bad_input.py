@@ -290,7 +290,7 @@ def test_a_sound_state_resumes_and_unknown_keys_are_kept(resumable, capsys):
     resumed = ITMRun(ITMConfig(**json.loads((run / "config.json").read_text())), run)
     assert resumed.load_state()
     state = resumed.state
-    assert state["phase"] == "done" and state["cross_generation"] == 3 and state["future_field"] == [1]
+    assert state.phase == "done" and state.cross_generation == 3 and state.extra == {"future_field": [1]}
 
 
 def test_check_state_accepts_every_phase_a_run_writes(itm_run):

@@ -44,7 +44,7 @@ def test_seeded_tiny_itm_is_reproducible(itm_trained, tmp_path):
 
     first, out = itm_trained
     second = train_itm("V10", "quick", seed=0, out=tmp_path / "again", **TINY)
-    assert second.state["buffer_sha256"] == first.state["buffer_sha256"]
+    assert second.state.buffer_sha256 == first.state.buffer_sha256
     for kind in ("upper", "lower"):
         _assert_same(_state(load_layer(out / f"{kind}.zip", kind).policy),
                      _state(load_layer(tmp_path / "again" / f"{kind}.zip", kind).policy))

@@ -34,7 +34,7 @@ def full_run(tmp_path_factory, itm_run):
 
 def test_full_method_trains_every_phase_on_the_extended_rows(full_run) -> None:
     run, out = full_run
-    assert run.state["phase"] == "done"
+    assert run.state.phase == "done"
     assert run.upper.observation_space["candidates"].shape[-1] == EXTENDED_FEATURE_DIM
     assert run.lower.policy.action_head == "intercept"
     rows = (out / "upper_pretrain" / "imitation.csv").read_text().splitlines()
@@ -48,7 +48,7 @@ def test_the_guard_keeps_the_q_network_that_wins_more_selection_games(full_run) 
 
     run, out = full_run
     guard = json.loads((out / "cross_guard.json").read_text())
-    assert guard == run.state["cross_guard"] and guard["n_instances"] == 6 and guard["seed"] == 30000
+    assert guard == run.state.cross_guard and guard["n_instances"] == 6 and guard["seed"] == 30000
     assert guard["kept"] == ("pre" if guard["pre"] > guard["cross"] else "cross")
     final = load_layer(out / "upper.zip", "upper").policy.q_net.state_dict()
     phase1 = load_layer(out / "upper_pretrain" / "model.zip", "upper").policy.q_net.state_dict()

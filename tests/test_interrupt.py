@@ -164,7 +164,7 @@ def test_a_signal_during_the_save_does_not_interrupt_it(itm_run, tmp_path, monke
     run_dir = tmp_path / "itm"
     shutil.copytree(itm_run, run_dir)
     run = ITMRun(ITMConfig(**json.loads((run_dir / "config.json").read_text())), run_dir)
-    run.state = json.loads((run_dir / "state.json").read_text())
+    assert run.load_state()
     run.upper = load_layer(checkpoint_dir(run_dir) / "upper.zip", "upper")
     run.lower = load_layer(checkpoint_dir(run_dir) / "lower.zip", "lower")
     run.ens_cb = EnsembleCallback()

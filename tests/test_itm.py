@@ -29,7 +29,7 @@ def tiny_run(itm_trained):
 
 def test_tiny_itm_writes_every_artifact(tiny_run):
     run, out = tiny_run
-    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2
+    assert run.state.phase == "done" and run.state.cross_episodes == 2
     for name in ("config.json", "state.json", "upper.zip", "lower.zip", "h_history.csv", "h_over_time.png",
                  "cross_curve.csv", "cross_curve.png", "upper_pretrain/model.zip", "upper_pretrain/learning_curve.png",
                  "lower_pretrain/model.zip", "lower_pretrain/learning_curve.png"):
@@ -39,7 +39,7 @@ def test_tiny_itm_writes_every_artifact(tiny_run):
     for name in ("upper.zip", "lower.zip", "upper_buffer.npz", "lower_buffer.npz", "callback.json"):
         assert (gen / name).is_file(), name
     # "pretrain": the wall time of the two pre-trainings run at once (ITMConfig.parallel_pretrain)
-    assert set(run.state["wall_seconds"]) == {"pretrain", "upper", "lower", "cross"}
+    assert set(run.state.wall_seconds) == {"pretrain", "upper", "lower", "cross"}
     curve = (out / "cross_curve.csv").read_text().strip().splitlines()
     assert curve[0].startswith("episode") and len(curve) == 3
     tags = tensorboard_scalars(out / "tb" / "cross")
@@ -79,7 +79,7 @@ def _branched(itm_run, out, **changes):
 def test_resume_continues_counters_and_buffers(tmp_path, itm_run):
     config, out = _branched(itm_run, tmp_path / "run")
     first = ITMRun(config, out, seed=1).run(resume=True, until_episodes=1)
-    assert first.state["phase"] == "cross" and first.state["cross_episodes"] == 1
+    assert first.state.phase == "cross" and first.state.cross_episodes == 1
     steps_1 = first.upper.num_timesteps
     upper_buf_1, lower_buf_1 = first.upper.replay_buffer.size(), first.lower.replay_buffer.size()
     lower_steps_1 = first.lower_trainer.steps
@@ -87,13 +87,13 @@ def test_resume_continues_counters_and_buffers(tmp_path, itm_run):
     with pytest.raises(ValueError, match="holds a run already"):
         train_itm("V10", "quick", seed=1, out=out, **TINY)
     second = train_itm("V10", "quick", seed=1, out=out, resume=True, **TINY)
-    assert second.state["phase"] == "done" and second.state["cross_episodes"] == 2
+    assert second.state.phase == "done" and second.state.cross_episodes == 2
     # the resumed run started from the interrupted one's counters and buffers, then grew them
     assert second.upper.num_timesteps > steps_1
     assert second.upper.replay_buffer.size() > upper_buf_1
     assert second.lower.replay_buffer.size() > lower_buf_1
     assert second.lower_trainer.steps > lower_steps_1
-    assert second.state["wall_seconds"]["upper"] == first.state["wall_seconds"]["upper"]  # not re-run
+    assert second.state.wall_seconds["upper"] == first.state.wall_seconds["upper"]  # not re-run
     steps = [s for s, _ in tensorboard_scalars(out / "tb" / "cross")["train/td_loss"]]
     assert steps == sorted(steps) and max(steps) > steps_1 >= min(steps)   # TensorBoard steps continue
 
@@ -108,7 +108,7 @@ def test_resume_with_another_configuration_is_refused(tmp_path, itm_run):
 def test_ablations_switch_phases_and_h(tmp_path):
     run = ITMRun(make_config("quick", "ITM/UL&LL", **{**TINY, "e_c": 1}), tmp_path / "ul", seed=3).run()
     assert not (tmp_path / "ul" / "upper_pretrain").exists() and not (tmp_path / "ul" / "lower_pretrain").exists()
-    assert run.state["phase"] == "done"
+    assert run.state.phase == "done"
     run = ITMRun(make_config("quick", "H13", **{**TINY, "e_c": 1}), tmp_path / "h13", seed=3).run()
     assert run.env.env_method("get_interaction_step") == [13]
     assert run.ens_cb.h_history == []
@@ -307,10 +307,10 @@ def test_cross_training_goes_on_when_its_bound_on_decisions_runs_out(tmp_path, m
     monkeypatch.setattr(itm, "decisions_per_episode", lambda t, i, h: max(1, real(t, i, h) // 6))
     config, _ = _branched(itm_run, tmp_path / "short", e_c=3)
     run = ITMRun(config, tmp_path / "short", seed=0).run(resume=True)
-    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 3
+    assert run.state.phase == "done" and run.state.cross_episodes == 3
     assert (tmp_path / "short" / "upper.zip").is_file() and (tmp_path / "short" / "lower.zip").is_file()
     curve = (tmp_path / "short" / "cross_curve.csv").read_text().strip().splitlines()
     assert len(curve) == 4                                   # three episodes, each once
     # more than one pass: the first bound (3 episodes' worth of the shrunk bound) was not enough
     first = 3 * itm.decisions_per_episode(40, 10, int(run.config.truncation.get("h_min", 1)))
-    assert run.state["upper_timesteps"] > first
+    assert run.state.upper_timesteps > first

@@ -88,15 +88,15 @@ def test_batched_itm_counts_episodes_in_all_and_resumes(tmp_path) -> None:
     cfg = dict(ablation="ITM/UL&LL", e_c=5, n_worlds=3, checkpoint_every=2, cross_train_upper=True,
                overrides={"max_steps": 60})
     run = train_itm("V10", preset="quick", out=tmp_path, until_episodes=2, **cfg)
-    assert run.state["cross_episodes"] == 2 and run.state["phase"] == "cross"
-    steps_before = run.state["lower_steps"]
+    assert run.state.cross_episodes == 2 and run.state.phase == "cross"
+    steps_before = run.state.lower_steps
     assert steps_before > 0 and run.upper.replay_buffer.n_envs == 3
     run = train_itm("V10", preset="quick", out=tmp_path, resume=True, **cfg)
-    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 5
+    assert run.state.phase == "done" and run.state.cross_episodes == 5
     assert [row[0] for row in run.curve] == [1, 2, 3, 4, 5]
-    assert run.state["lower_steps"] > steps_before
+    assert run.state.lower_steps > steps_before
     # every lower step of every world is in the lower layer's replay buffer
-    assert run.lower.replay_buffer.size() == run.state["lower_steps"] < run.lower.replay_buffer.buffer_size
+    assert run.lower.replay_buffer.size() == run.state.lower_steps < run.lower.replay_buffer.buffer_size
     saved = json.loads((tmp_path / "config.json").read_text())
     assert saved["n_worlds"] == 3
     assert (tmp_path / "upper.zip").exists() and (tmp_path / "lower.zip").exists()
@@ -112,8 +112,8 @@ def test_parallel_pretraining_gives_the_sequential_layers(tmp_path) -> None:
     cfg = TINY
     runs = {flag: train_itm("V10", preset="quick", out=tmp_path / str(flag), until_episodes=0,
                             parallel_pretrain=flag, **cfg) for flag in (True, False)}
-    assert runs[True].state["phase"] == runs[False].state["phase"] == "cross"
-    assert set(runs[True].state["wall_seconds"]) >= {"pretrain", "upper", "lower"}
+    assert runs[True].state.phase == runs[False].state.phase == "cross"
+    assert set(runs[True].state.wall_seconds) >= {"pretrain", "upper", "lower"}
     models = {flag: (IMVEDQN.load(tmp_path / str(flag) / "upper_pretrain" / "model.zip", device="cpu"),
                      MADDPG.load(tmp_path / str(flag) / "lower_pretrain" / "model.zip", device="cpu"))
               for flag in runs}
@@ -129,7 +129,7 @@ def test_batched_cross_training_reaches_e_c_with_more_worlds_than_episodes(tmp_p
     episodes of every world, so the run still ends at E_c episodes (it used to stop at 0)."""
     run = train_itm("V10", preset="quick", out=tmp_path, ablation="ITM/UL&LL", e_c=2, n_worlds=8,
                     checkpoint_every=1, overrides={"max_steps": 40})
-    assert run.state["phase"] == "done" and run.state["cross_episodes"] == 2
+    assert run.state.phase == "done" and run.state.cross_episodes == 2
 
 
 def test_linked_rows_give_the_n_step_sums_of_each_world_alone() -> None:

@@ -36,7 +36,7 @@ def test_the_cross_training_bar_ends_at_100_percent(tmp_path, itm_run, capsys):
     seen: list[int] = []
     run.on_episode = seen.append
     run.run(resume=True)
-    assert run.state["phase"] == "done" and seen == [2]
+    assert run.state.phase == "done" and seen == [2]
     last = _last_bar(capsys.readouterr().err, "cross-training")
     assert "100%" in last and "2/2" in last, last
 
@@ -83,7 +83,7 @@ def test_phase_1_on_eq4_reports_its_episodes(tmp_path):
     """(DAgger's iterations: the suite's run, below.)"""
     config = make_config("quick", **{**TINY, "upper_pretrain": "eq4"})
     run = ITMRun(config, tmp_path / "run", seed=0)
-    phase_upper(run, progress=run.out / UPPER_PROGRESS)
+    phase_upper(run.setup, progress=run.out / UPPER_PROGRESS)
     total, unit = _upper_total(config.to_json())
     assert read_progress(run.out / UPPER_PROGRESS) == (total, total, unit)
 

@@ -83,9 +83,9 @@ def _assert_same_runs(whole, parts, folders, e_c: int, killed: bool = False) -> 
     died after its last checkpoint, so the TensorBoard points it wrote after that are written again
     on resume (the same steps and values, twice): compare each tag's distinct points."""
     drop = ("wall_seconds", "buffer_sha256", "cross_generation")   # times, files' bytes, checkpoints written
-    assert {k: v for k, v in parts.state.items() if k not in drop} == \
-        {k: v for k, v in whole.state.items() if k not in drop}
-    assert parts.state["phase"] == "done" and parts.state["cross_episodes"] == e_c
+    assert {k: v for k, v in parts.state.to_json().items() if k not in drop} == \
+        {k: v for k, v in whole.state.to_json().items() if k not in drop}
+    assert parts.state.phase == "done" and parts.state.cross_episodes == e_c
     for layer in ("upper", "lower"):
         a, b = _buffers(getattr(whole, layer)), _buffers(getattr(parts, layer))
         assert a.keys() == b.keys() and int(a["pos"][0]) > 0
@@ -115,8 +115,8 @@ def _stop_and_resume(tmp_path, until: int, **cfg):
 
     whole = train_itm("V10", "quick", seed=5, out=tmp_path / "whole", **cfg)
     first = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", until_episodes=until, **cfg)
-    assert first.state["cross_episodes"] == until and first.state["phase"] == "cross"
-    assert first.state["resume_sha256"]                                     # a checkpoint to resume exactly
+    assert first.state.cross_episodes == until and first.state.phase == "cross"
+    assert first.state.resume_sha256                                     # a checkpoint to resume exactly
     saved = json.loads((checkpoint_dir(tmp_path / "parts") / "resume.json").read_text())
     parts = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", resume=True, **cfg)
     return whole, first, saved, parts

@@ -54,7 +54,7 @@ def test_lower_cross_training_logs_one_point_per_episode(tiny_tb):
     run, board = tiny_tb
     logged = tensorboard_scalars(board / "lower_cross")
     assert [v for _, v in logged["lower/updates"]][-1] == run.lower_trainer.updates > 0
-    assert len(logged["lower/steps"]) == run.state["cross_episodes"] == 2
+    assert len(logged["lower/steps"]) == run.state.cross_episodes == 2
 
 
 def test_render_a_trained_run_as_mp4(tiny_tb, tmp_path, capsys):

@@ -187,7 +187,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print(f"[1/3] quick ITM on {args.scenario} into {itm_dir}" + (" (resuming)" if resume else ""))
         run = train_itm(args.scenario, args.preset, seed=args.train_seed, out=itm_dir, resume=resume,
                         progress_bar=not args.no_progress, tensorboard_log=args.tensorboard_log)
-        walls = run.state["wall_seconds"]
+        walls = run.state.wall_seconds
         print("      wall seconds per phase: " + ", ".join(f"{k} {v:.0f}" for k, v in walls.items()))
     policies: dict[str, Any] = {}
     if (itm_dir / "upper.zip").exists() or (itm_dir / "manifest.json").exists():   # a run, or a bundle

@@ -63,13 +63,13 @@ def summary(run: ITMRun, eval_instances: int = SUMMARY_INSTANCES) -> list[str]:
 
     out, cfg, state = run.out, run.config, run.state
     scenario = resolve(cfg.scenario, **cfg.overrides)
-    episodes = f"{state['cross_episodes']} of {cfg.e_c} cross-training episodes"
+    episodes = f"{state.cross_episodes} of {cfg.e_c} cross-training episodes"
     lines = []
-    if state["phase"] == "done":
+    if state.phase == "done":
         lines.append(f"trained {out} ({scenario.name}, seed {run.seed}): {episodes}")
         lines.append(f"  models: {out / 'upper.zip'} and {out / 'lower.zip'}; a bundle for SwarmCommander and ONNX: "
                      f"swarm-hrl export {out} --out {out.with_name(out.name + '-bundle')}")
-    elif state["phase"] == "cross":
+    elif state.phase == "cross":
         layers = [p for p in (out / f"{k}_pretrain" / "model.zip" for k in ("upper", "lower")) if p.is_file()]
         lines.append(f"stopped {out} ({scenario.name}, seed {run.seed}) at {episodes}; the same command with "
                      "--resume continues it")
@@ -77,8 +77,8 @@ def summary(run: ITMRun, eval_instances: int = SUMMARY_INSTANCES) -> list[str]:
             lines.append("  pre-trained layers: " + " and ".join(str(p) for p in layers))
     else:
         lines.append(f"stopped {out} in its pre-training; the same command with --resume runs it again")
-    lines.append(f"  wall time: {wall_time_text(state['wall_seconds'])}")
-    if state["phase"] == "done" and eval_instances > 0:
+    lines.append(f"  wall time: {wall_time_text(state.wall_seconds)}")
+    if state.phase == "done" and eval_instances > 0:
         try:
             lines.append("  " + win_rate_line(out, scenario, eval_instances))
         except (ValueError, OSError) as exc:       # the run is trained all the same: say why, exit 0

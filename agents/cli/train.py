@@ -55,13 +55,13 @@ def _cli(args: argparse.Namespace) -> int:
                         tensorboard_log=args.tensorboard_log, **settings)
         interrupted = stop_requested()
     print("\n".join(summary(run, args.eval_instances)))
-    if interrupted and run.state["phase"] != "done":
-        cfg, phase = run.config, run.state["phase"]
+    if interrupted and run.state.phase != "done":
+        cfg, phase = run.config, run.state.phase
         both = phase == "upper" and cfg.parallel_pretrain and cfg.pretrain_upper and cfg.pretrain_lower
         kept = both and finished_upper_seconds(Path(args.out)) is not None
         layers = ("the lower layer (the upper one finished and is kept)" if kept else
                   "both layers" if both else f"the {phase} layer")
-        where = (f"checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes"
+        where = (f"checkpoint in {args.out} at {run.state.cross_episodes} cross-training episodes"
                  if phase == "cross" else
                  f"{args.out} stopped in the pre-training of {layers}, which --resume runs again")
         print(f"interrupted: {where}; continue with --resume", file=sys.stderr)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from agents.common.json_files import read_json_object
 from agents.itm.config import ITMConfig
+from agents.itm.run_state import STATE_FILE, RunState
 from swarm_gym.io import atomic_write_text
 
 if TYPE_CHECKING:
@@ -84,9 +85,9 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig, keep: str
     pretrained, out = Path(pretrained), Path(out)
     if out.exists():
         return out
-    state_path = pretrained / "state.json"
-    state = read_json_object(state_path, "run state") if state_path.exists() else {}
-    if state.get("phase") not in ("cross", "done"):
+    state_path = pretrained / STATE_FILE
+    state = RunState.from_json(read_json_object(state_path, "run state")) if state_path.exists() else None
+    if state is None or state.phase not in ("cross", "done"):
         raise ValueError(f"{pretrained} has not finished pre-training (state.json phase must be 'cross' or 'done')")
     theirs = read_json_object(pretrained / "config.json", "run config")
     ours = pretraining(config)
@@ -104,18 +105,15 @@ def branch(pretrained: str | Path, out: str | Path, config: ITMConfig, keep: str
     tmp = out.with_name(out.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(pretrained, tmp, ignore=shutil.ignore_patterns(*skip))
-    kept_seconds = {k: v for k, v in state.get("wall_seconds", {}).items()
-                    if k != "cross" and (keep == "both" or k == "lower")}
-    state.update(phase="cross" if keep == "both" else "upper", cross_episodes=0, wall_seconds=kept_seconds)
-    for key in ("buffer_sha256", "resume_sha256", "lower_steps", "lower_updates", "upper_timesteps",
-                "cross_generation", "cross_guard"):
-        state.pop(key, None)
-    atomic_write_text(tmp / "state.json", json.dumps(state, indent=2))
+    kept_seconds = {k: v for k, v in state.wall_seconds.items() if k != "cross" and (keep == "both" or k == "lower")}
+    # the pre-training's state, less everything cross-training recorded (checkpoint, guard)
+    RunState(phase="cross" if keep == "both" else "upper", cross_episodes=0, wall_seconds=kept_seconds,
+             seed=state.seed, extra=state.extra).write(tmp / STATE_FILE)
     atomic_write_text(tmp / "config.json", json.dumps(config.to_json(), indent=2))
     if keep == "lower":
         from agents.itm.pretraining import mark_lower_kept
 
-        mark_lower_kept(tmp, float(state["wall_seconds"].get("lower", 0.0)))
+        mark_lower_kept(tmp, float(kept_seconds.get("lower", 0.0)))
     tmp.rename(out)
     return out
 

@@ -1,10 +1,12 @@
 """Cross-training (Algorithm 1, lines 12-26): the lower layer learning inside the options wrapper,
 the upper layer's reward scale, and the callback that counts, records and checkpoints the
-cross-training episodes (and stops the run at the end of a step, for an exact resume)."""
+cross-training episodes (and stops the run at the end of a step, for an exact resume), on what
+:class:`CrossTrainingRun` names of the run."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -18,7 +20,10 @@ from agents.lower import MADDPG
 from agents.lower.buffers import MultiAgentReplayBuffer
 
 if TYPE_CHECKING:
-    from agents.itm.run import ITMRun
+    from agents.itm.config import ITMConfig
+    from agents.itm.run_state import RunState
+    from agents.upper import IMVEDQN
+    from agents.upper.callbacks import EnsembleCallback
 
 
 def decisions_per_episode(max_steps: int, n_pursuers: int, h_min: int) -> int:
@@ -123,6 +128,29 @@ class LowerCrossTrainer:
             self.updates += self.gradient_steps * due
 
 
+class CrossTrainingRun(Protocol):
+    """What cross-training's callback and the exact resume (:mod:`agents.itm.resume`) use of a run
+    (:class:`~agents.itm.run.ITMRun`): its configuration and state, the models and what trains
+    them, the learning curve, the progress display and the checkpoint."""
+
+    config: ITMConfig
+    state: RunState
+    #: (episode, upper timestep, return, win, captures, arrivals) per cross-training episode
+    curve: list[tuple[Any, ...]]
+    upper: IMVEDQN | None
+    lower: MADDPG | None
+    lower_trainer: LowerCrossTrainer | None
+    ens_cb: EnsembleCallback | None
+    env: VecEnv | None
+    #: called with the cross-training episodes in all after each one (a caller's progress display)
+    on_episode: Callable[[int], None] | None
+
+    @property
+    def progress_bar(self) -> bool: ...
+
+    def checkpoint(self, exact: bool = False) -> None: ...
+
+
 class CrossTrainingCallback(BaseCallback):
     """Stops after E_c episodes in all (over every world), records the learning curve, checkpoints
     every K episodes, and shows them: a bar over the episodes up to the target (with the run's
@@ -133,12 +161,12 @@ class CrossTrainingCallback(BaseCallback):
     it, with the step finished as SB3 would finish it (:meth:`finish_step`), so that ``--resume``
     continues exactly (:mod:`agents.itm.resume`)."""
 
-    def __init__(self, run: ITMRun, target_episodes: int) -> None:
+    def __init__(self, run: CrossTrainingRun, target_episodes: int) -> None:
         super().__init__()
         self.run = run
         self.target = target_episodes
         #: the episodes counted of the target (a resumed run starts at its count)
-        self.bar = tqdm(total=target_episodes, initial=min(run.state["cross_episodes"], target_episodes),
+        self.bar = tqdm(total=target_episodes, initial=min(run.state.cross_episodes, target_episodes),
                         desc="cross-training", unit="episode", disable=not run.progress_bar)
         self._ep_return: np.ndarray | None = None
         #: steps left in the upper model's ``train_freq`` window when an early stop ended the run
@@ -208,12 +236,12 @@ class CrossTrainingCallback(BaseCallback):
         """One finished episode of world ``b``: the counter, the curve, TensorBoard, a checkpoint every K."""
         run, upper = self.run, self.run.upper
         assert upper is not None and self._ep_return is not None
-        run.state["cross_episodes"] += 1
+        run.state.cross_episodes += 1
         self.bar.update(1)
         if run.on_episode is not None:
-            run.on_episode(run.state["cross_episodes"])
+            run.on_episode(run.state.cross_episodes)
         ret = float(self._ep_return[b])
-        run.curve.append((run.state["cross_episodes"], upper.num_timesteps, ret, success, captures, arrivals))
+        run.curve.append((run.state.cross_episodes, upper.num_timesteps, ret, success, captures, arrivals))
         upper.logger.record("hrl/episode_return", ret)
         upper.logger.dump(upper.num_timesteps)          # one TensorBoard point per cross-training episode
         if run.lower is not None and run.lower_trainer is not None:   # the lower layer's (tb/lower_cross)
@@ -221,13 +249,13 @@ class CrossTrainingCallback(BaseCallback):
             run.lower.logger.record("lower/updates", run.lower_trainer.updates)
             run.lower.logger.dump(run.lower.num_timesteps)
         self._ep_return[b] = 0.0
-        if run.state["cross_episodes"] % run.config.checkpoint_every == 0:
+        if run.state.cross_episodes % run.config.checkpoint_every == 0:
             run.checkpoint()
 
     def count_pending(self) -> None:
         """A resumed run: count (up to the target) the episodes that ended in the step of the stop
         after the one that stopped it, as the run that never stopped counted them in that step."""
-        while self.pending and self.run.state["cross_episodes"] < self.target:
+        while self.pending and self.run.state.cross_episodes < self.target:
             b, success, captures, arrivals = self.pending.pop(0)
             self._count(int(b), float(success), int(captures), int(arrivals))
 
@@ -241,14 +269,14 @@ class CrossTrainingCallback(BaseCallback):
                     int(infos[b].get("arrivals", 0))) for b in np.flatnonzero(np.asarray(self.locals["dones"]))]
         for n, episode in enumerate(summary):                              # loop over finished worlds
             self._count(*episode)
-            if run.state["cross_episodes"] >= run.config.e_c:             # the end of the run: stop here
+            if run.state.cross_episodes >= run.config.e_c:                # the end of the run: stop here
                 self._store_last_transition()
                 return False
             # Ctrl-C or a budget (until_episodes): stop after this episode, between two steps; the
             # step's other finished episodes are counted first on resume
-            if run.state["cross_episodes"] >= self.target or stop_requested():
+            if run.state.cross_episodes >= self.target or stop_requested():
                 self.pending = [list(e) for e in summary[n + 1:]]
-                if run.state["cross_episodes"] + len(self.pending) < run.config.e_c:
+                if run.state.cross_episodes + len(self.pending) < run.config.e_c:
                     self.finish_step()
                 else:           # they end the run: stop as at E_c; the resumed run only counts them
                     self._store_last_transition()

@@ -15,11 +15,12 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from agents.common.errors import CorruptModelError
+from agents.itm.run_state import STATE_FILE, RunState
 
 PREFIX = "gen-"
+#: the field of the run's state that names the current checkpoint (:attr:`RunState.cross_generation`)
 STATE_KEY = "cross_generation"
 
 
@@ -86,25 +87,25 @@ def prune(cross: Path, keep: str) -> None:
             shutil.rmtree(item)
 
 
-def current_generation(run_dir: str | os.PathLike[str], state: dict[str, Any]) -> Path | None:
+def current_generation(run_dir: str | os.PathLike[str], state: RunState) -> Path | None:
     """The checkpoint folder that ``state`` (the run's ``state.json``) names; None before the first one.
 
     :raises CorruptModelError: a damaged pointer, a missing folder, or a run folder written before
         checkpoints were folders (its replay buffers are pickles, which are never read).
     """
     run_dir = Path(run_dir)
-    n = state.get(STATE_KEY)
+    n = state.cross_generation
     if n is None:
         old = (run_dir / "cross" / "upper_buffer.pkl").exists()
-        if state.get("cross_episodes") or state.get("resume_sha256") or old:
+        if state.cross_episodes or state.resume_sha256 or old:
             raise CorruptModelError(f"{run_dir}: its cross-training checkpoint is in the old format (pickled replay "
                                     f"buffers, which are never read); it cannot be resumed: start a new run")
         return None
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise CorruptModelError(f"{run_dir / 'state.json'}: {STATE_KEY} must be a positive integer, got {n!r}")
+        raise CorruptModelError(f"{run_dir / STATE_FILE}: {STATE_KEY} must be a positive integer, got {n!r}")
     path = run_dir / "cross" / generation_name(n)
     if not path.is_dir():
-        raise CorruptModelError(f"{run_dir / 'state.json'} names the checkpoint {path.name}, which is missing; "
+        raise CorruptModelError(f"{run_dir / STATE_FILE} names the checkpoint {path.name}, which is missing; "
                                 f"the run folder is damaged")
     return path
 
@@ -114,7 +115,7 @@ def checkpoint_dir(run_dir: str | os.PathLike[str]) -> Path:
     from agents.common.json_files import read_json_object
 
     run_dir = Path(run_dir)
-    path = current_generation(run_dir, read_json_object(run_dir / "state.json", "run state"))
+    path = current_generation(run_dir, RunState.from_json(read_json_object(run_dir / STATE_FILE, "run state")))
     if path is None:
         raise CorruptModelError(f"{run_dir}: no cross-training checkpoint yet")
     return path

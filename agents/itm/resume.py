@@ -42,8 +42,7 @@ from agents.deploy.model_files import file_sha256
 from swarm_gym.envs.batched import generator_from_state
 
 if TYPE_CHECKING:
-    from agents.itm.cross import CrossTrainingCallback
-    from agents.itm.run import ITMRun
+    from agents.itm.cross import CrossTrainingCallback, CrossTrainingRun
 
 FILES = ("resume.npz", "resume.json")
 
@@ -85,7 +84,7 @@ def _episode_info(info: dict[str, Any]) -> dict[str, float]:
 
 
 # ---- capture and restore -----------------------------------------------------------------------
-def capture(run: ITMRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def capture(run: CrossTrainingRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Everything a stopped cross-training's rest depends on beyond its models and buffers."""
     upper, env, trainer, ens = run.upper, run.env, run.lower_trainer, run.ens_cb
     assert upper is not None and env is not None and trainer is not None and ens is not None
@@ -113,7 +112,8 @@ def capture(run: ITMRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarra
     return arrays, rest
 
 
-def restore(run: ITMRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> None:
+def restore(run: CrossTrainingRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray],
+            rest: dict[str, Any]) -> None:
     """Put a freshly built run (models and buffers loaded) back where :func:`capture` saw it."""
     upper, env, trainer, ens = run.upper, run.env, run.lower_trainer, run.ens_cb
     assert upper is not None and env is not None and trainer is not None and ens is not None
@@ -141,7 +141,7 @@ def restore(run: ITMRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray
     set_global_rng_state(arrays, rest)           # last: loading the models above seeded them
 
 
-def restore_logs(run: ITMRun, rest: dict[str, Any]) -> None:
+def restore_logs(run: CrossTrainingRun, rest: dict[str, Any]) -> None:
     """The values the two loggers held, not yet written, at the stop (after :meth:`count_pending`:
     the run never stopped wrote them at a later dump)."""
     for logger, entries in ((run.upper.logger, rest["logs"]["upper"]), (run.lower.logger, rest["logs"]["lower"])):

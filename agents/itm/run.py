@@ -2,7 +2,8 @@
 
 Three phases, each checkpointed so that an interrupted run resumes where it stopped:
 
-Phases 1 and 2 are in :mod:`agents.itm.pretraining`:
+Phases 1 and 2 are in :mod:`agents.itm.pretraining`, cross-training's parts in
+:mod:`agents.itm.cross`; the run's setup and its ``state.json`` are typed in :mod:`agents.itm.run_state`:
 
 1. pre-train the upper layer (:class:`~agents.upper.IMVEDQN`) on ``SwarmAlloc-v0`` for E_pu
    episodes (lines 1-5, :func:`agents.upper.pretrain.pretrain_upper`);
@@ -30,8 +31,6 @@ learning curve), ``tb/`` (TensorBoard: ``upper_pretrain/``, ``lower_pretrain/``,
 from __future__ import annotations
 
 import json
-import shutil
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -48,6 +47,7 @@ from agents.common import plots
 from agents.common.buffer_files import save_buffer
 from agents.common.extras import require_tensorboard
 from agents.common.interrupt import Interrupted, stop_requested
+from agents.common.json_files import read_json_object
 from agents.deploy.model_files import file_sha256, load_layer, load_run_buffer
 from agents.itm import generations, pretraining
 from agents.itm import resume as resume_state
@@ -59,7 +59,7 @@ from agents.itm.cross import (
     cross_buffer_sizes,
     decisions_per_episode,
 )
-from agents.itm.run_state import check_state, read_json_object
+from agents.itm.run_state import PHASES, STATE_FILE, RunSetup, RunState, check_state
 from agents.lower import MADDPG
 from agents.upper import IMVEDQN
 from agents.upper.callbacks import EnsembleCallback
@@ -70,8 +70,6 @@ from swarm_gym.scenario import resolve
 
 __all__ = ["ABLATIONS", "PHASES", "PRESETS", "ITMConfig", "ITMRun", "make_config", "parse_overrides",
            "train_itm"]
-
-PHASES = ("upper", "lower", "cross", "done")
 
 
 class ITMRun:
@@ -85,8 +83,7 @@ class ITMRun:
         self.seed = int(seed)
         self.progress_bar = progress_bar
         self.verbose = verbose
-        self.state: dict[str, Any] = {"phase": "upper", "cross_episodes": 0, "seed": self.seed,
-                                      "wall_seconds": {}}
+        self.state = RunState(seed=self.seed)
         self.curve: list[tuple[Any, ...]] = []
         self.upper: IMVEDQN | None = None
         self.lower: MADDPG | None = None
@@ -99,13 +96,18 @@ class ITMRun:
         #: called with the cross-training episodes in all after each one (a caller's progress display)
         self.on_episode: Callable[[int], None] | None = None
 
-    # ---- state -----------------------------------------------------------------------------
+    # ---- setup and state -------------------------------------------------------------------
+    @property
+    def setup(self) -> RunSetup:
+        """What the phases read of the run (:mod:`agents.itm.pretraining`)."""
+        return RunSetup(self.config, self.out, self.seed, self.tb, self.verbose, self.progress_bar)
+
     @property
     def state_path(self) -> Path:
-        return self.out / "state.json"
+        return self.out / STATE_FILE
 
     def save_state(self) -> None:
-        atomic_write_text(self.state_path, json.dumps(self.state, indent=2))
+        self.state.write(self.state_path)
 
     def load_state(self) -> bool:
         if not self.state_path.exists():
@@ -114,7 +116,7 @@ class ITMRun:
         saved = read_json_object(self.out / "config.json", "run config")
         if saved != self.config.to_json():
             raise ValueError(f"--resume: the configuration differs from the one in {self.out / 'config.json'}")
-        self.state = check_state(state, self.state_path, self.config.e_c)
+        self.state = RunState.from_json(check_state(state, self.state_path, self.config.e_c))
         return True
 
     # ---- phases ----------------------------------------------------------------------------
@@ -128,25 +130,27 @@ class ITMRun:
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.load_state():
             if self.verbose:
-                print(f"resuming {self.out} at phase {self.state['phase']}")
+                print(f"resuming {self.out} at phase {self.state.phase}")
         else:
-            if (self.out / "state.json").exists():
+            if self.state_path.exists():
                 raise ValueError(f"{self.out} holds a run already; pass resume=True (--resume) or another folder")
             atomic_write_text(self.out / "config.json", json.dumps(self.config.to_json(), indent=2))
             self.save_state()
         th.set_num_threads(1)
         try:
-            self._pretrain(resumed=resume)
+            pretraining.pretrain(self.setup, self.state, resumed=resume)
         except Interrupted:                     # Ctrl-C in a pre-training: it wrote nothing, --resume reruns it
             self.save_state()
             return self
-        if self.state["phase"] == "cross" and not stop_requested() and self.cross_target > 0:
-            self._timed("cross", self.phase_cross)
+        if self.state.phase == "cross" and not stop_requested() and self.cross_target > 0:
+            with self.state.timed("cross"):
+                self.phase_cross()
             while self._bound_ran_out():
                 self._close_env()
-                self._timed("cross", self.phase_cross)
-            if self.state["cross_episodes"] >= self.config.e_c:
-                self.state["phase"] = "done"
+                with self.state.timed("cross"):
+                    self.phase_cross()
+            if self.state.cross_episodes >= self.config.e_c:
+                self.state.phase = "done"
             self.save_state()
         return self
 
@@ -159,8 +163,8 @@ class ITMRun:
         """Whether cross-training ended short of its target for want of budget (not on a stop
         request), with an exact checkpoint to go on from; an error if the last pass took no step."""
         target = self.cross_target
-        done, steps = self.state["cross_episodes"], self.state.get("upper_timesteps")
-        if done >= target or stop_requested() or not self.state.get("resume_sha256"):
+        done, steps = self.state.cross_episodes, self.state.upper_timesteps
+        if done >= target or stop_requested() or not self.state.resume_sha256:
             return False
         if steps == self._last_pass_steps:
             raise RuntimeError(f"{self.out}: cross-training stopped at {done} of {target} episodes and a further "
@@ -174,59 +178,6 @@ class ITMRun:
         if self.env is not None:
             self.env.close()
             self.env = None
-
-    def _pretrain(self, resumed: bool) -> None:
-        """Phases 1 and 2 (in turn, or at once with ``parallel_pretrain``); a phase that a resumed
-        run finds unfinished starts again from scratch, without the files of its interrupted try
-        (a finished upper phase of a parallel pre-training is kept: ``upper_pretrain/done.json``). A
-        lower phase that a branch kept (``lower_pretrain/kept.json``) is not run again."""
-        lower_kept = pretraining.kept_lower(self.out)          # a branch that runs phase 1 alone
-        both = self.config.pretrain_upper and self.config.pretrain_lower and not lower_kept
-        if self.state["phase"] == "upper" and self.config.parallel_pretrain and both:
-            kept = pretraining.finished_upper_seconds(self.out) if resumed else None
-            self._clear_unfinished(resumed, *(() if kept is not None else ("upper_pretrain",)), "lower_pretrain")
-            self._timed("pretrain", lambda: self.pretrain_in_parallel(kept))
-            self.state["phase"] = "cross"
-            self.save_state()
-        if self.state["phase"] == "upper":
-            self._clear_unfinished(resumed, "upper_pretrain")
-            self._timed("upper", self.phase_upper)
-            self.state["phase"] = "cross" if lower_kept else "lower"
-            self.save_state()
-        if self.state["phase"] == "lower" and not stop_requested():
-            self._clear_unfinished(resumed, "lower_pretrain")
-            self._timed("lower", self.phase_lower)
-            self.state["phase"] = "cross"
-            self.save_state()
-
-    def _clear_unfinished(self, resumed: bool, *phases: str) -> None:
-        """Remove what an interrupted try of these pre-training phases left (model folder, and the
-        TensorBoard folder when it lies in the run folder: another root may be shared), so that
-        the rerun's files are those of an uninterrupted run."""
-        if not resumed:
-            return
-        own_tb = self.out.resolve() in self.tb.resolve().parents
-        for name in phases:
-            for folder in (self.out / name, *([self.tb / name] if own_tb else [])):
-                if folder.is_dir():
-                    shutil.rmtree(folder)
-
-    def _timed(self, name: str, fn: Any) -> None:
-        t0 = time.perf_counter()
-        fn()
-        self.state["wall_seconds"][name] = self.state["wall_seconds"].get(name, 0.0) + time.perf_counter() - t0
-
-    def pretrain_in_parallel(self, upper_done: float | None = None) -> None:
-        """Phases 1 and 2 at once (:func:`agents.itm.pretraining.pretrain_in_parallel`)."""
-        pretraining.pretrain_in_parallel(self, upper_done)
-
-    def phase_upper(self) -> None:
-        """Phase 1 (:func:`agents.itm.pretraining.phase_upper`)."""
-        pretraining.phase_upper(self)
-
-    def phase_lower(self) -> None:
-        """Phase 2 (:func:`agents.itm.pretraining.phase_lower`)."""
-        pretraining.phase_lower(self)
 
     # ---- cross-training --------------------------------------------------------------------
     def _make_env(self) -> VecEnv:
@@ -274,9 +225,9 @@ class ITMRun:
                                                seed=self.seed + 3)
         if resume:
             load_run_buffer(self.lower, cross / "lower_buffer.npz", self.out,
-                            self.state.get("buffer_sha256", {}).get("lower_buffer.npz"))
-            self.lower_trainer.steps = int(self.state.get("lower_steps", 0))
-            self.lower_trainer.updates = int(self.state.get("lower_updates", 0))
+                            (self.state.buffer_sha256 or {}).get("lower_buffer.npz"))
+            self.lower_trainer.steps = int(self.state.lower_steps or 0)
+            self.lower_trainer.updates = int(self.state.lower_updates or 0)
         self.lower.set_logger(configure(str(self.tb / "lower_cross"), ["tensorboard"]))
 
     def _build_upper(self, cross: Path, resume: bool) -> None:
@@ -299,7 +250,7 @@ class ITMRun:
             self.upper = load_layer(cross / "upper.zip", "upper", env=self.env,
                                     **{k: kwargs[k] for k in ("train_freq",) if k in kwargs})
             load_run_buffer(self.upper, cross / "upper_buffer.npz", self.out,
-                            self.state.get("buffer_sha256", {}).get("upper_buffer.npz"))
+                            (self.state.buffer_sha256 or {}).get("upper_buffer.npz"))
         else:
             self.upper = IMVEDQN("SwarmQPolicy", self.env, use_ensemble=use_ensemble, seed=self.seed,
                                  truncation_kwargs=cfg.truncation, ensemble_kwargs=cfg.ensemble,
@@ -332,7 +283,7 @@ class ITMRun:
         self.cross_cb = cross_cb = CrossTrainingCallback(self, target)
         sc = resolve(cfg.scenario, **cfg.overrides)
         per_episode = decisions_per_episode(sc.max_steps, sc.n_pursuers, cfg.truncation_rule().h_min)
-        saved = self.state.get("resume_sha256") if resume else None
+        saved = self.state.resume_sha256 if resume else None
         if saved:                             # an early stop's checkpoint: continue exactly (agents/itm/resume.py)
             arrays, rest = resume_state.read(cross, saved)
             resume_state.restore(self, cross_cb, arrays, rest)
@@ -345,25 +296,25 @@ class ITMRun:
         # episodes of every world suffice. Re-allocations on a lost target (end_on_loss) add rounds
         # beyond it; a run whose bound ran out first goes on from its exact checkpoint with a fresh
         # bound for the episodes left (ITMRun.run; docs/differences.md)
-        left = cfg.e_c - self.state["cross_episodes"]
+        left = cfg.e_c - self.state.cross_episodes
         if not saved or budget <= 0:
             budget = per_episode * cfg.n_worlds * -(-left // cfg.n_worlds)
-        if target - self.state["cross_episodes"] > 0:
+        if target - self.state.cross_episodes > 0:
             if cross_cb.step_unfinished:      # never: its pending episodes reach E_c, and count_pending stops there
                 raise RuntimeError(f"{cross}: the checkpoint's step was not finished; it cannot go on training")
             self.upper.learn(budget, callback=CallbackList([self.ens_cb, cross_cb]), reset_num_timesteps=not resume)
         cross_cb.bar.close()                  # the episodes' bar (SB3's would count decisions against the bound)
         # stopped early (Ctrl-C, until_episodes) at the end of a step: a checkpoint to resume exactly from
-        self.checkpoint(exact=self.state["cross_episodes"] < cfg.e_c and self.upper._last_obs is not None)
+        self.checkpoint(exact=self.state.cross_episodes < cfg.e_c and self.upper._last_obs is not None)
         self.write_artifacts()
-        if self.state["cross_episodes"] >= cfg.e_c:
+        if self.state.cross_episodes >= cfg.e_c:
             atomic_write(self.out / "upper.zip", lambda tmp: self.upper.save(tmp))
             atomic_write(self.out / "lower.zip", lambda tmp: self.lower.save(tmp))
             if cfg.cross_guard_instances and (self.out / "upper_pretrain" / "model.zip").exists():
                 from agents.itm.selection import guard_final_upper
 
-                self.state["cross_guard"] = guard_final_upper(self.out, cfg.cross_guard_instances)
-                if self.state["cross_guard"]["kept"] == "pre":
+                self.state.cross_guard = guard_final_upper(self.out, cfg.cross_guard_instances)
+                if self.state.cross_guard["kept"] == "pre":
                     self.upper.policy.load_state_dict(load_layer(self.out / "upper.zip", "upper").policy.state_dict())
 
     # ---- checkpoints and artefacts ---------------------------------------------------------
@@ -385,18 +336,17 @@ class ITMRun:
             written["resume"] = (resume_state.write(folder, *resume_state.capture(self, cross_cb))
                                  if exact and cross_cb is not None else None)
 
-        n = int(self.state.get(generations.STATE_KEY) or 0) + 1
+        n = (self.state.cross_generation or 0) + 1
         folder = generations.write_generation(self.out / "cross", n, write)
-        self.state[generations.STATE_KEY] = n
-        self.state["buffer_sha256"] = written["buffers"]
-        self.state["resume_sha256"] = written["resume"]
-        self.state["lower_steps"] = self.lower_trainer.steps if self.lower_trainer else 0
-        self.state["lower_updates"] = self.lower_trainer.updates if self.lower_trainer else 0
-        self.state["upper_timesteps"] = int(self.upper.num_timesteps)
+        state = self.state
+        state.cross_generation, state.buffer_sha256, state.resume_sha256 = n, written["buffers"], written["resume"]
+        state.lower_steps = self.lower_trainer.steps if self.lower_trainer else 0
+        state.lower_updates = self.lower_trainer.updates if self.lower_trainer else 0
+        state.upper_timesteps = int(self.upper.num_timesteps)
         self.save_state()                     # the switch: state.json now names the new folder
         generations.prune(self.out / "cross", folder.name)
         if self.verbose:
-            print(f"checkpoint: {self.state['cross_episodes']} cross-training episodes")
+            print(f"checkpoint: {self.state.cross_episodes} cross-training episodes")
 
     def _load_callback_state(self, cross: Path) -> None:
         data = json.loads((cross / "callback.json").read_text())

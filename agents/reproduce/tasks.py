@@ -100,10 +100,10 @@ def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: 
         run = train_itm(scenario, preset_name, ablation, seed, out, resume=True, **fields)
     else:
         run = cross_train_from(pretrained, out, make_config(preset_name, ablation, scenario=scenario, **fields), seed)
-    if run.state["phase"] != "done":           # a job's result marks it finished: never for a run that is not
-        raise RuntimeError(f"{out}: the ITM run stopped in phase {run.state['phase']!r} at "
-                           f"{run.state['cross_episodes']} of {run.config.e_c} cross-training episodes")
-    return {"run": str(out), "state": run.state, "env_steps": itm_env_steps(run.config),
+    if run.state.phase != "done":           # a job's result marks it finished: never for a run that is not
+        raise RuntimeError(f"{out}: the ITM run stopped in phase {run.state.phase!r} at "
+                           f"{run.state.cross_episodes} of {run.config.e_c} cross-training episodes")
+    return {"run": str(out), "state": run.state.to_json(), "env_steps": itm_env_steps(run.config),
             "pretrained": pretrained}
 
 
