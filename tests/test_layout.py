@@ -84,3 +84,70 @@ def test_imports_point_one_way(package):
             if target is not None and target != package and target not in ALLOWED[package]:
                 bad.append(f"{path.relative_to(ROOT)} imports {module}")
     assert not bad, "\n".join(bad)
+
+
+def _modules(package: str) -> dict[str, Path]:
+    """The modules of ``package`` (subpackages included), by dotted name."""
+    folder = ROOT.joinpath(*package.split("."))
+    out = {}
+    for path in sorted(folder.rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+def _module_imports(path: Path, known: dict[str, Path]) -> set[str]:
+    """The modules of ``known`` that ``path`` imports anywhere in it: at the top, inside a function,
+    or under ``if TYPE_CHECKING:`` (``from PACKAGE import MODULE`` imports MODULE, not the package's
+    ``__init__``; ``from PACKAGE import NAME`` imports the ``__init__``)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names if alias.name in known)
+        elif isinstance(node, ast.ImportFrom) and node.module in known and node.level == 0:
+            out.update(f"{node.module}.{alias.name}" if f"{node.module}.{alias.name}" in known else node.module
+                       for alias in node.names)
+    return out
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle of ``graph`` (module -> the modules it imports), as a path; None if none."""
+    done: set[str] = set()
+
+    def visit(module: str, path: list[str]) -> list[str] | None:
+        if module in path:
+            return path[path.index(module):] + [module]
+        if module in done:
+            return None
+        for target in sorted(graph[module]):
+            found = visit(target, [*path, module])
+            if found:
+                return found
+        done.add(module)
+        return None
+
+    for module in sorted(graph):
+        found = visit(module, [])
+        if found:
+            return found
+    return None
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_no_import_circle_inside_a_package(package):
+    """The modules of a package import one another one way, counting the imports inside functions
+    and those under ``if TYPE_CHECKING:`` (a circle there is a design one, even where it runs)."""
+    known = _modules(package)
+    graph = {m: _module_imports(path, known) - {m, package} for m, path in known.items()}
+    cycle = _cycle(graph)
+    assert cycle is None, " -> ".join(cycle)
+
+
+@pytest.mark.parametrize("package", ["agents.hrl", "agents.deploy"])
+def test_the_runtime_and_deployment_import_no_training(package):
+    """The policy that plays (``agents.hrl``) and the files and bundle that ship it (``agents.deploy``)
+    need nothing of the integration training method (``agents.itm``)."""
+    bad = [f"{path.relative_to(ROOT)} imports {module}" for path in _modules(package).values()
+           for module in _imports(path) if module == "agents.itm" or module.startswith("agents.itm.")]
+    assert not bad, "\n".join(bad)
