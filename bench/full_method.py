@@ -100,7 +100,7 @@ def main() -> None:
     p.add_argument("--play-h", type=int, nargs="*", default=[], help="also play each run at these fixed H")
     p.add_argument("--pretrained-only", action="store_true",
                    help="a variant with a phase 1 of its own stops there (its pre-trained layers only)")
-    p.add_argument("--tag", default="full", help="the report's name")
+    p.add_argument("--tag", default="full_method", help="the report's name: OUT/TAG_SCENARIO.md")
     args = p.parse_args()
     set_threads(1)
     from agents.evaluation.scripted import scripted_policy
@@ -112,8 +112,8 @@ def main() -> None:
                                   lambda name=name: scripted_policy(name), sc, n, es)
                 for name in (*PAPER_BASELINES, REFERENCE)}
     rows: dict[str, list[np.ndarray]] = {"full method": [], "pre-trained layers": []}
-    rows.update({f"{name}, pre-trained layers": [] for name, _ in variants})
-    rows.update({name: [] for name, _ in variants})
+    for name, _ in variants:
+        rows.update({f"{name}, pre-trained layers": [], name: []})
     rows.update({f"full method played at H = {h}": [] for h in args.play_h})
     for s in args.seeds:
         run = Path(args.runs.format(seed=s))

@@ -53,6 +53,8 @@ HELDOUT_ROWS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("its pre-trained layers (before cross-training)", ((_FULL, "pre-trained layers"),)),
     ("HRL/IMVE (the full method without IMVE)", ((_FULL, "noIMVE"),)),
     ("the full method's models played at a fixed H = 13", ((_FULL, "full method played at H = 13"),)),
+    ("the full method on the paper's candidate rows", ((_FULL, "paper"),)),
+    ("its pre-trained layers on the paper's rows", ((_FULL, "paper, pre-trained layers"),)),
     ("phase 1 alone: the imitated upper layer over the interception teacher",
      ((_IMITATION, "imitated upper + teacher"),)),
     ("end-to-end DRL", ()),
