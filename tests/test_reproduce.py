@@ -38,7 +38,7 @@ def test_jobs_run_once_and_an_interrupted_run_resumes(tmp_path: Path) -> None:
     res = run_jobs([*good, scripted_eval("c", "stand_still")], tmp_path)          # the rerun resumes
     assert {k: os.stat(result_path(tmp_path, k)).st_mtime_ns for k in ("a", "b")} == stamp   # not rerun
     assert res["c"]["summary"]["policy"] == "stand_still" and res["a"]["summary"]["policy"] == "greedy_pursuit"
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["result.json"]              # no temporary files
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["job.json", "result.json"]     # no temporary files
     with pytest.raises(ValueError, match="unique"):
         run_jobs([good[0], good[0]], tmp_path)
     with pytest.raises(ValueError, match="key"):
@@ -112,7 +112,7 @@ def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
     (tmp_path / "y").mkdir()
     (tmp_path / "y" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": other.pid}))
     assert run_jobs([Job("y", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["y"]["slept"] == 0.0
-    assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["result.json"]
+    assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["job.json", "result.json"]
     # ... and so is one whose pid now names another process (a pid reused in a later sitting or boot)
     (tmp_path / "z").mkdir()
     (tmp_path / "z" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": os.getpid(),
@@ -202,11 +202,13 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     e2e = json.loads(next((tmp_path / "jobs").glob("quick/V10/e2e/seed0/result.json")).read_text())
     itm = json.loads(next((tmp_path / "jobs").glob("quick/V10/itm-none/seed0/result.json")).read_text())
     assert e2e["env_steps"] == itm["env_steps"]["total"]          # the same world-step budget
-    # a rerun finds every job done and writes the same table
+    # a rerun finds every job done with the same inputs, trains nothing, and writes the same table
     before = (out / "table2.csv").read_text()
+    written = {p: p.stat().st_mtime_ns for p in (tmp_path / "jobs").rglob("*") if p.is_file()}
     reproduce("table2", quick=True, seeds=[0], out=tmp_path)
     again = json.loads((out / "manifest.json").read_text())
     assert all(j["skipped"] for j in again["jobs"].values())
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "jobs").rglob("*") if p.is_file()} == written
     assert (out / "table2.csv").read_text() == before
     # the whole cost survives a sitting that only skipped
     assert again["job_seconds_total"] == manifest["job_seconds_total"] > 0

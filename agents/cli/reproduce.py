@@ -42,9 +42,10 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray", default=None, metavar="ADDRESS", help="run the jobs on this Ray cluster (the 'ray' "
                    "extra)")
     p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
-    p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); finished jobs are skipped")
+    p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); a finished job is reused "
+                   "while its arguments and code are unchanged")
     p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
     p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE", type=scenario_argument,
                    help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
     p.add_argument("--status", action="store_true",
-                   help="list the experiment's jobs (done, running, partial, to run) without running any")
+                   help="list the experiment's jobs (done, stale, running, partial, to run) without running any")

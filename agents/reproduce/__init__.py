@@ -1,9 +1,11 @@
 """``swarm-hrl reproduce EXPERIMENT``: the paper's Tables II-III and Figs. 4-10, one command each.
 
 Each experiment trains what it needs as independent jobs (:mod:`agents.reproduce.jobs`: a local
-process pool, or Ray with ``ray_address``; finished jobs are skipped, so an interrupted run
-resumes), evaluates with :mod:`agents.evaluation`, and writes CSV, Markdown, PNG and
-``manifest.json`` (seeds, budgets, package versions, commit, wall time) under ``out/EXPERIMENT/``.
+process pool, or Ray with ``ray_address``; a finished job is reused while its inputs, arguments
+and code, are unchanged (:mod:`agents.reproduce.keys`), so an interrupted run resumes and a rerun
+with nothing changed trains nothing), evaluates with :mod:`agents.evaluation`, and writes CSV,
+Markdown, PNG and ``manifest.json`` (seeds, budgets, package versions, commit, wall time, input
+keys) under ``out/EXPERIMENT/``.
 The job folders live under ``jobs_root`` (default ``out/jobs``), shared by the experiments: table3
 reuses table2's V20 runs, the figures reuse theirs.
 
@@ -56,7 +58,7 @@ def status(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1, 2
            out: str | os.PathLike[str] = "results", jobs_root: str | os.PathLike[str] | None = None,
            preset: str = "paper", sizes: Sequence[str] | None = None) -> list[str]:
     """Where a reproduction with these arguments stands (:mod:`agents.reproduce.status`): one line
-    per job, done, running, partial or to run; nothing runs and nothing is written."""
+    per job, done, stale, running, partial or to run; nothing runs and nothing is written."""
     ctx = _context(StatusContext, experiment, quick, seeds, 1, None, out, jobs_root, preset, sizes, mkdir=False)
     return status_lines(ctx, EXPERIMENTS[experiment])
 

@@ -14,6 +14,7 @@ from typing import Any
 from agents.baselines.e2e_drl import itm_env_steps
 from agents.hrl.branch import shares_pretraining
 from agents.reproduce.jobs import Job, load_result, run_jobs
+from agents.reproduce.keys import input_key, plan_inputs, verdicts
 from agents.reproduce.report import write_manifest
 from agents.reproduce.tasks import SCRIPTED_PLAYERS, Budget
 
@@ -34,6 +35,10 @@ class Context:
     :param out: ``results/EXPERIMENT``.
     :param jobs_root: the job folders (shared by experiments, so that table3 reuses table2's V20 runs).
     :param sizes: run only these of the experiment's sizes (its training sizes; table3's test sizes).
+    :param keys: the input key of every job of the experiment so far, by job key (a later stage's
+        jobs wait for an earlier stage's: their keys carry over).
+    :param trained_by: the training job of each (scenario, ablation or ``"e2e"``, seed), which the
+        evaluations of its model wait for.
     """
 
     experiment: str
@@ -48,6 +53,8 @@ class Context:
     results: dict[str, dict[str, Any]] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
     seed_of: dict[str, int | None] = field(default_factory=dict)    # eval job key -> training seed
+    keys: dict[str, str] = field(default_factory=dict)
+    trained_by: dict[tuple[str, str, int], str] = field(default_factory=dict)
 
     def pick(self, default: Sequence[str]) -> list[str]:
         """The experiment's sizes: ``default``, or the chosen ones (``--sizes``) among them, in its order."""
@@ -58,18 +65,26 @@ class Context:
             raise ValueError(f"sizes: {self.experiment} runs {', '.join(default)}; got {', '.join(unknown)}")
         return [s for s in default if s in self.sizes]
 
+    def plan(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
+        """The jobs' inputs (:func:`agents.reproduce.keys.plan_inputs`); their keys join :attr:`keys`."""
+        inputs = plan_inputs(jobs, self.jobs_root, self.keys)
+        self.keys.update({k: input_key(v) for k, v in inputs.items()})
+        return inputs
+
     def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
-        """Run the jobs (skipping the finished ones) and keep their results for the manifest."""
-        self.skipped += [j.key for j in jobs if load_result(self.jobs_root, j.key) is not None]
+        """Run the jobs (reusing the ones done with the same inputs) and keep their results for the manifest."""
+        inputs = self.plan(jobs)
+        found = verdicts(self.jobs_root, jobs, inputs, {j.key: load_result(self.jobs_root, j.key) for j in jobs})
+        self.skipped += [j.key for j in jobs if found[j.key].done]
         res = run_jobs(jobs, self.jobs_root, self.workers, self.ray_address,
-                       log=lambda line: print(line, file=sys.stderr, flush=True))
+                       log=lambda line: print(line, file=sys.stderr, flush=True), inputs=inputs)
         self.results.update(res)
         return res
 
     def finish(self, extra: dict[str, Any] | None = None) -> Path:
         extra = {**(extra or {}), **({"sizes": list(self.sizes)} if self.sizes is not None else {})}
         return write_manifest(self.out, self.experiment, self.seeds, self.budget.to_json(), self.results,
-                              self.started, self.skipped, extra or None)
+                              self.started, self.skipped, extra or None, self.keys)
 
     # ---- jobs --------------------------------------------------------------------------------
     def pretrain_job(self, scenario: str, seed: int) -> Job:
@@ -98,12 +113,14 @@ class Context:
         return Job(f"{self.budget.tag}/{scenario}/e2e{'-' + warm if warm else ''}/seed{seed}", f"{TASKS}:e2e_job",
                    dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
 
-    def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False) -> Job:
-        """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key)."""
+    def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False,
+                 after: tuple[str, ...] = ()) -> Job:
+        """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key),
+        ``after`` its job (its input key is then part of the evaluation's)."""
         suffix = "-h" if record_h else ""                 # a trace of H is another result
         return Job(f"{self.budget.tag}/eval/{scenario}/{slug(name)}/{slug(trained)}{suffix}", f"{TASKS}:eval_job",
                    dict(policy=spec, name=name, scenario=scenario, n_instances=self.budget.n_instances,
-                        max_steps=self.budget.max_steps, record_h=record_h))
+                        max_steps=self.budget.max_steps, record_h=record_h), after=after)
 
     def train(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",), e2e: bool = False
               ) -> dict[tuple[str, str, int], dict[str, Any]]:
@@ -128,6 +145,7 @@ class Context:
             index.update({(sc, "e2e", seed): self.e2e_job(sc, seed) for sc in scenarios for seed in self.seeds})
             jobs += [index[(sc, "e2e", seed)] for sc in scenarios for seed in self.seeds]
         res = self.run(jobs)
+        self.trained_by.update({k: j.key for k, j in index.items()})
         order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds for ab in (*ablations, "e2e")]
         return {k: res[index[k].key] for k in order if k in index}
 
@@ -140,7 +158,8 @@ class Context:
             spec = {"kind": "e2e", "model": r["model"]} if ab == "e2e" else {"kind": "itm", "run": r["run"]}
             name = "e2e_drl" if ab == "e2e" else ITM_PLAYERS.get(ab, slug(ab))
             label = f"{sc}-seed{seed}" + (f"-{r['warm_start']}" if ab == "e2e" and r.get("warm_start") else "")
-            jobs += [self.eval_job(spec, name, test, label, record_h) for test in test_scenarios]
+            after = (self.trained_by[(sc, ab, seed)],) if (sc, ab, seed) in self.trained_by else ()
+            jobs += [self.eval_job(spec, name, test, label, record_h, after) for test in test_scenarios]
             self.seed_of.update({j.key: seed for j in jobs[-len(test_scenarios):]})
         return jobs
 

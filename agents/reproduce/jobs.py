@@ -1,12 +1,17 @@
 """Independent jobs of a reproduction: a local process pool by default, a Ray cluster on request,
-and resumption (a finished job is skipped).
+and resumption (a finished job whose inputs are unchanged is reused).
 
 A job is a named call ``function(**kwargs)`` of a module-level function that returns a JSON dict.
 Its folder is ``root/<key>/``; the function may write anything there (it gets ``job_dir``), and
 the runner writes the returned dict to ``root/<key>/result.json`` atomically when the call
-returns. The presence of ``result.json`` means done: a rerun skips the job and reads the file,
-so an interrupted reproduction resumes where it stopped (a training job resumes its own
-checkpoints, see :func:`agents.hrl.itm.train_itm`).
+returns. When the job starts, the runner records its inputs (function, arguments, the input keys
+of the jobs it waits for, a digest of the code) and their sha256, its *input key*, in
+``root/<key>/job.json`` (:mod:`agents.reproduce.keys`). A job whose folder has a ``result.json``
+and the input key its inputs give now is done: a rerun reuses it and reads the file, so an
+interrupted reproduction resumes where it stopped (a training job resumes its own checkpoints,
+see :func:`agents.hrl.itm.train_itm`). A job whose recorded key differs is stale: its folder is
+set aside (``<key>.stale-KEY``) and the job runs again from nothing, and so, through their keys,
+do the jobs that wait for it.
 
 A running job holds ``root/<key>/lock`` (created with ``O_EXCL``; it names the host and pid), so
 that two reproductions sharing a job root never run, or resume, the same job at once: the second
@@ -31,6 +36,7 @@ from typing import Any
 
 from agents.common.errors import CorruptModelError
 from agents.common.json_files import read_json_object
+from agents.reproduce import keys
 from swarm_gym.io import atomic_write_text
 
 RESULT = "result.json"
@@ -103,6 +109,11 @@ class JobLockedError(BlockingIOError):
     """Another process runs the job (an OSError: the command line prints it as one line)."""
 
 
+class JobChangedError(OSError):
+    """Another process ran the job with other inputs between this run's look at its folder and its
+    start (an OSError: the command line prints it as one line)."""
+
+
 def lock_holder(job_dir: Path) -> dict[str, Any] | None:
     """Who holds ``job_dir/lock`` (host, pid, start), if a live process does: any process on another
     host counts as live (only its owner can tell); on this host, a pid that no longer runs, or now
@@ -162,8 +173,13 @@ def _utc() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
-def execute(job: Job, root: str) -> dict[str, Any]:
-    """Run one job in this process and write its result atomically (the worker's entry point)."""
+def execute(job: Job, root: str, inputs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run one job in this process and write its result atomically (the worker's entry point).
+
+    :param inputs: the job's inputs (:func:`agents.reproduce.keys.plan_inputs`; None: worked out
+        here, the keys of the jobs it waits for read from their folders). A job done with these
+        inputs is not run again; a folder of other inputs is set aside first.
+    """
     import torch as th
 
     from agents.reproduce.report import git_commit
@@ -172,10 +188,27 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     module, name = job.function.split(":")
     fn = getattr(importlib.import_module(module), name)
     job_dir = Path(root) / job.key
+    if inputs is None:                   # called alone: reuse what run_jobs would reuse
+        inputs = keys.plan_inputs([job], root)[job.key]
+        found = keys.verdicts(root, [job], {job.key: inputs}, {job.key: load_result(root, job.key)})[job.key]
+        if found.done:
+            if found.state == "adopt":
+                keys.record(job_dir, inputs, adopted=True)
+            return load_result(root, job.key)            # type: ignore[return-value]
+    if keys.verdict(root, job.key, inputs, load_result(root, job.key)).state in ("stale", "adopt"):
+        if (holder := lock_holder(job_dir)) is not None:      # to run: a folder of other inputs goes aside
+            raise _locked(job_dir, holder)
+        keys.set_aside(root, job.key)
     job_dir.mkdir(parents=True, exist_ok=True)
     with job_lock(job_dir):
-        if (done := load_result(root, job.key)) is not None:    # finished by another run meanwhile
+        done = load_result(root, job.key)
+        found = keys.verdict(root, job.key, inputs, done)
+        if found.state == "current" and done is not None:     # finished by another run meanwhile
             return done
+        if found.state in ("stale", "adopt"):
+            raise JobChangedError(f"job {job_dir} was run with other inputs by another process meanwhile; "
+                                  "run again to set it aside")
+        keys.record(job_dir, inputs)
         started, t0 = _utc(), time.perf_counter()
         result = dict(fn(job_dir=str(job_dir), **job.kwargs))
         result["job_wall_seconds"] = time.perf_counter() - t0
@@ -185,8 +218,8 @@ def execute(job: Job, root: str) -> dict[str, Any]:
     return result
 
 
-def _ray_execute(job: Job, root: str, *after: Any) -> dict[str, Any]:
-    return execute(job, root)            # ``after``: the results of the jobs it waits for (Ray resolves them first)
+def _ray_execute(job: Job, root: str, inputs: dict[str, Any], *after: Any) -> dict[str, Any]:
+    return execute(job, root, inputs)    # ``after``: the results of the jobs it waits for (Ray resolves them first)
 
 
 def _check_order(jobs: Sequence[Job], root: str, done: dict[str, Any]) -> None:
@@ -218,7 +251,8 @@ class _Progress:
             self.log(f"jobs: [{self.n}/{self.total}] {key} done in {result.get('job_wall_seconds', 0.0) / 60:.1f} min")
 
 
-def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str, Any]], progress: _Progress) -> None:
+def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str, Any]], progress: _Progress,
+          inputs: dict[str, dict[str, Any]]) -> None:
     """Run ``todo`` on ``workers`` processes, at most ``workers`` at once: whenever one is free it
     takes the first job in list order whose ``after`` jobs are done (the list order is the priority).
     A failed job stops new starts; the running ones finish (or stop at Ctrl-C and resume later)."""
@@ -228,7 +262,7 @@ def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str
         running: dict[Future[dict[str, Any]], Job] = {}
         while pending or running:
             for j in [j for j in pending if all(a in done for a in j.after)][:workers - len(running)]:
-                running[pool.submit(execute, j, root)] = j
+                running[pool.submit(execute, j, root, inputs[j.key])] = j
                 pending.remove(j)
                 progress.started(j.key)
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -242,21 +276,31 @@ def _pool(todo: Sequence[Job], root: str, workers: int, done: dict[str, dict[str
 
 
 def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1,
-             ray_address: str | None = None, log: Callable[[str], None] | None = None) -> dict[str, dict[str, Any]]:
-    """Run the jobs not yet done, skip the rest; returns every job's result by key. A job starts
-    once the jobs of its ``after`` are done.
+             ray_address: str | None = None, log: Callable[[str], None] | None = None,
+             inputs: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    """Run the jobs not done with their inputs of now, reuse the rest; returns every job's result by
+    key. A job starts once the jobs of its ``after`` are done. A job finished with other inputs
+    (:mod:`agents.reproduce.keys`) has its folder set aside and runs again.
 
     :param workers: local processes (spawn context); 1 runs the jobs in this process, in list order.
     :param ray_address: run on the Ray cluster at this address (``ray.init(address=...)``; a Ray
         instance this process has initialised already is used as it is). Needs the ``ray`` extra
         on every node, and ``root`` on a file system every node mounts (the workers write there).
     :param log: takes one line per job started and finished, and a count first (None: silent).
+    :param inputs: the jobs' inputs by key (:func:`agents.reproduce.keys.plan_inputs`, whose
+        ``known`` keys an experiment carries from one stage to the next); None: planned here.
     """
-    keys = [j.key for j in jobs]
-    if len(set(keys)) != len(keys):
+    names = [j.key for j in jobs]
+    if len(set(names)) != len(names):
         raise ValueError("job keys must be unique")
     root = str(root)
-    done = {j.key: r for j in jobs if (r := load_result(root, j.key)) is not None}
+    inputs = inputs if inputs is not None else keys.plan_inputs(jobs, root)
+    found = {j.key: load_result(root, j.key) for j in jobs}
+    verdicts = keys.verdicts(root, jobs, inputs, found)
+    for j in jobs:                       # finished before keys, with matching arguments: keep it, record its key
+        if verdicts[j.key].state == "adopt":
+            keys.record(Path(root) / j.key, inputs[j.key], adopted=True)
+    done = {k: r for k, r in found.items() if r is not None and verdicts[k].done}
     _check_order(jobs, root, done)
     todo = [j for j in jobs if j.key not in done]
     if not todo:
@@ -265,8 +309,10 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
         if (holder := lock_holder(Path(root) / j.key)) is not None:
             raise _locked(Path(root) / j.key, holder)
     progress = _Progress(len(todo), log)
+    stale = sum(verdicts[j.key].state == "stale" for j in todo)
     if log is not None:
-        log(f"jobs: {len(jobs)} in all, {len(jobs) - len(todo)} done, {len(todo)} to run")
+        log(f"jobs: {len(jobs)} in all, {len(jobs) - len(todo)} done, {len(todo)} to run"
+            + (f" ({stale} of them ran with other inputs: set aside as NAME.stale-KEY)" if stale else ""))
     if ray_address is not None:
         from agents.common.extras import require
 
@@ -278,7 +324,7 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
         remote = ray.remote(num_cpus=1)(_ray_execute)
         refs: dict[str, Any] = {}
         for j in todo:
-            refs[j.key] = remote.remote(j, root, *[refs[a] for a in j.after if a in refs])
+            refs[j.key] = remote.remote(j, root, inputs[j.key], *[refs[a] for a in j.after if a in refs])
             progress.started(j.key)                 # submitted: Ray starts it when its inputs are ready
         key_of = {ref: key for key, ref in refs.items()}
         waiting = list(refs.values())
@@ -289,8 +335,8 @@ def run_jobs(jobs: Sequence[Job], root: str | os.PathLike[str], workers: int = 1
     elif workers <= 1:
         for j in todo:
             progress.started(j.key)
-            done[j.key] = execute(j, root)
+            done[j.key] = execute(j, root, inputs[j.key])
             progress.finished(j.key, done[j.key])
     else:
-        _pool(todo, root, workers, done, progress)
+        _pool(todo, root, workers, done, progress, inputs)
     return done

@@ -66,8 +66,9 @@ def git_commit() -> str | None:
 
 def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Mapping[str, Any],
                    jobs: Mapping[str, Mapping[str, Any]], started: float, skipped: Sequence[str],
-                   extra: Mapping[str, Any] | None = None) -> Path:
-    """``manifest.json``: what ran, on which budgets and versions, at which commit, how long.
+                   extra: Mapping[str, Any] | None = None, input_keys: Mapping[str, str] | None = None) -> Path:
+    """``manifest.json``: what ran, on which budgets and versions, at which commit, how long, and
+    each job's input key (:mod:`agents.reproduce.keys`; ``skipped``: reused, not run).
 
     ``wall_seconds`` is this sitting's; ``job_seconds_total`` sums every job's seconds in the
     sitting that finished it, whichever sitting that was (a job that resumed from a checkpoint
@@ -81,7 +82,8 @@ def write_manifest(out: Path, experiment: str, seeds: Sequence[int], budget: Map
                 "first_job_started_utc": starts[0] if starts else None,
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "jobs": {k: {"seconds": v.get("job_wall_seconds"), "commit": v.get("job_commit"),
-                             "skipped": k in skipped} for k, v in jobs.items()},
+                             "skipped": k in skipped, "input_key": (input_keys or {}).get(k)}
+                         for k, v in jobs.items()},
                 **(extra or {})}
     return atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1))
 

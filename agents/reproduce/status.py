@@ -2,9 +2,11 @@
 writing anything.
 
 The experiment's function runs as it would, but on a context whose ``run`` only looks at the job
-folders: a job is done (its ``result.json``), running (a live holder of its lock), partial (a
-folder with checkpoints, and how far they got) or to run. Stages that need the results of an
-unfinished one (an evaluation needs its trained model) are listed once that one is done.
+folders: a job is done (its ``result.json``, with the input key its inputs give now), stale (done
+or started with other inputs, and what changed: a run sets it aside and runs it again;
+:mod:`agents.reproduce.keys`), running (a live holder of its lock), partial (a folder with
+checkpoints, and how far they got) or to run. Stages that need the results of an unfinished one
+(an evaluation needs its trained model) are listed once that one is done.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 from agents.hrl.generations import latest_generation
 from agents.reproduce.common import Context
 from agents.reproduce.jobs import Job, describe_holder, load_result, lock_holder
+from agents.reproduce.keys import Verdict, read_recorded, verdicts
 
 
 class _Stop(Exception):
@@ -45,13 +48,19 @@ def job_progress(job_dir: Path) -> str:
     return ""
 
 
-def job_state(root: Path, job: Job) -> tuple[str, str, dict[str, Any] | None]:
-    """(state, detail, result) of one job: ``done`` (with its result), ``running``, ``partial`` or ``to run``."""
+def job_state(root: Path, job: Job, v: Verdict, r: dict[str, Any] | None) -> tuple[str, str, dict[str, Any] | None]:
+    """(state, detail, result) of one job of verdict ``v`` (:func:`agents.reproduce.keys.verdicts`)
+    and result ``r``: ``done`` (with its result), ``stale``, ``running``, ``partial`` or ``to run``."""
     job_dir = root / job.key
-    if (r := load_result(root, job.key)) is not None:
-        return "done", f"{(r.get('job_wall_seconds') or 0.0) / 60:.1f} min, commit {str(r.get('job_commit'))[:7]}", r
+    if v.done and r is not None:
+        adopted = ", ran before input keys" if v.state == "adopt" or (read_recorded(root, job.key) or {}).get(
+            "adopted") else ""
+        return "done", f"{(r.get('job_wall_seconds') or 0.0) / 60:.1f} min, commit {str(r.get('job_commit'))[:7]}" \
+            f"{adopted}", r
     if (holder := lock_holder(job_dir)) is not None:
         return "running", "; ".join(x for x in (describe_holder(holder), job_progress(job_dir)) if x), None
+    if v.state == "stale":
+        return "stale", f"{v.reason}: runs again", None
     if job_dir.exists():
         return "partial", job_progress(job_dir), None
     return "to run", f"after {', '.join(job.after)}" if job.after else "", None
@@ -65,7 +74,10 @@ class StatusContext(Context):
     complete: bool = False
 
     def run(self, jobs: Sequence[Job]) -> dict[str, dict[str, Any]]:
-        states = [job_state(self.jobs_root, j) for j in jobs]
+        inputs = self.plan(jobs)
+        found = {j.key: load_result(self.jobs_root, j.key) for j in jobs}
+        judged = verdicts(self.jobs_root, jobs, inputs, found)
+        states = [job_state(self.jobs_root, j, judged[j.key], found[j.key]) for j in jobs]
         self.rows += [(state, j.key, detail) for j, (state, detail, _) in zip(jobs, states, strict=True)]
         if any(result is None for _, _, result in states):
             raise _Stop
@@ -86,7 +98,7 @@ def status_lines(ctx: StatusContext, experiment_fn: Any) -> list[str]:
             experiment_fn(ctx)
         except _Stop:
             pass
-    counts = {s: sum(r[0] == s for r in ctx.rows) for s in ("done", "running", "partial", "to run")}
+    counts = {s: sum(r[0] == s for r in ctx.rows) for s in ("done", "stale", "running", "partial", "to run")}
     head = f"{ctx.experiment}: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) + " (jobs listed so far)"
     tail = ("every job is done: a run writes the tables without training" if ctx.complete
             else "the stages after the last one listed need its results: they are listed once it is done")
