@@ -14,8 +14,9 @@ import torch as th
 
 from agents.cli.main import main
 from agents.reproduce import EXPERIMENTS, reproduce, status
+from agents.reproduce.bands import seed_range
 from agents.reproduce.jobs import Job, JobLockedError, execute, load_result, result_path, run_jobs
-from agents.reproduce.report import aggregate, mean_spread, write_curves
+from agents.reproduce.report import aggregate, write_curves
 
 th.set_num_threads(1)
 
@@ -160,15 +161,19 @@ def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) ->
             for w in (50.0, 70.0, 90.0)]
     (agg,) = aggregate(rows)
     assert agg["wr"] == pytest.approx(70.0) and agg["wr_std"] == pytest.approx(20.0) and agg["n_seeds"] == 3
-    x, m, s = mean_spread([([0, 10], [0.0, 1.0]), ([0, 5, 20], [1.0, 1.0, 1.0])], n=3)
-    np.testing.assert_allclose(x, [0, 5, 10])                    # the common x range of both seeds
-    np.testing.assert_allclose(m, [0.5, 0.75, 1.0])
-    np.testing.assert_allclose(s, [0.5, 0.25, 0.0])
-    csv_path, png, md = write_curves(tmp_path, "c", {"a": [([0, 1], [0, 1])] * 3}, "x", "y", "t", {"level": 0.5})
-    assert png.stat().st_size > 0 and "| a | 3 | 0 +- 0 | 1 +- 0 | 1 |" in md.read_text()
+    band = seed_range([([0, 10], [0.0, 1.0]), ([0, 5, 20], [1.0, 1.0, 1.0])], n=3)
+    np.testing.assert_allclose(band.x, [0, 5, 10])               # the common x range of both seeds
+    np.testing.assert_allclose(band.mean, [0.5, 0.75, 1.0])
+    np.testing.assert_allclose(band.lo, [0.0, 0.5, 1.0])         # from the lowest seed to the highest
+    np.testing.assert_allclose(band.hi, [1.0, 1.0, 1.0])
+    csv_path, png, md = write_curves(tmp_path, "c", {"a": seed_range([([0, 1], [0, 1]), ([0, 1], [0, 3])])},
+                                     "x", "y", "t", {"level": 0.5})
+    assert png.stat().st_size > 0 and "| a | 2 | 0 [0, 0] | 2 [1, 3] | 1 |" in md.read_text()
+    assert "shaded lowest to highest seed" in md.read_text()
     lines = list(csv.DictReader(csv_path.open()))
     assert {r["label"] for r in lines} == {"a", "level"}
-    assert all(r["n_seeds"] == "3" for r in lines if r["label"] == "a")
+    assert [(r["lo"], r["hi"], r["n_seeds"]) for r in lines if r["label"] == "a"] == [("0.0", "0.0", "2"),
+                                                                                    ("1.0", "3.0", "2")]
 
 
 @pytest.mark.slow     # the jobs, their pool, Ray and the tables' aggregation are tested one by one above

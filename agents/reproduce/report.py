@@ -1,6 +1,6 @@
-"""What every experiment writes: the manifest (seeds, budgets, versions, commit, wall time), tables
-aggregated over seeds beside the paper's numbers, and curves with the mean and a shaded spread over
-seeds. Everything is written atomically."""
+"""What every experiment writes: the manifest (seeds, budgets, versions, commit, wall time, input
+keys), tables aggregated over seeds beside the paper's numbers, and curves with the mean over seeds
+and a shaded band (:mod:`agents.reproduce.bands`). Everything is written atomically."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ import numpy as np
 from agents.common import plots
 from agents.evaluation.stats import paired_win_difference
 from agents.evaluation.table import markdown_table
+from agents.reproduce.bands import Band
 from swarm_gym.io import atomic_write_text
 
 #: the paper's Table II and III as (Re., Ti. in s, W.R. in %), by our policy names and scenario
@@ -212,55 +213,46 @@ def _table_figure(path: Path, by: Mapping[tuple[str, str], Mapping[str, Any]], p
 
 # --------------------------------------------------------------------------------------------
 # curves
-def mean_spread(curves: Sequence[tuple[Sequence[float], Sequence[float]]], n: int = 50
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Curves (x, y) of several seeds on one grid over their common x range: (x, mean, std)."""
-    curves = [(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)) for x, y in curves if len(x)]
-    if not curves:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    lo, hi = max(c[0].min() for c in curves), min(c[0].max() for c in curves)
-    grid = np.linspace(lo, hi, n) if hi > lo else np.array([lo])
-    ys = np.stack([np.interp(grid, x, y) for x, y in curves])
-    return grid, ys.mean(axis=0), ys.std(axis=0)
-
-
-def write_curves(out: Path, name: str, series: Mapping[str, Sequence[tuple[Sequence[float], Sequence[float]]]],
-                 xlabel: str, ylabel: str, title: str, levels: Mapping[str, float] | None = None
-                 ) -> tuple[Path, Path, Path]:
-    """``name.csv`` (label, x, mean, std, n_seeds), ``name.png`` (per label the mean over seeds
-    with a shaded +- one standard deviation; ``levels`` as dashed horizontal lines) and ``name.md``
-    (each curve's first and last point)."""
+def write_curves(out: Path, name: str, series: Mapping[str, Band], xlabel: str, ylabel: str, title: str,
+                 levels: Mapping[str, float] | None = None) -> tuple[Path, Path, Path]:
+    """``name.csv`` (label, x, mean, lo, hi, n_seeds), ``name.png`` (per label the mean over seeds
+    with its band shaded, :mod:`agents.reproduce.bands`; ``levels`` as dashed horizontal lines) and
+    ``name.md`` (each curve's first and last point with its band, and what the band is)."""
     plt = plots._pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     rows = []
-    for label, curves in series.items():
-        x, m, s = mean_spread(curves)
-        if not x.size:
+    for label, band in series.items():
+        if not band.x.size:
             continue
-        rows += [[label, float(a), float(b), float(c), len(curves)] for a, b, c in zip(x, m, s, strict=True)]
-        (line,) = ax.plot(x, m, label=f"{label} (n={len(curves)})")
-        ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.2)
+        rows += [[label, float(a), float(m), float(lo), float(hi), band.n]
+                 for a, m, lo, hi in zip(band.x, band.mean, band.lo, band.hi, strict=True)]
+        (line,) = ax.plot(band.x, band.mean, label=f"{label} (n={band.n})")
+        ax.fill_between(band.x, band.lo, band.hi, color=line.get_color(), alpha=0.2)
     for k, (label, v) in enumerate((levels or {}).items()):
         ax.axhline(v, ls="--", lw=1, color=f"C{(k + len(series)) % 10}", label=label)
-        rows.append([label, float("nan"), float(v), 0.0, 1])
+        rows.append([label, float("nan"), float(v), float(v), float(v), 1])
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    csv_path = plots.write_csv(out / f"{name}.csv", ["label", "x", "mean", "std", "n_seeds"], rows)
-    md = [f"# {title}", "", f"Mean and standard deviation over seeds of {ylabel} against {xlabel} "
-          f"(`{name}.csv`, `{name}.png`).", ""]
+    csv_path = plots.write_csv(out / f"{name}.csv", ["label", "x", "mean", "lo", "hi", "n_seeds"], rows)
+    kinds = sorted({b.kind for b in series.values() if b.x.size})
+    md = [f"# {title}", "", f"Mean over seeds of {ylabel} against {xlabel}, shaded "
+          f"{' / '.join(kinds) or '-'} (`{name}.csv`, `{name}.png`).", ""]
     cells = []
-    for label, curves in series.items():
-        x, m, s = mean_spread(curves)
-        cells.append([label, len(curves), "-" if not x.size else f"{m[0]:.4g} +- {s[0]:.3g}",
-                      "-" if not x.size else f"{m[-1]:.4g} +- {s[-1]:.3g}", "-" if not x.size else f"{x[-1]:g}"])
+    for label, b in series.items():
+        cells.append([label, b.n, _point(b, 0), _point(b, -1), f"{b.x[-1]:g}" if b.x.size else "-"])
     cells += [[label, 1, f"{v:.4g}", f"{v:.4g}", "level"] for label, v in (levels or {}).items()]
-    md += markdown_table(["curve", "seeds", "first", "last", "last x"], cells)
+    md += markdown_table(["curve", "seeds", "first [band]", "last [band]", "last x"], cells)
     atomic_write_text(out / f"{name}.md", "\n".join(md) + "\n")
     return csv_path, plots._save(fig, out / f"{name}.png"), out / f"{name}.md"
+
+
+def _point(band: Band, i: int) -> str:
+    """``mean [lo, hi]`` of point ``i`` of a curve ("-" for an empty one)."""
+    return f"{band.mean[i]:.4g} [{band.lo[i]:.4g}, {band.hi[i]:.4g}]" if band.x.size else "-"
 
 
 def write_text(out: Path, name: str, text: str) -> Path:
