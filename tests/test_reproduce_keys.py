@@ -15,7 +15,7 @@ import pytest
 
 from agents.reproduce.common import Context
 from agents.reproduce.jobs import Job, load_result, run_jobs
-from agents.reproduce.keys import KEYED_ANYWAY, UNKEYED, code_tokens, input_key, plan_inputs, read_recorded
+from agents.reproduce.keys import KEYED_ANYWAY, UNKEYED, code_tokens, input_key, keyed_files, plan_inputs, read_recorded
 from agents.reproduce.status import StatusContext, status_lines
 from agents.reproduce.tasks import Budget
 
@@ -205,9 +205,13 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_no_module_a_job_imports_imports_the_unkeyed_modules() -> None:
-    """The code digest leaves out agents/cli/ and agents/reproduce/ but jobs.py and tasks.py: the job
-    functions' module reaches none of them (agents/reproduce/__init__.py, the package that Python
-    imports first, only defines the experiments), and the runner only its keys and the commit."""
+    """The code digest leaves out UNKEYED (the command line, the reproduction's parent side, tuning,
+    the RL Zoo, the calibration): the job functions' module reaches none of them
+    (agents/reproduce/__init__.py, the package that Python imports first, only defines the
+    experiments), and the runner only its keys and the commit."""
+    keyed = {p.relative_to(ROOT).as_posix() for p in keyed_files("agents.reproduce.tasks:eval_job")}
+    assert {"agents/reproduce/jobs.py", "agents/reproduce/tasks.py", "swarm_gym/engine.py"} <= keyed
+    assert not any(p.startswith(UNKEYED) and p not in KEYED_ANYWAY or "__pycache__" in p for p in keyed)
     seen, todo = set(), ["agents/reproduce/tasks.py"]
     while todo:
         path = todo.pop()

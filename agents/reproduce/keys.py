@@ -10,16 +10,20 @@ checkpoints included, so that nothing of it is resumed or mixed into the new run
 again. A change therefore reruns the job whose inputs changed and every job that waits for it,
 directly or through others, and nothing else.
 
-The code digest covers every ``.py`` file of the packages ``agents`` and ``swarm_gym`` (and the job
-function's own module, wherever it lives), except the modules that cannot change what a job
-returns, :data:`UNKEYED`: the command line (``agents/cli/``, which parses arguments into calls) and
-the reproduction's parent side (``agents/reproduce/`` but ``jobs.py``, which runs a job and sets its
-thread count, and ``tasks.py``, which holds the job functions): those build a job's arguments, which
-are keyed themselves, or read its results into tables and figures, after the job has returned.
-No module that a job's function imports reaches them (``tests/test_reproduce_keys.py`` walks the
-imports; Python runs ``agents/reproduce/__init__.py`` first, which only defines the experiments).
-A file is digested as its tokens without comments, blank lines and docstrings, so that editing
-prose does not rerun hours of training; an edit of anything that runs does. The whole set rather than the
+The code digest covers every file of the packages ``agents`` and ``swarm_gym``, sources and data
+(the fitted scenario presets, say), and the job function's own module wherever it lives, except
+the modules that cannot change what a job returns, :data:`UNKEYED`: the command line
+(``agents/cli/``, which parses arguments into calls), the reproduction's parent side
+(``agents/reproduce/`` but ``jobs.py``, which runs a job and sets its thread count, and
+``tasks.py``, which holds the job functions: the others build a job's arguments, which are keyed
+themselves, or read its results into tables and figures after it has returned), the
+hyperparameter search (``agents/tune/``), the RL Zoo's registration (``agents/zoo/``) and the
+calibration of the presets (``swarm_gym/calibrate``, which writes the presets' data file: that
+file is keyed). No module that a job's function imports reaches them (``tests/test_reproduce_keys.py``
+walks the imports; Python runs ``agents/reproduce/__init__.py`` first, which only defines the
+experiments). A ``.py`` file is digested as its tokens without comments, blank lines and
+docstrings, so that editing prose does not rerun hours of training; an edit of anything that runs
+does. The whole set rather than the
 modules a job imports, because the code loads some modules by name (a model's class from its zip,
 the environments by their registry): a set that missed one would reuse a job whose code changed.
 Package versions are not part of the key (the manifest records them).
@@ -58,7 +62,8 @@ JOB_FILE = "job.json"
 #: bump to re-key every job (a change of what the inputs are)
 KEY_VERSION = 1
 #: the modules whose edits do not change any job's result (module docstring), relative to the repository
-UNKEYED = ("agents/cli/", "agents/reproduce/")
+UNKEYED = ("agents/cli/", "agents/reproduce/", "agents/tune/", "agents/zoo/", "swarm_gym/calibrate.py",
+           "swarm_gym/calibrate/")
 #: ... except these, which a job runs
 KEYED_ANYWAY = ("agents/reproduce/jobs.py", "agents/reproduce/tasks.py")
 #: a path under the job root, as it appears in the canonical arguments
@@ -66,10 +71,11 @@ JOBS = "<jobs>"
 
 
 def keyed_files(function: str) -> list[Path]:
-    """The source files whose code is part of the inputs of a job that calls ``function``
-    (``"module:name"``), in a fixed order."""
+    """The files whose contents are part of the inputs of a job that calls ``function``
+    (``"module:name"``), in a fixed order: the packages' sources and data, caches apart."""
     repo = Path(agents.__file__).resolve().parents[1]
-    files = {p for package in (agents, swarm_gym) for p in Path(package.__file__).resolve().parent.rglob("*.py")}
+    files = {p for package in (agents, swarm_gym) for p in Path(package.__file__).resolve().parent.rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")}
     out = {p for p in files if _keyed(p.relative_to(repo).as_posix())}
     spec = find_spec(function.split(":")[0])
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
@@ -87,7 +93,7 @@ def _name(path: Path, repo: Path) -> str:
 
 
 def code_digest(function: str) -> str:
-    """sha256 over the names and code tokens of :func:`keyed_files`."""
+    """sha256 over the names and contents of :func:`keyed_files` (a ``.py`` file's code tokens)."""
     repo = Path(agents.__file__).resolve().parents[1]
     h = hashlib.sha256()
     for path in keyed_files(function):
@@ -98,7 +104,10 @@ def code_digest(function: str) -> str:
 
 @lru_cache(maxsize=4096)
 def _file_digest(path: str, mtime_ns: int, size: int) -> str:
-    """The digest of one file's code (cached while its modification time and size stay)."""
+    """The digest of one file: a ``.py`` file's code tokens, another's bytes (cached while its
+    modification time and size stay)."""
+    if not path.endswith(".py"):
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
     return hashlib.sha256("\0".join(code_tokens(Path(path).read_text(encoding="utf-8"))).encode()).hexdigest()
 
 
