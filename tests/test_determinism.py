@@ -38,13 +38,13 @@ def test_seeded_imvedqn_learn_is_reproducible():
 
 @pytest.mark.slow
 def test_seeded_tiny_itm_is_reproducible(itm_trained, tmp_path):
-    from agents.hrl.itm import train_itm
-    from agents.hrl.model_files import load_layer
+    from agents.deploy.model_files import load_layer
+    from agents.itm.run import train_itm
     from tests.test_itm import TINY
 
     first, out = itm_trained
     second = train_itm("V10", "quick", seed=0, out=tmp_path / "again", **TINY)
-    assert second.state["buffer_sha256"] == first.state["buffer_sha256"]
+    assert second.state.buffer_sha256 == first.state.buffer_sha256
     for kind in ("upper", "lower"):
         _assert_same(_state(load_layer(out / f"{kind}.zip", kind).policy),
                      _state(load_layer(tmp_path / "again" / f"{kind}.zip", kind).policy))

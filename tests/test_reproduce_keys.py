@@ -210,7 +210,8 @@ def test_no_module_a_job_imports_imports_the_unkeyed_modules() -> None:
     (agents/reproduce/__init__.py, the package that Python imports first, only defines the
     experiments), and the runner only its keys and the commit."""
     keyed = {p.relative_to(ROOT).as_posix() for p in keyed_files("agents.reproduce.tasks:eval_job")}
-    assert {"agents/reproduce/jobs.py", "agents/reproduce/tasks.py", "swarm_gym/engine.py"} <= keyed
+    assert {"agents/reproduce/jobs.py", "agents/reproduce/tasks.py", "swarm_gym/engine.py",
+            "swarm_gym/fitted_presets.json"} <= keyed                  # data too: the presets play differently
     assert not any(p.startswith(UNKEYED) and p not in KEYED_ANYWAY or "__pycache__" in p for p in keyed)
     seen, todo = set(), ["agents/reproduce/tasks.py"]
     while todo:

@@ -1,6 +1,6 @@
 """An early-stopped cross-training resumes exactly: the resumed run's replay buffers, models,
 counters, curves and TensorBoard steps are those of the run that was never stopped
-(agents/hrl/resume.py); the worlds' state between two steps round-trips."""
+(agents/itm/resume.py); the worlds' state between two steps round-trips."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 import torch as th
 
 from agents.common.errors import UnsafeModelError
-from agents.hrl.config import PAPER_METHOD
-from agents.hrl.generations import checkpoint_dir
+from agents.itm.config import PAPER_METHOD
+from agents.itm.generations import checkpoint_dir
 from swarm_gym.envs.hrl_vec import SwarmHRLVecEnv
 from tests.test_itm import TINY
 from tests.test_tb_helpers import tensorboard_scalars
@@ -83,9 +83,9 @@ def _assert_same_runs(whole, parts, folders, e_c: int, killed: bool = False) -> 
     died after its last checkpoint, so the TensorBoard points it wrote after that are written again
     on resume (the same steps and values, twice): compare each tag's distinct points."""
     drop = ("wall_seconds", "buffer_sha256", "cross_generation")   # times, files' bytes, checkpoints written
-    assert {k: v for k, v in parts.state.items() if k not in drop} == \
-        {k: v for k, v in whole.state.items() if k not in drop}
-    assert parts.state["phase"] == "done" and parts.state["cross_episodes"] == e_c
+    assert {k: v for k, v in parts.state.to_json().items() if k not in drop} == \
+        {k: v for k, v in whole.state.to_json().items() if k not in drop}
+    assert parts.state.phase == "done" and parts.state.cross_episodes == e_c
     for layer in ("upper", "lower"):
         a, b = _buffers(getattr(whole, layer)), _buffers(getattr(parts, layer))
         assert a.keys() == b.keys() and int(a["pos"][0]) > 0
@@ -111,12 +111,12 @@ def _assert_same_runs(whole, parts, folders, e_c: int, killed: bool = False) -> 
 def _stop_and_resume(tmp_path, until: int, **cfg):
     """(the uninterrupted run, the run stopped at ``until`` episodes, what its resume.json holds,
     the resumed run)."""
-    from agents.hrl.itm import train_itm
+    from agents.itm.run import train_itm
 
     whole = train_itm("V10", "quick", seed=5, out=tmp_path / "whole", **cfg)
     first = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", until_episodes=until, **cfg)
-    assert first.state["cross_episodes"] == until and first.state["phase"] == "cross"
-    assert first.state["resume_sha256"]                                     # a checkpoint to resume exactly
+    assert first.state.cross_episodes == until and first.state.phase == "cross"
+    assert first.state.resume_sha256                                     # a checkpoint to resume exactly
     saved = json.loads((checkpoint_dir(tmp_path / "parts") / "resume.json").read_text())
     parts = train_itm("V10", "quick", seed=5, out=tmp_path / "parts", resume=True, **cfg)
     return whole, first, saved, parts
@@ -163,7 +163,7 @@ def test_a_stop_whose_step_ends_the_run_resumes_to_its_end(tmp_path):
 
 
 def test_resume_state_of_another_checkpoint_is_not_read(tmp_path):
-    from agents.hrl import resume
+    from agents.itm import resume
 
     sha = resume.write(tmp_path, {"x": np.arange(3)}, {"y": 1})
     arrays, rest = resume.read(tmp_path, sha)

@@ -16,9 +16,9 @@ from swarm_gym.validation import check_int
 def run_settings(args: argparse.Namespace) -> dict[str, object]:
     """Scenario, preset, ablation and ITMConfig fields of a ``train`` command: the signature's
     defaults, then the ``--config`` file, then the explicit options and ``--set``."""
-    from agents.hrl.config import parse_overrides
-    from agents.hrl.config_file import checked_config, read_config_file
-    from agents.hrl.itm import train_itm
+    from agents.itm.config import parse_overrides
+    from agents.itm.config_file import checked_config, read_config_file
+    from agents.itm.run import train_itm
 
     d = signature_defaults(train_itm)
     settings: dict[str, object] = {"scenario": d["scenario"], "preset": d["preset"], "ablation": d["ablation"]}
@@ -44,8 +44,8 @@ def check_args(args: argparse.Namespace) -> None:
 
 def _cli(args: argparse.Namespace) -> int:
     from agents.common.interrupt import stop_on_signal, stop_requested
-    from agents.hrl.itm import train_itm
-    from agents.hrl.pretraining import finished_upper_seconds
+    from agents.itm.pretraining import finished_upper_seconds
+    from agents.itm.run import train_itm
 
     check_args(args)
     settings = run_settings(args)
@@ -55,13 +55,13 @@ def _cli(args: argparse.Namespace) -> int:
                         tensorboard_log=args.tensorboard_log, **settings)
         interrupted = stop_requested()
     print("\n".join(summary(run, args.eval_instances)))
-    if interrupted and run.state["phase"] != "done":
-        cfg, phase = run.config, run.state["phase"]
+    if interrupted and run.state.phase != "done":
+        cfg, phase = run.config, run.state.phase
         both = phase == "upper" and cfg.parallel_pretrain and cfg.pretrain_upper and cfg.pretrain_lower
         kept = both and finished_upper_seconds(Path(args.out)) is not None
         layers = ("the lower layer (the upper one finished and is kept)" if kept else
                   "both layers" if both else f"the {phase} layer")
-        where = (f"checkpoint in {args.out} at {run.state['cross_episodes']} cross-training episodes"
+        where = (f"checkpoint in {args.out} at {run.state.cross_episodes} cross-training episodes"
                  if phase == "cross" else
                  f"{args.out} stopped in the pre-training of {layers}, which --resume runs again")
         print(f"interrupted: {where}; continue with --resume", file=sys.stderr)
@@ -79,8 +79,8 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from agents.hrl.config import ABLATIONS, PRESETS
-    from agents.hrl.itm import train_itm
+    from agents.itm.config import ABLATIONS, PRESETS
+    from agents.itm.run import train_itm
 
     d = signature_defaults(train_itm)
     p.add_argument("--config", default=None, metavar="FILE",

@@ -66,7 +66,7 @@ PRETRAINING = {
 
 def fig4(ctx: Context) -> list[Path]:
     """Pre-training curves of both layers (the paper's Fig. 4a, 4b), the range over seeds shaded.
-    An upper layer pre-trained by imitation (:mod:`agents.hrl.imitation`) has no eq. 4 returns:
+    An upper layer pre-trained by imitation (:mod:`agents.itm.imitation`) has no eq. 4 returns:
     its panel shows the W.R. of each DAgger iteration's games instead, and says so."""
     sizes = _sizes(ctx)
     trained = ctx.train(sizes)

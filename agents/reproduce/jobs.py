@@ -9,7 +9,7 @@ of the jobs it waits for, a digest of the code) and their sha256, its *input key
 ``root/<key>/job.json`` (:mod:`agents.reproduce.keys`). A job whose folder has a ``result.json``
 and the input key its inputs give now is done: a rerun reuses it and reads the file, so an
 interrupted reproduction resumes where it stopped (a training job resumes its own checkpoints,
-see :func:`agents.hrl.itm.train_itm`). A job whose recorded key differs is stale: its folder is
+see :func:`agents.itm.run.train_itm`). A job whose recorded key differs is stale: its folder is
 set aside (``<key>.stale-KEY``) and the job runs again from nothing, and so, through their keys,
 do the jobs that wait for it.
 

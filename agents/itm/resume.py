@@ -7,7 +7,7 @@ rest of the run depends on:
 
 - the generators: numpy's global one (SB3's exploration and replay sampling), torch's, Python's,
   the upper model's action space's, the lower layer's exploration noise
-  (:class:`~agents.hrl.cross.LowerCrossTrainer`), every world's and the instance pool's;
+  (:class:`~agents.itm.cross.LowerCrossTrainer`), every world's and the instance pool's;
 - the worlds as they are between two steps, mid-episode included (``SwarmHRLVecEnv.get_state``),
   with the episode counters of ``VecMonitor`` and of the callbacks, the model's last observation
   and episode-info deques, where the step lies in the upper model's ``train_freq`` window, the
@@ -16,7 +16,7 @@ rest of the run depends on:
 - the decision budget of the first ``learn`` call, so that the exploration schedule
   (``exploration_fraction`` of it) goes on unchanged.
 
-They are written into the checkpoint's folder (:mod:`agents.hrl.generations`) as ``resume.npz``
+They are written into the checkpoint's folder (:mod:`agents.itm.generations`) as ``resume.npz``
 (arrays, read with ``allow_pickle=False``) and ``resume.json`` (the rest), and read back only into
 the run that wrote them (their sha256 are in ``state.json``). A resumed run then gives the replay
 buffers, models, counters and TensorBoard steps of the run that was never stopped
@@ -38,12 +38,11 @@ import torch as th
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 from agents.common.errors import UnsafeModelError
-from agents.hrl.model_files import file_sha256
+from agents.deploy.model_files import file_sha256
 from swarm_gym.envs.batched import generator_from_state
 
 if TYPE_CHECKING:
-    from agents.hrl.cross import CrossTrainingCallback
-    from agents.hrl.itm import ITMRun
+    from agents.itm.cross import CrossTrainingCallback, CrossTrainingRun
 
 FILES = ("resume.npz", "resume.json")
 
@@ -85,7 +84,7 @@ def _episode_info(info: dict[str, Any]) -> dict[str, float]:
 
 
 # ---- capture and restore -----------------------------------------------------------------------
-def capture(run: ITMRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def capture(run: CrossTrainingRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Everything a stopped cross-training's rest depends on beyond its models and buffers."""
     upper, env, trainer, ens = run.upper, run.env, run.lower_trainer, run.ens_cb
     assert upper is not None and env is not None and trainer is not None and ens is not None
@@ -113,7 +112,8 @@ def capture(run: ITMRun, cb: CrossTrainingCallback) -> tuple[dict[str, np.ndarra
     return arrays, rest
 
 
-def restore(run: ITMRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> None:
+def restore(run: CrossTrainingRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray],
+            rest: dict[str, Any]) -> None:
     """Put a freshly built run (models and buffers loaded) back where :func:`capture` saw it."""
     upper, env, trainer, ens = run.upper, run.env, run.lower_trainer, run.ens_cb
     assert upper is not None and env is not None and trainer is not None and ens is not None
@@ -141,7 +141,7 @@ def restore(run: ITMRun, cb: CrossTrainingCallback, arrays: dict[str, np.ndarray
     set_global_rng_state(arrays, rest)           # last: loading the models above seeded them
 
 
-def restore_logs(run: ITMRun, rest: dict[str, Any]) -> None:
+def restore_logs(run: CrossTrainingRun, rest: dict[str, Any]) -> None:
     """The values the two loggers held, not yet written, at the stop (after :meth:`count_pending`:
     the run never stopped wrote them at a later dump)."""
     for logger, entries in ((run.upper.logger, rest["logs"]["upper"]), (run.lower.logger, rest["logs"]["lower"])):
@@ -165,7 +165,7 @@ def _logger_state(logger: Any) -> list[list[Any]]:
 # ---- files -------------------------------------------------------------------------------------
 def write(cross: Path, arrays: dict[str, np.ndarray], rest: dict[str, Any]) -> dict[str, str]:
     """Write ``resume.npz`` and ``resume.json`` into ``cross``, a checkpoint folder that
-    :func:`~agents.hrl.generations.write_generation` flushes and renames whole; their sha256 by name."""
+    :func:`~agents.itm.generations.write_generation` flushes and renames whole; their sha256 by name."""
     with open(cross / FILES[0], "wb") as fh:
         np.savez(fh, **arrays)
     (cross / FILES[1]).write_text(json.dumps(rest), encoding="utf-8")
