@@ -173,7 +173,8 @@ def test_a_folder_of_before_keys_is_kept_when_its_arguments_match(tmp_path: Path
     assert (aside / "checkpoint").read_text() == "of value 1"
 
 
-def test_a_key_covers_the_keys_of_the_jobs_waited_for_and_not_the_job_roots_place(tmp_path: Path) -> None:
+def test_a_key_covers_the_keys_of_the_jobs_waited_for_and_not_the_job_roots_place(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     tally = tmp_path / "tally"
     a = job("a", tally, 1)
     b = Job("b", "tests.test_reproduce_keys:counted", {"tally": str(tmp_path / "one" / "a" / "file"), "value": 2},
@@ -182,6 +183,10 @@ def test_a_key_covers_the_keys_of_the_jobs_waited_for_and_not_the_job_roots_plac
     moved = Job("b", b.function, {**b.kwargs, "tally": str(tmp_path / "two" / "a" / "file")}, b.after)
     there = plan_inputs([a, moved], tmp_path / "two")
     assert here["b"]["kwargs"]["tally"] == "<jobs>/a/file" and input_key(here["b"]) == input_key(there["b"])
+    monkeypatch.chdir(tmp_path)                                   # the root named relative to the working folder
+    assert input_key(plan_inputs([a, b], "one")["b"]) == input_key(here["b"])
+    relative = Job("b", b.function, {**b.kwargs, "tally": "one/a/file"}, b.after)
+    assert input_key(plan_inputs([a, relative], tmp_path / "one")["b"]) == input_key(here["b"])
     other = plan_inputs([job("a", tally, 9), b], tmp_path / "one")
     assert input_key(other["b"]) != input_key(here["b"]) and other["b"]["after"]["a"] == input_key(other["a"])
     with pytest.raises(ValueError, match="Job 'x': kwargs must be JSON"):

@@ -130,18 +130,22 @@ def code_tokens(source: str) -> list[str]:
 
 
 def relocate(value: Any, root: str | os.PathLike[str]) -> Any:
-    """``value`` with every string that is a path under ``root`` written as ``<jobs>/...``."""
-    prefixes = sorted({str(root), str(Path(root).resolve())}, key=len, reverse=True)
-    if isinstance(value, str):
-        for p in prefixes:
-            if value == p or value.startswith(p + os.sep):
-                return JOBS + value[len(p):]
-        return value
+    """``value`` with every string that is a path under ``root`` written as ``<jobs>/...``, whether
+    it names the root as given, resolved, or relative to the working folder."""
     if isinstance(value, Mapping):
         return {k: relocate(v, root) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [relocate(v, root) for v in value]
-    return value
+    if not isinstance(value, str) or os.sep not in value and value != str(root):
+        return value
+    for prefix in sorted({str(root), str(Path(root).resolve())}, key=len, reverse=True):
+        if value == prefix or value.startswith(prefix + os.sep):
+            return JOBS + value[len(prefix):]
+    try:
+        full, base = Path(value).resolve(), Path(root).resolve()
+    except (OSError, RuntimeError):                # a loop of links: not a path of ours
+        return value
+    return JOBS + "/" + full.relative_to(base).as_posix() if full.is_relative_to(base) and full != base else value
 
 
 def canonical(value: Any, what: str) -> str:
