@@ -14,8 +14,9 @@ import torch as th
 
 from agents.cli.main import main
 from agents.reproduce import EXPERIMENTS, reproduce, status
+from agents.reproduce.bands import seed_range
 from agents.reproduce.jobs import Job, JobLockedError, execute, load_result, result_path, run_jobs
-from agents.reproduce.report import aggregate, mean_spread, write_curves
+from agents.reproduce.report import aggregate, write_curves
 
 th.set_num_threads(1)
 
@@ -38,7 +39,7 @@ def test_jobs_run_once_and_an_interrupted_run_resumes(tmp_path: Path) -> None:
     res = run_jobs([*good, scripted_eval("c", "stand_still")], tmp_path)          # the rerun resumes
     assert {k: os.stat(result_path(tmp_path, k)).st_mtime_ns for k in ("a", "b")} == stamp   # not rerun
     assert res["c"]["summary"]["policy"] == "stand_still" and res["a"]["summary"]["policy"] == "greedy_pursuit"
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["result.json"]              # no temporary files
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["job.json", "result.json"]     # no temporary files
     with pytest.raises(ValueError, match="unique"):
         run_jobs([good[0], good[0]], tmp_path)
     with pytest.raises(ValueError, match="key"):
@@ -112,7 +113,7 @@ def test_two_runs_never_run_one_job_at_once(tmp_path: Path) -> None:
     (tmp_path / "y").mkdir()
     (tmp_path / "y" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": other.pid}))
     assert run_jobs([Job("y", "tests.test_reproduce:slow_job", {"seconds": 0.0})], tmp_path)["y"]["slept"] == 0.0
-    assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["result.json"]
+    assert sorted(p.name for p in (tmp_path / "y").iterdir()) == ["job.json", "result.json"]
     # ... and so is one whose pid now names another process (a pid reused in a later sitting or boot)
     (tmp_path / "z").mkdir()
     (tmp_path / "z" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(), "pid": os.getpid(),
@@ -160,15 +161,19 @@ def test_aggregate_and_curves_take_mean_and_spread_over_seeds(tmp_path: Path) ->
             for w in (50.0, 70.0, 90.0)]
     (agg,) = aggregate(rows)
     assert agg["wr"] == pytest.approx(70.0) and agg["wr_std"] == pytest.approx(20.0) and agg["n_seeds"] == 3
-    x, m, s = mean_spread([([0, 10], [0.0, 1.0]), ([0, 5, 20], [1.0, 1.0, 1.0])], n=3)
-    np.testing.assert_allclose(x, [0, 5, 10])                    # the common x range of both seeds
-    np.testing.assert_allclose(m, [0.5, 0.75, 1.0])
-    np.testing.assert_allclose(s, [0.5, 0.25, 0.0])
-    csv_path, png, md = write_curves(tmp_path, "c", {"a": [([0, 1], [0, 1])] * 3}, "x", "y", "t", {"level": 0.5})
-    assert png.stat().st_size > 0 and "| a | 3 | 0 +- 0 | 1 +- 0 | 1 |" in md.read_text()
+    band = seed_range([([0, 10], [0.0, 1.0]), ([0, 5, 20], [1.0, 1.0, 1.0])], n=3)
+    np.testing.assert_allclose(band.x, [0, 5, 10])               # the common x range of both seeds
+    np.testing.assert_allclose(band.mean, [0.5, 0.75, 1.0])
+    np.testing.assert_allclose(band.lo, [0.0, 0.5, 1.0])         # from the lowest seed to the highest
+    np.testing.assert_allclose(band.hi, [1.0, 1.0, 1.0])
+    csv_path, png, md = write_curves(tmp_path, "c", {"a": seed_range([([0, 1], [0, 1]), ([0, 1], [0, 3])])},
+                                     "x", "y", "t", {"level": 0.5})
+    assert png.stat().st_size > 0 and "| a | 2 | 0 [0, 0] | 2 [1, 3] | 1 |" in md.read_text()
+    assert "shaded lowest to highest seed" in md.read_text()
     lines = list(csv.DictReader(csv_path.open()))
     assert {r["label"] for r in lines} == {"a", "level"}
-    assert all(r["n_seeds"] == "3" for r in lines if r["label"] == "a")
+    assert [(r["lo"], r["hi"], r["n_seeds"]) for r in lines if r["label"] == "a"] == [("0.0", "0.0", "2"),
+                                                                                    ("1.0", "3.0", "2")]
 
 
 @pytest.mark.slow     # the jobs, their pool, Ray and the tables' aggregation are tested one by one above
@@ -202,11 +207,13 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     e2e = json.loads(next((tmp_path / "jobs").glob("quick/V10/e2e/seed0/result.json")).read_text())
     itm = json.loads(next((tmp_path / "jobs").glob("quick/V10/itm-none/seed0/result.json")).read_text())
     assert e2e["env_steps"] == itm["env_steps"]["total"]          # the same world-step budget
-    # a rerun finds every job done and writes the same table
+    # a rerun finds every job done with the same inputs, trains nothing, and writes the same table
     before = (out / "table2.csv").read_text()
+    written = {p: p.stat().st_mtime_ns for p in (tmp_path / "jobs").rglob("*") if p.is_file()}
     reproduce("table2", quick=True, seeds=[0], out=tmp_path)
     again = json.loads((out / "manifest.json").read_text())
     assert all(j["skipped"] for j in again["jobs"].values())
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "jobs").rglob("*") if p.is_file()} == written
     assert (out / "table2.csv").read_text() == before
     # the whole cost survives a sitting that only skipped
     assert again["job_seconds_total"] == manifest["job_seconds_total"] > 0
