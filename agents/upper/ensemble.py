@@ -27,6 +27,7 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from agents.upper.hyperparameters import ENSEMBLE_DEFAULTS
 from swarm_gym.validation import check_int
 
 ArrayLike = np.ndarray | th.Tensor
@@ -49,6 +50,7 @@ class EnsembleLinear(nn.Module):
 
 class ProbabilisticEnsemble(nn.Module):
     """Ensemble of B Gaussian MLPs (eqs. 17-20), trained by NLL (eq. 18) on bootstrapped minibatches.
+    Defaults: :data:`~agents.upper.hyperparameters.ENSEMBLE_DEFAULTS`, defined once there.
 
     :param input_dim: size of the flat state-action input.
     :param output_dim: size of the target (next-state summary and reward).
@@ -61,10 +63,12 @@ class ProbabilisticEnsemble(nn.Module):
     :param device: torch device.
     """
 
-    def __init__(self, input_dim: int, output_dim: int, n_members: int = 5,
-                 hidden_sizes: tuple[int, ...] | list[int] = (200, 200), activation_fn: type[nn.Module] = nn.SiLU,
-                 learning_rate: float = 1e-3, weight_decay: float = 1e-5,
-                 logvar_bounds: tuple[float, float] = (-10.0, 0.5), device: th.device | str = "cpu") -> None:
+    def __init__(self, input_dim: int, output_dim: int, n_members: int = ENSEMBLE_DEFAULTS.n_members,
+                 hidden_sizes: tuple[int, ...] | list[int] = ENSEMBLE_DEFAULTS.hidden_sizes,
+                 activation_fn: type[nn.Module] = nn.SiLU, learning_rate: float = ENSEMBLE_DEFAULTS.learning_rate,
+                 weight_decay: float = ENSEMBLE_DEFAULTS.weight_decay,
+                 logvar_bounds: tuple[float, float] | list[float] = ENSEMBLE_DEFAULTS.logvar_bounds,
+                 device: th.device | str = "cpu") -> None:
         super().__init__()
         self.input_dim, self.output_dim = check_int("input_dim", input_dim), check_int("output_dim", output_dim)
         self.n_members = check_int("n_members", n_members)

@@ -17,6 +17,7 @@ The upper transition model is :class:`~agents.upper.world_model.UpperTransitionM
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
@@ -34,6 +35,7 @@ from agents.common.numerics import check_finite
 from agents.common.threads import check_threads, torch_threads
 from agents.upper.anchor import large_margin_loss
 from agents.upper.ensemble import ProbabilisticEnsemble
+from agents.upper.hyperparameters import UPPER_DEFAULTS, EnsembleConfig, check_upper
 from agents.upper.policies import ACTION_MASK, CANDIDATES, MultiInputPolicy, SwarmQPolicy, masked_random_actions
 from agents.upper.truncation import TruncationConfig
 from agents.upper.world_model import (
@@ -53,13 +55,13 @@ class IMVEDQN(DQN):
     """Size-free double DQN with IMVE for the upper layer of UQ-HRL.
 
     Paper: "Hierarchical Reinforcement Learning for Swarm Confrontation with High Uncertainty"
-    (eqs. 5-6, 16-28). Defaults follow its Table I (Adam, lr 1e-4, gamma 0.95, zeta 1e-2, batch 120).
-    Parameters as :class:`stable_baselines3.DQN` (``tau`` is zeta, applied every
-    ``target_update_interval`` = 1 step), plus:
+    (eqs. 5-6, 16-28). Defaults: :data:`~agents.upper.hyperparameters.UPPER_DEFAULTS` (Table I where it
+    speaks: Adam, lr 1e-4, gamma 0.95, zeta 1e-2, batch 120). Parameters as :class:`stable_baselines3.DQN`
+    (``tau`` is zeta, applied every ``target_update_interval`` = 1 step), plus:
 
     :param loss: ``"mse"`` (eq. 5) or ``"huber"``.
     :param use_ensemble: build the probabilistic ensemble and add the IMVE loss (eqs. 26-27).
-    :param ensemble_kwargs: keyword arguments of :class:`UpperTransitionModel` / the ensemble.
+    :param ensemble_kwargs: fields of :class:`~agents.upper.hyperparameters.EnsembleConfig`, all kept and saved.
     :param truncation_kwargs: fields of :class:`~agents.upper.truncation.TruncationConfig` (eqs. 21, 23, 28).
     :param imve_coef: weight of the IMVE loss beside the TD loss (``imve_form="added"``).
     :param imve_form: ``"added"`` (default, ours): the TD loss of eq. 5 on the real transition
@@ -90,36 +92,36 @@ class IMVEDQN(DQN):
         self,
         policy: str | type[SwarmQPolicy],
         env: GymEnv | str,
-        learning_rate: float | Schedule = 1e-4,
-        buffer_size: int = 100_000,
-        learning_starts: int = 200,
-        batch_size: int = 120,
-        tau: float = 1e-2,
-        gamma: float = 0.95,
-        train_freq: int | tuple[int, str] = 1,
-        gradient_steps: int = 1,
+        learning_rate: float | Schedule = UPPER_DEFAULTS.learning_rate,
+        buffer_size: int = UPPER_DEFAULTS.buffer_size,
+        learning_starts: int = UPPER_DEFAULTS.learning_starts,
+        batch_size: int = UPPER_DEFAULTS.batch_size,
+        tau: float = UPPER_DEFAULTS.tau,
+        gamma: float = UPPER_DEFAULTS.gamma,
+        train_freq: int | tuple[int, str] = UPPER_DEFAULTS.train_freq,
+        gradient_steps: int = UPPER_DEFAULTS.gradient_steps,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
-        n_steps: int = 1,
-        target_update_interval: int = 1,
-        exploration_fraction: float = 0.3,
-        exploration_initial_eps: float = 1.0,
-        exploration_final_eps: float = 0.05,
-        max_grad_norm: float = 10,
-        loss: str = "mse",
+        n_steps: int = UPPER_DEFAULTS.n_steps,
+        target_update_interval: int = UPPER_DEFAULTS.target_update_interval,
+        exploration_fraction: float = UPPER_DEFAULTS.exploration_fraction,
+        exploration_initial_eps: float = UPPER_DEFAULTS.exploration_initial_eps,
+        exploration_final_eps: float = UPPER_DEFAULTS.exploration_final_eps,
+        max_grad_norm: float = UPPER_DEFAULTS.max_grad_norm,
+        loss: str = UPPER_DEFAULTS.loss,
         use_ensemble: bool = False,
         ensemble_kwargs: dict[str, Any] | None = None,
         truncation_kwargs: dict[str, Any] | None = None,
-        imve_coef: float = 1.0,
-        imve_form: str = "added",
-        ensemble_gradient_steps: int = 1,
-        ensemble_batch_size: int = 120,
-        imve_starts: int = 500,
-        anchor_coef: float = 0.0,
-        anchor_margin: float = 0.5,
-        n_threads: int | None = 1,
-        stats_window_size: int = 100,
+        imve_coef: float = UPPER_DEFAULTS.imve_coef,
+        imve_form: str = UPPER_DEFAULTS.imve_form,
+        ensemble_gradient_steps: int = UPPER_DEFAULTS.ensemble_gradient_steps,
+        ensemble_batch_size: int = UPPER_DEFAULTS.ensemble_batch_size,
+        imve_starts: int = UPPER_DEFAULTS.imve_starts,
+        anchor_coef: float = UPPER_DEFAULTS.anchor_coef,
+        anchor_margin: float = UPPER_DEFAULTS.anchor_margin,
+        n_threads: int | None = UPPER_DEFAULTS.n_threads,
+        stats_window_size: int = UPPER_DEFAULTS.stats_window_size,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
@@ -127,18 +129,11 @@ class IMVEDQN(DQN):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if loss not in ("mse", "huber"):
-            raise ValueError(f"loss must be 'mse' or 'huber', got {loss!r}")
-        if imve_form not in ("added", "paper"):
-            raise ValueError(f"imve_form must be 'added' or 'paper', got {imve_form!r}")
-        if not (anchor_coef >= 0 and anchor_margin >= 0):
-            raise ValueError(f"anchor_coef and anchor_margin must be >= 0, got {anchor_coef!r}, {anchor_margin!r}")
-        if imve_coef < 0 or ensemble_gradient_steps < 0 or imve_starts < 0:
-            raise ValueError("imve_coef, ensemble_gradient_steps and imve_starts must be >= 0")
+        check_upper(loss, imve_form, imve_coef, ensemble_gradient_steps, imve_starts, anchor_coef, anchor_margin)
         self.n_threads = check_threads(n_threads)
         self.loss = loss
         self.use_ensemble = bool(use_ensemble)
-        self.ensemble_kwargs = dict(ensemble_kwargs or {})
+        self.ensemble_kwargs = EnsembleConfig.from_kwargs(ensemble_kwargs, "IMVEDQN.ensemble_kwargs").kwargs()
         self.truncation_kwargs = dict(truncation_kwargs or {})
         self.imve_coef = float(imve_coef)
         self.imve_form = imve_form
@@ -390,8 +385,6 @@ class IMVEDQN(DQN):
         if reference is None:
             self.anchor_net = None
             return
-        import copy
-
         self.anchor_net = copy.deepcopy(reference).to(self.device)
         self.anchor_net.requires_grad_(False)
         self.anchor_net.eval()

@@ -27,17 +27,21 @@ import swarm_gym  # noqa: F401  (registers the envs)
 from agents.common import plots
 from agents.common.interrupt import StopOnRequest
 from agents.upper import IMVEDQN
+from agents.upper.hyperparameters import UPPER_DEFAULTS
 from swarm_gym.constants import MAX_INSTANCES
 from swarm_gym.io import atomic_write
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
-#: hyperparameters of the pre-training run (Table I where it speaks; the rest ours, see docs/differences.md)
-PRETRAIN_DEFAULTS: dict[str, Any] = dict(
-    learning_rate=1e-4, gamma=0.95, tau=1e-2, batch_size=120, buffer_size=100_000, learning_starts=200,
-    train_freq=1, gradient_steps=4, target_update_interval=1, exploration_fraction=0.3,
-    exploration_final_eps=0.02, policy_kwargs=dict(net_arch=[64, 64]),
-)
+#: hyperparameters of the pre-training run: IMVEDQN's defaults (:data:`~agents.upper.hyperparameters.UPPER_DEFAULTS`,
+#: Table I where it speaks) named here, since cross-training takes its shared ones from this dict, and the
+#: pre-training's own: 4 gradient steps per step, the Q-network's widths (ours, see docs/differences.md)
+PRETRAIN_DEFAULTS: dict[str, Any] = {
+    **{k: getattr(UPPER_DEFAULTS, k) for k in ("learning_rate", "gamma", "tau", "batch_size", "buffer_size",
+                                               "learning_starts", "train_freq", "target_update_interval",
+                                               "exploration_fraction", "exploration_final_eps")},
+    "gradient_steps": 4, "policy_kwargs": dict(net_arch=[64, 64]),
+}
 
 
 class InstancePool(gym.Wrapper):

@@ -21,6 +21,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 from agents.upper.ensemble import ProbabilisticEnsemble
+from agents.upper.hyperparameters import EnsembleConfig
 from agents.upper.policies import ACTION_MASK, CANDIDATES
 
 OBS_BOUND = 10.0
@@ -55,14 +56,17 @@ class UpperTransitionModel(nn.Module):
     """M_phi of eq. 16 for the upper layer, size-free (see the module docstring).
 
     :param n_features: F, the width of a candidate row.
-    :param ensemble_kwargs: keyword arguments of :class:`~agents.upper.ensemble.ProbabilisticEnsemble`.
+    :param device: torch device.
+    :param ensemble_kwargs: fields of :class:`~agents.upper.hyperparameters.EnsembleConfig` (the rest
+        its defaults, :data:`~agents.upper.hyperparameters.ENSEMBLE_DEFAULTS`).
     """
 
-    def __init__(self, n_features: int, **ensemble_kwargs: Any) -> None:
+    def __init__(self, n_features: int, device: th.device | str = "cpu", **ensemble_kwargs: Any) -> None:
         super().__init__()
         self.n_features = int(n_features)
-        kw = {"n_members": 5, "hidden_sizes": (128, 128), "learning_rate": 1e-3, **ensemble_kwargs}
-        self.ensemble = ProbabilisticEnsemble(4 * self.n_features + 1, self.n_features + 2, **kw)
+        config = EnsembleConfig.from_kwargs(ensemble_kwargs)
+        self.ensemble = ProbabilisticEnsemble(4 * self.n_features + 1, self.n_features + 2, device=device,
+                                              **config.kwargs())
 
     def dataset(self, obs: PyTorchObs, actions: th.Tensor, next_obs: PyTorchObs, rewards: th.Tensor,
                 dones: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
