@@ -10,6 +10,13 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from agents.common.sharing import ACTION_HEADS
+from agents.upper.hyperparameters import (
+    ENSEMBLE_DEFAULTS,
+    UPPER_DEFAULTS,
+    EnsembleConfig,
+    UpperHyperparameters,
+    check_keys,
+)
 from agents.upper.pretrain import PRETRAIN_DEFAULTS
 from agents.upper.truncation import TruncationConfig
 from swarm_gym.constants import H_BASE, H_MAX, H_MIN, MAX_INSTANCES, METHOD_H_MAX, METHOD_H_MIN, V_HAT_SCALE
@@ -126,11 +133,14 @@ class ITMConfig:
         trained UQ-HRL is then evaluated re-allocating the same way (``refresh_on_loss``), as the
         scripted policies are.
     :param checkpoint_every: cross-training episodes between checkpoints.
-    :param upper_kwargs: IMVEDQN arguments for cross-training (those of
-        :data:`SHARED_UPPER_HYPERPARAMETERS` from the pre-training's defaults), with the anchor to
+    :param upper_kwargs: IMVEDQN arguments for cross-training, fields of
+        :class:`~agents.upper.hyperparameters.UpperHyperparameters` (the keys it leaves out take
+        their defaults there; :meth:`upper_hyperparameters`): those of
+        :data:`SHARED_UPPER_HYPERPARAMETERS` from the pre-training's defaults, with the anchor to
         the pre-trained allocation on (``anchor_coef=5``, :mod:`agents.upper.anchor`).
-    :param truncation: TruncationConfig fields (eqs. 21, 23, 28).
-    :param ensemble: ensemble arguments.
+    :param truncation: TruncationConfig fields (eqs. 21, 23, 28; the rest its defaults, :meth:`truncation_rule`).
+    :param ensemble: fields of :class:`~agents.upper.hyperparameters.EnsembleConfig` (the rest its
+        defaults, :meth:`ensemble_config`).
     :param overrides: ScenarioConfig overrides for every phase (e.g. ``max_steps``).
     :param option_discount: ``"option"`` (default): gamma^(k / H_base) for an option of k lower
         steps and 1 inside a round (semi-MDP); ``"decision"``: gamma per decision.
@@ -179,10 +189,12 @@ class ITMConfig:
     overrides: dict[str, Any] = field(default_factory=dict)
     upper_kwargs: dict[str, Any] = field(default_factory=lambda: dict(
         **copy.deepcopy({k: PRETRAIN_DEFAULTS[k] for k in SHARED_UPPER_HYPERPARAMETERS}),
-        buffer_size=50_000, learning_starts=120, gradient_steps=1, exploration_initial_eps=0.2,
-        imve_starts=20, ensemble_gradient_steps=0, anchor_coef=5.0))
+        buffer_size=50_000, learning_starts=120, gradient_steps=UPPER_DEFAULTS.gradient_steps,
+        exploration_initial_eps=0.2, imve_starts=UPPER_DEFAULTS.imve_starts, ensemble_gradient_steps=0,
+        anchor_coef=5.0))
     truncation: dict[str, Any] = field(default_factory=lambda: dict(METHOD_TRUNCATION))
-    ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=5, hidden_sizes=(64, 64)))
+    ensemble: dict[str, Any] = field(default_factory=lambda: dict(n_members=ENSEMBLE_DEFAULTS.n_members,
+                                                                  hidden_sizes=ENSEMBLE_DEFAULTS.hidden_sizes))
 
     def __post_init__(self) -> None:
         for name in ("e_pu", "e_pl", "e_c", "lower_envs", "n_worlds", "lower_train_freq", "checkpoint_every"):
@@ -218,6 +230,19 @@ class ITMConfig:
         if isinstance(self.scenario, str):            # any case, one spelling in config.json (scenario_name)
             object.__setattr__(self, "scenario", scenario_name(self.scenario))
         resolve(self.scenario, **self.overrides)
+        for name, cls in (("upper_kwargs", UpperHyperparameters), ("ensemble", EnsembleConfig),
+                          ("truncation", TruncationConfig)):        # their values are checked where they are used
+            check_keys(f"ITMConfig.{name}", _mapping(name, getattr(self, name)), cls)
+
+    def upper_hyperparameters(self) -> UpperHyperparameters:
+        """IMVEDQN's hyperparameters in this run's cross-training: ``upper_kwargs`` over
+        :class:`~agents.upper.hyperparameters.UpperHyperparameters`' defaults."""
+        return UpperHyperparameters.from_kwargs(self.upper_kwargs, "ITMConfig.upper_kwargs")
+
+    def ensemble_config(self) -> EnsembleConfig:
+        """The ensemble of this run's world model: ``ensemble`` over
+        :class:`~agents.upper.hyperparameters.EnsembleConfig`'s defaults."""
+        return EnsembleConfig.from_kwargs(self.ensemble, "ITMConfig.ensemble")
 
     def truncation_rule(self) -> TruncationConfig:
         """The constants of eqs. 21, 23 and 28 this run's upper layer uses: ``truncation`` over
@@ -227,6 +252,12 @@ class ITMConfig:
 
     def to_json(self) -> dict[str, Any]:
         return json.loads(json.dumps(dataclasses.asdict(self), default=list))
+
+
+def _mapping(name: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ValueError(f"ITMConfig.{name} must be a mapping, got {type(value).__name__}")
+    return value
 
 
 PRESETS: dict[str, dict[str, Any]] = {

@@ -23,7 +23,6 @@ upper_kwargs.gamma must be a finite number in [0, 1], got 2``.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 import os
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import Any
 
 from agents.common.errors import ConfigError
 from agents.itm.config import ABLATIONS, PRESETS, ITMConfig, make_config
+from agents.upper.hyperparameters import EnsembleConfig, UpperHyperparameters
 
 ZOO_KEY = "SwarmHRL-v0"
 CONFIG_KEY = "itm"
@@ -129,10 +129,7 @@ def _check_keys(where: str, mapping: dict[str, Any], allowed: set[str]) -> None:
 def _check_nested(name: str, field_name: str, value: dict[str, Any]) -> None:
     where = f"{name}: {field_name}"
     if field_name == "upper_kwargs":
-        from agents.upper import IMVEDQN
-
-        params = set(inspect.signature(IMVEDQN.__init__).parameters) - {"self", "policy", "env", "kwargs"}
-        _check_keys(where, value, params)
+        _check_keys(where, value, {f.name for f in dataclasses.fields(UpperHyperparameters)})
         for k, v in value.items():
             if k in UNIT_INTERVAL:
                 _check_range(f"{where}.{k}", v, 0.0, 1.0)
@@ -147,11 +144,7 @@ def _check_nested(name: str, field_name: str, value: dict[str, Any]) -> None:
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: {exc}") from None
     elif field_name == "ensemble":
-        from agents.upper.ensemble import ProbabilisticEnsemble
-
-        params = set(inspect.signature(ProbabilisticEnsemble.__init__).parameters) - {
-            "self", "input_dim", "output_dim", "device", "activation_fn"}
-        _check_keys(where, value, params)
+        _check_keys(where, value, {f.name for f in dataclasses.fields(EnsembleConfig)})
         for k, v in value.items():
             _check_range(f"{where}.{k}", v, 1 if k == "n_members" else 0.0, None)
 

@@ -32,10 +32,11 @@ def decisions_per_episode(max_steps: int, n_pursuers: int, h_min: int) -> int:
     return (max_steps // max(1, h_min) + 2) * n_pursuers
 
 
-def cross_buffer_sizes(e_c: int, n_worlds: int, max_steps: int, n_pursuers: int, h_min: int,
-                       lower_cap: int = 100_000, upper_cap: int = 50_000) -> tuple[int, int]:
+def cross_buffer_sizes(e_c: int, n_worlds: int, max_steps: int, n_pursuers: int, h_min: int, *,
+                       upper_cap: int, lower_cap: int = 100_000) -> tuple[int, int]:
     """Replay capacities that hold every transition of a cross-training run (so nothing is ever
-    overwritten and sampling is as with unbounded buffers), capped at ``lower_cap``/``upper_cap``.
+    overwritten and sampling is as with unbounded buffers), capped at ``lower_cap``/``upper_cap``
+    (the upper layer's ``buffer_size``, ``ITMConfig.upper_kwargs``).
 
     Lower: at most E_c * T_l lower steps, plus the episodes the worlds have under way when the run
     stops or is interrupted (B each time; room for two). Upper (SB3 splits it evenly over the worlds): at most

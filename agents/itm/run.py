@@ -194,11 +194,12 @@ class ITMRun:
             env = ScaledReward(env, cfg.upper_reward_scale)
         return env
 
-    def _buffer_sizes(self, upper_cap: int = 50_000) -> tuple[int, int]:
+    def _buffer_sizes(self) -> tuple[int, int]:
+        """(lower, upper) replay capacities of cross-training, the upper one at most ``buffer_size``."""
         cfg = self.config
         sc = resolve(cfg.scenario, **cfg.overrides)
-        return cross_buffer_sizes(cfg.e_c, cfg.n_worlds, sc.max_steps, sc.n_pursuers,
-                                  cfg.truncation_rule().h_min, upper_cap=upper_cap)
+        return cross_buffer_sizes(cfg.e_c, cfg.n_worlds, sc.max_steps, sc.n_pursuers, cfg.truncation_rule().h_min,
+                                  upper_cap=cfg.upper_hyperparameters().buffer_size)
 
     def _build_lower(self, cross: Path, resume: bool) -> None:
         cfg = self.config
@@ -233,19 +234,19 @@ class ITMRun:
     def _build_upper(self, cross: Path, resume: bool) -> None:
         cfg = self.config
         use_ensemble = cfg.use_imve or cfg.fixed_h is None
+        hp = cfg.upper_hyperparameters()             # upper_kwargs over IMVEDQN's defaults
         kwargs = dict(cfg.upper_kwargs)
-        kwargs["buffer_size"] = self._buffer_sizes(int(kwargs.get("buffer_size", 50_000)))[1]
+        kwargs["buffer_size"] = self._buffer_sizes()[1]
         if not cfg.use_imve:
             kwargs["imve_coef"] = 0.0
         if not cfg.cross_train_upper:                 # acts (nearly) greedily, collects data, no Q updates
-            eps = float(kwargs.get("exploration_final_eps", 0.02))
+            eps = float(hp.exploration_final_eps)
             kwargs.update(gradient_steps=0, exploration_initial_eps=eps, exploration_final_eps=eps)
         if cfg.option_discount == "option":
             from agents.upper.buffers import OptionDictReplayBuffer
 
             kwargs["replay_buffer_class"] = OptionDictReplayBuffer
-            kwargs["replay_buffer_kwargs"] = dict(gamma=float(kwargs.get("gamma", 0.95)),
-                                                  h_ref=float(cfg.truncation_rule().h_base))
+            kwargs["replay_buffer_kwargs"] = dict(gamma=float(hp.gamma), h_ref=float(cfg.truncation_rule().h_base))
         if resume and (cross / "upper.zip").exists():
             self.upper = load_layer(cross / "upper.zip", "upper", env=self.env,
                                     **{k: kwargs[k] for k in ("train_freq",) if k in kwargs})
@@ -271,8 +272,7 @@ class ITMRun:
         self._build_lower(cross, resume)
         self.env = self._make_env()
         self._build_upper(cross, resume)
-        self.ens_cb = EnsembleCallback(fixed_h=cfg.fixed_h,
-                                       min_transitions=cfg.upper_kwargs.get("learning_starts", 120))
+        self.ens_cb = EnsembleCallback(fixed_h=cfg.fixed_h, min_transitions=cfg.upper_hyperparameters().learning_starts)
         if resume:
             self._load_callback_state(cross)
             if cfg.fixed_h is None:
