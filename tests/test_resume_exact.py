@@ -142,11 +142,12 @@ FAST = {**TINY, "ablation": "ITM/UL&LL", "lower_batch_size": 32}
 def test_three_worlds_stopped_mid_episode_resume_exactly(tmp_path):
     """Episodes long enough to end at different times: at the stop two worlds are far into theirs."""
     # eq. 22, fixed-length options, a cross-trained lower actor, the paper's method (rows, residual
-    # pursuit head, H in [13, 19]): episode lengths (and so where the stop falls) as when the test was written
+    # pursuit head, H in [13, 19]) and the exploration of IMVEDQN's default then (0.05, now 0.02):
+    # episode lengths (and so where the stop falls) as when the test was written
     eq22 = dict(round_path_weight=1.0, round_allo_weight=1.0, arrival_penalty=0.0, outcome_reward=0.0,
                 end_on_loss=False, option_discount="decision", lower_cross_actor=True)
     cfg = {**FAST, **PAPER_METHOD, **eq22, "e_c": 6, "n_worlds": 3, "overrides": {"max_steps": 150},
-           "upper_kwargs": {**TINY["upper_kwargs"], "train_freq": 3}}
+           "upper_kwargs": {**TINY["upper_kwargs"], "train_freq": 3, "exploration_final_eps": 0.05}}
     whole, first, saved, parts = _stop_and_resume(tmp_path, 4, **cfg)
     assert (first.env.unwrapped.engine.t > 100).sum() == 2 and saved["window_left"] > 0
     _assert_same_runs(whole, parts, (tmp_path / "whole", tmp_path / "parts"), cfg["e_c"])
