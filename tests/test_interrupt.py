@@ -130,9 +130,10 @@ def test_sigint_after_the_first_checkpoint_then_resume(tmp_path, n_worlds):
     # an uninterrupted run of the same configuration: the same counters (episodes, upper decisions,
     # lower steps), the same replay buffers and models, the same TensorBoard steps
     ref_out = tmp_path / "ref"
-    ref = train_itm("V10", "quick", seed=3, out=ref_out, **fields).state
-    drop = ("wall_seconds", "buffer_sha256")
+    ref = train_itm("V10", "quick", seed=3, out=ref_out, **fields).state.to_json()
+    drop = ("wall_seconds", "buffer_sha256", "cross_generation")
     assert {a: b for a, b in final.items() if a not in drop} == {a: b for a, b in ref.items() if a not in drop}
+    assert final["cross_generation"] == ref["cross_generation"] + 1     # the checkpoint written at the stop
     for kind in ("upper", "lower"):                 # our own runs' files, read as the resume reads them
         models = [load_layer(p / f"{kind}.zip", kind) for p in (out, ref_out)]
         for model, p in zip(models, (out, ref_out), strict=True):
