@@ -115,50 +115,53 @@ def phase_lower(setup: RunSetup) -> None:
 
 #: written by the upper pre-training's process once its model is saved
 UPPER_DONE = "upper_pretrain/done.json"
+#: written by a branch that keeps a finished lower pre-training (:func:`agents.itm.branch.branch`, ``keep="lower"``)
+LOWER_KEPT = "lower_pretrain/kept.json"
+
+
+def _mark(out: Path, record: str, seconds: float) -> None:
+    """Write the ``record`` of a pre-trained layer in ``out``: its seconds and the sha256 of the
+    model beside it (``record``'s folder holds ``model.zip``)."""
+    model = (out / record).parent / "model.zip"
+    atomic_write_text(out / record, json.dumps({"seconds": seconds, "model_sha256": file_sha256(model)}, indent=2))
+
+
+def _recorded_seconds(out: Path, record: str) -> float | None:
+    """The seconds of ``record`` (:func:`_mark`) if it names the model that is there, else None."""
+    path = out / record
+    model = path.parent / "model.zip"
+    if not (path.is_file() and model.is_file()):
+        return None
+    try:
+        data = json.loads(path.read_text())
+        seconds = float(data["seconds"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return seconds if data.get("model_sha256") == file_sha256(model) else None
 
 
 def mark_upper_done(out: Path, seconds: float) -> None:
     """Record a finished upper pre-training in ``out``: its seconds and its model's sha256."""
-    record = {"seconds": seconds, "model_sha256": file_sha256(out / "upper_pretrain" / "model.zip")}
-    atomic_write_text(out / UPPER_DONE, json.dumps(record, indent=2))
+    _mark(out, UPPER_DONE, seconds)
 
 
 def finished_upper_seconds(out: Path) -> float | None:
     """The seconds of the upper pre-training in ``out`` if it finished (``done.json`` names the
     model that is there), else None. Phase 1 is deterministic for a seed and independent of phase
     2, so a resumed run that keeps it has the layer a rerun would give."""
-    done, model = out / UPPER_DONE, out / "upper_pretrain" / "model.zip"
-    if not (done.is_file() and model.is_file()):
-        return None
-    try:
-        record = json.loads(done.read_text())
-        seconds = float(record["seconds"])
-    except (ValueError, KeyError, TypeError):
-        return None
-    return seconds if record.get("model_sha256") == file_sha256(model) else None
-
-
-#: written by a branch that keeps a finished lower pre-training (:func:`agents.itm.branch.branch`, ``keep="lower"``)
-LOWER_KEPT = "lower_pretrain/kept.json"
+    return _recorded_seconds(out, UPPER_DONE)
 
 
 def mark_lower_kept(out: Path, seconds: float) -> None:
     """Record in ``out`` that its lower pre-training was kept from another run: its seconds there
     and its model's sha256."""
-    record = {"seconds": seconds, "model_sha256": file_sha256(out / "lower_pretrain" / "model.zip")}
-    atomic_write_text(out / LOWER_KEPT, json.dumps(record, indent=2))
+    _mark(out, LOWER_KEPT, seconds)
 
 
 def kept_lower(out: Path) -> bool:
     """Whether ``out`` holds a kept lower pre-training (:func:`mark_lower_kept`) whose model is the
     one recorded: its phase 1 then runs alone, and phase 2 not at all."""
-    kept, model = out / LOWER_KEPT, out / "lower_pretrain" / "model.zip"
-    if not (kept.is_file() and model.is_file()):
-        return False
-    try:
-        return json.loads(kept.read_text()).get("model_sha256") == file_sha256(model)
-    except (ValueError, AttributeError):
-        return False
+    return _recorded_seconds(out, LOWER_KEPT) is not None
 
 
 def pretrain(setup: RunSetup, state: RunState, resumed: bool) -> None:
