@@ -18,6 +18,9 @@ report plays, on ``--instances`` instances from ``--eval-seed`` (the held-out 20
 - with ``--play-h H``, the trained run played at a fixed H (its own models, re-allocating on a lost
   target as trained): what the ensemble's H is worth at play time;
 
+- with ``--against LABEL=RUNS``, other finished runs of the same seeds (another budget, say), paired
+  seed by seed;
+
 and the scripted rows of :mod:`bench.imitation` (cached under ``--root``). Every evaluation is
 cached in its run folder, so an interrupted measurement resumes.
 """
@@ -101,6 +104,8 @@ def main() -> None:
     p.add_argument("--pretrained-only", action="store_true",
                    help="a variant with a phase 1 of its own stops there (its pre-trained layers only)")
     p.add_argument("--tag", default="full_method", help="the report's name: OUT/TAG_SCENARIO.md")
+    p.add_argument("--against", nargs="*", default=[], metavar="LABEL=RUNS",
+                   help="other finished runs of each seed (RUNS with {seed}), paired seed by seed, e.g. another budget")
     args = p.parse_args()
     set_threads(1)
     from agents.evaluation.scripted import scripted_policy
@@ -115,6 +120,10 @@ def main() -> None:
     for name, _ in variants:
         rows.update({f"{name}, pre-trained layers": [], name: []})
     rows.update({f"full method played at H = {h}": [] for h in args.play_h})
+    against = [tuple(a.split("=", 1)) for a in args.against]
+    if any(len(a) != 2 for a in against):
+        raise SystemExit("--against takes LABEL=RUNS, e.g. full_budget=runs/fullC_V10_s{seed}")
+    rows.update({label: [] for label, _ in against})
     for s in args.seeds:
         run = Path(args.runs.format(seed=s))
         if json.loads((run / "state.json").read_text()).get("phase") != "done":
@@ -127,6 +136,10 @@ def main() -> None:
             rows[f"full method played at H = {h}"].append(cached_wins(
                 run / f"wins_h{h}_{sc}_{es}_{n}.json",
                 lambda run=run, h=h: hierarchical_from_paths(run / "upper.zip", run / "lower.zip", h), sc, n, es))
+        for label, pattern in against:
+            other = Path(pattern.format(seed=s))
+            rows[label].append(cached_wins(other / f"wins_{sc}_{es}_{n}.json", lambda o=other: trained_policy(o),
+                                           sc, n, es))
         for name, overrides in variants:
             out, keep = variant_run(run, name, overrides, s, args.pretrained_only)
             if keep == "lower":
@@ -150,7 +163,8 @@ def main() -> None:
         f"`python -m bench.full_method --scenario {sc} --seeds {' '.join(map(str, args.seeds))} --runs {args.runs} "
         f"--instances {n} --eval-seed {es}" + (f" --variants {' '.join(args.variants)}" if args.variants else "")
         + (f" --play-h {' '.join(map(str, args.play_h))}" if args.play_h else "")
-        + (" --pretrained-only" if args.pretrained_only else "") + "`",
+        + (" --pretrained-only" if args.pretrained_only else "")
+        + (f" --against {' '.join(args.against)}" if args.against else "") + "`",
         "", f"{n} instances from seed {es}; the strongest of the paper's baselines here: {best}; lowest seed of the "
         f"full method {100 * full.mean(axis=1).min():.1f}%.", "",
         markdown_table(["policy", "W.R. % per seed", "W.R. % pooled", "full method minus it, paired [95% CI]"], table),
