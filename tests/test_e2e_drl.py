@@ -59,10 +59,14 @@ def test_env_rewards_r_int_towards_the_nearest_evader() -> None:
 
 def test_budget_counts_the_world_steps_of_each_phase() -> None:
     cfg = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50, n_worlds=1,
-                      overrides={"max_steps": 100})
-    # upper: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 3000 warm-start steps of
-    # the interception teacher)
+                      upper_pretrain="eq4", overrides={"max_steps": 100})
+    # upper by eq. 4: 10 rounds x up to 50 greedy steps; lower: 4 worlds x (2 x 100 + 3000 warm-start
+    # steps of the interception teacher)
     assert itm_env_steps(cfg) == {"upper": 500, "lower": 12800, "cross": 300, "total": 13600}
+    # upper by imitation (the default): the rule's games and 2 DAgger rounds, 5 games of up to 100 steps each
+    imitation = make_config("quick", e_pl=2, e_c=3, lower_envs=4, n_worlds=1, imitation_iterations=2,
+                            imitation_games=5, overrides={"max_steps": 100})
+    assert itm_env_steps(imitation)["upper"] == 3 * 5 * 100
     lead = make_config("quick", e_pu=10, e_pl=2, e_c=3, lower_envs=4, upper_random_start=50, n_worlds=1,
                        lower_warm_start="lead", overrides={"max_steps": 100})
     assert itm_env_steps(lead)["lower"] == 4 * (2 * 100 + 600)

@@ -62,20 +62,30 @@ def itm_env_steps(config: ITMConfig) -> dict[str, int]:
     """The environment-step budget of an ITM run, per phase and in all: world steps (one engine
     step of one world, every agent moving once), at most.
 
-    - ``upper``: the upper pre-training's allocation rounds simulate no steps of their own, but
-      SwarmAlloc-v0 advances each round's world by up to ``upper_random_start`` steps of greedy
-      pursuit: ``e_pu * upper_random_start``;
+    - ``upper``: phase 1 by imitation (``upper_pretrain="imitation"``, the default) plays the rule's
+      games and then ``imitation_iterations`` rounds of DAgger games, ``imitation_games`` games of
+      up to T_l steps each: ``(imitation_iterations + 1) * imitation_games * T_l``; by eq. 4
+      (``"eq4"``), the allocation rounds simulate no steps of their own, but SwarmAlloc-v0 advances
+      each round's world by up to ``upper_random_start`` steps of greedy pursuit:
+      ``e_pu * upper_random_start``;
     - ``lower``: E_pl episodes of T_l steps in each of ``lower_envs`` worlds, plus the warm start's
       teacher roll-outs (the teacher's vector steps in :data:`~agents.lower.pretrain.WARM_START_BUDGET`);
     - ``cross``: E_c episodes of at most T_l steps, plus the episodes the other ``n_worlds - 1``
       worlds of batched cross-training have under way when the E_c-th ends.
 
-    Phases an ablation skips count 0. T_l is the scenario's ``max_steps`` after ``overrides``.
+    Phases an ablation skips count 0. T_l is the scenario's ``max_steps`` after ``overrides``. The
+    cross-training's guard (its selection games, :mod:`agents.itm.selection`) is not counted: it
+    chooses between two trained models and trains neither.
     """
     if not isinstance(config, ITMConfig):
         raise ValueError(f"config must be an ITMConfig, got {type(config).__name__}")
     horizon = resolve(config.scenario, **config.overrides).max_steps
-    upper = config.e_pu * config.upper_random_start if config.pretrain_upper else 0
+    if not config.pretrain_upper:
+        upper = 0
+    elif config.upper_pretrain == "imitation":
+        upper = (config.imitation_iterations + 1) * config.imitation_games * horizon
+    else:
+        upper = config.e_pu * config.upper_random_start
     lower = 0
     if config.pretrain_lower:
         warm = 0
