@@ -283,3 +283,16 @@ def test_a_warm_started_end_to_end_model_gets_its_own_evaluation(tmp_path: Path)
     assert plain[0].key != warm[0].key and warm[0].key.endswith("V10-seed0-intercept")
     assert ctx.e2e_job("V10", 0).kwargs["warm_start"] == "intercept"        # the ITM lower layer's teacher
     assert Context("table2", tmp_path, tmp_path, Budget.make(True), [0]).e2e_job("V10", 0).kwargs["warm_start"] is None
+
+
+def test_a_full_reproduction_trains_the_method_as_it_was_measured() -> None:
+    """The default preset is the paper's E_pu and E_pl with E_c = 30 (``--preset paper --set e_c=30``,
+    how the method's results were trained), for ``reproduce`` and its command line alike."""
+    from agents.cli.main import build_parser
+    from agents.itm.config import make_config
+    from agents.reproduce.tasks import Budget
+
+    budget = Budget.make(False)
+    assert budget.tag == "method" and build_parser().parse_args(["reproduce", "table2"]).preset == "method"
+    assert budget.itm_config("V10") == make_config("paper", scenario="V10", e_c=30)
+    assert Budget.make(False, "paper").itm_config("V10").e_c == 60            # the paper's preset stays

@@ -44,7 +44,9 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=d["out"], help=f"results folder (default {d['out']})")
     p.add_argument("--jobs", default=None, help="job folders (default OUT/jobs); a finished job is reused "
                    "while its arguments and code are unchanged")
-    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS), help="ITM budgets of a full run")
+    p.add_argument("--preset", default=d["preset"], choices=sorted(PRESETS),
+                   help=f"ITM budgets of a full run (default {d['preset']}: the paper's E_pu and E_pl with E_c = 30, "
+                   "as the method's results were trained)")
     p.add_argument("--sizes", nargs="+", default=None, metavar="SIZE", type=scenario_argument,
                    help="only these of the experiment's sizes (training sizes; table3: test sizes), e.g. V10")
     p.add_argument("--status", action="store_true",

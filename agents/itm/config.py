@@ -263,6 +263,12 @@ def _mapping(name: str, value: Any) -> dict[str, Any]:
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
     "paper": dict(e_pu=300, e_pl=20, e_c=60),
+    # the method as its results were measured (docs/results.md, "The full method on V10/V15/V20";
+    # results/learning/full_method_V*.md, trained with ``--preset paper --set e_c=30``): the paper's
+    # E_pu and E_pl with E_c = 30, half the paper's cross-training, chosen then for the machine's
+    # time (docs/notebook/2026-12-21-full-method-v10.md); the reproduction's default, so that its
+    # tables show the method that was measured
+    "method": dict(e_pu=300, e_pl=20, e_c=30),
     # fits the demo's time on a 2-core machine
     "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, imitation_iterations=2, imitation_games=32,
                   imitation_updates=1000),

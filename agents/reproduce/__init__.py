@@ -23,7 +23,7 @@ from pathlib import Path
 from agents.reproduce import curves, figures, tables
 from agents.reproduce.common import Context
 from agents.reproduce.status import StatusContext, status_lines
-from agents.reproduce.tasks import Budget
+from agents.reproduce.tasks import DEFAULT_PRESET, Budget
 from swarm_gym.scenario import scenario_name
 
 #: experiment name -> its function
@@ -35,7 +35,7 @@ EXPERIMENTS: dict[str, Callable[[Context], list[Path]]] = {
 
 def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1, 2), workers: int = 1,
               ray_address: str | None = None, out: str | os.PathLike[str] = "results",
-              jobs_root: str | os.PathLike[str] | None = None, preset: str = "paper",
+              jobs_root: str | os.PathLike[str] | None = None, preset: str = DEFAULT_PRESET,
               sizes: Sequence[str] | None = None) -> list[Path]:
     """Run one experiment; returns the files it wrote.
 
@@ -46,7 +46,8 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
     :param ray_address: run the jobs on this Ray cluster instead.
     :param out: results folder; the experiment writes ``out/EXPERIMENT/``.
     :param jobs_root: job folders (default ``out/jobs``).
-    :param preset: ITM budget preset of a full run (:data:`agents.itm.config.PRESETS`).
+    :param preset: ITM budget preset of a full run (:data:`agents.itm.config.PRESETS`; default
+        ``"method"``: the paper's E_pu and E_pl with E_c = 30, as the method's results were trained).
     :param sizes: only these of the experiment's sizes (its training sizes; table3's test sizes), e.g.
         to run a full table one size per sitting; None: all of them.
     """
@@ -56,7 +57,7 @@ def reproduce(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1
 
 def status(experiment: str, quick: bool = False, seeds: Sequence[int] = (0, 1, 2),
            out: str | os.PathLike[str] = "results", jobs_root: str | os.PathLike[str] | None = None,
-           preset: str = "paper", sizes: Sequence[str] | None = None) -> list[str]:
+           preset: str = DEFAULT_PRESET, sizes: Sequence[str] | None = None) -> list[str]:
     """Where a reproduction with these arguments stands (:mod:`agents.reproduce.status`): one line
     per job, done, stale, running, partial or to run; nothing runs and nothing is written."""
     ctx = _context(StatusContext, experiment, quick, seeds, 1, None, out, jobs_root, preset, sizes, mkdir=False)

@@ -37,6 +37,8 @@ QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_rand
                                  imitation_iterations=1, imitation_games=4, imitation_updates=50,
                                  cross_guard_instances=20,
                                  upper_kwargs={**ITMConfig().upper_kwargs, "learning_starts": 10, "batch_size": 16})
+#: the ITM preset of a full reproduction: the method as its results were measured (E_c = 30)
+DEFAULT_PRESET = "method"
 #: checkpoints of the end-to-end baseline per run in a reproduction (it resumes from the last)
 E2E_CHECKPOINTS = 5
 #: scripted policies played beside the learned ones (the paper's three non-learning baselines and ours)
@@ -54,13 +56,13 @@ class Budget:
     """
 
     quick: bool = False
-    itm_preset: str = "paper"
+    itm_preset: str = DEFAULT_PRESET
     n_instances: int = 100
     max_steps: int | None = None
     itm_fields: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def make(cls, quick: bool, itm_preset: str = "paper") -> Budget:
+    def make(cls, quick: bool, itm_preset: str = DEFAULT_PRESET) -> Budget:
         if quick:
             return cls(True, "quick", 4, 40, dict(QUICK_ITM))
         return cls(False, itm_preset, 100, None, {})
