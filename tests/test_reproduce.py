@@ -187,8 +187,9 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png",
                                                      "table2_paired.csv", "table2_paired.md"]
     rows = list(csv.DictReader((out / "table2.csv").open()))
-    assert {r["policy"] for r in rows} == {"uq_hrl", "hrl_imve", "e2e_drl", "expert_system", "game_theory",
-                                           "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase"}
+    assert {r["policy"] for r in rows} == {"uq_hrl", "uq_hrl_paper_rows", "hrl_imve", "e2e_drl", "expert_system",
+                                           "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
+                                           "greedy_lead", "nearest_chase"}
     assert all(r["scenario"] == "V10" and r["n_instances"] == "4" for r in rows)
     # the paired differences: UQ-HRL against each of the other eight; paired over the same games, the mean
     # difference is the difference of the win rates
@@ -281,8 +282,9 @@ def test_a_warm_started_end_to_end_model_gets_its_own_evaluation(tmp_path: Path)
     plain = ctx.learned_evals({("V10", "e2e", 0): {"model": "a/model.zip", "warm_start": None}}, ["V10"])
     warm = ctx.learned_evals({("V10", "e2e", 0): {"model": "b/model.zip", "warm_start": "intercept"}}, ["V10"])
     assert plain[0].key != warm[0].key and warm[0].key.endswith("V10-seed0-intercept")
-    assert ctx.e2e_job("V10", 0).kwargs["warm_start"] == "intercept"        # the ITM lower layer's teacher
-    assert Context("table2", tmp_path, tmp_path, Budget.make(True), [0]).e2e_job("V10", 0).kwargs["warm_start"] is None
+    assert ctx.learner_job("V10", "e2e", 0).kwargs["warm_start"] == "intercept"    # the ITM lower layer's teacher
+    quick = Context("table2", tmp_path, tmp_path, Budget.make(True), [0])
+    assert quick.learner_job("V10", "e2e", 0).kwargs["warm_start"] is None
 
 
 def test_a_full_reproduction_trains_the_method_as_it_was_measured() -> None:
@@ -296,3 +298,28 @@ def test_a_full_reproduction_trains_the_method_as_it_was_measured() -> None:
     assert budget.tag == "method" and build_parser().parse_args(["reproduce", "table2"]).preset == "method"
     assert budget.itm_config("V10") == make_config("paper", scenario="V10", e_c=30)
     assert Budget.make(False, "paper").itm_config("V10").e_c == 60            # the paper's preset stays
+
+
+def test_table2s_learned_rows_start_from_the_full_methods_pretraining(tmp_path: Path) -> None:
+    """Every ITM row of a seed starts from that seed's one pre-training job as far as it can share it:
+    HRL/IMVE from both layers, the paper's candidate rows from the lower one (its own phase 1); the
+    paper's method as first built (another lower head) and ITM/UL&LL (no phase to take) share nothing."""
+    from agents.reproduce.common import ITM_PLAYERS, Context
+    from agents.reproduce.tables import TABLE2_ABLATIONS
+    from agents.reproduce.tasks import LEARNERS, SCRIPTED_PLAYERS, Budget
+
+    ctx = Context("table2", tmp_path, tmp_path / "jobs", Budget.make(True), [0, 1])
+    jobs, index = ctx.training_jobs(["V10"], (*TABLE2_ABLATIONS, "paper", "ITM/UL&LL"), tuple(LEARNERS))
+    assert [ITM_PLAYERS[ab] for ab in TABLE2_ABLATIONS] == ["uq_hrl", "uq_hrl_paper_rows", "hrl_imve"]
+    for seed in (0, 1):
+        pre = ctx.pretrain_job("V10", seed)
+        assert jobs.index(pre) < min(jobs.index(index[("V10", ab, seed)]) for ab in TABLE2_ABLATIONS)
+        kept = {ab: index[("V10", ab, seed)].kwargs.get("keep") for ab in (*TABLE2_ABLATIONS, "paper", "ITM/UL&LL")}
+        assert kept == {"none": "both", "paper_rows": "lower", "noIMVE": "both", "paper": None, "ITM/UL&LL": None}
+        for ab in TABLE2_ABLATIONS:
+            job = index[("V10", ab, seed)]
+            assert job.after == (pre.key,) and job.kwargs["pretrained"] == str(tmp_path / "jobs" / pre.key / "run")
+        assert index[("V10", "paper", seed)].after == () == index[("V10", "ITM/UL&LL", seed)].after
+        assert index[("V10", "e2e", seed)].function == "agents.reproduce.tasks:e2e_job"
+    assert len(jobs) == len(set(j.key for j in jobs)) == 2 * 6 + 2
+    assert "threshold_intercept" in SCRIPTED_PLAYERS and {"greedy_pursuit", "greedy_lead"} <= set(SCRIPTED_PLAYERS)

@@ -275,8 +275,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
-    # UQ-HRL with the paper's candidate rows and its eq. 4 pre-training (Reproduction's faithful row)
+    # the paper's method as this project first built it: the paper's candidate rows, eq. 4's
+    # pre-training, the residual head and H in [13, 19] (pre-trains both layers otherwise)
     "paper": PAPER_METHOD,
+    # the full method on the paper's candidate rows (eqs. 2-3) alone, the same imitation and
+    # cross-training (bench/full_method.py's "paper" variant, the Learning v2 measurement): it keeps
+    # the full method's lower pre-training of the seed and runs a phase 1 of its own
+    "paper_rows": dict(features="paper"),
     "ITM/UL": dict(pretrain_upper=False),
     # a lower layer that was never pre-trained has no policy to keep: its actors cross-train
     "ITM/LL": dict(pretrain_lower=False, lower_cross_actor=True),

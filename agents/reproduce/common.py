@@ -12,16 +12,19 @@ from pathlib import Path
 from typing import Any
 
 from agents.baselines.e2e_drl import itm_env_steps
-from agents.itm.branch import shares_pretraining
+from agents.itm.branch import keeps
 from agents.reproduce.jobs import Job, load_result, run_jobs
 from agents.reproduce.keys import input_key, plan_inputs, verdicts
 from agents.reproduce.report import write_manifest
-from agents.reproduce.tasks import SCRIPTED_PLAYERS, Budget
+from agents.reproduce.tasks import LEARNERS, SCRIPTED_PLAYERS, Budget
 
 #: the player name of each ITM ablation in tables and curves
-ITM_PLAYERS = {"none": "uq_hrl", "noIMVE": "hrl_imve", "H13": "fixed_h13", "H16": "fixed_h16", "H19": "fixed_h19",
+ITM_PLAYERS = {"none": "uq_hrl", "paper_rows": "uq_hrl_paper_rows", "paper": "paper_method_first_built",
+               "noIMVE": "hrl_imve", "H13": "fixed_h13", "H16": "fixed_h16", "H19": "fixed_h19",
                "ITM/UL": "itm_ul", "ITM/LL": "itm_ll", "ITM/UL&LL": "itm_ul_ll"}
 TASKS = "agents.reproduce.tasks"
+#: a trained model: (scenario, ITM ablation or learner kind, seed)
+Trained = tuple[str, str, int]
 
 
 def slug(text: str) -> str:
@@ -37,7 +40,7 @@ class Context:
     :param sizes: run only these of the experiment's sizes (its training sizes; table3's test sizes).
     :param keys: the input key of every job of the experiment so far, by job key (a later stage's
         jobs wait for an earlier stage's: their keys carry over).
-    :param trained_by: the training job of each (scenario, ablation or ``"e2e"``, seed), which the
+    :param trained_by: the training job of each (scenario, ablation or learner kind, seed), which the
         evaluations of its model wait for.
     """
 
@@ -54,7 +57,7 @@ class Context:
     skipped: list[str] = field(default_factory=list)
     seed_of: dict[str, int | None] = field(default_factory=dict)    # eval job key -> training seed
     keys: dict[str, str] = field(default_factory=dict)
-    trained_by: dict[tuple[str, str, int], str] = field(default_factory=dict)
+    trained_by: dict[Trained, str] = field(default_factory=dict)
 
     def pick(self, default: Sequence[str]) -> list[str]:
         """The experiment's sizes: ``default``, or the chosen ones (``--sizes``) among them, in its order."""
@@ -92,25 +95,29 @@ class Context:
                    dict(scenario=scenario, preset_name=self.budget.itm_preset, seed=seed,
                         fields=self.budget.itm_fields))
 
-    def itm_job(self, scenario: str, ablation: str, seed: int, pretrained: Job | None = None) -> Job:
-        """One ITM run; with ``pretrained`` (a :meth:`pretrain_job`) it cross-trains from a copy of
-        that job's layers once the job is done."""
+    def itm_job(self, scenario: str, ablation: str, seed: int, pretrained: Job | None = None,
+                keep: str = "both") -> Job:
+        """One ITM run; with ``pretrained`` (a :meth:`pretrain_job`) it starts, once that job is
+        done, from a copy of its layers, ``keep`` (:func:`agents.itm.branch.keeps`): both, and only
+        cross-trains, or the lower one, and runs its own phase 1 first."""
         kwargs = dict(scenario=scenario, preset_name=self.budget.itm_preset, ablation=ablation, seed=seed,
                       fields=self.budget.itm_fields)
         key = f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}"
         if pretrained is None:
             return Job(key, f"{TASKS}:itm_job", kwargs)
-        return Job(key, f"{TASKS}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run")},
-                   after=(pretrained.key,))
+        return Job(key, f"{TASKS}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run"),
+                                             "keep": keep}, after=(pretrained.key,))
 
-    def e2e_job(self, scenario: str, seed: int) -> Job:
-        """The end-to-end baseline on the ITM run's world-step budget, warm-started by the same
-        teacher as the ITM's lower layer (aimed at the nearest evader; ``--quick``: none)."""
+    def learner_job(self, scenario: str, kind: str, seed: int) -> Job:
+        """A learned baseline of :data:`~agents.reproduce.tasks.LEARNERS` (``"e2e"``: the end-to-end
+        one) on the ITM run's world-step budget, warm-started by the same teacher as the ITM's lower
+        layer (aimed at the nearest evader; ``--quick``: none)."""
         config = self.budget.itm_config(scenario)
         steps = itm_env_steps(config)["total"]
         overrides = {} if self.budget.max_steps is None else {"max_steps": self.budget.max_steps}
         warm = config.lower_warm_start
-        return Job(f"{self.budget.tag}/{scenario}/e2e{'-' + warm if warm else ''}/seed{seed}", f"{TASKS}:e2e_job",
+        return Job(f"{self.budget.tag}/{scenario}/{kind}{'-' + warm if warm else ''}/seed{seed}",
+                   f"{TASKS}:{LEARNERS[kind].train}",
                    dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False,
@@ -122,42 +129,54 @@ class Context:
                    dict(policy=spec, name=name, scenario=scenario, n_instances=self.budget.n_instances,
                         max_steps=self.budget.max_steps, record_h=record_h), after=after)
 
-    def train(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",), e2e: bool = False
-              ) -> dict[tuple[str, str, int], dict[str, Any]]:
-        """Train every (scenario, ablation or ``"e2e"``, seed); results by that triple.
+    def training_jobs(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",),
+                      learners: Sequence[str] = ()) -> tuple[list[Job], dict[Trained, Job]]:
+        """The jobs that train every (scenario, ablation or learner kind, seed), in priority order,
+        and the job of each triple.
 
-        Each (scenario, seed) is pre-trained once, by a job of its own, for every ablation that
-        pre-trains as the full method does (:func:`agents.itm.branch.shares_pretraining`); those
-        cross-train from a copy of its layers as soon as it is done. The end-to-end baselines and
-        the ablations that pre-train otherwise are independent jobs. List order is the priority:
-        the ITM jobs seed by seed, then the end-to-end baselines."""
+        Each (scenario, seed) is pre-trained once, by a job of its own (the full method's), and
+        every ablation starts from it as far as it can share it (:func:`agents.itm.branch.keeps`):
+        from both layers if it pre-trains as the full method does (HRL/IMVE, fixed H, ITM/UL,
+        ITM/LL), from the lower one alone, with its own phase 1, if only phase 1 differs (the
+        paper's candidate rows). The learned baselines (:data:`~agents.reproduce.tasks.LEARNERS`)
+        and the ablations that share neither layer are independent jobs. List order: the ITM jobs
+        seed by seed, then the learned baselines (they only resume from their own, rarer checkpoints)."""
         jobs: list[Job] = []
-        index: dict[tuple[str, str, int], Job] = {}
+        index: dict[Trained, Job] = {}
         for sc in scenarios:
             reference = self.budget.itm_config(sc)
-            sharing = [ab for ab in ablations if shares_pretraining(self.budget.itm_config(sc, ab), reference)]
+            kept = {ab: keep for ab in ablations if (keep := _keeps(self.budget.itm_config(sc, ab), reference))}
             for seed in self.seeds:
-                pre = self.pretrain_job(sc, seed) if sharing else None
+                pre = self.pretrain_job(sc, seed) if kept else None
                 for ab in ablations:
-                    index[(sc, ab, seed)] = self.itm_job(sc, ab, seed, pre if ab in sharing else None)
+                    index[(sc, ab, seed)] = self.itm_job(sc, ab, seed, pre if ab in kept else None,
+                                                         kept.get(ab, "both"))
                 jobs += ([pre] if pre else []) + [index[(sc, ab, seed)] for ab in ablations]
-        if e2e:                                  # last: they only resume from their own, rarer checkpoints
-            index.update({(sc, "e2e", seed): self.e2e_job(sc, seed) for sc in scenarios for seed in self.seeds})
-            jobs += [index[(sc, "e2e", seed)] for sc in scenarios for seed in self.seeds]
+        for kind in learners:
+            for sc in scenarios:
+                index.update({(sc, kind, seed): self.learner_job(sc, kind, seed) for seed in self.seeds})
+            jobs += [index[(sc, kind, seed)] for sc in scenarios for seed in self.seeds]
+        return jobs, index
+
+    def train(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",), learners: Sequence[str] = ()
+              ) -> dict[Trained, dict[str, Any]]:
+        """Run :meth:`training_jobs`; their results by (scenario, ablation or learner kind, seed)."""
+        jobs, index = self.training_jobs(scenarios, ablations, learners)
         res = self.run(jobs)
         self.trained_by.update({k: j.key for k, j in index.items()})
-        order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds for ab in (*ablations, "e2e")]
+        order = [(sc, ab, seed) for sc in scenarios for seed in self.seeds for ab in (*ablations, *learners)]
         return {k: res[index[k].key] for k in order if k in index}
 
-    def learned_evals(self, trained: dict[tuple[str, str, int], dict[str, Any]], test_scenarios: Sequence[str],
+    def learned_evals(self, trained: dict[Trained, dict[str, Any]], test_scenarios: Sequence[str],
                       record_h: bool = False) -> list[Job]:
-        """Evaluation jobs of every trained model on every test scenario; a warm-started end-to-end
-        model's key names its teacher, so that it never reuses the evaluation of a plain one."""
+        """Evaluation jobs of every trained model on every test scenario; a warm-started learned
+        baseline's key names its teacher, so that it never reuses the evaluation of a plain one."""
         jobs = []
         for (sc, ab, seed), r in trained.items():
-            spec = {"kind": "e2e", "model": r["model"]} if ab == "e2e" else {"kind": "itm", "run": r["run"]}
-            name = "e2e_drl" if ab == "e2e" else ITM_PLAYERS.get(ab, slug(ab))
-            label = f"{sc}-seed{seed}" + (f"-{r['warm_start']}" if ab == "e2e" and r.get("warm_start") else "")
+            learner = LEARNERS.get(ab)
+            spec = {"kind": ab, "model": r["model"]} if learner else {"kind": "itm", "run": r["run"]}
+            name = learner.player if learner else ITM_PLAYERS.get(ab, slug(ab))
+            label = f"{sc}-seed{seed}" + (f"-{r['warm_start']}" if learner and r.get("warm_start") else "")
             after = (self.trained_by[(sc, ab, seed)],) if (sc, ab, seed) in self.trained_by else ()
             jobs += [self.eval_job(spec, name, test, label, record_h, after) for test in test_scenarios]
             self.seed_of.update({j.key: seed for j in jobs[-len(test_scenarios):]})
@@ -178,3 +197,11 @@ class Context:
                    ) -> list[tuple[dict[str, Any], int | None]]:
         """Evaluation results with the training seed of each (None: a scripted policy)."""
         return [(r, self.seed_of[j.key]) for j, r in zip(jobs, results, strict=True)]
+
+
+def _keeps(config: Any, reference: Any) -> str | None:
+    """What ``config`` keeps of ``reference``'s pre-trained folder (:func:`agents.itm.branch.keeps`), None: nothing."""
+    try:
+        return keeps(config, reference)
+    except ValueError:
+        return None

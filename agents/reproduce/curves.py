@@ -19,6 +19,7 @@ from agents.common.plots import trailing_mean_std
 from agents.reproduce.bands import Band, binned_range, seed_range, win_band
 from agents.reproduce.common import ITM_PLAYERS, Context
 from agents.reproduce.report import write_curves, write_table
+from agents.reproduce.tasks import LEARNERS
 
 
 def _sizes(ctx: Context) -> list[str]:
@@ -94,8 +95,8 @@ def fig5(ctx: Context) -> list[Path]:
     UQ-HRL and HRL/IMVE against the W.R. of the baselines on the same size (dashed levels)."""
     paths = []
     for sc in _sizes(ctx):
-        trained = ctx.train([sc], ablations=("none", "noIMVE"), e2e=True)
-        evals = ctx.evaluate(ctx.learned_evals({k: v for k, v in trained.items() if k[1] == "e2e"}, [sc])
+        trained = ctx.train([sc], ablations=("none", "noIMVE"), learners=tuple(LEARNERS))
+        evals = ctx.evaluate(ctx.learned_evals({k: v for k, v in trained.items() if k[1] in LEARNERS}, [sc])
                              + ctx.scripted_evals([sc], ("expert_system", "game_theory", "heuristic")))
         levels: dict[str, list[float]] = {}
         for e in evals:

@@ -5,12 +5,13 @@ a full run.
 Every job function takes ``job_dir`` and JSON arguments and returns a JSON dict. Policies are named
 by a spec: ``{"kind": "scripted", "name": ...}`` (:data:`~agents.evaluation.scripted.SCRIPTED`),
 ``{"kind": "itm", "run": folder}`` (UQ-HRL, HRL/IMVE or an ablation, from an ITM folder) or
-``{"kind": "e2e", "model": path}`` (the end-to-end baseline).
+``{"kind": KIND, "model": path}`` with a KIND of :data:`LEARNERS` (``"e2e"``: the end-to-end baseline).
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,8 +42,10 @@ QUICK_ITM: dict[str, Any] = dict(e_pu=4, e_pl=1, e_c=2, lower_envs=2, upper_rand
 DEFAULT_PRESET = "method"
 #: checkpoints of the end-to-end baseline per run in a reproduction (it resumes from the last)
 E2E_CHECKPOINTS = 5
-#: scripted policies played beside the learned ones (the paper's three non-learning baselines and ours)
-SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "greedy_pursuit", "greedy_lead", "nearest_chase")
+#: scripted policies played beside the learned ones (the paper's three non-learning baselines, our
+#: reference that the upper layer imitates, and the greedy rules)
+SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
+                    "greedy_lead", "nearest_chase")
 
 
 @dataclass(frozen=True)
@@ -94,14 +97,17 @@ def pretrain_job(job_dir: str, scenario: str, preset_name: str, seed: int, field
 
 
 def itm_job(job_dir: str, scenario: str, preset_name: str, ablation: str, seed: int,
-            fields: dict[str, Any], pretrained: str | None = None) -> dict[str, Any]:
+            fields: dict[str, Any], pretrained: str | None = None, keep: str = "both") -> dict[str, Any]:
     """Train (or resume) one ITM run in ``job_dir/run``; with ``pretrained`` (a :func:`pretrain_job`
-    folder of the same seed) it starts from a copy of those pre-trained layers and only cross-trains."""
+    folder of the same seed) it starts from a copy of those pre-trained layers, ``keep``
+    (:func:`agents.itm.branch.keeps`): ``"both"`` and only cross-trains, or the ``"lower"`` one and
+    runs its own phase 1 first."""
     out = Path(job_dir) / "run"
     if pretrained is None:
         run = train_itm(scenario, preset_name, ablation, seed, out, resume=True, **fields)
     else:
-        run = cross_train_from(pretrained, out, make_config(preset_name, ablation, scenario=scenario, **fields), seed)
+        config = make_config(preset_name, ablation, scenario=scenario, **fields)
+        run = cross_train_from(pretrained, out, config, seed, keep)
     if run.state.phase != "done":           # a job's result marks it finished: never for a run that is not
         raise RuntimeError(f"{out}: the ITM run stopped in phase {run.state.phase!r} at "
                            f"{run.state.cross_episodes} of {run.config.e_c} cross-training episodes")
@@ -128,6 +134,30 @@ def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
     return trained_policy(run_dir)
 
 
+@dataclass(frozen=True)
+class Learner:
+    """A learned baseline, trained apart from the ITM runs on the ITM run's world-step budget.
+
+    :param player: its row's name in tables and curves.
+    :param train: its job function in this module, called as ``train(job_dir, scenario, env_steps,
+        seed, overrides, warm_start)`` (:func:`e2e_job`'s arguments); it returns at least
+        ``{"model": path, "warm_start": teacher or None}``.
+    :param load: its policy from that ``model`` path.
+    """
+
+    player: str
+    train: str
+    load: Callable[[str], Any]
+
+
+#: the learned baselines by policy-spec kind (``{"kind": KIND, "model": path}``); KIND also names
+#: their training jobs (``SIZE/KIND[-TEACHER]/seedN``), and every table plays each of them. A new
+#: learner is one entry here and its job function below: the end-to-end PPO learner, say, as
+#: ``"e2e_ppo": Learner("e2e_ppo", "e2e_ppo_job", EndToEndPPOPolicy.load)`` with an ``e2e_ppo_job``
+#: that calls ``agents.baselines.e2e_ppo.train_e2e_ppo`` as :func:`e2e_job` calls ``train_e2e``
+LEARNERS: dict[str, Learner] = {"e2e": Learner("e2e_drl", "e2e_job", EndToEndPolicy.load)}
+
+
 def make_policy(spec: dict[str, Any]) -> Any:
     """A fresh policy from a spec (module docstring)."""
     kind = spec.get("kind")
@@ -135,9 +165,10 @@ def make_policy(spec: dict[str, Any]) -> Any:
         return scripted_policy(spec["name"])
     if kind == "itm":
         return trained_hrl(spec["run"])
-    if kind == "e2e":
-        return EndToEndPolicy.load(spec["model"])
-    raise ValueError(f"policy spec kind must be 'scripted', 'itm' or 'e2e', got {kind!r}")
+    if kind in LEARNERS:
+        return LEARNERS[kind].load(spec["model"])
+    raise ValueError(f"policy spec kind must be one of 'scripted', 'itm', {', '.join(map(repr, LEARNERS))}; "
+                     f"got {kind!r}")
 
 
 class HRecorder:
