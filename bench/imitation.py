@@ -22,9 +22,8 @@ import numpy as np
 from agents.evaluation.stats import paired_win_difference as paired
 from bench._common import learning_parser, markdown_table, set_threads, write_atomic
 from bench.itm_batched import cached_wins
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, HELD_OUT_SEED
 
-HELD_OUT_SEED = 20000
 #: the paper's baselines (the yardstick is the strongest of them) and our reference
 PAPER_BASELINES = ("expert_system", "game_theory", "heuristic")
 REFERENCE = "threshold_intercept"

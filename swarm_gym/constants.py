@@ -9,6 +9,9 @@ from __future__ import annotations
 #: base seed of the fixed evaluation instances (calibration, ``swarm-hrl eval``, the demo, the
 #: lower layer's evaluation); training never draws these seeds
 EVAL_SEED = 10_000
+#: base seed of the held-out evaluation instances (1000 of them) of the learning measurements
+#: (``bench.imitation``, ``bench.full_method``) and of the reproduction's second instance set
+HELD_OUT_SEED = 20_000
 #: base seed of the tuning instances of ``swarm-hrl tune`` (apart from the evaluation's, so that the
 #: reported evaluation is not the set the knobs were chosen on)
 TUNE_SEED = 20_000

@@ -13,10 +13,13 @@ import pytest
 import torch as th
 
 from agents.cli.main import main
+from agents.evaluation.evaluate import evaluate
+from agents.evaluation.scripted import scripted_policy
 from agents.reproduce import EXPERIMENTS, reproduce, status
 from agents.reproduce.bands import seed_range
 from agents.reproduce.jobs import Job, JobLockedError, execute, load_result, result_path, run_jobs
 from agents.reproduce.report import aggregate, write_curves
+from swarm_gym.scenario import preset
 
 th.set_num_threads(1)
 
@@ -184,23 +187,32 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     assert not (tmp_path / "table2").exists()                       # --status writes nothing
     assert main(["reproduce", "table2", "--quick", "--seeds", "0", "--out", str(tmp_path)]) == 0
     out = tmp_path / "table2"
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "table2.csv", "table2.md", "table2.png",
-                                                     "table2_paired.csv", "table2_paired.md"]
-    rows = list(csv.DictReader((out / "table2.csv").open()))
-    assert {r["policy"] for r in rows} == {"uq_hrl", "uq_hrl_paper_rows", "hrl_imve", "e2e_drl", "expert_system",
-                                           "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
-                                           "greedy_lead", "nearest_chase"}
-    assert all(r["scenario"] == "V10" and r["n_instances"] == "4" for r in rows)
-    # the paired differences: UQ-HRL against each of the other eight; paired over the same games, the mean
-    # difference is the difference of the win rates
-    wr = {r["policy"]: float(r["wr"]) for r in rows}
-    paired = list(csv.DictReader((out / "table2_paired.csv").open()))
-    assert sorted(r["policy"] for r in paired) == sorted(set(wr) - {"uq_hrl"})
-    for r in paired:
-        assert abs(float(r["difference"]) - (wr["uq_hrl"] - wr[r["policy"]])) < 1e-9
-        assert float(r["ci_lo"]) <= float(r["difference"]) <= float(r["ci_hi"]) and r["n_games"] == "4"
-    md = (out / "table2.md").read_text()
-    assert "-1177 / 0.87 / 94" in md                               # the paper's UQ-HRL beside ours
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["manifest.json", *(f"table2{s}{k}" for s in ("", "_heldout") for k in (".csv", ".md", ".png", "_paired.csv",
+                                                                                 "_paired.md"))])
+    for stem, n in (("table2", 4), ("table2_heldout", 6)):       # the fixed set and the held-out one
+        rows = list(csv.DictReader((out / f"{stem}.csv").open()))
+        assert {r["policy"] for r in rows} == {"uq_hrl", "uq_hrl_paper_rows", "hrl_imve", "e2e_drl", "expert_system",
+                                               "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
+                                               "greedy_lead", "nearest_chase"}
+        assert all(r["scenario"] == "V10" and r["n_instances"] == str(n) for r in rows)
+        # the paired differences: UQ-HRL against each of the others; paired over the same games, the mean
+        # difference is the difference of the win rates
+        wr = {r["policy"]: float(r["wr"]) for r in rows}
+        paired = list(csv.DictReader((out / f"{stem}_paired.csv").open()))
+        assert sorted(r["policy"] for r in paired) == sorted(set(wr) - {"uq_hrl"})
+        for r in paired:
+            assert abs(float(r["difference"]) - (wr["uq_hrl"] - wr[r["policy"]])) < 1e-9
+            assert float(r["ci_lo"]) <= float(r["difference"]) <= float(r["ci_hi"]) and r["n_games"] == str(n)
+        md = (out / f"{stem}.md").read_text()
+        assert "-1177 / 0.87 / 94" in md                           # the paper's UQ-HRL beside ours
+    assert "4 instances from seed 10000" in (out / "table2.md").read_text()
+    assert "6 instances from seed 20000" in (out / "table2_heldout_paired.md").read_text()
+    fixed = json.loads((tmp_path / "jobs" / "quick" / "eval" / "fixed" / "V10" / "heuristic" / "scripted" /
+                        "result.json").read_text())
+    held = json.loads((tmp_path / "jobs" / "quick" / "eval" / "heldout" / "V10" / "heuristic" / "scripted" /
+                       "result.json").read_text())
+    assert (fixed["seed"], len(fixed["outcome"]), held["seed"], len(held["outcome"])) == (10000, 4, 20000, 6)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seeds"] == [0] and manifest["budget"]["quick"] and manifest["versions"]["torch"]
     assert manifest["wall_seconds"] > 0 and not any(j["skipped"] for j in manifest["jobs"].values())
@@ -223,20 +235,20 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
     lines = status("table2", quick=True, seeds=[0], out=tmp_path)
     assert lines[-1].startswith("every job is done") and all(x.split()[0] == "done" for x in lines[1:-1])
     jobs = tmp_path / "jobs" / "quick"
-    (jobs / "eval" / "V10" / "heuristic" / "scripted" / "result.json").unlink()
+    (jobs / "eval" / "fixed" / "V10" / "heuristic" / "scripted" / "result.json").unlink()
     (jobs / "V10" / "e2e" / "seed0" / "result.json").rename(jobs / "V10" / "e2e" / "seed0" / "kept.json")
     (jobs / "V10" / "e2e" / "seed0" / "lock").write_text(json.dumps({"host": __import__("socket").gethostname(),
                                                                       "pid": os.getpid()}))
     lines = status("table2", quick=True, seeds=[0], out=tmp_path)
     state = {x.split()[1]: x.split()[0] for x in lines[1:-1]}
     assert state["quick/V10/e2e/seed0"] == "running" and state["quick/V10/itm-none/seed0"] == "done"
-    assert "quick/eval/V10/heuristic/scripted" not in state        # its stage waits for the training stage
+    assert "quick/eval/fixed/V10/heuristic/scripted" not in state  # its stage waits for the training stage
     assert lines[-1].startswith("the stages after")
     (jobs / "V10" / "e2e" / "seed0" / "lock").unlink()
     (jobs / "V10" / "e2e" / "seed0" / "kept.json").rename(jobs / "V10" / "e2e" / "seed0" / "result.json")
     lines = status("table2", quick=True, seeds=[0], out=tmp_path)
     assert [x.split()[:2] for x in lines[1:-1] if x.split()[0] != "done"] == [
-        ["partial", "quick/eval/V10/heuristic/scripted"]]
+        ["partial", "quick/eval/fixed/V10/heuristic/scripted"]]
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path: Path) -> None:
@@ -323,3 +335,24 @@ def test_table2s_learned_rows_start_from_the_full_methods_pretraining(tmp_path: 
         assert index[("V10", "e2e", seed)].function == "agents.reproduce.tasks:e2e_job"
     assert len(jobs) == len(set(j.key for j in jobs)) == 2 * 6 + 2
     assert "threshold_intercept" in SCRIPTED_PLAYERS and {"greedy_pursuit", "greedy_lead"} <= set(SCRIPTED_PLAYERS)
+
+
+def test_the_fixed_and_the_held_out_sets_never_share_an_evaluation(tmp_path: Path) -> None:
+    from agents.reproduce.common import Context
+    from agents.reproduce.tasks import Budget
+
+    for quick, sizes in ((False, (100, 1000)), (True, (4, 6))):
+        ctx = Context("table2", tmp_path, tmp_path / "jobs", Budget.make(quick), [0])
+        fixed, held = ctx.budget.sets
+        assert (fixed.seed, fixed.n, held.seed, held.n) == (10000, sizes[0], 20000, sizes[1])
+        assert ctx.budget.fixed == fixed and held.file("table2") == "table2_heldout" and fixed.file("t") == "t"
+        a, b = (ctx.scripted_evals(["V10"], ("heuristic",), instances=s)[0] for s in (fixed, held))
+        assert ctx.scripted_evals(["V10"], ("heuristic",))[0] == a               # the figures' set: the fixed one
+        assert a.key.split("/")[2:4] == ["fixed", "V10"] and b.key.split("/")[2:4] == ["heldout", "V10"]
+        assert (a.kwargs["seed"], a.kwargs["n_instances"], b.kwargs["seed"], b.kwargs["n_instances"]) == (
+            10000, sizes[0], 20000, sizes[1])
+    held_out = Job("h", "agents.reproduce.tasks:eval_job", {**scripted_eval("h").kwargs, "seed": 20000})
+    res = execute(held_out, str(tmp_path / "jobs"))
+    assert res["seed"] == 20000 and len(res["outcome"]) == 2
+    assert res["outcome"] == evaluate(scripted_policy("greedy_pursuit"), preset("V10", max_steps=20), 2,
+                                      seed=20000).outcome.tolist()

@@ -82,7 +82,7 @@ def synthetic(name: str, folder: Path) -> dict[str, Any]:
     if "/e2e/" in name:
         return {"model": str(folder / "model.zip"), "warm_start": None}
     if "/eval/" in name:
-        policy = name.split("/")[3]
+        policy = name.split("/")[4]                                 # quick/eval/SET/SCENARIO/POLICY/...
         trace = [[w, t, 13 + seed + (t > 20)] for w in range(4) for t in range(0, 40, 4)] if name.endswith("-h") else []
         return {"summary": {"policy": policy, "scenario": "V10", "wr": 25.0 * (1 + seed % 2), "n": 4},
                 "outcome": [1, -1, 1, -1], "h_trace": trace}

@@ -16,7 +16,7 @@ from agents.itm.branch import keeps
 from agents.reproduce.jobs import Job, load_result, run_jobs
 from agents.reproduce.keys import input_key, plan_inputs, verdicts
 from agents.reproduce.report import write_manifest
-from agents.reproduce.tasks import LEARNERS, SCRIPTED_PLAYERS, Budget
+from agents.reproduce.tasks import LEARNERS, SCRIPTED_PLAYERS, Budget, InstanceSet
 
 #: the player name of each ITM ablation in tables and curves
 ITM_PLAYERS = {"none": "uq_hrl", "paper_rows": "uq_hrl_paper_rows", "paper": "paper_method_first_built",
@@ -121,13 +121,15 @@ class Context:
                    dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False,
-                 after: tuple[str, ...] = ()) -> Job:
-        """Evaluate ``spec`` on ``scenario``; ``trained`` names the training (part of the key),
-        ``after`` its job (its input key is then part of the evaluation's)."""
+                 after: tuple[str, ...] = (), instances: InstanceSet | None = None) -> Job:
+        """Evaluate ``spec`` on ``scenario``'s ``instances`` (None: the fixed set); ``trained`` names
+        the training (part of the key, as the set is), ``after`` its job (its input key is then
+        part of the evaluation's)."""
+        s = instances or self.budget.fixed
         suffix = "-h" if record_h else ""                 # a trace of H is another result
-        return Job(f"{self.budget.tag}/eval/{scenario}/{slug(name)}/{slug(trained)}{suffix}", f"{TASKS}:eval_job",
-                   dict(policy=spec, name=name, scenario=scenario, n_instances=self.budget.n_instances,
-                        max_steps=self.budget.max_steps, record_h=record_h), after=after)
+        return Job(f"{self.budget.tag}/eval/{s.name}/{scenario}/{slug(name)}/{slug(trained)}{suffix}",
+                   f"{TASKS}:eval_job", dict(policy=spec, name=name, scenario=scenario, n_instances=s.n, seed=s.seed,
+                                             max_steps=self.budget.max_steps, record_h=record_h), after=after)
 
     def training_jobs(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",),
                       learners: Sequence[str] = ()) -> tuple[list[Job], dict[Trained, Job]]:
@@ -168,9 +170,10 @@ class Context:
         return {k: res[index[k].key] for k in order if k in index}
 
     def learned_evals(self, trained: dict[Trained, dict[str, Any]], test_scenarios: Sequence[str],
-                      record_h: bool = False) -> list[Job]:
-        """Evaluation jobs of every trained model on every test scenario; a warm-started learned
-        baseline's key names its teacher, so that it never reuses the evaluation of a plain one."""
+                      record_h: bool = False, instances: InstanceSet | None = None) -> list[Job]:
+        """Evaluation jobs of every trained model on every test scenario's ``instances`` (None: the
+        fixed set); a warm-started learned baseline's key names its teacher, so that it never reuses
+        the evaluation of a plain one."""
         jobs = []
         for (sc, ab, seed), r in trained.items():
             learner = LEARNERS.get(ab)
@@ -178,12 +181,13 @@ class Context:
             name = learner.player if learner else ITM_PLAYERS.get(ab, slug(ab))
             label = f"{sc}-seed{seed}" + (f"-{r['warm_start']}" if learner and r.get("warm_start") else "")
             after = (self.trained_by[(sc, ab, seed)],) if (sc, ab, seed) in self.trained_by else ()
-            jobs += [self.eval_job(spec, name, test, label, record_h, after) for test in test_scenarios]
+            jobs += [self.eval_job(spec, name, test, label, record_h, after, instances) for test in test_scenarios]
             self.seed_of.update({j.key: seed for j in jobs[-len(test_scenarios):]})
         return jobs
 
-    def scripted_evals(self, test_scenarios: Sequence[str], names: Sequence[str] = SCRIPTED_PLAYERS) -> list[Job]:
-        jobs = [self.eval_job({"kind": "scripted", "name": n}, n, sc, "scripted")
+    def scripted_evals(self, test_scenarios: Sequence[str], names: Sequence[str] = SCRIPTED_PLAYERS,
+                       instances: InstanceSet | None = None) -> list[Job]:
+        jobs = [self.eval_job({"kind": "scripted", "name": n}, n, sc, "scripted", instances=instances)
                 for sc in test_scenarios for n in names]
         self.seed_of.update({j.key: None for j in jobs})
         return jobs

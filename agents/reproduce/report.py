@@ -149,7 +149,7 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
 
 
 def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], int | None]],
-                 scenarios: Sequence[str], reference: str = "uq_hrl") -> tuple[Path, Path]:
+                 scenarios: Sequence[str], reference: str = "uq_hrl", instances: str = "") -> tuple[Path, Path]:
     """``name_paired.csv/md``: per scenario, ``reference``'s W.R. minus every other policy's, in
     points, paired by (training seed, instance) with a 95% interval
     (:func:`agents.evaluation.stats.paired_win_difference`); a learned rival is paired seed by
@@ -157,6 +157,7 @@ def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], 
 
     :param evals: evaluation results (``summary`` and per-instance ``outcome``) with their training
         seed (None: a scripted policy).
+    :param instances: the instance set, for the heading (``100 instances from seed 10000``).
     """
     won: dict[tuple[str, str], dict[int | None, np.ndarray]] = {}
     for res, seed in evals:
@@ -179,7 +180,8 @@ def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], 
             rows.append([sc, policy, len(seeds), a.size, 100.0 * float(np.mean(b)), mean, lo, hi])
     cols = ["scenario", "policy", "n_seeds", "n_games", "their_wr", "difference", "ci_lo", "ci_hi"]
     csv_path = plots.write_csv(out / f"{name}_paired.csv", cols, rows)
-    lines = [f"# {reference} against every other policy, paired by instance", "",
+    lines = [f"# {reference} against every other policy, paired by instance" + (f" ({instances})" if instances else ""),
+             "",
              f"W.R. of {reference} minus the other policy's, in points, over the (training seed, instance) games "
              "with a normal 95% interval; a scripted policy plays each instance once and is paired with every "
              "seed's game of it, a learned one seed by seed.", ""]

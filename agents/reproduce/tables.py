@@ -7,17 +7,22 @@ instance sets.
 - ``table3``: the V20 models (``--quick``: V10) played on V25 / V30 / V35 with 4 and 8 obstacles
   (``--quick``: V15 and V15-O8), against the scripted baselines on the same instances.
 
-Each also writes ``NAME_paired.csv/md``: UQ-HRL against every other policy, paired by (training
-seed, instance), with 95% intervals (:func:`agents.reproduce.report.write_paired`).
+Each is written on both instance sets of the budget (:data:`~agents.reproduce.tasks.FULL_SETS`): the
+paper-like fixed set (100 instances from seed 10000: ``NAME.csv/md/png``) and the held-out set (1000
+from seed 20000, the set of the learning measurements: ``NAME_heldout.csv/md/png``); with each,
+``NAME_paired.csv/md`` / ``NAME_heldout_paired.csv/md``: UQ-HRL against every other policy, paired
+by (training seed, instance), with 95% intervals (:func:`agents.reproduce.report.write_paired`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from agents.reproduce.common import Context
+from agents.reproduce.jobs import Job
 from agents.reproduce.report import write_paired, write_table
-from agents.reproduce.tasks import LEARNERS
+from agents.reproduce.tasks import LEARNERS, InstanceSet
 
 #: Table II's ITM rows: the full method (``uq_hrl``), the same on the paper's candidate rows
 #: (``uq_hrl_paper_rows``) and without IMVE (``hrl_imve``)
@@ -27,12 +32,13 @@ TABLE2_ABLATIONS = ("none", "paper_rows", "noIMVE")
 def table2(ctx: Context) -> list[Path]:
     sizes = ctx.pick(["V10"] if ctx.budget.quick else ["V10", "V15", "V20"])
     trained = ctx.train(sizes, ablations=TABLE2_ABLATIONS, learners=tuple(LEARNERS))
-    jobs = [j for sc in sizes for j in ctx.learned_evals({k: v for k, v in trained.items() if k[0] == sc}, [sc])]
-    jobs += ctx.scripted_evals(sizes)
-    evals = ctx.evaluate(jobs)
-    paths = list(write_table(ctx.out, "table2", [r["summary"] for r in evals], sizes,
-                             "Table II: trained and tested on the same size"))
-    paths += write_paired(ctx.out, "table2", ctx.with_seeds(jobs, evals), sizes)
+
+    def jobs(instances: InstanceSet) -> list[Job]:
+        learned = [j for sc in sizes for j in ctx.learned_evals({k: v for k, v in trained.items() if k[0] == sc}, [sc],
+                                                                 instances=instances)]
+        return learned + ctx.scripted_evals(sizes, instances=instances)
+
+    paths = on_every_set(ctx, "table2", "Table II: trained and tested on the same size", sizes, jobs)
     return [*paths, ctx.finish()]
 
 
@@ -41,9 +47,27 @@ def table3(ctx: Context) -> list[Path]:
     sizes = ctx.pick(["V15"] if ctx.budget.quick else ["V25", "V30", "V35"])
     tests = [s + o for o in ("", "-O8") for s in sizes]
     trained = ctx.train([train], ablations=("none",), learners=tuple(LEARNERS))
-    jobs = ctx.learned_evals(trained, tests) + ctx.scripted_evals(tests)
-    evals = ctx.evaluate(jobs)
-    paths = list(write_table(ctx.out, "table3", [r["summary"] for r in evals], tests,
-                             f"Table III: models trained on {train}, played on larger swarms with 4 and 8 obstacles"))
-    paths += write_paired(ctx.out, "table3", ctx.with_seeds(jobs, evals), tests)
+
+    def jobs(instances: InstanceSet) -> list[Job]:
+        return ctx.learned_evals(trained, tests, instances=instances) + ctx.scripted_evals(tests, instances=instances)
+
+    paths = on_every_set(ctx, "table3", f"Table III: models trained on {train}, played on larger swarms with 4 and "
+                         "8 obstacles", tests, jobs)
     return [*paths, ctx.finish({"trained_on": train})]
+
+
+def on_every_set(ctx: Context, name: str, title: str, scenarios: Sequence[str],
+                 jobs: Callable[[InstanceSet], list[Job]]) -> list[Path]:
+    """Evaluate ``jobs(s)`` on every instance set ``s`` of the budget (in one run of jobs) and write
+    each set's table and paired differences: ``NAME.*``, ``NAME_paired.*`` on the fixed set,
+    ``NAME_SET.*``, ``NAME_SET_paired.*`` on another (:meth:`~agents.reproduce.tasks.InstanceSet.file`)."""
+    per_set = {s: jobs(s) for s in ctx.budget.sets}
+    every = [j for js in per_set.values() for j in js]
+    found = {j.key: r for j, r in zip(every, ctx.evaluate(every), strict=True)}
+    paths: list[Path] = []
+    for s, js in per_set.items():
+        evals = [found[j.key] for j in js]
+        paths += write_table(ctx.out, s.file(name), [r["summary"] for r in evals], scenarios,
+                             f"{title}; {s.description}")
+        paths += write_paired(ctx.out, s.file(name), ctx.with_seeds(js, evals), scenarios, instances=s.description)
+    return paths

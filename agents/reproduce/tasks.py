@@ -26,7 +26,7 @@ from agents.hrl.policy import HierarchicalPolicy
 from agents.itm.branch import cross_train_from, pretrain_only
 from agents.itm.config import ITMConfig, make_config
 from agents.itm.run import train_itm
-from swarm_gym.constants import EVAL_SEED
+from swarm_gym.constants import EVAL_SEED, HELD_OUT_SEED
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.scenario import preset
 
@@ -49,26 +49,68 @@ SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "threshold_inte
 
 
 @dataclass(frozen=True)
+class InstanceSet:
+    """An evaluation instance set: instance k is the world of seed ``seed + k``
+    (:func:`agents.evaluation.evaluate.instance_seeds`).
+
+    :param name: its part of the evaluation jobs' keys and of the tables' file names.
+    :param seed: its base seed.
+    :param n: its instances.
+    """
+
+    name: str
+    seed: int
+    n: int
+
+    @property
+    def description(self) -> str:
+        """``100 instances from seed 10000``."""
+        return f"{self.n} instances from seed {self.seed}"
+
+    def file(self, base: str) -> str:
+        """The file stem of table ``base`` on this set: ``base`` on the fixed set, ``base_NAME`` on another."""
+        return base if self.name == FIXED else f"{base}_{self.name}"
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "seed": self.seed, "n": self.n}
+
+
+#: the name of the paper-like fixed set (100 instances from EVAL_SEED), the figures' set
+FIXED = "fixed"
+#: the evaluation sets of a full reproduction: the paper-like fixed set (the calibration's), and the
+#: held-out set of the learning measurements (bench.full_method's 1000 instances from seed 20000)
+FULL_SETS = (InstanceSet(FIXED, EVAL_SEED, 100), InstanceSet("heldout", HELD_OUT_SEED, 1000))
+#: ... and of ``--quick``
+QUICK_SETS = (InstanceSet(FIXED, EVAL_SEED, 4), InstanceSet("heldout", HELD_OUT_SEED, 6))
+
+
+@dataclass(frozen=True)
 class Budget:
     """What one reproduction trains and evaluates on.
 
     :param quick: the tiny ``--quick`` budgets (a test's), else the ITM preset's.
     :param itm_preset: ITM budget preset (:data:`agents.itm.config.PRESETS`) of a full run.
-    :param n_instances: evaluation instances per scenario (instance k is seed ``EVAL_SEED + k``).
+    :param sets: the evaluation instance sets; the tables are written on each, the figures play the
+        first (the fixed set).
     :param max_steps: episode length of the evaluation (None: the scenario's).
     """
 
     quick: bool = False
     itm_preset: str = DEFAULT_PRESET
-    n_instances: int = 100
+    sets: tuple[InstanceSet, ...] = FULL_SETS
     max_steps: int | None = None
     itm_fields: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def make(cls, quick: bool, itm_preset: str = DEFAULT_PRESET) -> Budget:
         if quick:
-            return cls(True, "quick", 4, 40, dict(QUICK_ITM))
-        return cls(False, itm_preset, 100, None, {})
+            return cls(True, "quick", QUICK_SETS, 40, dict(QUICK_ITM))
+        return cls(False, itm_preset, FULL_SETS, None, {})
+
+    @property
+    def fixed(self) -> InstanceSet:
+        """The paper-like fixed set (the first of :attr:`sets`)."""
+        return self.sets[0]
 
     @property
     def tag(self) -> str:
@@ -82,7 +124,7 @@ class Budget:
         return preset(name) if self.max_steps is None else preset(name, max_steps=self.max_steps)
 
     def to_json(self) -> dict[str, Any]:
-        return {"quick": self.quick, "itm_preset": self.itm_preset, "n_instances": self.n_instances,
+        return {"quick": self.quick, "itm_preset": self.itm_preset, "sets": [s.to_json() for s in self.sets],
                 "max_steps": self.max_steps, "itm_fields": self.itm_fields}
 
 
@@ -197,13 +239,14 @@ class HRecorder:
 
 
 def eval_job(job_dir: str, policy: dict[str, Any], name: str, scenario: str, n_instances: int,
-             max_steps: int | None = None, record_h: bool = False) -> dict[str, Any]:
-    """Evaluate one policy on the fixed instance set of a scenario (:func:`agents.evaluation.evaluate`)."""
+             seed: int = EVAL_SEED, max_steps: int | None = None, record_h: bool = False) -> dict[str, Any]:
+    """Evaluate one policy on the instance set of ``n_instances`` from ``seed`` of a scenario
+    (:func:`agents.evaluation.evaluate`)."""
     player = make_policy(policy)
     recorder = HRecorder(player) if record_h and isinstance(player, HierarchicalPolicy) else None
     config = preset(scenario) if max_steps is None else preset(scenario, max_steps=max_steps)
-    res = evaluate(recorder or player, config, n_instances=n_instances, seed=EVAL_SEED, name=name)
-    out = {"summary": res.summary(), "outcome": res.outcome.tolist(), "returns": res.returns.tolist(),
+    res = evaluate(recorder or player, config, n_instances=n_instances, seed=seed, name=name)
+    out = {"summary": res.summary(), "seed": seed, "outcome": res.outcome.tolist(), "returns": res.returns.tolist(),
            "returns_per_step": res.returns_per_step.tolist()}
     if recorder is not None:
         out["h_trace"] = recorder.trace
