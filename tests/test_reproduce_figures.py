@@ -1,8 +1,8 @@
 """The data behind the reproduction's curve figures (agents/reproduce/bands.py, curves.py): Fig. 4's
 band spans the seeds, Fig. 5's win-rate band is a Wilson interval inside [0, 1], Fig. 8 plots H
-against the step of the episode and against cross-training. The figures are drawn from job
-folders written here (results of before input keys, which a reproduction reuses), so that nothing
-trains."""
+against the step of the episode and against cross-training; Table III has its calibrated and its
+same-physics column groups. The figures and the table are drawn from job folders written here
+(results of before input keys, which a reproduction reuses), so that nothing trains."""
 
 from __future__ import annotations
 
@@ -142,3 +142,40 @@ def test_figs_4_5_and_8_from_job_folders(tmp_path: Path) -> None:
     across = rows(tmp_path / "fig8" / "fig8_V10_training.csv", "V10")
     assert len(across) == 50 and all(1 <= r["x"] <= 200 for r in across)
     assert all(r["lo"] <= r["mean"] <= r["hi"] and r["hi"] - r["lo"] > 1.5 for r in across)   # seeds 0 and 2
+
+
+def test_table3_has_a_calibrated_and_a_same_physics_column_group(tmp_path: Path) -> None:
+    from agents.reproduce.tasks import scenario_config
+    from swarm_gym.scenario import preset
+
+    # NAME@PHYSICS: NAME's swarm and obstacles, PHYSICS's capture-radius scale and T_l
+    same, own = scenario_config("V35-O8@V20"), preset("V35-O8")
+    assert (same.n_pursuers, same.n_evaders, same.n_obstacles, same.name) == (35, 35, 8, "V35-O8@V20")
+    assert (same.capture_radius_scale, same.max_steps) == (preset("V20").capture_radius_scale, preset("V20").max_steps)
+    assert (own.capture_radius_scale, own.max_steps) != (same.capture_radius_scale, same.max_steps)
+    assert scenario_config("V35") == preset("V35") and scenario_config("V15@V10", 40).max_steps == 40
+    with pytest.raises(ValueError, match="unknown scenario 'V21'"):
+        scenario_config("V30@V21")
+
+    def table(name: str, folder: Path) -> dict[str, Any]:           # an evaluation's summary names its scenario
+        if "/eval/" not in name:
+            return synthetic(name, folder)
+        _, _, _, scenario, policy, _ = name.split("/")
+        return {"summary": {"policy": policy, "scenario": scenario, "n": 4, "wr": 50.0, "re_mean": -1.0,
+                            "re_step_mean": -0.1, "ti_mean": 0.01}, "outcome": [1, -1, 1, -1]}
+
+    fill("table3", tmp_path, table)
+    reproduce("table3", quick=True, seeds=SEEDS, out=tmp_path)
+    evals = {k for k in json.loads((tmp_path / "table3" / "manifest.json").read_text())["jobs"] if "/eval/" in k}
+    for group in ("fixed", "heldout"):
+        assert {k.split("/")[3] for k in evals if k.split("/")[2] == group} == {"V15", "V15-O8", "V15@V10",
+                                                                                "V15-O8@V10"}
+    for stem in ("table3", "table3_heldout"):
+        md = (tmp_path / "table3" / f"{stem}.md").read_text()
+        assert "- Calibrated (V15, V15-O8): a larger swarm under its own fitted physics" in md
+        assert "- Same physics (V15@V10, V15-O8@V10): a larger swarm only, with V10's" in md
+        assert [line for line in md.splitlines() if line.startswith("## ")] == [
+            "## V15", "## V15-O8", "## V15@V10", "## V15-O8@V10"]
+        rows = list(csv.DictReader((tmp_path / "table3" / f"{stem}.csv").open()))
+        assert {(r["policy"], r["scenario"]) for r in rows if r["policy"] == "uq_hrl"} == {
+            ("uq_hrl", sc) for sc in ("V15", "V15-O8", "V15@V10", "V15-O8@V10")}

@@ -119,12 +119,14 @@ def _cell(row: Mapping[str, Any] | None, key: str, fmt: str) -> str:
 
 
 def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str],
-                title: str, paper_key: Mapping[str, str] | None = None) -> tuple[Path, Path, Path]:
+                title: str, paper_key: Mapping[str, str] | None = None, notes: Sequence[str] = ()
+                ) -> tuple[Path, Path, Path]:
     """``name.csv`` (one row per policy and scenario), ``name.md`` (one row per policy, per
     scenario Re., Re./step, Ti., W.R. and the paper's Re. / Ti. / W.R.) and ``name.png`` (W.R.
     bars with the spread over seeds).
 
     :param paper_key: our scenario name -> the paper's column (default: the same name).
+    :param notes: lines of ``name.md`` under its opening paragraph (what a group of columns tests, say).
     """
     agg = aggregate(rows)
     cols = ["policy", "scenario", "n_seeds", "n_instances", "wr", "wr_std", "re_mean", "re_mean_std", "re_step_mean",
@@ -134,7 +136,8 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
     policies = list(dict.fromkeys(r["policy"] for r in agg))
     lines = [f"# {title}", "", "Ours: mean +- standard deviation over training seeds (scripted policies: one "
              "deterministic run); Re. is the team's summed eq. 13 reward, Re./step the same per pursuer-step "
-             "(README, \"Re.\"). Paper: its Tables II-III (Re. / Ti. / W.R.), on its own Re. scale.", ""]
+             "(README, \"Re.\"). Paper: its Tables II-III (Re. / Ti. / W.R.), on its own Re. scale.", "",
+             *(f"- {n}" for n in notes), *([""] if notes else [])]
     for sc in scenarios:
         cells = []
         for p in policies:

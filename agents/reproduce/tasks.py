@@ -28,7 +28,7 @@ from agents.itm.config import ITMConfig, make_config
 from agents.itm.run import train_itm
 from swarm_gym.constants import EVAL_SEED, HELD_OUT_SEED
 from swarm_gym.engine import SwarmEngine
-from swarm_gym.scenario import preset
+from swarm_gym.scenario import ScenarioConfig, preset, scenario_name
 
 #: ITMConfig fields of ``--quick``: a few episodes of 40 steps, no warm start (seconds per run); the
 #: upper layer and its ensemble start learning after 10 batched decisions, so that H moves in the second
@@ -46,6 +46,33 @@ E2E_CHECKPOINTS = 5
 #: reference that the upper layer imitates, and the greedy rules)
 SCRIPTED_PLAYERS = ("expert_system", "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
                     "greedy_lead", "nearest_chase")
+
+
+#: the ScenarioConfig fields that a calibrated preset fits per size and obstacle count
+#: (:func:`swarm_gym.scenario.calibrated_values`): the capture-radius scale and T_l, the episode's length
+PHYSICS_FIELDS = ("capture_radius_scale", "max_steps")
+
+
+def same_physics(name: str, physics: str) -> str:
+    """The scenario spec of preset ``name``'s swarm and obstacles under preset ``physics``'s
+    :data:`PHYSICS_FIELDS`: ``same_physics("v30-o8", "V20") == "V30-O8@V20"`` (:func:`scenario_config`)."""
+    return f"{scenario_name(name)}@{scenario_name(physics)}"
+
+
+def scenario_config(spec: str, max_steps: int | None = None) -> ScenarioConfig:
+    """The world of an evaluation's scenario spec, parsed here alone: a preset name (``"V30"``: its
+    own calibrated physics), or ``"NAME@PHYSICS"`` (``"V30-O8@V20"``, :func:`same_physics`): preset
+    NAME's swarm and obstacles with preset PHYSICS's capture-radius scale and T_l, named by the spec
+    in tables. ``max_steps`` (``--quick``'s) replaces either's T_l.
+
+    :raises ValueError: NAME or PHYSICS is not a preset (one line, naming the preset list).
+    """
+    name, sep, physics = spec.partition("@")
+    config = preset(name)
+    if sep:
+        source = preset(physics)
+        config = config.replace(name=same_physics(name, physics), **{f: getattr(source, f) for f in PHYSICS_FIELDS})
+    return config if max_steps is None else config.replace(max_steps=max_steps)
 
 
 @dataclass(frozen=True)
@@ -121,7 +148,7 @@ class Budget:
         return make_config(self.itm_preset, ablation, scenario=scenario, **self.itm_fields)
 
     def scenario(self, name: str) -> Any:
-        return preset(name) if self.max_steps is None else preset(name, max_steps=self.max_steps)
+        return scenario_config(name, self.max_steps)
 
     def to_json(self) -> dict[str, Any]:
         return {"quick": self.quick, "itm_preset": self.itm_preset, "sets": [s.to_json() for s in self.sets],
@@ -240,11 +267,11 @@ class HRecorder:
 
 def eval_job(job_dir: str, policy: dict[str, Any], name: str, scenario: str, n_instances: int,
              seed: int = EVAL_SEED, max_steps: int | None = None, record_h: bool = False) -> dict[str, Any]:
-    """Evaluate one policy on the instance set of ``n_instances`` from ``seed`` of a scenario
-    (:func:`agents.evaluation.evaluate`)."""
+    """Evaluate one policy on the instance set of ``n_instances`` from ``seed`` of a scenario spec
+    (:func:`scenario_config`: a preset, or ``NAME@PHYSICS``) with :func:`agents.evaluation.evaluate`."""
     player = make_policy(policy)
     recorder = HRecorder(player) if record_h and isinstance(player, HierarchicalPolicy) else None
-    config = preset(scenario) if max_steps is None else preset(scenario, max_steps=max_steps)
+    config = scenario_config(scenario, max_steps)
     res = evaluate(recorder or player, config, n_instances=n_instances, seed=seed, name=name)
     out = {"summary": res.summary(), "seed": seed, "outcome": res.outcome.tolist(), "returns": res.returns.tolist(),
            "returns_per_step": res.returns_per_step.tolist()}
