@@ -356,3 +356,41 @@ def test_the_fixed_and_the_held_out_sets_never_share_an_evaluation(tmp_path: Pat
     assert res["seed"] == 20000 and len(res["outcome"]) == 2
     assert res["outcome"] == evaluate(scripted_policy("greedy_pursuit"), preset("V10", max_steps=20), 2,
                                       seed=20000).outcome.tolist()
+
+
+class EngineSizes:
+    """A policy that records the worlds of every engine it is reset on (the real policy plays)."""
+
+    def __init__(self, policy: object) -> None:
+        self.policy, self.worlds = policy, []
+
+    @property
+    def decision_seconds(self) -> float:
+        return self.policy.decision_seconds
+
+    def reset(self, engine) -> None:
+        self.worlds.append(engine.n_worlds)
+        self.policy.reset(engine)
+
+    def step(self, engine):
+        return self.policy.step(engine)
+
+
+def test_an_evaluation_plays_its_instances_as_batched_worlds_each_with_its_own_result(tmp_path: Path) -> None:
+    config = preset("V10", max_steps=60)
+    for name in ("threshold_intercept", "greedy_lead"):
+        alone = evaluate(scripted_policy(name), config, 5, seed=20000, batched=False)
+        for chunk, engines in ((1000, [5]), (2, [2, 2, 1])):
+            player = EngineSizes(scripted_policy(name))
+            batched = evaluate(player, config, 5, seed=20000, chunk=chunk)
+            assert player.worlds == engines                       # batched worlds, not one at a time
+            for key in ("outcome", "returns", "captures", "arrivals", "collisions", "steps", "pursuer_steps"):
+                np.testing.assert_array_equal(getattr(batched, key), getattr(alone, key), err_msg=f"{name} {key}")
+            assert np.all(batched.decision_time > 0) and batched.decision_time.shape == (5,)
+    # the reproduction's evaluation job plays the same per-instance games
+    job = Job("e", "agents.reproduce.tasks:eval_job", dict(policy={"kind": "scripted", "name": "threshold_intercept"},
+                                                          name="threshold_intercept", scenario="V10", n_instances=5,
+                                                          seed=20000, max_steps=60))
+    res, alone = execute(job, str(tmp_path)), evaluate(scripted_policy("threshold_intercept"), config, 5, seed=20000,
+                                                       batched=False)
+    assert res["outcome"] == alone.outcome.tolist() and res["returns"] == alone.returns.tolist()

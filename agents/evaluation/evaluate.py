@@ -15,9 +15,12 @@ Metrics, defined once here:
   Re. is on neither scale exactly (docs/results.md, "Re.").
 - **Ti.** (decision time) of an episode: the wall seconds of all pursuers' allocation and
   path-planning decisions (building their observations and calling the two layers), the
-  simulator excluded. All instances run as one batched engine by default (``batched=True``), so
-  one decision call serves every world and Ti. per episode is the batch's total decision time
-  divided by the number of instances: an amortised figure, smaller than the paper's. With
+  simulator excluded. All instances run as batched worlds by default (``batched=True``): one
+  engine of up to ``chunk`` worlds (:data:`EVAL_CHUNK`; a larger set runs as several such batches
+  in turn, so that memory stays bounded), so one decision call serves every world of a batch and
+  Ti. per episode is its batch's total decision time divided by the batch's instances: an
+  amortised figure, smaller than the paper's. The worlds of a batch are independent: every
+  instance's outcome, Re. and counts are those it has alone. With
   ``batched=False`` every instance runs alone (B = 1) and Ti. is each episode's own decision time,
   the paper's measurement.
 - **W.R.** (win rate): the percentage of instances won by the pursuers (rules 4-5), with a 95%
@@ -64,6 +67,9 @@ from swarm_gym.io import atomic_write_text
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
+#: the most worlds in one batched engine of :func:`evaluate`: every instance set of this project (at
+#: most 1000 instances) runs as one batch; a larger one runs as several in turn
+EVAL_CHUNK = 1000
 
 # --------------------------------------------------------------------------------------------
 @dataclass
@@ -154,7 +160,8 @@ def _engine(config: ScenarioConfig, seeds: list[int]) -> SwarmEngine:
 
 
 def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_instances: int = 100,
-             seed: int = EVAL_SEED, batched: bool = True, name: str | None = None) -> EvalResult:
+             seed: int = EVAL_SEED, batched: bool = True, name: str | None = None,
+             chunk: int = EVAL_CHUNK) -> EvalResult:
     """Run ``policy`` on a fixed instance set and collect Re., Ti., W.R. and counts per instance.
 
     :param policy: a :class:`~agents.hrl.policy.HierarchicalPolicy`, a scripted policy from
@@ -162,20 +169,22 @@ def evaluate(policy: SwarmPolicy, scenario: str | ScenarioConfig = "V10", n_inst
     :param scenario: preset name or ScenarioConfig.
     :param n_instances: n, the size of the instance set (instance k is seeded ``seed + k``).
     :param seed: the set's base seed.
-    :param batched: one engine with B = n (fast; Ti. amortised over the batch) or n engines with
-        B = 1 (Ti. per episode as the paper measures it).
+    :param batched: engines of B = min(n, ``chunk``) worlds (fast; Ti. amortised over the batch) or
+        n engines with B = 1 (Ti. per episode as the paper measures it); the per-instance results
+        are the same.
     :param name: the policy's name in tables.
+    :param chunk: the most worlds in one batched engine (bounds memory).
     """
     if not (hasattr(policy, "step") and hasattr(policy, "reset") and hasattr(policy, "decision_seconds")):
         raise ValueError(f"policy must have reset(engine), step(engine) and decision_seconds, "
                          f"got {type(policy).__name__}")
     config = resolve(scenario)
     seeds = instance_seeds(n_instances, seed)
+    chunk = check_int("chunk", chunk)
     t0 = time.perf_counter()
     if batched:
-        st = run_episode(policy, _engine(config, seeds))
-        parts = [st]
-        ti = np.full(len(seeds), st.decision_seconds / len(seeds))
+        parts = [run_episode(policy, _engine(config, seeds[k:k + chunk])) for k in range(0, len(seeds), chunk)]
+        ti = np.concatenate([np.full(p.returns.size, p.decision_seconds / p.returns.size) for p in parts])
     else:
         parts = [run_episode(policy, _engine(config, [s])) for s in seeds]
         ti = np.array([p.decision_seconds for p in parts])

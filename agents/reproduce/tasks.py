@@ -241,11 +241,14 @@ def make_policy(spec: dict[str, Any]) -> Any:
 
 
 class HRecorder:
-    """Wraps a :class:`HierarchicalPolicy` and records (step, H) at every re-allocation of world 0..B-1."""
+    """Wraps a :class:`HierarchicalPolicy` and records (instance, step, H) at every re-allocation; the
+    instance counts on across the batches of one evaluation (world b of the k-th engine it is reset on
+    is instance b plus the worlds of the engines before)."""
 
     def __init__(self, policy: HierarchicalPolicy) -> None:
         self.policy = policy
-        self.trace: list[tuple[int, int, int]] = []          # (world, step, H)
+        self.trace: list[tuple[int, int, int]] = []          # (instance, step, H)
+        self._first, self._worlds = 0, 0
 
     @property
     def decision_seconds(self) -> float:
@@ -256,12 +259,13 @@ class HRecorder:
         self.policy.decision_seconds = value
 
     def reset(self, engine: SwarmEngine) -> None:
+        self._first, self._worlds = self._first + self._worlds, engine.n_worlds
         self.policy.reset(engine)
 
     def step(self, engine: SwarmEngine) -> tuple[np.ndarray, np.ndarray]:
         out = self.policy.step(engine)
         fresh = np.nonzero((self.policy.since_alloc == 1) & (engine.outcome == 0))[0]
-        self.trace.extend((int(b), int(engine.t[b]), int(self.policy.horizon[b])) for b in fresh)
+        self.trace.extend((self._first + int(b), int(engine.t[b]), int(self.policy.horizon[b])) for b in fresh)
         return out
 
 
