@@ -54,14 +54,16 @@ class CostJob:
 
 
 def manifest_jobs(path: Path) -> list[CostJob]:
-    """The jobs of a finished reproduction with their recorded seconds (``tag/SIZE/KIND/seedS`` or
-    ``tag/eval/SIZE/...``); an evaluation waits for nothing here (its model's job came first)."""
+    """The jobs of a finished reproduction with their recorded seconds (``tag/SIZE/KIND/seedS``, or
+    ``tag/eval/SET/SIZE/POLICY/TRAINED``: ``tag/eval/SIZE/POLICY/TRAINED`` in a manifest of before the
+    instance sets); an evaluation waits for nothing here (its model's job came first)."""
     manifest = json.loads(path.read_text())
     out = []
     for key, job in manifest["jobs"].items():
         parts = key.split("/")
         if parts[1] == "eval":
-            kind, scenario = ("eval-scripted" if parts[-1] == "scripted" else "eval-learned"), parts[2]
+            kind = "eval-scripted" if parts[-1] == "scripted" else "eval-learned"
+            scenario = parts[3] if len(parts) == 6 else parts[2]
         else:
             kind, scenario = re.sub(r"-(intercept|lead|pursuit)$", "", parts[2]), parts[1]
         out.append(CostJob(key, kind, scenario, float(job.get("seconds") or 0.0)))
