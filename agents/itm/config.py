@@ -263,14 +263,25 @@ def _mapping(name: str, value: Any) -> dict[str, Any]:
 PRESETS: dict[str, dict[str, Any]] = {
     # the paper's budgets (Sec. V-A): E_pu = 300, E_pl = 20, E_c = 60, T_l = 300, 100 instances
     "paper": dict(e_pu=300, e_pl=20, e_c=60),
+    # the method as its results were measured (docs/results.md, "The full method on V10/V15/V20";
+    # results/learning/full_method_V*.md, trained with ``--preset paper --set e_c=30``): the paper's
+    # E_pu and E_pl with E_c = 30, half the paper's cross-training, chosen then for the machine's
+    # time (docs/notebook/2026-12-21-full-method-v10.md); the reproduction's default, so that its
+    # tables show the method that was measured
+    "method": dict(e_pu=300, e_pl=20, e_c=30),
     # fits the demo's time on a 2-core machine
     "quick": dict(e_pu=150, e_pl=3, e_c=6, checkpoint_every=2, imitation_iterations=2, imitation_games=32,
                   imitation_updates=1000),
 }
 ABLATIONS: dict[str, dict[str, Any]] = {
     "none": {},
-    # UQ-HRL with the paper's candidate rows and its eq. 4 pre-training (Reproduction's faithful row)
+    # the paper's method as this project first built it: the paper's candidate rows, eq. 4's
+    # pre-training, the residual head and H in [13, 19] (pre-trains both layers otherwise)
     "paper": PAPER_METHOD,
+    # the full method on the paper's candidate rows (eqs. 2-3) alone, the same imitation and
+    # cross-training (bench/full_method.py's "paper" variant, the Learning v2 measurement): it keeps
+    # the full method's lower pre-training of the seed and runs a phase 1 of its own
+    "paper_rows": dict(features="paper"),
     "ITM/UL": dict(pretrain_upper=False),
     # a lower layer that was never pre-trained has no policy to keep: its actors cross-train
     "ITM/LL": dict(pretrain_lower=False, lower_cross_actor=True),

@@ -119,12 +119,14 @@ def _cell(row: Mapping[str, Any] | None, key: str, fmt: str) -> str:
 
 
 def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenarios: Sequence[str],
-                title: str, paper_key: Mapping[str, str] | None = None) -> tuple[Path, Path, Path]:
+                title: str, paper_key: Mapping[str, str] | None = None, notes: Sequence[str] = ()
+                ) -> tuple[Path, Path, Path]:
     """``name.csv`` (one row per policy and scenario), ``name.md`` (one row per policy, per
     scenario Re., Re./step, Ti., W.R. and the paper's Re. / Ti. / W.R.) and ``name.png`` (W.R.
     bars with the spread over seeds).
 
     :param paper_key: our scenario name -> the paper's column (default: the same name).
+    :param notes: lines of ``name.md`` under its opening paragraph (what a group of columns tests, say).
     """
     agg = aggregate(rows)
     cols = ["policy", "scenario", "n_seeds", "n_instances", "wr", "wr_std", "re_mean", "re_mean_std", "re_step_mean",
@@ -134,7 +136,8 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
     policies = list(dict.fromkeys(r["policy"] for r in agg))
     lines = [f"# {title}", "", "Ours: mean +- standard deviation over training seeds (scripted policies: one "
              "deterministic run); Re. is the team's summed eq. 13 reward, Re./step the same per pursuer-step "
-             "(README, \"Re.\"). Paper: its Tables II-III (Re. / Ti. / W.R.), on its own Re. scale.", ""]
+             "(README, \"Re.\"). Paper: its Tables II-III (Re. / Ti. / W.R.), on its own Re. scale.", "",
+             *(f"- {n}" for n in notes), *([""] if notes else [])]
     for sc in scenarios:
         cells = []
         for p in policies:
@@ -149,7 +152,7 @@ def write_table(out: Path, name: str, rows: Sequence[Mapping[str, Any]], scenari
 
 
 def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], int | None]],
-                 scenarios: Sequence[str], reference: str = "uq_hrl") -> tuple[Path, Path]:
+                 scenarios: Sequence[str], reference: str = "uq_hrl", instances: str = "") -> tuple[Path, Path]:
     """``name_paired.csv/md``: per scenario, ``reference``'s W.R. minus every other policy's, in
     points, paired by (training seed, instance) with a 95% interval
     (:func:`agents.evaluation.stats.paired_win_difference`); a learned rival is paired seed by
@@ -157,6 +160,7 @@ def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], 
 
     :param evals: evaluation results (``summary`` and per-instance ``outcome``) with their training
         seed (None: a scripted policy).
+    :param instances: the instance set, for the heading (``100 instances from seed 10000``).
     """
     won: dict[tuple[str, str], dict[int | None, np.ndarray]] = {}
     for res, seed in evals:
@@ -179,7 +183,8 @@ def write_paired(out: Path, name: str, evals: Sequence[tuple[Mapping[str, Any], 
             rows.append([sc, policy, len(seeds), a.size, 100.0 * float(np.mean(b)), mean, lo, hi])
     cols = ["scenario", "policy", "n_seeds", "n_games", "their_wr", "difference", "ci_lo", "ci_hi"]
     csv_path = plots.write_csv(out / f"{name}_paired.csv", cols, rows)
-    lines = [f"# {reference} against every other policy, paired by instance", "",
+    lines = [f"# {reference} against every other policy, paired by instance" + (f" ({instances})" if instances else ""),
+             "",
              f"W.R. of {reference} minus the other policy's, in points, over the (training seed, instance) games "
              "with a normal 95% interval; a scripted policy plays each instance once and is paired with every "
              "seed's game of it, a learned one seed by seed.", ""]
