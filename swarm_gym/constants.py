@@ -12,9 +12,9 @@ EVAL_SEED = 10_000
 #: base seed of the held-out evaluation instances (1000 of them) of the learning measurements
 #: (``bench.imitation``, ``bench.full_method``) and of the reproduction's second instance set
 HELD_OUT_SEED = 20_000
-#: base seed of the tuning instances of ``swarm-hrl tune`` (apart from the evaluation's, so that the
-#: reported evaluation is not the set the knobs were chosen on)
-TUNE_SEED = 20_000
+#: base seed of the tuning instances of ``swarm-hrl tune`` (apart from the evaluation's and the held-out
+#: set's, so that no reported result is on the set the knobs were chosen on; above SELECT_SEED's range)
+TUNE_SEED = 40_000
 #: base seed of the held-out allocation instances of the upper layer's pre-training evaluation
 UPPER_EVAL_SEED = 1_000_000
 #: base seed of the held-out games on which the upper pre-training may choose its network

@@ -11,7 +11,7 @@ from agents.hrl.policy import HierarchicalPolicy
 from agents.itm.selection import WinRateSelection, held_out_win_rate
 from agents.lower.teachers import InterceptPursuit
 from agents.upper.pretrain import pretrain_upper
-from swarm_gym.constants import EVAL_SEED, SELECT_SEED, TUNE_SEED
+from swarm_gym.constants import EVAL_SEED, HELD_OUT_SEED, SELECT_SEED, TUNE_SEED
 from swarm_gym.scenario import resolve
 
 
@@ -41,6 +41,9 @@ def test_selection_puts_back_the_network_that_won_most(tmp_path):
 def test_held_out_games_are_apart_from_the_evaluation_and_tuning_sets():
     for other in (EVAL_SEED, TUNE_SEED):
         assert abs(SELECT_SEED - other) >= 10_000
+    # nothing is fitted or selected on the held-out set: its 1000 instances lie below the selection's
+    # and the tuning's seeds (30000 and up), and apart from the evaluation's
+    assert HELD_OUT_SEED + 1000 <= min(SELECT_SEED, TUNE_SEED) and abs(HELD_OUT_SEED - EVAL_SEED) >= 10_000
 
 
 def test_itm_chooses_phase_one_network_when_asked(tmp_path):
