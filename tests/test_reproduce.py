@@ -26,13 +26,13 @@ th.set_num_threads(1)
 
 def scripted_eval(key: str, name: str = "greedy_pursuit", scenario: str = "V10") -> Job:
     """A real job of a few hundredths of a second: a scripted policy on 2 instances of 20 steps."""
-    return Job(key, "agents.reproduce.tasks:eval_job", dict(policy={"kind": "scripted", "name": name}, name=name,
+    return Job(key, "agents.reproduce.eval_jobs:eval_job", dict(policy={"kind": "scripted", "name": name}, name=name,
                                                            scenario=scenario, n_instances=2, max_steps=20))
 
 
 def test_jobs_run_once_and_an_interrupted_run_resumes(tmp_path: Path) -> None:
     good = [scripted_eval("a"), scripted_eval("b", "nearest_chase")]
-    broken = Job("c", "agents.reproduce.tasks:eval_job", dict(policy={"kind": "nope"}, name="x", scenario="V10",
+    broken = Job("c", "agents.reproduce.eval_jobs:eval_job", dict(policy={"kind": "nope"}, name="x", scenario="V10",
                                                               n_instances=2))
     with pytest.raises(ValueError, match="kind"):           # the run stops at the third job
         run_jobs([*good, broken], tmp_path)
@@ -332,7 +332,7 @@ def test_table2s_learned_rows_start_from_the_full_methods_pretraining(tmp_path: 
             job = index[("V10", ab, seed)]
             assert job.after == (pre.key,) and job.kwargs["pretrained"] == str(tmp_path / "jobs" / pre.key / "run")
         assert index[("V10", "paper", seed)].after == () == index[("V10", "ITM/UL&LL", seed)].after
-        assert index[("V10", "e2e", seed)].function == "agents.reproduce.tasks:e2e_job"
+        assert index[("V10", "e2e", seed)].function == "agents.reproduce.baseline_jobs:e2e_job"
     assert len(jobs) == len(set(j.key for j in jobs)) == 2 * 6 + 2
     assert "threshold_intercept" in SCRIPTED_PLAYERS and {"greedy_pursuit", "greedy_lead"} <= set(SCRIPTED_PLAYERS)
 
@@ -351,7 +351,7 @@ def test_the_fixed_and_the_held_out_sets_never_share_an_evaluation(tmp_path: Pat
         assert a.key.split("/")[2:4] == ["fixed", "V10"] and b.key.split("/")[2:4] == ["heldout", "V10"]
         assert (a.kwargs["seed"], a.kwargs["n_instances"], b.kwargs["seed"], b.kwargs["n_instances"]) == (
             10000, sizes[0], 20000, sizes[1])
-    held_out = Job("h", "agents.reproduce.tasks:eval_job", {**scripted_eval("h").kwargs, "seed": 20000})
+    held_out = Job("h", "agents.reproduce.eval_jobs:eval_job", {**scripted_eval("h").kwargs, "seed": 20000})
     res = execute(held_out, str(tmp_path / "jobs"))
     assert res["seed"] == 20000 and len(res["outcome"]) == 2
     assert res["outcome"] == evaluate(scripted_policy("greedy_pursuit"), preset("V10", max_steps=20), 2,
@@ -388,9 +388,9 @@ def test_an_evaluation_plays_its_instances_as_batched_worlds_each_with_its_own_r
                 np.testing.assert_array_equal(getattr(batched, key), getattr(alone, key), err_msg=f"{name} {key}")
             assert np.all(batched.decision_time > 0) and batched.decision_time.shape == (5,)
     # the reproduction's evaluation job plays the same per-instance games
-    job = Job("e", "agents.reproduce.tasks:eval_job", dict(policy={"kind": "scripted", "name": "threshold_intercept"},
-                                                          name="threshold_intercept", scenario="V10", n_instances=5,
-                                                          seed=20000, max_steps=60))
+    job = Job("e", "agents.reproduce.eval_jobs:eval_job",
+              dict(policy={"kind": "scripted", "name": "threshold_intercept"}, name="threshold_intercept",
+                   scenario="V10", n_instances=5, seed=20000, max_steps=60))
     res, alone = execute(job, str(tmp_path)), evaluate(scripted_policy("threshold_intercept"), config, 5, seed=20000,
                                                        batched=False)
     assert res["outcome"] == alone.outcome.tolist() and res["returns"] == alone.returns.tolist()

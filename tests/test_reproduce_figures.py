@@ -145,7 +145,7 @@ def test_figs_4_5_and_8_from_job_folders(tmp_path: Path) -> None:
 
 
 def test_table3_has_a_calibrated_and_a_same_physics_column_group(tmp_path: Path) -> None:
-    from agents.reproduce.tasks import scenario_config
+    from agents.reproduce.eval_jobs import scenario_config
     from swarm_gym.scenario import preset
 
     # NAME@PHYSICS: NAME's swarm and obstacles, PHYSICS's capture-radius scale and T_l

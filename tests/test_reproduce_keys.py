@@ -39,7 +39,7 @@ def job(name: str, tally: Path, value: int, after: tuple[str, ...] = ()) -> Job:
 
 def scripted_eval(name: str) -> Job:
     """A real job of a few hundredths of a second: a scripted policy on 2 instances of 20 steps."""
-    return Job(name, "agents.reproduce.tasks:eval_job", dict(policy={"kind": "scripted", "name": "greedy_pursuit"},
+    return Job(name, "agents.reproduce.eval_jobs:eval_job", dict(policy={"kind": "scripted", "name": "greedy_pursuit"},
                                                             name="greedy_pursuit", scenario="V10", n_instances=2,
                                                             max_steps=20))
 
@@ -211,14 +211,16 @@ def _imports(path: Path) -> set[str]:
 
 def test_no_module_a_job_imports_imports_the_unkeyed_modules() -> None:
     """The code digest leaves out UNKEYED (the command line, the reproduction's parent side, tuning,
-    the RL Zoo, the calibration): the job functions' module reaches none of them
+    the RL Zoo, the calibration): the job functions' modules reach none of them
     (agents/reproduce/__init__.py, the package that Python imports first, only defines the
     experiments), and the runner only its keys and the commit."""
-    keyed = {p.relative_to(ROOT).as_posix() for p in keyed_files("agents.reproduce.tasks:eval_job")}
-    assert {"agents/reproduce/jobs.py", "agents/reproduce/tasks.py", "swarm_gym/engine.py",
+    jobs = ("agents/reproduce/train_jobs.py", "agents/reproduce/baseline_jobs.py", "agents/reproduce/eval_jobs.py")
+    assert set(jobs) <= set(KEYED_ANYWAY)
+    keyed = {p.relative_to(ROOT).as_posix() for p in keyed_files("agents.reproduce.eval_jobs:eval_job")}
+    assert {"agents/reproduce/jobs.py", "agents/reproduce/eval_jobs.py", "swarm_gym/engine.py",
             "swarm_gym/fitted_presets.json"} <= keyed                  # data too: the presets play differently
     assert not any(p.startswith(UNKEYED) and p not in KEYED_ANYWAY or "__pycache__" in p for p in keyed)
-    seen, todo = set(), ["agents/reproduce/tasks.py"]
+    seen, todo = set(), list(jobs)
     while todo:
         path = todo.pop()
         if path not in seen:
@@ -229,3 +231,21 @@ def test_no_module_a_job_imports_imports_the_unkeyed_modules() -> None:
     assert len(seen) > 20                                         # the walk reaches the training code
     runner = {p for p in _imports(ROOT / "agents/reproduce/jobs.py") if p.startswith(UNKEYED)}
     assert runner <= {"agents/reproduce/__init__.py", "agents/reproduce/keys.py", "agents/reproduce/report.py"}
+
+
+def test_a_job_is_keyed_on_the_code_its_module_reaches() -> None:
+    """The ITM jobs' key covers the method's training code; the baselines' training and the
+    evaluations' do not, so an edit of cross-training leaves them done. Every job covers the runner,
+    the world (all of swarm_gym) and the classes that a model zip names by string."""
+    def files(function: str) -> set[str]:
+        return {p.relative_to(ROOT).as_posix() for p in keyed_files(function)}
+
+    itm, e2e = files("agents.reproduce.train_jobs:itm_job"), files("agents.reproduce.baseline_jobs:e2e_job")
+    evals = files("agents.reproduce.eval_jobs:eval_job")
+    method = {"agents/itm/cross.py", "agents/itm/imitation.py", "agents/itm/selection.py", "agents/upper/callbacks.py"}
+    assert method <= itm and not method & e2e and not method & evals
+    for keyed in (itm, e2e, evals):
+        assert {"agents/reproduce/jobs.py", "swarm_gym/engine.py", "swarm_gym/envs/hrl_vec.py"} <= keyed
+    # agents.deploy.model_files loads a zip's classes by their module's name, written as a string
+    assert "agents/upper/imve_dqn.py" in e2e and "agents/lower/maddpg.py" in evals
+    assert not any(p.startswith("agents/reproduce/") and p not in KEYED_ANYWAY for p in itm | e2e | evals)

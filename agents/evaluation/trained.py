@@ -1,6 +1,6 @@
 """Trained models for evaluation, played as the run that trained them played them.
 
-``swarm-hrl eval``, the reproduction (:func:`agents.reproduce.tasks.trained_hrl`), the demo and
+``swarm-hrl eval``, the reproduction (:func:`agents.reproduce.eval_jobs.trained_hrl`), the demo and
 ``swarm-hrl render`` build a trained UQ-HRL here, through one code path: the layers are loaded
 without running code from the files (SB3 zips through :func:`agents.deploy.model_files.load_layer`,
 bundles through :func:`agents.deploy.bundle.read_bundle`), and the settings that decide how

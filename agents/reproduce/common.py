@@ -22,7 +22,8 @@ from agents.reproduce.tasks import LEARNERS, SCRIPTED_PLAYERS, Budget, InstanceS
 ITM_PLAYERS = {"none": "uq_hrl", "paper_rows": "uq_hrl_paper_rows", "paper": "paper_method_first_built",
                "noIMVE": "hrl_imve", "H13": "fixed_h13", "H16": "fixed_h16", "H19": "fixed_h19",
                "ITM/UL": "itm_ul", "ITM/LL": "itm_ll", "ITM/UL&LL": "itm_ul_ll"}
-TASKS = "agents.reproduce.tasks"
+#: the job functions' modules (each job is keyed on the code its module reaches)
+TRAIN, BASELINES, EVAL = "agents.reproduce.train_jobs", "agents.reproduce.baseline_jobs", "agents.reproduce.eval_jobs"
 #: a trained model: (scenario, ITM ablation or learner kind, seed)
 Trained = tuple[str, str, int]
 
@@ -91,7 +92,7 @@ class Context:
 
     # ---- jobs --------------------------------------------------------------------------------
     def pretrain_job(self, scenario: str, seed: int) -> Job:
-        return Job(f"{self.budget.tag}/{scenario}/pretrain/seed{seed}", f"{TASKS}:pretrain_job",
+        return Job(f"{self.budget.tag}/{scenario}/pretrain/seed{seed}", f"{TRAIN}:pretrain_job",
                    dict(scenario=scenario, preset_name=self.budget.itm_preset, seed=seed,
                         fields=self.budget.itm_fields))
 
@@ -104,8 +105,8 @@ class Context:
                       fields=self.budget.itm_fields)
         key = f"{self.budget.tag}/{scenario}/itm-{slug(ablation)}/seed{seed}"
         if pretrained is None:
-            return Job(key, f"{TASKS}:itm_job", kwargs)
-        return Job(key, f"{TASKS}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run"),
+            return Job(key, f"{TRAIN}:itm_job", kwargs)
+        return Job(key, f"{TRAIN}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run"),
                                              "keep": keep}, after=(pretrained.key,))
 
     def learner_job(self, scenario: str, kind: str, seed: int) -> Job:
@@ -117,7 +118,7 @@ class Context:
         overrides = {} if self.budget.max_steps is None else {"max_steps": self.budget.max_steps}
         warm = config.lower_warm_start
         return Job(f"{self.budget.tag}/{scenario}/{kind}{'-' + warm if warm else ''}/seed{seed}",
-                   f"{TASKS}:{LEARNERS[kind].train}",
+                   f"{BASELINES}:{LEARNERS[kind].train}",
                    dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False,
@@ -128,7 +129,7 @@ class Context:
         s = instances or self.budget.fixed
         suffix = "-h" if record_h else ""                 # a trace of H is another result
         return Job(f"{self.budget.tag}/eval/{s.name}/{scenario}/{slug(name)}/{slug(trained)}{suffix}",
-                   f"{TASKS}:eval_job", dict(policy=spec, name=name, scenario=scenario, n_instances=s.n, seed=s.seed,
+                   f"{EVAL}:eval_job", dict(policy=spec, name=name, scenario=scenario, n_instances=s.n, seed=s.seed,
                                              max_steps=self.budget.max_steps, record_h=record_h), after=after)
 
     def training_jobs(self, scenarios: Sequence[str], ablations: Sequence[str] = ("none",),

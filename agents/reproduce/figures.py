@@ -10,8 +10,8 @@ import numpy as np
 from agents.common import plots
 from agents.evaluation.figures import episode_steps, trajectory_figure
 from agents.reproduce.common import Context
+from agents.reproduce.eval_jobs import trained_hrl
 from agents.reproduce.report import aggregate, write_table
-from agents.reproduce.tasks import trained_hrl
 from swarm_gym import render
 from swarm_gym.constants import EVAL_SEED
 from swarm_gym.io import atomic_write_text

@@ -10,23 +10,26 @@ checkpoints included, so that nothing of it is resumed or mixed into the new run
 again. A change therefore reruns the job whose inputs changed and every job that waits for it,
 directly or through others, and nothing else.
 
-The code digest covers every file of the packages ``agents`` and ``swarm_gym``, sources and data
-(the fitted scenario presets, say), and the job function's own module wherever it lives, except
-the modules that cannot change what a job returns, :data:`UNKEYED`: the command line
-(``agents/cli/``, which parses arguments into calls), the reproduction's parent side
-(``agents/reproduce/`` but ``jobs.py``, which runs a job and sets its thread count, and
-``tasks.py``, which holds the job functions: the others build a job's arguments, which are keyed
-themselves, or read its results into tables and figures after it has returned), the
+The code digest covers the modules that the job runs, sources and data: the import closure of its
+function's module and of the runner (``jobs.py``) within ``agents`` (:mod:`agents.reproduce.closure`:
+imports at a module's top and inside its functions, and module names written as strings, which
+is how a model's class is loaded from its zip), the whole of ``swarm_gym`` (the world, and the
+environments that the code makes by their registered names; the fitted scenario presets, say) and
+the job function's own module wherever it lives. So an edit of the method's cross-training
+reruns the jobs that train and play the method, not the end-to-end baselines' training or the
+scripted policies' evaluations, whose modules never import it. Left out even where reached: the
+modules that cannot change what a job returns, :data:`UNKEYED`: the command line (``agents/cli/``,
+which parses arguments into calls), the reproduction's parent side (``agents/reproduce/`` but the
+runner and the job functions' modules: the others build a job's arguments, which are keyed
+themselves, or read its results into tables and figures after it has returned; the closure does
+not follow their imports either, so that the reproduction package's ``__init__``, which Python
+runs first and which imports every experiment, does not pull every job's code into each), the
 hyperparameter search (``agents/tune/``), the RL Zoo's registration (``agents/zoo/``) and the
 calibration of the presets (``swarm_gym/calibrate``, which writes the presets' data file: that
 file is keyed). No module that a job's function imports reaches them (``tests/test_reproduce_keys.py``
-walks the imports; Python runs ``agents/reproduce/__init__.py`` first, which only defines the
-experiments). A ``.py`` file is digested as its tokens without comments, blank lines and
+walks the imports). A ``.py`` file is digested as its tokens without comments, blank lines and
 docstrings, so that editing prose does not rerun hours of training; an edit of anything that runs
-does. The whole set rather than the
-modules a job imports, because the code loads some modules by name (a model's class from its zip,
-the environments by their registry): a set that missed one would reuse a job whose code changed.
-Package versions are not part of the key (the manifest records them).
+does. Package versions are not part of the key (the manifest records them).
 
 A folder written before keys existed has a ``result.json`` and no ``job.json``. It is reused when
 the arguments its result records match (a result's top-level field named like an argument, e.g. an
@@ -55,6 +58,7 @@ import agents
 import swarm_gym
 from agents.common.errors import CorruptModelError
 from agents.common.json_files import read_json_object
+from agents.reproduce.closure import import_closure, imported_names
 from swarm_gym.io import atomic_write_text
 
 #: the recorded inputs of a job (written when it starts)
@@ -65,22 +69,30 @@ KEY_VERSION = 1
 UNKEYED = ("agents/cli/", "agents/reproduce/", "agents/tune/", "agents/zoo/", "swarm_gym/calibrate.py",
            "swarm_gym/calibrate/")
 #: ... except these, which a job runs
-KEYED_ANYWAY = ("agents/reproduce/jobs.py", "agents/reproduce/tasks.py")
+KEYED_ANYWAY = ("agents/reproduce/jobs.py", "agents/reproduce/closure.py", "agents/reproduce/train_jobs.py",
+                "agents/reproduce/baseline_jobs.py", "agents/reproduce/eval_jobs.py")
 #: a path under the job root, as it appears in the canonical arguments
 JOBS = "<jobs>"
 
 
 def keyed_files(function: str) -> list[Path]:
     """The files whose contents are part of the inputs of a job that calls ``function``
-    (``"module:name"``), in a fixed order: the packages' sources and data, caches apart."""
+    (``"module:name"``), in a fixed order (module docstring): the import closure of its module and
+    of the runner within ``agents``, every file of ``swarm_gym``, and the module itself."""
     repo = Path(agents.__file__).resolve().parents[1]
-    files = {p for package in (agents, swarm_gym) for p in Path(package.__file__).resolve().parent.rglob("*")
-             if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")}
-    out = {p for p in files if _keyed(p.relative_to(repo).as_posix())}
-    spec = find_spec(function.split(":")[0])
+    module = function.split(":")[0]
+    spec = find_spec(module)
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
         raise ValueError(f"Job.function: module of {function!r} not found")
-    out.add(Path(spec.origin).resolve())
+    origin = Path(spec.origin).resolve()
+    roots = {module, "agents.reproduce.jobs",
+             *imported_names(origin.read_text(encoding="utf-8"), module, origin.name == "__init__.py")}
+    reached = import_closure(roots, repo, lambda p: _keyed(p.resolve().relative_to(repo).as_posix()))
+    files = {p.resolve() for name, p in reached.items() if name.split(".")[0] == "agents"}
+    files |= {p for p in Path(swarm_gym.__file__).resolve().parent.rglob("*")
+              if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")}
+    out = {p for p in files if _keyed(p.relative_to(repo).as_posix())}
+    out.add(origin)
     return sorted(out, key=lambda p: _name(p, repo))
 
 

@@ -22,9 +22,10 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from agents.reproduce.common import Context
+from agents.reproduce.eval_jobs import same_physics
 from agents.reproduce.jobs import Job
 from agents.reproduce.report import write_paired, write_table
-from agents.reproduce.tasks import LEARNERS, InstanceSet, same_physics
+from agents.reproduce.tasks import LEARNERS, InstanceSet
 
 #: Table II's ITM rows: the full method (``uq_hrl``), the same on the paper's candidate rows
 #: (``uq_hrl_paper_rows``) and without IMVE (``hrl_imve``)
