@@ -186,3 +186,68 @@ class OptionRewards:
     def outcome(self, won: ArrayLike) -> np.ndarray:
         """The outcome term at the episode's last decision."""
         return np.where(won, self.outcome_reward, -self.outcome_reward)
+
+
+@dataclass(frozen=True)
+class PursuitRewards:
+    """The reward of the end-to-end PPO baseline (ours, not the paper's: its end-to-end recipe pays
+    eq. 13, whose learner never learns to capture): a team reward that pays what decides the game,
+    shared by every pursuer in play, plus an optional per-pursuer progress term.
+
+    Per pursuer in play at the start of a step: ``capture`` per evader captured in the step,
+    ``-arrival`` per evader that reached the target in it, ``+outcome`` / ``-outcome`` at the step
+    that decides the game (pursuers / evaders win, rules 4-5), and the progress :meth:`progress`
+    toward the evader that was its nearest at the start of the step: ``shaping`` times the
+    decrease of its distance to that evader plus ``route_shaping`` times the decrease of its
+    distance to that evader's route to the target (:func:`route_distance`), both / 10 m.
+
+    The progress term is not potential-based: a potential-based term (Ng et al., 1999) with the
+    learner's discount sums to ``-Phi(s_0)`` over any episode that ends at Phi = 0, so it guides a
+    Monte-Carlo-like learner such as PPO with GAE hardly at all, and its ``(gamma - 1) Phi`` part
+    pays a pursuer for staying far from the evaders. The progress term pays closing in; its sum
+    over an episode is bounded by the distances at the start (a pursuer cannot farm it: moving
+    away from its nearest evader costs what moving back pays), so it does not grow with the
+    episode's length as eq. 13's sum does.
+
+    :param capture: bonus per captured evader.
+    :param arrival: penalty per evader that arrives.
+    :param outcome: bonus of a win, penalty of a loss.
+    :param shaping: weight of the progress toward the nearest evader (0: none).
+    :param route_shaping: weight of the progress toward that evader's route (0: none).
+    """
+
+    capture: float = 1.0
+    arrival: float = 1.0
+    outcome: float = 10.0
+    shaping: float = 0.0
+    route_shaping: float = 0.0
+
+    def __post_init__(self) -> None:
+        from swarm_gym.validation import check_number
+
+        for name in ("capture", "arrival", "outcome", "shaping", "route_shaping"):
+            object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0))
+
+    @property
+    def shaped(self) -> bool:
+        """Whether a progress term is paid at all (else no distance need be computed)."""
+        return self.shaping > 0 or self.route_shaping > 0
+
+    def team(self, new_captures: np.ndarray, new_arrivals: np.ndarray, decided: np.ndarray,
+             outcome: np.ndarray) -> np.ndarray:
+        """The shared part of one step, per world (B,): captures and arrivals (B, J) bool of the
+        step, and at the step that decides the game (``decided`` (B,)) the outcome's term
+        (``outcome`` (B,): 1 pursuers win, -1 evaders win)."""
+        events = (self.capture * np.sum(new_captures, axis=-1, dtype=np.float64)
+                  - self.arrival * np.sum(new_arrivals, axis=-1, dtype=np.float64))
+        return events + np.where(decided, self.outcome * np.sign(outcome), 0.0)
+
+    def progress(self, distance_before: ArrayLike, distance_after: ArrayLike, route_before: ArrayLike,
+                 route_after: ArrayLike, scale: float = 10.0) -> np.ndarray:
+        """The progress term per pursuer: distances before and after the step to the same evader
+        (and its route); 0 where a distance is not finite (no evader, or the pursuer out of play)."""
+        d0, d1 = np.asarray(distance_before, dtype=np.float64), np.asarray(distance_after, dtype=np.float64)
+        ok = np.isfinite(d0) & np.isfinite(d1)
+        gain = (self.shaping * np.where(ok, d0 - d1, 0.0)
+                + self.route_shaping * np.where(ok, np.asarray(route_before) - np.asarray(route_after), 0.0))
+        return gain / scale
