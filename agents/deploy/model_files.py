@@ -39,11 +39,13 @@ from agents.common.errors import CorruptModelError, ModelFileError, UnsafeModelE
 #: of the layers (``agents.imve_dqn``, ``agents.maddpg``, packages since removed) are the same classes
 ALLOWED_CLASSES: dict[str, set[tuple[str, str]]] = {
     "policy_class": {("agents.upper.policies", "SwarmQPolicy"), ("agents.upper.policies", "MultiInputPolicy"),
-                     ("agents.lower.policies", "MADDPGPolicy")},
+                     ("agents.lower.policies", "MADDPGPolicy"),
+                     ("stable_baselines3.common.policies", "ActorCriticPolicy")},
     "replay_buffer_class": {("stable_baselines3.common.buffers", "ReplayBuffer"),
                             ("stable_baselines3.common.buffers", "DictReplayBuffer"),
                             ("agents.upper.buffers", "OptionDictReplayBuffer"),
                             ("agents.lower.buffers", "MultiAgentReplayBuffer")},
+    "rollout_buffer_class": {("stable_baselines3.common.buffers", "RolloutBuffer")},
 }
 MODULE_ALIASES = {"agents.imve_dqn.policies": "agents.upper.policies",
                   "agents.imve_dqn.buffers": "agents.upper.buffers",
@@ -53,8 +55,9 @@ ALLOWED_INSTANCES = {"swarm_gym.policies.LeadPursuit", "swarm_gym.policies.Strai
                      "agents.lower.teachers.InterceptPursuit"}
 ACTIVATIONS = {"ReLU", "Tanh", "SiLU", "ELU", "LeakyReLU", "GELU"}
 #: entries SB3 recomputes in ``_setup_model`` / ``_setup_learn`` when they are None
-RECOMPUTED = {"lr_schedule", "exploration_schedule", "_last_obs", "_last_original_obs", "_last_episode_starts",
-              "clip_range", "clip_range_vf"}
+RECOMPUTED = {"lr_schedule", "exploration_schedule", "_last_obs", "_last_original_obs", "_last_episode_starts"}
+#: PPO's clipping schedules, rebuilt from the constant they hold (None: no clipping)
+CLIP_SCHEDULES = ("clip_range", "clip_range_vf")
 DTYPES = {"float32", "float64", "int64", "int32", "int8", "uint8", "bool"}
 BUNDLE_HINT = ("export the run as a bundle (swarm-hrl export RUN_DIR --out BUNDLE) and load that, or re-save the "
                "model with this package")
@@ -153,15 +156,32 @@ def _instance(entry: dict[str, Any]) -> Any:
     return cls(**kwargs)
 
 
-def _policy_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
-    """A pickled ``policy_kwargs`` dict: plain values as they are, ``activation_fn`` by its torch class name."""
+def _constant(entry: dict[str, Any], what: str) -> float:
+    """The value of a pickled constant schedule (SB3's ``FloatSchedule(ConstantSchedule(val))``)."""
+    text = str(entry.get("value_schedule", ""))
+    value = _numbers(text)
+    if len(value) != 1 or "ConstantSchedule" not in text:
+        raise ValueError(f"{what} other than a constant")
+    return value[0]
+
+
+def _policy_kwargs(entry: dict[str, Any], extractors: tuple[type, ...] = ()) -> dict[str, Any]:
+    """A pickled ``policy_kwargs`` dict: plain values as they are, ``activation_fn`` by its torch class
+    name, ``features_extractor_class`` when it names one of ``extractors``."""
     from torch import nn
 
     out: dict[str, Any] = {}
     for k, v in entry.items():
         if k.startswith(":"):
             continue
-        if k == "activation_fn":
+        if k == "features_extractor_class":
+            m = _TYPE.match(str(v))
+            hits = [c for c in extractors if m and m.group(1) == f"{c.__module__}.{c.__qualname__}"]
+            if len(hits) != 1:
+                raise ValueError(f"features_extractor_class {v!r} is not one of the allowed "
+                                 f"{sorted(f'{c.__module__}.{c.__qualname__}' for c in extractors)}")
+            out[k] = hits[0]
+        elif k == "activation_fn":
             m = _TYPE.match(str(v))
             name = m.group(1).rsplit(".", 1)[-1] if m and m.group(1).startswith("torch.nn.modules.") else ""
             if name not in ACTIVATIONS:
@@ -174,8 +194,10 @@ def _policy_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def rebuild_entries(path: Path, data: dict[str, Any], cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
-    """``custom_objects`` for every serialised entry of ``data`` (UnsafeModelError where none can be built)."""
+def rebuild_entries(path: Path, data: dict[str, Any], cls: type, overrides: dict[str, Any],
+                    extractors: tuple[type, ...] = ()) -> dict[str, Any]:
+    """``custom_objects`` for every serialised entry of ``data`` (UnsafeModelError where none can be built);
+    ``extractors``: the features-extractor classes its ``policy_kwargs`` may name."""
     from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
     custom: dict[str, Any] = {}
@@ -192,6 +214,8 @@ def rebuild_entries(path: Path, data: dict[str, Any], cls: type, overrides: dict
                 custom[key] = _space(entry)
             elif key in RECOMPUTED:
                 custom[key] = None
+            elif key in CLIP_SCHEDULES:
+                custom[key] = _constant(entry, key)
             elif key in ("ep_info_buffer", "ep_success_buffer"):
                 custom[key] = deque(maxlen=int(data.get("_stats_window_size", 100)))
             elif key == "train_freq":
@@ -199,12 +223,9 @@ def rebuild_entries(path: Path, data: dict[str, Any], cls: type, overrides: dict
                 freq = default if isinstance(default, tuple) else (int(default), "step")
                 custom[key] = TrainFreq(int(freq[0]), TrainFrequencyUnit(freq[1]))
             elif key == "policy_kwargs":
-                custom[key] = _policy_kwargs(entry)
+                custom[key] = _policy_kwargs(entry, extractors)
             elif key == "learning_rate":
-                rate = _numbers(data.get("lr_schedule", {}).get("value_schedule", ""))
-                if len(rate) != 1 or "ConstantSchedule" not in str(data["lr_schedule"].get("value_schedule")):
-                    raise ValueError("a learning-rate schedule other than a constant")
-                custom[key] = rate[0]
+                custom[key] = _constant(data.get("lr_schedule", {}), "a learning-rate schedule")
             elif key == "anchor_policy":
                 custom[key] = _instance(entry)
             else:
@@ -239,10 +260,12 @@ def read_zip_data(path: Path) -> dict[str, Any]:
 
 
 def load_sb3_zip(path: str | os.PathLike[str], cls: type, env: Any = None, device: str = "cpu",
-                 **overrides: Any) -> Any:
+                 extractors: tuple[type, ...] = (), **overrides: Any) -> Any:
     """``cls.load(path)`` with every serialised entry rebuilt here, so nothing in the file runs.
 
-    :param cls: the algorithm (``IMVEDQN``, ``MADDPG``).
+    :param cls: the algorithm (``IMVEDQN``, ``MADDPG``, SB3's ``PPO``).
+    :param extractors: the features-extractor classes the file's ``policy_kwargs`` may name (the
+        caller's own; none by default).
     :param overrides: entries to use instead of the file's (e.g. ``train_freq``).
     :raises ModelFileError: CorruptModelError (not a readable SB3 zip, or weights that do not fit the
         model), UnsafeModelError (an entry that only unpickling could restore).
@@ -251,7 +274,7 @@ def load_sb3_zip(path: str | os.PathLike[str], cls: type, env: Any = None, devic
     if not path.is_file():
         raise ModelFileError(f"model file {str(path)!r} does not exist")
     data = read_zip_data(path)
-    custom = rebuild_entries(path, data, cls, overrides)
+    custom = rebuild_entries(path, data, cls, overrides, extractors)
     left = [k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v and k not in custom]
     if left:                                                    # never reached: a guard for later edits
         raise UnsafeModelError(f"{path}: entries {left} would be unpickled; {BUNDLE_HINT}")
