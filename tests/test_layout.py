@@ -39,7 +39,7 @@ ALLOWED = {
     "agents.zoo": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
                    "agents.deploy", "agents.itm"},
     "agents.tune": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
-                    "agents.deploy", "agents.itm", "agents.evaluation"},
+                    "agents.deploy", "agents.itm", "agents.baselines", "agents.evaluation"},
     "agents.cli": {"swarm_gym", "agents.common", "agents.upper", "agents.lower", "agents.inference", "agents.hrl",
                    "agents.deploy", "agents.itm", "agents.baselines", "agents.evaluation", "agents.reproduce",
                    "agents.zoo", "agents.tune"},

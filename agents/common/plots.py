@@ -110,3 +110,28 @@ def save_cross_curve(path: str | Path, curve: Sequence[Sequence[float]], scenari
     fig.suptitle(f"Cross-training on {scenario}")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def save_win_return_curve(path: str | Path, steps: Sequence[float], seconds: Sequence[float],
+                          win_rate: Sequence[float], returns: Sequence[float], title: str) -> Path:
+    """A training curve of episode win rate and return (one point per rollout, NaN where no episode
+    ended) against environment steps (left) and wall seconds (right); PNG."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(9, 5.5), sharey="row")
+    x_axes = ((np.asarray(steps, dtype=np.float64), "world steps"),
+              (np.asarray(seconds, dtype=np.float64), "wall seconds"))
+    for row, (values, label) in enumerate(((100 * np.asarray(win_rate, dtype=np.float64), "episode win rate (%)"),
+                                           (np.asarray(returns, dtype=np.float64), "episode return"))):
+        ok = np.isfinite(values)
+        for col, (x, xlabel) in enumerate(x_axes):
+            ax = axes[row, col]
+            if ok.any():
+                mean, _ = trailing_mean_std(values[ok], max(1, ok.sum() // 20))
+                ax.plot(x[ok], values[ok], alpha=0.3, color="tab:blue")
+                ax.plot(x[ok], mean, color="tab:blue")
+            ax.set_xlabel(xlabel)
+            if col == 0:
+                ax.set_ylabel(label)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
