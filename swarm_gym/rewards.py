@@ -198,8 +198,7 @@ class PursuitRewards:
     ``-arrival`` per evader that reached the target in it, ``+outcome`` / ``-outcome`` at the step
     that decides the game (pursuers / evaders win, rules 4-5), and the progress :meth:`progress`
     toward the evader that was its nearest at the start of the step: ``shaping`` times the
-    decrease of its distance to that evader plus ``route_shaping`` times the decrease of its
-    distance to that evader's route to the target (:func:`route_distance`), both / 10 m.
+    decrease of its distance to that evader, / 10 m.
 
     The progress term is not potential-based: a potential-based term (Ng et al., 1999) with the
     learner's discount sums to ``-Phi(s_0)`` over any episode that ends at Phi = 0, so it guides a
@@ -207,31 +206,31 @@ class PursuitRewards:
     pays a pursuer for staying far from the evaders. The progress term pays closing in; its sum
     over an episode is bounded by the distances at the start (a pursuer cannot farm it: moving
     away from its nearest evader costs what moving back pays), so it does not grow with the
-    episode's length as eq. 13's sum does.
+    episode's length as eq. 13's sum does. (Progress toward the evader's route to the target, the
+    interception teacher's geometry, was tried and dropped: the routes meet at the target, so it
+    pays a pursuer for running to the target, where the evaders arrive before it can meet them.)
 
     :param capture: bonus per captured evader.
     :param arrival: penalty per evader that arrives.
     :param outcome: bonus of a win, penalty of a loss.
     :param shaping: weight of the progress toward the nearest evader (0: none).
-    :param route_shaping: weight of the progress toward that evader's route (0: none).
     """
 
     capture: float = 1.0
     arrival: float = 1.0
     outcome: float = 10.0
-    shaping: float = 0.0
-    route_shaping: float = 0.0
+    shaping: float = 1.0
 
     def __post_init__(self) -> None:
         from swarm_gym.validation import check_number
 
-        for name in ("capture", "arrival", "outcome", "shaping", "route_shaping"):
+        for name in ("capture", "arrival", "outcome", "shaping"):
             object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0))
 
     @property
     def shaped(self) -> bool:
         """Whether a progress term is paid at all (else no distance need be computed)."""
-        return self.shaping > 0 or self.route_shaping > 0
+        return self.shaping > 0
 
     def team(self, new_captures: np.ndarray, new_arrivals: np.ndarray, decided: np.ndarray,
              outcome: np.ndarray) -> np.ndarray:
@@ -242,12 +241,9 @@ class PursuitRewards:
                   - self.arrival * np.sum(new_arrivals, axis=-1, dtype=np.float64))
         return events + np.where(decided, self.outcome * np.sign(outcome), 0.0)
 
-    def progress(self, distance_before: ArrayLike, distance_after: ArrayLike, route_before: ArrayLike,
-                 route_after: ArrayLike, scale: float = 10.0) -> np.ndarray:
-        """The progress term per pursuer: distances before and after the step to the same evader
-        (and its route); 0 where a distance is not finite (no evader, or the pursuer out of play)."""
+    def progress(self, distance_before: ArrayLike, distance_after: ArrayLike, scale: float = 10.0) -> np.ndarray:
+        """The progress term per pursuer from its distances before and after the step to the same
+        evader; 0 where one is not finite (no evader, or the pursuer out of play)."""
         d0, d1 = np.asarray(distance_before, dtype=np.float64), np.asarray(distance_after, dtype=np.float64)
         ok = np.isfinite(d0) & np.isfinite(d1)
-        gain = (self.shaping * np.where(ok, d0 - d1, 0.0)
-                + self.route_shaping * np.where(ok, np.asarray(route_before) - np.asarray(route_after), 0.0))
-        return gain / scale
+        return self.shaping * (np.where(ok, d0, 0.0) - np.where(ok, d1, 0.0)) / scale

@@ -24,7 +24,7 @@ from agents.common.errors import UnsafeModelError
 from agents.common.interrupt import Interrupted, request_stop, stop_on_signal
 from agents.evaluation.evaluate import evaluate
 from agents.itm.generations import latest_generation
-from swarm_gym.envs.pursuers import PursuerVecEnv, evader_distances
+from swarm_gym.envs.pursuers import PursuerVecEnv, evader_distance
 from swarm_gym.observe import POS_SCALE
 from swarm_gym.policies import nearest_evader
 from swarm_gym.rewards import PursuitRewards
@@ -82,7 +82,7 @@ def capture_next_to(env: PursuerVecEnv, pairs: list[tuple[int, int]], world: int
 
 
 def test_a_capture_pays_every_pursuer_in_play_and_freezes_its_captor() -> None:
-    env = PursuerVecEnv(2, "V10", rewards=PursuitRewards(capture=2.0, arrival=0.0, outcome=0.0), seed=2)
+    env = PursuerVecEnv(2, "V10", rewards=PursuitRewards(capture=2.0, arrival=0.0, outcome=0.0, shaping=0.0), seed=2)
     env.reset()
     capture_next_to(env, [(0, 0)])
     obs, rewards, dones, _ = env.step(still(env))
@@ -96,7 +96,7 @@ def test_a_capture_pays_every_pursuer_in_play_and_freezes_its_captor() -> None:
 
 
 def test_the_step_that_decides_the_game_pays_the_outcome() -> None:
-    weights = PursuitRewards(capture=1.0, arrival=0.5, outcome=10.0)
+    weights = PursuitRewards(capture=1.0, arrival=0.5, outcome=10.0, shaping=0.0)
     env = PursuerVecEnv(2, "V10", rewards=weights, seed=3)
     env.reset()
     capture_next_to(env, [(i, i) for i in range(6)], world=0)          # six of ten captured: pursuers win
@@ -109,15 +109,15 @@ def test_the_step_that_decides_the_game_pays_the_outcome() -> None:
     assert infos[0]["world_episode"]["outcome"] == 1 and infos[10]["world_episode"]["captures"] == 0
 
 
-def test_the_progress_term_pays_closing_in_on_the_nearest_evader_and_its_route() -> None:
-    weights = PursuitRewards(capture=0.0, arrival=0.0, outcome=0.0, shaping=0.5, route_shaping=0.25)
+def test_the_progress_term_pays_closing_in_on_the_nearest_evader() -> None:
+    weights = PursuitRewards(capture=0.0, arrival=0.0, outcome=0.0, shaping=0.5)
     env = PursuerVecEnv(1, "V10", rewards=weights, seed=4)
     env.reset()
     near = nearest_evader(env.engine)
-    d0, r0 = evader_distances(env.engine, near)
+    d0 = evader_distance(env.engine, near)
     _, rewards, _, _ = env.step(np.tile(np.array([1.0, 0.0], dtype=np.float32), (10, 1)))     # full speed east
-    d1, r1 = evader_distances(env.engine, near)                                          # the same evaders
-    np.testing.assert_allclose(rewards, ((0.5 * (d0 - d1) + 0.25 * (r0 - r1)) / POS_SCALE)[0], rtol=1e-5)
+    d1 = evader_distance(env.engine, near)                                               # the same evaders
+    np.testing.assert_allclose(rewards, (0.5 * (d0 - d1) / POS_SCALE)[0], rtol=1e-5)
     assert np.all(d1 < d0) and np.all(rewards > 0)                   # moving at the evaders pays
     twin = PursuerVecEnv(1, "V10", rewards=weights, seed=4)
     twin.reset()

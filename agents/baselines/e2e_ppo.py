@@ -9,7 +9,7 @@ cooperative swarm with identical agents (MAPPO-style parameter sharing, Yu et al
 - every pursuer of every batched world is one env of a VecEnv
   (:class:`~swarm_gym.envs.pursuers.PursuerVecEnv`), so one PPO learns from all of them;
 - its reward (:class:`~swarm_gym.rewards.PursuitRewards`) is the team's captures, arrivals and
-  outcome, with an optional per-pursuer progress term toward its nearest evader (and its route);
+  outcome, with a per-pursuer progress term toward its nearest evader;
 - its features (:class:`~agents.baselines.ppo_policies.EvaderSetExtractor`) read the evader slots
   as a set, so the model trained on one swarm size plays every other one;
 - its budget is UQ-HRL's wall-clock time (:func:`itm_wall_budget`), with as many world steps as
@@ -50,9 +50,13 @@ from swarm_gym.io import atomic_write, atomic_write_text
 from swarm_gym.rewards import PursuitRewards
 from swarm_gym.validation import check_int, check_number
 
-#: PPO's settings unless ``ppo_kwargs`` sets them (see docs/results.md for how each was chosen)
+#: PPO's settings unless ``ppo_kwargs`` sets them: SB3's defaults but for a rollout of 128 steps of
+#: every pursuer (1,024 world steps with 8 V10 worlds), minibatches of 1,024 and 5 epochs (MAPPO's
+#: large batches, few epochs), and a small entropy bonus (without one the Gaussian's mean left the
+#: action bounds, where every sample clips alike and no gradient brings it back); the study's table
+#: is in results/tune/
 PPO_DEFAULTS: dict[str, Any] = dict(learning_rate=3e-4, n_steps=128, batch_size=1024, n_epochs=5, gamma=0.99,
-                                    gae_lambda=0.95, ent_coef=0.0, clip_range=0.2)
+                                    gae_lambda=0.95, ent_coef=1e-3, clip_range=0.2)
 #: the PPO arguments a run may set: numbers only (a schedule is not a JSON value, and the safe
 #: loader rebuilds constants only)
 PPO_KEYS = ("learning_rate", "n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "ent_coef", "clip_range",

@@ -23,20 +23,17 @@ from swarm_gym.envs.path import OBS_BOUND
 from swarm_gym.envs.pursuit import AllEvadersCore
 from swarm_gym.observe import POS_SCALE
 from swarm_gym.policies import nearest_evader
-from swarm_gym.rewards import PursuitRewards, route_distance
+from swarm_gym.rewards import PursuitRewards
 from swarm_gym.scenario import ScenarioConfig, resolve
 from swarm_gym.validation import check_int
 
 
-def evader_distances(engine: Any, evader: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each pursuer's distance to the evader ``evader`` (B, I) names and to that evader's straight
-    route to the target (:func:`~swarm_gym.rewards.route_distance`), (B, I) each, where the
-    evader is now (in play or not); inf where ``evader`` is -1."""
+def evader_distance(engine: Any, evader: np.ndarray) -> np.ndarray:
+    """Each pursuer's distance to the evader ``evader`` (B, I) names, where that evader is now (in
+    play or not), (B, I); inf where ``evader`` is -1."""
     j = np.maximum(evader, 0)[..., None]
     pos = np.take_along_axis(engine.e_pos, np.broadcast_to(j, (*j.shape[:2], 2)), axis=1)        # (B, I, 2)
-    d = np.sqrt(np.sum((engine.p_pos - pos) ** 2, axis=-1))
-    route = route_distance(engine.p_pos, pos, engine.target)
-    return np.where(evader >= 0, d, np.inf), np.where(evader >= 0, route, np.inf)
+    return np.where(evader >= 0, np.sqrt(np.sum((engine.p_pos - pos) ** 2, axis=-1)), np.inf)
 
 
 class PursuerVecEnv(BatchedVecEnv):
@@ -104,7 +101,7 @@ class PursuerVecEnv(BatchedVecEnv):
         self.n_worlds, self.n_pursuers = core.engine.n_worlds, self.config.n_pursuers
         VecEnv.__init__(self, self.n_worlds * self.n_pursuers, obs, act)    # one env per pursuer
         self._actions: np.ndarray | None = None
-        self._near: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._near: tuple[np.ndarray, np.ndarray] | None = None
         self._returns = np.zeros((self.n_worlds, self.n_pursuers))
 
     @property
@@ -121,21 +118,20 @@ class PursuerVecEnv(BatchedVecEnv):
             self.engine.seed([self._seed + b for b in range(self.n_worlds)])
             self._seed = None
 
-    def _nearest(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Each pursuer's nearest evader in play now, with its distances to it and to its route
-        (what the next step's progress is measured from); None without a progress term."""
+    def _nearest(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Each pursuer's nearest evader in play now and its distance to it (what the next step's
+        progress is measured from); None without a progress term."""
         if not self.rewards.shaped:
             return None
         near = nearest_evader(self.engine)
-        return (near, *evader_distances(self.engine, near))
+        return near, evader_distance(self.engine, near)
 
     def _progress(self) -> np.ndarray:
         """The progress term of the step just taken, (B, I), toward the evaders nearest before it."""
         if self._near is None:
             return np.zeros((self.n_worlds, self.n_pursuers))
-        near, d0, r0 = self._near
-        d1, r1 = evader_distances(self.engine, near)
-        return self.rewards.progress(d0, d1, r0, r1, scale=POS_SCALE)
+        near, before = self._near
+        return self.rewards.progress(before, evader_distance(self.engine, near), scale=POS_SCALE)
 
     def _observe(self) -> np.ndarray:
         return self.core.observe().reshape(self.num_envs, -1)
