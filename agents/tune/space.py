@@ -86,15 +86,17 @@ def suggest_params(trial: optuna.Trial, knobs: tuple[Knob, ...] = KNOBS) -> dict
     return params
 
 
-def settings_from_params(params: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
+def settings_from_params(params: dict[str, Any], base: dict[str, Any],
+                         knobs: tuple[Knob, ...] = KNOBS) -> dict[str, Any]:
     """The ``itm:`` settings of a trial: ``base`` (the study's fixed settings, complete dicts for
     ``overrides``, ``truncation``, ``ensemble`` and ``upper_kwargs``) with each parameter put at its
-    knob's path. Pure: ``base`` is not changed."""
-    by_name = {k.name: k for k in KNOBS}
+    knob's path (``knobs``: another learner's knobs, over its own settings). Pure: ``base`` is not
+    changed."""
+    by_name = {k.name: k for k in knobs}
     out = copy.deepcopy(base)
     for name, value in params.items():
         if name not in by_name:
-            raise ValueError(f"unknown tuning parameter {name!r}; choose from {', '.join(KNOB_NAMES)}")
+            raise ValueError(f"unknown tuning parameter {name!r}; choose from {', '.join(by_name)}")
         *parents, leaf = by_name[name].path
         node = out
         for key in parents:

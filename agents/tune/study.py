@@ -27,6 +27,7 @@ from optuna.trial import TrialState
 
 from agents.itm.config_file import config_yaml
 from agents.tune.objective import Objective
+from agents.tune.ppo import PPOObjective
 from agents.tune.space import settings_from_params
 from swarm_gym.io import atomic_write_text
 
@@ -174,13 +175,20 @@ def best_yaml(study: optuna.Study, base: dict[str, Any]) -> str | None:
     return config_yaml(settings_from_params(best.params, base), header)
 
 
-def run_worker(objective: Objective, storage: str, study_name: str, n_trials: int, sampler: str = "tpe",
+def run_worker(objective: Objective | PPOObjective, storage: str, study_name: str, n_trials: int, sampler: str = "tpe",
                pruner: str = "median", sampler_seed: int | None = None, best_file: Path | None = None,
-               progress: Callable[[int, int], None] | None = None) -> WorkerResult:
+               progress: Callable[[int, int], None] | None = None,
+               best_text: Callable[[optuna.Study, dict[str, Any]], str | None] = best_yaml,
+               first_params: dict[str, Any] | None = None) -> WorkerResult:
     """Run trials of the study until it holds ``n_trials`` (all workers together); write the best
     trial's config to ``best_file``.
 
+    :param objective: UQ-HRL's :class:`~agents.tune.objective.Objective` or the end-to-end PPO
+        baseline's :class:`~agents.tune.ppo.PPOObjective`.
     :param progress: called as ``progress(trials_in_study, n_trials)`` after each trial.
+    :param best_text: the best trial's file from the study and ``objective.base`` (default: an ITM config).
+    :param first_params: the parameters of the study's first trial, when it has none yet (e.g. the
+        learner's defaults, so that the study measures them).
     """
     if n_trials < 1:
         raise ValueError(f"--n-trials must be >= 1, got {n_trials}")
@@ -194,6 +202,8 @@ def run_worker(objective: Objective, storage: str, study_name: str, n_trials: in
         with budget_lock(study, driver_url(storage), rdb):           # count and ask as one step among the workers
             if len(study.get_trials(deepcopy=False)) >= n_trials:
                 break
+            if first_params is not None and not study.get_trials(deepcopy=False):
+                study.enqueue_trial(first_params)
             trial = study.ask()
         try:
             value = objective(trial)
@@ -207,7 +217,7 @@ def run_worker(objective: Objective, storage: str, study_name: str, n_trials: in
         ran += 1
         if progress is not None:
             progress(len(study.get_trials(deepcopy=False)), n_trials)
-    text = best_yaml(study, objective.base)
+    text = best_text(study, objective.base)
     if text is not None and best_file is not None:
         atomic_write_text(best_file, text)
     return WorkerResult(study, ran, best_file if text is not None else None)
