@@ -18,6 +18,7 @@ from agents.tune.ppo import (  # noqa: E402
     PPO_KNOBS,
     PPOObjective,
     default_params,
+    score,
     stage_budget,
     study_settings,
     train_kwargs,
@@ -67,6 +68,12 @@ def test_study_settings_are_checked_before_any_trial() -> None:
     assert stage_budget({"wall_seconds": 180.0, "env_steps": 100}, 1, 3) == {"wall_seconds": 60.0, "env_steps": 34}
 
 
+def test_the_value_is_the_win_rate_with_ties_broken_by_captures() -> None:
+    assert score(1, 0.0, 50) > score(0, 1.0, 50)                   # no number of captures outranks a win
+    assert score(0, 0.5, 50) > score(0, 0.2, 50) > score(0, 0.0, 50) == 0.0
+    assert score(7, 0.3, 50) == pytest.approx(7 / 50 + 0.3 / 51)
+
+
 def test_the_held_out_instances_are_never_a_tuning_set(tmp_path) -> None:
     with pytest.raises(ValueError, match="held-out"):
         PPOObjective(study_settings({}), tmp_path, n_instances=20, eval_seed=19_990)
@@ -95,7 +102,8 @@ def test_a_two_trial_study_on_sqlite_and_its_resume(tmp_path) -> None:
     assert study.trials[0].params == {k: v for k, v in default_params().items() if k in knobs}     # measured first
     for t in study.trials:
         assert set(t.params) == set(knobs)
-        assert t.intermediate_values and all(0.0 <= v <= 1.0 for v in t.intermediate_values.values())
+        assert t.intermediate_values and all(0.0 <= v <= 1.0 + 1 / 5 for v in t.intermediate_values.values())
+        assert set(t.user_attrs["stage_1"]) == {"world_steps", "wins", "captured"}
     trial_dir = tmp_path / "tune" / "ppo" / "trials" / f"trial_{study.trials[0].number}"
     assert json.loads((trial_dir / "config.json").read_text())["trained_steps"] >= 16
     best = tmp_path / "tune" / "ppo" / "best.json"

@@ -47,6 +47,7 @@ from agents.itm import generations
 from swarm_gym.engine import SwarmEngine
 from swarm_gym.envs.pursuers import PursuerVecEnv
 from swarm_gym.io import atomic_write, atomic_write_text
+from swarm_gym.observe import EVADER_SLOT_DIM, OWN_COLUMNS
 from swarm_gym.rewards import PursuitRewards
 from swarm_gym.validation import check_int, check_number
 
@@ -95,8 +96,9 @@ def itm_wall_budget(run_dir: str | Path) -> float:
 
 
 def resume_seed(seed: int, sitting: int) -> int:
-    """The seed of a resumed sitting (its worlds, torch, the action space): apart from the first
-    sitting's ``seed``, and from the small fixed ranges of the evaluation and selection instances."""
+    """The seed of a resumed sitting (its worlds, torch, the action space): a 31-bit draw from
+    ``(seed, sitting)``, so that a resumed run does not replay the first sitting's instances (and
+    almost surely none of the evaluation's or selection's small fixed seed ranges)."""
     return int(np.random.SeedSequence([seed, sitting]).generate_state(1)[0] >> 1)
 
 
@@ -327,7 +329,8 @@ class EndToEndPPOPolicy(EndToEndPolicy):
             raise ValueError("model must be a PPO policy with EvaderSetExtractor features (train_e2e_ppo's)")
         policy.set_training_mode(False)
         self.policy = policy
-        self._setup(self._forward, int(policy.observation_space.shape[-1] - 12) // 4, interaction_step)
+        slots = (int(policy.observation_space.shape[-1]) - OWN_COLUMNS.size) // EVADER_SLOT_DIM
+        self._setup(self._forward, slots, interaction_step)        # n_slots: the training swarm's until reset()
 
     def _forward(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic actions (..., 2) of observation rows (..., 12 + 4 n_slots)."""

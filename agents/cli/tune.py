@@ -146,7 +146,8 @@ def _cli(args: argparse.Namespace) -> int:
         best = result.study.best_trial
         use = (f"python -m bench.e2e_ppo --params {result.best_file}" if args.algo == "e2e-ppo"
                else f"swarm-hrl train --config {result.best_file}")
-        print(f"best trial {best.number}: win rate {best.value:.3f}; wrote {result.best_file} ({use})")
+        what = "value (win rate, ties broken by captures)" if args.algo == "e2e-ppo" else "win rate"
+        print(f"best trial {best.number}: {what} {best.value:.3f}; wrote {result.best_file} ({use})")
     return 0
 
 

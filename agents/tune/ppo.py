@@ -47,7 +47,7 @@ from swarm_gym.scenario import resolve
 PPO_KNOBS: tuple[Knob, ...] = (
     Knob("learning_rate", ("ppo", "learning_rate"), 5e-5, 3e-3, log=True),
     Knob("n_steps", ("ppo", "n_steps"), choices=(64, 128, 256)),
-    Knob("batch_size", ("ppo", "batch_size"), choices=(256, 512, 1024, 2048)),
+    Knob("batch_size", ("ppo", "batch_size"), choices=(256, 512, 1024)),           # divide every rollout
     Knob("n_epochs", ("ppo", "n_epochs"), 2, 10, integer=True),
     Knob("gamma", ("ppo", "gamma"), choices=(0.98, 0.99, 0.995)),
     Knob("gae_lambda", ("ppo", "gae_lambda"), 0.8, 0.99),
@@ -116,11 +116,21 @@ def train_kwargs(settings: dict[str, Any]) -> dict[str, Any]:
     return {**kwargs, **settings.get("ppo", {})}
 
 
+def score(wins: int, captured: float, n_instances: int) -> float:
+    """A trial's value: its win rate, ties broken by the fraction of evaders it captured.
+
+    ``wins / n + captured / (n + 1)``, with ``captured`` in [0, 1]: the second term is below one
+    win's ``1 / n``, so no number of captures outranks a win, but a small budget after which no
+    trial wins yet still ranks the trials by what they learned to do."""
+    return wins / n_instances + captured / (n_instances + 1)
+
+
 @dataclass
 class PPOObjective:
     """The objective of the end-to-end PPO study: the win rate (a fraction) of the trial's model
     on ``n_instances`` selection instances (seeds ``eval_seed + k``, 30000 up by default; the
-    held-out set from 20000 is refused), after each of ``stages`` equal parts of the budget.
+    held-out set from 20000 is refused), ties broken by its captures (:func:`score`), after each
+    of ``stages`` equal parts of the budget.
 
     :param base: the study's fixed settings (:func:`study_settings`).
     :param out: folder of the trials' runs (``trial_<number>/``); a stage resumes the last one.
@@ -144,7 +154,8 @@ class PPOObjective:
             raise ValueError(f"eval_seed: instances {seeds.start}..{seeds.stop - 1} overlap the held-out set "
                              f"{HELD_OUT.start}..{HELD_OUT.stop - 1}; tune on the selection seeds ({SELECT_SEED} up)")
 
-    def win_rate(self, model_path: str, settings: dict[str, Any]) -> float:
+    def play(self, model_path: str, settings: dict[str, Any]) -> tuple[int, float]:
+        """(wins, mean fraction of the evaders captured) of the model on the tuning instances."""
         model = load_e2e_ppo(model_path)
         for name, p in model.policy.named_parameters():
             if not bool(th.isfinite(p).all()):
@@ -152,10 +163,10 @@ class PPOObjective:
         scenario = resolve(settings["scenario"], **settings.get("overrides", {}))
         with torch_threads(1):
             result = evaluate(EndToEndPPOPolicy(model), scenario, self.n_instances, self.eval_seed)
-        rate = result.win_rate / 100.0
-        if not np.isfinite(rate):
-            raise Diverged("non-finite win rate on the tuning instances")
-        return rate
+        captured = float(np.mean(result.captures)) / scenario.n_evaders
+        if not np.isfinite(captured):
+            raise Diverged("non-finite captures on the tuning instances")
+        return result.wins, captured
 
     def __call__(self, trial: optuna.Trial) -> float:
         settings = settings_from_params(suggest_params(trial, self.knobs), self.base, self.knobs)
@@ -170,14 +181,16 @@ class PPOObjective:
                 with np.errstate(all="ignore"):
                     result = train_e2e_ppo(**train_kwargs(settings), **stage_budget(self.base, stage, self.stages),
                                            seed=self.seed, out_dir=out, resume=True)
-                rate = self.win_rate(result["model"], settings)
+                wins, captured = self.play(result["model"], settings)
             except Diverged as exc:
                 raise self._pruned(trial, f"diverged: {exc}") from exc
             except ValueError as exc:         # torch's distribution refuses a NaN mean: "... constraint Real()"
                 if NON_FINITE.search(str(exc)) or "constraint" in str(exc):
                     raise self._pruned(trial, f"diverged: {exc}") from exc
                 raise
-            trial.set_user_attr(f"world_steps_{stage}", int(result["trained_steps"]))
+            rate = score(wins, captured, self.n_instances)
+            trial.set_user_attr(f"stage_{stage}", {"world_steps": int(result["trained_steps"]),
+                                                   "wins": int(wins), "captured": round(captured, 4)})
             trial.report(rate, stage)
             if self.progress is not None:
                 self.progress(trial.number, stage, self.stages, rate)
@@ -193,7 +206,8 @@ class PPOObjective:
 
 def best_json(study: optuna.Study, base: dict[str, Any]) -> str | None:
     """The best completed trial's settings as JSON (``train_e2e_ppo``'s keyword arguments, PPO's
-    under ``ppo``, without the study's budget); None when no trial completed."""
+    under ``ppo``, without the study's budget) with its value (:func:`score`); None when no trial
+    completed."""
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     if not done:
         return None
@@ -201,5 +215,6 @@ def best_json(study: optuna.Study, base: dict[str, Any]) -> str | None:
     settings = settings_from_params(best.params, base, PPO_KNOBS)
     for key in ("wall_seconds", "env_steps"):
         settings.pop(key, None)
-    return json.dumps({"study": study.study_name, "trial": best.number, "win_rate": best.value,
+    return json.dumps({"study": study.study_name, "trial": best.number, "value": best.value,
+                       "stages": {k: v for k, v in best.user_attrs.items() if k.startswith("stage_")},
                        "settings": settings}, indent=2) + "\n"
