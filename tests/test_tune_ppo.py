@@ -110,6 +110,9 @@ def test_a_two_trial_study_on_sqlite_and_its_resume(tmp_path) -> None:
     if any(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials):
         settings = json.loads(best.read_text())["settings"]
         assert "env_steps" not in settings and settings["overrides"] == {"max_steps": 40}
+    summary = (tmp_path / "tune" / "ppo" / "summary.md").read_text()
+    table = [line for line in summary.splitlines() if line.startswith("| ")]
+    assert len(table) == 1 + 2 and "| progress_shaping |" in table[0]               # a header, a row per trial
     assert "ran 1 trial(s); the study holds 3" in tune(tmp_path, 3)            # a second worker resumes it
 
 

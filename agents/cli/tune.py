@@ -142,6 +142,12 @@ def _cli(args: argparse.Namespace) -> int:
         trial_bar.close()
         bar.close()
     print(f"this worker ran {result.ran} trial(s); the study holds {len(result.study.trials)}")
+    if args.algo == "e2e-ppo":
+        from agents.tune.ppo import summary_markdown
+        from swarm_gym.io import atomic_write_text
+
+        atomic_write_text(out / "summary.md", summary_markdown(result.study, objective.base))
+        print(f"wrote {out / 'summary.md'} (the trials' table)")
     if result.best_file is not None:
         best = result.study.best_trial
         use = (f"python -m bench.e2e_ppo --params {result.best_file}" if args.algo == "e2e-ppo"

@@ -39,6 +39,7 @@ from agents.baselines.e2e_ppo import (
 )
 from agents.common.threads import torch_threads
 from agents.evaluation.evaluate import evaluate
+from agents.evaluation.table import markdown_table
 from agents.tune.objective import NON_FINITE, Diverged
 from agents.tune.space import Knob, settings_from_params, suggest_params
 from swarm_gym.constants import SELECT_SEED, TUNE_SEED
@@ -195,7 +196,7 @@ class PPOObjective:
             if self.progress is not None:
                 self.progress(trial.number, stage, self.stages, rate)
             if trial.should_prune():
-                raise self._pruned(trial, f"win rate {rate:.3f} after stage {stage} of {self.stages}")
+                raise self._pruned(trial, f"value {rate:.5f} after stage {stage} of {self.stages}")
         return rate
 
     @staticmethod
@@ -218,3 +219,33 @@ def best_json(study: optuna.Study, base: dict[str, Any]) -> str | None:
     return json.dumps({"study": study.study_name, "trial": best.number, "value": best.value,
                        "stages": {k: v for k, v in best.user_attrs.items() if k.startswith("stage_")},
                        "settings": settings}, indent=2) + "\n"
+
+
+def summary_markdown(study: optuna.Study, base: dict[str, Any]) -> str:
+    """The study as Markdown: its fixed settings, the best completed trial's parameters, and one row
+    per trial (state, value, the last stage's wins, captured fraction and world steps, parameters)."""
+    trials = study.get_trials(deepcopy=False)
+    names = [k.name for k in PPO_KNOBS if any(k.name in t.params for t in trials)]
+    rows = []
+    for t in trials:
+        stages = sorted((k for k in t.user_attrs if k.startswith("stage_")), key=lambda k: int(k.split("_")[1]))
+        last = t.user_attrs[stages[-1]] if stages else {}
+        rows.append([t.number, t.state.name.lower(), "" if t.value is None else f"{t.value:.5f}",
+                     f"{len(stages)}", last.get("wins", ""), last.get("captured", ""), last.get("world_steps", ""),
+                     *(_short(t.params.get(n, "")) for n in names)])
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    best = max(done, key=lambda t: (t.value, -t.number)) if done else None
+    lines = [f"# Study {study.study_name!r}: the end-to-end PPO baseline", "",
+             f"Fixed settings: `{json.dumps(base, sort_keys=True)}`. Value: the win rate on the tuning instances, "
+             "ties broken by the fraction of evaders captured (below one win's worth); wins, captured and "
+             "world steps are those of each trial's last stage.", ""]
+    if best is not None:
+        lines += [f"Best trial: {best.number} (value {best.value:.5f}): "
+                  + ", ".join(f"`{k}` = {_short(v)}" for k, v in best.params.items()), ""]
+    lines += [*markdown_table(["trial", "state", "value", "stages", "wins", "captured", "world steps", *names],
+                              rows), ""]
+    return "\n".join(lines)
+
+
+def _short(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
