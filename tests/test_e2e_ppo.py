@@ -238,3 +238,20 @@ def test_a_model_naming_another_features_class_is_refused(tmp_path) -> None:
             dst.writestr(name, blob)
     with pytest.raises(UnsafeModelError, match="features_extractor_class"):
         EndToEndPPOPolicy.load(bad)
+
+
+def test_the_benchmark_takes_each_seeds_budget_from_its_itm_run(tmp_path) -> None:
+    from types import SimpleNamespace
+
+    from bench.e2e_ppo import budget, tag
+
+    for seed, seconds in ((0, 10.0), (1, 20.0)):
+        run = tmp_path / f"full_s{seed}"
+        run.mkdir()
+        (run / "state.json").write_text(json.dumps({"phase": "done", "wall_seconds": {
+            "lower": seconds, "upper": 1.0, "pretrain": seconds, "cross": 2.0}}))
+    args = SimpleNamespace(from_itm=str(tmp_path / "full_s{seed}"), wall_minutes=None, env_steps=None, params=None)
+    assert budget(args, 0)[0] == {"wall_seconds": 13.0} and budget(args, 1)[0] == {"wall_seconds": 23.0}
+    assert tag(args) == "itm"
+    minutes = SimpleNamespace(from_itm=None, wall_minutes=3.0, env_steps=None, params="runs/tune/x/best.json")
+    assert budget(minutes, 0)[0] == {"wall_seconds": 180.0} and tag(minutes) == "w3m_best"
