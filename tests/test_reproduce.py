@@ -192,7 +192,8 @@ def test_table2_quick_by_the_command_line(tmp_path: Path) -> None:
                                                                                  "_paired.md"))])
     for stem, n in (("table2", 4), ("table2_heldout", 6)):       # the fixed set and the held-out one
         rows = list(csv.DictReader((out / f"{stem}.csv").open()))
-        assert {r["policy"] for r in rows} == {"uq_hrl", "uq_hrl_paper_rows", "hrl_imve", "e2e_drl", "expert_system",
+        assert {r["policy"] for r in rows} == {"uq_hrl", "uq_hrl_paper_rows", "hrl_imve", "e2e_drl", "e2e_ppo",
+                                               "expert_system",
                                                "game_theory", "heuristic", "threshold_intercept", "greedy_pursuit",
                                                "greedy_lead", "nearest_chase"}
         assert all(r["scenario"] == "V10" and r["n_instances"] == str(n) for r in rows)
@@ -333,7 +334,12 @@ def test_table2s_learned_rows_start_from_the_full_methods_pretraining(tmp_path: 
             assert job.after == (pre.key,) and job.kwargs["pretrained"] == str(tmp_path / "jobs" / pre.key / "run")
         assert index[("V10", "paper", seed)].after == () == index[("V10", "ITM/UL&LL", seed)].after
         assert index[("V10", "e2e", seed)].function == "agents.reproduce.baseline_jobs:e2e_job"
-    assert len(jobs) == len(set(j.key for j in jobs)) == 2 * 6 + 2
+        # the practitioner's PPO trains from scratch on the seconds of the full method's run of its seed
+        ppo, full = index[("V10", "e2e_ppo", seed)], index[("V10", "none", seed)]
+        assert ppo.function == "agents.reproduce.baseline_jobs:e2e_ppo_job" and ppo.after == (full.key,)
+        assert ppo.kwargs["itm_run"] == str(tmp_path / "jobs" / full.key / "run") and ppo.kwargs["warm_start"] is None
+        assert jobs.index(ppo) > jobs.index(full)
+    assert len(jobs) == len(set(j.key for j in jobs)) == 2 * 6 + 2 * 2
     assert "threshold_intercept" in SCRIPTED_PLAYERS and {"greedy_pursuit", "greedy_lead"} <= set(SCRIPTED_PLAYERS)
 
 

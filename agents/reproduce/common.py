@@ -109,17 +109,27 @@ class Context:
         return Job(key, f"{TRAIN}:itm_job", {**kwargs, "pretrained": str(self.jobs_root / pretrained.key / "run"),
                                              "keep": keep}, after=(pretrained.key,))
 
-    def learner_job(self, scenario: str, kind: str, seed: int) -> Job:
-        """A learned baseline of :data:`~agents.reproduce.tasks.LEARNERS` (``"e2e"``: the end-to-end
-        one) on the ITM run's world-step budget, warm-started by the same teacher as the ITM's lower
-        layer (aimed at the nearest evader; ``--quick``: none)."""
+    def learner_job(self, scenario: str, kind: str, seed: int, itm: Job | None = None) -> Job:
+        """A learned baseline of :data:`~agents.reproduce.tasks.LEARNERS`: on the ITM run's
+        world-step budget, warm-started by the same teacher as the ITM's lower layer (aimed at the
+        nearest evader; ``--quick``: none), or (``budget="itm_wall"``) on the seconds of the full
+        method's run ``itm`` of the same scenario and seed, whose job it then waits for."""
+        learner = LEARNERS[kind]
         config = self.budget.itm_config(scenario)
         steps = itm_env_steps(config)["total"]
         overrides = {} if self.budget.max_steps is None else {"max_steps": self.budget.max_steps}
-        warm = config.lower_warm_start
+        kwargs: dict[str, Any] = dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides)
+        after: tuple[str, ...] = ()
+        if learner.budget == "itm_wall":
+            if itm is None:
+                raise ValueError(f"learner {kind!r} takes the full method's wall-clock time: train the 'none' "
+                                 "ablation beside it")
+            warm = None
+            kwargs["itm_run"], after = str(self.jobs_root / itm.key / "run"), (itm.key,)
+        else:
+            warm = config.lower_warm_start
         return Job(f"{self.budget.tag}/{scenario}/{kind}{'-' + warm if warm else ''}/seed{seed}",
-                   f"{BASELINES}:{LEARNERS[kind].train}",
-                   dict(scenario=scenario, env_steps=steps, seed=seed, overrides=overrides, warm_start=warm))
+                   f"{BASELINES}:{learner.train}", {**kwargs, "warm_start": warm}, after=after)
 
     def eval_job(self, spec: dict[str, Any], name: str, scenario: str, trained: str, record_h: bool = False,
                  after: tuple[str, ...] = (), instances: InstanceSet | None = None) -> Job:
@@ -157,7 +167,8 @@ class Context:
                 jobs += ([pre] if pre else []) + [index[(sc, ab, seed)] for ab in ablations]
         for kind in learners:
             for sc in scenarios:
-                index.update({(sc, kind, seed): self.learner_job(sc, kind, seed) for seed in self.seeds})
+                index.update({(sc, kind, seed): self.learner_job(sc, kind, seed, index.get((sc, "none", seed)))
+                              for seed in self.seeds})
             jobs += [index[(sc, kind, seed)] for sc in scenarios for seed in self.seeds]
         return jobs, index
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.baselines.e2e_drl import EndToEndPolicy
+from agents.baselines.e2e_ppo import EndToEndPPOPolicy
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.scripted import scripted_policy
 from agents.evaluation.trained import trained_policy
@@ -62,7 +63,7 @@ def trained_hrl(run_dir: str | Path) -> HierarchicalPolicy:
 
 #: each learned baseline's policy from its ``model`` path, by policy-spec kind (the kinds of
 #: :data:`agents.reproduce.tasks.LEARNERS`)
-LOADERS: dict[str, Callable[[str], Any]] = {"e2e": EndToEndPolicy.load}
+LOADERS: dict[str, Callable[[str], Any]] = {"e2e": EndToEndPolicy.load, "e2e_ppo": EndToEndPPOPolicy.load}
 
 
 def make_policy(spec: dict[str, Any]) -> Any:

@@ -114,22 +114,30 @@ class Budget:
 
 @dataclass(frozen=True)
 class Learner:
-    """A learned baseline, trained apart from the ITM runs on the ITM run's world-step budget.
+    """A learned baseline, trained apart from the ITM runs.
 
     :param player: its row's name in tables and curves.
     :param train: its job function in :mod:`agents.reproduce.baseline_jobs`, called as
-        ``train(job_dir, scenario, env_steps, seed, overrides, warm_start)``
+        ``train(job_dir, scenario, env_steps, seed, overrides, warm_start, itm_run=...)``
         (:func:`~agents.reproduce.baseline_jobs.e2e_job`'s arguments); it returns at least
         ``{"model": path, "warm_start": teacher or None}``. Its policy is loaded from that ``model``
         by :data:`agents.reproduce.eval_jobs.LOADERS` under the same kind.
+    :param budget: ``"env_steps"``: the ITM run's world-step budget
+        (:func:`~agents.baselines.e2e_drl.itm_env_steps`), warm-started by the ITM's lower teacher;
+        ``"itm_wall"``: the wall-clock seconds that the full method's run of the same scenario and
+        seed took (its job waits for that run, and gets its folder as ``itm_run``), from scratch.
     """
 
     player: str
     train: str
+    budget: str = "env_steps"
 
 
 #: the learned baselines by policy-spec kind (``{"kind": KIND, "model": path}``); KIND also names
 #: their training jobs (``SIZE/KIND[-TEACHER]/seedN``), and every table plays each of them. A new
 #: learner is one entry here, its job function in :mod:`agents.reproduce.baseline_jobs` and its
-#: loader in :data:`agents.reproduce.eval_jobs.LOADERS`
-LEARNERS: dict[str, Learner] = {"e2e": Learner("e2e_drl", "e2e_job")}
+#: loader in :data:`agents.reproduce.eval_jobs.LOADERS`. ``e2e``: the paper's recipe (MADDPG,
+#: :mod:`agents.baselines.e2e_drl`); ``e2e_ppo``: the practitioner's (PPO with shared parameters,
+#: :mod:`agents.baselines.e2e_ppo`), on UQ-HRL's wall-clock time
+LEARNERS: dict[str, Learner] = {"e2e": Learner("e2e_drl", "e2e_job"),
+                                "e2e_ppo": Learner("e2e_ppo", "e2e_ppo_job", budget="itm_wall")}

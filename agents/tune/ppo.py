@@ -42,7 +42,7 @@ from agents.evaluation.evaluate import evaluate
 from agents.evaluation.table import markdown_table
 from agents.tune.objective import NON_FINITE, Diverged
 from agents.tune.space import Knob, settings_from_params, suggest_params
-from swarm_gym.constants import SELECT_SEED, TUNE_SEED
+from swarm_gym.constants import HELD_OUT_SEED, SELECT_SEED
 from swarm_gym.scenario import resolve
 
 PPO_KNOBS: tuple[Knob, ...] = (
@@ -66,7 +66,7 @@ PPO_BASE: dict[str, Any] = dict(scenario="V10", n_worlds=8, wall_seconds=180.0)
 #: the settings a study may fix (``--set KEY=VALUE``): train_e2e_ppo's, PPO's under ``ppo``
 PPO_SETTINGS = ("scenario", "n_worlds", "wall_seconds", "env_steps", "width", "overrides", "reward", "ppo")
 #: the claims' held-out instances (1,000 from seed 20000, docs/experiments.md): never a tuning set
-HELD_OUT = range(TUNE_SEED, TUNE_SEED + 1000)
+HELD_OUT = range(HELD_OUT_SEED, HELD_OUT_SEED + 1000)
 
 
 def study_settings(items: dict[str, Any]) -> dict[str, Any]:
