@@ -110,7 +110,7 @@ def test_training_moves_re_towards_chasing_the_evader() -> None:
     require a quarter, so a policy that learned nothing or drifted fails."""
     cfg = preset("V10", **ONE_V_ONE)
     kw = dict(seed=0, n_envs=4, net_arch=[32, 32], **ONE_V_ONE)
-    fit = dict(learning_starts=256, batch_size=128, buffer_size=20_000, gamma=0.9, gradient_steps=4)
+    fit = dict(learning_starts=256, batch_size=128, buffer_size=20_000, gamma=0.9, gradient_steps=4, train_freq=1)
     untrained = train_e2e("V10", env_steps=4, model_kwargs={**fit, "learning_starts": 10**9}, **kw)
     before = evaluate(EndToEndPolicy(untrained), cfg, 32).returns.mean()
     chase = evaluate(scripted_policy("nearest_chase"), cfg, 32).returns.mean()
@@ -159,7 +159,7 @@ def test_checkpoints_change_nothing_and_a_stopped_run_resumes(tmp_path) -> None:
 
 def test_the_run_sized_buffer_trains_as_maddpgs_default() -> None:
     kw = dict(scenario="V10", env_steps=240, seed=3, n_envs=4, max_steps=40)
-    fit = {"learning_starts": 40, "batch_size": 32}
+    fit = {"learning_starts": 40, "batch_size": 32, "train_freq": 1}
     sized = train_e2e(model_kwargs=fit, **kw)
     default = train_e2e(model_kwargs={**fit, "buffer_size": 1_000_000}, **kw)
     assert sized.replay_buffer.buffer_size < default.replay_buffer.buffer_size
@@ -190,7 +190,8 @@ def test_the_warm_start_clones_the_teacher_within_the_budget(tmp_path) -> None:
     from agents.baselines.e2e_drl import NearestTargetTeacher
     from agents.lower.teachers import InterceptPursuit
 
-    kw = dict(scenario="V10", env_steps=400, seed=0, n_envs=4, max_steps=40, model_kwargs={"learning_starts": 10**9})
+    kw = dict(scenario="V10", env_steps=400, seed=0, n_envs=4, max_steps=40,
+              model_kwargs={"learning_starts": 10**9, "train_freq": 1})
     warm = train_e2e(out_dir=tmp_path, warm_start="intercept", warm_start_steps=40, warm_start_updates=300, **kw)
     assert warm.num_timesteps == 400 - 40 * 4                        # the roll-outs are part of the budget
     assert json.loads((tmp_path / "config.json").read_text())["trained_steps"] == 400
@@ -224,3 +225,16 @@ def test_the_teacher_plays_as_a_policy_on_the_end_to_end_observation() -> None:
     assert allocation.shape == (2, cfg.n_pursuers) and policy.decision_seconds > 0
     res = evaluate(NearestTeacherPolicy("intercept", "V10"), "V10", n_instances=2)
     assert res.outcome.shape == (2,) and np.all(np.isfinite(res.returns))
+
+
+def test_the_update_cadence_is_the_reference_implementations() -> None:
+    """One MADDPG update per E2E_UPDATE_EVERY world steps (Lowe et al.'s 100), whatever the worlds
+    per vector step; model_kwargs still sets its own."""
+    from agents.baselines.e2e_drl import E2E_UPDATE_EVERY
+
+    kw = dict(scenario="V10", env_steps=16, seed=0, max_steps=40, model_kwargs={"learning_starts": 10**9})
+    assert E2E_UPDATE_EVERY == 100
+    assert train_e2e(n_envs=8, **kw).train_freq.frequency == 12
+    assert train_e2e(n_envs=4, **kw).train_freq.frequency == 25
+    own = train_e2e(n_envs=4, **{**kw, "model_kwargs": {"learning_starts": 10**9, "train_freq": 1}})
+    assert own.train_freq.frequency == 1

@@ -56,6 +56,11 @@ from swarm_gym.validation import check_int
 #: rate, batch and buffer (MADDPG's defaults), the paper's exploration schedule 0.3 -> 0.05, and
 #: the lower pre-training's critic target scale
 E2E_MODEL_DEFAULTS: dict[str, Any] = dict(reward_scale=0.05, noise_std=0.3, noise_std_final=0.05)
+#: world steps per MADDPG update of the end-to-end baseline: the reference implementation's (Lowe et
+#: al.'s MADDPG updates every 100 environment steps); ``train_freq`` is this over the worlds of a
+#: vector step (12 with 8 worlds). One update per vector step cost 12 times as much and won no more
+#: (docs/notebook/2026-12-22-reproduction-cost.md)
+E2E_UPDATE_EVERY = 100
 
 
 def itm_env_steps(config: ITMConfig) -> dict[str, int]:
@@ -187,7 +192,8 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     :param n_envs: worlds stepped together.
     :param n_slots: evader slots per observation row (default: the scenario's J).
     :param net_arch: hidden sizes of actors and critics (default MADDPG's [64, 64]).
-    :param model_kwargs: MADDPG arguments over :data:`E2E_MODEL_DEFAULTS`.
+    :param model_kwargs: MADDPG arguments over :data:`E2E_MODEL_DEFAULTS` and a ``train_freq`` of
+        :data:`E2E_UPDATE_EVERY` world steps.
     :param warm_start: a lower-layer teacher (:data:`~agents.lower.pretrain.TEACHERS`, e.g.
         ``"intercept"``, UQ-HRL's) to behaviour-clone first, aimed at the nearest evader
         (:class:`NearestTargetTeacher`), with the lower pre-training's budget
@@ -213,7 +219,8 @@ def train_e2e(scenario: str = "V10", env_steps: int = 100_000, seed: int = 0, ou
     t0 = time.perf_counter()
     env = VecMonitor(SwarmPursuitVecEnv(check_int("n_envs", n_envs), scenario, n_slots=n_slots, seed=seed,
                                         **overrides))
-    kwargs: dict[str, Any] = {**E2E_MODEL_DEFAULTS, **(model_kwargs or {})}
+    kwargs: dict[str, Any] = {**E2E_MODEL_DEFAULTS, "train_freq": max(1, round(E2E_UPDATE_EVERY / n_envs)),
+                              **(model_kwargs or {})}
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}))
     policy_kwargs.setdefault("share_actor", "level")
     policy_kwargs.setdefault("action_head", "tanh")
