@@ -8,8 +8,8 @@ kind and size, the makespan of those jobs on ``--workers`` processes, and a prof
 - ``--runs``: the full method's run folders (``{scenario}``, ``{seed}`` replaced; ``_noIMVE`` and
   ``_paper`` beside them hold its variants), whose ``state.json`` records each phase's seconds:
   the jobs that a reproduction of that method would run, built from them;
-- ``--profile SCENARIO:PHASE``: run ``PHASE`` (``cross`` from the first run's pre-trained layers,
-  or ``lower``, one batched episode of the lower pre-training) for ``--seconds`` under cProfile
+- ``--profile SCENARIO:PHASE``: run ``--episodes`` of ``PHASE`` (``cross`` from the first run's
+  pre-trained layers, or ``lower``, batched episodes of the lower pre-training) under cProfile
   and split its time into parts (the IMVE targets, the ensemble's training, the upper TD step,
   the lower updates, the worlds, the guard).
 
@@ -25,13 +25,10 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
-import os
 import pstats
 import re
 import shutil
-import signal
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -147,34 +144,30 @@ PARTS = {
 }
 
 
-def profile_phase(scenario: str, phase: str, seconds: float, run: Path,
+def profile_phase(scenario: str, phase: str, episodes: int, run: Path,
                   seed: int = 0) -> tuple[float, list[list[object]]]:
-    """Run ``phase`` for about ``seconds`` (stopped by SIGINT, as Ctrl-C would) under cProfile;
-    returns its CPU seconds and the parts' shares of the profiled time."""
+    """Run ``episodes`` of ``phase`` under cProfile (``cross``: that many cross-training episodes
+    from ``run``'s pre-trained layers, ``--until-episodes``; ``lower``: that many batched episodes of
+    the lower pre-training); returns its CPU seconds and the parts' shares of the profiled time."""
     from agents.itm.branch import cross_train_from
     from agents.itm.config import ITMConfig
     from agents.lower.pretrain import pretrain_lower
 
     tmp = Path(tempfile.mkdtemp(prefix="cost-"))
-    timer = threading.Timer(seconds, lambda: os.kill(os.getpid(), signal.SIGINT))
     prof = cProfile.Profile()
     cpu = time.process_time()
-    timer.start()
     prof.enable()
     try:
         if phase == "cross":
-            cfg = {**json.loads((run / "config.json").read_text()), "e_c": 64, "parallel_pretrain": False}
-            cross_train_from(run, tmp / "run", ITMConfig(**cfg), seed)
+            cfg = {**json.loads((run / "config.json").read_text()), "parallel_pretrain": False}
+            cross_train_from(run, tmp / "run", ITMConfig(**cfg), seed, until_episodes=episodes)
         elif phase == "lower":
-            pretrain_lower(scenario, episodes=4, n_envs=8, seed=seed, out_dir=tmp / "lower", action_head="intercept",
-                           warm_start="intercept")
+            pretrain_lower(scenario, episodes=episodes, n_envs=8, seed=seed, out_dir=tmp / "lower",
+                           action_head="intercept", warm_start="intercept")
         else:
             raise ValueError(f"--profile: PHASE must be 'cross' or 'lower', got {phase!r}")
-    except KeyboardInterrupt:
-        pass
     finally:
         prof.disable()
-        timer.cancel()
         cpu = time.process_time() - cpu
         shutil.rmtree(tmp, ignore_errors=True)
     stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
@@ -196,7 +189,7 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--profile", nargs="*", default=[], metavar="SCENARIO:PHASE")
-    p.add_argument("--seconds", type=float, default=240.0, help="wall seconds of each profile")
+    p.add_argument("--episodes", type=int, default=8, help="episodes of each profiled phase")
     p.add_argument("--out", default=None)
     a = p.parse_args()
     set_threads(1)
@@ -218,8 +211,8 @@ def main() -> None:
     for spec in a.profile:
         scenario, _, phase = spec.partition(":")
         run = Path(a.runs.format(scenario=scenario, seed=a.seeds[0]))
-        cpu, rows = profile_phase(scenario, phase, a.seconds, run, a.seeds[0])
-        lines += ["", f"## Profile: {phase} at {scenario}, {a.seconds:.0f} s ({cpu:.0f} CPU s)", "",
+        cpu, rows = profile_phase(scenario, phase, a.episodes, run, a.seeds[0])
+        lines += ["", f"## Profile: {a.episodes} episodes of {phase} at {scenario} ({cpu:.0f} CPU s)", "",
                   markdown_table(["part", "seconds", "share"], rows)]
     print(write_result("reproduce_cost", "\n".join(lines) + "\n", a.out))
 
