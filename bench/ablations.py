@@ -6,7 +6,7 @@ ITM/LL, ITM/UL&LL) cross-trains on the defaults of the paper preset, from the sa
 layers as the full method (``bench.learning``'s pre-training of each seed). An ablation without a
 pre-training starts that layer fresh: its copy of the pre-trained folder leaves the layer out, as
 the ITM does when it skips the phase. Each is played as it was trained
-(:func:`agents.reproduce.tasks.trained_hrl`) on the same fixed instances, and the report gives its
+(:func:`agents.reproduce.eval_jobs.trained_hrl`) on the same fixed instances, and the report gives its
 W.R. per seed and the pooled difference to the full method with a 95% interval.
 
     python -m bench.ablations --scenario V10 --seeds 0 1 2 --instances 200
@@ -52,7 +52,7 @@ def ablation_run(root: Path, pre: Path, ablation: str, seed: int, scenario: str,
 def main() -> None:
     from agents.itm.config import parse_overrides
     from agents.itm.run import make_config
-    from agents.reproduce.tasks import trained_hrl
+    from agents.reproduce.eval_jobs import trained_hrl
 
     p = learning_parser(__doc__)
     p.add_argument("--only", nargs="+", choices=ORDER, default=list(ORDER), help="ablations to run now")

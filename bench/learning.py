@@ -5,7 +5,7 @@ variant (a name and ``--set`` overrides of the ITM configuration) cross-trains f
 layers. On a fixed instance set (``--instances`` from the evaluation's base seed) it then plays:
 
 - the full method as it was trained (both layers, H from the ensemble, re-allocating when a target
-  leaves play if the run was cross-trained so: :func:`agents.reproduce.tasks.trained_hrl`);
+  leaves play if the run was cross-trained so: :func:`agents.reproduce.eval_jobs.trained_hrl`);
 - its own pre-trained layers, H = 16, re-allocating on a lost target as the variant does;
 - every scripted policy of :data:`agents.evaluation.scripted.SCRIPTED`; the yardstick is the
   strongest of them on these instances (chosen on the same instances: a bias in its favour).
@@ -74,7 +74,7 @@ def scripted_wins(root: Path, scenario: str, n_instances: int) -> dict[str, np.n
 
 def main() -> None:
     from agents.itm.config import parse_overrides
-    from agents.reproduce.tasks import trained_hrl
+    from agents.reproduce.eval_jobs import trained_hrl
 
     p = learning_parser(__doc__)
     p.add_argument("variant", help="name of the variant (its run folders and report)")

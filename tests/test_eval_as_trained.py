@@ -21,7 +21,7 @@ from agents import cli
 from agents.deploy.export import export_run
 from agents.evaluation.evaluate import evaluate
 from agents.evaluation.trained import build_policies, hierarchical_from_paths, play_settings, trained_policy
-from agents.reproduce.tasks import HRecorder, trained_hrl
+from agents.reproduce.eval_jobs import HRecorder, trained_hrl
 from swarm_gym.constants import H_FIXED
 
 N = 6
