@@ -79,13 +79,13 @@ def synthetic(name: str, folder: Path) -> dict[str, Any]:
         _csv(run / "h_history.csv", ["upper_timestep", "H", "V_hat"],
              [[t, 13 + t % 3 + seed, 1.0] for t in range(1, 201)])
         return {"run": str(run)}
-    if "/e2e/" in name:
-        return {"model": str(folder / "model.zip"), "warm_start": None}
     if "/eval/" in name:
         policy = name.split("/")[4]                                 # quick/eval/SET/SCENARIO/POLICY/...
         trace = [[w, t, 13 + seed + (t > 20)] for w in range(4) for t in range(0, 40, 4)] if name.endswith("-h") else []
         return {"summary": {"policy": policy, "scenario": "V10", "wr": 25.0 * (1 + seed % 2), "n": 4},
                 "outcome": [1, -1, 1, -1], "h_trace": trace}
+    if "/e2e/" in name or "/e2e_ppo/" in name:                    # the learned baselines
+        return {"model": str(folder / "model.zip"), "warm_start": None}
     return {"run": str(folder / "run")}                            # a pre-training
 
 
@@ -132,7 +132,7 @@ def test_figs_4_5_and_8_from_job_folders(tmp_path: Path) -> None:
         wins = sum(1 for e in range(21, 31) if e % 2 == 0)           # seed 0's, the others lose after 10
         assert (curve[-1]["lo"], curve[-1]["hi"]) == wilson_interval(wins, 30)
     levels = {r["label"] for r in csv.DictReader((tmp_path / "fig5" / "fig5_V10.csv").open()) if r["x"] == "nan"}
-    assert levels == {"e2e_drl W.R.", "expert_system W.R.", "game_theory W.R.", "heuristic W.R."}
+    assert levels == {"e2e_drl W.R.", "e2e_ppo W.R.", "expert_system W.R.", "game_theory W.R.", "heuristic W.R."}
     # Fig. 8: H against the step of the episode (steps 0-36 of the traces) and against cross-training
     within = rows(tmp_path / "fig8" / "fig8_V10_episode.csv", "V10")
     assert within and all(0 <= r["x"] <= 36 for r in within)
