@@ -6,7 +6,7 @@ same code serves one world and a batch of worlds. Equation numbers are the paper
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -141,6 +141,14 @@ def total_reward(h: ArrayLike, r_allo: ArrayLike, path_reward_sum: ArrayLike, n_
             + np.asarray(n_captured, dtype=np.float64))
 
 
+def _check_weights(weights: object) -> None:
+    """Every field of a frozen dataclass of reward weights checked as a number >= 0 (one line naming the field)."""
+    from swarm_gym.validation import check_number
+
+    for f in fields(weights):  # type: ignore[arg-type]
+        object.__setattr__(weights, f.name, check_number(f.name, getattr(weights, f.name), minimum=0))
+
+
 @dataclass(frozen=True)
 class OptionRewards:
     """The weights of the options wrapper's rewards (SwarmHRL-v0 and SwarmHRLVecEnv): eq. 22 with
@@ -163,10 +171,7 @@ class OptionRewards:
     arrival_penalty: float = 0.0
 
     def __post_init__(self) -> None:
-        from swarm_gym.validation import check_number
-
-        for name in ("path_weight", "outcome_reward", "allo_weight", "arrival_penalty"):
-            object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0))
+        _check_weights(self)
 
     def decision(self, r_allo: ArrayLike) -> np.ndarray:
         """A round's earlier decision: its static reward (eq. 44's ``w1 r_allo,1``), weighted."""
@@ -222,10 +227,7 @@ class PursuitRewards:
     shaping: float = 1.0
 
     def __post_init__(self) -> None:
-        from swarm_gym.validation import check_number
-
-        for name in ("capture", "arrival", "outcome", "shaping"):
-            object.__setattr__(self, name, check_number(name, getattr(self, name), minimum=0))
+        _check_weights(self)
 
     @property
     def shaped(self) -> bool:
